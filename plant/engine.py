@@ -1,0 +1,590 @@
+"""The cylinder-by-cylinder mean-value engine model (paper §II-A), crank-angle resolved.
+
+The crankshaft is simulated in the angle domain. Inside one step (at most 120° of crank) the
+manifold pressures are held, so every cylinder's pressure over the step is a table look-up
+(:mod:`plant.cycle`); the compound torque follows from eq (2); the speed follows from the
+kinetic-energy balance ``d(J ω²/2)/dθ = M_ip − M_f − M_load (+ M_starter)`` integrated over the
+grid as a cumulative sum (one predictor and one corrector pass for the speed-dependent
+friction and propeller torque); time follows from ``dt = dθ/ω``. The gas path
+(:mod:`plant.gaspath`) then advances by the step's duration. Nothing loops per crank degree.
+
+Injection: a command (cylinder, start of injection, fuel) applies to that cylinder's next
+combustion if it is present before the crank reaches its start-of-injection angle; a cylinder
+whose injection window closes (``injector.soi_max_deg``) without a command gets no fuel that
+cycle and ``counters.missed`` says so. Out-of-range commands are rejected and counted, never
+clamped.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cycle import CycleTables, fuel_efficiency, ignition_delay_deg
+from .gaspath import GasPath, GasState
+from .loads import LoadProfile, LoadState, ShaftTorques, constant_load
+from .params import EngineParams, ParameterError, load_engine_params
+from .sensors import CrankWheel
+
+RPM_PER_RAD_S = 30.0 / math.pi
+STALL_RPM = 5.0
+STALL_TICK_S = 0.1
+
+
+class CommandStatus(enum.Enum):
+    """Outcome of an injection command."""
+
+    ACCEPTED = "accepted"
+    REPLACED = "replaced"  # accepted, superseding a pending command for the same cylinder
+    LATE = "late"  # the crank has passed the commanded start of injection
+    BAD_CYLINDER = "bad cylinder"
+    BAD_SOI = "start of injection out of range"
+    BAD_FUEL = "fuel mass out of range"
+    BAD_PULSE = "pulse width out of range"
+    BAD_FORM = "give exactly one of fuel_mg and pulse_us, as finite numbers"
+
+    @property
+    def accepted(self) -> bool:
+        return self in (CommandStatus.ACCEPTED, CommandStatus.REPLACED)
+
+
+@dataclass
+class Counters:
+    """Injection bookkeeping since the engine was created."""
+
+    accepted: int = 0
+    replaced: int = 0
+    late: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    fired: int = 0
+    missed: int = 0
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+@dataclass(slots=True)
+class FiringRecord:
+    """What one step produced.
+
+    Attributes
+    ----------
+    time_s, angle_deg : float
+        simulated time and cumulative crank angle at the end of the step.
+    speed_rpm : float
+        instantaneous speed at the end of the step.
+    h_s : float
+        duration of the step (the paper's h(k) for a 120° step).
+    measured_h_s : float
+        the same duration as a tooth-timed measurement sees it (tooth jitter included).
+    mean_speed_rpm, measured_speed_rpm : float
+        mean speed over the step from ``h_s`` and from ``measured_h_s`` (+ speed noise).
+    tooth_time_s, tooth_id : ndarray
+        crank-wheel edges in the step (times with jitter, tooth number after the gap).
+    cam_time_s : ndarray
+        cam edges in the step.
+    next_cylinder : int
+        the cylinder whose firing TDC comes next.
+    p_im_pa, p_em_pa, lambda_, turbo_rpm, load_nm : float
+        gas-path state at the end, the air-fuel ratio of the last combustion, the mean load.
+    stalled : bool
+    """
+
+    time_s: float
+    angle_deg: float
+    speed_rpm: float
+    h_s: float
+    measured_h_s: float
+    mean_speed_rpm: float
+    measured_speed_rpm: float
+    tooth_time_s: np.ndarray
+    tooth_id: np.ndarray
+    cam_time_s: np.ndarray
+    next_cylinder: int
+    p_im_pa: float
+    p_em_pa: float
+    lambda_: float
+    turbo_rpm: float
+    load_nm: float
+    stalled: bool = False
+
+
+@dataclass
+class _Segment:
+    """Geometry of one step, cached by (start index mod N, length)."""
+
+    flat: np.ndarray  # (6, L+1) index into trace.ravel()
+    w_im: np.ndarray
+    w_em: np.ndarray
+    w_evo: np.ndarray
+    dv: np.ndarray  # (6, L+1) dV/dtheta per radian
+    dv_sum_p0: np.ndarray  # (L+1,) p_amb * sum of dV/dtheta: the crankcase side of the pistons
+    tooth_rel: np.ndarray  # grid steps after the start
+    tooth_id: np.ndarray
+    cam_rel: np.ndarray
+
+
+class CylinderEngine:
+    """Cylinder-by-cylinder engine with an open-loop stepping API.
+
+    Parameters
+    ----------
+    params : EngineParams, optional
+        defaults to the packaged ``engine.toml``.
+    seed : int
+        seed of the measurement noise and the cycle-to-cycle variation.
+    resolution_deg : float
+        crank-angle grid (default 1°).
+    speed_rpm : float, optional
+        initial speed (default rated). The gas path starts at its equilibrium for
+        ``speed_rpm`` and ``fuel_mg``, and the cylinders already past their start of injection
+        hold a combustion of ``fuel_mg``.
+    fuel_mg : float
+        fuel per injection of that initial equilibrium (default 0).
+    load : callable, optional
+        ``load(t_s) -> LoadState``, sampled at the start of every step (default: propeller
+        engaged, factor 1).
+    angle_deg : float
+        initial crank angle, degrees after TDC of cylinder 1 (default 660: 60° before the
+        TDC of the first cylinder in the firing order, a fixed control phase).
+    starter : bool
+        start with the starter engaged (it disengages above ``starter.cutout_rpm``).
+    noise : bool
+        tooth jitter, speed noise and cycle-to-cycle variation on (default) or off.
+    record : bool
+        keep the crank-angle-resolved trace (:meth:`trace`).
+    """
+
+    def __init__(
+        self,
+        params: EngineParams | None = None,
+        *,
+        seed: int = 0,
+        resolution_deg: float = 1.0,
+        speed_rpm: float | None = None,
+        fuel_mg: float = 0.0,
+        load: LoadProfile | None = None,
+        angle_deg: float = 660.0,
+        starter: bool = False,
+        noise: bool = True,
+        record: bool = True,
+    ):
+        self.params = params if params is not None else load_engine_params()
+        p = self.params
+        self.tables = CycleTables(p, resolution_deg)
+        self.gas = GasPath(p)
+        self.shaft = ShaftTorques(p)
+        self.wheel = CrankWheel(p.sensors)
+        self.load = load if load is not None else constant_load()
+        self.rng = np.random.default_rng(seed)
+        self.noise = bool(noise)
+        self.record = bool(record)
+        speed_rpm = p.rated.speed_rpm if speed_rpm is None else float(speed_rpm)
+        if not (STALL_RPM < speed_rpm <= 2.0 * p.rated.speed_rpm):
+            raise ParameterError(
+                f"initial speed_rpm = {speed_rpm!r} out of range; allowed ({STALL_RPM:g}, {2 * p.rated.speed_rpm:g}]"
+            )
+        if not (0.0 <= fuel_mg <= p.injector.fuel_max_mg):
+            raise ParameterError(
+                f"initial fuel_mg = {fuel_mg!r} out of range; allowed [0, {p.injector.fuel_max_mg:g}]"
+            )
+        t = self.tables
+        self.n_grid = t.n
+        self.res = t.res_deg
+        self.steps_per_firing = int(round(120.0 / self.res))
+        i0 = angle_deg / self.res
+        if abs(i0 - round(i0)) > 1e-9:
+            raise ParameterError(f"angle_deg = {angle_deg!r} is not on the {self.res:g} deg grid")
+        self._i = int(round(i0))
+        self.time_s = 0.0
+        self.j_total = p.total_inertia_kg_m2
+        self._e_per_rpm2 = 0.5 * self.j_total / RPM_PER_RAD_S**2
+        self._energy = self._e_per_rpm2 * speed_rpm**2
+        self.starter_engaged = bool(starter)
+        self.stalled = False
+        self.counters = Counters()
+
+        # cylinder bookkeeping, cylinder index c = number - 1; all angles as grid indices
+        order = p.geometry.firing_order
+        self.n_cyl = p.geometry.cylinders
+        self._tdc_off = [0] * self.n_cyl
+        for pos, cyl in enumerate(order):
+            self._tdc_off[cyl - 1] = pos * self.steps_per_firing
+        self._firing_order = list(order)
+        self._ivc_off = int(round(p.valves.ivc_deg / self.res))
+        self._tdc_to_ivc = self.n_grid - self._ivc_off  # grid steps from IVC to the next TDC
+        self._soi_max_steps = p.injector.soi_max_deg / self.res
+        self._trace = np.zeros((self.n_cyl, t.n))
+        self._p_evo = np.zeros(self.n_cyl)
+        self._p_ivc = np.zeros(self.n_cyl)
+        self._next_ivc = [0] * self.n_cyl
+        self._target_tdc = [0] * self.n_cyl
+        self._latched_tdc = [None] * self.n_cyl
+        self._pending: list[tuple[int, float, float] | None] = [None] * self.n_cyl
+        self._recent_fuel_mg = [float(fuel_mg)] * self.n_cyl
+        self.last_lambda = math.inf
+        self.last_fuel_mg = float(fuel_mg)
+
+        fuel_flow = fuel_mg * 1e-6 * self.n_cyl * speed_rpm / 120.0
+        self.gas_state: GasState = self.gas.steady_state(speed_rpm, fuel_flow)
+        self._jitter_prev = 0.0
+        self._jitter_s = p.sensors.tooth_jitter_us * 1e-6
+        self._speed_noise = p.sensors.speed_noise_rpm
+        self._normal_block = np.zeros(0)
+        self._normal_pos = 0
+        self._half_res_rad = 0.5 * t.res_rad
+        self._e_stall = self._e_per_rpm2 * STALL_RPM**2
+        self._rpm_s_per_step = 60.0 * self.res / 360.0
+        self._air_per_pa = self.gas.trapped_air_kg(1.0)
+        self._cycle_cov = p.combustion.cycle_variation if self.noise else 0.0
+        self._id_deg_per_rpm = ignition_delay_deg(p, 1.0)
+        self._soc_scale = 10.0 / self.res  # must match CycleTables.soc_key
+        self._segments: dict[tuple[int, int], _Segment] = {}
+        self._log: list[tuple] = []
+        self._init_cylinders(fuel_mg, speed_rpm)
+
+    # ------------------------------------------------------------------ set-up helpers --
+    def _init_cylinders(self, fuel_mg: float, speed_rpm: float) -> None:
+        n, i = self.n_grid, self._i
+        p_im = self.gas_state.p_im_pa
+        soi_nom = self.params.injector.soi_nominal_deg / self.res
+        for c in range(self.n_cyl):
+            ivc_res = (self._tdc_off[c] + self._ivc_off) % n
+            last_ivc = i - ((i - ivc_res) % n)
+            self._next_ivc[c] = last_ivc + n
+            self._fill_motored(c, p_im)
+            tdc = last_ivc + self._tdc_to_ivc
+            if tdc + self._soi_max_steps <= i:  # this cycle's injection window has closed
+                if fuel_mg > 0.0 and tdc + soi_nom <= i:
+                    self._fill_fired(c, self.params.injector.soi_nominal_deg, fuel_mg, speed_rpm, vary=False)
+                self._latched_tdc[c] = tdc
+                self._target_tdc[c] = tdc + n
+            else:
+                self._target_tdc[c] = tdc
+
+    def _fill_motored(self, c: int, p_ivc: float) -> None:
+        m = self.tables.motored_unit
+        k = self.tables.psi_evo
+        self._p_ivc[c] = p_ivc
+        self._trace[c, :k] = p_ivc * m[:k]
+        self._p_evo[c] = p_ivc * m[k]
+
+    def _fill_fired(self, c: int, soi_deg: float, fuel_mg: float, speed_rpm: float, *, vary: bool) -> float:
+        """Combustion of ``fuel_mg`` in cylinder c from ``soi_deg``; returns lambda."""
+        if fuel_mg <= 0.0:
+            return math.inf
+        cb = self.params.combustion
+        p_ivc = float(self._p_ivc[c])
+        m_f = fuel_mg * 1e-6
+        lam = self._air_per_pa * p_ivc / (m_f * cb.afr_stoich)
+        q = fuel_efficiency(self.params, speed_rpm, lam) * m_f * cb.q_lhv_j_per_kg
+        if vary and self._cycle_cov > 0.0:
+            q *= max(0.0, 1.0 + self._cycle_cov * float(self._normals(1)[0]))
+        soc = soi_deg + self._id_deg_per_rpm * speed_rpm
+        r_unit, h_unit = self.tables.fired_unit(int(round(soc * self._soc_scale)))
+        k = self.tables.psi_evo
+        row = self._trace[c]
+        np.multiply(r_unit[:k], p_ivc, out=row[:k])
+        row[:k] += q * h_unit[:k]
+        self._p_evo[c] = p_ivc * r_unit[k] + q * h_unit[k]
+        return lam
+
+    def _segment(self, start: int, length: int) -> _Segment:
+        key = (start % self.n_grid, length)
+        seg = self._segments.get(key)
+        if seg is not None:
+            return seg
+        t, n = self.tables, self.n_grid
+        steps = np.arange(length + 1)
+        psi = np.array(
+            [(key[0] + steps - self._tdc_off[c] - self._ivc_off) % n for c in range(self.n_cyl)]
+        )
+        flat = psi + (np.arange(self.n_cyl) * n)[:, None]
+        a0 = key[0] * self.res
+        teeth, ids = self.wheel.edges_between(a0, a0 + length * self.res)
+        cams = self.wheel.cam_between(a0, a0 + length * self.res)
+        seg = _Segment(
+            flat=flat, w_im=t.w_im[psi], w_em=t.w_em[psi], w_evo=t.w_evo[psi], dv=t.dvolume[psi],
+            dv_sum_p0=self.gas.p0 * t.dvolume[psi].sum(axis=0),
+            tooth_rel=(teeth - a0) / self.res, tooth_id=ids.astype(np.int64), cam_rel=(cams - a0) / self.res,
+        )
+        self._segments[key] = seg
+        return seg
+
+    # ---------------------------------------------------------------------- properties --
+    @property
+    def angle_deg(self) -> float:
+        """Cumulative crank angle, degrees after TDC of cylinder 1."""
+        return self._i * self.res
+
+    @property
+    def speed_rpm(self) -> float:
+        return math.sqrt(self._energy / self._e_per_rpm2) if self._energy > 0 else 0.0
+
+    @property
+    def next_cylinder(self) -> int:
+        """The cylinder whose firing TDC is the next one ahead of the crank."""
+        pos = (self._i // self.steps_per_firing + 1) % self.n_cyl
+        return self._firing_order[pos]
+
+    def tdc_deg(self, cylinder: int) -> float:
+        """Cumulative crank angle of the TDC that ``cylinder``'s next command would target."""
+        c = cylinder - 1
+        tdc = self._target_tdc[c]
+        if self._latched_tdc[c] == tdc:
+            tdc += self.n_grid
+        return tdc * self.res
+
+    # ------------------------------------------------------------------------ commands --
+    def inject(
+        self, cylinder: int, soi_deg: float, *, fuel_mg: float | None = None, pulse_us: float | None = None
+    ) -> CommandStatus:
+        """Command the next injection of ``cylinder``: start of injection (deg after its firing
+        TDC) and either a fuel mass (mg) or an injector pulse width (µs).
+
+        Never raises for bad values: the command is rejected, counted in ``counters`` and the
+        status says why.
+        """
+        inj = self.params.injector
+        status = None
+        if not isinstance(cylinder, (int, np.integer)) or isinstance(cylinder, bool) or not (
+            1 <= cylinder <= self.n_cyl
+        ):
+            status = CommandStatus.BAD_CYLINDER
+        elif (fuel_mg is None) == (pulse_us is None) or not all(
+            isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in (soi_deg, fuel_mg if pulse_us is None else pulse_us)
+        ):
+            status = CommandStatus.BAD_FORM
+        elif not (inj.soi_min_deg <= soi_deg <= inj.soi_max_deg):
+            status = CommandStatus.BAD_SOI
+        elif fuel_mg is not None and not (0.0 <= fuel_mg <= inj.fuel_max_mg):
+            status = CommandStatus.BAD_FUEL
+        elif pulse_us is not None and not (0.0 <= pulse_us <= inj.pulse_max_us):
+            status = CommandStatus.BAD_PULSE
+        if status is not None:
+            self.counters.rejected[status.name] = self.counters.rejected.get(status.name, 0) + 1
+            return status
+        c = int(cylinder) - 1
+        mass = float(fuel_mg) if fuel_mg is not None else inj.fuel_mg_from_pulse(float(pulse_us))
+        tdc = self._target_tdc[c]
+        if self._latched_tdc[c] == tdc:
+            tdc += self.n_grid  # this cycle has had its injection: the command is for the next
+        if tdc + soi_deg / self.res <= self._i:
+            self.counters.late += 1
+            return CommandStatus.LATE
+        status = CommandStatus.ACCEPTED
+        if self._pending[c] is not None:
+            status = CommandStatus.REPLACED
+            self.counters.replaced += 1
+        self.counters.accepted += 1
+        self._pending[c] = (tdc, float(soi_deg), mass)
+        return status
+
+    # ------------------------------------------------------------------------ stepping --
+    def step_firing(self) -> FiringRecord:
+        """Advance one firing interval (120° of crank)."""
+        return self.advance(120.0)
+
+    def advance(self, angle_deg: float) -> FiringRecord:
+        """Advance the crank by ``angle_deg`` (a multiple of the resolution, at most 120°)."""
+        steps = angle_deg / self.res
+        if not (0 < steps <= self.steps_per_firing) or abs(steps - round(steps)) > 1e-9:
+            raise ValueError(
+                f"advance({angle_deg!r}): need a multiple of {self.res:g} deg in (0, 120]"
+            )
+        if self.stalled:
+            return self._stalled_record()
+        return self._run_segment(int(round(steps)))
+
+    def _events(self, i1: int, speed_rpm: float) -> float:
+        """IVC, injection and deadline events with grid index in (i, i1]; returns fuel fired (mg)."""
+        n = self.n_grid
+        fired_mg = 0.0
+        p_im = self.gas_state.p_im_pa
+        for c in range(self.n_cyl):
+            if self._next_ivc[c] <= i1:
+                self._fill_motored(c, p_im)
+                self._next_ivc[c] += n
+            pend = self._pending[c]
+            if pend is not None and pend[0] + pend[1] / self.res <= i1:
+                tdc, soi, mass = pend
+                self._pending[c] = None
+                self._latched_tdc[c] = tdc
+                self._recent_fuel_mg[c] = mass
+                self.last_fuel_mg = mass
+                if mass > 0.0:
+                    self.last_lambda = self._fill_fired(c, soi, mass, speed_rpm, vary=True)
+                    self.counters.fired += 1
+                    fired_mg += mass
+            tdc = self._target_tdc[c]
+            if tdc + self._soi_max_steps <= i1:
+                if self._latched_tdc[c] != tdc:
+                    self.counters.missed += 1
+                    self._recent_fuel_mg[c] = 0.0
+                    self.last_fuel_mg = 0.0
+                self._target_tdc[c] = tdc + n
+        return fired_mg
+
+    def _run_segment(self, length: int) -> FiringRecord:
+        i0 = self._i
+        i1 = i0 + length
+        e0 = self._energy
+        n0 = math.sqrt(e0 / self._e_per_rpm2)
+        self._events(i1, n0)
+        seg = self._segment(i0, length)
+        gs = self.gas_state
+        p_im, p_em = gs.p_im_pa, gs.p_em_pa
+        # cylinder pressures over the step (6, L+1) and the compound torque of eq (2)
+        pres = self._trace.take(seg.flat)
+        pres += seg.w_im * p_im
+        pres += seg.w_em * p_em
+        pres += seg.w_evo * self._p_evo[:, None]
+        m_ip = (pres * seg.dv).sum(axis=0)
+        m_ip -= seg.dv_sum_p0
+        # speed from the kinetic-energy balance in the angle domain: predictor with the losses
+        # at the start speed, corrector with the losses along the predicted speed
+        load = self.load(self.time_s)
+        sh = self.shaft
+        k_prop = sh.k_prop * load.factor if load.engaged else 0.0
+        a2, a1, a0 = sh.f2 + k_prop, sh.f1, sh.f0 + load.extra_nm
+        half = self._half_res_rad
+        starter = self.starter_engaged
+        k_e = 1.0 / self._e_per_rpm2
+        e_stall = self._e_stall
+        loss = (a2 * n0 + a1) * n0 + a0 - (sh.starter(n0) if starter else 0.0)
+        energy = np.empty(length + 1)
+        energy[0] = e0
+        net = m_ip - loss
+        energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
+        if energy.min() > e_stall:
+            speed = np.sqrt(energy * k_e)
+            net = m_ip - a0
+            net -= (a2 * speed + a1) * speed
+            if starter:
+                net += sh.starter(speed)
+            energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
+        if not energy.min() > e_stall:
+            return self._stall()
+        speed = np.sqrt(energy * k_e)
+        inv_w = RPM_PER_RAD_S / speed
+        t_start = self.time_s
+        times = np.empty(length + 1)
+        times[0] = t_start
+        times[1:] = _acc(inv_w[1:] + inv_w[:-1]) * half + t_start
+        t_end = float(times[-1])
+        h = t_end - t_start
+        # sensor view
+        grid = steps_view(length)
+        tooth_t = np.interp(seg.tooth_rel, grid, times) if seg.tooth_rel.size else seg.tooth_rel
+        cam_t = np.interp(seg.cam_rel, grid, times) if seg.cam_rel.size else seg.cam_rel
+        jitter_end = 0.0
+        if self.noise and self._jitter_s > 0.0:
+            jit = self._normals(tooth_t.size + 1)
+            tooth_t = tooth_t + jit[:-1] * self._jitter_s
+            jitter_end = float(jit[-1]) * self._jitter_s
+        measured_h = h + jitter_end - self._jitter_prev
+        self._jitter_prev = jitter_end
+        mean_speed = self._rpm_s_per_step * length / h
+        measured_speed = self._rpm_s_per_step * length / measured_h
+        if self.noise and self._speed_noise > 0.0:
+            measured_speed += self._speed_noise * float(self._normals(1)[0])
+        if self.record:
+            m_st = sh.starter(speed[:-1]) if starter else None
+            self._log.append(
+                (times[:-1], speed[:-1], m_ip[:-1], pres[:, :-1], k_prop, load.extra_nm, m_st,
+                 i0, p_im, p_em, self.last_lambda, self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg)
+            )
+        # commit the state and advance the gas path over the step
+        self._i = i1
+        self.time_s = t_end
+        n_end = float(speed[-1])
+        self._energy = float(energy[-1])
+        fuel_flow = sum(self._recent_fuel_mg) * 1e-6 * mean_speed / 120.0
+        self.gas_state = gs = self.gas.step(gs, h, mean_speed, fuel_flow)
+        if starter and n_end > self.params.starter.cutout_rpm:
+            self.starter_engaged = False
+        return FiringRecord(
+            t_end, i1 * self.res, n_end, h, measured_h, mean_speed, measured_speed, tooth_t, seg.tooth_id, cam_t,
+            self.next_cylinder, gs.p_im_pa, gs.p_em_pa, self.last_lambda, self.gas.turbo_speed_rpm(gs.e_tc_j),
+            k_prop * mean_speed * mean_speed + load.extra_nm,
+        )
+
+    def _normals(self, k: int) -> np.ndarray:
+        """k standard normal draws from a pre-drawn block (same stream for the same seed)."""
+        pos = self._normal_pos
+        if pos + k > self._normal_block.size:
+            self._normal_block = self.rng.standard_normal(max(4096, k))
+            pos = 0
+        self._normal_pos = pos + k
+        return self._normal_block[pos : pos + k]
+
+    def _stall(self) -> FiringRecord:
+        self.stalled = True
+        self._energy = 0.0
+        self.time_s += STALL_TICK_S
+        return self._stalled_record()
+
+    def _stalled_record(self) -> FiringRecord:
+        if self.time_s == getattr(self, "_stall_time", None):
+            self.time_s += STALL_TICK_S
+        self._stall_time = self.time_s
+        empty = np.zeros(0)
+        return FiringRecord(
+            time_s=self.time_s, angle_deg=self.angle_deg, speed_rpm=0.0, h_s=math.inf, measured_h_s=math.inf,
+            mean_speed_rpm=0.0, measured_speed_rpm=0.0, tooth_time_s=empty, tooth_id=np.zeros(0, np.int64),
+            cam_time_s=empty, next_cylinder=self.next_cylinder, p_im_pa=self.gas_state.p_im_pa,
+            p_em_pa=self.gas_state.p_em_pa, lambda_=self.last_lambda,
+            turbo_rpm=self.gas.turbo_speed_rpm(self.gas_state.e_tc_j), load_nm=0.0, stalled=True,
+        )
+
+    # -------------------------------------------------------------------------- output --
+    def trace(self) -> dict[str, np.ndarray]:
+        """The crank-angle-resolved record since creation (``record=True``).
+
+        Keys: ``time_s, angle_deg, speed_rpm, pressure_pa`` (6 × n, row = cylinder number − 1),
+        ``torque_ip_nm`` (compound torque, eq 2), ``friction_nm``, ``load_nm``, ``starter_nm``,
+        ``net_torque_nm``, ``p_im_pa, p_em_pa, lambda, turbo_rpm, fuel_mg`` (held over each
+        step), ``brake_power_w``.
+        """
+        if not self._log:
+            raise RuntimeError("no trace recorded: the engine has not been stepped (or record=False)")
+        cols = list(zip(*self._log))
+        lengths = np.array([a.size for a in cols[0]])
+        speed = np.concatenate(cols[1])
+        m_ip = np.concatenate(cols[2])
+        fric = self.shaft.friction(speed)
+        load = np.repeat(np.asarray(cols[4]), lengths) * speed**2 + np.repeat(np.asarray(cols[5]), lengths)
+        starter = np.concatenate([np.zeros(n) if s is None else s for n, s in zip(lengths, cols[6])])
+        angle = np.concatenate([(i0 + np.arange(n)) * self.res for i0, n in zip(cols[7], lengths)])
+        out = {
+            "time_s": np.concatenate(cols[0]),
+            "angle_deg": angle,
+            "speed_rpm": speed,
+            "pressure_pa": np.concatenate(cols[3], axis=1),
+            "torque_ip_nm": m_ip,
+            "friction_nm": fric,
+            "load_nm": load,
+            "starter_nm": starter,
+            "net_torque_nm": m_ip - fric - load + starter,
+            "brake_power_w": (m_ip - fric) * speed / RPM_PER_RAD_S,
+        }
+        for key, col in zip(("p_im_pa", "p_em_pa", "lambda", "turbo_rpm", "fuel_mg"), cols[8:13]):
+            out[key] = np.repeat(np.asarray(col, dtype=float), lengths)
+        return out
+
+
+_acc = np.add.accumulate
+_STEPS_CACHE: dict[int, np.ndarray] = {}
+
+
+def steps_view(length: int) -> np.ndarray:
+    """0..length as floats (cached): the grid positions of a step."""
+    a = _STEPS_CACHE.get(length)
+    if a is None:
+        a = _STEPS_CACHE[length] = np.arange(length + 1, dtype=float)
+    return a

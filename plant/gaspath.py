@@ -1,0 +1,152 @@
+"""Manifolds (eqs 3–6) and a compact physical turbocharger, shared by both engine models.
+
+States: intake manifold pressure p_im, exhaust manifold pressure p_em (Pa) and the kinetic
+energy of the turbocharger rotor E_tc (J). Inputs: engine speed and fuel mass flow.
+
+* Cylinder flows: W_ic = eta_v p_im V_d n / (120 R_i T_im) (eq 5), W_ec = W_ic + W_f (eq 6).
+* Exhaust temperature: T_em = T_im + f_exh q_LHV W_f / (c_p,e W_ec), the cylinder outlet
+  temperature of the paper's eq (4).
+* Compressor, on a speed line with pressure rise quadratic in speed and falling with flow:
+  pi = 1 + (pi_max(N) - 1)(1 - (W/W_cap(N))^2) - k_loss W^2, pi_max - 1 = c_pi (N/N_ref)^2,
+  W_cap = W_ref N/N_ref. Solved for W given pi = p_im/p_amb. At N = 0 it is a plain
+  restriction, so the engine can breathe while cranking.
+* Turbine: nozzle flow W_t = A_t sqrt(p_em^2 - p_amb^2) / sqrt(R_e T_em), isentropic power with
+  a constant efficiency.
+* Shaft: dE_tc/dt = P_t - P_c - c_b omega^2.
+
+Integrated by exponential Euler on the diagonal of the Jacobian (exact for each state's own
+linear dynamics, so a step of a whole firing interval is stable even at low speed), in
+sub-steps of at most ``MAX_STEP_S``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .params import EngineParams
+
+MAX_STEP_S = 0.015
+
+
+@dataclass
+class GasState:
+    """Gas-path state: manifold pressures (Pa) and turbocharger rotor energy (J)."""
+
+    p_im_pa: float
+    p_em_pa: float
+    e_tc_j: float
+
+    def copy(self) -> "GasState":
+        return GasState(self.p_im_pa, self.p_em_pa, self.e_tc_j)
+
+
+def _phi(z: float) -> float:
+    """(e^z - 1)/z, the exponential-Euler weight."""
+    if abs(z) < 1e-6:
+        return 1.0 + 0.5 * z
+    return math.expm1(z) / z
+
+
+class GasPath:
+    """Manifolds and turbocharger of one engine."""
+
+    def __init__(self, params: EngineParams):
+        m, t = params.manifolds, params.turbo
+        self.params = params
+        self.p0 = m.p_ambient_pa
+        self.t_im = m.t_intake_k
+        self.k_im = m.r_air_j_per_kg_k * m.t_intake_k / m.v_intake_m3
+        self.k_em = m.r_exhaust_j_per_kg_k / m.v_exhaust_m3
+        self.w_ic_per_pa_rpm = (
+            m.volumetric_efficiency * params.geometry.displacement_m3 / (120.0 * m.r_air_j_per_kg_k * m.t_intake_k)
+        )
+        self.exh_heat = m.exhaust_heat_fraction * params.combustion.q_lhv_j_per_kg / t.cp_exhaust_j_per_kg_k
+        self.r_e = m.r_exhaust_j_per_kg_k
+        self.comp_denom = t.pressure_coeff / t.flow_ref_kg_s**2 + m.intake_loss_coeff
+        self.omega_ref = t.speed_ref_rpm * math.pi / 30.0
+        self.c_pi = t.pressure_coeff
+        self.k_loss = m.intake_loss_coeff
+        self.comp_work = t.cp_air_j_per_kg_k * m.t_ambient_k / t.compressor_efficiency
+        self.exp_c = (t.gamma_air - 1.0) / t.gamma_air
+        self.exp_t = (t.gamma_exhaust - 1.0) / t.gamma_exhaust
+        self.turb_work = t.cp_exhaust_j_per_kg_k * t.turbine_efficiency
+        self.a_t = t.turbine_area_m2
+        self.j_tc = t.inertia_kg_m2
+        self.c_b = t.bearing_loss_coeff
+
+    # --- algebraic relations -------------------------------------------------------------
+    def cylinder_air_flow(self, p_im_pa: float, speed_rpm: float) -> float:
+        """W_ic of eq (5), kg/s."""
+        return self.w_ic_per_pa_rpm * p_im_pa * speed_rpm
+
+    def trapped_air_kg(self, p_ivc_pa: float) -> float:
+        """Air trapped in one cylinder per cycle at inlet pressure ``p_ivc_pa`` (eq 5 per cycle)."""
+        g = self.params.geometry
+        return self.w_ic_per_pa_rpm * 120.0 / g.cylinders * p_ivc_pa
+
+    def exhaust_temperature(self, w_air: float, w_fuel: float) -> float:
+        w_ec = w_air + w_fuel
+        return self.t_im + (self.exh_heat * w_fuel / w_ec if w_ec > 1e-9 else 0.0)
+
+    def turbo_speed_rpm(self, e_tc_j: float) -> float:
+        return math.sqrt(2.0 * max(e_tc_j, 0.0) / self.j_tc) * 30.0 / math.pi
+
+    def compressor(self, p_im: float, omega_tc: float) -> tuple[float, float, float]:
+        """Compressor mass flow (kg/s), power (W) and d(flow)/d(p_im) at rotor speed ``omega_tc``."""
+        pi_max = 1.0 + self.c_pi * (omega_tc / self.omega_ref) ** 2
+        head = pi_max - p_im / self.p0
+        if head <= 0.0:
+            return 0.0, 0.0, 0.0
+        w = math.sqrt(head / self.comp_denom)
+        pi_c = p_im / self.p0 + self.k_loss * w * w
+        power = w * self.comp_work * (pi_c**self.exp_c - 1.0) if pi_c > 1.0 else 0.0
+        dw_dp = -1.0 / (2.0 * max(w, 1e-3) * self.comp_denom * self.p0)
+        return w, power, dw_dp
+
+    def turbine(self, p_em: float, t_em: float) -> tuple[float, float, float]:
+        """Turbine mass flow (kg/s), power (W) and d(flow)/d(p_em)."""
+        d2 = p_em * p_em - self.p0 * self.p0
+        rt = math.sqrt(self.r_e * t_em)
+        root = math.sqrt(abs(d2))
+        w = math.copysign(self.a_t * root / rt, d2)
+        dw_dp = self.a_t * p_em / (rt * max(root, 0.02 * self.p0))
+        power = w * self.turb_work * t_em * (1.0 - (self.p0 / p_em) ** self.exp_t) if d2 > 0.0 else 0.0
+        return w, power, dw_dp
+
+    # --- dynamics --------------------------------------------------------------------------
+    def step(self, s: GasState, dt_s: float, speed_rpm: float, fuel_kg_s: float) -> GasState:
+        """Advance the gas path by ``dt_s`` at constant engine speed and fuel flow."""
+        n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))
+        h = dt_s / n_sub
+        p_im, p_em, e_tc = s.p_im_pa, s.p_em_pa, s.e_tc_j
+        w_ic_k = self.w_ic_per_pa_rpm * speed_rpm
+        floor = 0.2 * self.p0
+        for _ in range(n_sub):
+            omega = math.sqrt(2.0 * max(e_tc, 0.0) / self.j_tc)
+            w_c, p_c, dwc = self.compressor(p_im, omega)
+            w_ic = w_ic_k * p_im
+            t_em = self.exhaust_temperature(w_ic, fuel_kg_s)
+            w_t, p_t, dwt = self.turbine(p_em, t_em)
+            k_em = self.k_em * t_em
+            f_im = self.k_im * (w_c - w_ic)
+            f_em = k_em * (w_ic + fuel_kg_s - w_t)
+            j_im = self.k_im * (dwc - w_ic_k)
+            j_em = -k_em * dwt
+            j_e = -2.0 * self.c_b / self.j_tc
+            f_e = p_t - p_c + j_e * e_tc
+            p_im = max(floor, p_im + h * f_im * _phi(j_im * h))
+            p_em = max(floor, p_em + h * f_em * _phi(j_em * h))
+            e_tc = max(0.0, e_tc + h * f_e * _phi(j_e * h))
+        return GasState(p_im, p_em, e_tc)
+
+    def steady_state(
+        self, speed_rpm: float, fuel_kg_s: float, *, settle_s: float = 30.0, start: GasState | None = None
+    ) -> GasState:
+        """The gas-path equilibrium at constant speed and fuel flow (integrated for ``settle_s``)."""
+        s = start.copy() if start is not None else GasState(self.p0, self.p0, 0.5 * self.j_tc * (0.3 * self.omega_ref) ** 2)
+        t = 0.0
+        while t < settle_s:
+            s = self.step(s, 0.05, speed_rpm, fuel_kg_s)
+            t += 0.05
+        return s

@@ -1,0 +1,374 @@
+"""Engine parameters: the schema of ``engine.toml``, its loader and its validation.
+
+Every section of the file is a frozen dataclass below; every field carries its allowed range
+in its metadata. :func:`load_engine_params` reads the file with :mod:`tomllib` and refuses,
+with a :class:`ParameterError` that names the key and its allowed range, any unknown key,
+missing key, wrong type or out-of-range value, and any combination that is physically
+inconsistent (valve events out of order, a firing order that is not a permutation, ...).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+DEFAULT_PATH = Path(__file__).with_name("engine.toml")
+
+
+class ParameterError(ValueError):
+    """A parameter file is malformed or a value is outside its allowed range."""
+
+
+def _num(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> Any:
+    return field(metadata={"range": (lo, hi, lo_open, hi_open)})
+
+
+def _int(lo: int, hi: int) -> Any:
+    return field(metadata={"range": (lo, hi, False, False), "int": True})
+
+
+@dataclass(frozen=True)
+class Rated:
+    power_w: float = _num(1e3, 10e6)
+    speed_rpm: float = _num(100.0, 5000.0)
+    fuel_mg: float = _num(1.0, 5000.0)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    cylinders: int = _int(6, 6)
+    firing_order: tuple[int, ...] = field(metadata={"int_list": True})
+    bore_m: float = _num(0.05, 0.5)
+    stroke_m: float = _num(0.05, 0.8)
+    conrod_m: float = _num(0.1, 2.0)
+    compression_ratio: float = _num(8.0, 25.0)
+
+    @property
+    def crank_radius_m(self) -> float:
+        return 0.5 * self.stroke_m
+
+    @property
+    def piston_area_m2(self) -> float:
+        return math.pi / 4.0 * self.bore_m**2
+
+    @property
+    def displacement_cyl_m3(self) -> float:
+        return self.piston_area_m2 * self.stroke_m
+
+    @property
+    def displacement_m3(self) -> float:
+        return self.displacement_cyl_m3 * self.cylinders
+
+    @property
+    def clearance_m3(self) -> float:
+        return self.displacement_cyl_m3 / (self.compression_ratio - 1.0)
+
+
+@dataclass(frozen=True)
+class Valves:
+    evo_deg: float = _num(90.0, 180.0)
+    ivo_deg: float = _num(300.0, 360.0)
+    evc_deg: float = _num(360.0, 420.0)
+    ivc_deg: float = _num(540.0, 620.0)
+    blowdown_deg: float = _num(5.0, 120.0)
+
+
+@dataclass(frozen=True)
+class Combustion:
+    polytropic_compression: float = _num(1.2, 1.45)
+    polytropic_expansion: float = _num(1.15, 1.45)
+    q_lhv_j_per_kg: float = _num(30e6, 50e6)
+    afr_stoich: float = _num(10.0, 20.0)
+    wiebe_a: float = _num(1.0, 12.0)
+    wiebe_m: float = _num(0.0, 5.0)
+    duration_deg: float = _num(10.0, 150.0)
+    ignition_delay_ms: float = _num(0.0, 5.0)
+    kt1: float = _num(-1e-6, 1e-6)
+    kt2: float = _num(-1e-3, 1e-3)
+    kt3: float = _num(0.0, 2.0)
+    kt4: float = _num(0.0, 2.0)
+    kt5: float = _num(0.0, 10.0)
+    kt6: float = _num(-10.0, 0.0, hi_open=True)
+    cycle_variation: float = _num(0.0, 0.2)
+
+
+@dataclass(frozen=True)
+class Manifolds:
+    p_ambient_pa: float = _num(50e3, 120e3)
+    t_ambient_k: float = _num(230.0, 330.0)
+    t_intake_k: float = _num(250.0, 400.0)
+    v_intake_m3: float = _num(1e-3, 1.0)
+    v_exhaust_m3: float = _num(1e-3, 1.0)
+    volumetric_efficiency: float = _num(0.5, 1.1)
+    r_air_j_per_kg_k: float = _num(250.0, 320.0)
+    r_exhaust_j_per_kg_k: float = _num(250.0, 320.0)
+    exhaust_heat_fraction: float = _num(0.05, 0.6)
+    intake_loss_coeff: float = _num(0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class Turbo:
+    speed_ref_rpm: float = _num(5e3, 300e3)
+    pressure_coeff: float = _num(0.1, 6.0)
+    flow_ref_kg_s: float = _num(0.01, 20.0)
+    compressor_efficiency: float = _num(0.3, 0.9)
+    turbine_area_m2: float = _num(1e-5, 0.1)
+    turbine_efficiency: float = _num(0.3, 0.9)
+    inertia_kg_m2: float = _num(1e-6, 0.1)
+    bearing_loss_coeff: float = _num(0.0, 1e-2)
+    cp_air_j_per_kg_k: float = _num(900.0, 1200.0)
+    cp_exhaust_j_per_kg_k: float = _num(900.0, 1400.0)
+    gamma_air: float = _num(1.2, 1.45)
+    gamma_exhaust: float = _num(1.2, 1.45)
+
+
+@dataclass(frozen=True)
+class Friction:
+    kf1: float = _num(0.0, 100.0)
+    kf2: float = _num(0.0, 1e4)
+    kf3: float = _num(0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class Inertia:
+    engine_kg_m2: float = _num(0.01, 1e4)
+    load_kg_m2: float = _num(0.0, 1e4)
+
+
+@dataclass(frozen=True)
+class Propeller:
+    torque_coeff: float = _num(0.001, 0.2)
+    diameter_m: float = _num(0.1, 10.0)
+    water_density_kg_m3: float = _num(950.0, 1100.0)
+
+
+@dataclass(frozen=True)
+class Injector:
+    flow_mg_per_ms: float = _num(1.0, 5000.0)
+    dead_time_us: float = _num(0.0, 2000.0)
+    fuel_max_mg: float = _num(1.0, 5000.0)
+    pulse_max_us: float = _num(100.0, 20000.0)
+    soi_min_deg: float = _num(-60.0, 30.0)
+    soi_max_deg: float = _num(-60.0, 30.0)
+    soi_nominal_deg: float = _num(-60.0, 30.0)
+
+    def fuel_mg_from_pulse(self, pulse_us: float) -> float:
+        """Fuel mass of a pulse of ``pulse_us`` µs (linear injector characteristic)."""
+        return max(0.0, pulse_us - self.dead_time_us) * self.flow_mg_per_ms * 1e-3
+
+    def pulse_us_from_fuel(self, fuel_mg: float) -> float:
+        """Pulse width that delivers ``fuel_mg``; 0 µs for no fuel."""
+        if fuel_mg <= 0.0:
+            return 0.0
+        return self.dead_time_us + fuel_mg / self.flow_mg_per_ms * 1e3
+
+
+@dataclass(frozen=True)
+class Starter:
+    torque_nm: float = _num(0.0, 1e5)
+    free_speed_rpm: float = _num(10.0, 2000.0)
+    cutout_rpm: float = _num(10.0, 2000.0)
+    initial_speed_rpm: float = _num(10.0, 1000.0)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    teeth: int = _int(12, 360)
+    missing_teeth: int = _int(1, 3)
+    first_tooth_deg: float = _num(0.0, 360.0, hi_open=True)
+    cam_edge_deg: float = _num(0.0, 720.0, hi_open=True)
+    tooth_jitter_us: float = _num(0.0, 100.0)
+    speed_noise_rpm: float = _num(0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class EngineParams:
+    """All engine parameters, one attribute per section of ``engine.toml``."""
+
+    rated: Rated
+    geometry: Geometry
+    valves: Valves
+    combustion: Combustion
+    manifolds: Manifolds
+    turbo: Turbo
+    friction: Friction
+    inertia: Inertia
+    propeller: Propeller
+    injector: Injector
+    starter: Starter
+    sensors: Sensors
+    source: str = "<dict>"
+
+    @property
+    def total_inertia_kg_m2(self) -> float:
+        return self.inertia.engine_kg_m2 + self.inertia.load_kg_m2
+
+    @property
+    def rated_torque_nm(self) -> float:
+        return self.rated.power_w / (self.rated.speed_rpm * math.pi / 30.0)
+
+    def replace(self, **sections: dict[str, Any]) -> "EngineParams":
+        """Copy with some values changed, validated like a file: ``replace(rated={"speed_rpm": 1400})``."""
+        raw = to_dict(self)
+        for name, changes in sections.items():
+            if name not in raw:
+                raise ParameterError(f"unknown section [{name}]; known: {', '.join(raw)}")
+            raw[name] = {**raw[name], **changes}
+        return params_from_dict(raw, source=f"{self.source} (modified)")
+
+
+_SECTION_TYPES = {
+    "rated": Rated, "geometry": Geometry, "valves": Valves, "combustion": Combustion,
+    "manifolds": Manifolds, "turbo": Turbo, "friction": Friction, "inertia": Inertia,
+    "propeller": Propeller, "injector": Injector, "starter": Starter, "sensors": Sensors,
+}
+
+
+def _describe_range(meta: dict[str, Any]) -> str:
+    lo, hi, lo_open, hi_open = meta["range"]
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def _check_value(where: str, key: str, value: Any, meta: dict[str, Any]) -> Any:
+    if meta.get("int_list"):
+        if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        ):
+            raise ParameterError(f"{where}.{key}: expected a list of integers, got {value!r}")
+        return tuple(value)
+    rng = _describe_range(meta)
+    if meta.get("int"):
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ParameterError(
+                f"{where}.{key}: expected an integer in {rng}, got {type(value).__name__} {value!r}"
+            )
+    elif not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ParameterError(
+            f"{where}.{key}: expected a number in {rng}, got {type(value).__name__} {value!r}"
+        )
+    lo, hi, lo_open, hi_open = meta["range"]
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and (
+        value < hi if hi_open else value <= hi
+    )
+    if not ok:
+        raise ParameterError(f"{where}.{key} = {value!r} is out of range; allowed {rng}")
+    return value if meta.get("int") else float(value)
+
+
+def _build_section(name: str, raw: Any) -> Any:
+    cls = _SECTION_TYPES[name]
+    if not isinstance(raw, dict):
+        raise ParameterError(f"[{name}] must be a table, got {type(raw).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise ParameterError(
+            f"[{name}] has unknown key(s) {', '.join(unknown)}; known keys: {', '.join(fields)}"
+        )
+    missing = [k for k in fields if k not in raw]
+    if missing:
+        hints = ", ".join(
+            f"{k} {_describe_range(fields[k].metadata)}" if "range" in fields[k].metadata else k
+            for k in missing
+        )
+        raise ParameterError(f"[{name}] is missing key(s): {hints}")
+    values = {k: _check_value(name, k, raw[k], fields[k].metadata) for k in fields}
+    return cls(**values)
+
+
+def _cross_checks(p: EngineParams) -> None:
+    g, v, inj, s = p.geometry, p.valves, p.injector, p.sensors
+    if sorted(g.firing_order) != list(range(1, g.cylinders + 1)):
+        raise ParameterError(
+            f"geometry.firing_order = {list(g.firing_order)} must be a permutation of 1..{g.cylinders}"
+        )
+    if g.conrod_m <= 1.5 * g.crank_radius_m:
+        raise ParameterError(
+            f"geometry.conrod_m = {g.conrod_m} must exceed 1.5 x crank radius ({1.5 * g.crank_radius_m:g} m)"
+        )
+    if not v.evo_deg + v.blowdown_deg <= v.ivo_deg:
+        raise ParameterError(
+            f"valves: evo_deg + blowdown_deg ({v.evo_deg + v.blowdown_deg:g}) must not pass ivo_deg ({v.ivo_deg:g})"
+        )
+    if not v.ivo_deg < v.evc_deg:
+        raise ParameterError(f"valves.evc_deg ({v.evc_deg:g}) must be after ivo_deg ({v.ivo_deg:g})")
+    if not inj.soi_min_deg <= inj.soi_nominal_deg <= inj.soi_max_deg:
+        raise ParameterError(
+            "injector: need soi_min_deg <= soi_nominal_deg <= soi_max_deg, got "
+            f"{inj.soi_min_deg:g} / {inj.soi_nominal_deg:g} / {inj.soi_max_deg:g}"
+        )
+    if inj.soi_min_deg - 60.0 < v.ivc_deg - 720.0:
+        raise ParameterError(
+            f"injector.soi_min_deg = {inj.soi_min_deg:g} leaves no room after IVC; need >= {v.ivc_deg - 660.0:g}"
+        )
+    if inj.fuel_max_mg < p.rated.fuel_mg:
+        raise ParameterError(
+            f"injector.fuel_max_mg = {inj.fuel_max_mg:g} is below rated.fuel_mg = {p.rated.fuel_mg:g}"
+        )
+    if inj.fuel_mg_from_pulse(inj.pulse_max_us) < inj.fuel_max_mg:
+        raise ParameterError(
+            f"injector.pulse_max_us = {inj.pulse_max_us:g} cannot deliver fuel_max_mg = {inj.fuel_max_mg:g}; "
+            f"need >= {inj.pulse_us_from_fuel(inj.fuel_max_mg):.0f}"
+        )
+    if s.missing_teeth >= s.teeth // 4 or 360 % s.teeth != 0:
+        raise ParameterError(
+            f"sensors: teeth = {s.teeth} must divide 360 and exceed 4 x missing_teeth ({s.missing_teeth})"
+        )
+    if p.starter.cutout_rpm <= p.starter.initial_speed_rpm:
+        raise ParameterError(
+            f"starter.cutout_rpm ({p.starter.cutout_rpm:g}) must exceed initial_speed_rpm ({p.starter.initial_speed_rpm:g})"
+        )
+
+
+def params_from_dict(raw: dict[str, Any], *, source: str = "<dict>") -> EngineParams:
+    """Build validated :class:`EngineParams` from a parsed TOML document."""
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{source}: expected a TOML document of tables")
+    unknown = sorted(set(raw) - set(_SECTION_TYPES))
+    if unknown:
+        raise ParameterError(
+            f"{source}: unknown section(s) [{'], ['.join(unknown)}]; known: {', '.join(_SECTION_TYPES)}"
+        )
+    missing = [k for k in _SECTION_TYPES if k not in raw]
+    if missing:
+        raise ParameterError(f"{source}: missing section(s) [{'], ['.join(missing)}]")
+    try:
+        sections = {name: _build_section(name, raw[name]) for name in _SECTION_TYPES}
+        params = EngineParams(**sections, source=source)
+        _cross_checks(params)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+    return params
+
+
+def load_engine_params(path: str | Path | None = None) -> EngineParams:
+    """Read and validate an engine parameter file (default: the packaged ``engine.toml``).
+
+    Raises
+    ------
+    ParameterError
+        naming the file, the key and the allowed range.
+    """
+    path = Path(path) if path is not None else DEFAULT_PATH
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(f"cannot read engine parameter file {path}: {exc.strerror}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    return params_from_dict(raw, source=str(path))
+
+
+def to_dict(params: EngineParams) -> dict[str, dict[str, Any]]:
+    """The parameters as a plain dict of sections (the shape of the TOML file)."""
+    out = {}
+    for name in _SECTION_TYPES:
+        sec = dataclasses.asdict(getattr(params, name))
+        out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in sec.items()}
+    return out

@@ -1,0 +1,326 @@
+"""Operating conditions of the paper's study (§IV-A): telegraph, load profiles, scenario catalog.
+
+A :class:`Scenario` is data: a telegraph schedule (reference speed with a ramp-rate limit), a
+load schedule (gearbox engagement, propeller factor, load steps, sea-state oscillation, load
+noise), the initial condition and the duration. It builds its engine with
+:meth:`Scenario.make_engine`; whoever closes the loop asks it for the reference speed.
+Later code reuses the catalog by name: ``scenario("load_step", step_fraction=0.2)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from .engine import CylinderEngine
+from .loads import LoadState
+from .mvem import equilibrium_fuel_mg
+from .params import EngineParams, load_engine_params
+
+TELEGRAPH_SPEEDS_RPM = (600.0, 900.0, 1200.0, 1500.0)
+
+
+class ScenarioError(ValueError):
+    """A scenario or one of its parameters is malformed."""
+
+
+def _require(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ScenarioError(msg)
+
+
+@dataclass(frozen=True)
+class Telegraph:
+    """The bridge telegraph: fixed reference speeds, changed in steps and followed at a ramp rate.
+
+    Attributes
+    ----------
+    initial_rpm : float
+        position at t = 0.
+    commands : tuple of (time_s, speed_rpm)
+        telegraph moves; each speed must be one of ``positions``.
+    ramp_rpm_per_s : float
+        largest rate of change of the reference speed.
+    positions : tuple of float
+        the telegraph's reference speeds, ascending.
+    """
+
+    initial_rpm: float
+    commands: tuple[tuple[float, float], ...] = ()
+    ramp_rpm_per_s: float = 100.0
+    positions: tuple[float, ...] = TELEGRAPH_SPEEDS_RPM
+
+    def __post_init__(self) -> None:
+        pos = self.positions
+        _require(len(pos) >= 1 and all(b > a for a, b in zip(pos, pos[1:])) and pos[0] > 0,
+                 f"telegraph positions {pos} must be positive and strictly ascending (no duplicates)")
+        _require(self.initial_rpm in pos, f"telegraph initial_rpm {self.initial_rpm} is not a position of {pos}")
+        _require(math.isfinite(self.ramp_rpm_per_s) and self.ramp_rpm_per_s > 0,
+                 f"telegraph ramp_rpm_per_s = {self.ramp_rpm_per_s} must be > 0")
+        last = 0.0
+        for t, s in self.commands:
+            _require(t >= last, f"telegraph command times must be ascending and >= 0, got {t} after {last}")
+            _require(s in pos, f"telegraph command speed {s} r/min is not a position of {pos}")
+            last = t
+
+    @cached_property
+    def breakpoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """(time_s, reference_rpm) corners of the ramp-limited reference."""
+        ramp = self.ramp_rpm_per_s
+        ts, rs = [0.0], [self.initial_rpm]
+        t, r, target = 0.0, self.initial_rpm, self.initial_rpm
+        for t_cmd, new_target in self.commands:
+            t_reach = t + abs(target - r) / ramp
+            if t_reach <= t_cmd:  # the previous ramp has ended: corner at its end
+                if t_reach > t:
+                    ts.append(t_reach)
+                    rs.append(target)
+                r = target
+            else:  # a new command while ramping: the ramp is cut at the command
+                r += math.copysign(ramp * (t_cmd - t), target - r)
+            t = t_cmd
+            ts.append(t)
+            rs.append(r)
+            target = new_target
+        ts.append(t + abs(target - r) / ramp)
+        rs.append(target)
+        return np.asarray(ts), np.asarray(rs)
+
+    def reference_rpm(self, t_s: float | np.ndarray) -> float | np.ndarray:
+        """The ramp-limited reference speed at ``t_s``."""
+        ts, rs = self.breakpoints
+        return np.interp(t_s, ts, rs)
+
+
+@dataclass(frozen=True)
+class LoadSchedule:
+    """Load on the shaft line over time, in fractions of the rated torque.
+
+    Attributes
+    ----------
+    engage_s : float or None
+        gearbox engagement time (0: engaged from the start; None: never).
+    factor : float
+        propeller-curve multiplier while engaged.
+    steps : tuple of (time_s, fraction)
+        from ``time_s`` on, an extra load of ``fraction`` × rated torque (the last one holds).
+    periodic_fraction, periodic_period_s : float
+        sea-state oscillation: ``periodic_fraction`` × rated torque × sin(2π t / period).
+    noise_fraction : float
+        1-sigma white load noise (fraction of rated torque), held for 10 ms, seeded.
+    """
+
+    engage_s: float | None = 0.0
+    factor: float = 1.0
+    steps: tuple[tuple[float, float], ...] = ()
+    periodic_fraction: float = 0.0
+    periodic_period_s: float = 5.0
+    noise_fraction: float = 0.0
+
+    def __post_init__(self) -> None:
+        _require(self.engage_s is None or self.engage_s >= 0, f"engage_s = {self.engage_s} must be >= 0 or None")
+        _require(0.0 <= self.factor <= 2.0, f"load factor = {self.factor} out of range; allowed [0, 2]")
+        last = 0.0
+        for t, frac in self.steps:
+            _require(t >= last, f"load step times must be ascending and >= 0, got {t} after {last}")
+            _require(-1.0 <= frac <= 1.0, f"load step fraction {frac} out of range; allowed [-1, 1]")
+            last = t
+        _require(0.0 <= self.periodic_fraction <= 1.0, f"periodic_fraction = {self.periodic_fraction}; allowed [0, 1]")
+        _require(self.periodic_period_s > 0, f"periodic_period_s = {self.periodic_period_s} must be > 0")
+        _require(0.0 <= self.noise_fraction <= 0.2, f"noise_fraction = {self.noise_fraction}; allowed [0, 0.2]")
+
+    def bind(self, rated_torque_nm: float, seed: int, duration_s: float) -> "BoundLoad":
+        return BoundLoad(self, rated_torque_nm, seed, duration_s)
+
+
+class BoundLoad:
+    """A :class:`LoadSchedule` for one engine and one seed: ``load(t_s) -> LoadState``.
+
+    The noise is a deterministic function of time (a seeded sequence on a 10 ms grid), so the
+    same seed gives the same load however often it is sampled.
+    """
+
+    NOISE_STEP_S = 0.01
+
+    def __init__(self, schedule: LoadSchedule, rated_torque_nm: float, seed: int, duration_s: float):
+        self.schedule = schedule
+        self.rated = rated_torque_nm
+        n = int(math.ceil(duration_s / self.NOISE_STEP_S)) + 2
+        rng = np.random.default_rng([seed, 0x10AD])
+        self._noise = rng.standard_normal(n) * schedule.noise_fraction * rated_torque_nm
+        self._step_t = np.array([t for t, _ in schedule.steps])
+        self._step_v = np.array([f for _, f in schedule.steps]) * rated_torque_nm
+
+    def extra_nm(self, t_s: float, *, noise: bool = True) -> float:
+        """Extra load torque (N m) at ``t_s``: steps, oscillation and (unless ``noise=False``) noise."""
+        s = self.schedule
+        extra = 0.0
+        if self._step_t.size:
+            k = int(np.searchsorted(self._step_t, t_s, side="right"))
+            if k:
+                extra = float(self._step_v[k - 1])
+        if s.periodic_fraction:
+            extra += s.periodic_fraction * self.rated * math.sin(2.0 * math.pi * t_s / s.periodic_period_s)
+        if noise and s.noise_fraction:
+            extra += float(self._noise[min(int(t_s / self.NOISE_STEP_S), self._noise.size - 1)])
+        return extra
+
+    def __call__(self, t_s: float) -> LoadState:
+        s = self.schedule
+        engaged = s.engage_s is not None and t_s >= s.engage_s
+        return LoadState(engaged, s.factor, self.extra_nm(t_s))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One operating condition of the study.
+
+    Attributes
+    ----------
+    name, description : str
+    duration_s : float
+    telegraph : Telegraph
+    load : LoadSchedule
+    start_from_rest : bool
+        begin at the starter's initial speed with the starter engaged, fuelled open loop with
+        ``cranking_fuel_mg`` until ``closed_loop_rpm``; otherwise begin in steady state at the
+        telegraph's initial speed against the load at t = 0.
+    cranking_fuel_mg, closed_loop_rpm : float
+    noise : bool
+        measurement noise and cycle-to-cycle variation of the engine.
+    """
+
+    name: str
+    description: str
+    duration_s: float
+    telegraph: Telegraph
+    load: LoadSchedule = field(default_factory=LoadSchedule)
+    start_from_rest: bool = False
+    cranking_fuel_mg: float = 0.0
+    closed_loop_rpm: float = 300.0
+    noise: bool = True
+
+    def __post_init__(self) -> None:
+        _require(0.0 < self.duration_s <= 3600.0, f"{self.name}: duration_s = {self.duration_s}; allowed (0, 3600]")
+        _require(self.cranking_fuel_mg >= 0.0, f"{self.name}: cranking_fuel_mg must be >= 0")
+        _require(self.closed_loop_rpm > 0.0, f"{self.name}: closed_loop_rpm must be > 0")
+
+    def reference_rpm(self, t_s: float | np.ndarray) -> float | np.ndarray:
+        return self.telegraph.reference_rpm(t_s)
+
+    def load_profile(self, params: EngineParams, seed: int) -> BoundLoad:
+        return self.load.bind(params.rated_torque_nm, seed, self.duration_s)
+
+    def initial_fuel_mg(self, params: EngineParams) -> float:
+        """Fuel per injection of the initial steady state (0 when starting from rest)."""
+        if self.start_from_rest:
+            return 0.0
+        bound = self.load_profile(params, 0)
+        l0 = bound(0.0)
+        l0 = LoadState(l0.engaged, l0.factor, bound.extra_nm(0.0, noise=False))
+        return equilibrium_fuel_mg(params, self.telegraph.initial_rpm, l0)[0]
+
+    def make_engine(
+        self, params: EngineParams | None = None, *, seed: int, resolution_deg: float = 1.0, record: bool = True
+    ) -> CylinderEngine:
+        """The cylinder-by-cylinder engine at this scenario's initial condition."""
+        params = params if params is not None else load_engine_params()
+        if self.start_from_rest:
+            speed, fuel = params.starter.initial_speed_rpm, 0.0
+        else:
+            speed, fuel = self.telegraph.initial_rpm, self.initial_fuel_mg(params)
+        return CylinderEngine(
+            params, seed=seed, resolution_deg=resolution_deg, speed_rpm=speed, fuel_mg=fuel,
+            load=self.load_profile(params, seed), starter=self.start_from_rest, noise=self.noise, record=record,
+        )
+
+    def with_(self, **changes: Any) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+
+def _start(cranking_fuel_mg: float = 60.0, idle_rpm: float = 600.0, duration_s: float = 6.0) -> Scenario:
+    return Scenario(
+        "start", "cranking on the starter, open-loop fuel until 300 r/min, then idle (gearbox open)",
+        duration_s, Telegraph(idle_rpm), LoadSchedule(engage_s=None), start_from_rest=True,
+        cranking_fuel_mg=cranking_fuel_mg,
+    )
+
+
+def _first_loading(engage_s: float = 2.5, idle_rpm: float = 600.0, duration_s: float = 8.0) -> Scenario:
+    return Scenario(
+        "first_loading", f"idle at {idle_rpm:g} r/min, gearbox engages at t = {engage_s:g} s",
+        duration_s, Telegraph(idle_rpm), LoadSchedule(engage_s=engage_s),
+    )
+
+
+def _accel_decel(
+    hold_s: float = 6.0, ramp_rpm_per_s: float = 100.0, speeds: tuple[float, ...] = (900, 1200, 1500, 1200, 900, 600)
+) -> Scenario:
+    commands = tuple((2.0 + k * hold_s, float(s)) for k, s in enumerate(speeds))
+    return Scenario(
+        "accel_decel", "telegraph steps up and down through all four speeds, propeller engaged",
+        2.0 + len(speeds) * hold_s, Telegraph(600.0, commands, ramp_rpm_per_s), LoadSchedule(),
+    )
+
+
+def _load_step(step_fraction: float = 0.3, speed_rpm: float = 1200.0, hold_s: float = 5.0) -> Scenario:
+    steps = ((2.0, step_fraction), (2.0 + hold_s, 0.0), (2.0 + 2 * hold_s, -step_fraction), (2.0 + 3 * hold_s, 0.0))
+    return Scenario(
+        "load_step", f"sudden +/-{step_fraction:.0%} rated torque steps at {speed_rpm:g} r/min on the propeller",
+        2.0 + 4 * hold_s, Telegraph(speed_rpm), LoadSchedule(steps=steps),
+    )
+
+
+def _periodic_load(amplitude_fraction: float = 0.2, period_s: float = 4.0, speed_rpm: float = 1200.0,
+                   duration_s: float = 20.0) -> Scenario:
+    return Scenario(
+        "periodic_load", f"sea-state load oscillation +/-{amplitude_fraction:.0%} rated torque, period {period_s:g} s",
+        duration_s, Telegraph(speed_rpm), LoadSchedule(periodic_fraction=amplitude_fraction, periodic_period_s=period_s),
+    )
+
+
+def _steady(speed_rpm: float = 1500.0, noise_fraction: float = 0.01, duration_s: float = 10.0) -> Scenario:
+    return Scenario(
+        "steady", f"{speed_rpm:g} r/min on the propeller with load noise ({noise_fraction:.0%} rated torque, 1 sigma)",
+        duration_s, Telegraph(speed_rpm), LoadSchedule(noise_fraction=noise_fraction),
+    )
+
+
+_FACTORIES = {
+    "start": _start,
+    "first_loading": _first_loading,
+    "accel_decel": _accel_decel,
+    "load_step": _load_step,
+    "periodic_load": _periodic_load,
+    "steady": _steady,
+}
+SCENARIO_NAMES = tuple(_FACTORIES)
+
+
+def scenario(name: str, **params: Any) -> Scenario:
+    """The catalog scenario ``name``, with its parameters optionally changed.
+
+    >>> scenario("load_step", step_fraction=0.2).duration_s
+    22.0
+    """
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise ScenarioError(f"unknown scenario {name!r}; the catalog has: {', '.join(SCENARIO_NAMES)}") from None
+    try:
+        return factory(**params)
+    except TypeError as exc:
+        import inspect
+
+        allowed = ", ".join(inspect.signature(factory).parameters)
+        raise ScenarioError(f"scenario {name!r}: {exc}; its parameters are: {allowed}") from None
+
+
+def catalog() -> dict[str, Scenario]:
+    """Every scenario of the catalog with its default parameters."""
+    return {name: scenario(name) for name in SCENARIO_NAMES}

@@ -109,8 +109,9 @@ class LoadSchedule:
         propeller-curve multiplier while engaged.
     steps : tuple of (time_s, fraction)
         from ``time_s`` on, an extra load of ``fraction`` × rated torque (the last one holds).
-    periodic_fraction, periodic_period_s : float
-        sea-state oscillation: ``periodic_fraction`` × rated torque × sin(2π t / period).
+    periodic_fraction, periodic_period_s, periodic_start_s : float
+        sea-state oscillation from ``periodic_start_s`` on:
+        ``periodic_fraction`` × rated torque × sin(2π (t − start) / period).
     noise_fraction : float
         1-sigma white load noise (fraction of rated torque), held for 10 ms, seeded.
     """
@@ -120,6 +121,7 @@ class LoadSchedule:
     steps: tuple[tuple[float, float], ...] = ()
     periodic_fraction: float = 0.0
     periodic_period_s: float = 5.0
+    periodic_start_s: float = 0.0
     noise_fraction: float = 0.0
 
     def __post_init__(self) -> None:
@@ -132,6 +134,7 @@ class LoadSchedule:
             last = t
         _require(0.0 <= self.periodic_fraction <= 1.0, f"periodic_fraction = {self.periodic_fraction}; allowed [0, 1]")
         _require(self.periodic_period_s > 0, f"periodic_period_s = {self.periodic_period_s} must be > 0")
+        _require(self.periodic_start_s >= 0, f"periodic_start_s = {self.periodic_start_s} must be >= 0")
         _require(0.0 <= self.noise_fraction <= 0.2, f"noise_fraction = {self.noise_fraction}; allowed [0, 0.2]")
 
     def bind(self, rated_torque_nm: float, seed: int, duration_s: float) -> "BoundLoad":
@@ -164,8 +167,9 @@ class BoundLoad:
             k = int(np.searchsorted(self._step_t, t_s, side="right"))
             if k:
                 extra = float(self._step_v[k - 1])
-        if s.periodic_fraction:
-            extra += s.periodic_fraction * self.rated * math.sin(2.0 * math.pi * t_s / s.periodic_period_s)
+        if s.periodic_fraction and t_s >= s.periodic_start_s:
+            phase = 2.0 * math.pi * (t_s - s.periodic_start_s) / s.periodic_period_s
+            extra += s.periodic_fraction * self.rated * math.sin(phase)
         if noise and s.noise_fraction:
             extra += float(self._noise[min(int(t_s / self.NOISE_STEP_S), self._noise.size - 1)])
         return extra
@@ -277,10 +281,12 @@ def _load_step(step_fraction: float = 0.3, speed_rpm: float = 1200.0, hold_s: fl
 
 
 def _periodic_load(amplitude_fraction: float = 0.2, period_s: float = 4.0, speed_rpm: float = 1200.0,
-                   duration_s: float = 20.0) -> Scenario:
+                   start_s: float = 2.0, duration_s: float = 22.0) -> Scenario:
     return Scenario(
-        "periodic_load", f"sea-state load oscillation +/-{amplitude_fraction:.0%} rated torque, period {period_s:g} s",
-        duration_s, Telegraph(speed_rpm), LoadSchedule(periodic_fraction=amplitude_fraction, periodic_period_s=period_s),
+        "periodic_load",
+        f"sea-state load oscillation +/-{amplitude_fraction:.0%} rated torque, period {period_s:g} s, from t = {start_s:g} s",
+        duration_s, Telegraph(speed_rpm),
+        LoadSchedule(periodic_fraction=amplitude_fraction, periodic_period_s=period_s, periodic_start_s=start_s),
     )
 
 

@@ -1,2 +1,125 @@
-def main(argv=None):
-    raise SystemExit("not yet")
+"""``dieselgov``: the command line of the toolchain and test bench."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from plant.params import ParameterError, load_engine_params
+from plant.scenarios import ScenarioError
+
+EPILOG = """examples:
+  dieselgov demo                      figures of the engine model into build/report/
+  dieselgov bench                     speed of the engine model (simulated s per wall s)
+  dieselgov params --file my.toml     check a parameter file and print the engine it describes
+  dieselgov scenarios                 the operating conditions of the study
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dieselgov",
+        description="Toolchain and test bench for the model-predictive speed governor of a marine diesel.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    def engine_file(sp):
+        sp.add_argument("--params", "--file", dest="params", type=Path, default=None, metavar="TOML",
+                        help="engine parameter file (default: the packaged plant/engine.toml)")
+
+    d = sub.add_parser("demo", help="write the engine-model figures (paper Figs. 3 and 4) as PNG")
+    d.add_argument("--out", type=Path, default=Path("build/report"), help="output folder (default: build/report)")
+    d.add_argument("--seed", type=int, default=0, help="seed of noise and combustion variation (default 0)")
+    engine_file(d)
+
+    b = sub.add_parser("bench", help="print the speed of the engine model")
+    b.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run (default 20)")
+    b.add_argument("--resolution", type=float, default=1.0, help="crank-angle resolution in degrees (default 1)")
+    b.add_argument("--repeats", type=int, default=3, help="timed runs, the median is reported (default 3)")
+    engine_file(b)
+
+    pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
+    engine_file(pa)
+
+    sub.add_parser("scenarios", help="list the scenario catalog")
+    return p
+
+
+def _cmd_demo(args) -> int:
+    from tqdm import tqdm
+
+    from hil.figures import fig3_compound_torque, fig4_fuel_step, fig_cylinder_pressure
+
+    params = load_engine_params(args.params)
+    jobs = [("Fig. 3 compound torque", fig3_compound_torque), ("Fig. 4 fuel step, both models", fig4_fuel_step),
+            ("cylinder pressure", fig_cylinder_pressure)]
+    written = []
+    for label, job in tqdm(jobs, desc="demo", unit="figure", disable=None):
+        written.append(job(params, args.out, seed=args.seed))
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from hil.bench import bench_plant
+
+    if not (args.seconds > 0 and math.isfinite(args.seconds)) or args.repeats < 1:
+        raise ParameterError("--seconds must be a positive number and --repeats at least 1")
+    params = load_engine_params(args.params)
+    goal = 200.0
+    print(f"cylinder-by-cylinder model, {args.resolution:g} deg resolution, {params.rated.speed_rpm:g} r/min, "
+          f"rated fuel on the propeller curve, one core")
+    for record in (True, False):
+        r = bench_plant(params, simulated_s=args.seconds, resolution_deg=args.resolution, record=record,
+                        repeats=args.repeats)
+        what = "with crank-angle trace" if record else "stepping only (no trace)"
+        verdict = "meets" if r.realtime_factor >= goal else "MISSES"
+        print(f"  {what:28s} {r.realtime_factor:7.1f} x real time  ({r.us_per_firing:5.1f} us per firing, "
+              f"{r.simulated_s:.1f} s simulated in {r.wall_s:.3f} s)  {verdict} the {goal:.0f}x goal")
+    return 0
+
+
+def _cmd_params(args) -> int:
+    p = load_engine_params(args.params)
+    g = p.geometry
+    print(f"{p.source}: valid")
+    print(f"  {g.cylinders} cylinders, bore x stroke {g.bore_m * 1e3:.0f} x {g.stroke_m * 1e3:.0f} mm, "
+          f"{g.displacement_m3 * 1e3:.2f} L, compression ratio {g.compression_ratio:g}, "
+          f"firing order {'-'.join(map(str, g.firing_order))}")
+    print(f"  rated {p.rated.power_w / 1e3:.0f} kW at {p.rated.speed_rpm:.0f} r/min "
+          f"({p.rated_torque_nm:.0f} N m), {p.rated.fuel_mg:g} mg per injection")
+    print(f"  inertia {p.total_inertia_kg_m2:g} kg m^2, fuel limit {p.injector.fuel_max_mg:g} mg, "
+          f"SOI window {p.injector.soi_min_deg:g}..{p.injector.soi_max_deg:g} deg")
+    return 0
+
+
+def _cmd_scenarios(args) -> int:
+    from plant.scenarios import catalog
+
+    for name, sc in catalog().items():
+        print(f"  {name:14s} {sc.duration_s:5.1f} s  {sc.description}")
+    return 0
+
+
+COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "params": _cmd_params, "scenarios": _cmd_scenarios}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (ParameterError, ScenarioError) as exc:
+        print(f"dieselgov {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dieselgov {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

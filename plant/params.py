@@ -251,6 +251,8 @@ def _check_value(where: str, key: str, value: Any, meta: dict[str, Any]) -> Any:
             f"{where}.{key}: expected a number in {rng}, got {type(value).__name__} {value!r}"
         )
     lo, hi, lo_open, hi_open = meta["range"]
+    if isinstance(value, int) and not (-1e300 < value < 1e300):
+        raise ParameterError(f"{where}.{key} = {value} is out of range; allowed {rng}")
     ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and (
         value < hi if hi_open else value <= hi
     )
@@ -358,6 +360,8 @@ def load_engine_params(path: str | Path | None = None) -> EngineParams:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ParameterError(f"cannot read engine parameter file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: not a UTF-8 text file (byte {exc.start}); TOML files are UTF-8") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

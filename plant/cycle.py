@@ -183,9 +183,10 @@ class CycleTables:
         r_unit[after] = p_soc * v_soc**k * self._vpow_e[after]
         # heat release: x(phi) single Wiebe, integrated as cumsum of V^(k-1) dx (trapezoid)
         t = (np.concatenate(([psi_soc], np.arange(i0, self.psi_evo + 1))) - psi_soc) * self.res_deg
-        x = 1.0 - np.exp(-c.wiebe_a * np.minimum(t / c.duration_deg, 1.0) ** (c.wiebe_m + 1.0))
-        x[t >= c.duration_deg] = 1.0
-        x /= x[-1] if x[-1] > 0 else 1.0  # all of Q is released by EVO
+        # eq (11), scaled to reach exactly 1 at the end of the duration (fuel still burning when
+        # the exhaust valve opens is lost, as on a real engine with very late injection)
+        tau = np.minimum(t / c.duration_deg, 1.0)
+        x = -np.expm1(-c.wiebe_a * tau ** (c.wiebe_m + 1.0)) / -math.expm1(-c.wiebe_a)
         vp = np.concatenate(([v_soc ** (k - 1.0)], self._vpow_e1[after]))
         integ = np.cumsum(0.5 * (vp[1:] + vp[:-1]) * np.diff(x))
         h_unit = np.zeros_like(r_unit)

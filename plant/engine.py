@@ -242,7 +242,6 @@ class CylinderEngine:
         self._air_per_pa = self.gas.trapped_air_kg(1.0)
         self._cycle_cov = p.combustion.cycle_variation if self.noise else 0.0
         self._id_deg_per_rpm = ignition_delay_deg(p, 1.0)
-        self._soc_scale = 10.0 / self.res  # must match CycleTables.soc_key
         self._segments: dict[tuple[int, int], _Segment] = {}
         self._log: list[tuple] = []
         self._init_cylinders(fuel_mg, speed_rpm)
@@ -258,13 +257,11 @@ class CylinderEngine:
             self._next_ivc[c] = last_ivc + n
             self._fill_motored(c, p_im)
             tdc = last_ivc + self._tdc_to_ivc
-            if tdc + self._soi_max_steps <= i:  # this cycle's injection window has closed
-                if fuel_mg > 0.0 and tdc + soi_nom <= i:
+            if tdc + soi_nom <= i:  # this cycle's injection happened, at the nominal SOI
+                if fuel_mg > 0.0:
                     self._fill_fired(c, self.params.injector.soi_nominal_deg, fuel_mg, speed_rpm, vary=False)
                 self._latched_tdc[c] = tdc
-                self._target_tdc[c] = tdc + n
-            else:
-                self._target_tdc[c] = tdc
+            self._target_tdc[c] = tdc if tdc + self._soi_max_steps > i else tdc + n
 
     def _fill_motored(self, c: int, p_ivc: float) -> None:
         m = self.tables.motored_unit
@@ -280,12 +277,14 @@ class CylinderEngine:
         cb = self.params.combustion
         p_ivc = float(self._p_ivc[c])
         m_f = fuel_mg * 1e-6
+        if m_f * cb.afr_stoich <= 0.0:  # a denormal command: no fuel to speak of
+            return math.inf
         lam = self._air_per_pa * p_ivc / (m_f * cb.afr_stoich)
         q = fuel_efficiency(self.params, speed_rpm, lam) * m_f * cb.q_lhv_j_per_kg
         if vary and self._cycle_cov > 0.0:
             q *= max(0.0, 1.0 + self._cycle_cov * float(self._normals(1)[0]))
         soc = soi_deg + self._id_deg_per_rpm * speed_rpm
-        r_unit, h_unit = self.tables.fired_unit(int(round(soc * self._soc_scale)))
+        r_unit, h_unit = self.tables.fired_unit(self.tables.soc_key(soc))
         k = self.tables.psi_evo
         row = self._trace[c]
         np.multiply(r_unit[:k], p_ivc, out=row[:k])
@@ -401,11 +400,14 @@ class CylinderEngine:
             return self._stalled_record()
         return self._run_segment(int(round(steps)))
 
-    def _events(self, i1: int, speed_rpm: float) -> float:
-        """IVC, injection and deadline events with grid index in (i, i1]; returns fuel fired (mg)."""
+    def _events(self, i1: int, speed_rpm: float) -> None:
+        """IVC, injection and deadline events with grid index in (i, i1].
+
+        ``last_fuel_mg`` and ``last_lambda`` follow the latest of these events in crank angle.
+        """
         n = self.n_grid
-        fired_mg = 0.0
         p_im = self.gas_state.p_im_pa
+        latest = -math.inf
         for c in range(self.n_cyl):
             if self._next_ivc[c] <= i1:
                 self._fill_motored(c, p_im)
@@ -416,19 +418,24 @@ class CylinderEngine:
                 self._pending[c] = None
                 self._latched_tdc[c] = tdc
                 self._recent_fuel_mg[c] = mass
-                self.last_fuel_mg = mass
+                lam = math.inf
                 if mass > 0.0:
-                    self.last_lambda = self._fill_fired(c, soi, mass, speed_rpm, vary=True)
+                    lam = self._fill_fired(c, soi, mass, speed_rpm, vary=True)
                     self.counters.fired += 1
-                    fired_mg += mass
+                at = tdc + soi / self.res
+                if at >= latest:
+                    latest, self.last_fuel_mg = at, mass
+                    if mass > 0.0:
+                        self.last_lambda = lam
             tdc = self._target_tdc[c]
-            if tdc + self._soi_max_steps <= i1:
+            at = tdc + self._soi_max_steps
+            if at <= i1:
                 if self._latched_tdc[c] != tdc:
                     self.counters.missed += 1
                     self._recent_fuel_mg[c] = 0.0
-                    self.last_fuel_mg = 0.0
+                    if at >= latest:
+                        latest, self.last_fuel_mg = at, 0.0
                 self._target_tdc[c] = tdc + n
-        return fired_mg
 
     def _run_segment(self, length: int) -> FiringRecord:
         i0 = self._i
@@ -497,7 +504,8 @@ class CylinderEngine:
             m_st = sh.starter(speed[:-1]) if starter else None
             self._log.append(
                 (times[:-1], speed[:-1], m_ip[:-1], pres[:, :-1], k_prop, load.extra_nm, m_st,
-                 i0, p_im, p_em, self.last_lambda, self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg)
+                 i0, p_im, p_em, self.last_lambda, self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg,
+                 tooth_t, seg.tooth_id, cam_t)
             )
         # commit the state and advance the gas path over the step
         self._i = i1
@@ -526,13 +534,11 @@ class CylinderEngine:
     def _stall(self) -> FiringRecord:
         self.stalled = True
         self._energy = 0.0
-        self.time_s += STALL_TICK_S
         return self._stalled_record()
 
     def _stalled_record(self) -> FiringRecord:
-        if self.time_s == getattr(self, "_stall_time", None):
-            self.time_s += STALL_TICK_S
-        self._stall_time = self.time_s
+        """A stalled crank does not turn: time goes on in ticks, nothing else happens."""
+        self.time_s += STALL_TICK_S
         empty = np.zeros(0)
         return FiringRecord(
             time_s=self.time_s, angle_deg=self.angle_deg, speed_rpm=0.0, h_s=math.inf, measured_h_s=math.inf,
@@ -549,7 +555,8 @@ class CylinderEngine:
         Keys: ``time_s, angle_deg, speed_rpm, pressure_pa`` (6 × n, row = cylinder number − 1),
         ``torque_ip_nm`` (compound torque, eq 2), ``friction_nm``, ``load_nm``, ``starter_nm``,
         ``net_torque_nm``, ``p_im_pa, p_em_pa, lambda, turbo_rpm, fuel_mg`` (held over each
-        step), ``brake_power_w``.
+        step), ``brake_power_w``; and the sensor view ``tooth_time_s, tooth_id, cam_time_s``
+        (one entry per edge, not per grid point).
         """
         if not self._log:
             raise RuntimeError("no trace recorded: the engine has not been stepped (or record=False)")
@@ -575,6 +582,9 @@ class CylinderEngine:
         }
         for key, col in zip(("p_im_pa", "p_em_pa", "lambda", "turbo_rpm", "fuel_mg"), cols[8:13]):
             out[key] = np.repeat(np.asarray(col, dtype=float), lengths)
+        out["tooth_time_s"] = np.concatenate(cols[13])
+        out["tooth_id"] = np.concatenate(cols[14])
+        out["cam_time_s"] = np.concatenate(cols[15])
         return out
 
 

@@ -105,8 +105,8 @@ def mean_compound_torque(
     c = params.combustion
     m_f = fuel_mg * 1e-6
     air = tables_air(params) * gas.p_im_pa
-    lam = air / (m_f * c.afr_stoich) if m_f > 0 else math.inf
-    q = fuel_efficiency(params, speed_rpm, lam) * m_f * c.q_lhv_j_per_kg if m_f > 0 else 0.0
+    lam = air / (m_f * c.afr_stoich) if m_f * c.afr_stoich > 0 else math.inf
+    q = fuel_efficiency(params, speed_rpm, lam) * m_f * c.q_lhv_j_per_kg if lam < math.inf else 0.0
     soc = soi_deg + ignition_delay_deg(params, speed_rpm)
     c_im, c_em, c_q = tables.work_coeffs(tables.soc_key(soc))
     work = c_im * gas.p_im_pa + c_em * gas.p_em_pa + c_q * q

@@ -370,6 +370,11 @@ class CylinderEngine:
             return status
         c = int(cylinder) - 1
         mass = float(fuel_mg) if fuel_mg is not None else inj.fuel_mg_from_pulse(float(pulse_us))
+        if mass > inj.fuel_max_mg:  # a pulse inside pulse_max_us that delivers more than u_max
+            self.counters.rejected[CommandStatus.BAD_PULSE.name] = (
+                self.counters.rejected.get(CommandStatus.BAD_PULSE.name, 0) + 1
+            )
+            return CommandStatus.BAD_PULSE
         tdc = self._target_tdc[c]
         if self._latched_tdc[c] == tdc:
             tdc += self.n_grid  # this cycle has had its injection: the command is for the next

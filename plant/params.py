@@ -201,7 +201,7 @@ class EngineParams:
     injector: Injector
     starter: Starter
     sensors: Sensors
-    source: str = "<dict>"
+    source: str = field(default="<dict>", compare=False)
 
     @property
     def total_inertia_kg_m2(self) -> float:
@@ -217,6 +217,8 @@ class EngineParams:
         for name, changes in sections.items():
             if name not in raw:
                 raise ParameterError(f"unknown section [{name}]; known: {', '.join(raw)}")
+            if not isinstance(changes, dict):
+                raise ParameterError(f"replace({name}=...): expected a dict of key -> value, got {changes!r}")
             raw[name] = {**raw[name], **changes}
         return params_from_dict(raw, source=f"{self.source} (modified)")
 
@@ -274,7 +276,7 @@ def _build_section(name: str, raw: Any) -> Any:
     missing = [k for k in fields if k not in raw]
     if missing:
         hints = ", ".join(
-            f"{k} {_describe_range(fields[k].metadata)}" if "range" in fields[k].metadata else k
+            f"{name}.{k} {_describe_range(fields[k].metadata)}" if "range" in fields[k].metadata else f"{name}.{k}"
             for k in missing
         )
         raise ParameterError(f"[{name}] is missing key(s): {hints}")

@@ -18,11 +18,16 @@ class PlantBench:
     record: bool
     simulated_s: float
     wall_s: float  # median of the repeats
+    best_wall_s: float  # fastest repeat: the machine's capability without interference
     firings: int
 
     @property
     def realtime_factor(self) -> float:
         return self.simulated_s / self.wall_s
+
+    @property
+    def best_realtime_factor(self) -> float:
+        return self.simulated_s / self.best_wall_s
 
     @property
     def us_per_firing(self) -> float:
@@ -51,4 +56,4 @@ def bench_plant(
         wall = time.perf_counter() - t0
         if rep:
             walls.append(wall)
-    return PlantBench(resolution_deg, record, eng.time_s, statistics.median(walls), firings)
+    return PlantBench(resolution_deg, record, eng.time_s, statistics.median(walls), min(walls), firings)

@@ -39,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="print the speed of the engine model")
     b.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run (default 20)")
     b.add_argument("--resolution", type=float, default=1.0, help="crank-angle resolution in degrees (default 1)")
-    b.add_argument("--repeats", type=int, default=3, help="timed runs, the median is reported (default 3)")
+    b.add_argument("--repeats", type=int, default=5, help="timed runs; median and best are reported (default 5)")
     engine_file(b)
 
     pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
@@ -79,8 +79,9 @@ def _cmd_bench(args) -> int:
                         repeats=args.repeats)
         what = "with crank-angle trace" if record else "stepping only (no trace)"
         verdict = "meets" if r.realtime_factor >= goal else "MISSES"
-        print(f"  {what:28s} {r.realtime_factor:7.1f} x real time  ({r.us_per_firing:5.1f} us per firing, "
-              f"{r.simulated_s:.1f} s simulated in {r.wall_s:.3f} s)  {verdict} the {goal:.0f}x goal")
+        print(f"  {what:26s} {r.realtime_factor:6.1f} x real time median, {r.best_realtime_factor:6.1f} x best of "
+              f"{args.repeats}  ({r.us_per_firing:5.1f} us per firing; {r.simulated_s:.1f} s simulated per run)  "
+              f"{verdict} the {goal:.0f}x goal")
     return 0
 
 

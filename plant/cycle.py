@@ -147,6 +147,9 @@ class CycleTables:
         it = (phi >= v.evc_deg) & (phi < v.ivc_deg)
         w_im[it] = 1.0
         self.w_im, self.w_em, self.w_evo = w_im, w_em, w_evo
+        # blowdown run right after EVO: psi in [psi_evo, psi_bd_end), weight of p(EVO) there
+        self.psi_bd_end = self.psi_evo + int(round(v.blowdown_deg / self.res_deg))
+        self.blowdown_weight = w_evo[self.psi_evo : self.psi_bd_end].copy()
         psi = np.arange(self.n)
         closed = psi < self.psi_evo
         # 0 intake, 1 compression, 2 combustion/expansion, 3 exhaust, 4 scavenging

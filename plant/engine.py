@@ -118,11 +118,12 @@ class _Segment:
     """Geometry of one step, cached by (start index mod N, length)."""
 
     flat: np.ndarray  # (6, L+1) index into trace.ravel()
-    w_im: np.ndarray
-    w_em: np.ndarray
-    w_evo: np.ndarray
-    dv: np.ndarray  # (6, L+1) dV/dtheta per radian
+    g_im: np.ndarray  # (L+1,) sum over cylinders of w_im dV/dtheta: torque per pascal of p_im
+    g_em: np.ndarray  # (L+1,) the same for p_em
     dv_sum_p0: np.ndarray  # (L+1,) p_amb * sum of dV/dtheta: the crankcase side of the pistons
+    flat_rec: np.ndarray  # (6, L) the recorded points (the step's end is the next step's start)
+    w_im_rec: np.ndarray  # (6, L) weight of p_im in each cylinder's pressure
+    w_em_rec: np.ndarray  # (6, L) weight of p_em
     tooth_rel: np.ndarray  # grid steps after the start
     tooth_id: np.ndarray
     cam_rel: np.ndarray
@@ -218,8 +219,10 @@ class CylinderEngine:
         self._ivc_off = int(round(p.valves.ivc_deg / self.res))
         self._tdc_to_ivc = self.n_grid - self._ivc_off  # grid steps from IVC to the next TDC
         self._soi_max_steps = p.injector.soi_max_deg / self.res
+        # per cylinder and psi: pressure of the closed cycle and the p(EVO) share of blowdown
+        # (zero elsewhere: the open stages are weights of p_im and p_em), and the same times dV
         self._trace = np.zeros((self.n_cyl, t.n))
-        self._p_evo = np.zeros(self.n_cyl)
+        self._trace_dv = np.zeros((self.n_cyl, t.n))
         self._p_ivc = np.zeros(self.n_cyl)
         self._next_ivc = [0] * self.n_cyl
         self._target_tdc = [0] * self.n_cyl
@@ -240,6 +243,9 @@ class CylinderEngine:
         self._e_stall = self._e_per_rpm2 * STALL_RPM**2
         self._rpm_s_per_step = 60.0 * self.res / 360.0
         self._air_per_pa = self.gas.trapped_air_kg(1.0)
+        self._afr = p.combustion.afr_stoich
+
+        self._q_lhv = p.combustion.q_lhv_j_per_kg
         self._cycle_cov = p.combustion.cycle_variation if self.noise else 0.0
         self._id_deg_per_rpm = ignition_delay_deg(p, 1.0)
         self._segments: dict[tuple[int, int], _Segment] = {}
@@ -263,33 +269,39 @@ class CylinderEngine:
                 self._latched_tdc[c] = tdc
             self._target_tdc[c] = tdc if tdc + self._soi_max_steps > i else tdc + n
 
+    def _set_row(self, c: int, closed: np.ndarray, p_evo: float) -> None:
+        """Cylinder c's closed-cycle pressure (psi < psi_evo) and its blowdown from ``p_evo``."""
+        t = self.tables
+        k, kb = t.psi_evo, t.psi_bd_end
+        row = self._trace[c]
+        row[:k] = closed
+        np.multiply(t.blowdown_weight, p_evo, out=row[k:kb])
+        np.multiply(row[:kb], t.dvolume[:kb], out=self._trace_dv[c, :kb])
+
     def _fill_motored(self, c: int, p_ivc: float) -> None:
         m = self.tables.motored_unit
         k = self.tables.psi_evo
         self._p_ivc[c] = p_ivc
-        self._trace[c, :k] = p_ivc * m[:k]
-        self._p_evo[c] = p_ivc * m[k]
+        self._set_row(c, p_ivc * m[:k], p_ivc * float(m[k]))
 
     def _fill_fired(self, c: int, soi_deg: float, fuel_mg: float, speed_rpm: float, *, vary: bool) -> float:
         """Combustion of ``fuel_mg`` in cylinder c from ``soi_deg``; returns lambda."""
         if fuel_mg <= 0.0:
             return math.inf
-        cb = self.params.combustion
         p_ivc = float(self._p_ivc[c])
         m_f = fuel_mg * 1e-6
-        if m_f * cb.afr_stoich <= 0.0:  # a denormal command: no fuel to speak of
+        if m_f * self._afr <= 0.0:  # a denormal command: no fuel to speak of
             return math.inf
-        lam = self._air_per_pa * p_ivc / (m_f * cb.afr_stoich)
-        q = fuel_efficiency(self.params, speed_rpm, lam) * m_f * cb.q_lhv_j_per_kg
+        lam = self._air_per_pa * p_ivc / (m_f * self._afr)
+        q = fuel_efficiency(self.params, speed_rpm, lam) * m_f * self._q_lhv
         if vary and self._cycle_cov > 0.0:
             q *= max(0.0, 1.0 + self._cycle_cov * float(self._normals(1)[0]))
         soc = soi_deg + self._id_deg_per_rpm * speed_rpm
         r_unit, h_unit = self.tables.fired_unit(self.tables.soc_key(soc))
         k = self.tables.psi_evo
-        row = self._trace[c]
-        np.multiply(r_unit[:k], p_ivc, out=row[:k])
-        row[:k] += q * h_unit[:k]
-        self._p_evo[c] = p_ivc * r_unit[k] + q * h_unit[k]
+        closed = r_unit[:k] * p_ivc
+        closed += q * h_unit[:k]
+        self._set_row(c, closed, p_ivc * float(r_unit[k]) + q * float(h_unit[k]))
         return lam
 
     def _segment(self, start: int, length: int) -> _Segment:
@@ -306,9 +318,12 @@ class CylinderEngine:
         a0 = key[0] * self.res
         teeth, ids = self.wheel.edges_between(a0, a0 + length * self.res)
         cams = self.wheel.cam_between(a0, a0 + length * self.res)
+        dv = t.dvolume[psi]
         seg = _Segment(
-            flat=flat, w_im=t.w_im[psi], w_em=t.w_em[psi], w_evo=t.w_evo[psi], dv=t.dvolume[psi],
-            dv_sum_p0=self.gas.p0 * t.dvolume[psi].sum(axis=0),
+            flat=flat, g_im=(t.w_im[psi] * dv).sum(axis=0),
+            g_em=(t.w_em[psi] * dv).sum(axis=0), dv_sum_p0=self.gas.p0 * dv.sum(axis=0),
+            flat_rec=np.ascontiguousarray(flat[:, :-1]), w_im_rec=np.ascontiguousarray(t.w_im[psi[:, :-1]]),
+            w_em_rec=np.ascontiguousarray(t.w_em[psi[:, :-1]]),
             tooth_rel=(teeth - a0) / self.res, tooth_id=ids.astype(np.int64), cam_rel=(cams - a0) / self.res,
         )
         self._segments[key] = seg
@@ -350,14 +365,10 @@ class CylinderEngine:
         """
         inj = self.params.injector
         status = None
-        if not isinstance(cylinder, (int, np.integer)) or isinstance(cylinder, bool) or not (
-            1 <= cylinder <= self.n_cyl
-        ):
+        value = fuel_mg if pulse_us is None else pulse_us
+        if type(cylinder) is not int and not isinstance(cylinder, np.integer) or not 1 <= cylinder <= self.n_cyl:
             status = CommandStatus.BAD_CYLINDER
-        elif (fuel_mg is None) == (pulse_us is None) or not all(
-            isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and math.isfinite(v)
-            for v in (soi_deg, fuel_mg if pulse_us is None else pulse_us)
-        ):
+        elif (fuel_mg is None) == (pulse_us is None) or not (_is_real(soi_deg) and _is_real(value)):
             status = CommandStatus.BAD_FORM
         elif not (inj.soi_min_deg <= soi_deg <= inj.soi_max_deg):
             status = CommandStatus.BAD_SOI
@@ -451,12 +462,10 @@ class CylinderEngine:
         seg = self._segment(i0, length)
         gs = self.gas_state
         p_im, p_em = gs.p_im_pa, gs.p_em_pa
-        # cylinder pressures over the step (6, L+1) and the compound torque of eq (2)
-        pres = self._trace.take(seg.flat)
-        pres += seg.w_im * p_im
-        pres += seg.w_em * p_em
-        pres += seg.w_evo * self._p_evo[:, None]
-        m_ip = (pres * seg.dv).sum(axis=0)
+        # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
+        m_ip = self._trace_dv.take(seg.flat).sum(axis=0)
+        m_ip += p_im * seg.g_im
+        m_ip += p_em * seg.g_em
         m_ip -= seg.dv_sum_p0
         # speed from the kinetic-energy balance in the angle domain: predictor with the losses
         # at the start speed, corrector with the losses along the predicted speed
@@ -506,11 +515,13 @@ class CylinderEngine:
         if self.noise and self._speed_noise > 0.0:
             measured_speed += self._speed_noise * float(self._normals(1)[0])
         if self.record:
+            # the closed-cycle part of the pressures now; the manifold part when the trace is read
+            pres = self._trace.take(seg.flat_rec)
             m_st = sh.starter(speed[:-1]) if starter else None
             self._log.append(
-                (times[:-1], speed[:-1], m_ip[:-1], pres[:, :-1], k_prop, load.extra_nm, m_st,
+                (times[:-1], speed[:-1], m_ip[:-1], pres, k_prop, load.extra_nm, m_st,
                  i0, p_im, p_em, self.last_lambda, self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg,
-                 tooth_t, seg.tooth_id, cam_t)
+                 tooth_t, seg.tooth_id, cam_t, seg)
             )
         # commit the state and advance the gas path over the step
         self._i = i1
@@ -577,7 +588,10 @@ class CylinderEngine:
             "time_s": np.concatenate(cols[0]),
             "angle_deg": angle,
             "speed_rpm": speed,
-            "pressure_pa": np.concatenate(cols[3], axis=1),
+            "pressure_pa": np.concatenate(
+                [closed + s.w_im_rec * pi + s.w_em_rec * pe for closed, s, pi, pe in zip(cols[3], cols[16], cols[8], cols[9])],
+                axis=1,
+            ),
             "torque_ip_nm": m_ip,
             "friction_nm": fric,
             "load_nm": load,
@@ -594,6 +608,14 @@ class CylinderEngine:
 
 
 _acc = np.add.accumulate
+
+
+def _is_real(v) -> bool:
+    """A finite real number (bool and strings are not)."""
+    t = type(v)
+    if t is float or t is int:
+        return math.isfinite(v) if t is float else True
+    return isinstance(v, (np.floating, np.integer)) and bool(np.isfinite(v))
 _STEPS_CACHE: dict[int, np.ndarray] = {}
 
 

@@ -116,28 +116,53 @@ class GasPath:
 
     # --- dynamics --------------------------------------------------------------------------
     def step(self, s: GasState, dt_s: float, speed_rpm: float, fuel_kg_s: float) -> GasState:
-        """Advance the gas path by ``dt_s`` at constant engine speed and fuel flow."""
+        """Advance the gas path by ``dt_s`` at constant engine speed and fuel flow.
+
+        The compressor and turbine relations are those of :meth:`compressor` and
+        :meth:`turbine`, written out here because this runs once per firing.
+        """
         n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))
         h = dt_s / n_sub
         p_im, p_em, e_tc = s.p_im_pa, s.p_em_pa, s.e_tc_j
         w_ic_k = self.w_ic_per_pa_rpm * speed_rpm
-        floor = 0.2 * self.p0
+        p0 = self.p0
+        floor = 0.2 * p0
+        sqrt = math.sqrt
+        j_e = -2.0 * self.c_b / self.j_tc
+        phi_e = _phi(j_e * h)
         for _ in range(n_sub):
-            omega = math.sqrt(2.0 * max(e_tc, 0.0) / self.j_tc)
-            w_c, p_c, dwc = self.compressor(p_im, omega)
+            # compressor on its speed line
+            omega2 = 2.0 * e_tc / self.j_tc if e_tc > 0.0 else 0.0
+            pi_im = p_im / p0
+            head = 1.0 + self.c_pi * omega2 / (self.omega_ref * self.omega_ref) - pi_im
+            if head > 0.0:
+                w_c = sqrt(head / self.comp_denom)
+                pi_c = pi_im + self.k_loss * w_c * w_c
+                p_c = w_c * self.comp_work * (pi_c**self.exp_c - 1.0) if pi_c > 1.0 else 0.0
+                dwc = -1.0 / (2.0 * max(w_c, 1e-3) * self.comp_denom * p0)
+            else:
+                w_c = p_c = dwc = 0.0
+            # cylinders and exhaust temperature (eqs 5, 6)
             w_ic = w_ic_k * p_im
-            t_em = self.exhaust_temperature(w_ic, fuel_kg_s)
-            w_t, p_t, dwt = self.turbine(p_em, t_em)
+            w_ec = w_ic + fuel_kg_s
+            t_em = self.t_im + (self.exh_heat * fuel_kg_s / w_ec if w_ec > 1e-9 else 0.0)
+            # turbine nozzle
+            d2 = p_em * p_em - p0 * p0
+            rt = sqrt(self.r_e * t_em)
+            root = sqrt(abs(d2))
+            w_t = self.a_t * root / rt if d2 >= 0.0 else -self.a_t * root / rt
+            dwt = self.a_t * p_em / (rt * max(root, 0.02 * p0))
+            p_t = w_t * self.turb_work * t_em * (1.0 - (p0 / p_em) ** self.exp_t) if d2 > 0.0 else 0.0
+            # exponential Euler on the diagonal of the Jacobian
             k_em = self.k_em * t_em
             f_im = self.k_im * (w_c - w_ic)
-            f_em = k_em * (w_ic + fuel_kg_s - w_t)
+            f_em = k_em * (w_ec - w_t)
             j_im = self.k_im * (dwc - w_ic_k)
             j_em = -k_em * dwt
-            j_e = -2.0 * self.c_b / self.j_tc
             f_e = p_t - p_c + j_e * e_tc
             p_im = max(floor, p_im + h * f_im * _phi(j_im * h))
             p_em = max(floor, p_em + h * f_em * _phi(j_em * h))
-            e_tc = max(0.0, e_tc + h * f_e * _phi(j_e * h))
+            e_tc = max(0.0, e_tc + h * f_e * phi_e)
         return GasState(p_im, p_em, e_tc)
 
     def steady_state(

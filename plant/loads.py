@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
 from .params import EngineParams
 
 
-@dataclass(frozen=True)
-class LoadState:
+class LoadState(NamedTuple):
     """What the shaft line asks of the engine at one instant.
 
     Attributes

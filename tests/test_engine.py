@@ -224,3 +224,26 @@ def test_load_profile_is_sampled_every_step():
     eng = CylinderEngine(P, seed=0, speed_rpm=1500.0, fuel_mg=290.0, load=load)
     run(eng, 290.0, 0.2)
     assert len(seen) >= 15 and seen == sorted(seen)
+
+
+def test_gas_path_step_uses_the_documented_relations():
+    """The written-out step equals one built from compressor()/turbine() (one sub-step)."""
+    gas = GasPath(P)
+    s = gas.steady_state(1400.0, 0.012)
+    s = gas.step(s, 0.5, 1400.0, 0.018)  # off equilibrium
+    h, n, wf = 0.01, 1400.0, 0.018
+    omega = math.sqrt(2 * s.e_tc_j / gas.j_tc)
+    w_c, p_c, dwc = gas.compressor(s.p_im_pa, omega)
+    w_ic = gas.cylinder_air_flow(s.p_im_pa, n)
+    t_em = gas.exhaust_temperature(w_ic, wf)
+    w_t, p_t, dwt = gas.turbine(s.p_em_pa, t_em)
+    k_em = gas.k_em * t_em
+    from plant.gaspath import _phi
+
+    j_im = gas.k_im * (dwc - gas.w_ic_per_pa_rpm * n)
+    j_e = -2 * gas.c_b / gas.j_tc
+    p_im = s.p_im_pa + h * gas.k_im * (w_c - w_ic) * _phi(j_im * h)
+    p_em = s.p_em_pa + h * k_em * (w_ic + wf - w_t) * _phi(-k_em * dwt * h)
+    e_tc = s.e_tc_j + h * (p_t - p_c + j_e * s.e_tc_j) * _phi(j_e * h)
+    got = gas.step(s, h, n, wf)
+    assert (got.p_im_pa, got.p_em_pa, got.e_tc_j) == pytest.approx((p_im, p_em, e_tc), rel=1e-12)

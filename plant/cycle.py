@@ -185,7 +185,7 @@ class CycleTables:
         after = slice(i0, self.psi_evo + 1)
         r_unit[after] = p_soc * v_soc**k * self._vpow_e[after]
         # heat release: x(phi) single Wiebe, integrated as cumsum of V^(k-1) dx (trapezoid)
-        t = (np.concatenate(([psi_soc], np.arange(i0, self.psi_evo + 1))) - psi_soc) * self.res_deg
+        t = np.maximum(np.concatenate(([psi_soc], np.arange(i0, self.psi_evo + 1))) - psi_soc, 0.0) * self.res_deg
         # eq (11), scaled to reach exactly 1 at the end of the duration (fuel still burning when
         # the exhaust valve opens is lost, as on a real engine with very late injection)
         tau = np.minimum(t / c.duration_deg, 1.0)

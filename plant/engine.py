@@ -32,6 +32,7 @@ from .sensors import CrankWheel
 RPM_PER_RAD_S = 30.0 / math.pi
 STALL_RPM = 5.0
 STALL_TICK_S = 0.1
+MAX_CACHED_SEGMENTS = 1024
 
 
 class CommandStatus(enum.Enum):
@@ -45,6 +46,7 @@ class CommandStatus(enum.Enum):
     BAD_FUEL = "fuel mass out of range"
     BAD_PULSE = "pulse width out of range"
     BAD_FORM = "give exactly one of fuel_mg and pulse_us, as finite numbers"
+    WRONG_CYCLE = "the command names a cycle whose injection is not the next one"
 
     @property
     def accepted(self) -> bool:
@@ -127,6 +129,7 @@ class _Segment:
     tooth_rel: np.ndarray  # grid steps after the start
     tooth_id: np.ndarray
     cam_rel: np.ndarray
+    ends_on_tooth: bool  # a tooth edge lies exactly at the end of the step
 
 
 class CylinderEngine:
@@ -181,7 +184,11 @@ class CylinderEngine:
         self.shaft = ShaftTorques(p)
         self.wheel = CrankWheel(p.sensors)
         self.load = load if load is not None else constant_load()
-        self.rng = np.random.default_rng(seed)
+        # independent streams: the measurement noise never changes the combustion (and the
+        # combustion scatter does not depend on how the crank is stepped)
+        meas_seed, comb_seed = np.random.SeedSequence(seed).spawn(2)
+        self._meas_noise = _NormalStream(np.random.default_rng(meas_seed))
+        self._comb_noise = _NormalStream(np.random.default_rng(comb_seed))
         self.noise = bool(noise)
         self.record = bool(record)
         speed_rpm = p.rated.speed_rpm if speed_rpm is None else float(speed_rpm)
@@ -229,6 +236,7 @@ class CylinderEngine:
         self._latched_tdc = [None] * self.n_cyl
         self._pending: list[tuple[int, float, float] | None] = [None] * self.n_cyl
         self._recent_fuel_mg = [float(fuel_mg)] * self.n_cyl
+        self._recent_burned_mg = [float(fuel_mg)] * self.n_cyl  # the part that found air to burn
         self.last_lambda = math.inf
         self.last_fuel_mg = float(fuel_mg)
 
@@ -237,8 +245,6 @@ class CylinderEngine:
         self._jitter_prev = 0.0
         self._jitter_s = p.sensors.tooth_jitter_us * 1e-6
         self._speed_noise = p.sensors.speed_noise_rpm
-        self._normal_block = np.zeros(0)
-        self._normal_pos = 0
         self._half_res_rad = 0.5 * t.res_rad
         self._e_stall = self._e_per_rpm2 * STALL_RPM**2
         self._rpm_s_per_step = 60.0 * self.res / 360.0
@@ -251,6 +257,8 @@ class CylinderEngine:
         self._segments: dict[tuple[int, int], _Segment] = {}
         self._log: list[tuple] = []
         self._init_cylinders(fuel_mg, speed_rpm)
+        if fuel_mg > 0.0:
+            self.last_lambda = self._air_per_pa * self.gas_state.p_im_pa / (fuel_mg * 1e-6 * self._afr)
 
     # ------------------------------------------------------------------ set-up helpers --
     def _init_cylinders(self, fuel_mg: float, speed_rpm: float) -> None:
@@ -295,7 +303,7 @@ class CylinderEngine:
         lam = self._air_per_pa * p_ivc / (m_f * self._afr)
         q = fuel_efficiency(self.params, speed_rpm, lam) * m_f * self._q_lhv
         if vary and self._cycle_cov > 0.0:
-            q *= max(0.0, 1.0 + self._cycle_cov * float(self._normals(1)[0]))
+            q *= max(0.0, 1.0 + self._cycle_cov * self._comb_noise.one())
         soc = soi_deg + self._id_deg_per_rpm * speed_rpm
         r_unit, h_unit = self.tables.fired_unit(self.tables.soc_key(soc))
         k = self.tables.psi_evo
@@ -325,7 +333,10 @@ class CylinderEngine:
             flat_rec=np.ascontiguousarray(flat[:, :-1]), w_im_rec=np.ascontiguousarray(t.w_im[psi[:, :-1]]),
             w_em_rec=np.ascontiguousarray(t.w_em[psi[:, :-1]]),
             tooth_rel=(teeth - a0) / self.res, tooth_id=ids.astype(np.int64), cam_rel=(cams - a0) / self.res,
+            ends_on_tooth=bool(teeth.size) and abs(teeth[-1] - (a0 + length * self.res)) < 1e-9,
         )
+        if len(self._segments) >= MAX_CACHED_SEGMENTS:  # odd step lengths: keep memory bounded
+            self._segments.clear()
         self._segments[key] = seg
         return seg
 
@@ -355,10 +366,16 @@ class CylinderEngine:
 
     # ------------------------------------------------------------------------ commands --
     def inject(
-        self, cylinder: int, soi_deg: float, *, fuel_mg: float | None = None, pulse_us: float | None = None
+        self, cylinder: int, soi_deg: float, *, fuel_mg: float | None = None, pulse_us: float | None = None,
+        tdc_deg: float | None = None,
     ) -> CommandStatus:
         """Command the next injection of ``cylinder``: start of injection (deg after its firing
         TDC) and either a fuel mass (mg) or an injector pulse width (µs).
+
+        Without ``tdc_deg`` the command is for that cylinder's next combustion whose injection
+        window is still open. With ``tdc_deg`` (the cumulative crank angle of the firing TDC it
+        is meant for, as :meth:`tdc_deg` gives it) a command for any other cycle is refused as
+        ``WRONG_CYCLE``, so a command delayed past its window never fuels the cycle after.
 
         Never raises for bad values: the command is rejected, counted in ``counters`` and the
         status says why.
@@ -389,6 +406,9 @@ class CylinderEngine:
         tdc = self._target_tdc[c]
         if self._latched_tdc[c] == tdc:
             tdc += self.n_grid  # this cycle has had its injection: the command is for the next
+        if tdc_deg is not None and not (_is_real(tdc_deg) and abs(tdc_deg / self.res - tdc) < 0.5):
+            self.counters.rejected["WRONG_CYCLE"] = self.counters.rejected.get("WRONG_CYCLE", 0) + 1
+            return CommandStatus.WRONG_CYCLE
         if tdc + soi_deg / self.res <= self._i:
             self.counters.late += 1
             return CommandStatus.LATE
@@ -438,6 +458,7 @@ class CylinderEngine:
                 if mass > 0.0:
                     lam = self._fill_fired(c, soi, mass, speed_rpm, vary=True)
                     self.counters.fired += 1
+                self._recent_burned_mg[c] = mass * min(1.0, lam)
                 at = tdc + soi / self.res
                 if at >= latest:
                     latest, self.last_fuel_mg = at, mass
@@ -449,6 +470,7 @@ class CylinderEngine:
                 if self._latched_tdc[c] != tdc:
                     self.counters.missed += 1
                     self._recent_fuel_mg[c] = 0.0
+                    self._recent_burned_mg[c] = 0.0
                     if at >= latest:
                         latest, self.last_fuel_mg = at, 0.0
                 self._target_tdc[c] = tdc + n
@@ -505,15 +527,17 @@ class CylinderEngine:
         cam_t = np.interp(seg.cam_rel, grid, times) if seg.cam_rel.size else seg.cam_rel
         jitter_end = 0.0
         if self.noise and self._jitter_s > 0.0:
-            jit = self._normals(tooth_t.size + 1)
-            tooth_t = tooth_t + jit[:-1] * self._jitter_s
-            jitter_end = float(jit[-1]) * self._jitter_s
+            # the step's end is timed by the tooth there if there is one, as a tooth timer does
+            ends_on_tooth = seg.ends_on_tooth
+            jit = self._meas_noise.block(tooth_t.size + (0 if ends_on_tooth else 1)) * self._jitter_s
+            tooth_t = tooth_t + jit[: tooth_t.size]
+            jitter_end = float(jit[-1])
         measured_h = h + jitter_end - self._jitter_prev
         self._jitter_prev = jitter_end
         mean_speed = self._rpm_s_per_step * length / h
         measured_speed = self._rpm_s_per_step * length / measured_h
         if self.noise and self._speed_noise > 0.0:
-            measured_speed += self._speed_noise * float(self._normals(1)[0])
+            measured_speed += self._speed_noise * self._meas_noise.one()
         if self.record:
             # the closed-cycle part of the pressures now; the manifold part when the trace is read
             pres = self._trace.take(seg.flat_rec)
@@ -528,8 +552,10 @@ class CylinderEngine:
         self.time_s = t_end
         n_end = float(speed[-1])
         self._energy = float(energy[-1])
-        fuel_flow = sum(self._recent_fuel_mg) * 1e-6 * mean_speed / 120.0
-        self.gas_state = gs = self.gas.step(gs, h, mean_speed, fuel_flow)
+        per_mg = 1e-6 * mean_speed / 120.0  # kg/s per mg per cylinder per cycle
+        self.gas_state = gs = self.gas.step(
+            gs, h, mean_speed, sum(self._recent_fuel_mg) * per_mg, sum(self._recent_burned_mg) * per_mg
+        )
         if starter and n_end > self.params.starter.cutout_rpm:
             self.starter_engaged = False
         return FiringRecord(
@@ -538,23 +564,17 @@ class CylinderEngine:
             k_prop * mean_speed * mean_speed + load.extra_nm,
         )
 
-    def _normals(self, k: int) -> np.ndarray:
-        """k standard normal draws from a pre-drawn block (same stream for the same seed)."""
-        pos = self._normal_pos
-        if pos + k > self._normal_block.size:
-            self._normal_block = self.rng.standard_normal(max(4096, k))
-            pos = 0
-        self._normal_pos = pos + k
-        return self._normal_block[pos : pos + k]
-
     def _stall(self) -> FiringRecord:
         self.stalled = True
         self._energy = 0.0
+        self.starter_engaged = False
         return self._stalled_record()
 
     def _stalled_record(self) -> FiringRecord:
-        """A stalled crank does not turn: time goes on in ticks, nothing else happens."""
+        """A stalled crank does not turn: time goes on in ticks, the manifolds and the
+        turbocharger run down, nothing else happens (:meth:`crank` restarts)."""
         self.time_s += STALL_TICK_S
+        self.gas_state = self.gas.step(self.gas_state, STALL_TICK_S, 0.0, 0.0)
         empty = np.zeros(0)
         return FiringRecord(
             time_s=self.time_s, angle_deg=self.angle_deg, speed_rpm=0.0, h_s=math.inf, measured_h_s=math.inf,
@@ -563,6 +583,13 @@ class CylinderEngine:
             p_em_pa=self.gas_state.p_em_pa, lambda_=self.last_lambda,
             turbo_rpm=self.gas.turbo_speed_rpm(self.gas_state.e_tc_j), load_nm=0.0, stalled=True,
         )
+
+    def crank(self) -> None:
+        """Engage the starter; a stalled engine is broken free at ``starter.initial_speed_rpm``."""
+        if self.stalled:
+            self.stalled = False
+            self._energy = self._e_per_rpm2 * self.params.starter.initial_speed_rpm**2
+        self.starter_engaged = True
 
     # -------------------------------------------------------------------------- output --
     def trace(self) -> dict[str, np.ndarray]:
@@ -608,6 +635,26 @@ class CylinderEngine:
 
 
 _acc = np.add.accumulate
+
+
+class _NormalStream:
+    """Standard normal draws taken from pre-drawn blocks of one generator (fast and reproducible)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self.buf = np.zeros(0)
+        self.pos = 0
+
+    def block(self, k: int) -> np.ndarray:
+        if self.pos + k > self.buf.size:
+            self.buf = self.rng.standard_normal(max(4096, k))
+            self.pos = 0
+        out = self.buf[self.pos : self.pos + k]
+        self.pos += k
+        return out
+
+    def one(self) -> float:
+        return float(self.block(1)[0])
 
 
 def _is_real(v) -> bool:

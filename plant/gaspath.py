@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from .params import EngineParams
 
 MAX_STEP_S = 0.015
+HEAD_LIN = 0.002  # compressor head (fraction of p_amb) below which its flow is continued linearly
+TURBINE_LIN = 0.05  # turbine: sqrt(p_em^2 - p_amb^2) continued linearly below this x p_amb
 
 
 @dataclass
@@ -85,84 +87,86 @@ class GasPath:
         g = self.params.geometry
         return self.w_ic_per_pa_rpm * 120.0 / g.cylinders * p_ivc_pa
 
-    def exhaust_temperature(self, w_air: float, w_fuel: float) -> float:
+    def exhaust_temperature(self, w_air: float, w_fuel: float, w_burned: float | None = None) -> float:
+        """Cylinder outlet temperature (K): the inlet temperature plus the exhaust share of the
+        heat of the fuel that burned (``w_burned``, default all of ``w_fuel``)."""
         w_ec = w_air + w_fuel
-        return self.t_im + (self.exh_heat * w_fuel / w_ec if w_ec > 1e-9 else 0.0)
+        burned = w_fuel if w_burned is None else w_burned
+        return self.t_im + (self.exh_heat * burned / w_ec if w_ec > 1e-9 else 0.0)
 
     def turbo_speed_rpm(self, e_tc_j: float) -> float:
         return math.sqrt(2.0 * max(e_tc_j, 0.0) / self.j_tc) * 30.0 / math.pi
 
     def compressor(self, p_im: float, omega_tc: float) -> tuple[float, float, float]:
-        """Compressor mass flow (kg/s), power (W) and d(flow)/d(p_im) at rotor speed ``omega_tc``."""
+        """Compressor mass flow (kg/s), power (W) and d(flow)/d(p_im) at rotor speed ``omega_tc``.
+
+        On the speed line the flow is sqrt(head / k); below a small head (and for the backflow
+        of a compressor pushed past its pressure limit) it continues linearly, so that the flow
+        and its derivative stay continuous and the implicit step sees the true stiffness.
+        """
         pi_max = 1.0 + self.c_pi * (omega_tc / self.omega_ref) ** 2
         head = pi_max - p_im / self.p0
-        if head <= 0.0:
-            return 0.0, 0.0, 0.0
-        w = math.sqrt(head / self.comp_denom)
+        if head >= HEAD_LIN:
+            w = math.sqrt(head / self.comp_denom)
+            dw_dp = -1.0 / (2.0 * w * self.comp_denom * self.p0)
+        else:
+            slope = 1.0 / math.sqrt(HEAD_LIN * self.comp_denom)
+            w = head * slope
+            dw_dp = -slope / self.p0
         pi_c = p_im / self.p0 + self.k_loss * w * w
-        power = w * self.comp_work * (pi_c**self.exp_c - 1.0) if pi_c > 1.0 else 0.0
-        dw_dp = -1.0 / (2.0 * max(w, 1e-3) * self.comp_denom * self.p0)
+        power = w * self.comp_work * (pi_c**self.exp_c - 1.0) if (pi_c > 1.0 and w > 0.0) else 0.0
         return w, power, dw_dp
 
     def turbine(self, p_em: float, t_em: float) -> tuple[float, float, float]:
-        """Turbine mass flow (kg/s), power (W) and d(flow)/d(p_em)."""
+        """Turbine mass flow (kg/s), power (W) and d(flow)/d(p_em).
+
+        Nozzle flow ~ sqrt(p_em² − p_amb²), continued linearly near p_em = p_amb (and for
+        backflow) for the same reason as the compressor's.
+        """
         d2 = p_em * p_em - self.p0 * self.p0
         rt = math.sqrt(self.r_e * t_em)
-        root = math.sqrt(abs(d2))
-        w = math.copysign(self.a_t * root / rt, d2)
-        dw_dp = self.a_t * p_em / (rt * max(root, 0.02 * self.p0))
+        d2_lin = (TURBINE_LIN * self.p0) ** 2
+        if d2 >= d2_lin:
+            root = math.sqrt(d2)
+            w = self.a_t * root / rt
+            dw_dp = self.a_t * p_em / (rt * root)
+        else:
+            slope = self.a_t / (rt * math.sqrt(d2_lin))
+            w = slope * d2
+            dw_dp = 2.0 * slope * p_em
         power = w * self.turb_work * t_em * (1.0 - (self.p0 / p_em) ** self.exp_t) if d2 > 0.0 else 0.0
         return w, power, dw_dp
 
     # --- dynamics --------------------------------------------------------------------------
-    def step(self, s: GasState, dt_s: float, speed_rpm: float, fuel_kg_s: float) -> GasState:
+    def step(self, s: GasState, dt_s: float, speed_rpm: float, fuel_kg_s: float,
+             burned_kg_s: float | None = None) -> GasState:
         """Advance the gas path by ``dt_s`` at constant engine speed and fuel flow.
 
-        The compressor and turbine relations are those of :meth:`compressor` and
-        :meth:`turbine`, written out here because this runs once per firing.
+        ``burned_kg_s`` is the part of the fuel that released its heat (default: all of it);
+        only that heats the exhaust.
         """
         n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))
         h = dt_s / n_sub
         p_im, p_em, e_tc = s.p_im_pa, s.p_em_pa, s.e_tc_j
         w_ic_k = self.w_ic_per_pa_rpm * speed_rpm
-        p0 = self.p0
-        floor = 0.2 * p0
-        sqrt = math.sqrt
+        burned = fuel_kg_s if burned_kg_s is None else burned_kg_s
+        floor = 0.2 * self.p0
         j_e = -2.0 * self.c_b / self.j_tc
         phi_e = _phi(j_e * h)
         for _ in range(n_sub):
-            # compressor on its speed line
-            omega2 = 2.0 * e_tc / self.j_tc if e_tc > 0.0 else 0.0
-            pi_im = p_im / p0
-            head = 1.0 + self.c_pi * omega2 / (self.omega_ref * self.omega_ref) - pi_im
-            if head > 0.0:
-                w_c = sqrt(head / self.comp_denom)
-                pi_c = pi_im + self.k_loss * w_c * w_c
-                p_c = w_c * self.comp_work * (pi_c**self.exp_c - 1.0) if pi_c > 1.0 else 0.0
-                dwc = -1.0 / (2.0 * max(w_c, 1e-3) * self.comp_denom * p0)
-            else:
-                w_c = p_c = dwc = 0.0
-            # cylinders and exhaust temperature (eqs 5, 6)
-            w_ic = w_ic_k * p_im
-            w_ec = w_ic + fuel_kg_s
-            t_em = self.t_im + (self.exh_heat * fuel_kg_s / w_ec if w_ec > 1e-9 else 0.0)
-            # turbine nozzle
-            d2 = p_em * p_em - p0 * p0
-            rt = sqrt(self.r_e * t_em)
-            root = sqrt(abs(d2))
-            w_t = self.a_t * root / rt if d2 >= 0.0 else -self.a_t * root / rt
-            dwt = self.a_t * p_em / (rt * max(root, 0.02 * p0))
-            p_t = w_t * self.turb_work * t_em * (1.0 - (p0 / p_em) ** self.exp_t) if d2 > 0.0 else 0.0
-            # exponential Euler on the diagonal of the Jacobian
+            omega = math.sqrt(2.0 * e_tc / self.j_tc) if e_tc > 0.0 else 0.0
+            w_c, p_c, dwc = self.compressor(p_im, omega)
+            w_ic = w_ic_k * p_im  # eq (5)
+            w_ec = w_ic + fuel_kg_s  # eq (6)
+            t_em = self.t_im + (self.exh_heat * burned / w_ec if w_ec > 1e-9 else 0.0)
+            w_t, p_t, dwt = self.turbine(p_em, t_em)
             k_em = self.k_em * t_em
-            f_im = self.k_im * (w_c - w_ic)
-            f_em = k_em * (w_ec - w_t)
+            # exponential Euler on the diagonal of the Jacobian
             j_im = self.k_im * (dwc - w_ic_k)
             j_em = -k_em * dwt
-            f_e = p_t - p_c + j_e * e_tc
-            p_im = max(floor, p_im + h * f_im * _phi(j_im * h))
-            p_em = max(floor, p_em + h * f_em * _phi(j_em * h))
-            e_tc = max(0.0, e_tc + h * f_e * phi_e)
+            p_im = max(floor, p_im + h * self.k_im * (w_c - w_ic) * _phi(j_im * h))
+            p_em = max(floor, p_em + h * k_em * (w_ec - w_t) * _phi(j_em * h))
+            e_tc = max(0.0, e_tc + h * (p_t - p_c + j_e * e_tc) * phi_e)
         return GasState(p_im, p_em, e_tc)
 
     def steady_state(

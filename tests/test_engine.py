@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from plant.engine import CylinderEngine
+from plant.cycle import CycleTables
+from plant.engine import CommandStatus, CylinderEngine
 from plant.gaspath import GasPath
 from plant.loads import LoadState, constant_load
 from plant.params import ParameterError, load_engine_params
@@ -141,10 +142,50 @@ def test_same_seed_same_trace_other_seed_other_trace():
     assert not np.array_equal(a[1], c[1])
 
 
-def test_noise_off_is_deterministic_and_smooth():
-    eng = CylinderEngine(P, seed=0, speed_rpm=1500.0, fuel_mg=290.0, noise=False)
-    recs = run(eng, 290.0, 0.5)
-    assert all(r.measured_h_s == r.h_s for r in recs)
+def test_noise_off_is_the_same_for_every_seed():
+    traces = []
+    for seed in (0, 1):
+        eng = CylinderEngine(P, seed=seed, speed_rpm=1500.0, fuel_mg=290.0, noise=False)
+        recs = run(eng, 290.0, 0.5)
+        assert all(r.measured_h_s == r.h_s for r in recs)
+        traces.append(eng.trace()["speed_rpm"])
+    np.testing.assert_array_equal(traces[0], traces[1])
+
+
+def test_combustion_scatter_does_not_depend_on_stepping_or_sensor_noise():
+    """Measurement noise and cycle-to-cycle variation are independent streams."""
+    def peak_pressures(step_deg, jitter_us):
+        p = P.replace(sensors={"tooth_jitter_us": jitter_us})
+        eng = CylinderEngine(p, seed=4, speed_rpm=1500.0, fuel_mg=290.0)
+        while eng.time_s < 0.3:
+            if (eng.angle_deg - 660.0) % 120.0 == 0.0:
+                eng.inject(eng.next_cylinder, SOI, fuel_mg=290.0)
+            eng.advance(step_deg)
+        return eng.trace()["pressure_pa"].max(axis=1)
+
+    a = peak_pressures(120.0, 2.0)
+    np.testing.assert_allclose(peak_pressures(60.0, 2.0), a, rtol=1e-3)
+    np.testing.assert_allclose(peak_pressures(120.0, 0.0), a, rtol=1e-3)
+
+
+def test_measured_h_is_the_time_between_the_boundary_teeth():
+    eng = CylinderEngine(P, seed=9, speed_rpm=1200.0, fuel_mg=190.0)
+    recs = run(eng, 190.0, 0.3)
+    ends = [r.tooth_time_s[-1] for r in recs]  # a tooth sits at every step end (60 deg mod 120)
+    for prev, cur, r in zip(ends, ends[1:], recs[1:]):
+        assert r.measured_h_s == pytest.approx(cur - prev, abs=1e-12)
+
+
+def test_fine_resolutions_burn_without_nan():
+    for res in (0.05, 0.1, 0.2):
+        t = CycleTables(P, res)
+        for key in range(t.soc_key(-25.0), t.soc_key(15.0), 7):
+            r_unit, h_unit = t.fired_unit(key)
+            assert np.all(np.isfinite(h_unit)) and np.all(np.isfinite(r_unit))
+    eng = CylinderEngine(P, seed=0, speed_rpm=900.0, fuel_mg=100.0, resolution_deg=0.1, record=False,
+                         load=constant_load(factor=0.7))
+    recs = run(eng, 100.0, 1.0)
+    assert not eng.stalled and recs[-1].speed_rpm > 600.0
 
 
 def test_crank_wheel_and_cam_edges():
@@ -178,9 +219,16 @@ def test_stall_is_reported_not_raised():
             break
     assert eng.stalled and recs[-1].stalled and recs[-1].speed_rpm == 0.0
     assert eng.counters.missed > 0
-    t = eng.time_s
-    again = eng.step_firing()
+    t, boost = eng.time_s, eng.gas_state.p_im_pa
+    for _ in range(50):
+        again = eng.step_firing()
     assert again.stalled and again.time_s > t  # time goes on, the crank does not
+    assert again.turbo_rpm < recs[-1].turbo_rpm and again.p_im_pa <= boost  # the turbocharger runs down
+    eng.crank()  # the starter breaks it free again
+    assert not eng.stalled and eng.starter_engaged
+    eng.load = constant_load(engaged=False)
+    run(eng, 60.0, eng.time_s + 2.0)
+    assert eng.speed_rpm > 300.0
 
 
 def test_start_on_the_starter_with_cranking_fuel():
@@ -226,24 +274,36 @@ def test_load_profile_is_sampled_every_step():
     assert len(seen) >= 15 and seen == sorted(seen)
 
 
-def test_gas_path_step_uses_the_documented_relations():
-    """The written-out step equals one built from compressor()/turbine() (one sub-step)."""
+def test_gas_path_has_no_limit_cycle_while_cranking():
+    """At cranking speed, with steps of a whole firing (0.33 s), the gas path settles on the
+    equilibrium a fine integration finds (no two-step limit cycle)."""
     gas = GasPath(P)
-    s = gas.steady_state(1400.0, 0.012)
-    s = gas.step(s, 0.5, 1400.0, 0.018)  # off equilibrium
-    h, n, wf = 0.01, 1400.0, 0.018
-    omega = math.sqrt(2 * s.e_tc_j / gas.j_tc)
-    w_c, p_c, dwc = gas.compressor(s.p_im_pa, omega)
-    w_ic = gas.cylinder_air_flow(s.p_im_pa, n)
-    t_em = gas.exhaust_temperature(w_ic, wf)
-    w_t, p_t, dwt = gas.turbine(s.p_em_pa, t_em)
-    k_em = gas.k_em * t_em
-    from plant.gaspath import _phi
+    coarse = fine = gas.steady_state(60.0, 0.0, settle_s=1.0)
+    for _ in range(300):  # 100 s: the idle turbocharger is slow
+        coarse = gas.step(coarse, 0.333, 60.0, 0.0)
+    for _ in range(20000):
+        fine = gas.step(fine, 0.005, 60.0, 0.0)
+    a = gas.step(coarse, 0.333, 60.0, 0.0)
+    assert a.p_im_pa == pytest.approx(coarse.p_im_pa, rel=1e-6)  # settled, not alternating
+    assert coarse.p_im_pa == pytest.approx(fine.p_im_pa, rel=1e-4)
+    w_c, _, _ = gas.compressor(coarse.p_im_pa, math.sqrt(2 * coarse.e_tc_j / gas.j_tc))
+    assert w_c == pytest.approx(gas.cylinder_air_flow(coarse.p_im_pa, 60.0), rel=0.01)
 
-    j_im = gas.k_im * (dwc - gas.w_ic_per_pa_rpm * n)
-    j_e = -2 * gas.c_b / gas.j_tc
-    p_im = s.p_im_pa + h * gas.k_im * (w_c - w_ic) * _phi(j_im * h)
-    p_em = s.p_em_pa + h * k_em * (w_ic + wf - w_t) * _phi(-k_em * dwt * h)
-    e_tc = s.e_tc_j + h * (p_t - p_c + j_e * s.e_tc_j) * _phi(j_e * h)
-    got = gas.step(s, h, n, wf)
-    assert (got.p_im_pa, got.p_em_pa, got.e_tc_j) == pytest.approx((p_im, p_em, e_tc), rel=1e-12)
+
+def test_unburnt_fuel_does_not_heat_the_exhaust():
+    gas = GasPath(P)
+    w_air = gas.cylinder_air_flow(1.05e5, 600.0)
+    assert gas.exhaust_temperature(w_air, 0.01, 0.0) == pytest.approx(P.manifolds.t_intake_k)
+    assert gas.exhaust_temperature(w_air, 0.01, 0.005) < gas.exhaust_temperature(w_air, 0.01)
+
+
+def test_a_command_for_a_cycle_that_has_passed_is_refused():
+    eng = CylinderEngine(P, seed=0, speed_rpm=1500.0, fuel_mg=200.0, noise=False)
+    tdc = eng.tdc_deg(1)
+    assert eng.inject(1, SOI, fuel_mg=200.0, tdc_deg=tdc) is CommandStatus.ACCEPTED
+    eng.step_firing()  # cylinder 1 fires at tdc
+    # a copy of that command, delayed: it names the cycle that has gone
+    assert eng.inject(1, SOI, fuel_mg=200.0, tdc_deg=tdc) is CommandStatus.WRONG_CYCLE
+    assert eng.counters.rejected["WRONG_CYCLE"] == 1
+    assert eng.inject(1, SOI, fuel_mg=200.0, tdc_deg=tdc + 720.0) is CommandStatus.ACCEPTED
+    assert eng.tdc_deg(1) == tdc + 720.0

@@ -272,11 +272,13 @@ def _accel_decel(
     )
 
 
-def _load_step(step_fraction: float = 0.3, speed_rpm: float = 1200.0, hold_s: float = 5.0) -> Scenario:
+def _load_step(step_fraction: float = 0.3, speed_rpm: float = 1200.0, hold_s: float = 5.0,
+               propeller_factor: float = 0.5) -> Scenario:
     steps = ((2.0, step_fraction), (2.0 + hold_s, 0.0), (2.0 + 2 * hold_s, -step_fraction), (2.0 + 3 * hold_s, 0.0))
     return Scenario(
-        "load_step", f"sudden +/-{step_fraction:.0%} rated torque steps at {speed_rpm:g} r/min on the propeller",
-        2.0 + 4 * hold_s, Telegraph(speed_rpm), LoadSchedule(steps=steps),
+        "load_step",
+        f"sudden +/-{step_fraction:.0%} rated torque steps at {speed_rpm:g} r/min, propeller at {propeller_factor:.0%} of its curve",
+        2.0 + 4 * hold_s, Telegraph(speed_rpm), LoadSchedule(factor=propeller_factor, steps=steps),
     )
 
 

@@ -1,0 +1,58 @@
+"""What every speed controller sees and returns, once per firing.
+
+The loop (``hil.study``) owns timing, start mode, limits and logging; a controller only
+computes its step (python-can's ``recv``/``_recv_internal`` split, ``../shared/STYLE.md``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """The controller's inputs at control step k.
+
+    Attributes
+    ----------
+    t_s : float
+        time of the step.
+    x_rpm : float
+        measured speed x(k): mean over the last 120° of crank, from the tooth timer.
+    h_s : float
+        measured time of the last 120°, h(k).
+    u_prev_mg : float
+        fuel actually applied at step k−1 (after the limiter), u_act(k−1).
+    u_lmt_mg : float
+        the fuel limit in force now, u_lmt(t) (smoke limiter and u_max).
+    x_ref_rpm : ndarray
+        reference speed over the prediction horizon, x_r(k+1) .. x_r(k+p).
+    """
+
+    t_s: float
+    x_rpm: float
+    h_s: float
+    u_prev_mg: float
+    u_lmt_mg: float
+    x_ref_rpm: np.ndarray
+
+
+class Controller(ABC):
+    """A speed controller: :meth:`start` once at closed-loop entry, then :meth:`step` per firing."""
+
+    name: str = "controller"
+
+    @abstractmethod
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far."""
+
+    @abstractmethod
+    def step(self, m: Measurement) -> float:
+        """The fuel command u(k) in mg (the loop limits it to [0, u_lmt])."""
+
+    def telemetry(self) -> dict[str, float]:
+        """Internal signals worth logging (observer states, active model, ...)."""
+        return {}

@@ -1,0 +1,189 @@
+"""Controller design parameters: schema of ``design.toml``, loader and validation.
+
+Same rules as the engine's parameter file: an unknown, missing, mistyped or out-of-range key is
+a :class:`DesignError` that names the key and its allowed range; so are inconsistent values
+(p <= m, unsorted or duplicate reference speeds, non-positive weights or observer gains).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+DEFAULT_PATH = Path(__file__).with_name("design.toml")
+
+
+class DesignError(ValueError):
+    """A design parameter is missing, malformed or out of range."""
+
+
+# section -> key -> (kind, low, high); kind "float", "int" or "floats" (a list of floats)
+_SCHEMA: dict[str, dict[str, tuple[str, float, float]]] = {
+    "reference": {"speeds_rpm": ("floats", 100.0, 3000.0)},
+    "mpc": {
+        "prediction_horizon": ("int", 1, 100),
+        "control_horizon": ("int", 1, 50),
+        "gamma_y": ("float", 1e-9, 1e6),
+        "gamma_u": ("float", 1e-9, 1e6),
+        "feedback_gain": ("float", 0.0, 1.0),
+        "input_delay_steps": ("int", 0, 1),
+    },
+    "observer_linear": {"lambda_": ("float", 0.0, 1e4), "r0": ("float", 1e-9, 1e7),
+                        "c": ("float", 1e-9, 100.0), "k_h": ("float", 1e-9, 1000.0)},
+    "observer_nonlinear": {"lambda_": ("float", 0.0, 1e4), "r0": ("float", 1e-9, 1e7),
+                           "c": ("float", 1e-9, 100.0), "k_h": ("float", 1e-9, 1000.0)},
+    "pid": {"tau_c_factor": ("float", 0.1, 100.0), "tf_s": ("float", 1e-4, 10.0)},
+    "limits": {"u_max_mg": ("float", 1e-3, 1e4), "lambda_min": ("float", 0.5, 5.0),
+               "air_mg_per_bar": ("float", 1.0, 1e6), "afr_stoich": ("float", 10.0, 20.0)},
+    "start": {"closed_loop_rpm": ("float", 10.0, 2000.0), "cranking_fuel_mg": ("float", 0.0, 1e4)},
+    "identification": {"excitation_fraction": ("float", 1e-3, 0.5), "hold_firings": ("int", 1, 1000),
+                       "duration_s": ("float", 1.0, 3600.0)},
+}
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    """Gains of the discrete disturbance observer (eqs 24, 25, 42)."""
+
+    lambda_: float
+    r0: float
+    c: float
+    k_h: float
+
+
+@dataclass(frozen=True)
+class DesignParams:
+    """Every controller design parameter (the sections of ``design.toml``)."""
+
+    speeds_rpm: tuple[float, ...]
+    prediction_horizon: int
+    control_horizon: int
+    gamma_y: float
+    gamma_u: float
+    feedback_gain: float
+    input_delay_steps: int
+    observer_linear: ObserverGains
+    observer_nonlinear: ObserverGains
+    pid_tau_c_factor: float
+    pid_tf_s: float
+    u_max_mg: float
+    lambda_min: float
+    air_mg_per_bar: float
+    afr_stoich: float
+    closed_loop_rpm: float
+    cranking_fuel_mg: float
+    excitation_fraction: float
+    hold_firings: int
+    identification_duration_s: float
+    source: str = "<dict>"
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The parameters in the shape of the TOML file."""
+        return {
+            "reference": {"speeds_rpm": list(self.speeds_rpm)},
+            "mpc": {"prediction_horizon": self.prediction_horizon, "control_horizon": self.control_horizon,
+                    "gamma_y": self.gamma_y, "gamma_u": self.gamma_u, "feedback_gain": self.feedback_gain,
+                    "input_delay_steps": self.input_delay_steps},
+            "observer_linear": vars(self.observer_linear).copy(),
+            "observer_nonlinear": vars(self.observer_nonlinear).copy(),
+            "pid": {"tau_c_factor": self.pid_tau_c_factor, "tf_s": self.pid_tf_s},
+            "limits": {"u_max_mg": self.u_max_mg, "lambda_min": self.lambda_min,
+                       "air_mg_per_bar": self.air_mg_per_bar, "afr_stoich": self.afr_stoich},
+            "start": {"closed_loop_rpm": self.closed_loop_rpm, "cranking_fuel_mg": self.cranking_fuel_mg},
+            "identification": {"excitation_fraction": self.excitation_fraction,
+                               "hold_firings": self.hold_firings, "duration_s": self.identification_duration_s},
+        }
+
+    def replace(self, **sections: dict[str, Any]) -> "DesignParams":
+        """Copy with values changed and validated: ``replace(mpc={"gamma_u": 0.5})``."""
+        raw = self.to_dict()
+        for name, changes in sections.items():
+            if name not in raw or not isinstance(changes, dict):
+                raise DesignError(f"replace({name}=...): unknown section or not a dict; sections: {', '.join(raw)}")
+            raw[name] = {**raw[name], **changes}
+        return design_from_dict(raw, source=f"{self.source} (modified)")
+
+
+def _value(where: str, kind: str, lo: float, hi: float, v: Any) -> Any:
+    rng = f"[{lo:g}, {hi:g}]"
+
+    def number(x: Any, what: str) -> float:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise DesignError(f"{where}: expected {what} in {rng}, got {type(x).__name__} {x!r}")
+        if isinstance(x, int) and abs(x) > 1e300 or not (math.isfinite(x) and lo <= x <= hi):
+            raise DesignError(f"{where} = {x!r} is out of range; allowed {rng}")
+        return x
+
+    if kind == "int":
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise DesignError(f"{where}: expected an integer in {rng}, got {type(v).__name__} {v!r}")
+        return int(number(v, "an integer"))
+    if kind == "floats":
+        if not isinstance(v, list) or not v:
+            raise DesignError(f"{where}: expected a non-empty list of numbers in {rng}, got {v!r}")
+        return tuple(float(number(x, "numbers")) for x in v)
+    return float(number(v, "a number"))
+
+
+def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
+    """Validated :class:`DesignParams` from a parsed TOML document."""
+    if not isinstance(raw, dict):
+        raise DesignError(f"{source}: expected a TOML document of tables")
+    unknown = sorted(set(raw) - set(_SCHEMA))
+    if unknown:
+        raise DesignError(f"{source}: unknown section(s) [{'], ['.join(unknown)}]; known: {', '.join(_SCHEMA)}")
+    vals: dict[str, dict[str, Any]] = {}
+    for sec, keys in _SCHEMA.items():
+        table = raw.get(sec)
+        if not isinstance(table, dict):
+            raise DesignError(f"{source}: missing section [{sec}]" if table is None else f"{source}: [{sec}] must be a table")
+        extra = sorted(set(table) - set(keys))
+        if extra:
+            raise DesignError(f"{source}: [{sec}] has unknown key(s) {', '.join(extra)}; known keys: {', '.join(keys)}")
+        missing = [k for k in keys if k not in table]
+        if missing:
+            hint = ", ".join(f"{sec}.{k} [{keys[k][1]:g}, {keys[k][2]:g}]" for k in missing)
+            raise DesignError(f"{source}: missing key(s) {hint}")
+        try:
+            vals[sec] = {k: _value(f"{sec}.{k}", *keys[k], table[k]) for k in keys}
+        except DesignError as exc:
+            raise DesignError(f"{source}: {exc}") from None
+    speeds = vals["reference"]["speeds_rpm"]
+    if any(b <= a for a, b in zip(speeds, speeds[1:])):
+        raise DesignError(f"{source}: reference.speeds_rpm = {list(speeds)} must be strictly ascending (sorted, no duplicates)")
+    mpc = vals["mpc"]
+    if mpc["control_horizon"] >= mpc["prediction_horizon"]:
+        raise DesignError(
+            f"{source}: mpc.control_horizon ({mpc['control_horizon']}) must be below "
+            f"mpc.prediction_horizon ({mpc['prediction_horizon']})"
+        )
+    return DesignParams(
+        speeds_rpm=speeds, prediction_horizon=mpc["prediction_horizon"], control_horizon=mpc["control_horizon"],
+        gamma_y=mpc["gamma_y"], gamma_u=mpc["gamma_u"], feedback_gain=mpc["feedback_gain"],
+        input_delay_steps=mpc["input_delay_steps"],
+        observer_linear=ObserverGains(**vals["observer_linear"]),
+        observer_nonlinear=ObserverGains(**vals["observer_nonlinear"]),
+        pid_tau_c_factor=vals["pid"]["tau_c_factor"], pid_tf_s=vals["pid"]["tf_s"],
+        **vals["limits"], **vals["start"],
+        excitation_fraction=vals["identification"]["excitation_fraction"],
+        hold_firings=vals["identification"]["hold_firings"],
+        identification_duration_s=vals["identification"]["duration_s"],
+        source=source,
+    )
+
+
+def load_design_params(path: str | Path | None = None) -> DesignParams:
+    """Read and validate a design parameter file (default: the packaged ``design.toml``)."""
+    path = Path(path) if path is not None else DEFAULT_PATH
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise DesignError(f"cannot read design parameter file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise DesignError(f"{path}: not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{path}: not valid TOML: {exc}") from None
+    return design_from_dict(raw, source=str(path))

@@ -1,0 +1,245 @@
+"""The controller design: identified models, the DOLMMPC gain tables and the design file.
+
+The design file (JSON) holds everything the controllers and the later code generator need:
+the design parameters, the nonlinear model (A0, B0, g0), the linear model (B, C) at each
+reference speed with its fit quality, the PID gains, and for each reference speed the
+prediction matrices S_x, S_u, S_d of eq (44) and the folded gain row of eq (47).
+"""
+
+from __future__ import annotations
+
+import bisect
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import DesignError, DesignParams, design_from_dict
+from .identify import Fit
+
+FORMAT = "dieselgov-design/1"
+
+
+@dataclass(frozen=True)
+class NonlinearModel:
+    """dx/dt = A0 x² + B0 x + g0 u (+ D), eq (18); x in r/min, u in mg, rates in r/min/s."""
+
+    a0: float
+    b0: float
+    g0: float
+
+    def rate(self, x: float, u: float) -> float:
+        return (self.a0 * x + self.b0) * x + self.g0 * u
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """dx/dt = B x + C u (+ D_L) at one reference speed, eq (36)."""
+
+    speed_rpm: float
+    b: float
+    c: float
+
+    def rate(self, x: float, u: float) -> float:
+        return self.b * x + self.c * u
+
+
+def step_time_s(speed_rpm: float) -> float:
+    """h at constant speed: the time of 120° of crank (one firing of six cylinders, four strokes)."""
+    return 20.0 / speed_rpm
+
+
+def prediction_matrices(
+    b: float, c: float, h: float, p: int, m: int, delay: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """S_x (p,), S_u (p, m), S_d (p,) and s_prev (p,) of eq (44) for the incremental linear
+    model (39), with the fuel entering ``delay`` (0 or 1) steps late.
+
+    ``X_p = I x(k) + S_x Δx(k) + S_u ΔU + S_d ΔD̂ + s_prev Δu(k−1)``; with a = B h + 1:
+    S_x[i] = Σ_{j=1..i+1} a^j, S_d[i] = h Σ_{j=0..i} a^j and, for ``delay`` = 0 (the paper's
+    eq 44), S_u[i, l] = D_{i-l+1} (0 above the diagonal), D_j = Σ_{i=1..j} a^(i-1) C h, and
+    s_prev = 0. For ``delay`` = 1 the move Δu(k+l) first shows in x(k+l+2), so S_u is the same
+    matrix moved down one row, and the last applied move Δu(k−1) acts through s_prev = D.
+    """
+    if delay not in (0, 1):
+        raise ValueError(f"delay = {delay!r}: 0 or 1 steps are supported")
+    a = b * h + 1.0
+    powers = a ** np.arange(p + 1)  # a^0 .. a^p
+    s_x = np.cumsum(powers[1:])
+    s_d = h * np.cumsum(powers[:-1])
+    d = np.cumsum(powers[:-1]) * c * h  # D_1 .. D_p
+    s_u = np.zeros((p, m))
+    for col in range(m):
+        s_u[col + delay :, col] = d[: p - col - delay]
+    s_prev = d.copy() if delay else np.zeros(p)
+    return s_x, s_u, s_d, s_prev
+
+
+def gain_matrix(s_u: np.ndarray, gamma_y: float, gamma_u: float) -> np.ndarray:
+    """K of eq (47): ΔU = K E_p, K = (S_uᵀ Γ_y² S_u + Γ_u²)⁻¹ S_uᵀ Γ_y² (uniform weights)."""
+    p, m = s_u.shape
+    gy2 = gamma_y**2
+    hess = gy2 * s_u.T @ s_u + gamma_u**2 * np.eye(m)
+    return np.linalg.solve(hess, gy2 * s_u.T)
+
+
+@dataclass(frozen=True)
+class GainTable:
+    """One reference speed's DOLMMPC table: the S matrices and the folded first-move row.
+
+    Δu(k) = k·(X_R − I x(k) − S_x Δx(k) − S_d ΔD̂(k) − s_prev Δu(k−1))
+          = k·X_R − k_x x − k_dx Δx − k_dd ΔD̂ − k_du Δu(k−1).
+    """
+
+    speed_rpm: float
+    h_s: float
+    b: float
+    c: float
+    s_x: np.ndarray
+    s_u: np.ndarray
+    s_d: np.ndarray
+    s_prev: np.ndarray
+    k: np.ndarray  # (p,) first row of K
+
+    @property
+    def k_x(self) -> float:
+        return float(self.k.sum())
+
+    @property
+    def k_dx(self) -> float:
+        return float(self.k @ self.s_x)
+
+    @property
+    def k_dd(self) -> float:
+        return float(self.k @ self.s_d)
+
+    @property
+    def k_du(self) -> float:
+        return float(self.k @ self.s_prev)
+
+    def first_move(self, x_ref: np.ndarray, x: float, dx: float, dd: float, du_prev: float = 0.0) -> float:
+        """Δu(k) by the folded row."""
+        return float(self.k @ x_ref) - self.k_x * x - self.k_dx * dx - self.k_dd * dd - self.k_du * du_prev
+
+
+def gain_table(model: LinearModel, params: DesignParams) -> GainTable:
+    h = step_time_s(model.speed_rpm)
+    p, m = params.prediction_horizon, params.control_horizon
+    s_x, s_u, s_d, s_prev = prediction_matrices(model.b, model.c, h, p, m, params.input_delay_steps)
+    k = gain_matrix(s_u, params.gamma_y, params.gamma_u)[0]
+    return GainTable(model.speed_rpm, h, model.b, model.c, s_x, s_u, s_d, s_prev, k)
+
+
+@dataclass(frozen=True)
+class PidGains:
+    kp: float  # mg per r/min
+    ti_s: float
+    td_s: float
+    tf_s: float
+
+
+@dataclass(frozen=True)
+class Design:
+    """An identified controller design."""
+
+    params: DesignParams
+    nonlinear: NonlinearModel
+    linear: tuple[LinearModel, ...]
+    pid: PidGains
+    fits: dict[str, Fit]
+
+    def __post_init__(self) -> None:
+        speeds = tuple(m.speed_rpm for m in self.linear)
+        if speeds != self.params.speeds_rpm:
+            raise DesignError(f"linear models at {speeds} do not match reference.speeds_rpm {self.params.speeds_rpm}")
+        for m in self.linear:
+            if not (m.b < 0.0 and m.c > 0.0 and math.isfinite(m.b) and math.isfinite(m.c)):
+                raise DesignError(
+                    f"linear model at {m.speed_rpm:g} r/min has B = {m.b:g}, C = {m.c:g}: need B < 0 (a stable "
+                    "engine on its load) and C > 0 (more fuel, more speed); identify with more excitation"
+                )
+
+    @property
+    def switch_points_rpm(self) -> tuple[float, ...]:
+        """Midpoints between adjacent reference speeds, where DOLMMPC switches tables (Fig. 6)."""
+        s = self.params.speeds_rpm
+        return tuple(0.5 * (a + b) for a, b in zip(s, s[1:]))
+
+    def model_index(self, speed_rpm: float) -> int:
+        """Index of the reference-speed model in force at ``speed_rpm``."""
+        return bisect.bisect_right(self.switch_points_rpm, speed_rpm)
+
+    def gain_tables(self) -> tuple[GainTable, ...]:
+        return tuple(gain_table(m, self.params) for m in self.linear)
+
+    def interpolated_linear(self, speed_rpm: float) -> tuple[float, float]:
+        """B and C interpolated linearly in speed between reference speeds (held outside)."""
+        s = self.params.speeds_rpm
+        b = float(np.interp(speed_rpm, s, [m.b for m in self.linear]))
+        c = float(np.interp(speed_rpm, s, [m.c for m in self.linear]))
+        return b, c
+
+    # ------------------------------------------------------------------ the design file --
+    def to_json_dict(self) -> dict[str, Any]:
+        tables = [
+            {"speed_rpm": t.speed_rpm, "h_s": t.h_s, "B": t.b, "C": t.c, "S_x": t.s_x.tolist(),
+             "S_u": t.s_u.tolist(), "S_d": t.s_d.tolist(), "s_prev": t.s_prev.tolist(), "k": t.k.tolist(),
+             "k_x": t.k_x, "k_dx": t.k_dx, "k_dd": t.k_dd, "k_du": t.k_du}
+            for t in self.gain_tables()
+        ]
+        return {
+            "format": FORMAT,
+            "params": self.params.to_dict(),
+            "nonlinear": {"A0": self.nonlinear.a0, "B0": self.nonlinear.b0, "g0": self.nonlinear.g0},
+            "linear": [{"speed_rpm": m.speed_rpm, "B": m.b, "C": m.c} for m in self.linear],
+            "pid": vars(self.pid).copy(),
+            "switch_points_rpm": list(self.switch_points_rpm),
+            "gain_tables": tables,
+            "fits": {k: v.to_dict() for k, v in self.fits.items()},
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_json_dict(), indent=2, sort_keys=True) + "\n"
+
+    def digest(self) -> str:
+        return hashlib.sha256(self.to_json().encode()).hexdigest()
+
+
+def design_from_json(text: str, *, source: str = "<json>") -> Design:
+    """Read a design file's text; refuses other formats and inconsistent content."""
+    try:
+        raw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DesignError(f"{source}: not a JSON design file: {exc}") from None
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
+        raise DesignError(f"{source}: not a {FORMAT} file (run `dieselgov identify` to make one)")
+    try:
+        params = design_from_dict(raw["params"], source=f"{source} [params]")
+        nl = raw["nonlinear"]
+        fits = {k: Fit(**{**v, "names": tuple(v["names"]), "values": tuple(v["values"]),
+                          "std_errors": tuple(v["std_errors"])}) for k, v in raw["fits"].items()}
+        design = Design(
+            params=params,
+            nonlinear=NonlinearModel(float(nl["A0"]), float(nl["B0"]), float(nl["g0"])),
+            linear=tuple(LinearModel(float(m["speed_rpm"]), float(m["B"]), float(m["C"])) for m in raw["linear"]),
+            pid=PidGains(**{k: float(v) for k, v in raw["pid"].items()}),
+            fits=fits,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, DesignError):
+            raise
+        raise DesignError(f"{source}: malformed design file: {exc!r}") from None
+    return design
+
+
+def load_design(path: str | Path) -> Design:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DesignError(f"cannot read design file {path}: {exc.strerror}; make it with `dieselgov identify`") from None
+    return design_from_json(text, source=str(path))

@@ -1,0 +1,182 @@
+"""The paper's model-predictive speed controllers with disturbance-observer feedback.
+
+* :class:`DONMPC` — incremental nonlinear prediction (eqs 31–33) with the nonlinear DO (25),
+  cost (34) and constraints (35), solved every step by SciPy's SLSQP, warm-started.
+* :class:`DOLMPC` — incremental linear prediction (43) with B, C scheduled on speed and the
+  matrices rebuilt every step from h(k); explicit solution (47) (an m×m solve), then clipped.
+* :class:`DOLMMPC` — the same law with S_u, S_x, S_d computed offline per reference speed
+  (Fig. 6), tables switched at the midpoints, folded into one gain row each.
+
+All three share :class:`_ObserverMPC`: per step, advance the observer with the fuel actually
+applied and the measured step, correct it with the measured speed, then compute the move.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .base import Controller, Measurement
+from .design import Design, gain_matrix, prediction_matrices
+from .observer import DisturbanceObserver
+
+
+class _ObserverMPC(Controller):
+    def __init__(self, design: Design, observer: DisturbanceObserver):
+        self.design = design
+        self.p = design.params.prediction_horizon
+        self.m = design.params.control_horizon
+        self.delay = design.params.input_delay_steps
+        self.eta = design.params.feedback_gain
+        self.observer = observer
+        self.x_prev = 0.0
+        self.u_hist = [0.0, 0.0]  # applied fuel u_act(k-2), u_act(k-3) as seen at step k
+        self.last_du = 0.0
+
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        self.observer.start(x_rpm)
+        self.x_prev = x_rpm
+        self.u_hist = [u_mg, u_mg]
+        self._first = True
+
+    def model_input(self, u_prev: float) -> float:
+        """The fuel that drives the model over the step just finished: u(k-1-delay)."""
+        return u_prev if self.delay == 0 else self.u_hist[0]
+
+    def step(self, m: Measurement) -> float:
+        obs = self.observer
+        if not self._first:
+            obs.predict(self.x_prev, self.model_input(m.u_prev_mg), m.h_s)
+        self._first = False
+        _, dd = obs.correct(m.x_rpm)
+        dx = m.x_rpm - self.x_prev
+        du_prev = m.u_prev_mg - self.u_hist[0]
+        du = self._move(m, dx, self.eta * dd, du_prev)
+        self.x_prev = m.x_rpm
+        self.u_hist = [m.u_prev_mg, self.u_hist[0]]
+        self.last_du = du
+        return m.u_prev_mg + du
+
+    def _move(self, m: Measurement, dx: float, dd: float, du_prev: float) -> float:
+        raise NotImplementedError
+
+    def telemetry(self) -> dict[str, float]:
+        return {"z1_rpm": self.observer.z1, "z2_rpm_s": self.observer.z2, "du_mg": self.last_du}
+
+
+class DOLMMPC(_ObserverMPC):
+    """Linear multi-model MPC with the linear DO: offline tables, switched at midpoints."""
+
+    name = "DOLMMPC"
+
+    def __init__(self, design: Design):
+        self.tables = design.gain_tables()
+        self.active = 0
+        lin = design.linear
+        super().__init__(design, DisturbanceObserver(design.params.observer_linear, self._rate))
+        self._lin = lin
+
+    def _rate(self, x: float, u: float) -> float:
+        return self._lin[self.active].rate(x, u)
+
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        self.active = self.design.model_index(x_rpm)
+        super().start(x_rpm, u_mg)
+
+    def _move(self, m: Measurement, dx: float, dd: float, du_prev: float) -> float:
+        idx = self.design.model_index(m.x_rpm)
+        if idx != self.active:
+            # bumpless switch: the observer's total rate estimate is kept across the models
+            old, new = self._lin[self.active], self._lin[idx]
+            u = self.model_input(m.u_prev_mg)
+            self.observer.rebase(old.rate(m.x_rpm, u) - new.rate(m.x_rpm, u))
+            self.active = idx
+        return self.tables[idx].first_move(m.x_ref_rpm, m.x_rpm, dx, dd, du_prev)
+
+    def telemetry(self) -> dict[str, float]:
+        return {**super().telemetry(), "model": float(self.active)}
+
+
+class DOLMPC(_ObserverMPC):
+    """Linear MPC with the linear DO, matrices rebuilt every step from h(k) and the scheduled B, C."""
+
+    name = "DOLMPC"
+
+    def __init__(self, design: Design):
+        self._bc = design.interpolated_linear(design.params.speeds_rpm[0])
+        super().__init__(design, DisturbanceObserver(design.params.observer_linear, self._rate))
+
+    def _rate(self, x: float, u: float) -> float:
+        b, c = self._bc
+        return b * x + c * u
+
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        self._bc = self.design.interpolated_linear(x_rpm)
+        super().start(x_rpm, u_mg)
+
+    def _move(self, m: Measurement, dx: float, dd: float, du_prev: float) -> float:
+        b_new, c_new = self.design.interpolated_linear(m.x_rpm)
+        b_old, c_old = self._bc
+        self.observer.rebase((b_old - b_new) * m.x_rpm + (c_old - c_new) * self.model_input(m.u_prev_mg))
+        self._bc = (b_new, c_new)
+        prm = self.design.params
+        s_x, s_u, s_d, s_prev = prediction_matrices(b_new, c_new, m.h_s, self.p, self.m, self.delay)
+        k = gain_matrix(s_u, prm.gamma_y, prm.gamma_u)[0]
+        e_p = m.x_ref_rpm - m.x_rpm - s_x * dx - s_d * dd - s_prev * du_prev
+        return float(k @ e_p)
+
+
+class DONMPC(_ObserverMPC):
+    """Nonlinear MPC with the nonlinear DO; SLSQP on (34) subject to (35), warm-started."""
+
+    name = "DONMPC"
+
+    def __init__(self, design: Design):
+        self.model = design.nonlinear
+        super().__init__(design, DisturbanceObserver(design.params.observer_nonlinear, self.model.rate))
+        self._warm = np.zeros(self.m)
+        self.solver_iterations = 0
+
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        super().start(x_rpm, u_mg)
+        self._warm = np.zeros(self.m)
+
+    def predict(self, x: float, x_prev: float, h: float, dd: float, du: np.ndarray, du_prev: float = 0.0) -> np.ndarray:
+        """Predicted x(k+1..k+p) of eq (33) for the moves ``du`` (m,), held after m; with the
+        input delay the first step is driven by the last applied move ``du_prev``."""
+        nl = self.model
+        a0h, bh1, gh = nl.a0 * h, nl.b0 * h + 1.0, nl.g0 * h
+        out = np.empty(self.p)
+        xc, xp = x, x_prev
+        dx = x - x_prev
+        d, m = self.delay, self.m
+        for j in range(self.p):
+            jj = j - d
+            inc = du_prev if jj < 0 else (du[jj] if jj < m else 0.0)
+            dxn = a0h * (xc * xc - xp * xp) + bh1 * dx + gh * inc
+            if j == 0:
+                dxn += h * dd
+            xp, xc, dx = xc, xc + dxn, dxn
+            out[j] = xc
+        return out
+
+    def _move(self, m: Measurement, dx: float, dd: float, du_prev: float) -> float:
+        prm = self.design.params
+        gy2, gu2 = prm.gamma_y**2, prm.gamma_u**2
+        x, x_prev, h = m.x_rpm, self.x_prev, m.h_s
+        ref = m.x_ref_rpm
+        u0 = m.u_prev_mg
+
+        def cost(du: np.ndarray) -> float:
+            err = self.predict(x, x_prev, h, dd, du, du_prev) - ref
+            return float(gy2 * err @ err + gu2 * du @ du)
+        lower_tri = np.tril(np.ones((self.m, self.m)))
+        cons = [  # (35): 0 <= u_act(k-1) + S_lmt ΔU <= u_lmt
+            {"type": "ineq", "fun": lambda du: u0 + lower_tri @ du, "jac": lambda du: lower_tri},
+            {"type": "ineq", "fun": lambda du: m.u_lmt_mg - u0 - lower_tri @ du, "jac": lambda du: -lower_tri},
+        ]
+        warm = np.concatenate((self._warm[1:], [0.0]))
+        res = minimize(cost, warm, method="SLSQP", constraints=cons, options={"maxiter": 50, "ftol": 1e-9})
+        self.solver_iterations = int(res.nit)
+        self._warm = res.x
+        return float(res.x[0])

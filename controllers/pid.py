@@ -1,0 +1,72 @@
+"""The PID baseline.
+
+Tuning method (one parameter set for all conditions, as the paper's comparison requires): the
+SIMC rules (Skogestad 2003) applied to the linear model identified at the middle telegraph
+speeds. The model ``dx/dt = B x + C u`` is a first-order process with gain K = −C/B (r/min per
+mg) and time constant τ = −1/B; the effective dead time θ is one and a half firings at that
+speed (the injection lands 60° after the control step and burns over the next 120°). SIMC:
+``K_p = τ / (K (τ_c + θ))``, ``T_i = min(τ, 4 (τ_c + θ))`` with the closed-loop time constant
+τ_c = 2θ, SIMC's robust choice. No derivative action: the speed ripple and tooth noise make it
+a noise amplifier for no gain here (SIMC adds D only for second-order dominant processes).
+:func:`simc_gains` does the computation; the identification step stores the result in the
+design file.
+"""
+
+from __future__ import annotations
+
+from .base import Controller, Measurement
+from .design import LinearModel, PidGains, step_time_s
+
+
+def simc_gains(model: LinearModel, *, tau_c_factor: float = 2.0, tf_s: float = 0.02) -> PidGains:
+    """PI gains by the SIMC rules for the first-order model at ``model.speed_rpm``."""
+    gain = -model.c / model.b
+    tau = -1.0 / model.b
+    theta = 1.5 * step_time_s(model.speed_rpm)
+    tau_c = tau_c_factor * theta
+    kp = tau / (gain * (tau_c + theta))
+    ti = min(tau, 4.0 * (tau_c + theta))
+    return PidGains(kp=kp, ti_s=ti, td_s=0.0, tf_s=tf_s)
+
+
+class PidController(Controller):
+    """Discrete PID on the speed error with back-calculation anti-windup.
+
+    ``u = K_p e + I + D``; ``I += K_p h/T_i e``; the derivative acts on the measurement through a
+    first-order filter ``T_f``. When the limiter cuts the output, the integrator is set back to
+    what the limited output leaves for it (no wind-up), so recovery from a limit is immediate.
+    """
+
+    name = "PID"
+
+    def __init__(self, gains: PidGains):
+        self.g = gains
+        self.integral = 0.0
+        self.deriv = 0.0
+        self.x_prev: float | None = None
+
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        self.integral = u_mg  # bumpless: the integrator takes over the fuel applied so far
+        self.deriv = 0.0
+        self.x_prev = x_rpm
+
+    def step(self, m: Measurement) -> float:
+        g = self.g
+        e = float(m.x_ref_rpm[0]) - m.x_rpm
+        h = m.h_s
+        if g.td_s > 0.0 and self.x_prev is not None:
+            alpha = h / (g.tf_s + h)
+            self.deriv += alpha * (-g.kp * g.td_s * (m.x_rpm - self.x_prev) / h - self.deriv)
+        self.x_prev = m.x_rpm
+        integral = self.integral + g.kp * h / g.ti_s * e
+        u = g.kp * e + integral + self.deriv
+        # back-calculation: the integrator keeps only what the limited output allows
+        if u > m.u_lmt_mg:
+            integral -= u - m.u_lmt_mg
+        elif u < 0.0:
+            integral -= u
+        self.integral = integral
+        return u
+
+    def telemetry(self) -> dict[str, float]:
+        return {"integral_mg": self.integral}

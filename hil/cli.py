@@ -7,11 +7,17 @@ import math
 import sys
 from pathlib import Path
 
+from controllers.config import DesignError
+from controllers.identify import IdentificationError
 from plant.params import ParameterError, load_engine_params
-from plant.scenarios import ScenarioError
+from plant.scenarios import SCENARIO_NAMES, ScenarioError
+
+CONTROLLER_NAMES = ("PID", "DONMPC", "DOLMPC", "DOLMMPC")
 
 EPILOG = """examples:
   dieselgov demo                      figures of the engine model into build/report/
+  dieselgov identify                  identify the models, write the design file build/design/design.json
+  dieselgov report                    the software study: metrics table and Figs. 7-11 into build/report/
   dieselgov bench                     speed of the engine model (simulated s per wall s)
   dieselgov params --file my.toml     check a parameter file and print the engine it describes
   dieselgov scenarios                 the operating conditions of the study
@@ -41,6 +47,23 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--resolution", type=float, default=1.0, help="crank-angle resolution in degrees (default 1)")
     b.add_argument("--repeats", type=int, default=5, help="timed runs; median and best are reported (default 5)")
     engine_file(b)
+
+    i = sub.add_parser("identify", help="identify the control models and write the design file")
+    i.add_argument("--design-params", type=Path, default=None, metavar="TOML",
+                   help="controller design parameters (default: the packaged controllers/design.toml)")
+    i.add_argument("--out", type=Path, default=Path("build/design/design.json"), help="design file to write")
+    i.add_argument("--seed", type=int, default=0, help="seed of the identification runs (default 0)")
+    engine_file(i)
+
+    r = sub.add_parser("report", help="run the software study and write its metrics and figures")
+    r.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+                   help="design file (made with `dieselgov identify` if missing; default build/design/design.json)")
+    r.add_argument("--out", type=Path, default=Path("build/report"), help="output folder (default: build/report)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the plant noise (default 0)")
+    r.add_argument("--controllers", default=",".join(CONTROLLER_NAMES),
+                   help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
+    r.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
+    engine_file(r)
 
     pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
     engine_file(pa)
@@ -85,6 +108,63 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _write_design(design, path: Path) -> None:
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(design.to_json())
+    os.replace(tmp, path)
+
+
+def _cmd_identify(args) -> int:
+    from controllers.config import load_design_params
+    from hil.study import identify
+
+    params = load_engine_params(args.params)
+    dp = load_design_params(args.design_params)
+    design = identify(params, dp, seed=args.seed, progress=True)
+    _write_design(design, args.out)
+    print(f"wrote {args.out} (sha256 {design.digest()[:16]})")
+    nl = design.nonlinear
+    f = design.fits["nonlinear"]
+    print(f"  eq (20): A0 = {nl.a0:.4g} 1/(r/min s), B0 = {nl.b0:.4g} 1/s, g0 = {nl.g0:.4g} r/min/s per mg"
+          f"   R^2 {f.r_squared:.3f}, {f.samples} samples")
+    for m in design.linear:
+        fl = design.fits[f"linear_{m.speed_rpm:g}"]
+        print(f"  eq (36) at {m.speed_rpm:6.0f} r/min: B = {m.b:8.4f} 1/s, C = {m.c:7.4f} r/min/s per mg"
+              f"   R^2 {fl.r_squared:.3f}")
+    p = design.pid
+    print(f"  PID (SIMC): Kp = {p.kp:.3f} mg per r/min, Ti = {p.ti_s:.3f} s")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from controllers.design import load_design
+    from hil.report import run_all, write_report
+
+    params = load_engine_params(args.params)
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    bad = [c for c in controllers if c not in CONTROLLER_NAMES] + [s for s in scenarios if s not in SCENARIO_NAMES]
+    if bad or not controllers or not scenarios:
+        raise ScenarioError(
+            f"unknown or empty choice {bad or '(none)'}; controllers: {', '.join(CONTROLLER_NAMES)}; "
+            f"scenarios: {', '.join(SCENARIO_NAMES)}"
+        )
+    if not args.design.exists():
+        print(f"{args.design} not found: identifying first")
+        _cmd_identify(argparse.Namespace(params=args.params, design_params=None, out=args.design, seed=0))
+    design = load_design(args.design)
+    runs = run_all(design, params, seed=args.seed, controllers=controllers, scenarios=scenarios)
+    for path in write_report(runs, args.out):
+        print(f"wrote {path}")
+    print((args.out / "metrics.md").read_text(encoding="utf-8"))
+    return 0
+
+
 def _cmd_params(args) -> int:
     p = load_engine_params(args.params)
     g = p.geometry
@@ -107,14 +187,15 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
-COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "params": _cmd_params, "scenarios": _cmd_scenarios}
+COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "report": _cmd_report,
+            "params": _cmd_params, "scenarios": _cmd_scenarios}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except (ParameterError, ScenarioError) as exc:
+    except (ParameterError, ScenarioError, DesignError, IdentificationError) as exc:
         print(f"dieselgov {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -19,6 +19,7 @@ class PlantBench:
     simulated_s: float
     wall_s: float  # median of the repeats
     best_wall_s: float  # fastest repeat: the machine's capability without interference
+    cpu_s: float  # median process CPU time of the repeats (time stolen by the host excluded)
     firings: int
 
     @property
@@ -28,6 +29,10 @@ class PlantBench:
     @property
     def best_realtime_factor(self) -> float:
         return self.simulated_s / self.best_wall_s
+
+    @property
+    def cpu_realtime_factor(self) -> float:
+        return self.simulated_s / self.cpu_s
 
     @property
     def us_per_firing(self) -> float:
@@ -43,17 +48,49 @@ def bench_plant(
     speed = params.rated.speed_rpm if speed_rpm is None else speed_rpm
     fuel, _ = equilibrium_fuel_mg(params, speed, LoadState())
     soi = params.injector.soi_nominal_deg
-    walls, firings = [], 0
+    walls, cpus, firings = [], [], 0
     for rep in range(repeats + 1):  # the first run warms the caches and is not counted
         eng = CylinderEngine(params, seed=rep, speed_rpm=speed, fuel_mg=fuel, resolution_deg=resolution_deg,
                              record=record)
         firings = 0
+        c0 = time.process_time()
         t0 = time.perf_counter()
         while eng.time_s < simulated_s:
             eng.inject(eng.next_cylinder, soi, fuel_mg=fuel)
             eng.step_firing()
             firings += 1
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         if rep:
             walls.append(wall)
-    return PlantBench(resolution_deg, record, eng.time_s, statistics.median(walls), min(walls), firings)
+            cpus.append(cpu)
+    return PlantBench(resolution_deg, record, eng.time_s, statistics.median(walls), min(walls),
+                      statistics.median(cpus), firings)
+
+
+@dataclass(frozen=True)
+class ControllerBench:
+    controller: str
+    steps: int
+    mean_us: float
+    median_us: float
+    p99_us: float
+    max_us: float
+
+
+def bench_controllers(design, params: EngineParams, *, scenario_name: str = "accel_decel", seed: int = 0,
+                      controllers=("DONMPC", "DOLMPC", "DOLMMPC", "PID")) -> list[ControllerBench]:
+    """Wall time of each controller's step (float, Python, this machine) over a closed-loop run."""
+    import numpy as np
+
+    from plant.scenarios import scenario
+
+    from .study import simulate
+
+    out = []
+    for name in controllers:
+        run = simulate(name, scenario(scenario_name), seed, design=design, params=params)
+        ct = run.compute_s[run.closed_loop] * 1e6
+        out.append(ControllerBench(name, int(ct.size), float(ct.mean()), float(np.median(ct)),
+                                   float(np.percentile(ct, 99)), float(ct.max())))
+    return out

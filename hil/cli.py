@@ -46,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run (default 20)")
     b.add_argument("--resolution", type=float, default=1.0, help="crank-angle resolution in degrees (default 1)")
     b.add_argument("--repeats", type=int, default=5, help="timed runs; median and best are reported (default 5)")
+    b.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+                   help="design file for the controller figures (identified on the fly if missing)")
     engine_file(b)
 
     i = sub.add_parser("identify", help="identify the control models and write the design file")
@@ -103,8 +105,18 @@ def _cmd_bench(args) -> int:
         what = "with crank-angle trace" if record else "stepping only (no trace)"
         verdict = "meets" if r.realtime_factor >= goal else "MISSES"
         print(f"  {what:26s} {r.realtime_factor:6.1f} x real time median, {r.best_realtime_factor:6.1f} x best of "
-              f"{args.repeats}  ({r.us_per_firing:5.1f} us per firing; {r.simulated_s:.1f} s simulated per run)  "
-              f"{verdict} the {goal:.0f}x goal")
+              f"{args.repeats}, {r.cpu_realtime_factor:6.1f} x per CPU second  ({r.us_per_firing:5.1f} us per firing; "
+              f"{r.simulated_s:.1f} s simulated per run)  {verdict} the {goal:.0f}x goal")
+    from controllers.design import load_design
+
+    from hil.bench import bench_controllers
+    from hil.study import identify
+
+    design = load_design(args.design) if args.design.exists() else identify(params)
+    print("controller step, floating point on this machine (closed loop over accel_decel):")
+    for b in bench_controllers(design, params):
+        print(f"  {b.controller:8s} mean {b.mean_us:8.1f} us  median {b.median_us:8.1f} us  "
+              f"p99 {b.p99_us:8.1f} us  max {b.max_us:8.1f} us  ({b.steps} steps)")
     return 0
 
 

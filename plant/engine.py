@@ -540,7 +540,8 @@ class CylinderEngine:
             measured_speed += self._speed_noise * self._meas_noise.one()
         if self.record:
             # the closed-cycle part of the pressures now; the manifold part when the trace is read
-            pres = self._trace.take(seg.flat_rec)
+            pres = np.zeros(seg.flat_rec.shape, np.float32)  # float32: half the memory of a long log
+            self._trace.take(seg.flat_rec, out=pres)
             m_st = sh.starter(speed[:-1]) if starter else None
             self._log.append(
                 (times[:-1], speed[:-1], m_ip[:-1], pres, k_prop, load.extra_nm, m_st,

@@ -120,17 +120,6 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _write_design(design, path: Path) -> None:
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(design.to_json())
-    os.replace(tmp, path)
-
-
 def _cmd_identify(args) -> int:
     from controllers.config import load_design_params
     from hil.study import identify
@@ -138,7 +127,9 @@ def _cmd_identify(args) -> int:
     params = load_engine_params(args.params)
     dp = load_design_params(args.design_params)
     design = identify(params, dp, seed=args.seed, progress=True)
-    _write_design(design, args.out)
+    from hil.files import write_text
+
+    write_text(args.out, design.to_json())
     print(f"wrote {args.out} (sha256 {design.digest()[:16]})")
     nl = design.nonlinear
     f = design.fits["nonlinear"]

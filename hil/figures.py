@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hil.files import write_atomic  # noqa: E402
 from plant.cycle import crank_slider  # noqa: E402
 from plant.engine import CylinderEngine  # noqa: E402
 from plant.loads import LoadState  # noqa: E402
@@ -21,18 +20,11 @@ from plant.params import EngineParams  # noqa: E402
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Write a PNG atomically: a crash never leaves half a file behind."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".png", dir=path.parent)
-    os.close(fd)
+    """Write a figure as PNG, atomically."""
     try:
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
+        return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
 
 
 def _run_open_loop(engine: CylinderEngine, fuel, duration_s: float, soi_deg: float) -> None:

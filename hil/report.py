@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
 
 from controllers.design import Design
@@ -14,6 +12,7 @@ from plant.params import EngineParams
 from plant.scenarios import SCENARIO_NAMES, scenario
 
 from .figures import plt, save_figure
+from .files import write_text
 from .metrics import Metrics, compute
 from .study import CONTROLLER_NAMES, Run, simulate
 
@@ -55,15 +54,6 @@ def metrics_table(metrics: list[Metrics]) -> tuple[str, str]:
         rows.append("| " + " | ".join(fmt.format(d[k]) for k, _, fmt in COLUMNS) + " |")
         w.writerow([d[k] if isinstance(d[k], str) else f"{d[k]:.6g}" for k, _, _ in COLUMNS])
     return "\n".join([head, rule, *rows]) + "\n", buf.getvalue()
-
-
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
-    return path
 
 
 def fig_observers(runs, out: Path) -> list[Path]:
@@ -167,7 +157,7 @@ def write_report(runs, out: Path) -> list[Path]:
         "IAE over the closed-loop part. Fluctuation: the last 3 s of each run. "
         "Compute: wall time of the controller's step on this machine (Python, float).\n"
     )
-    written = [_write_text(out / "metrics.md", title + md + notes), _write_text(out / "metrics.csv", csv_text)]
+    written = [write_text(out / "metrics.md", title + md + notes), write_text(out / "metrics.csv", csv_text)]
     written += fig_observers(runs, out)
     written += fig_control(runs, out)
     return written

@@ -1,0 +1,65 @@
+"""The command line: verbs, outputs and error messages."""
+
+import json
+
+import pytest
+
+from hil.cli import main
+
+
+def test_help_lists_the_verbs(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for verb in ("demo", "identify", "report", "bench", "params", "scenarios"):
+        assert verb in out
+
+
+def test_bad_parameter_file_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "engine.toml"
+    bad.write_text("[rated]\npower_w = 'lots'\n")
+    assert main(["params", "--file", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "dieselgov params: error:" in err and str(bad) in err
+
+
+def test_missing_parameter_file(tmp_path, capsys):
+    assert main(["params", "--file", str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read engine parameter file" in capsys.readouterr().err
+
+
+def test_scenarios_and_params(capsys):
+    assert main(["scenarios"]) == 0
+    assert "load_step" in capsys.readouterr().out
+    assert main(["params"]) == 0
+    assert "14.00 L" in capsys.readouterr().out
+
+
+def test_identify_is_deterministic_and_report_writes_its_files(tmp_path, capsys):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert main(["identify", "--out", str(a)]) == 0
+    assert main(["identify", "--out", str(b)]) == 0
+    assert a.read_bytes() == b.read_bytes()
+    assert json.loads(a.read_text())["format"] == "dieselgov-design/1"
+    out = tmp_path / "report"
+    assert main(["report", "--design", str(a), "--out", str(out), "--controllers", "PID,DOLMMPC",
+                 "--scenarios", "first_loading"]) == 0
+    md = (out / "metrics.md").read_text()
+    assert "| DOLMMPC | first_loading |" in md and "| PID | first_loading |" in md
+    assert (out / "metrics.csv").read_text().count("\n") == 3
+    assert (out / "fig11_multiple_conditions.png").stat().st_size > 10_000
+    assert not list(out.glob(".*"))  # no temporary files left behind
+
+
+def test_report_refuses_unknown_choices(tmp_path, capsys):
+    assert main(["report", "--out", str(tmp_path), "--controllers", "LQR"]) == 2
+    assert "LQR" in capsys.readouterr().err
+
+
+def test_report_refuses_a_broken_design_file(tmp_path, capsys):
+    bad = tmp_path / "design.json"
+    bad.write_text("{not json")
+    assert main(["report", "--design", str(bad), "--out", str(tmp_path / "r")]) == 2
+    assert "not a JSON design file" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

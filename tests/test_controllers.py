@@ -274,6 +274,8 @@ def test_simc_gains():
     ("observer_linear", {"r0": 0.0}, "observer_linear.r0"),
     ("observer_nonlinear", {"k_h": -2.0}, "observer_nonlinear.k_h"),
     ("observer_linear", {"lambda_": -1.0}, "observer_linear.lambda_"),
+    ("observer_nonlinear", {"lambda_": 0.0}, "observer_nonlinear.lambda_"),
+    ("observer_linear", {"c": 0.0}, "observer_linear.c"),
     ("reference", {"speeds_rpm": [600.0, 1200.0, 900.0]}, "ascending"),
     ("reference", {"speeds_rpm": [600.0, 900.0, 900.0]}, "ascending"),
     ("mpc", {"prediction_horizon": 15.0}, "integer"),

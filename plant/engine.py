@@ -123,7 +123,7 @@ class _Segment:
     g_im: np.ndarray  # (L+1,) sum over cylinders of w_im dV/dtheta: torque per pascal of p_im
     g_em: np.ndarray  # (L+1,) the same for p_em
     dv_sum_p0: np.ndarray  # (L+1,) p_amb * sum of dV/dtheta: the crankcase side of the pistons
-    flat_rec: np.ndarray  # (6, L) the recorded points (the step's end is the next step's start)
+    flat_rec_t: np.ndarray  # (L, 6) the recorded points (the step's end is the next step's start)
     w_im_rec: np.ndarray  # (6, L) weight of p_im in each cylinder's pressure
     w_em_rec: np.ndarray  # (6, L) weight of p_em
     tooth_rel: np.ndarray  # grid steps after the start
@@ -255,7 +255,7 @@ class CylinderEngine:
         self._cycle_cov = p.combustion.cycle_variation if self.noise else 0.0
         self._id_deg_per_rpm = ignition_delay_deg(p, 1.0)
         self._segments: dict[tuple[int, int], _Segment] = {}
-        self._log: list[tuple] = []
+        self._rec = _Recorder(self.n_cyl)
         self._init_cylinders(fuel_mg, speed_rpm)
         if fuel_mg > 0.0:
             self.last_lambda = self._air_per_pa * self.gas_state.p_im_pa / (fuel_mg * 1e-6 * self._afr)
@@ -330,7 +330,7 @@ class CylinderEngine:
         seg = _Segment(
             flat=flat, g_im=(t.w_im[psi] * dv).sum(axis=0),
             g_em=(t.w_em[psi] * dv).sum(axis=0), dv_sum_p0=self.gas.p0 * dv.sum(axis=0),
-            flat_rec=np.ascontiguousarray(flat[:, :-1]), w_im_rec=np.ascontiguousarray(t.w_im[psi[:, :-1]]),
+            flat_rec_t=np.ascontiguousarray(flat[:, :-1].T), w_im_rec=np.ascontiguousarray(t.w_im[psi[:, :-1]]),
             w_em_rec=np.ascontiguousarray(t.w_em[psi[:, :-1]]),
             tooth_rel=(teeth - a0) / self.res, tooth_id=ids.astype(np.int64), cam_rel=(cams - a0) / self.res,
             ends_on_tooth=bool(teeth.size) and abs(teeth[-1] - (a0 + length * self.res)) < 1e-9,
@@ -539,15 +539,9 @@ class CylinderEngine:
         if self.noise and self._speed_noise > 0.0:
             measured_speed += self._speed_noise * self._meas_noise.one()
         if self.record:
-            # the closed-cycle part of the pressures now; the manifold part when the trace is read
-            pres = np.zeros(seg.flat_rec.shape, np.float32)  # float32: half the memory of a long log
-            self._trace.take(seg.flat_rec, out=pres)
-            m_st = sh.starter(speed[:-1]) if starter else None
-            self._log.append(
-                (times[:-1], speed[:-1], m_ip[:-1], pres, k_prop, load.extra_nm, m_st,
-                 i0, p_im, p_em, self.last_lambda, self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg,
-                 tooth_t, seg.tooth_id, cam_t, seg)
-            )
+            self._rec.add(self, seg, length, times, speed, m_ip, sh.starter(speed[:-1]) if starter else None,
+                          (i0, k_prop, load.extra_nm, p_im, p_em, self.last_lambda,
+                           self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg), tooth_t, cam_t)
         # commit the state and advance the gas path over the step
         self._i = i1
         self.time_s = t_end
@@ -602,24 +596,28 @@ class CylinderEngine:
         step), ``brake_power_w``; and the sensor view ``tooth_time_s, tooth_id, cam_time_s``
         (one entry per edge, not per grid point).
         """
-        if not self._log:
+        rec = self._rec
+        if not rec.steps:
             raise RuntimeError("no trace recorded: the engine has not been stepped (or record=False)")
-        cols = list(zip(*self._log))
-        lengths = np.array([a.size for a in cols[0]])
-        speed = np.concatenate(cols[1])
-        m_ip = np.concatenate(cols[2])
+        n = rec.pos
+        lengths = np.array([s[1] for s in rec.steps])
+        cols = list(zip(*(s[2] for s in rec.steps)))  # per-step scalars
+        speed = rec.speed[:n].astype(float)
+        m_ip = rec.m_ip[:n].astype(float)
         fric = self.shaft.friction(speed)
-        load = np.repeat(np.asarray(cols[4]), lengths) * speed**2 + np.repeat(np.asarray(cols[5]), lengths)
-        starter = np.concatenate([np.zeros(n) if s is None else s for n, s in zip(lengths, cols[6])])
-        angle = np.concatenate([(i0 + np.arange(n)) * self.res for i0, n in zip(cols[7], lengths)])
+        load = np.repeat(np.asarray(cols[1]), lengths) * speed**2 + np.repeat(np.asarray(cols[2]), lengths)
+        starter = rec.starter[:n].astype(float)
+        angle = np.concatenate([(i0 + np.arange(k)) * self.res for i0, k in zip(cols[0], lengths)])
+        pres = rec.closed[:n].T.astype(float)  # the closed-cycle part, then the manifolds' share
+        pos = 0
+        for (seg, k, scalars) in rec.steps:
+            pres[:, pos : pos + k] += seg.w_im_rec * scalars[3] + seg.w_em_rec * scalars[4]
+            pos += k
         out = {
-            "time_s": np.concatenate(cols[0]),
+            "time_s": rec.time[:n].copy(),
             "angle_deg": angle,
             "speed_rpm": speed,
-            "pressure_pa": np.concatenate(
-                [closed + s.w_im_rec * pi + s.w_em_rec * pe for closed, s, pi, pe in zip(cols[3], cols[16], cols[8], cols[9])],
-                axis=1,
-            ),
+            "pressure_pa": pres,
             "torque_ip_nm": m_ip,
             "friction_nm": fric,
             "load_nm": load,
@@ -627,15 +625,62 @@ class CylinderEngine:
             "net_torque_nm": m_ip - fric - load + starter,
             "brake_power_w": (m_ip - fric) * speed / RPM_PER_RAD_S,
         }
-        for key, col in zip(("p_im_pa", "p_em_pa", "lambda", "turbo_rpm", "fuel_mg"), cols[8:13]):
+        for key, col in zip(("p_im_pa", "p_em_pa", "lambda", "turbo_rpm", "fuel_mg"), cols[3:8]):
             out[key] = np.repeat(np.asarray(col, dtype=float), lengths)
-        out["tooth_time_s"] = np.concatenate(cols[13])
-        out["tooth_id"] = np.concatenate(cols[14])
-        out["cam_time_s"] = np.concatenate(cols[15])
+        out["tooth_time_s"] = np.concatenate(rec.teeth) if rec.teeth else np.zeros(0)
+        out["tooth_id"] = np.concatenate(rec.tooth_ids) if rec.tooth_ids else np.zeros(0, np.int64)
+        out["cam_time_s"] = np.concatenate(rec.cams) if rec.cams else np.zeros(0)
         return out
 
 
 _acc = np.add.accumulate
+
+
+class _Recorder:
+    """The crank-angle log: growing column buffers (no allocation per step) and per-step scalars."""
+
+    def __init__(self, n_cyl: int):
+        self.n_cyl = n_cyl
+        self.pos = 0
+        self._grow(4096)
+        self.steps: list[tuple] = []  # (segment geometry, points, scalars)
+        self.teeth: list[np.ndarray] = []
+        self.tooth_ids: list[np.ndarray] = []
+        self.cams: list[np.ndarray] = []
+
+    def _grow(self, cap: int) -> None:
+        old = getattr(self, "time", None)
+        # float64 where the resolution matters (time), float32 elsewhere: a long log touches less
+        # new memory (a first touch costs ~10 us a page on this kind of VM)
+        new = {"time": np.zeros(cap), "speed": np.zeros(cap, np.float32), "m_ip": np.zeros(cap, np.float32),
+               "starter": np.zeros(cap, np.float32)}
+        closed = np.zeros((cap, self.n_cyl), np.float32)
+        if old is not None:
+            for name in new:
+                new[name][: self.pos] = getattr(self, name)[: self.pos]
+            closed[: self.pos] = self.closed[: self.pos]
+        for name, arr in new.items():
+            setattr(self, name, arr)
+        self.closed = closed
+        self.cap = cap
+
+    def add(self, engine, seg, length, times, speed, m_ip, starter, scalars, tooth_t, cam_t) -> None:
+        a, b = self.pos, self.pos + length
+        if b > self.cap:
+            self._grow(2 * max(self.cap, length))
+        self.time[a:b] = times[:-1]
+        self.speed[a:b] = speed[:-1]
+        self.m_ip[a:b] = m_ip[:-1]
+        if starter is not None:
+            self.starter[a:b] = starter
+        engine._trace.take(seg.flat_rec_t, out=self.closed[a:b])
+        self.pos = b
+        self.steps.append((seg, length, scalars))
+        if tooth_t.size:
+            self.teeth.append(tooth_t)
+            self.tooth_ids.append(seg.tooth_id)
+        if cam_t.size:
+            self.cams.append(cam_t)
 
 
 class _NormalStream:

@@ -45,7 +45,7 @@ def test_mean_torque_is_the_cycle_average_of_the_cylinder_model():
         eng.inject(eng.next_cylinder, SOI, fuel_mg=250.0)
         eng.step_firing()
     eng.gas_state = gas.copy()
-    eng._log.clear()
+    eng._rec = type(eng._rec)(eng.n_cyl)  # forget the warm-up cycle
     n_cycle_start = eng.speed_rpm
     for _ in range(6):
         eng.inject(eng.next_cylinder, SOI, fuel_mg=250.0)

@@ -140,7 +140,7 @@ def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, des
             if not started:
                 ctrl.start(x, u_applied)
                 started = True
-            ref = scenario.reference_rpm(t + h * horizon)
+            ref = scenario.telegraph.projected_rpm(t, h * horizon)  # causal: what the ECU knows now
             m = Measurement(t, x, h, u_applied, u_lmt, ref)
             t0 = time.perf_counter()
             u_cmd = ctrl.step(m)

@@ -96,6 +96,22 @@ class Telegraph:
         ts, rs = self.breakpoints
         return np.interp(t_s, ts, rs)
 
+    def target_rpm(self, t_s: float) -> float:
+        """The telegraph position in force at ``t_s`` (where the ramp is heading)."""
+        target = self.initial_rpm
+        for t_cmd, speed in self.commands:
+            if t_cmd > t_s:
+                break
+            target = speed
+        return target
+
+    def projected_rpm(self, t_s: float, ahead_s: np.ndarray) -> np.ndarray:
+        """The reference ``ahead_s`` seconds on as an ECU can know it at ``t_s``: the ramp
+        from the present reference toward the present target, no future telegraph moves."""
+        r, target = float(self.reference_rpm(t_s)), self.target_rpm(t_s)
+        step = np.minimum(self.ramp_rpm_per_s * np.asarray(ahead_s), abs(target - r))
+        return r + math.copysign(1.0, target - r) * step
+
 
 @dataclass(frozen=True)
 class LoadSchedule:

@@ -135,3 +135,13 @@ def test_start_scenario_begins_on_the_starter():
 def test_bad_scenario_fields():
     with pytest.raises(ScenarioError, match="duration_s"):
         Scenario("x", "y", 0.0, Telegraph(600.0))
+
+
+def test_projected_reference_is_causal():
+    tg = Telegraph(600.0, ((1.0, 900.0), (2.0, 600.0)), ramp_rpm_per_s=100.0)
+    ahead = np.array([0.5, 1.0, 5.0])
+    np.testing.assert_allclose(tg.projected_rpm(0.5, ahead), [600.0, 600.0, 600.0])  # the move at 1 s is unknown
+    np.testing.assert_allclose(tg.projected_rpm(1.5, ahead), [700.0, 750.0, 900.0])  # ramping, capped at the target
+    assert tg.reference_rpm(2.5) == pytest.approx(650.0)
+    np.testing.assert_allclose(tg.projected_rpm(2.5, ahead), [600.0, 600.0, 600.0])  # heading back down, capped
+    assert tg.target_rpm(1.99) == 900.0 and tg.target_rpm(2.0) == 600.0

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify report test bench clean
+.PHONY: setup demo identify generate build report test bench clean
 
 setup: $(STAMP)
 
@@ -25,6 +25,15 @@ demo: $(STAMP)
 ## identify: the control models and the design file
 identify: $(STAMP)
 	$(VENV)/bin/dieselgov identify --out $(DESIGN)
+
+## generate: fixed-point C tables and calibration from the design, into build/generated/
+generate: $(STAMP)
+	$(VENV)/bin/dieselgov identify --out $(DESIGN)
+	$(VENV)/bin/dieselgov generate --design $(DESIGN) --out build/generated
+
+## build: the firmware for the host (strict flags) wrapped by cffi, into build/ecu/
+build: generate
+	$(PY) -c "from hil.ecu_build import build; print(build('release'))"
 
 ## report: the software study (every controller over every scenario): metrics and Figs. 7-11
 report: $(STAMP)

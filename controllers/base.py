@@ -30,6 +30,11 @@ class Measurement:
         the fuel limit in force now, u_lmt(t) (smoke limiter and u_max).
     x_ref_rpm : ndarray
         reference speed over the prediction horizon, x_r(k+1) .. x_r(k+p).
+    ref_rpm, target_rpm, ramp_rpm_per_s : float
+        what the projection came from: the present ramped reference, the telegraph target and
+        the ramp rate (for a controller that projects itself, as the firmware does).
+    boost_pa : float
+        intake manifold pressure (the smoke limiter's input).
     """
 
     t_s: float
@@ -38,6 +43,10 @@ class Measurement:
     u_prev_mg: float
     u_lmt_mg: float
     x_ref_rpm: np.ndarray
+    ref_rpm: float = float("nan")
+    target_rpm: float = float("nan")
+    ramp_rpm_per_s: float = float("nan")
+    boost_pa: float = float("nan")
 
 
 class Controller(ABC):

@@ -12,7 +12,7 @@ import bisect
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,14 @@ from .config import DesignError, DesignParams, design_from_dict
 from .identify import Fit
 
 FORMAT = "dieselgov-design/1"
+
+# Engine facts the firmware needs beside the control design, copied from the engine
+# parameters by the identification step (codegen does not read engine.toml itself).
+ENGINE_KEYS = (
+    "rated_speed_rpm", "cylinders", "firing_order", "fuel_max_mg", "injector_flow_mg_per_ms",
+    "injector_dead_time_us", "pulse_max_us", "soi_nominal_deg", "teeth", "missing_teeth",
+    "first_tooth_deg", "cam_edge_deg",
+)
 
 
 @dataclass(frozen=True)
@@ -151,6 +159,7 @@ class Design:
     linear: tuple[LinearModel, ...]
     pid: PidGains
     fits: dict[str, Fit]
+    engine: dict[str, Any] = field(default_factory=dict)  # the engine facts the ECU needs (see ENGINE_KEYS)
 
     def __post_init__(self) -> None:
         speeds = tuple(m.speed_rpm for m in self.linear)
@@ -200,6 +209,7 @@ class Design:
             "switch_points_rpm": list(self.switch_points_rpm),
             "gain_tables": tables,
             "fits": {k: v.to_dict() for k, v in self.fits.items()},
+            "engine": self.engine,
         }
 
     def to_json(self) -> str:
@@ -228,6 +238,7 @@ def design_from_json(text: str, *, source: str = "<json>") -> Design:
             linear=tuple(LinearModel(float(m["speed_rpm"]), float(m["B"]), float(m["C"])) for m in raw["linear"]),
             pid=PidGains(**{k: float(v) for k, v in raw["pid"].items()}),
             fits=fits,
+            engine=dict(raw.get("engine", {})),
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, DesignError):

@@ -18,6 +18,7 @@ EPILOG = """examples:
   dieselgov demo                      figures of the engine model into build/report/
   dieselgov identify                  identify the models, write the design file build/design/design.json
   dieselgov report                    the software study: metrics table and Figs. 7-11 into build/report/
+  dieselgov generate                  fixed-point ECU tables and calibration (C) into build/generated/
   dieselgov bench                     speed of the engine model (simulated s per wall s)
   dieselgov params --file my.toml     check a parameter file and print the engine it describes
   dieselgov scenarios                 the operating conditions of the study
@@ -56,6 +57,12 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--out", type=Path, default=Path("build/design/design.json"), help="design file to write")
     i.add_argument("--seed", type=int, default=0, help="seed of the identification runs (default 0)")
     engine_file(i)
+
+    g = sub.add_parser("generate", help="generate the fixed-point ECU tables and calibration (C) from the design")
+    g.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+                   help="design file (made with `dieselgov identify` if missing)")
+    g.add_argument("--out", type=Path, default=Path("build/generated"), help="output folder (default build/generated)")
+    engine_file(g)
 
     r = sub.add_parser("report", help="run the software study and write its metrics and figures")
     r.add_argument("--design", type=Path, default=Path("build/design/design.json"),
@@ -144,6 +151,28 @@ def _cmd_identify(args) -> int:
     return 0
 
 
+def _cmd_generate(args) -> int:
+    from codegen.generate import GenerationError, generate
+    from controllers.design import design_from_json
+
+    from hil.ecu_build import write_generated
+
+    if not args.design.exists():
+        print(f"{args.design} not found: identifying first")
+        _cmd_identify(argparse.Namespace(params=args.params, design_params=None, out=args.design, seed=0))
+    text = args.design.read_text(encoding="utf-8")
+    try:
+        files = generate(design_from_json(text, source=str(args.design)), design_text=text)
+    except GenerationError as exc:
+        raise DesignError(f"generation refused: {exc}") from None
+    changed = write_generated(files, args.out)
+    for name in sorted(files):
+        print(f"{'wrote' if args.out / name in changed else 'unchanged'} {args.out / name}")
+    ctx = __import__("json").loads(files["dg_context.json"])
+    print(f"  worst-case error of the quantised law {ctx['error_bound_mg']:.3g} mg (tolerance {ctx['tolerance_mg']:.3g} mg)")
+    return 0
+
+
 def _cmd_report(args) -> int:
     from controllers.design import load_design
     from hil.report import run_all, write_report
@@ -190,7 +219,8 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
-COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "report": _cmd_report,
+COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "generate": _cmd_generate,
+            "report": _cmd_report,
             "params": _cmd_params, "scenarios": _cmd_scenarios}
 
 

@@ -72,7 +72,15 @@ def identify(params: EngineParams | None = None, dp: DesignParams | None = None,
     nonlinear = NonlinearModel(nl["A0"], nl["B0"], nl["g0"])
     middle = linear[(len(linear) - 1) // 2]
     pid = simc_gains(middle, tau_c_factor=dp.pid_tau_c_factor, tf_s=dp.pid_tf_s)
-    return Design(dp, nonlinear, tuple(linear), pid, fits)
+    inj, sen = params.injector, params.sensors
+    engine = {
+        "rated_speed_rpm": params.rated.speed_rpm, "cylinders": params.geometry.cylinders,
+        "firing_order": list(params.geometry.firing_order), "fuel_max_mg": inj.fuel_max_mg,
+        "injector_flow_mg_per_ms": inj.flow_mg_per_ms, "injector_dead_time_us": inj.dead_time_us,
+        "pulse_max_us": inj.pulse_max_us, "soi_nominal_deg": inj.soi_nominal_deg, "teeth": sen.teeth,
+        "missing_teeth": sen.missing_teeth, "first_tooth_deg": sen.first_tooth_deg, "cam_edge_deg": sen.cam_edge_deg,
+    }
+    return Design(dp, nonlinear, tuple(linear), pid, fits, engine)
 
 
 def make_controller(name: str, design: Design) -> Controller:
@@ -103,6 +111,8 @@ class Run:
     z1: np.ndarray
     compute_s: np.ndarray
     load_nm: np.ndarray
+    h_s: np.ndarray  # the step time the controller was given
+    boost_pa: np.ndarray  # the boost the limiter was given
     counters: dict = field(default_factory=dict)
 
 
@@ -113,8 +123,12 @@ def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
 
 
 def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, design: Design,
-             params: EngineParams | None = None) -> Run:
-    """Run ``controller`` over ``scenario`` with the plant's noise seeded by ``seed``."""
+             params: EngineParams | None = None, ecu_inputs: bool = False) -> Run:
+    """Run ``controller`` over ``scenario`` with the plant's noise seeded by ``seed``.
+
+    ``ecu_inputs``: quantise the measurements as the ECU sees them (h in whole microseconds,
+    boost in whole pascals), so that a float controller and the firmware get identical inputs.
+    """
     params = params if params is not None else load_engine_params()
     ctrl = make_controller(controller, design) if isinstance(controller, str) else controller
     dp = design.params
@@ -124,13 +138,18 @@ def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, des
     u_applied = dp.cranking_fuel_mg if scenario.start_from_rest else scenario.initial_fuel_mg(params)
     p = dp.prediction_horizon
     horizon = np.arange(1, p + 1)
-    log: dict[str, list] = {k: [] for k in ("t", "x", "xt", "r", "uc", "u", "ul", "cl", "z2", "z1", "ct", "ld")}
+    log: dict[str, list] = {k: [] for k in ("t", "x", "xt", "r", "uc", "u", "ul", "cl", "z2", "z1", "ct", "ld",
+                                             "h", "pb")}
     eng.inject(eng.next_cylinder, soi, fuel_mg=u_applied)
     rec = eng.step_firing()
     started = False
     while rec.time_s < scenario.duration_s:
-        x, h, t = rec.measured_speed_rpm, rec.measured_h_s, rec.time_s
-        u_lmt = fuel_limit(dp, rec.p_im_pa)
+        x, h, t, boost = rec.measured_speed_rpm, rec.measured_h_s, rec.time_s, rec.p_im_pa
+        if ecu_inputs and not rec.stalled:
+            h = round(h * 1e6) * 1e-6
+            x = 20.0 / h
+            boost = float(round(boost))
+        u_lmt = fuel_limit(dp, boost)
         if rec.stalled:
             x, h = 0.0, np.inf
         if not closed and x >= scenario.closed_loop_rpm:
@@ -140,8 +159,10 @@ def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, des
             if not started:
                 ctrl.start(x, u_applied)
                 started = True
-            ref = scenario.telegraph.projected_rpm(t, h * horizon)  # causal: what the ECU knows now
-            m = Measurement(t, x, h, u_applied, u_lmt, ref)
+            tg = scenario.telegraph
+            ref = tg.projected_rpm(t, h * horizon)  # causal: what the ECU knows now
+            m = Measurement(t, x, h, u_applied, u_lmt, ref, float(tg.reference_rpm(t)), tg.target_rpm(t),
+                            tg.ramp_rpm_per_s, boost)
             t0 = time.perf_counter()
             u_cmd = ctrl.step(m)
             ct = time.perf_counter() - t0
@@ -151,12 +172,12 @@ def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, des
         tel = ctrl.telemetry() if started else {}
         for key, val in (("t", t), ("x", x), ("xt", rec.mean_speed_rpm), ("r", float(scenario.reference_rpm(t))),
                          ("uc", u_cmd), ("u", u_applied), ("ul", u_lmt), ("cl", closed), ("z2", tel.get("z2_rpm_s", np.nan)),
-                         ("z1", tel.get("z1_rpm", np.nan)), ("ct", ct), ("ld", rec.load_nm)):
+                         ("z1", tel.get("z1_rpm", np.nan)), ("ct", ct), ("ld", rec.load_nm), ("h", h), ("pb", boost)):
             log[key].append(val)
         eng.inject(rec.next_cylinder, soi, fuel_mg=u_applied)
         rec = eng.step_firing()
     arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
     c = eng.counters
     return Run(ctrl.name, scenario, seed, arr["t"], arr["x"], arr["xt"], arr["r"], arr["uc"], arr["u"], arr["ul"],
-               arr["cl"].astype(bool), arr["z2"], arr["z1"], arr["ct"], arr["ld"],
+               arr["cl"].astype(bool), arr["z2"], arr["z1"], arr["ct"], arr["ld"], arr["h"], arr["pb"],
                {"fired": c.fired, "missed": c.missed, "rejected": c.rejected_total, "late": c.late})

@@ -1,0 +1,176 @@
+"""From a design file to fixed-point C: validate → range analysis → quantise → context (JSON,
+hashed) → render with Jinja2 (StrictUndefined) → strings. The caller writes the files.
+
+The context holds every number the C needs, already formatted choices made here; the templates
+only lay them out. Output is byte-identical for the same design (no dates; the banner carries
+the design's hash).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from jinja2 import Environment, FileSystemLoader, StrictUndefined
+
+from controllers.design import ENGINE_KEYS, Design
+
+from .fixedpoint import FormatError, QFormat, choose, quantisation_error
+
+TEMPLATES = Path(__file__).with_name("templates")
+OUTPUTS = ("dg_formats.h", "dg_tables.h", "dg_tables.c")
+PREFIX = "dg_"
+OVERSPEED_FACTOR = 1.15  # fuel cut above 1.15 x rated (issue: overspeed protection)
+OVERSPEED_RESUME = 1.10  # hysteresis: fuel back below 1.10 x rated
+STALL_TIME_US = 500_000  # no crank tooth for 0.5 s: stalled
+ENVELOPE_SPEED = 1.2  # speed 0 .. 1.2 x rated
+TOLERANCE_SHARE = 0.05  # the quantised law may use 5 % of the 0.1 % u_max equivalence tolerance
+
+
+class GenerationError(ValueError):
+    """The design cannot be generated as fixed-point C (a value named in the message)."""
+
+
+def _signal_formats(design: Design) -> dict[str, QFormat]:
+    p = design.params
+    rated = float(design.engine["rated_speed_rpm"])
+    x_env = ENVELOPE_SPEED * rated
+    u_max = p.u_max_mg
+    d_max = 2.0 * max(abs(m.b) * x_env + abs(m.c) * u_max for m in design.linear)
+    h_max = 20.0 / (0.5 * p.closed_loop_rpm)  # the longest step the closed loop takes (s)
+    kh = max(p.observer_linear.k_h, p.observer_nonlinear.k_h)
+    return {
+        "X": choose("speed (x, reference, z1, e1, dx)", 2.0 * x_env, unit="r/min"),
+        "U": choose("fuel (u, du, u_lmt)", 2.0 * u_max, unit="mg"),
+        "D": choose("disturbance (z2, e2, model rate)", d_max, unit="r/min/s"),
+        "V": choose("observer law v", p.observer_linear.r0 + p.observer_linear.lambda_ * d_max, unit="r/min/s^2"),
+        "T": choose("time (h, h0)", kh * h_max, unit="s"),
+    }
+
+
+def _coef(name: str, values, unit: str) -> tuple[QFormat, list[int]]:
+    v = np.abs(np.asarray(values, dtype=float))
+    fmt = choose(name, float(v.max()) if v.size else 0.0, unit=unit)
+    return fmt, fmt.quantise_all(values)
+
+
+def build_context(design: Design, *, design_text: str | None = None) -> dict:
+    """Everything the templates need, as plain data. Raises GenerationError."""
+    missing = [k for k in ENGINE_KEYS if k not in design.engine]
+    if missing:
+        raise GenerationError(f"the design file has no engine facts {missing}: re-run `dieselgov identify`")
+    text = design_text if design_text is not None else design.to_json()
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    p, eng = design.params, design.engine
+    try:
+        sig = _signal_formats(design)
+        tables = design.gain_tables()
+        k_fmt, _ = _coef("gain row k", np.array([t.k for t in tables]), "mg per r/min")
+        kx_fmt, _ = _coef("k_x, k_dx", [[t.k_x, t.k_dx] for t in tables], "mg per r/min")
+        kdd_fmt, _ = _coef("k_dd", [t.k_dd for t in tables], "mg per r/min/s")
+        kdu_fmt, _ = _coef("k_du", [t.k_du for t in tables] + [1e-6], "1")
+        b_fmt, _ = _coef("B", [t.b for t in tables], "1/s")
+        c_fmt, _ = _coef("C", [t.c for t in tables], "r/min/s per mg")
+        lo = p.observer_linear
+        gain_fmt, _ = _coef("observer r0", [lo.r0], "r/min/s^2")
+        lam_fmt, _ = _coef("observer lambda", [lo.lambda_], "1/s")
+        cd_fmt, _ = _coef("observer c, k_h", [lo.c, lo.k_h], "1")
+        pid = design.pid
+        kp_fmt, _ = _coef("PID kp", [pid.kp], "mg per r/min")
+        ki_fmt, _ = _coef("PID kp/ti", [pid.kp / pid.ti_s], "mg per r/min s")
+        smoke = p.air_mg_per_bar / (p.lambda_min * p.afr_stoich) / 100.0  # mg per kPa of boost
+        sm_fmt, _ = _coef("smoke limit", [smoke], "mg per kPa")
+        inj_fmt, _ = _coef("injector", [1000.0 / eng["injector_flow_mg_per_ms"]], "us per mg")
+    except FormatError as exc:
+        raise GenerationError(str(exc)) from None
+
+    x, u, d = sig["X"], sig["U"], sig["D"]
+    switch = list(design.switch_points_rpm) + [math.inf]
+    table_ctx = []
+    for t, hi in zip(tables, switch):
+        table_ctx.append({
+            "speed_rpm": t.speed_rpm,
+            "switch_hi": x.quantise(hi) if math.isfinite(hi) else "INT32_MAX",
+            "b": b_fmt.quantise(t.b), "c": c_fmt.quantise(t.c),
+            "k": k_fmt.quantise_all(t.k), "k_x": kx_fmt.quantise(t.k_x), "k_dx": kx_fmt.quantise(t.k_dx),
+            "k_dd": kdd_fmt.quantise(t.k_dd), "k_du": kdu_fmt.quantise(t.k_du),
+            "s_x": [float(v) for v in t.s_x], "s_d": [float(v) for v in t.s_d],
+            "s_u": [[float(v) for v in row] for row in t.s_u], "s_prev": [float(v) for v in t.s_prev],
+        })
+    # worst-case error of the quantised first move over the envelope (inputs at their bounds)
+    x_env = ENVELOPE_SPEED * float(eng["rated_speed_rpm"])
+    bound = 0.0
+    for t in tables:
+        coef = (quantisation_error(k_fmt, t.k) * x_env * len(t.k) + quantisation_error(kx_fmt, [t.k_x]) * x_env
+                + quantisation_error(kx_fmt, [t.k_dx]) * x_env + quantisation_error(kdd_fmt, [t.k_dd]) * d.bound
+                + quantisation_error(kdu_fmt, [t.k_du]) * u.bound)
+        inputs = 0.5 * x.lsb * (np.abs(t.k).sum() + abs(t.k_x) + abs(t.k_dx)) + 0.5 * d.lsb * abs(t.k_dd) \
+            + 0.5 * u.lsb * abs(t.k_du)
+        rounding = (len(t.k) + 6) * 0.5 * u.lsb
+        bound = max(bound, coef + inputs + rounding)
+    tolerance = TOLERANCE_SHARE * 1e-3 * p.u_max_mg
+    if bound > tolerance:
+        raise GenerationError(
+            f"the quantised DOLMMPC law's worst-case error {bound:.3g} mg exceeds the tolerance {tolerance:.3g} mg"
+        )
+    rated = float(eng["rated_speed_rpm"])
+    n_teeth = int(eng["teeth"])
+    pitch10 = 3600 // n_teeth
+    first10 = int(round(float(eng["first_tooth_deg"]) * 10))
+    cam10 = int(round(float(eng["cam_edge_deg"]) * 10))
+    cam_tooth = ((cam10 - 3600 - first10) // pitch10) if cam10 >= 3600 else ((cam10 - first10) // pitch10)
+    cal = {
+        "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "c": cd_fmt.quantise(lo.c),
+        "k_h": cd_fmt.quantise(lo.k_h),
+        "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
+        "u_max": u.quantise(p.u_max_mg), "smoke": sm_fmt.quantise(smoke),
+        "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": u.quantise(p.cranking_fuel_mg),
+        "overspeed_x": x.quantise(OVERSPEED_FACTOR * rated), "resume_x": x.quantise(OVERSPEED_RESUME * rated),
+        "stall_us": STALL_TIME_US, "h_max_us": int(round(20e6 / (0.5 * p.closed_loop_rpm))),
+        "dead_us": int(round(float(eng["injector_dead_time_us"]))), "us_per_mg": inj_fmt.quantise(1000.0 / eng["injector_flow_mg_per_ms"]),
+        "pulse_max_us": int(round(float(eng["pulse_max_us"]))),
+        "soi_deg10": int(round(float(eng["soi_nominal_deg"]) * 10)),
+        "firing_order": [int(c) for c in eng["firing_order"]], "delay": p.input_delay_steps,
+        "eta_unity": p.feedback_gain == 1.0, "eta": kdu_fmt.quantise(p.feedback_gain) if p.feedback_gain != 1.0 else 0,
+        "crank": {"teeth": n_teeth, "missing": int(eng["missing_teeth"]), "first_tooth_deg10": first10,
+                  "cam_tooth": int(cam_tooth), "ctrl_phase_deg10": 600, "ctrl_interval_deg10": 1200,
+                  # a tooth at twice rated speed is the shortest plausible period; the gap (three
+                  # pitches) at 20 r/min the longest: slower than that the engine has stopped
+                  "min_period_us": int(60e6 / n_teeth / (2.0 * rated)),
+                  "max_period_us": int(3 * 60e6 / n_teeth / 20.0)},
+    }
+    formats = {**{k: asdict(v) for k, v in sig.items()},
+               "K": asdict(k_fmt), "KX": asdict(kx_fmt), "KDD": asdict(kdd_fmt), "KDU": asdict(kdu_fmt),
+               "B": asdict(b_fmt), "C": asdict(c_fmt), "R0": asdict(gain_fmt), "LAM": asdict(lam_fmt),
+               "CD": asdict(cd_fmt), "KP": asdict(kp_fmt), "KI": asdict(ki_fmt), "SM": asdict(sm_fmt),
+               "INJ": asdict(inj_fmt)}
+    return {
+        "prefix": PREFIX, "design_sha256": digest, "design_format": "dieselgov-design/1",
+        "horizon": p.prediction_horizon, "n_tables": len(tables), "tables": table_ctx, "formats": formats,
+        "cal": cal, "error_bound_mg": bound, "tolerance_mg": tolerance,
+        "speeds_rpm": list(p.speeds_rpm), "switch_points_rpm": list(design.switch_points_rpm),
+    }
+
+
+def context_json(ctx: dict) -> str:
+    return json.dumps(ctx, indent=2, sort_keys=True) + "\n"
+
+
+def render(ctx: dict) -> dict[str, str]:
+    """Render every output from the context; returns {file name: text}."""
+    env = Environment(loader=FileSystemLoader(str(TEMPLATES)), undefined=StrictUndefined, keep_trailing_newline=True,
+                      trim_blocks=True, lstrip_blocks=True, autoescape=False)
+    ctx_hash = hashlib.sha256(context_json(ctx).encode()).hexdigest()
+    return {name: env.get_template(name + ".j2").render(**ctx, context_sha256=ctx_hash) for name in OUTPUTS}
+
+
+def generate(design: Design, *, design_text: str | None = None) -> dict[str, str]:
+    """All generated files as strings, plus the render context as ``dg_context.json``."""
+    ctx = build_context(design, design_text=design_text)
+    files = render(ctx)
+    files["dg_context.json"] = context_json(ctx)
+    return files

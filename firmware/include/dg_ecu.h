@@ -1,0 +1,43 @@
+/* dieselgov firmware: the ECU's speed-governor application.
+ *
+ * Crank and cam edges come in from the timer captures; at each control point (60 deg before the
+ * next cylinder's TDC) the governor task runs and schedules that cylinder's injection.
+ */
+#ifndef DG_ECU_H
+#define DG_ECU_H
+
+#include <stdint.h>
+#include "dg_crank.h"
+#include "dg_gov.h"
+
+typedef struct {
+    uint8_t cylinder;      /* 1..6; 0 = no injection (phase unknown, stalled) */
+    int32_t soi_deg10;     /* start of injection, 0.1 deg after that cylinder's TDC */
+    uint32_t pulse_us;     /* injector pulse width, 0 = no fuel */
+    int32_t fuel_q;        /* fuel mass, Q DG_F_U */
+    uint32_t tdc_deg10;    /* cycle angle of that cylinder's TDC */
+} dg_injection_t;
+
+typedef struct {
+    dg_crank_t crank;
+    dg_gov_t gov;
+    dg_gov_out_t last;     /* outputs of the last governor step */
+    int32_t ref_x;         /* ramped reference, Q DG_F_X */
+    int32_t target_x;      /* telegraph target, Q DG_F_X */
+    int32_t ramp_x;        /* ramp rate, Q DG_F_X per s */
+    uint32_t boost_pa;
+    uint32_t status;       /* DG_FAULT_* of the application (crank and governor bits are merged in) */
+    uint32_t steps;        /* governor steps run */
+    uint8_t stalled;
+} dg_ecu_t;
+
+void dg_ecu_init(dg_ecu_t *e, uint8_t select);
+void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x);
+void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa);
+/* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point). */
+uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
+void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us);
+/* Background check at now_us (stall detection); returns the status word. */
+uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us);
+
+#endif /* DG_ECU_H */

@@ -1,0 +1,68 @@
+/* dieselgov firmware: the speed governor task, run once per firing (fixed phase).
+ *
+ * The linear disturbance observer (eq 42) with fhan (eq 24), the DOLMMPC law (Fig. 6, eq 47
+ * folded into one gain row per reference speed, tables switched at the midpoints), the PID
+ * alternative, the start mode, the limiter 0 <= u <= u_lmt with the smoke limit, and
+ * overspeed protection. Formats: speeds Q DG_F_X (r/min), fuel Q DG_F_U (mg), disturbance
+ * Q DG_F_D (r/min/s), see the generated dg_formats.h.
+ */
+#ifndef DG_GOV_H
+#define DG_GOV_H
+
+#include <stdint.h>
+#include "dg_tables.h"
+
+#define DG_GOV_DOLMMPC 0U
+#define DG_GOV_PID 1U
+
+#define DG_MODE_CRANKING 0U   /* open-loop cranking fuel until closed_loop_x */
+#define DG_MODE_CLOSED 1U     /* closed loop */
+#define DG_MODE_OVERSPEED 2U  /* fuel cut by overspeed protection */
+#define DG_MODE_STOPPED 3U    /* stalled or no valid input: no fuel */
+
+typedef struct {
+    uint32_t h_us;       /* measured time of the last 120 deg, h(k) */
+    int32_t ref_x;       /* present (ramped) reference speed, Q DG_F_X */
+    int32_t target_x;    /* telegraph target speed, Q DG_F_X */
+    int32_t ramp_x;      /* ramp rate, r/min per s in Q DG_F_X */
+    uint32_t boost_pa;   /* intake manifold pressure, Pa (absolute) */
+} dg_gov_in_t;
+
+typedef struct {
+    int32_t x;           /* measured speed x(k), Q DG_F_X */
+    int32_t u_cmd;       /* the law's fuel before the limiter, Q DG_F_U */
+    int32_t u;           /* fuel applied, Q DG_F_U */
+    int32_t u_lmt;       /* the limit in force, Q DG_F_U */
+    int32_t z1;          /* observed speed, Q DG_F_X */
+    int32_t z2;          /* observed disturbance, Q DG_F_D */
+    uint8_t mode;        /* DG_MODE_* */
+    uint8_t table;       /* active DOLMMPC table */
+} dg_gov_out_t;
+
+typedef struct {
+    uint8_t select;      /* DG_GOV_DOLMMPC or DG_GOV_PID */
+    uint8_t closed;      /* closed loop entered */
+    uint8_t first;       /* first closed-loop step: the observer is not advanced */
+    uint8_t active;      /* DOLMMPC table in force */
+    uint8_t cut;         /* overspeed fuel cut latched */
+    int32_t x_prev;      /* Q DG_F_X */
+    int32_t u_prev;      /* applied fuel u(k-1), Q DG_F_U */
+    int32_t u_prev2;     /* applied fuel u(k-2), Q DG_F_U */
+    int32_t z1;          /* observer: speed, Q DG_F_X */
+    int32_t z2;          /* observer: disturbance, Q DG_F_D */
+    int32_t z2_prev;
+    int32_t e1;          /* observer error z1 - x, Q DG_F_X */
+    int32_t e1_prev;
+    int32_t h_prev;      /* step of the last observer update, Q DG_F_T (0: none yet) */
+    int32_t integ;       /* PID integrator, Q DG_F_U */
+    uint32_t status;     /* DG_FAULT_* bits */
+} dg_gov_t;
+
+/* Reset; u_init_q is the fuel applied so far; closed != 0 starts in closed loop (warm start). */
+void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed);
+/* One control step. Never fails: bad inputs give no fuel and a status bit. */
+void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out);
+/* fhan of eq (24): x1 Q DG_F_X, x2 Q DG_F_D, r0 Q DG_F_R0, h0 Q DG_F_T; result Q DG_F_V. */
+int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault);
+
+#endif /* DG_GOV_H */

@@ -1,0 +1,390 @@
+/* dieselgov firmware: crank and cam decoder for a 60-2 crank wheel and a one-edge cam.
+ *
+ * See dg_crank.h for the angle and time conventions. The decoder classifies each crank edge by
+ * the ratio of its period p to the period of the last normal tooth (last_period_us), comparing
+ * 64-bit products of integers (no floating point; the only divisors are calibration constants
+ * that cal_valid() has checked to be non-zero):
+ *
+ *   p / last_period <  0.75               noise (bounce, extra edge): rejected, not timed
+ *   0.75 <= ratio   <  1.5                a normal tooth (one pitch)
+ *   1.5  <= ratio   <  2.5                one tooth missing (two pitches), outside the gap
+ *                                         (tested after the gap, so absent when m == 1)
+ *   m + 0.5 <= ratio <= m + 1.5           the gap (m + 1 pitches; m = missing = 2: [2.5, 3.5])
+ *   anything else                         implausible (TOOTH_TIME): the tooth count is lost;
+ *                                         when synced this counts as a sync loss, and the
+ *                                         edge starts a new search (as a first edge)
+ *
+ * The noise limit is 0.75 rather than 0.5 so that an extra edge halfway between two teeth (ratio
+ * 0.5) is rejected with margin; a real tooth never comes 25 % early (tooth jitter is a few
+ * microseconds against periods of hundreds). Period limits apply per pitch: a class of n pitches
+ * is plausible while p <= n * max_period_us; a longer period means the engine stopped (sync is
+ * dropped without counting a sync loss and the edge starts a new search). p < min_period_us, and
+ * p == 0 (a duplicate timestamp), is rejected as noise.
+ *
+ * While not synced, `tooth` is not an index: it is 0 while the period reference is provisional
+ * (fewer than two periods measured since the (re)start, the first of which may have been the gap)
+ * and 1 once a normal tooth has confirmed it. A provisional reference is not used to reject
+ * edges: every non-gap edge is accepted and becomes the new reference, so a start just after the
+ * gap does not raise a fault. Once the reference is confirmed, noise is rejected as when synced.
+ *
+ * Events: every accepted edge returns DG_CRANK_EV_TOOTH, including the very first edge and an
+ * edge that restarts the search after a stop (its index is unknown). DG_CRANK_EV_SYNC comes with
+ * the gap tooth (tooth 0) whenever the index is (re)established by a gap: the first sync and a
+ * resync after a gap at the wrong tooth count. A rejected edge returns DG_CRANK_EV_REJECTED only.
+ *
+ * A control point inside a skipped position (a missing tooth, or the gap) cannot be timed, so
+ * have_ctrl is cleared: the next control point only re-arms, h_us always spans one interval.
+ *
+ * Counters (edges, rejected, sync_losses, teeth_since_cam) saturate at UINT32_MAX.
+ */
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "dg_crank.h"
+#include "dg_status.h"
+
+#define DG_CRANK_REV_DEG10   3600U  /* one revolution in tenths of a degree */
+#define DG_CRANK_CYCLE_DEG10 7200U  /* one four-stroke cycle */
+
+/* Add one to a counter, saturating at UINT32_MAX. */
+static uint32_t sat_inc(uint32_t v)
+{
+    return (v == UINT32_MAX) ? v : (v + 1U);
+}
+
+/* True when the calibration is usable: every division below has a non-zero divisor and the
+ * indices fit the wheel. (With missing == 1 the gap and one missing tooth look alike; the gap
+ * test comes first, so a missing tooth then reads as a gap at the wrong place: a sync loss.) */
+static int cal_valid(const dg_crank_cal_t *cal)
+{
+    if ((cal->teeth < 4U) || (cal->teeth > DG_CRANK_REV_DEG10)) {
+        return 0;
+    }
+    if ((DG_CRANK_REV_DEG10 % cal->teeth) != 0U) {
+        return 0; /* the pitch must be a whole number of tenths of a degree */
+    }
+    if ((cal->missing < 1U) || (cal->missing > (cal->teeth - 2U))) {
+        return 0;
+    }
+    if (cal->cam_tooth >= (cal->teeth - cal->missing)) {
+        return 0;
+    }
+    if ((cal->ctrl_interval_deg10 == 0U) || (cal->max_period_us == 0U) ||
+        (cal->min_period_us > cal->max_period_us)) {
+        return 0;
+    }
+    return 1;
+}
+
+/* Cycle angle (0..7199 tenths) of wheel position `pos` (0..teeth-1, may be a missing position)
+ * in revolution `rev`. Scaling and overflow: pos * pitch <= 3600, all terms reduced mod 7200. */
+static uint32_t pos_angle(const dg_crank_cal_t *cal, uint32_t pos, uint32_t rev)
+{
+    const uint32_t pitch = DG_CRANK_REV_DEG10 / cal->teeth;
+    uint32_t a = cal->first_tooth_deg10 % DG_CRANK_CYCLE_DEG10;
+    a += pos * pitch + ((rev != 0U) ? DG_CRANK_REV_DEG10 : 0U);
+    return a % DG_CRANK_CYCLE_DEG10;
+}
+
+/* True when the cycle angle a is a control point: (a - ctrl_phase) mod ctrl_interval == 0, with
+ * the difference taken modulo the 720 deg cycle (never negative, ctrl_interval != 0). */
+static int is_ctrl_angle(const dg_crank_cal_t *cal, uint32_t a)
+{
+    const uint32_t diff = (a + DG_CRANK_CYCLE_DEG10 - (cal->ctrl_phase_deg10 % DG_CRANK_CYCLE_DEG10)) %
+                          DG_CRANK_CYCLE_DEG10;
+    return (diff % cal->ctrl_interval_deg10) == 0U;
+}
+
+/* The revolution used for angles: the counted one when the phase is known, else 0. */
+static uint32_t angle_rev(const dg_crank_t *c)
+{
+    return (c->phase_known != 0U) ? (uint32_t)c->rev : 0U;
+}
+
+/* Clear have_ctrl when one of the n wheel positions after `from` (skipped, never seen as edges)
+ * is a control point, so that the next h_us does not span two intervals. */
+static void skip_positions(dg_crank_t *c, uint32_t from, uint32_t n)
+{
+    uint32_t i;
+    for (i = 1U; i <= n; i++) {
+        if (is_ctrl_angle(&c->cal, pos_angle(&c->cal, from + i, angle_rev(c))) != 0) {
+            c->have_ctrl = 0U;
+        }
+    }
+}
+
+/* Forget the tooth index (and with it phase and control timing). */
+static void drop_sync(dg_crank_t *c)
+{
+    c->synced = 0U;
+    c->phase_known = 0U;
+    c->rev = 0U;
+    c->have_ctrl = 0U;
+}
+
+/* Drop sync and restart the search at the edge t as if it were the first edge ever. */
+static uint32_t restart_at(dg_crank_t *c, uint32_t t_us)
+{
+    drop_sync(c);
+    c->tooth = 0U;
+    c->last_period_us = 0U;
+    c->last_t_us = t_us;
+    c->have_edge = 1U;
+    c->edges = sat_inc(c->edges);
+    return DG_CRANK_EV_TOOTH;
+}
+
+/* Reject the edge as noise: no timing update, counted, TOOTH_TIME. */
+static uint32_t reject(dg_crank_t *c)
+{
+    c->rejected = sat_inc(c->rejected);
+    c->status |= DG_FAULT_TOOTH_TIME;
+    return DG_CRANK_EV_REJECTED;
+}
+
+/* Sync lost with a usable edge at t: counted, SYNC_LOSS; the search goes on with a confirmed
+ * period reference (tooth = 1, see the file comment). */
+static uint32_t lose_sync(dg_crank_t *c, uint32_t t_us)
+{
+    drop_sync(c);
+    c->status |= DG_FAULT_SYNC_LOSS;
+    c->sync_losses = sat_inc(c->sync_losses);
+    c->tooth = 1U;
+    c->last_t_us = t_us;
+    c->edges = sat_inc(c->edges);
+    return DG_CRANK_EV_TOOTH;
+}
+
+/* Book-keeping for an accepted tooth with a known index (c->tooth already set): angle, cam
+ * watchdog and control point. Returns the events of this tooth. */
+static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
+{
+    uint32_t ev = DG_CRANK_EV_TOOTH;
+    const uint32_t cam_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U;
+
+    c->last_t_us = t_us;
+    c->edges = sat_inc(c->edges);
+    c->angle_deg10 = pos_angle(&c->cal, c->tooth, angle_rev(c));
+    c->teeth_since_cam = sat_inc(c->teeth_since_cam);
+    if ((c->phase_known != 0U) && (c->teeth_since_cam > cam_limit)) {
+        c->status |= DG_FAULT_CAM; /* cam edge missing: the phase is kept by counting */
+    }
+    /* Control points are found from the angle as if rev 0 while the phase is unknown. */
+    if (is_ctrl_angle(&c->cal, c->angle_deg10) != 0) {
+        if (c->have_ctrl != 0U) {
+            c->h_us = t_us - c->last_ctrl_t_us;
+            ev |= DG_CRANK_EV_CONTROL;
+        }
+        c->last_ctrl_t_us = t_us;
+        c->have_ctrl = 1U;
+    }
+    return ev;
+}
+
+/* Zero the state and copy the calibration; an unusable calibration sets DG_FAULT_BAD_INPUT
+ * (and every later call only sets it again). */
+void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
+{
+    if (c == NULL) {
+        return;
+    }
+    (void)memset(c, 0, sizeof(*c));
+    if (cal == NULL) {
+        c->status |= DG_FAULT_BAD_INPUT;
+        return;
+    }
+    (void)memcpy(&c->cal, cal, sizeof(c->cal));
+    if (cal_valid(&c->cal) == 0) {
+        c->status |= DG_FAULT_BAD_INPUT;
+    }
+}
+
+/* A crank tooth edge at t_us: classify it by its period, track the tooth index, rev and angle,
+ * and time the control points. Returns DG_CRANK_EV_* bits (see the file comment).
+ * Scaling and overflow: periods are uint32 differences modulo 2^32; ratio tests compare 64-bit
+ * products of a period (< 2^32) and a small factor (< 2^13), which cannot overflow. */
+uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
+{
+    uint64_t p2;   /* 2 * period */
+    uint64_t lp;   /* last normal period */
+    uint64_t maxp; /* max_period_us */
+    uint64_t m;    /* missing teeth */
+    uint32_t p;
+    uint32_t last;
+
+    if (c == NULL) {
+        return 0U;
+    }
+    if (cal_valid(&c->cal) == 0) {
+        c->status |= DG_FAULT_BAD_INPUT;
+        return 0U;
+    }
+    if (c->have_edge == 0U) {
+        return restart_at(c, t_us); /* first edge ever: only its time is recorded */
+    }
+
+    p = t_us - c->last_t_us;
+    if ((p == 0U) || (p < c->cal.min_period_us)) {
+        return reject(c);
+    }
+    maxp = (uint64_t)c->cal.max_period_us;
+    m = (uint64_t)c->cal.missing;
+    last = c->cal.teeth - c->cal.missing - 1U;
+
+    if (c->last_period_us == 0U) {
+        /* Second edge of a search: a first, provisional period. */
+        if ((uint64_t)p > maxp) {
+            c->status |= DG_FAULT_TOOTH_TIME;
+            return restart_at(c, t_us);
+        }
+        c->last_period_us = p;
+        c->last_t_us = t_us;
+        c->edges = sat_inc(c->edges);
+        return DG_CRANK_EV_TOOTH;
+    }
+
+    p2 = 2U * (uint64_t)p;
+    lp = (uint64_t)c->last_period_us;
+
+    /* The gap: m + 1 pitches. */
+    if ((p2 >= (2U * m + 1U) * lp) && (p2 <= (2U * m + 3U) * lp)) {
+        uint32_t ev = DG_CRANK_EV_TOOTH;
+        if ((uint64_t)p > (m + 1U) * maxp) {
+            c->status |= DG_FAULT_TOOTH_TIME;
+            return restart_at(c, t_us);
+        }
+        if (c->synced == 0U) {
+            ev |= DG_CRANK_EV_SYNC;
+            c->synced = 1U;
+            c->have_ctrl = 0U;
+            c->phase_known = 0U;
+            c->rev = 0U;
+        } else if (c->tooth != last) {
+            /* A gap at the wrong tooth count: resynchronise on it, the phase is lost. */
+            ev |= DG_CRANK_EV_SYNC;
+            c->status |= DG_FAULT_SYNC_LOSS;
+            c->sync_losses = sat_inc(c->sync_losses);
+            c->have_ctrl = 0U;
+            c->phase_known = 0U;
+            c->rev = 0U;
+        } else {
+            skip_positions(c, last, c->cal.missing);
+            if (c->phase_known != 0U) {
+                c->rev = (uint8_t)(c->rev ^ 1U);
+            }
+        }
+        c->last_period_us = (uint32_t)((uint64_t)p / (m + 1U));
+        c->tooth = 0U;
+        return ev | synced_tooth(c, t_us);
+    }
+
+    /* Noise: much shorter than the last normal period. */
+    if ((4U * (uint64_t)p) < (3U * lp)) {
+        if ((c->synced == 0U) && (c->tooth == 0U)) {
+            c->last_period_us = p; /* provisional reference: accept and re-measure */
+            c->last_t_us = t_us;
+            c->edges = sat_inc(c->edges);
+            return DG_CRANK_EV_TOOTH;
+        }
+        return reject(c);
+    }
+
+    /* A normal tooth. */
+    if (p2 < 3U * lp) {
+        if ((uint64_t)p > maxp) {
+            c->status |= DG_FAULT_TOOTH_TIME;
+            return restart_at(c, t_us);
+        }
+        c->last_period_us = p;
+        if (c->synced == 0U) {
+            c->tooth = 1U; /* the reference is confirmed */
+            c->last_t_us = t_us;
+            c->edges = sat_inc(c->edges);
+            return DG_CRANK_EV_TOOTH;
+        }
+        if (c->tooth >= last) {
+            return lose_sync(c, t_us); /* the expected gap is missing */
+        }
+        c->tooth += 1U;
+        return synced_tooth(c, t_us);
+    }
+
+    /* One tooth missing (two pitches). */
+    if (p2 < 5U * lp) {
+        if ((uint64_t)p > 2U * maxp) {
+            c->status |= DG_FAULT_TOOTH_TIME;
+            return restart_at(c, t_us);
+        }
+        if ((c->synced == 0U) && (c->tooth == 0U)) {
+            c->last_period_us = p; /* provisional reference: accept and re-measure */
+            c->last_t_us = t_us;
+            c->edges = sat_inc(c->edges);
+            return DG_CRANK_EV_TOOTH;
+        }
+        c->status |= DG_FAULT_TOOTH_TIME;
+        if (c->synced == 0U) {
+            c->last_t_us = t_us;
+            c->edges = sat_inc(c->edges);
+            return DG_CRANK_EV_TOOTH;
+        }
+        if ((c->tooth + 2U) > last) {
+            return lose_sync(c, t_us); /* the count does not fit the wheel */
+        }
+        skip_positions(c, c->tooth, 1U);
+        c->tooth += 2U;
+        return synced_tooth(c, t_us);
+    }
+
+    /* Implausible (several teeth missing, or the engine stopped): the count is lost. */
+    if ((c->synced == 0U) && (c->tooth == 0U) && ((uint64_t)p <= maxp)) {
+        c->last_period_us = p; /* provisional reference: accept and re-measure */
+        c->last_t_us = t_us;
+        c->edges = sat_inc(c->edges);
+        return DG_CRANK_EV_TOOTH;
+    }
+    c->status |= DG_FAULT_TOOTH_TIME;
+    if ((c->synced != 0U) && ((uint64_t)p <= maxp)) {
+        c->status |= DG_FAULT_SYNC_LOSS;
+        c->sync_losses = sat_inc(c->sync_losses);
+    }
+    return restart_at(c, t_us);
+}
+
+/* A cam edge at t_us: at the cam tooth it fixes the revolution (rev 1); at any other tooth it is
+ * a fault and the phase is forgotten. The decision is by tooth count only; t_us is not used. */
+void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
+{
+    (void)t_us;
+    if (c == NULL) {
+        return;
+    }
+    if (cal_valid(&c->cal) == 0) {
+        c->status |= DG_FAULT_BAD_INPUT;
+        return;
+    }
+    if (c->synced != 0U) {
+        if (c->tooth == c->cal.cam_tooth) {
+            if ((c->phase_known != 0U) && (c->rev != 1U)) {
+                c->status |= DG_FAULT_CAM; /* the counted phase disagreed with the cam */
+            }
+            c->rev = 1U;
+            c->phase_known = 1U;
+        } else {
+            c->status |= DG_FAULT_CAM;
+            c->phase_known = 0U;
+            c->rev = 0U;
+        }
+        c->angle_deg10 = pos_angle(&c->cal, c->tooth, angle_rev(c));
+    }
+    c->teeth_since_cam = 0U;
+}
+
+/* Microseconds since the last accepted edge (modulo 2^32); 0 before the first edge. */
+uint32_t dg_crank_age_us(const dg_crank_t *c, uint32_t now_us)
+{
+    if ((c == NULL) || (c->have_edge == 0U)) {
+        return 0U;
+    }
+    return now_us - c->last_t_us;
+}

@@ -1,0 +1,103 @@
+/* dieselgov firmware: the ECU's speed-governor application (see dg_ecu.h). */
+#include <string.h>
+
+#include "dg_ecu.h"
+#include "dg_fixed.h"
+#include "dg_status.h"
+
+void dg_ecu_init(dg_ecu_t *e, uint8_t select)
+{
+    (void)memset(e, 0, sizeof(*e));
+    dg_crank_init(&e->crank, &dg_cal.crank);
+    dg_gov_init(&e->gov, select, 0, 0U);
+}
+
+void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
+{
+    if ((target_x < 0) || (ramp_x <= 0)) {
+        e->status |= DG_FAULT_BAD_INPUT;
+        return;
+    }
+    e->target_x = target_x;
+    e->ramp_x = ramp_x;
+    if (e->steps == 0U) {
+        e->ref_x = target_x; /* before the first step the reference starts at the target */
+    }
+}
+
+void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
+{
+    e->boost_pa = boost_pa;
+}
+
+/* Move the ramped reference toward the target by ramp * h.
+ * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64, saturated. */
+static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
+{
+    int64_t h_q = ((int64_t)h_us << DG_F_T) / 1000000LL;
+    int64_t step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
+    int64_t gap = (int64_t)e->target_x - (int64_t)e->ref_x;
+    if (gap > step) {
+        gap = step;
+    } else if (gap < -step) {
+        gap = -step;
+    } else {
+        /* within one step of the target */
+    }
+    e->ref_x = dg_sat32((int64_t)e->ref_x + gap);
+}
+
+uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
+{
+    uint32_t ev = dg_crank_tooth(&e->crank, t_us);
+    dg_gov_in_t in;
+    uint32_t pos;
+    int64_t pulse;
+    (void)memset(out, 0, sizeof(*out));
+    e->stalled = 0U;
+    if ((ev & DG_CRANK_EV_CONTROL) == 0U) {
+        return 0U;
+    }
+    ramp_reference(e, e->crank.h_us);
+    in.h_us = e->crank.h_us;
+    in.ref_x = e->ref_x;
+    in.target_x = e->target_x;
+    in.ramp_x = e->ramp_x;
+    in.boost_pa = e->boost_pa;
+    dg_gov_step(&e->gov, &in, &e->last);
+    e->steps++;
+    e->status |= e->gov.status | e->crank.status;
+    if (e->crank.phase_known == 0U) {
+        return 1U; /* no cylinder known: nothing is injected */
+    }
+    /* the next TDC is 60 deg ahead of the control point */
+    out->tdc_deg10 = (e->crank.angle_deg10 + 600U) % 7200U;
+    pos = (out->tdc_deg10 / 1200U) % 6U;
+    out->cylinder = dg_cal.firing_order[pos];
+    out->soi_deg10 = dg_cal.soi_deg10;
+    out->fuel_q = e->last.u;
+    if (e->last.u > 0) {
+        pulse = (int64_t)dg_cal.dead_us +
+                dg_requant((int64_t)dg_cal.us_per_mg * (int64_t)e->last.u, DG_F_INJ + DG_F_U, 0U);
+        out->pulse_us = (pulse > (int64_t)dg_cal.pulse_max_us) ? dg_cal.pulse_max_us : (uint32_t)pulse;
+    }
+    return 1U;
+}
+
+void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us)
+{
+    dg_crank_cam(&e->crank, t_us);
+    e->status |= e->crank.status;
+}
+
+uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
+{
+    if ((e->crank.have_edge != 0U) && (dg_crank_age_us(&e->crank, now_us) > dg_cal.stall_us)) {
+        if (e->stalled == 0U) {
+            e->stalled = 1U;
+            e->status |= DG_FAULT_STALL;
+            dg_gov_init(&e->gov, e->gov.select, 0, 0U); /* back to the start mode, no fuel */
+        }
+    }
+    return e->status;
+}

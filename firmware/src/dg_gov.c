@@ -1,0 +1,306 @@
+/* dieselgov firmware: the speed governor task (see dg_gov.h). */
+#include <string.h>
+
+#include "dg_fixed.h"
+#include "dg_gov.h"
+#include "dg_status.h"
+
+/* 20e6 us r/min: x = 20e6 / h_us is the mean speed over 120 deg (six cylinders, four strokes). */
+#define DG_SPEED_NUM_US 20000000LL
+
+static int32_t abs32(int32_t v)
+{
+    return (v == INT32_MIN) ? INT32_MAX : ((v < 0) ? -v : v);
+}
+
+static int32_t sat_add(int32_t a, int32_t b)
+{
+    return dg_sat32((int64_t)a + (int64_t)b);
+}
+
+/* a + b for wide accumulators, saturated to +/-2^62 (operands within +/-2^62). */
+static int64_t acc_add(int64_t a, int64_t b)
+{
+    const int64_t lim = (int64_t)1 << 62;
+    int64_t s = a + b; /* |a|, |b| <= 2^62: no overflow */
+    return (s > lim) ? lim : ((s < -lim) ? -lim : s);
+}
+
+/* Model rate B x + C u of eq (36) for one table.
+ * Scaling and overflow: B (Q F_B) * x (Q F_X) and C (Q F_C) * u (Q F_U) in int64, each
+ * requantised to Q F_D, summed in int64, one saturating narrow to Q F_D. */
+static int64_t model_rate(const dg_table_t *t, int32_t x, int32_t u)
+{
+    int64_t bx = dg_requant((int64_t)t->b * (int64_t)x, DG_F_B + DG_F_X, DG_F_D);
+    int64_t cu = dg_requant((int64_t)t->c * (int64_t)u, DG_F_C + DG_F_U, DG_F_D);
+    return bx + cu;
+}
+
+int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault)
+{
+    /* Scaling and overflow: d = r0 h0 in Q F_D, d0 = h0 d and y = x1 + h0 x2 in Q F_X, the
+     * square root argument d^2 + 8 r0 |y| in Q 2F_D (int64, both terms < 2^62 in the design
+     * envelope, saturated otherwise), a in Q F_D; the result is within +/-r0, in Q F_V. */
+    int32_t d;
+    int32_t d0;
+    int32_t y;
+    int32_t a;
+    int32_t r0v = dg_sat32(dg_requant((int64_t)r0, DG_F_R0, DG_F_V));
+    if ((r0 <= 0) || (h0 <= 0)) {
+        *fault = 1U;
+        return 0;
+    }
+    d = dg_sat32(dg_requant((int64_t)r0 * (int64_t)h0, DG_F_R0 + DG_F_T, DG_F_D));
+    d0 = dg_sat32(dg_requant((int64_t)h0 * (int64_t)d, DG_F_T + DG_F_D, DG_F_X));
+    y = dg_sat32((int64_t)x1 + dg_requant((int64_t)h0 * (int64_t)x2, DG_F_T + DG_F_D, DG_F_X));
+    if (abs32(y) > d0) {
+        const int64_t lim = (int64_t)1 << 62;
+        int64_t d2 = (int64_t)d * (int64_t)d;
+        /* 8 r0 |y| in Q 2F_D is r0 |y| in Q (2F_D + 3) */
+        int64_t ry = dg_requant((int64_t)r0 * (int64_t)abs32(y), DG_F_R0 + DG_F_X, 2U * DG_F_D + 3U);
+        int64_t arg = (d2 > lim - ry) ? lim : (d2 + ry);
+        int32_t a0 = (int32_t)dg_isqrt64((uint64_t)arg);
+        int32_t half = (int32_t)(((int64_t)a0 - (int64_t)d) / 2);
+        a = sat_add(x2, (y > 0) ? half : -half);
+    } else {
+        a = sat_add(x2, dg_div_q(y, DG_F_X, h0, DG_F_T, DG_F_D, fault));
+    }
+    if (abs32(a) > d) {
+        return (a > 0) ? -r0v : r0v;
+    }
+    if (d == 0) {
+        *fault = 1U;
+        return 0;
+    }
+    /* -r0 a / d: r0 (Q F_R0) * a (Q F_D) / d (Q F_D) -> Q F_R0 -> Q F_V */
+    return dg_sat32(-dg_requant(((int64_t)r0 * (int64_t)a) / (int64_t)d, DG_F_R0, DG_F_V));
+}
+
+void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
+{
+    (void)memset(g, 0, sizeof(*g));
+    g->select = (select == DG_GOV_PID) ? DG_GOV_PID : DG_GOV_DOLMMPC;
+    g->u_prev = u_init_q;
+    g->u_prev2 = u_init_q;
+    g->closed = 0U;
+    g->first = 1U;
+    g->cut = 0U;
+    if (closed != 0U) {
+        g->closed = 2U; /* enter closed loop at the first step, whatever the speed */
+    }
+}
+
+/* Enter closed loop at speed x: the observer starts with z1 = x, z2 = 0 (paper IV-A). */
+static void enter_closed_loop(dg_gov_t *g, int32_t x)
+{
+    uint32_t i;
+    g->closed = 1U;
+    g->first = 1U;
+    g->z1 = x;
+    g->z2 = 0;
+    g->z2_prev = 0;
+    g->e1 = 0;
+    g->e1_prev = 0;
+    g->h_prev = 0;
+    g->x_prev = x;
+    g->u_prev2 = g->u_prev;
+    g->integ = g->u_prev; /* PID: bumpless, the integrator takes over the fuel so far */
+    g->active = 0U;
+    for (i = 0U; (i + 1U) < DG_N_TABLES; i++) {
+        if (x >= dg_tables[i].switch_hi_x) {
+            g->active = (uint8_t)(i + 1U);
+        }
+    }
+}
+
+/* Reference over the horizon, X_R(i) = ref + sign * min(i ramp h, |target - ref|), i = 1..P.
+ * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64; i * step in int64. */
+static void projected_reference(const dg_gov_in_t *in, int32_t h_q, int32_t xr[DG_P])
+{
+    uint32_t i;
+    int64_t gap = (int64_t)in->target_x - (int64_t)in->ref_x;
+    int64_t mag = (gap < 0) ? -gap : gap;
+    int64_t step = dg_requant((int64_t)((in->ramp_x < 0) ? -in->ramp_x : in->ramp_x) * (int64_t)h_q,
+                              DG_F_X + DG_F_T, DG_F_X);
+    for (i = 0U; i < DG_P; i++) {
+        int64_t move = step * (int64_t)(i + 1U);
+        if (move > mag) {
+            move = mag;
+        }
+        xr[i] = dg_sat32((int64_t)in->ref_x + ((gap < 0) ? -move : move));
+    }
+}
+
+/* Linear DO (eq 42): advance from k-1 to k with the fuel u that drove the model over the step,
+ * the step h (Q F_T), using the table active during that step. */
+static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
+{
+    const dg_table_t *t = &dg_tables[g->active];
+    int32_t e2 = 0;
+    int32_t x2;
+    int32_t h0;
+    int32_t v;
+    int64_t rate;
+    uint32_t fault = 0U;
+    if (g->h_prev > 0) { /* e2 ~ (e1(k) - e1(k-1)) / h(k-1) */
+        e2 = dg_div_q(dg_sat32((int64_t)g->e1 - (int64_t)g->e1_prev), DG_F_X, g->h_prev, DG_F_T, DG_F_D, &fault);
+    }
+    x2 = dg_sat32(dg_requant((int64_t)dg_cal.c * (int64_t)e2, DG_F_CD + DG_F_D, DG_F_D));
+    h0 = dg_sat32(dg_requant((int64_t)dg_cal.k_h * (int64_t)h_q, DG_F_CD + DG_F_T, DG_F_T));
+    v = dg_fhan_q(g->e1, x2, dg_cal.r0, h0, &fault);
+    v = dg_sat32((int64_t)v - dg_requant((int64_t)dg_cal.lambda * (int64_t)e2, DG_F_LAM + DG_F_D, DG_F_V));
+    rate = model_rate(t, g->x_prev, u) + (int64_t)g->z2;
+    g->z2_prev = g->z2;
+    g->z1 = dg_sat32((int64_t)g->z1 + dg_requant((int64_t)h_q * (int64_t)dg_sat32(rate), DG_F_T + DG_F_D, DG_F_X));
+    g->z2 = dg_sat32((int64_t)g->z2 + dg_requant((int64_t)h_q * (int64_t)v, DG_F_T + DG_F_V, DG_F_D));
+    g->h_prev = h_q;
+    if (fault != 0U) {
+        g->status |= DG_FAULT_ARITH;
+    }
+}
+
+/* DOLMMPC first move (folded row), in Q F_U.
+ * Scaling and overflow: sum_i k_i (X_R(i) - x) with k Q F_K and speeds Q F_X accumulated in
+ * int64 at Q(F_K + F_X); each other term requantised to that format; one saturating narrow. */
+static int32_t dolmmpc_move(const dg_table_t *t, const int32_t xr[DG_P], int32_t x, int32_t dx, int32_t dd,
+                            int32_t du_prev)
+{
+    uint32_t i;
+    const uint32_t facc = DG_F_K + DG_F_X;
+    int64_t acc = 0;
+    for (i = 0U; i < DG_P; i++) {
+        /* |k| < 2^31, |xr - x| < 2^32: the product is below 2^62 */
+        acc = acc_add(acc, (int64_t)t->k[i] * ((int64_t)xr[i] - (int64_t)x));
+    }
+    acc = acc_add(acc, -dg_requant((int64_t)t->k_dx * (int64_t)dx, DG_F_KX + DG_F_X, facc));
+    acc = acc_add(acc, -dg_requant((int64_t)t->k_dd * (int64_t)dd, DG_F_KDD + DG_F_D, facc));
+    acc = acc_add(acc, -dg_requant((int64_t)t->k_du * (int64_t)du_prev, DG_F_KDU + DG_F_U, facc));
+    return dg_sat32(dg_requant(acc, facc, DG_F_U));
+}
+
+/* PI(D) baseline: e = X_R(1) - x; I += kp/Ti h e; back-calculation at the limits. */
+static int32_t pid_move(dg_gov_t *g, int32_t e, int32_t h_q, int32_t u_lmt)
+{
+    int32_t ki_e = dg_sat32(dg_requant((int64_t)dg_cal.pid_ki * (int64_t)e, DG_F_KI + DG_F_X, DG_F_U));
+    int32_t integ = sat_add(g->integ, dg_sat32(dg_requant((int64_t)ki_e * (int64_t)h_q, DG_F_U + DG_F_T, DG_F_U)));
+    int32_t p = dg_sat32(dg_requant((int64_t)dg_cal.pid_kp * (int64_t)e, DG_F_KP + DG_F_X, DG_F_U));
+    int32_t u = sat_add(p, integ);
+    if (u > u_lmt) {
+        integ = dg_sat32((int64_t)integ - ((int64_t)u - (int64_t)u_lmt));
+    } else if (u < 0) {
+        integ = dg_sat32((int64_t)integ - (int64_t)u);
+    } else {
+        /* inside the limits: the integrator keeps its value */
+    }
+    g->integ = integ;
+    return u;
+}
+
+void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
+{
+    int32_t x;
+    int32_t h_q;
+    int32_t u_lmt;
+    int32_t u_cmd;
+    int32_t u_model;
+    int32_t xr[DG_P];
+    int64_t smoke;
+
+    dg_gov_in_t inp = *in;
+    const int32_t ref_max = dg_sat32(2 * (int64_t)dg_cal.overspeed_x);
+
+    (void)memset(out, 0, sizeof(*out));
+    out->table = g->active;
+    /* references outside 0 .. 2 x the overspeed limit, or a negative ramp, are implausible */
+    if ((inp.ref_x < 0) || (inp.ref_x > ref_max) || (inp.target_x < 0) || (inp.target_x > ref_max) ||
+        (inp.ramp_x < 0) || (inp.ramp_x > ref_max)) {
+        g->status |= DG_FAULT_BAD_INPUT;
+        inp.ref_x = dg_clamp32(inp.ref_x, 0, ref_max);
+        inp.target_x = dg_clamp32(inp.target_x, 0, ref_max);
+        inp.ramp_x = dg_clamp32(inp.ramp_x, 0, ref_max);
+    }
+    in = &inp;
+    if ((in->h_us == 0U) || (in->h_us > dg_cal.h_max_us * 4U)) {
+        /* no valid step time: no speed, no fuel */
+        g->status |= DG_FAULT_BAD_INPUT;
+        out->mode = DG_MODE_STOPPED;
+        g->u_prev2 = g->u_prev;
+        g->u_prev = 0;
+        return;
+    }
+    x = dg_sat32((DG_SPEED_NUM_US * ((int64_t)1 << DG_F_X)) / (int64_t)in->h_us);
+    h_q = dg_sat32(((int64_t)in->h_us << DG_F_T) / 1000000LL);
+    /* u_lmt: the smoke limit from boost (mg per kPa * Pa / 1000) and u_max */
+    smoke = dg_requant((int64_t)dg_cal.smoke * (int64_t)in->boost_pa, DG_F_SM, DG_F_U) / 1000LL;
+    u_lmt = (smoke < (int64_t)dg_cal.u_max) ? (int32_t)smoke : dg_cal.u_max;
+    out->x = x;
+    out->u_lmt = u_lmt;
+
+    if (g->closed == 2U) {
+        enter_closed_loop(g, x);
+    } else if ((g->closed == 0U) && (x >= dg_cal.closed_loop_x)) {
+        enter_closed_loop(g, x);
+    } else {
+        /* cranking or already closed */
+    }
+    if (g->closed == 0U) {
+        u_cmd = dg_cal.cranking_u;
+        out->mode = DG_MODE_CRANKING;
+    } else {
+        int32_t dx;
+        int32_t dd;
+        int32_t du_prev;
+        uint32_t idx = 0U;
+        u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
+        if ((g->first == 0U) && (g->select == DG_GOV_DOLMMPC)) {
+            observer_predict(g, u_model, h_q);
+        }
+        g->first = 0U;
+        /* correct: e1 = z1 - x; the disturbance increment since the last step */
+        g->e1_prev = g->e1;
+        g->e1 = dg_sat32((int64_t)g->z1 - (int64_t)x);
+        dd = dg_sat32((int64_t)g->z2 - (int64_t)g->z2_prev);
+        if (dg_cal.eta != 0) {
+            dd = dg_sat32(dg_requant((int64_t)dg_cal.eta * (int64_t)dd, DG_F_KDU + DG_F_D, DG_F_D));
+        }
+        dx = dg_sat32((int64_t)x - (int64_t)g->x_prev);
+        du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
+        projected_reference(in, h_q, xr);
+        if (g->select == DG_GOV_DOLMMPC) {
+            while (((idx + 1U) < DG_N_TABLES) && (x >= dg_tables[idx].switch_hi_x)) {
+                idx++;
+            }
+            if (idx != (uint32_t)g->active) {
+                /* bumpless switch: keep model rate + estimate across the tables */
+                int64_t delta = model_rate(&dg_tables[g->active], x, u_model) - model_rate(&dg_tables[idx], x, u_model);
+                g->z2 = dg_sat32((int64_t)g->z2 + delta);
+                g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
+                g->active = (uint8_t)idx;
+            }
+            u_cmd = sat_add(g->u_prev, dolmmpc_move(&dg_tables[idx], xr, x, dx, dd, du_prev));
+        } else {
+            u_cmd = pid_move(g, dg_sat32((int64_t)xr[0] - (int64_t)x), h_q, u_lmt);
+        }
+        out->mode = DG_MODE_CLOSED;
+    }
+    /* overspeed protection with hysteresis */
+    if (x > dg_cal.overspeed_x) {
+        g->cut = 1U;
+        g->status |= DG_FAULT_OVERSPEED;
+    } else if (x < dg_cal.resume_x) {
+        g->cut = 0U;
+    } else {
+        /* in the hysteresis band: keep the state */
+    }
+    out->u_cmd = u_cmd;
+    out->u = (g->cut != 0U) ? 0 : dg_clamp32(u_cmd, 0, u_lmt);
+    if (g->cut != 0U) {
+        out->mode = DG_MODE_OVERSPEED;
+    }
+    g->x_prev = x;
+    g->u_prev2 = g->u_prev;
+    g->u_prev = out->u;
+    out->z1 = g->z1;
+    out->z2 = g->z2;
+    out->table = g->active;
+}

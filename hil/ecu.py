@@ -1,0 +1,119 @@
+"""Python faces of the host-built firmware (``hil.ecu_build``).
+
+* :class:`CGovernor` — the firmware's governor task as a :class:`controllers.base.Controller`,
+  so the study's loop can close around it exactly as around the float controllers.
+* :class:`Ecu` — the whole ECU application: crank/cam edges in, injection commands out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.base import Controller, Measurement
+
+from .ecu_build import load
+
+
+def _q(value: float, frac: int) -> int:
+    """A value in Qfrac, saturated to int32 as a receiving ECU would saturate it."""
+    q = round(value * (1 << frac)) if math.isfinite(value) else (0 if math.isnan(value) else math.copysign(2**31, value))
+    return int(max(-(2**31), min(2**31 - 1, q)))
+
+
+class CGovernor(Controller):
+    """The fixed-point governor (``dg_gov_step``) behind the float controllers' interface."""
+
+    def __init__(self, select: str = "DOLMMPC", *, variant: str = "release"):
+        self.mod = load(variant)
+        self.ffi, self.lib = self.mod.ffi, self.mod.lib
+        if select not in ("DOLMMPC", "PID"):
+            raise ValueError(f"the firmware governs with DOLMMPC or PID, not {select!r}")
+        self.select = self.lib.DG_GOV_PID if select == "PID" else self.lib.DG_GOV_DOLMMPC
+        self.name = f"{select}-C"
+        self.g = self.ffi.new("dg_gov_t *")
+        self.inp = self.ffi.new("dg_gov_in_t *")
+        self.out = self.ffi.new("dg_gov_out_t *")
+        self.fx, self.fu, self.fd = self.lib.DG_F_X, self.lib.DG_F_U, self.lib.DG_F_D
+
+    def start(self, x_rpm: float, u_mg: float) -> None:
+        self.lib.dg_gov_init(self.g, self.select, _q(u_mg, self.fu), 1)
+
+    def step_raw(self, *, h_us: int, ref_rpm: float, target_rpm: float, ramp_rpm_per_s: float, boost_pa: int):
+        """One firmware step from ECU-side inputs; returns the output struct."""
+        i = self.inp
+        i.h_us = max(0, min(int(h_us), 2**32 - 1))
+        i.ref_x = _q(ref_rpm, self.fx)
+        i.target_x = _q(target_rpm, self.fx)
+        i.ramp_x = _q(ramp_rpm_per_s, self.fx)
+        i.boost_pa = max(0, min(int(boost_pa), 2**32 - 1))
+        self.lib.dg_gov_step(self.g, i, self.out)
+        return self.out
+
+    def step(self, m: Measurement) -> float:
+        if math.isnan(m.ref_rpm) or math.isnan(m.boost_pa):
+            raise ValueError("the firmware needs the reference, target, ramp and boost in the measurement")
+        out = self.step_raw(h_us=round(m.h_s * 1e6), ref_rpm=m.ref_rpm, target_rpm=m.target_rpm,
+                            ramp_rpm_per_s=m.ramp_rpm_per_s, boost_pa=round(m.boost_pa))
+        return out.u_cmd / (1 << self.fu)
+
+    def telemetry(self) -> dict[str, float]:
+        return {"z1_rpm": self.out.z1 / (1 << self.fx), "z2_rpm_s": self.out.z2 / (1 << self.fd),
+                "model": float(self.out.table)}
+
+    @property
+    def status(self) -> int:
+        return int(self.g.status)
+
+
+@dataclass(frozen=True)
+class Injection:
+    cylinder: int
+    soi_deg: float
+    pulse_us: int
+    fuel_mg: float
+    tdc_deg: float
+
+
+class Ecu:
+    """The ECU application (``dg_ecu_*``): feed edges, collect injection commands."""
+
+    def __init__(self, select: str = "DOLMMPC", *, variant: str = "release"):
+        self.mod = load(variant)
+        self.ffi, self.lib = self.mod.ffi, self.mod.lib
+        self.e = self.ffi.new("dg_ecu_t *")
+        self._inj = self.ffi.new("dg_injection_t *")
+        self.lib.dg_ecu_init(self.e, self.lib.DG_GOV_PID if select == "PID" else self.lib.DG_GOV_DOLMMPC)
+        self.fx, self.fu = self.lib.DG_F_X, self.lib.DG_F_U
+
+    def set_reference(self, target_rpm: float, ramp_rpm_per_s: float) -> None:
+        self.lib.dg_ecu_set_reference(self.e, _q(target_rpm, self.fx), _q(ramp_rpm_per_s, self.fx))
+
+    def set_boost(self, boost_pa: float) -> None:
+        self.lib.dg_ecu_set_boost(self.e, max(0, min(int(round(boost_pa)), 2**32 - 1)))
+
+    def tooth(self, t_us: int) -> Injection | None:
+        """A crank edge at ``t_us`` (wrapped to 32 bits); an Injection when a control step ran."""
+        if not self.lib.dg_ecu_tooth(self.e, int(t_us) & 0xFFFFFFFF, self._inj):
+            return None
+        j = self._inj
+        return Injection(int(j.cylinder), j.soi_deg10 / 10.0, int(j.pulse_us), j.fuel_q / (1 << self.fu),
+                         j.tdc_deg10 / 10.0)
+
+    def cam(self, t_us: int) -> None:
+        self.lib.dg_ecu_cam(self.e, int(t_us) & 0xFFFFFFFF)
+
+    def check(self, now_us: int) -> int:
+        return int(self.lib.dg_ecu_check(self.e, int(now_us) & 0xFFFFFFFF))
+
+    @property
+    def status(self) -> int:
+        return int(self.e.status)
+
+    @property
+    def speed_rpm(self) -> float:
+        return self.e.last.x / (1 << self.fx)
+
+    @property
+    def mode(self) -> int:
+        return int(self.e.last.mode)

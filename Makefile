@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build report test bench clean
+.PHONY: setup demo identify generate build check report test bench clean
 
 setup: $(STAMP)
 
@@ -34,6 +34,16 @@ generate: $(STAMP)
 ## build: the firmware for the host (strict flags) wrapped by cffi, into build/ecu/
 build: generate
 	$(PY) -c "from hil.ecu_build import build; print(build('release'))"
+
+## check: static analysis of the firmware and generated C (cppcheck must be clean; MISRA C:2012
+## addon findings are counted and listed, not fatal)
+CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated firmware/src build/generated/dg_tables.c
+check: generate
+	@command -v cppcheck >/dev/null || { echo "cppcheck not found: apt-get install cppcheck"; exit 1; }
+	cppcheck --enable=warning,style,performance,portability --error-exitcode=1 --inline-suppr $(CPPCHECK_ARGS)
+	@cppcheck --addon=misra $(CPPCHECK_ARGS) 2> build/misra.txt || true
+	@echo "MISRA C:2012 addon findings: $$(grep -c 'misra-c2012' build/misra.txt) (by rule, in build/misra.txt):"
+	@grep -o 'misra-c2012-[0-9.]*' build/misra.txt | sort | uniq -c | sort -rn
 
 ## report: the software study (every controller over every scenario): metrics and Figs. 7-11
 report: $(STAMP)

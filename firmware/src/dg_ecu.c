@@ -52,7 +52,6 @@ uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     uint32_t ev = dg_crank_tooth(&e->crank, t_us);
     dg_gov_in_t in;
     uint32_t pos;
-    int64_t pulse;
     (void)memset(out, 0, sizeof(*out));
     e->stalled = 0U;
     if ((ev & DG_CRANK_EV_CONTROL) == 0U) {
@@ -77,7 +76,7 @@ uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     out->soi_deg10 = dg_cal.soi_deg10;
     out->fuel_q = e->last.u;
     if (e->last.u > 0) {
-        pulse = (int64_t)dg_cal.dead_us +
+        int64_t pulse = (int64_t)dg_cal.dead_us +
                 dg_requant((int64_t)dg_cal.us_per_mg * (int64_t)e->last.u, DG_F_INJ + DG_F_U, 0U);
         out->pulse_us = (pulse > (int64_t)dg_cal.pulse_max_us) ? dg_cal.pulse_max_us : (uint32_t)pulse;
     }
@@ -92,7 +91,9 @@ void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us)
 
 uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
 {
-    if ((e->crank.have_edge != 0U) && (dg_crank_age_us(&e->crank, now_us) > dg_cal.stall_us)) {
+    uint32_t age = dg_crank_age_us(&e->crank, now_us);
+    /* an age above 2^31 us means now_us is (just) before the last edge: no stall */
+    if ((e->crank.have_edge != 0U) && (age < 0x80000000UL) && (age > dg_cal.stall_us)) {
         if (e->stalled == 0U) {
             e->stalled = 1U;
             e->status |= DG_FAULT_STALL;

@@ -19,11 +19,18 @@ static int32_t sat_add(int32_t a, int32_t b)
 }
 
 /* a + b for wide accumulators, saturated to +/-2^62 (operands within +/-2^62). */
+#define DG_WIDE_LIM ((int64_t)0x4000000000000000LL)
 static int64_t acc_add(int64_t a, int64_t b)
 {
-    const int64_t lim = (int64_t)1 << 62;
     int64_t s = a + b; /* |a|, |b| <= 2^62: no overflow */
-    return (s > lim) ? lim : ((s < -lim) ? -lim : s);
+    if (s > DG_WIDE_LIM) {
+        s = DG_WIDE_LIM;
+    } else if (s < -DG_WIDE_LIM) {
+        s = -DG_WIDE_LIM;
+    } else {
+        /* in range */
+    }
+    return s;
 }
 
 /* Model rate B x + C u of eq (36) for one table.
@@ -202,8 +209,6 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
     int32_t h_q;
     int32_t u_lmt;
     int32_t u_cmd;
-    int32_t u_model;
-    int32_t xr[DG_P];
     int64_t smoke;
 
     dg_gov_in_t inp = *in;
@@ -250,8 +255,8 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         int32_t dx;
         int32_t dd;
         int32_t du_prev;
-        uint32_t idx = 0U;
-        u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
+        int32_t xr[DG_P];
+        int32_t u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
         if ((g->first == 0U) && (g->select == DG_GOV_DOLMMPC)) {
             observer_predict(g, u_model, h_q);
         }
@@ -267,6 +272,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
         projected_reference(in, h_q, xr);
         if (g->select == DG_GOV_DOLMMPC) {
+            uint32_t idx = 0U;
             while (((idx + 1U) < DG_N_TABLES) && (x >= dg_tables[idx].switch_hi_x)) {
                 idx++;
             }

@@ -1,0 +1,85 @@
+"""Code generation: deterministic output, formats, refusals, the render context."""
+
+import json
+import re
+
+import jinja2
+import numpy as np
+import pytest
+
+import codegen.generate as gen
+from codegen.fixedpoint import FormatError, choose
+from codegen.generate import GenerationError, build_context, generate, render
+from controllers.design import design_from_json, load_design
+from hil.ecu_build import DESIGN, ensure_generated
+
+
+@pytest.fixture(scope="module")
+def design_text():
+    ensure_generated()
+    return DESIGN.read_text()
+
+
+def test_output_is_byte_identical_and_carries_the_design_hash_not_a_date(design_text):
+    d = design_from_json(design_text)
+    a = generate(d, design_text=design_text)
+    b = generate(design_from_json(design_text), design_text=design_text)
+    assert a == b
+    assert set(a) == {"dg_formats.h", "dg_tables.h", "dg_tables.c", "dg_context.json"}
+    digest = json.loads(a["dg_context.json"])["design_sha256"]
+    for name in ("dg_formats.h", "dg_tables.h", "dg_tables.c"):
+        assert digest in a[name]
+        assert not re.search(r"\b20\d\d-\d\d-\d\d\b|\d\d:\d\d:\d\d", a[name])
+
+
+def test_quantised_tables_are_within_half_an_lsb(design_text):
+    d = design_from_json(design_text)
+    ctx = build_context(d, design_text=design_text)
+    fk = ctx["formats"]["K"]["frac"]
+    for t, ref in zip(ctx["tables"], d.gain_tables()):
+        np.testing.assert_allclose(np.array(t["k"]) / 2**fk, ref.k, atol=0.5 * 2**-fk + 1e-15)
+    assert ctx["error_bound_mg"] < ctx["tolerance_mg"]
+
+
+def test_templates_refuse_a_missing_value(design_text):
+    ctx = build_context(design_from_json(design_text), design_text=design_text)
+    del ctx["cal"]["r0"]
+    with pytest.raises(jinja2.UndefinedError):
+        render(ctx)
+
+
+def test_a_value_that_would_overflow_is_refused_by_name(design_text):
+    import dataclasses
+
+    from controllers.design import LinearModel
+
+    d = design_from_json(design_text)
+    wild = (LinearModel(600.0, -1e9, 9.0),) + d.linear[1:]  # a model rate of 1e12 r/min/s
+    with pytest.raises(GenerationError, match="disturbance"):
+        build_context(dataclasses.replace(d, linear=wild))
+    with pytest.raises(FormatError, match="speed"):
+        choose("speed", 2.0**28, unit="r/min")
+
+
+def test_an_error_bound_over_the_tolerance_is_refused(design_text, monkeypatch):
+    monkeypatch.setattr(gen, "TOLERANCE_SHARE", 1e-9)
+    with pytest.raises(GenerationError, match="worst-case error"):
+        build_context(design_from_json(design_text), design_text=design_text)
+
+
+def test_a_design_without_engine_facts_is_refused(design_text):
+    import dataclasses
+
+    d = dataclasses.replace(design_from_json(design_text), engine={})
+    with pytest.raises(GenerationError, match="engine facts"):
+        build_context(d)
+
+
+def test_generated_files_on_disk_match_the_design():
+    ensure_generated()
+    from hil.ecu_build import GENERATED
+
+    text = DESIGN.read_text()
+    files = generate(load_design(DESIGN), design_text=text)
+    for name, content in files.items():
+        assert (GENERATED / name).read_text() == content

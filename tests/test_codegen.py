@@ -54,7 +54,7 @@ def test_a_value_that_would_overflow_is_refused_by_name(design_text):
     from controllers.design import LinearModel
 
     d = design_from_json(design_text)
-    wild = (LinearModel(600.0, -1e9, 9.0),) + d.linear[1:]  # a model rate of 1e12 r/min/s
+    wild = (LinearModel(600.0, -1.45, 1e6),) + d.linear[1:]  # C u_max: a model rate of 3e8 r/min/s
     with pytest.raises(GenerationError, match="disturbance"):
         build_context(dataclasses.replace(d, linear=wild))
     with pytest.raises(FormatError, match="speed"):

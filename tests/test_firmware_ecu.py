@@ -80,3 +80,17 @@ def test_ecu_reports_a_stall_and_cuts_fuel():
     status = ecu.check(last + 600_000)  # no tooth for 0.6 s
     assert status & ecu.lib.DG_FAULT_STALL
     assert ecu.e.gov.closed == 0  # back to the start mode, no fuel until it cranks again
+
+
+def test_a_stale_boost_reading_is_flagged_and_the_smoke_limit_falls_back():
+    sc = scenario("steady", noise_fraction=0.0, duration_s=1.0)
+    eng = sc.make_engine(P, seed=5, record=False)
+    ecu = Ecu("DOLMMPC")
+    ecu.e.gov.u_prev = round(sc.initial_fuel_mg(P) * 2**ecu.fu)
+    ecu.e.gov.closed = 2
+    drive(ecu, eng, 0.5, target=1500.0)
+    assert ecu.status & ecu.lib.DG_FAULT_STALE_INPUT == 0
+    ecu.set_boost = lambda boost_pa: None  # the boost sensor goes quiet
+    drive(ecu, eng, 1.0, target=1500.0)
+    assert ecu.status & ecu.lib.DG_FAULT_STALE_INPUT
+    assert ecu.e.last.u_lmt / 2**ecu.fu == pytest.approx(2350.0 / (1.25 * 14.5) * 1.01325, rel=1e-6)

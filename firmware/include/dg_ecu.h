@@ -26,6 +26,7 @@ typedef struct {
     int32_t target_x;      /* telegraph target, Q DG_F_X */
     int32_t ramp_x;        /* ramp rate, Q DG_F_X per s */
     uint32_t boost_pa;
+    uint32_t boost_age;    /* control steps since the last boost reading */
     uint32_t status;       /* DG_FAULT_* of the application (crank and governor bits are merged in) */
     uint32_t steps;        /* governor steps run */
     uint8_t stalled;

@@ -5,6 +5,9 @@
 #include "dg_fixed.h"
 #include "dg_status.h"
 
+#define DG_BOOST_MAX_AGE 12U     /* control steps (two cycles) a boost reading stays valid */
+#define DG_AMBIENT_PA 101325U    /* the smoke limit's fallback when boost is stale */
+
 void dg_ecu_init(dg_ecu_t *e, uint8_t select)
 {
     (void)memset(e, 0, sizeof(*e));
@@ -28,6 +31,7 @@ void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
 void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
 {
     e->boost_pa = boost_pa;
+    e->boost_age = 0U;
 }
 
 /* Move the ramped reference toward the target by ramp * h.
@@ -63,6 +67,13 @@ uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     in.target_x = e->target_x;
     in.ramp_x = e->ramp_x;
     in.boost_pa = e->boost_pa;
+    if (e->boost_age < DG_BOOST_MAX_AGE) {
+        e->boost_age++;
+    } else {
+        /* no boost reading for two cycles: flag it and limit smoke as if there were no boost */
+        e->status |= DG_FAULT_STALE_INPUT;
+        in.boost_pa = (e->boost_pa < DG_AMBIENT_PA) ? e->boost_pa : DG_AMBIENT_PA;
+    }
     dg_gov_step(&e->gov, &in, &e->last);
     e->steps++;
     e->status |= e->gov.status | e->crank.status;

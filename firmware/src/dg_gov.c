@@ -139,7 +139,11 @@ static void projected_reference(const dg_gov_in_t *in, int32_t h_q, int32_t xr[D
 }
 
 /* Linear DO (eq 42): advance from k-1 to k with the fuel u that drove the model over the step,
- * the step h (Q F_T), using the table active during that step. */
+ * the step h (Q F_T), using the table active during that step.
+ * Scaling and overflow: e2 = de1 / h in Q F_D by a saturating 64-bit division (h > 0 checked);
+ * c e2 and k_h h requantised in int64; v from fhan in Q F_V with the lambda term subtracted in
+ * int64; z1 += h rate (Q F_T * Q F_D -> Q F_X) and z2 += h v (-> Q F_D), each narrowed with
+ * saturation. */
 static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
 {
     const dg_table_t *t = &dg_tables[g->active];
@@ -185,7 +189,10 @@ static int32_t dolmmpc_move(const dg_table_t *t, const int32_t xr[DG_P], int32_t
     return dg_sat32(dg_requant(acc, facc, DG_F_U));
 }
 
-/* PI(D) baseline: e = X_R(1) - x; I += kp/Ti h e; back-calculation at the limits. */
+/* PI baseline (the SIMC tuning has no D term): e = X_R(1) - x; I += kp/Ti h e; back-calculation
+ * at the limits.
+ * Scaling and overflow: ki e (Q F_KI * Q F_X -> Q F_U, mg/s), times h (Q F_T) -> Q F_U; kp e
+ * (Q F_KP * Q F_X -> Q F_U); sums saturated to int32. */
 static int32_t pid_move(dg_gov_t *g, int32_t e, int32_t h_q, int32_t u_lmt)
 {
     int32_t ki_e = dg_sat32(dg_requant((int64_t)dg_cal.pid_ki * (int64_t)e, DG_F_KI + DG_F_X, DG_F_U));

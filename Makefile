@@ -16,11 +16,12 @@ $(STAMP): pyproject.toml
 
 DESIGN := build/design/design.json
 
-## demo: the main job: engine-model figures, then the software study, into build/report/
+## demo: the main job: engine-model figures, the software study (build/report/), the ECU C (build/generated/)
 demo: $(STAMP)
 	$(VENV)/bin/dieselgov demo --out build/report
 	$(VENV)/bin/dieselgov identify --out $(DESIGN)
 	$(VENV)/bin/dieselgov report --design $(DESIGN) --out build/report
+	$(VENV)/bin/dieselgov generate --design $(DESIGN) --out build/generated
 
 ## identify: the control models and the design file
 identify: $(STAMP)

@@ -85,6 +85,10 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         smoke = p.air_mg_per_bar / (p.lambda_min * p.afr_stoich) / 100.0  # mg per kPa of boost
         sm_fmt, _ = _coef("smoke limit", [smoke], "mg per kPa")
         inj_fmt, _ = _coef("injector", [1000.0 / eng["injector_flow_mg_per_ms"]], "us per mg")
+        eta_fmt = choose("observer feedback gain eta", 1.0, unit="1")
+        cranking_q = sig["U"].quantise(p.cranking_fuel_mg)
+        if len(tables) > 255:
+            raise FormatError(f"{len(tables)} reference speeds: the table index is a uint8_t (at most 255)")
     except FormatError as exc:
         raise GenerationError(str(exc)) from None
 
@@ -98,18 +102,19 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
             "b": b_fmt.quantise(t.b), "c": c_fmt.quantise(t.c),
             "k": k_fmt.quantise_all(t.k), "k_x": kx_fmt.quantise(t.k_x), "k_dx": kx_fmt.quantise(t.k_dx),
             "k_dd": kdd_fmt.quantise(t.k_dd), "k_du": kdu_fmt.quantise(t.k_du),
-            "s_x": [float(v) for v in t.s_x], "s_d": [float(v) for v in t.s_d],
-            "s_u": [[float(v) for v in row] for row in t.s_u], "s_prev": [float(v) for v in t.s_prev],
         })
     # worst-case error of the quantised first move over the envelope (inputs at their bounds)
     x_env = ENVELOPE_SPEED * float(eng["rated_speed_rpm"])
     bound = 0.0
     for t in tables:
-        coef = (quantisation_error(k_fmt, t.k) * x_env * len(t.k) + quantisation_error(kx_fmt, [t.k_x]) * x_env
+        # the C forms sum_i k_i (x_ref(i) - x) - k_dx dx - k_dd dD - k_du du_prev (no k_x)
+        coef = (quantisation_error(k_fmt, t.k) * 2.0 * x_env * len(t.k)
                 + quantisation_error(kx_fmt, [t.k_dx]) * x_env + quantisation_error(kdd_fmt, [t.k_dd]) * d.bound
                 + quantisation_error(kdu_fmt, [t.k_du]) * u.bound)
-        inputs = 0.5 * x.lsb * (np.abs(t.k).sum() + abs(t.k_x) + abs(t.k_dx)) + 0.5 * d.lsb * abs(t.k_dd) \
-            + 0.5 * u.lsb * abs(t.k_du)
+        # inputs: x from 20e6/h truncated (1 LSB), x_ref(i) accumulating (i + 1)/2 LSB of the ramp
+        # step, dx two truncated speeds, dD two rounded estimates, du_prev exact
+        ramp_lsb = np.abs(t.k) @ (0.5 * (np.arange(len(t.k)) + 2.0)) * x.lsb
+        inputs = (x.lsb * np.abs(t.k).sum() + ramp_lsb + 2.0 * x.lsb * abs(t.k_dx) + d.lsb * abs(t.k_dd))
         rounding = (len(t.k) + 6) * 0.5 * u.lsb
         bound = max(bound, coef + inputs + rounding)
     tolerance = TOLERANCE_SHARE * 1e-3 * p.u_max_mg
@@ -128,14 +133,14 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         "k_h": cd_fmt.quantise(lo.k_h),
         "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
         "u_max": u.quantise(p.u_max_mg), "smoke": sm_fmt.quantise(smoke),
-        "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": u.quantise(p.cranking_fuel_mg),
+        "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": cranking_q,
         "overspeed_x": x.quantise(OVERSPEED_FACTOR * rated), "resume_x": x.quantise(OVERSPEED_RESUME * rated),
         "stall_us": STALL_TIME_US, "h_max_us": int(round(20e6 / (0.5 * p.closed_loop_rpm))),
         "dead_us": int(round(float(eng["injector_dead_time_us"]))), "us_per_mg": inj_fmt.quantise(1000.0 / eng["injector_flow_mg_per_ms"]),
         "pulse_max_us": int(round(float(eng["pulse_max_us"]))),
         "soi_deg10": int(round(float(eng["soi_nominal_deg"]) * 10)),
         "firing_order": [int(c) for c in eng["firing_order"]], "delay": p.input_delay_steps,
-        "eta_unity": p.feedback_gain == 1.0, "eta": kdu_fmt.quantise(p.feedback_gain) if p.feedback_gain != 1.0 else 0,
+        "eta": eta_fmt.quantise(p.feedback_gain),
         "crank": {"teeth": n_teeth, "missing": int(eng["missing_teeth"]), "first_tooth_deg10": first10,
                   "cam_tooth": int(cam_tooth), "ctrl_phase_deg10": 600, "ctrl_interval_deg10": 1200,
                   # a tooth at twice rated speed is the shortest plausible period; the gap (three
@@ -147,11 +152,15 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
                "K": asdict(k_fmt), "KX": asdict(kx_fmt), "KDD": asdict(kdd_fmt), "KDU": asdict(kdu_fmt),
                "B": asdict(b_fmt), "C": asdict(c_fmt), "R0": asdict(gain_fmt), "LAM": asdict(lam_fmt),
                "CD": asdict(cd_fmt), "KP": asdict(kp_fmt), "KI": asdict(ki_fmt), "SM": asdict(sm_fmt),
-               "INJ": asdict(inj_fmt)}
+               "INJ": asdict(inj_fmt), "ETA": asdict(eta_fmt)}
+    # floats in the context are rounded so that its hash (in every banner) does not depend on
+    # the last bit of a library's summation order
+    for fmt in formats.values():
+        fmt["bound"] = float(f"{fmt['bound']:.9g}")
     return {
         "prefix": PREFIX, "design_sha256": digest, "design_format": "dieselgov-design/1",
         "horizon": p.prediction_horizon, "n_tables": len(tables), "tables": table_ctx, "formats": formats,
-        "cal": cal, "error_bound_mg": bound, "tolerance_mg": tolerance,
+        "cal": cal, "error_bound_mg": float(f"{bound:.6g}"), "tolerance_mg": float(f"{tolerance:.6g}"),
         "speeds_rpm": list(p.speeds_rpm), "switch_points_rpm": list(design.switch_points_rpm),
     }
 

@@ -165,6 +165,13 @@ def _cmd_generate(args) -> int:
         files = generate(design_from_json(text, source=str(args.design)), design_text=text)
     except GenerationError as exc:
         raise DesignError(f"generation refused: {exc}") from None
+    from hil.ecu_build import DESIGN
+
+    if args.design.resolve() != DESIGN.resolve():  # the host build uses the design in force
+        from hil.files import write_text
+
+        write_text(DESIGN, text)
+        print(f"copied {args.design} to {DESIGN} (the design the host build and the tests use)")
     changed = write_generated(files, args.out)
     for name in sorted(files):
         print(f"{'wrote' if args.out / name in changed else 'unchanged'} {args.out / name}")

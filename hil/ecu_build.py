@@ -12,6 +12,7 @@ aborting on the first finding; load it in a process started with libasan preload
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
@@ -151,9 +152,10 @@ def ensure_generated(design_path: Path = DESIGN) -> None:
 
 
 def _sources() -> list[Path]:
+    from codegen.generate import OUTPUTS
+
     src = sorted((FIRMWARE / "src").glob("*.c"))
-    gen = sorted(GENERATED.glob("*.c")) if GENERATED.exists() else []
-    return src + gen
+    return src + [GENERATED / name for name in OUTPUTS if name.endswith(".c")]  # only what codegen makes
 
 
 def _inputs_digest(variant: str, cdef: str, headers: list[str]) -> str:
@@ -164,6 +166,11 @@ def _inputs_digest(variant: str, cdef: str, headers: list[str]) -> str:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(" ".join(STRICT + VARIANTS[variant]).encode())
+    cc = os.environ.get("CC", "gcc")
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout if shutil.which(cc) else ""
+    import cffi
+
+    h.update(f"{cc} {version} cffi {cffi.__version__}".encode())
     h.update(cdef.encode())
     h.update(" ".join(headers).encode())
     h.update(sys.version.encode())
@@ -178,6 +185,27 @@ def build(variant: str = "release", *, force: bool = False) -> Path:
     """Compile the firmware and its cffi wrapper; returns the folder holding the module."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
+    with _lock(variant):
+        return _build_locked(variant, force)
+
+
+@contextlib.contextmanager
+def _lock(variant: str):
+    """One build (and one import of it) at a time: two test runs must not share a half build."""
+    import fcntl
+
+    BUILD.mkdir(parents=True, exist_ok=True)
+    with open(BUILD / f".{variant}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _build_locked(variant: str, force: bool) -> Path:
+    import cffi
+
     ensure_generated()
     cdef = CDEF + GOV_CDEF
     headers = HEADERS + ["dg_formats.h", "dg_tables.h", "dg_gov.h", "dg_ecu.h"]
@@ -186,20 +214,6 @@ def build(variant: str = "release", *, force: bool = False) -> Path:
     digest = _inputs_digest(variant, cdef, headers)
     if not force and stamp.exists() and stamp.read_text() == digest and list(out.glob(module_name(variant) + "*.so")):
         return out
-    import fcntl
-
-    BUILD.mkdir(parents=True, exist_ok=True)
-    with open(BUILD / f".{variant}.lock", "w") as lock:  # two test runs at once must not share a half build
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not force and stamp.exists() and stamp.read_text() == digest and list(out.glob(module_name(variant) + "*.so")):
-            return out
-        return _build_locked(variant, cdef, headers, out, digest)
-
-
-def _build_locked(variant: str, cdef: str, headers: list[str], out: Path, digest: str) -> Path:
-    import cffi
-
-    stamp = out / "stamp"
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found: install gcc (apt-get install gcc) or set CC")
@@ -244,11 +258,12 @@ def load(variant: str = "release"):
     name = module_name(variant)
     if name in sys.modules:
         return sys.modules[name]
-    out = build(variant)
-    so = sorted(out.glob(name + "*.so"))[0]
-    spec = importlib.util.spec_from_file_location(name, so)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    with _lock(variant):
+        out = _build_locked(variant, False)
+        so = sorted(out.glob(name + "*.so"))[0]
+        spec = importlib.util.spec_from_file_location(name, so)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
     mod.__dg_stamp__ = (out / "stamp").read_text()
     sys.modules[name] = mod
     return mod

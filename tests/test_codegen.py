@@ -83,3 +83,14 @@ def test_generated_files_on_disk_match_the_design():
     files = generate(load_design(DESIGN), design_text=text)
     for name, content in files.items():
         assert (GENERATED / name).read_text() == content
+
+
+def test_every_feedback_gain_generates_its_own_constant(design_text):
+    import dataclasses
+
+    d = design_from_json(design_text)
+    etas = {}
+    for eta in (0.0, 0.5, 1.0):
+        dd = dataclasses.replace(d, params=d.params.replace(mpc={"feedback_gain": eta}))
+        etas[eta] = build_context(dd)["cal"]["eta"]
+    assert etas[0.0] == 0 and etas[1.0] == 2 * etas[0.5] > 0

@@ -94,3 +94,16 @@ def test_a_stale_boost_reading_is_flagged_and_the_smoke_limit_falls_back():
     drive(ecu, eng, 1.0, target=1500.0)
     assert ecu.status & ecu.lib.DG_FAULT_STALE_INPUT
     assert ecu.e.last.u_lmt / 2**ecu.fu == pytest.approx(2350.0 / (1.25 * 14.5) * 1.01325, rel=1e-6)
+
+
+def test_without_a_boost_reading_the_smoke_limit_is_the_ambient_one():
+    ecu = Ecu("DOLMMPC")
+    ecu.set_boost(5.0)  # implausible: refused
+    assert ecu.status & ecu.lib.DG_FAULT_BAD_INPUT
+    sc = scenario("start")
+    eng = sc.make_engine(P, seed=3, record=False)
+    ecu2 = Ecu("DOLMMPC")
+    ecu2.set_boost = lambda boost_pa: None  # no boost frames at all
+    log = drive(ecu2, eng, 1.5, target=600.0)
+    assert log and log[0][1].fuel_mg == pytest.approx(60.0)  # cranking fuel from the start
+    assert ecu2.e.last.u_lmt / 2**ecu2.fu == pytest.approx(2350.0 / (1.25 * 14.5) * 1.01325, rel=1e-6)

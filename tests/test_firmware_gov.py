@@ -55,6 +55,21 @@ def test_isqrt64(v):
     assert r * r <= v < (r + 1) * (r + 1)
 
 
+def test_fhan_keeps_its_sign_when_the_root_saturates():
+    fault = ffi.new("uint32_t *")
+    for x1 in (2**31 - 1, -(2**31) + 1):
+        got = lib.dg_fhan_q(x1, 0, 2**31 - 1, 1 << 20, fault)
+        assert got != 0 and (got < 0) == (x1 > 0)  # fhan pushes against the error
+
+
+def test_a_corrupted_table_index_is_repaired():
+    g = CGovernor("DOLMMPC")
+    g.start(1200.0, 150.0)
+    g.g.active = 200
+    out = step(g, 1200.0)
+    assert out.table < lib.DG_N_TABLES and g.status & lib.DG_FAULT_ARITH
+
+
 def test_fhan_matches_the_float_law():
     rng = np.random.default_rng(0)
     fault = ffi.new("uint32_t *")

@@ -38,6 +38,9 @@ static inline int64_t dg_shr_round(int64_t v, uint32_t s)
     if (s == 0U) {
         return v;
     }
+    if (s > 62U) {
+        return 0; /* |v| < 2^62: rounds to zero */
+    }
     mag = (v < 0) ? (uint64_t)(-v) : (uint64_t)v;
     mag = (mag + ((uint64_t)1U << (s - 1U))) >> s;
     return (v < 0) ? -(int64_t)mag : (int64_t)mag;
@@ -49,6 +52,9 @@ static inline int64_t dg_shl_sat(int64_t v, uint32_t s)
     const int64_t lim = (int64_t)1 << 62;
     if (s == 0U) {
         return v;
+    }
+    if (s > 62U) {
+        return (v > 0) ? lim : ((v < 0) ? -lim : 0);
     }
     if (v > (lim >> s)) {
         return lim;

@@ -7,12 +7,15 @@
 
 #define DG_BOOST_MAX_AGE 12U     /* control steps (two cycles) a boost reading stays valid */
 #define DG_AMBIENT_PA 101325U    /* the smoke limit's fallback when boost is stale */
+#define DG_BOOST_MIN_PA 20000U   /* plausible absolute boost readings */
+#define DG_BOOST_MAX_PA 1000000U
 
 void dg_ecu_init(dg_ecu_t *e, uint8_t select)
 {
     (void)memset(e, 0, sizeof(*e));
     dg_crank_init(&e->crank, &dg_cal.crank);
     dg_gov_init(&e->gov, select, 0, 0U);
+    e->boost_age = DG_BOOST_MAX_AGE; /* no reading yet: the fallback applies until one arrives */
 }
 
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
@@ -30,6 +33,10 @@ void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
 
 void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
 {
+    if ((boost_pa < DG_BOOST_MIN_PA) || (boost_pa > DG_BOOST_MAX_PA)) {
+        e->status |= DG_FAULT_BAD_INPUT; /* an implausible reading is not used */
+        return;
+    }
     e->boost_pa = boost_pa;
     e->boost_age = 0U;
 }
@@ -39,7 +46,11 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
     int64_t h_q = ((int64_t)h_us << DG_F_T) / 1000000LL;
-    int64_t step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
+    int64_t step;
+    if (h_q > (int64_t)INT32_MAX) {
+        h_q = (int64_t)INT32_MAX; /* |ramp| < 2^31 and h_q < 2^31: the product is below 2^62 */
+    }
+    step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
     int64_t gap = (int64_t)e->target_x - (int64_t)e->ref_x;
     if (gap > step) {
         gap = step;
@@ -70,9 +81,9 @@ uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     if (e->boost_age < DG_BOOST_MAX_AGE) {
         e->boost_age++;
     } else {
-        /* no boost reading for two cycles: flag it and limit smoke as if there were no boost */
+        /* no (plausible) boost reading for two cycles: flag it and limit smoke as at ambient */
         e->status |= DG_FAULT_STALE_INPUT;
-        in.boost_pa = (e->boost_pa < DG_AMBIENT_PA) ? e->boost_pa : DG_AMBIENT_PA;
+        in.boost_pa = DG_AMBIENT_PA;
     }
     dg_gov_step(&e->gov, &in, &e->last);
     e->steps++;

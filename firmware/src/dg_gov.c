@@ -7,6 +7,8 @@
 
 /* 20e6 us r/min: x = 20e6 / h_us is the mean speed over 120 deg (six cylinders, four strokes). */
 #define DG_SPEED_NUM_US 20000000LL
+/* the shortest step whose speed still fits the speed format (x < 2^(31 - F_X) r/min) */
+#define DG_H_MIN_US ((uint32_t)(DG_SPEED_NUM_US / ((1LL << (31U - DG_F_X)) - 1LL)) + 1U)
 
 static int32_t abs32(int32_t v)
 {
@@ -66,8 +68,8 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
         /* 8 r0 |y| in Q 2F_D is r0 |y| in Q (2F_D + 3) */
         int64_t ry = dg_requant((int64_t)r0 * (int64_t)abs32(y), DG_F_R0 + DG_F_X, 2U * DG_F_D + 3U);
         int64_t arg = (d2 > lim - ry) ? lim : (d2 + ry);
-        int32_t a0 = (int32_t)dg_isqrt64((uint64_t)arg);
-        int32_t half = (int32_t)(((int64_t)a0 - (int64_t)d) / 2);
+        int64_t a0 = (int64_t)dg_isqrt64((uint64_t)arg); /* <= 2^31: kept wide */
+        int32_t half = dg_sat32((a0 - (int64_t)d) / 2);
         a = sat_add(x2, (y > 0) ? half : -half);
     } else {
         a = sat_add(x2, dg_div_q(y, DG_F_X, h0, DG_F_T, DG_F_D, fault));
@@ -195,8 +197,9 @@ static int32_t dolmmpc_move(const dg_table_t *t, const int32_t xr[DG_P], int32_t
  * (Q F_KP * Q F_X -> Q F_U); sums saturated to int32. */
 static int32_t pid_move(dg_gov_t *g, int32_t e, int32_t h_q, int32_t u_lmt)
 {
-    int32_t ki_e = dg_sat32(dg_requant((int64_t)dg_cal.pid_ki * (int64_t)e, DG_F_KI + DG_F_X, DG_F_U));
-    int32_t integ = sat_add(g->integ, dg_sat32(dg_requant((int64_t)ki_e * (int64_t)h_q, DG_F_U + DG_F_T, DG_F_U)));
+    /* ki e in mg/s kept in int64 (|ki e| < 2^34 in Q F_U), times h (< 2^28): below 2^62 */
+    int64_t ki_e = dg_requant((int64_t)dg_cal.pid_ki * (int64_t)e, DG_F_KI + DG_F_X, DG_F_U);
+    int32_t integ = sat_add(g->integ, dg_sat32(dg_requant(ki_e * (int64_t)h_q, DG_F_U + DG_F_T, DG_F_U)));
     int32_t p = dg_sat32(dg_requant((int64_t)dg_cal.pid_kp * (int64_t)e, DG_F_KP + DG_F_X, DG_F_U));
     int32_t u = sat_add(p, integ);
     if (u > u_lmt) {
@@ -232,8 +235,13 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         inp.ramp_x = dg_clamp32(inp.ramp_x, 0, ref_max);
     }
     in = &inp;
-    if ((in->h_us == 0U) || (in->h_us > dg_cal.h_max_us * 4U)) {
-        /* no valid step time: no speed, no fuel */
+    if (g->active >= DG_N_TABLES) {
+        g->active = 0U; /* corrupted state: back to a valid table */
+        g->status |= DG_FAULT_ARITH;
+    }
+    if ((in->h_us < DG_H_MIN_US) || ((g->closed == 1U) && (in->h_us > dg_cal.h_max_us))) {
+        /* no valid step time: faster than the speed format holds, or (in closed loop) slower
+         * than the slowest step the observer's time format holds: no fuel */
         g->status |= DG_FAULT_BAD_INPUT;
         out->mode = DG_MODE_STOPPED;
         g->u_prev2 = g->u_prev;
@@ -241,7 +249,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         return;
     }
     x = dg_sat32((DG_SPEED_NUM_US * ((int64_t)1 << DG_F_X)) / (int64_t)in->h_us);
-    h_q = dg_sat32(((int64_t)in->h_us << DG_F_T) / 1000000LL);
+    h_q = dg_sat32(((int64_t)in->h_us << DG_F_T) / 1000000LL); /* saturates only while cranking */
     /* u_lmt: the smoke limit from boost (mg per kPa * Pa / 1000) and u_max */
     smoke = dg_requant((int64_t)dg_cal.smoke * (int64_t)in->boost_pa, DG_F_SM, DG_F_U) / 1000LL;
     u_lmt = (smoke < (int64_t)dg_cal.u_max) ? (int32_t)smoke : dg_cal.u_max;
@@ -272,9 +280,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         g->e1_prev = g->e1;
         g->e1 = dg_sat32((int64_t)g->z1 - (int64_t)x);
         dd = dg_sat32((int64_t)g->z2 - (int64_t)g->z2_prev);
-        if (dg_cal.eta != 0) {
-            dd = dg_sat32(dg_requant((int64_t)dg_cal.eta * (int64_t)dd, DG_F_KDU + DG_F_D, DG_F_D));
-        }
+        dd = dg_sat32(dg_requant((int64_t)dg_cal.eta * (int64_t)dd, DG_F_ETA + DG_F_D, DG_F_D));
         dx = dg_sat32((int64_t)x - (int64_t)g->x_prev);
         du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
         projected_reference(in, h_q, xr);

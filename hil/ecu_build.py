@@ -115,6 +115,15 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa);
 uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
 void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us);
 uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us);
+#define DG_COMM_RX_FRAMES ...
+#define DG_COMM_TX_FRAMES ...
+typedef struct { uint32_t id; uint8_t len; uint8_t data[8]; } dg_frame_t;
+typedef struct { uint8_t governor; uint32_t accepted; uint32_t lost; uint32_t bad_id; uint32_t bad_length;
+                 uint32_t bad_crc; uint32_t bad_counter; uint32_t bad_value; ...; } dg_comm_t;
+uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);
+void dg_comm_init(dg_comm_t *c);
+uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data, uint32_t len, dg_frame_t *out);
+void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
 """
 
 
@@ -148,14 +157,19 @@ def ensure_generated(design_path: Path = DESIGN) -> None:
     if not design_path.exists():
         write_text(design_path, identify().to_json())
     text = design_path.read_text(encoding="utf-8")
-    write_generated(generate(design_from_json(text, source=str(design_path)), design_text=text))
+    files = generate(design_from_json(text, source=str(design_path)), design_text=text)
+    from .frames import generate_c_sources
+
+    files["dg_can.h"], files["dg_can.c"] = generate_c_sources("dg_can")  # from hil/engine.dbc
+    write_generated(files)
 
 
 def _sources() -> list[Path]:
     from codegen.generate import OUTPUTS
 
     src = sorted((FIRMWARE / "src").glob("*.c"))
-    return src + [GENERATED / name for name in OUTPUTS if name.endswith(".c")]  # only what codegen makes
+    made = [name for name in OUTPUTS if name.endswith(".c")] + ["dg_can.c"]  # only what the build generates
+    return src + [GENERATED / name for name in made]
 
 
 def _inputs_digest(variant: str, cdef: str, headers: list[str]) -> str:
@@ -208,7 +222,7 @@ def _build_locked(variant: str, force: bool) -> Path:
 
     ensure_generated()
     cdef = CDEF + GOV_CDEF
-    headers = HEADERS + ["dg_formats.h", "dg_tables.h", "dg_gov.h", "dg_ecu.h"]
+    headers = HEADERS + ["dg_formats.h", "dg_tables.h", "dg_gov.h", "dg_ecu.h", "dg_comm.h"]
     out = BUILD / variant
     stamp = out / "stamp"
     digest = _inputs_digest(variant, cdef, headers)

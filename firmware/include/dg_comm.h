@@ -1,0 +1,47 @@
+/* dieselgov firmware: the CAN side of the ECU application.
+ *
+ * Frames are packed and unpacked by the code cantools generates from hil/engine.dbc
+ * (build/generated/dg_can.[ch]); this module adds the end-to-end protection in the manner of
+ * AUTOSAR E2E profile 1 (CRC-8 SAE J1850 over the data ID and bytes 1..7, a 4-bit alive
+ * counter 0..14) and dispatches what it accepts to the ECU. A frame with an unknown ID, a wrong
+ * length, a bad CRC, a repeated counter or a counter jump above DG_COMM_MAX_DELTA is dropped
+ * and counted, never acted on.
+ */
+#ifndef DG_COMM_H
+#define DG_COMM_H
+
+#include <stdint.h>
+#include "dg_ecu.h"
+
+#define DG_COMM_RX_FRAMES 4U  /* CrankTooth, CamEdge, EngineSensors, SpeedReference */
+#define DG_COMM_TX_FRAMES 3U  /* InjectorCommand, EcuStatus, EcuMode */
+#define DG_COMM_MAX_DELTA 2U  /* a counter jump of 2 is accepted (one frame lost), more is refused */
+
+typedef struct {
+    uint32_t id;
+    uint8_t len;
+    uint8_t data[8];
+} dg_frame_t;
+
+typedef struct {
+    uint8_t have[DG_COMM_RX_FRAMES];     /* a counter has been seen */
+    uint8_t counter[DG_COMM_RX_FRAMES];  /* last accepted counter */
+    uint8_t tx_counter[DG_COMM_TX_FRAMES];
+    uint8_t governor;                    /* selected by SpeedReference (0 DOLMMPC, 1 PID) */
+    uint32_t accepted;
+    uint32_t lost;                       /* frames missing per the counters of accepted frames */
+    uint32_t bad_id;
+    uint32_t bad_length;
+    uint32_t bad_crc;
+    uint32_t bad_counter;                /* repeated, 15, or jumped too far */
+    uint32_t bad_value;                  /* unpacked but out of range */
+} dg_comm_t;
+
+uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);
+void dg_comm_init(dg_comm_t *c);
+/* A received frame. Returns how many frames to send (0..3) written to out. */
+uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data, uint32_t len, dg_frame_t *out);
+/* Fill CRC and counter of an outgoing E2E frame (data[0] CRC, low nibble of data[1] counter). */
+void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
+
+#endif /* DG_COMM_H */

@@ -1,0 +1,207 @@
+/* dieselgov firmware: CAN frames in and out of the ECU application (see dg_comm.h). */
+#include <string.h>
+
+#include "dg_can.h"
+#include "dg_comm.h"
+#include "dg_fixed.h"
+#include "dg_status.h"
+
+/* CRC-8 SAE J1850: polynomial 0x1D, MSB first; the caller applies start value and final XOR. */
+uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start)
+{
+    uint8_t crc = start;
+    uint32_t i;
+    for (i = 0U; i < len; i++) {
+        uint32_t bit;
+        crc = (uint8_t)(crc ^ data[i]);
+        for (bit = 0U; bit < 8U; bit++) {
+            crc = ((crc & 0x80U) != 0U) ? (uint8_t)((uint8_t)(crc << 1) ^ 0x1DU) : (uint8_t)(crc << 1);
+        }
+    }
+    return crc;
+}
+
+/* The E2E CRC of a frame: over the data ID (low byte, high byte) then bytes 1..7. */
+static uint8_t e2e_crc(uint32_t id, const uint8_t *data)
+{
+    uint8_t head[2];
+    uint8_t crc;
+    head[0] = (uint8_t)(id & 0xFFU);
+    head[1] = (uint8_t)((id >> 8) & 0xFFU);
+    crc = dg_crc8_j1850(head, 2U, 0xFFU);
+    crc = dg_crc8_j1850(&data[1], 7U, crc);
+    return (uint8_t)(crc ^ 0xFFU);
+}
+
+void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data)
+{
+    data[1] = (uint8_t)((data[1] & 0xF0U) | (counter & 0x0FU));
+    data[0] = e2e_crc(id, data);
+}
+
+void dg_comm_init(dg_comm_t *c)
+{
+    (void)memset(c, 0, sizeof(*c));
+}
+
+static int32_t rx_index(uint32_t id)
+{
+    switch (id) {
+    case DG_CAN_CRANK_TOOTH_FRAME_ID:
+        return 0;
+    case DG_CAN_CAM_EDGE_FRAME_ID:
+        return 1;
+    case DG_CAN_ENGINE_SENSORS_FRAME_ID:
+        return 2;
+    case DG_CAN_SPEED_REFERENCE_FRAME_ID:
+        return 3;
+    default:
+        return -1;
+    }
+}
+
+/* Counter check of profile 1: accept the first frame, then a step of 1..MAX_DELTA (counting the
+ * lost frames); refuse a repeat, a bigger jump (and resynchronise on it) or the value 15. */
+static uint32_t counter_ok(dg_comm_t *c, uint32_t k, uint8_t counter)
+{
+    uint32_t delta;
+    if (counter > 14U) {
+        return 0U;
+    }
+    if (c->have[k] == 0U) {
+        c->have[k] = 1U;
+        c->counter[k] = counter;
+        return 1U;
+    }
+    delta = ((uint32_t)counter + 15U - (uint32_t)c->counter[k]) % 15U;
+    c->counter[k] = counter;
+    if ((delta == 0U) || (delta > DG_COMM_MAX_DELTA)) {
+        return 0U;
+    }
+    if (c->lost < UINT32_MAX) {
+        c->lost += delta - 1U;
+    }
+    return 1U;
+}
+
+static void count(uint32_t *v)
+{
+    if (*v < UINT32_MAX) {
+        (*v)++;
+    }
+}
+
+/* Pack the outgoing frames of a governor step: the injection (if any) and the status. */
+static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out)
+{
+    uint32_t n = 0U;
+    struct dg_can_ecu_status_t st;
+    struct dg_can_ecu_mode_t md;
+    int32_t speed8;
+    int32_t fuel100;
+    int32_t dist;
+    if (inj->cylinder != 0U) {
+        struct dg_can_injector_command_t cmd;
+        (void)memset(&cmd, 0, sizeof(cmd));
+        cmd.cylinder = inj->cylinder;
+        cmd.soi = (int16_t)dg_clamp32(inj->soi_deg10, -600, 300);
+        cmd.pulse_width = (uint16_t)((inj->pulse_us > 20000U) ? 20000U : inj->pulse_us);
+        cmd.tdc_angle = (uint16_t)((inj->tdc_deg10 > 7199U) ? 7199U : inj->tdc_deg10);
+        out[n].id = DG_CAN_INJECTOR_COMMAND_FRAME_ID;
+        out[n].len = 8U;
+        (void)dg_can_injector_command_pack(out[n].data, &cmd, 8U);
+        dg_comm_protect(out[n].id, c->tx_counter[0], out[n].data);
+        c->tx_counter[0] = (uint8_t)((c->tx_counter[0] + 1U) % 15U);
+        n++;
+    }
+    /* status: speed in 0.125 r/min, disturbance in r/min/s, fuel in 0.01 mg, saturated to the DBC */
+    speed8 = dg_sat32(dg_requant((int64_t)e->last.x, DG_F_X, 3U));
+    fuel100 = dg_sat32(dg_requant((int64_t)e->last.u * 100LL, DG_F_U, 0U));
+    dist = dg_sat32(dg_requant((int64_t)e->last.z2, DG_F_D, 0U));
+    (void)memset(&st, 0, sizeof(st));
+    st.measured_speed = (uint16_t)dg_clamp32(speed8, 0, 32000);
+    st.observed_disturbance = (int16_t)dg_clamp32(dist, -30000, 30000);
+    st.fuel_mass = (uint16_t)dg_clamp32(fuel100, 0, 60000);
+    out[n].id = DG_CAN_ECU_STATUS_FRAME_ID;
+    out[n].len = 8U;
+    (void)dg_can_ecu_status_pack(out[n].data, &st, 8U);
+    dg_comm_protect(out[n].id, c->tx_counter[1], out[n].data);
+    c->tx_counter[1] = (uint8_t)((c->tx_counter[1] + 1U) % 15U);
+    n++;
+    (void)memset(&md, 0, sizeof(md));
+    md.mode = (uint8_t)(e->last.mode & 7U);
+    md.active_model = (uint8_t)(e->last.table & 7U);
+    md.fault_word = (uint16_t)(e->status & 0xFFFFU);
+    out[n].id = DG_CAN_ECU_MODE_FRAME_ID;
+    out[n].len = 8U;
+    (void)dg_can_ecu_mode_pack(out[n].data, &md, 8U);
+    dg_comm_protect(out[n].id, c->tx_counter[2], out[n].data);
+    c->tx_counter[2] = (uint8_t)((c->tx_counter[2] + 1U) % 15U);
+    n++;
+    return n;
+}
+
+uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data, uint32_t len, dg_frame_t *out)
+{
+    int32_t k = rx_index(id);
+    uint32_t n = 0U;
+    if (k < 0) {
+        count(&c->bad_id);
+        return 0U;
+    }
+    if ((len != 8U) || (data == NULL)) {
+        count(&c->bad_length);
+        return 0U;
+    }
+    if (e2e_crc(id, data) != data[0]) {
+        count(&c->bad_crc);
+        return 0U;
+    }
+    if (counter_ok(c, (uint32_t)k, (uint8_t)(data[1] & 0x0FU)) == 0U) {
+        count(&c->bad_counter);
+        return 0U;
+    }
+    switch (k) {
+    case 0: {
+        struct dg_can_crank_tooth_t f;
+        dg_injection_t inj;
+        (void)dg_can_crank_tooth_unpack(&f, data, 8U);
+        count(&c->accepted);
+        if (dg_ecu_tooth(e, f.edge_time, &inj) != 0U) {
+            n = tx_step(c, e, &inj, out);
+        }
+        break;
+    }
+    case 1: {
+        struct dg_can_cam_edge_t f;
+        (void)dg_can_cam_edge_unpack(&f, data, 8U);
+        count(&c->accepted);
+        dg_ecu_cam(e, f.edge_time);
+        break;
+    }
+    case 2: {
+        struct dg_can_engine_sensors_t f;
+        (void)dg_can_engine_sensors_unpack(&f, data, 8U);
+        count(&c->accepted);
+        dg_ecu_set_boost(e, (uint32_t)f.boost_pressure * 10U); /* 0.01 kPa -> Pa */
+        break;
+    }
+    default: {
+        struct dg_can_speed_reference_t f;
+        (void)dg_can_speed_reference_unpack(&f, data, 8U);
+        if ((f.target_speed > 16000U) || (f.ramp_rate > 16000U) || (f.governor > 1U)) {
+            count(&c->bad_value);
+            break;
+        }
+        count(&c->accepted);
+        /* 0.125 r/min -> Q F_X */
+        dg_ecu_set_reference(e, (int32_t)f.target_speed << (DG_F_X - 3U), (int32_t)f.ramp_rate << (DG_F_X - 3U));
+        if (f.governor != c->governor) {
+            c->governor = f.governor;
+            e->gov.select = (f.governor == 1U) ? DG_GOV_PID : DG_GOV_DOLMMPC;
+        }
+        break;
+    }
+    }
+    return n;
+}

@@ -15,7 +15,8 @@ uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start)
         uint32_t bit;
         crc = (uint8_t)(crc ^ data[i]);
         for (bit = 0U; bit < 8U; bit++) {
-            crc = ((crc & 0x80U) != 0U) ? (uint8_t)((uint8_t)(crc << 1) ^ 0x1DU) : (uint8_t)(crc << 1);
+            uint32_t shifted = ((uint32_t)crc << 1) & 0xFFU;
+            crc = (uint8_t)(((crc & 0x80U) != 0U) ? (shifted ^ 0x1DU) : shifted);
         }
     }
     return crc;

@@ -308,7 +308,8 @@ def test_spurious_edge_rejected(ecu, frac):
 @pytest.mark.parametrize("lost", [25, 37])
 def test_one_missing_tooth(ecu, lost):
     """Tooth `lost` of rev 1, cycle 1 never comes: the count stays right. When the lost tooth is a
-    control point its interval cannot be timed: the next control point only re-arms."""
+    control point, it is timed by interpolation across the skip and reported on the next edge
+    (one tooth late), with h(k) still the true 120 deg time."""
     ffi, lib = ecu
     lost_abs = FIRST_DEG10 + lost * PITCH_DEG10 + 3600 + 7200  # rev 1 of cycle 1
     pos = remove(wheel_angles(4), lambda p: p[0] == lost_abs)
@@ -321,13 +322,13 @@ def test_one_missing_tooth(ecu, lost):
                for e, _, s in log[i_sync:] if e.kind == "tooth" and e.abs_deg10 > 7200)
     i_after = next(i for i, (e, _, _) in enumerate(log) if e.abs_deg10 == lost_abs + PITCH_DEG10)
     assert log[i_after][2]["status"] == lib.DG_FAULT_TOOTH_TIME and log[i_after - 1][2]["status"] == 0
-    exp = expected_controls(seq, i_sync)
-    if lost == 37:  # the control point after the lost one (rev 1 tooth 57) only arms
-        nxt = next(e for e in exp if e.abs_deg10 > lost_abs)
-        assert (nxt.tooth, nxt.rev) == (57, 1)
-        exp = [e for e in exp if e is not nxt]
+    late = (FIRST_DEG10 + 38 * PITCH_DEG10 + 3600, 38)  # the lost control point, reported on tooth 38
+    exp = [(e.abs_deg10, (e.angle_deg10, e.tooth)) for e in expected_controls(seq, i_sync)]
+    if lost == 37:
+        exp.append((lost_abs + PITCH_DEG10, late))
+    exp = [v for _, v in sorted(exp)]
     got = controls(lib, log)
-    assert [(a, k) for a, k, _ in got] == [(e.angle_deg10, e.tooth) for e in exp]
+    assert [(a, k) for a, k, _ in got] == exp
     assert all(abs(h - 1e6 / 60.0) <= 1.0 for _, _, h in got)
 
 

@@ -40,6 +40,7 @@ typedef struct {
     uint8_t rev;              /* 0 or 1: revolution of the 720 deg cycle */
     uint32_t last_ctrl_t_us;  /* time of the last control point */
     uint8_t have_ctrl;        /* at least one control point seen since sync */
+    uint8_t pending_ctrl;     /* a skipped control point is reported on the next edge */
     uint32_t h_us;            /* time between the last two control points (the paper's h(k)) */
     uint32_t angle_deg10;     /* cycle angle of the last accepted tooth (valid if phase_known) */
     uint32_t teeth_since_cam; /* accepted teeth since the last cam edge */

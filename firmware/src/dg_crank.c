@@ -102,14 +102,23 @@ static uint32_t angle_rev(const dg_crank_t *c)
     return (c->phase_known != 0U) ? (uint32_t)c->rev : 0U;
 }
 
-/* Clear have_ctrl when one of the n wheel positions after `from` (skipped, never seen as edges)
- * is a control point, so that the next h_us does not span two intervals. */
-static void skip_positions(dg_crank_t *c, uint32_t from, uint32_t n)
+/* The n wheel positions after `from` were skipped (a lost tooth or the gap) between the last
+ * edge and the edge at t_us, p after it. A control point among them is timed by linear
+ * interpolation across the skip (the speed hardly changes within a few degrees) and reported on
+ * the edge at t_us (pending_ctrl), so one lost tooth does not cost a control step.
+ * Scaling and overflow: p * i / (n + 1) in 64 bits, p < 2^32, i <= n <= teeth. */
+static void skip_positions(dg_crank_t *c, uint32_t from, uint32_t n, uint32_t p)
 {
     uint32_t i;
     for (i = 1U; i <= n; i++) {
         if (is_ctrl_angle(&c->cal, pos_angle(&c->cal, from + i, angle_rev(c))) != 0) {
-            c->have_ctrl = 0U;
+            uint32_t t_i = c->last_t_us + (uint32_t)(((uint64_t)p * (uint64_t)i) / ((uint64_t)n + 1U));
+            if (c->have_ctrl != 0U) {
+                c->h_us = t_i - c->last_ctrl_t_us;
+                c->pending_ctrl = 1U;
+            }
+            c->last_ctrl_t_us = t_i;
+            c->have_ctrl = 1U;
         }
     }
 }
@@ -121,6 +130,7 @@ static void drop_sync(dg_crank_t *c)
     c->phase_known = 0U;
     c->rev = 0U;
     c->have_ctrl = 0U;
+    c->pending_ctrl = 0U;
 }
 
 /* Drop sync and restart the search at the edge t as if it were the first edge ever. */
@@ -163,6 +173,10 @@ static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
     uint32_t ev = DG_CRANK_EV_TOOTH;
     const uint32_t cam_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U;
 
+    if (c->pending_ctrl != 0U) { /* a control point skipped just before this edge */
+        c->pending_ctrl = 0U;
+        ev |= DG_CRANK_EV_CONTROL;
+    }
     c->last_t_us = t_us;
     c->edges = sat_inc(c->edges);
     c->angle_deg10 = pos_angle(&c->cal, c->tooth, angle_rev(c));
@@ -269,7 +283,7 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
             c->phase_known = 0U;
             c->rev = 0U;
         } else {
-            skip_positions(c, last, c->cal.missing);
+            skip_positions(c, last, c->cal.missing, p);
             if (c->phase_known != 0U) {
                 c->rev = (uint8_t)(c->rev ^ 1U);
             }
@@ -331,8 +345,23 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
         if ((c->tooth + 2U) > last) {
             return lose_sync(c, t_us); /* the count does not fit the wheel */
         }
-        skip_positions(c, c->tooth, 1U);
+        skip_positions(c, c->tooth, 1U, p);
         c->tooth += 2U;
+        return synced_tooth(c, t_us);
+    }
+
+    /* The gap with one tooth lost next to it (m + 2 pitches): tooth `last` lost before it (this
+     * edge is tooth 0) or tooth 0 lost after it (this edge is tooth 1). Sync and phase are kept. */
+    if ((c->synced != 0U) && (p2 >= (2U * m + 3U) * lp) && (p2 <= (2U * m + 5U) * lp) &&
+        ((uint64_t)p <= (m + 2U) * maxp) && ((c->tooth == last) || ((c->tooth + 1U) == last))) {
+        uint32_t from = c->tooth;
+        c->status |= DG_FAULT_TOOTH_TIME;
+        skip_positions(c, from, c->cal.missing + 1U, p);
+        if (c->phase_known != 0U) {
+            c->rev = (uint8_t)(c->rev ^ 1U);
+        }
+        c->tooth = (from == last) ? 1U : 0U;
+        c->last_period_us = (uint32_t)((uint64_t)p / (m + 2U));
         return synced_tooth(c, t_us);
     }
 
@@ -364,7 +393,9 @@ void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
         return;
     }
     if (c->synced != 0U) {
-        if (c->tooth == c->cal.cam_tooth) {
+        /* at the cam tooth, or one tooth short of it when the cam tooth's own edge was lost and
+         * is not yet known to be missing (the next edge shows it as a missing tooth) */
+        if ((c->tooth == c->cal.cam_tooth) || ((c->tooth + 1U) == c->cal.cam_tooth)) {
             if ((c->phase_known != 0U) && (c->rev != 1U)) {
                 c->status |= DG_FAULT_CAM; /* the counted phase disagreed with the cam */
             }

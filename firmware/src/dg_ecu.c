@@ -91,8 +91,9 @@ uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     if (e->crank.phase_known == 0U) {
         return 1U; /* no cylinder known: nothing is injected */
     }
-    /* the next TDC is 60 deg ahead of the control point */
-    out->tdc_deg10 = (e->crank.angle_deg10 + 600U) % 7200U;
+    /* the next TDC is 60 deg ahead of the control point (the event may come one tooth late,
+     * after a lost control tooth: round down to that TDC) */
+    out->tdc_deg10 = (((e->crank.angle_deg10 + 600U) / 1200U) * 1200U) % 7200U;
     pos = (out->tdc_deg10 / 1200U) % 6U;
     out->cylinder = dg_cal.firing_order[pos];
     out->soi_deg10 = dg_cal.soi_deg10;

@@ -65,6 +65,7 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal);
 uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
 void dg_crank_cam(dg_crank_t *c, uint32_t t_us);
 uint32_t dg_crank_age_us(const dg_crank_t *c, uint32_t now_us);
+void dg_crank_lost(dg_crank_t *c, uint32_t n);
 """
 HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h"]
 GOV_CDEF = """

@@ -106,10 +106,11 @@ class EcuNode(can.Listener):
         self.comm = self.ffi.new("dg_comm_t *")
         self.lib.dg_comm_init(self.comm)
         self.comm.governor = 1 if select == "PID" else 0
-        self._out = self.ffi.new("dg_frame_t[3]")
+        self._out = self.ffi.new("dg_frame_t[]", self.lib.DG_COMM_TX_FRAMES)
         self.effects, self.faults = effects, faults
         self.rng = np.random.default_rng([seed, 0xECC])
         self.processed = 0
+        self.lost_tx = 0
         self.sent: list[can.Message] = []
         self.cond = threading.Condition()
 
@@ -123,6 +124,9 @@ class EcuNode(can.Listener):
                 delay += self.faults.command_delay_s
             out = can.Message(arbitration_id=f.id, data=bytes(self.ffi.buffer(f.data, f.len)), is_extended_id=False,
                               timestamp=msg.timestamp + max(0.0, delay))
+            if self.faults.frame_loss and self.rng.random() < self.faults.frame_loss:
+                self.lost_tx += 1  # lost on the bus
+                continue
             self.sent.append(out)
             self.bus.send(out)
         with self.cond:
@@ -177,6 +181,8 @@ class PlantNode:
         self.teeth_seen = 0
         self.sent: list[can.Message] = []
         self.sent_count = 0
+        self.corrupted: dict[int, int] = {}  # frames sent with a flipped bit, by ID
+        self.lost = 0
 
     def _edge_us(self, t_s: float) -> int:
         e = self.effects
@@ -184,8 +190,9 @@ class PlantNode:
         q = max(1, int(e.timer_quantum_us))
         return (int(t_us // q) * q) % TIMER_WRAP
 
-    def frames_of(self, rec) -> list[can.Message]:
-        """The frames of one firing, in time order, faults applied."""
+    def frames_of(self, rec, *, sensors: bool = True) -> list[can.Message]:
+        """The frames of one step (teeth and cam edges in time order; the boost reading at its end
+        if ``sensors``); faults applied."""
         f, c = self.faults, self.codec
         out: list[can.Message] = []
         teeth = list(zip(rec.tooth_time_s, rec.tooth_id))
@@ -207,8 +214,9 @@ class PlantNode:
             for t in rec.cam_time_s:
                 out.append(c.encode_raw("CamEdge", timestamp=float(t), EdgeTime=self._edge_us(float(t))))
         out.sort(key=lambda m: m.timestamp)
-        out.append(c.encode("EngineSensors", timestamp=rec.time_s, BoostPressure=min(600.0, rec.p_im_pa / 1e3),
-                            SampleTime=self._edge_us(rec.time_s)))
+        if sensors:
+            out.append(c.encode("EngineSensors", timestamp=rec.time_s, BoostPressure=min(600.0, rec.p_im_pa / 1e3),
+                                SampleTime=self._edge_us(rec.time_s)))
         return out
 
     def deliver(self, msgs: list[can.Message], t_s: float) -> int:
@@ -219,8 +227,10 @@ class PlantNode:
         n = 0
         for m in msgs:
             if f.frame_loss and self.rng.random() < f.frame_loss:
+                self.lost += 1
                 continue
             if f.corrupt and self.rng.random() < f.corrupt:
+                self.corrupted[m.arbitration_id] = self.corrupted.get(m.arbitration_id, 0) + 1
                 data = bytearray(m.data)
                 bit = int(self.rng.integers(0, 64))
                 data[bit // 8] ^= 1 << (bit % 8)
@@ -231,6 +241,14 @@ class PlantNode:
             n += 1
         self.sent_count += n
         return n
+
+
+def _mode_number(value) -> int:
+    """EcuMode.Mode as a number (cantools may give the value-table name)."""
+    if isinstance(value, (int, float)):
+        return int(value)
+    names = {"cranking": 0, "closed": 1, "overspeed": 2, "stopped": 3}
+    return names.get(str(value).split("_")[0].lower(), names.get(str(value).lower(), 0))
 
 
 def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None,
@@ -259,22 +277,34 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     last_target = None
     tg = scenario.telegraph
     t_wall = time.perf_counter()
+    pitch = 360.0 / params.sensors.teeth
+
+    def send(rec, sensors: bool) -> None:
+        nonlocal last_target
+        target = tg.target_rpm(rec.time_s)
+        if target != last_target:  # the telegraph speaks when it moves (and at the start)
+            plant.deliver([plant.codec.encode("SpeedReference", timestamp=rec.time_s, TargetSpeed=target,
+                                              RampRate=tg.ramp_rpm_per_s, Governor=controller)], -1.0)
+            last_target = target
+        expected = ecu.processed + plant.deliver(plant.frames_of(rec, sensors=sensors), rec.time_s)
+        if expected > ecu.processed:
+            ecu.wait_processed(expected, wait_s)
+        ecu.tick(rec.time_s)
+
     try:
-        rec = eng.step_firing()
+        rec = eng.step_firing()  # up to the first control point
+        send(rec, True)
         while rec.time_s < scenario.duration_s and not rec.stalled:
-            target = tg.target_rpm(rec.time_s)
-            if target != last_target:  # the telegraph speaks when it moves (and at the start)
-                plant.deliver([plant.codec.encode("SpeedReference", timestamp=rec.time_s, TargetSpeed=target,
-                                                  RampRate=tg.ramp_rpm_per_s, Governor=controller)], -1.0)
-                last_target = target
-            msgs = plant.frames_of(rec)
-            expected = ecu.processed + plant.deliver(msgs, rec.time_s)
-            if expected > ecu.processed:
-                ecu.wait_processed(expected, wait_s)
-            ecu.tick(rec.time_s)
-            cyl = rec.next_cylinder
+            t_ctrl, n_ctrl = rec.time_s, rec.mean_speed_rpm
+            # one tooth past the control point, still well before the next start of injection: a
+            # command triggered by this tooth (its control tooth was lost) is still in time
+            rec_a = eng.advance(pitch)
+            if rec_a.stalled:
+                break
+            send(rec_a, False)
+            cyl = rec_a.next_cylinder
             tdc = eng.tdc_deg(cyl)
-            t_soi = rec.time_s + (CONTROL_TO_SOI_DEG + params.injector.soi_nominal_deg) / (6.0 * max(rec.mean_speed_rpm, 1.0))
+            t_soi = t_ctrl + (CONTROL_TO_SOI_DEG + params.injector.soi_nominal_deg) / (6.0 * max(n_ctrl, 1.0))
             applied = False
             z2, mode = math.nan, 0
             while True:
@@ -288,8 +318,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
                 if v.decoded.name == "EcuStatus":
                     z2 = float(s["ObservedDisturbance"])
                 elif v.decoded.name == "EcuMode":
-                    mode = int(s["Mode"]) if not isinstance(s["Mode"], str) else {"cranking": 0, "closed": 1,
-                                                                                  "overspeed": 2, "stopped": 3}.get(str(s["Mode"]).lower(), 0)
+                    mode = _mode_number(s["Mode"])
                 elif v.decoded.name == "InjectorCommand" and not applied:
                     on_time = m.timestamp <= t_soi
                     same_cycle = int(s["Cylinder"]) == cyl and abs(float(s["TdcAngle"]) - tdc % 720.0) < 0.05
@@ -306,12 +335,17 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
                 startup_firings += 1
             if not applied:
                 inj_fuel = 0.0
-            overspeed |= rec.mean_speed_rpm > 1.15 * params.rated.speed_rpm
-            for key, val in (("t", rec.time_s), ("x", rec.measured_speed_rpm), ("r", float(tg.reference_rpm(rec.time_s))),
-                             ("u", inj_fuel), ("cl", mode == 1), ("z2", z2), ("ld", rec.load_nm), ("h", rec.h_s),
+            rec = eng.advance(120.0 - pitch)  # to the next control point
+            if rec.stalled:
+                break
+            h = rec_a.h_s + rec.h_s
+            x = 20.0 / (rec_a.measured_h_s + rec.measured_h_s)
+            overspeed |= 20.0 / h > 1.15 * params.rated.speed_rpm
+            for key, val in (("t", rec.time_s), ("x", x), ("r", float(tg.reference_rpm(rec.time_s))),
+                             ("u", inj_fuel), ("cl", mode == 1), ("z2", z2), ("ld", rec.load_nm), ("h", h),
                              ("pb", rec.p_im_pa)):
                 log[key].append(val)
-            rec = eng.step_firing()
+            send(rec, True)
     finally:
         notifier.stop()
         plant_bus.shutdown()
@@ -332,7 +366,9 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
                      {"fired": c.fired, "missed": c.missed, "late": c.late, "rejected": dict(c.rejected)},
                      dict(plant.rx.refused), len(all_frames), wall, load, overspeed,
                      {"ecu_status": int(ecu.ecu.status), "ecu_mode": int(ecu.ecu.e.last.mode),
-                      "startup_firings": startup_firings})
+                      "startup_firings": startup_firings, "corrupted": dict(plant.corrupted),
+                      "lost_plant_frames": plant.lost, "lost_ecu_frames": ecu.lost_tx,
+                      "crank": {k: int(getattr(ecu.ecu.e.crank, k)) for k in ("sync_losses", "rejected", "status")}})
 
 
 def run_direct(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None) -> Run:
@@ -348,32 +384,49 @@ def run_direct(controller: str, scenario: Scenario, seed: int, *, params: Engine
     log: dict[str, list] = {k: [] for k in ("t", "x", "r", "u", "cl", "z2", "ld", "h", "pb")}
     last_target = None
     inj_fuel = 0.0
-    rec = eng.step_firing()
-    while rec.time_s < scenario.duration_s and not rec.stalled:
+    pitch = 360.0 / params.sensors.teeth
+    pending = None
+
+    def feed(rec) -> None:
+        nonlocal last_target, pending
         target = tg.target_rpm(rec.time_s)
         if target != last_target:
             ecu.set_reference(target, tg.ramp_rpm_per_s)
             last_target = target
         edges = sorted([(float(t), 0) for t in rec.tooth_time_s] + [(float(t), 1) for t in rec.cam_time_s])
-        inj = None
         for t, kind in edges:
             t_us = int(t * 1e6) % TIMER_WRAP  # the same 1 us capture timer as the bus run
             if kind:
                 ecu.cam(t_us)
             else:
-                inj = ecu.tooth(t_us) or inj
-        ecu.set_boost(round(min(600.0, rec.p_im_pa / 1e3) * 100.0) * 10.0)  # the bus's 0.01 kPa resolution
+                pending = ecu.tooth(t_us) or pending
         ecu.check(int(round(rec.time_s * 1e6)) % TIMER_WRAP)
+
+    rec = eng.step_firing()
+    feed(rec)
+    ecu.set_boost(round(min(600.0, rec.p_im_pa / 1e3) * 100.0) * 10.0)  # the bus's 0.01 kPa resolution
+    while rec.time_s < scenario.duration_s and not rec.stalled:
+        rec_a = eng.advance(pitch)
+        if rec_a.stalled:
+            break
+        feed(rec_a)
+        inj, pending = pending, None
         inj_fuel = 0.0
-        if inj is not None and inj.cylinder == rec.next_cylinder:
+        if inj is not None and inj.cylinder == rec_a.next_cylinder:
             st = eng.inject(inj.cylinder, inj.soi_deg, pulse_us=inj.pulse_us, tdc_deg=eng.tdc_deg(inj.cylinder))
             if st.accepted:
                 inj_fuel = params.injector.fuel_mg_from_pulse(inj.pulse_us)
-        for key, val in (("t", rec.time_s), ("x", rec.measured_speed_rpm), ("r", float(tg.reference_rpm(rec.time_s))),
+        rec = eng.advance(120.0 - pitch)
+        if rec.stalled:
+            break
+        h = rec_a.h_s + rec.h_s
+        x = 20.0 / (rec_a.measured_h_s + rec.measured_h_s)
+        for key, val in (("t", rec.time_s), ("x", x), ("r", float(tg.reference_rpm(rec.time_s))),
                          ("u", inj_fuel), ("cl", ecu.mode == 1), ("z2", ecu.e.last.z2 / 2**ecu.lib.DG_F_D),
-                         ("ld", rec.load_nm), ("h", rec.h_s), ("pb", rec.p_im_pa)):
+                         ("ld", rec.load_nm), ("h", h), ("pb", rec.p_im_pa)):
             log[key].append(val)
-        rec = eng.step_firing()
+        feed(rec)
+        ecu.set_boost(round(min(600.0, rec.p_im_pa / 1e3) * 100.0) * 10.0)
     arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
     nan = np.full_like(arr["t"], np.nan)
     return Run(f"{controller}-direct", scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,

@@ -14,8 +14,9 @@
 #include "dg_ecu.h"
 
 #define DG_COMM_RX_FRAMES 4U  /* CrankTooth, CamEdge, EngineSensors, SpeedReference */
-#define DG_COMM_TX_FRAMES 3U  /* InjectorCommand, EcuStatus, EcuMode */
+#define DG_COMM_TX_FRAMES 4U  /* InjectorCommand (twice), EcuStatus, EcuMode */
 #define DG_COMM_MAX_DELTA 2U  /* a counter jump of 2 is accepted (one frame lost), more is refused */
+#define DG_COMM_MAX_DELTA_TOOTH 6U  /* CrankTooth: up to five lost, bridged by the tooth count */
 
 typedef struct {
     uint32_t id;
@@ -28,6 +29,8 @@ typedef struct {
     uint8_t counter[DG_COMM_RX_FRAMES];  /* last accepted counter */
     uint8_t tx_counter[DG_COMM_TX_FRAMES];
     uint8_t governor;                    /* selected by SpeedReference (0 DOLMMPC, 1 PID) */
+    uint8_t tooth_count;                 /* ToothCount of the last accepted CrankTooth */
+    uint8_t have_tooth_count;
     uint32_t accepted;
     uint32_t lost;                       /* frames missing per the counters of accepted frames */
     uint32_t bad_id;

@@ -41,6 +41,7 @@ typedef struct {
     uint32_t last_ctrl_t_us;  /* time of the last control point */
     uint8_t have_ctrl;        /* at least one control point seen since sync */
     uint8_t pending_ctrl;     /* a skipped control point is reported on the next edge */
+    uint32_t lost_edges;      /* edges known to be lost before the next one (dg_crank_lost) */
     uint32_t h_us;            /* time between the last two control points (the paper's h(k)) */
     uint32_t angle_deg10;     /* cycle angle of the last accepted tooth (valid if phase_known) */
     uint32_t teeth_since_cam; /* accepted teeth since the last cam edge */
@@ -52,6 +53,8 @@ typedef struct {
 void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal);
 /* A crank tooth edge at t_us. Returns DG_CRANK_EV_* bits. */
 uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
+/* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count). */
+void dg_crank_lost(dg_crank_t *c, uint32_t n);
 /* A cam edge at t_us. */
 void dg_crank_cam(dg_crank_t *c, uint32_t t_us);
 /* Microseconds since the last accepted edge at time now_us (modulo 2^32). */

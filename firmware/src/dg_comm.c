@@ -65,6 +65,8 @@ static int32_t rx_index(uint32_t id)
  * lost frames); refuse a repeat, a bigger jump (and resynchronise on it) or the value 15. */
 static uint32_t counter_ok(dg_comm_t *c, uint32_t k, uint8_t counter)
 {
+    /* the crank teeth tolerate longer gaps: their tooth count says exactly how many were lost */
+    const uint32_t max_delta = (k == 0U) ? DG_COMM_MAX_DELTA_TOOTH : DG_COMM_MAX_DELTA;
     uint32_t delta;
     if (counter > 14U) {
         return 0U;
@@ -76,7 +78,7 @@ static uint32_t counter_ok(dg_comm_t *c, uint32_t k, uint8_t counter)
     }
     delta = ((uint32_t)counter + 15U - (uint32_t)c->counter[k]) % 15U;
     c->counter[k] = counter;
-    if ((delta == 0U) || (delta > DG_COMM_MAX_DELTA)) {
+    if ((delta == 0U) || (delta > max_delta)) {
         return 0U;
     }
     if (c->lost < UINT32_MAX) {
@@ -111,6 +113,12 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
         out[n].id = DG_CAN_INJECTOR_COMMAND_FRAME_ID;
         out[n].len = 8U;
         (void)dg_can_injector_command_pack(out[n].data, &cmd, 8U);
+        dg_comm_protect(out[n].id, c->tx_counter[0], out[n].data);
+        c->tx_counter[0] = (uint8_t)((c->tx_counter[0] + 1U) % 15U);
+        n++;
+        /* the command is sent twice, back to back, with consecutive counters: a lost frame then
+         * does not cost the cylinder its fuel (the receiver uses the first valid one) */
+        out[n] = out[n - 1U];
         dg_comm_protect(out[n].id, c->tx_counter[0], out[n].data);
         c->tx_counter[0] = (uint8_t)((c->tx_counter[0] + 1U) % 15U);
         n++;
@@ -168,6 +176,14 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         dg_injection_t inj;
         (void)dg_can_crank_tooth_unpack(&f, data, 8U);
         count(&c->accepted);
+        if (c->have_tooth_count != 0U) {
+            uint32_t gap = ((uint32_t)f.tooth_count + 256U - (uint32_t)c->tooth_count) % 256U;
+            if ((gap > 1U) && (gap < 64U)) {
+                dg_crank_lost(&e->crank, gap - 1U); /* teeth lost on the bus */
+            }
+        }
+        c->tooth_count = f.tooth_count;
+        c->have_tooth_count = 1U;
         if (dg_ecu_tooth(e, f.edge_time, &inj) != 0U) {
             n = tx_step(c, e, &inj, out);
         }

@@ -131,6 +131,7 @@ static void drop_sync(dg_crank_t *c)
     c->rev = 0U;
     c->have_ctrl = 0U;
     c->pending_ctrl = 0U;
+    c->lost_edges = 0U;
 }
 
 /* Drop sync and restart the search at the edge t as if it were the first edge ever. */
@@ -261,6 +262,39 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     p2 = 2U * (uint64_t)p;
     lp = (uint64_t)c->last_period_us;
 
+    /* Edges known to be lost (dg_crank_lost): the edge is the (lost + 1)-th after the last one. */
+    if ((c->lost_edges != 0U) && (c->synced != 0U)) {
+        uint32_t k = c->lost_edges;
+        uint32_t pitches = 0U;
+        uint32_t tooth = c->tooth;
+        uint32_t crossed = 0U;
+        uint32_t i;
+        c->lost_edges = 0U;
+        for (i = 0U; i <= k; i++) {
+            if (tooth == last) {
+                pitches += c->cal.missing + 1U;
+                tooth = 0U;
+                crossed = 1U;
+            } else {
+                pitches += 1U;
+                tooth += 1U;
+            }
+        }
+        if ((p2 >= (2U * (uint64_t)pitches - 1U) * lp) && (p2 <= (2U * (uint64_t)pitches + 1U) * lp) &&
+            ((uint64_t)p <= (uint64_t)pitches * maxp)) {
+            uint32_t from = c->tooth;
+            c->status |= DG_FAULT_TOOTH_TIME;
+            skip_positions(c, from, pitches - 1U, p);
+            if ((crossed != 0U) && (c->phase_known != 0U)) {
+                c->rev = (uint8_t)(c->rev ^ 1U);
+            }
+            c->tooth = tooth;
+            c->last_period_us = (uint32_t)((uint64_t)p / (uint64_t)pitches);
+            return synced_tooth(c, t_us);
+        }
+        /* the time does not fit the count: classify the edge as usual */
+    }
+
     /* The gap: m + 1 pitches. */
     if ((p2 >= (2U * m + 1U) * lp) && (p2 <= (2U * m + 3U) * lp)) {
         uint32_t ev = DG_CRANK_EV_TOOTH;
@@ -378,6 +412,14 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
         c->sync_losses = sat_inc(c->sync_losses);
     }
     return restart_at(c, t_us);
+}
+
+/* The next edge comes after n lost edges (a frame counter or a capture count says so). */
+void dg_crank_lost(dg_crank_t *c, uint32_t n)
+{
+    if ((c != NULL) && (n <= (c->cal.teeth - c->cal.missing))) {
+        c->lost_edges = n;
+    }
 }
 
 /* A cam edge at t_us: at the cam tooth it fixes the revolution (rev 1); at any other tooth it is

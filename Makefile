@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build check report test bench clean
+.PHONY: setup demo identify generate build check report sil test bench clean
 
 setup: $(STAMP)
 
@@ -16,12 +16,14 @@ $(STAMP): pyproject.toml
 
 DESIGN := build/design/design.json
 
-## demo: the main job: engine-model figures, the software study (build/report/), the ECU C (build/generated/)
+## demo: the main job: engine-model figures, the software study (build/report/), the ECU C
+## (build/generated/), and the SIL run over CAN (build/sil/)
 demo: $(STAMP)
 	$(VENV)/bin/dieselgov demo --out build/report
 	$(VENV)/bin/dieselgov identify --out $(DESIGN)
 	$(VENV)/bin/dieselgov report --design $(DESIGN) --out build/report
 	$(VENV)/bin/dieselgov generate --design $(DESIGN) --out build/generated
+	$(VENV)/bin/dieselgov sil --out build/sil
 
 ## identify: the control models and the design file
 identify: $(STAMP)
@@ -45,6 +47,10 @@ check: generate
 	@cppcheck --addon=misra $(CPPCHECK_ARGS) 2> build/misra.txt || true
 	@echo "MISRA C:2012 addon findings: $$(grep -c 'misra-c2012' build/misra.txt) (by rule, in build/misra.txt):"
 	@grep -o 'misra-c2012-[0-9.]*' build/misra.txt | sort | uniq -c | sort -rn
+
+## sil: the firmware (DOLMMPC and PID) governs the engine model over a python-can virtual bus
+sil: generate
+	$(VENV)/bin/dieselgov sil --out build/sil
 
 ## report: the software study (every controller over every scenario): metrics and Figs. 7-11
 report: $(STAMP)

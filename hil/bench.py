@@ -94,3 +94,16 @@ def bench_controllers(design, params: EngineParams, *, scenario_name: str = "acc
         out.append(ControllerBench(name, int(ct.size), float(ct.mean()), float(np.median(ct)),
                                    float(np.percentile(ct, 99)), float(ct.max())))
     return out
+
+
+def bench_sil(params: EngineParams, *, simulated_s: float = 10.0, seed: int = 0) -> dict:
+    """Simulated seconds per wall second of the SIL bench at rated speed on the virtual bus."""
+    from plant.scenarios import scenario
+
+    from .sil import run_sil
+
+    r = run_sil("DOLMMPC", scenario("steady", duration_s=simulated_s, noise_fraction=0.0), seed, params=params)
+    sim = float(r.run.t_s[-1])
+    return {"simulated_s": sim, "wall_s": r.wall_s, "realtime_factor": sim / r.wall_s,
+            "frames_per_wall_s": r.sent_frames / r.wall_s, "frames_per_sim_s": r.sent_frames / sim,
+            "bus_load_pct": r.bus_load_pct}

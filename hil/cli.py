@@ -19,6 +19,9 @@ EPILOG = """examples:
   dieselgov identify                  identify the models, write the design file build/design/design.json
   dieselgov report                    the software study: metrics table and Figs. 7-11 into build/report/
   dieselgov generate                  fixed-point ECU tables and calibration (C) into build/generated/
+  dieselgov sil                       the firmware governs the engine over a python-can bus (build/sil/)
+  dieselgov sil --loss 0.02 --jitter-ms 1    ... with faults and semi-physical effects
+  dieselgov ecu --interface socketcan --channel vcan0    the firmware as a node on vcan0
   dieselgov bench                     speed of the engine model (simulated s per wall s)
   dieselgov params --file my.toml     check a parameter file and print the engine it describes
   dieselgov scenarios                 the operating conditions of the study
@@ -74,6 +77,32 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
     engine_file(r)
 
+    s = sub.add_parser("sil", help="software in the loop over CAN: the firmware governs the engine model")
+    s.add_argument("--interface", default="virtual", help="python-can interface (default virtual; socketcan for vcan0)")
+    s.add_argument("--channel", default=None, help="bus channel (default: a private virtual channel, or vcan0)")
+    s.add_argument("--controllers", default="DOLMMPC,PID", help="firmware governors to run (default DOLMMPC,PID)")
+    s.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
+    s.add_argument("--out", type=Path, default=Path("build/sil"), help="output folder (default build/sil)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--log", choices=("blf", "asc", "none"), default="blf", help="frame log format (default blf)")
+    s.add_argument("--latency-ms", type=float, default=0.0, help="transport latency of ECU frames")
+    s.add_argument("--jitter-ms", type=float, default=0.0, help="1-sigma jitter of ECU frames")
+    s.add_argument("--timer-us", type=int, default=1, help="edge timer resolution in us (default 1)")
+    s.add_argument("--loss", type=float, default=0.0, help="frame loss probability (e.g. 0.02)")
+    s.add_argument("--corrupt", type=float, default=0.0, help="probability of a corrupted frame")
+    s.add_argument("--command-delay-ms", type=float, default=0.0, help="extra delay of every injector command")
+    s.add_argument("--missing-tooth-every", type=int, default=0, help="drop every Nth tooth edge")
+    s.add_argument("--extra-tooth-every", type=int, default=0, help="add a spurious edge every N teeth")
+    s.add_argument("--cam-loss", action="store_true", help="never send the cam edge")
+    s.add_argument("--silence", type=float, nargs=2, metavar=("START_S", "END_S"), default=None,
+                   help="bus silence from START_S to END_S")
+
+    e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
+    e.add_argument("--interface", default="socketcan")
+    e.add_argument("--channel", default="vcan0")
+    e.add_argument("--governor", choices=("DOLMMPC", "PID"), default="DOLMMPC")
+    e.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+
     pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
     engine_file(pa)
 
@@ -120,6 +149,14 @@ def _cmd_bench(args) -> int:
     from hil.study import identify
 
     design = load_design(args.design) if args.design.exists() else identify(params)
+    from hil.bench import bench_sil
+
+    s = bench_sil(params)
+    verdict = "meets" if s["realtime_factor"] >= 20.0 else "MISSES"
+    print(f"SIL over the python-can virtual bus at {params.rated.speed_rpm:g} r/min (DOLMMPC firmware): "
+          f"{s['realtime_factor']:.1f} x real time, {s['frames_per_wall_s']:.0f} frames per wall second "
+          f"({s['frames_per_sim_s']:.0f} per simulated second, bus load {s['bus_load_pct']:.1f} % of 500 kbit/s)  "
+          f"{verdict} the 20x goal")
     print("controller step, floating point on this machine (closed loop over accel_decel):")
     for b in bench_controllers(design, params):
         print(f"  {b.controller:8s} mean {b.mean_us:8.1f} us  median {b.median_us:8.1f} us  "
@@ -204,6 +241,69 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_sil(args) -> int:
+    from tqdm import tqdm
+
+    from hil.frames import write_log
+    from hil.metrics import compute
+    from hil.report import fig_control, metrics_table
+    from hil.files import write_text
+    from hil.sil import Effects, Faults, run_sil, write_trace_csv
+    from plant.scenarios import scenario
+
+    controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
+    scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
+    bad = [x for x in controllers if x not in ("DOLMMPC", "PID")] + [x for x in scenarios if x not in SCENARIO_NAMES]
+    if bad or not controllers or not scenarios:
+        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: DOLMMPC, PID; "
+                            f"scenarios: {', '.join(SCENARIO_NAMES)}")
+    for name, v in (("--loss", args.loss), ("--corrupt", args.corrupt)):
+        if not 0.0 <= v < 1.0:
+            raise ScenarioError(f"{name} = {v} must be a probability in [0, 1)")
+    effects = Effects(args.latency_ms * 1e-3, args.jitter_ms * 1e-3, max(1, args.timer_us))
+    faults = Faults(args.loss, args.corrupt, args.command_delay_ms * 1e-3, args.missing_tooth_every,
+                    args.extra_tooth_every, args.cam_loss, tuple(args.silence) if args.silence else None)
+    params = load_engine_params(None)
+    runs, metrics, lines = {}, [], []
+    for c, s in tqdm([(c, s) for s in scenarios for c in controllers], desc="sil", unit="run", disable=None):
+        res = run_sil(c, scenario(s), args.seed, params=params, interface=args.interface, channel=args.channel,
+                      effects=effects, faults=faults, keep_frames=args.log != "none")
+        runs[(c, s)] = res.run
+        m = compute(res.run)
+        metrics.append(m)
+        stem = args.out / f"{c}_{s}"
+        if args.log != "none":  # written whole or not at all: a temporary file renamed into place
+            final = stem.with_suffix(f".{args.log}")
+            final.parent.mkdir(parents=True, exist_ok=True)
+            tmp = final.with_name(f".{final.stem}.tmp{final.suffix}")
+            write_log(tmp, res.frames)
+            tmp.replace(final)
+        write_trace_csv(stem.with_name(stem.name + "_trace.csv"), res)
+        lines.append(f"| {c} | {s} | {res.run.t_s[-1]:.1f} | {res.deadline_misses} | {res.bus_load_pct:.1f} | "
+                     f"{res.sent_frames} | {res.ecu_counters['accepted']} | "
+                     f"{sum(v for k, v in res.ecu_counters.items() if k.startswith('bad'))} | {res.ecu_counters['lost']} | "
+                     f"{res.realtime_factor:.1f} |")
+    md, csv_text = metrics_table(metrics)
+    bench = ("| firmware | scenario | simulated (s) | deadline misses | bus load (%) | frames | accepted by ECU | "
+             "refused by ECU | lost (counters) | x real time |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+             + "\n".join(lines) + "\n")
+    write_text(args.out / "metrics.md", "# SIL over CAN: metrics\n\n" + md + "\n## Bench\n\n" + bench)
+    write_text(args.out / "metrics.csv", csv_text)
+    for path in fig_control(runs, args.out, controllers, numbers=(None, 13, 14), label="SIL over CAN"):
+        print(f"wrote {path}")
+    print(md)
+    print(bench)
+    return 0
+
+
+def _cmd_ecu(args) -> int:
+    from hil.sil import serve_ecu
+
+    node = serve_ecu(args.interface, args.channel, select=args.governor, duration_s=args.seconds)
+    print(f"ECU node stopped: {node.counters}")
+    return 0
+
+
 def _cmd_params(args) -> int:
     p = load_engine_params(args.params)
     g = p.geometry
@@ -227,15 +327,21 @@ def _cmd_scenarios(args) -> int:
 
 
 COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "generate": _cmd_generate,
-            "report": _cmd_report,
+            "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu,
             "params": _cmd_params, "scenarios": _cmd_scenarios}
+
+
+def _sil_error():
+    from hil.sil import SilError
+
+    return SilError
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except (ParameterError, ScenarioError, DesignError, IdentificationError) as exc:
+    except (ParameterError, ScenarioError, DesignError, IdentificationError, _sil_error()) as exc:
         print(f"dieselgov {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -98,22 +98,26 @@ def _speed_panel(ax, runs, s, controllers, *, window=None):
     ax.grid(alpha=0.3)
 
 
-def fig_control(runs, out: Path, controllers=CONTROLLER_NAMES) -> list[Path]:
-    """Figs. 9–11: speed of the controllers over all conditions, near the reference in
-    acceleration and deceleration, and in start/first loading, load step, periodic load, steady."""
+def fig_control(runs, out: Path, controllers=CONTROLLER_NAMES, *, numbers=(9, 10, 11),
+                label: str = "software simulation", prefix: str = "") -> list[Path]:
+    """Figs. 9–11 (or, for the bench, 13–14): speed of the controllers over all conditions, near
+    the reference in acceleration and deceleration, and in start/first loading, load step,
+    periodic load, steady. ``numbers``: the figure numbers (None: that figure is not drawn)."""
     written = []
+    n_all, n_acc, n_multi = numbers
     names = [s for s in SCENARIO_NAMES if any((c, s) in runs for c in controllers)]
-    fig, axs = plt.subplots(len(names), 1, figsize=(11, 2.4 * len(names)), squeeze=False)
-    for ax, s in zip(axs[:, 0], names):
-        _speed_panel(ax, runs, s, controllers)
-        ax.set_ylabel("r/min")
-    axs[0, 0].legend(fontsize=7, ncol=5)
-    axs[-1, 0].set_xlabel("time (s)")
-    fig.suptitle("Fig. 9: control effect under all operating conditions (software simulation)")
-    fig.tight_layout()
-    written.append(save_figure(fig, out / "fig9_all_conditions.png"))
+    if n_all is not None and names:
+        fig, axs = plt.subplots(len(names), 1, figsize=(11, 2.4 * len(names)), squeeze=False)
+        for ax, s in zip(axs[:, 0], names):
+            _speed_panel(ax, runs, s, controllers)
+            ax.set_ylabel("r/min")
+        axs[0, 0].legend(fontsize=7, ncol=5)
+        axs[-1, 0].set_xlabel("time (s)")
+        fig.suptitle(f"Fig. {n_all}: control effect under all operating conditions ({label})")
+        fig.tight_layout()
+        written.append(save_figure(fig, out / f"{prefix}fig{n_all}_all_conditions.png"))
 
-    if any((c, "accel_decel") in runs for c in controllers):
+    if n_acc is not None and any((c, "accel_decel") in runs for c in controllers):
         sc = scenario("accel_decel")
         steps = [(t, s) for t, s in sc.telegraph.commands][:4]
         fig, axs = plt.subplots(1, len(steps), figsize=(4 * len(steps), 3.6), squeeze=False)
@@ -127,12 +131,12 @@ def fig_control(runs, out: Path, controllers=CONTROLLER_NAMES) -> list[Path]:
             prev = target
         axs[0, 0].set_ylabel("speed (r/min)")
         axs[0, 0].legend(fontsize=7)
-        fig.suptitle("Fig. 10: near the reference in acceleration and deceleration")
+        fig.suptitle(f"Fig. {n_acc}: near the reference in acceleration and deceleration ({label})")
         fig.tight_layout()
-        written.append(save_figure(fig, out / "fig10_accel_decel.png"))
+        written.append(save_figure(fig, out / f"{prefix}fig{n_acc}_accel_decel.png"))
 
     panels = [s for s in ("first_loading", "load_step", "periodic_load", "steady") if any((c, s) in runs for c in controllers)]
-    if panels:
+    if n_multi is not None and panels:
         fig, axs = plt.subplots(2, 2, figsize=(12, 7), squeeze=False)
         for ax, s in zip(axs.ravel(), panels):
             _speed_panel(ax, runs, s, controllers)
@@ -142,9 +146,9 @@ def fig_control(runs, out: Path, controllers=CONTROLLER_NAMES) -> list[Path]:
             ax.set_xlabel("time (s)")
             ax.set_ylabel("speed (r/min)")
         axs[0, 0].legend(fontsize=7)
-        fig.suptitle("Fig. 11: control effect under multiple operating conditions")
+        fig.suptitle(f"Fig. {n_multi}: control effect under multiple operating conditions ({label})")
         fig.tight_layout()
-        written.append(save_figure(fig, out / "fig11_multiple_conditions.png"))
+        written.append(save_figure(fig, out / f"{prefix}fig{n_multi}_multiple_conditions.png"))
     return written
 
 

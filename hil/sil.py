@@ -432,3 +432,41 @@ def run_direct(controller: str, scenario: Scenario, seed: int, *, params: Engine
     return Run(f"{controller}-direct", scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,
                arr["cl"].astype(bool), arr["z2"], nan, np.zeros_like(arr["t"]), arr["ld"], arr["h"], arr["pb"],
                {"fired": eng.counters.fired, "missed": eng.counters.missed})
+
+
+def write_trace_csv(path, result: SilResult) -> None:
+    """The per-firing trace of a bench run as CSV (the frames themselves go to a BLF/ASC log)."""
+    import csv
+    import io
+
+    from .files import write_text
+
+    r = result.run
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["time_s", "speed_rpm", "reference_rpm", "fuel_mg", "observed_disturbance_rpm_s", "closed_loop",
+                "load_nm", "h_s", "boost_pa"])
+    for row in zip(r.t_s, r.speed_rpm, r.ref_rpm, r.u_mg, r.z2, r.closed_loop, r.load_nm, r.h_s, r.boost_pa):
+        w.writerow([f"{row[0]:.6f}", f"{row[1]:.3f}", f"{row[2]:.3f}", f"{row[3]:.3f}", f"{row[4]:.1f}", int(row[5]),
+                    f"{row[6]:.1f}", f"{row[7]:.7f}", f"{row[8]:.0f}"])
+    write_text(path, buf.getvalue())
+
+
+def serve_ecu(interface: str, channel: str | None, *, select: str = "DOLMMPC",
+              duration_s: float | None = None) -> EcuNode:
+    """The ECU node alone (``dieselgov ecu``): the firmware on a bus until stopped. Its timer is
+    the wall clock (for the stall check)."""
+    bus = open_bus(interface, channel)
+    node = EcuNode(bus, select=select)
+    notifier = can.Notifier(bus, [node], timeout=0.05)
+    t0 = time.monotonic()
+    try:
+        while duration_s is None or time.monotonic() - t0 < duration_s:
+            time.sleep(0.01)
+            node.tick(time.monotonic() - t0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        notifier.stop()
+        bus.shutdown()
+    return node

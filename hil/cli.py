@@ -21,7 +21,8 @@ EPILOG = """examples:
   dieselgov generate                  fixed-point ECU tables and calibration (C) into build/generated/
   dieselgov sil                       the firmware governs the engine over a python-can bus (build/sil/)
   dieselgov sil --loss 0.02 --jitter-ms 1    ... with faults and semi-physical effects
-  dieselgov ecu --interface socketcan --channel vcan0    the firmware as a node on vcan0
+  dieselgov ecu --interface socketcan --channel vcan0    the firmware as a node on vcan0, and in
+  dieselgov plant --interface socketcan --channel vcan0  another shell the engine (candump vcan0 watches)
   dieselgov bench                     speed of the engine model (simulated s per wall s)
   dieselgov params --file my.toml     check a parameter file and print the engine it describes
   dieselgov scenarios                 the operating conditions of the study
@@ -96,6 +97,15 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--cam-loss", action="store_true", help="never send the cam edge")
     s.add_argument("--silence", type=float, nargs=2, metavar=("START_S", "END_S"), default=None,
                    help="bus silence from START_S to END_S")
+
+    pl = sub.add_parser("plant", help="run the engine model as a CAN node alone, against `dieselgov ecu` or a real ECU")
+    pl.add_argument("--interface", default="socketcan")
+    pl.add_argument("--channel", default="vcan0")
+    pl.add_argument("--scenario", default="start", choices=SCENARIO_NAMES)
+    pl.add_argument("--governor", choices=("DOLMMPC", "PID"), default="DOLMMPC", help="asked for in SpeedReference")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--wait-ms", type=float, default=200.0, help="how long to wait for the ECU's answer per firing")
+    pl.add_argument("--out", type=Path, default=Path("build/sil"), help="where the log and the trace go")
 
     e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
     e.add_argument("--interface", default="socketcan")
@@ -296,6 +306,26 @@ def _cmd_sil(args) -> int:
     return 0
 
 
+def _cmd_plant(args) -> int:
+    from hil.frames import write_log
+    from hil.metrics import compute
+    from hil.sil import run_plant, write_trace_csv
+    from plant.scenarios import scenario
+
+    res = run_plant(args.governor, scenario(args.scenario), args.seed, interface=args.interface,
+                    channel=args.channel, wait_s=args.wait_ms * 1e-3)
+    stem = args.out / f"plant_{args.scenario}"
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    tmp = stem.with_name(f".{stem.name}.tmp.blf")
+    write_log(tmp, res.frames)
+    tmp.replace(stem.with_suffix(".blf"))
+    write_trace_csv(stem.with_name(stem.name + "_trace.csv"), res)
+    m = compute(res.run)
+    print(f"{args.scenario}: {res.run.t_s[-1]:.1f} s simulated, {res.deadline_misses} deadline misses, "
+          f"IAE {m.iae_rpm_s:.1f} r/min s, bus load {res.bus_load_pct:.1f} %; log {stem.with_suffix('.blf')}")
+    return 0
+
+
 def _cmd_ecu(args) -> int:
     from hil.sil import serve_ecu
 
@@ -327,7 +357,7 @@ def _cmd_scenarios(args) -> int:
 
 
 COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "generate": _cmd_generate,
-            "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu,
+            "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant,
             "params": _cmd_params, "scenarios": _cmd_scenarios}
 
 

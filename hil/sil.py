@@ -470,3 +470,97 @@ def serve_ecu(interface: str, channel: str | None, *, select: str = "DOLMMPC",
         notifier.stop()
         bus.shutdown()
     return node
+
+
+def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None,
+              interface: str = "socketcan", channel: str | None = "vcan0", wait_s: float = 0.2,
+              effects: Effects = Effects(), faults: Faults = Faults()) -> SilResult:
+    """The plant node alone (``dieselgov plant``), for an ECU on the other end of a real bus:
+    another process (``dieselgov ecu``) or a real ECU that speaks ``engine.dbc``. Lockstep by
+    the bus: after each step's frames the plant waits (bounded, wall clock) for the ECU's answer
+    to the control tooth, which ends with its EcuMode frame. The ECU starts cold: it finds sync
+    and phase on its own, and governs from its start mode."""
+    params = params if params is not None else load_engine_params()
+    bus = open_bus(interface, channel)
+    eng = scenario.make_engine(params, seed=seed, record=False)
+    plant = PlantNode(bus, eng, effects=effects, faults=faults, seed=seed)
+    tg = scenario.telegraph
+    pitch = 360.0 / params.sensors.teeth
+    log: dict[str, list] = {k: [] for k in ("t", "x", "r", "u", "cl", "z2", "ld", "h", "pb")}
+    replies: list[can.Message] = []
+    received: list[can.Message] = []
+    misses = startup = 0
+    in_business = False
+    last_target = None
+    t_wall = time.perf_counter()
+
+    def send(rec, sensors: bool, control: bool) -> None:
+        nonlocal last_target
+        target = tg.target_rpm(rec.time_s)
+        if target != last_target:
+            plant.deliver([plant.codec.encode("SpeedReference", timestamp=rec.time_s, TargetSpeed=target,
+                                              RampRate=tg.ramp_rpm_per_s, Governor=controller)], -1.0)
+            last_target = target
+        plant.deliver(plant.frames_of(rec, sensors=sensors), rec.time_s)
+        deadline = time.perf_counter() + (wait_s if control else 0.0)
+        while True:
+            m = bus.recv(timeout=max(0.0, deadline - time.perf_counter()))
+            if m is None:
+                return
+            received.append(m)
+            v = plant.rx.check(m)
+            if v.decoded is not None:
+                replies.append(m)
+                if v.decoded.name == "EcuMode":
+                    return
+
+    try:
+        rec = eng.step_firing()
+        send(rec, True, True)
+        while rec.time_s < scenario.duration_s and not rec.stalled:
+            rec_a = eng.advance(pitch)
+            send(rec_a, False, False)
+            cyl, tdc = rec_a.next_cylinder, eng.tdc_deg(rec_a.next_cylinder)
+            applied, fuel, z2, mode = False, 0.0, math.nan, 0
+            for m in replies:
+                d = plant.codec.decode(m)
+                s = d.signals
+                if d.name == "InjectorCommand" and not applied and int(s["Cylinder"]) == cyl \
+                        and abs(float(s["TdcAngle"]) - tdc % 720.0) < 0.05:
+                    applied = eng.inject(cyl, float(s["SOI"]), pulse_us=float(s["PulseWidth"]), tdc_deg=tdc).accepted
+                    fuel = params.injector.fuel_mg_from_pulse(float(s["PulseWidth"])) if applied else 0.0
+                elif d.name == "EcuStatus":
+                    z2 = float(s["ObservedDisturbance"])
+                elif d.name == "EcuMode":
+                    mode = _mode_number(s["Mode"])
+            replies.clear()
+            in_business |= applied
+            if not applied:
+                if in_business:
+                    misses += 1
+                else:
+                    startup += 1
+            rec = eng.advance(120.0 - pitch)
+            if rec.stalled:
+                break
+            h = rec_a.h_s + rec.h_s
+            for key, val in (("t", rec.time_s), ("x", 20.0 / (rec_a.measured_h_s + rec.measured_h_s)),
+                             ("r", float(tg.reference_rpm(rec.time_s))), ("u", fuel), ("cl", mode == 1), ("z2", z2),
+                             ("ld", rec.load_nm), ("h", h), ("pb", rec.p_im_pa)):
+                log[key].append(val)
+            send(rec, True, True)
+    finally:
+        bus.shutdown()
+    wall = time.perf_counter() - t_wall
+    arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
+    nan = np.full_like(arr["t"], np.nan)
+    run = Run(f"{controller}-bus", scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,
+              arr["cl"].astype(bool), arr["z2"], nan, np.zeros_like(arr["t"]), arr["ld"], arr["h"], arr["pb"], {})
+    from .frames import bus_load_percent
+
+    frames = plant.sent + received
+    c = eng.counters
+    return SilResult(run, frames, misses, {}, {"fired": c.fired, "missed": c.missed, "late": c.late},
+                     dict(plant.rx.refused), len(frames), wall,
+                     bus_load_percent(frames, float(arr["t"][-1] - arr["t"][0])) if arr["t"].size > 1 else 0.0,
+                     False, {"startup_firings": startup})

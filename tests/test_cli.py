@@ -63,3 +63,26 @@ def test_report_refuses_a_broken_design_file(tmp_path, capsys):
     assert main(["report", "--design", str(bad), "--out", str(tmp_path / "r")]) == 2
     assert "not a JSON design file" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_sil_verb_writes_metrics_figures_and_logs(tmp_path, capsys):
+    out = tmp_path / "sil"
+    assert main(["sil", "--scenarios", "first_loading", "--controllers", "DOLMMPC", "--out", str(out)]) == 0
+    assert (out / "DOLMMPC_first_loading.blf").stat().st_size > 1000
+    assert (out / "DOLMMPC_first_loading_trace.csv").read_text().count("\n") > 100
+    md = (out / "metrics.md").read_text()
+    assert "| DOLMMPC-SIL | first_loading |" in md and "deadline misses" in md
+    assert not list(out.glob(".*"))
+
+
+def test_socketcan_verbs_fail_with_the_way_out(capsys):
+    from hil.sil import SilError, open_bus
+
+    try:
+        open_bus("socketcan", "vcan0").shutdown()
+        pytest.skip("SocketCAN is available here")
+    except SilError:
+        pass
+    assert main(["plant", "--scenario", "steady"]) == 2
+    err = capsys.readouterr().err
+    assert "vcan0" in err and "--interface virtual" in err

@@ -97,3 +97,25 @@ def test_socketcan_missing_is_a_clear_error():
         pytest.skip("SocketCAN is available here")
     with pytest.raises(SilError, match=r"(?s)vcan0.*ip link add dev vcan0 type vcan.*--interface virtual"):
         open_bus("socketcan", "vcan0")
+
+
+def test_two_node_mode_plant_and_ecu_on_separate_buses_of_one_channel():
+    """`dieselgov plant` and `dieselgov ecu` as they run as two processes on vcan0, here as two
+    threads on one virtual channel (the ECU starts cold and governs from its start mode)."""
+    import threading
+
+    from hil.sil import run_plant, serve_ecu
+
+    chan = "dieselgov-two-node-test"
+    nodes = {}
+    t = threading.Thread(target=lambda: nodes.setdefault("ecu", serve_ecu("virtual", chan, duration_s=20.0)),
+                         daemon=True)
+    t.start()
+    import time
+
+    time.sleep(0.2)
+    r = run_plant("DOLMMPC", scenario("start", duration_s=4.0), 1, params=P, interface="virtual", channel=chan,
+                  wait_s=0.5)
+    assert r.run.t_s[-1] > 3.5
+    assert abs(cycle_mean(r.run.speed_rpm)[-1] - 600.0) < 10.0  # started and idling under the remote ECU
+    assert r.deadline_misses <= 2

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build check report sil test bench clean
+.PHONY: setup demo identify generate build check report sil budget test bench clean
 
 setup: $(STAMP)
 
@@ -51,6 +51,13 @@ check: generate
 ## sil: the firmware (DOLMMPC and PID) governs the engine model over a python-can virtual bus
 sil: generate
 	$(VENV)/bin/dieselgov sil --out build/sil
+
+## budget: cycles per control interval, the firmware cross-compiled for PowerPC and emulated
+## (installs Debian's gcc-powerpc-linux-gnu when missing); SCENARIOS=steady for one scenario
+SCENARIOS ?= start,first_loading,accel_decel,load_step,periodic_load,steady
+budget: generate
+	@command -v powerpc-linux-gnu-gcc >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc-powerpc-linux-gnu; }
+	$(VENV)/bin/dieselgov budget --scenarios $(SCENARIOS) --out build/budget
 
 ## report: the software study (every controller over every scenario): metrics and Figs. 7-11
 report: $(STAMP)

@@ -107,6 +107,13 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--wait-ms", type=float, default=200.0, help="how long to wait for the ECU's answer per firing")
     pl.add_argument("--out", type=Path, default=Path("build/sil"), help="where the log and the trace go")
 
+    bu = sub.add_parser("budget", help="cycles per control interval of the firmware, cross-compiled for PowerPC and emulated")
+    bu.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
+    bu.add_argument("--controller", choices=("DOLMMPC", "PID"), default="DOLMMPC")
+    bu.add_argument("--share", type=float, default=0.10, help="the speed governor's share of each interval (default 0.10)")
+    bu.add_argument("--goal-cycles", type=float, default=2000.0, help="cycle goal per interval, reported (default 2000)")
+    bu.add_argument("--out", type=Path, default=Path("build/budget"), help="where the report goes")
+
     e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
     e.add_argument("--interface", default="socketcan")
     e.add_argument("--channel", default="vcan0")
@@ -326,6 +333,55 @@ def _cmd_plant(args) -> int:
     return 0
 
 
+def _cmd_budget(args) -> int:
+    from tqdm import tqdm
+
+    from hil.budget import FLASH_BYTES, RAM_BYTES, BudgetError, Emulator, build_elf, measure, summary
+    from hil.files import write_text
+    from plant.scenarios import scenario
+
+    scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
+    bad = [x for x in scenarios if x not in SCENARIO_NAMES]
+    if bad or not scenarios:
+        raise ScenarioError(f"unknown or empty scenarios {bad or '(none)'}; the catalog has: {', '.join(SCENARIO_NAMES)}")
+    if not 0.0 < args.share <= 1.0:
+        raise ScenarioError(f"--share = {args.share} must be in (0, 1]")
+    try:
+        elf = build_elf()
+    except BudgetError as exc:
+        print(f"dieselgov budget: error: {exc}", file=sys.stderr)
+        return 2
+    rows, over = [], False
+    for s in tqdm(scenarios, desc="budget", unit="scenario", disable=None):
+        gov = summary(measure(args.controller, scenario(s), emulator=Emulator(elf)), args.share)
+        frm = summary(measure(args.controller, scenario(s), emulator=Emulator(elf), frames=True), args.share)
+        over |= not gov["within"]
+        rows.append(f"| {s} | {gov['intervals']} | {gov['worst_cycles']:.0f} | {gov['p99_cycles']:.0f} | "
+                    f"{gov['mean_cycles']:.0f} | {gov['worst_share_pct']:.3f} | "
+                    f"{'yes' if gov['worst_cycles'] <= args.goal_cycles else 'NO'} | {frm['worst_cycles']:.0f} | "
+                    f"{frm['mean_cycles']:.0f} | {frm['worst_share_pct']:.3f} |")
+    emu = Emulator(elf)
+    sec = emu.sections
+    flash = sec.get(".text", 0) + sec.get(".rodata", 0) + sec.get(".data", 0)
+    ram = sec.get(".data", 0) + sec.get(".bss", 0)
+    text = (f"# Cycle budget ({args.controller} firmware, e200z4 timing, 150 MHz)\n\n"
+            f"Speed governor = tooth handler + governor task + cam, boost, telegraph and background handlers; "
+            f"CAN = the whole frame handlers (E2E, unpacking, packing) around them. Share: of 150 MHz x h(k); "
+            f"budget {args.share:.0%}; goal {args.goal_cycles:.0f} cycles per interval.\n\n"
+            "| scenario | intervals | governor worst | p99 | mean | worst share (%) | within goal | "
+            "with CAN worst | mean | worst share (%) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+            + "\n".join(rows) +
+            f"\n\nELF: .text {sec.get('.text', 0)} B, .rodata {sec.get('.rodata', 0)} B, .data {sec.get('.data', 0)} B, "
+            f".bss {sec.get('.bss', 0)} B: flash {flash} B of {FLASH_BYTES} ({flash / FLASH_BYTES:.2%}), "
+            f"RAM {ram} B of {RAM_BYTES} ({ram / RAM_BYTES:.2%}) (stack not counted).\n")
+    write_text(args.out / "budget.md", text)
+    print(text)
+    if over:
+        print(f"dieselgov budget: the speed governor exceeds its {args.share:.0%} share of an interval", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_ecu(args) -> int:
     from hil.sil import serve_ecu
 
@@ -357,7 +413,7 @@ def _cmd_scenarios(args) -> int:
 
 
 COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "generate": _cmd_generate,
-            "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant,
+            "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant, "budget": _cmd_budget,
             "params": _cmd_params, "scenarios": _cmd_scenarios}
 
 

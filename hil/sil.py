@@ -243,6 +243,15 @@ class PlantNode:
         return n
 
 
+def _run_from_log(name: str, scenario: Scenario, seed: int, log: dict[str, list], eng: CylinderEngine) -> Run:
+    """The per-firing log of a bench run (keys t, x, r, u, cl, z2, ld, h, pb) as a study Run."""
+    arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
+    nan = np.full_like(arr["t"], np.nan)
+    return Run(name, scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,
+               arr["cl"].astype(bool), arr["z2"], nan, np.zeros_like(arr["t"]), arr["ld"], arr["h"], arr["pb"],
+               {"fired": eng.counters.fired, "missed": eng.counters.missed})
+
+
 def _mode_number(value) -> int:
     """EcuMode.Mode as a number (cantools may give the value-table name)."""
     if isinstance(value, (int, float)):
@@ -351,11 +360,8 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
         plant_bus.shutdown()
         ecu_bus.shutdown()
     wall = time.perf_counter() - t_wall
-    arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
-    nan = np.full_like(arr["t"], np.nan)
-    run = Run(f"{controller}-SIL", scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,
-              arr["cl"].astype(bool), arr["z2"], nan, np.zeros_like(arr["t"]), arr["ld"], arr["h"], arr["pb"],
-              {"fired": eng.counters.fired, "missed": eng.counters.missed})
+    run = _run_from_log(f"{controller}-SIL", scenario, seed, log, eng)
+    arr = {"t": run.t_s}
     frames = sorted(plant.sent + ecu.sent, key=lambda m: m.timestamp) if keep_frames else []
     from .frames import bus_load_percent
 
@@ -427,11 +433,7 @@ def run_direct(controller: str, scenario: Scenario, seed: int, *, params: Engine
             log[key].append(val)
         feed(rec)
         ecu.set_boost(round(min(600.0, rec.p_im_pa / 1e3) * 100.0) * 10.0)
-    arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
-    nan = np.full_like(arr["t"], np.nan)
-    return Run(f"{controller}-direct", scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,
-               arr["cl"].astype(bool), arr["z2"], nan, np.zeros_like(arr["t"]), arr["ld"], arr["h"], arr["pb"],
-               {"fired": eng.counters.fired, "missed": eng.counters.missed})
+    return _run_from_log(f"{controller}-direct", scenario, seed, log, eng)
 
 
 def write_trace_csv(path, result: SilResult) -> None:
@@ -552,10 +554,8 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
     finally:
         bus.shutdown()
     wall = time.perf_counter() - t_wall
-    arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
-    nan = np.full_like(arr["t"], np.nan)
-    run = Run(f"{controller}-bus", scenario, seed, arr["t"], arr["x"], arr["x"], arr["r"], arr["u"], arr["u"], nan,
-              arr["cl"].astype(bool), arr["z2"], nan, np.zeros_like(arr["t"]), arr["ld"], arr["h"], arr["pb"], {})
+    run = _run_from_log(f"{controller}-bus", scenario, seed, log, eng)
+    arr = {"t": run.t_s}
     from .frames import bus_load_percent
 
     frames = plant.sent + received

@@ -86,6 +86,9 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         sm_fmt, _ = _coef("smoke limit", [smoke], "mg per kPa")
         inj_fmt, _ = _coef("injector", [1000.0 / eng["injector_flow_mg_per_ms"]], "us per mg")
         eta_fmt = choose("observer feedback gain eta", 1.0, unit="1")
+        weight_q20 = int(round((p.gamma_u / p.gamma_y) ** 2 * 2**20))
+        if not 0 < weight_q20 < 2**31:
+            raise FormatError(f"mpc.gamma_u / mpc.gamma_y = {p.gamma_u / p.gamma_y:g}: its square does not fit Q20")
         cranking_q = sig["U"].quantise(p.cranking_fuel_mg)
         if len(tables) > 255:
             raise FormatError(f"{len(tables)} reference speeds: the table index is a uint8_t (at most 255)")
@@ -97,7 +100,7 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
     table_ctx = []
     for t, hi in zip(tables, switch):
         table_ctx.append({
-            "speed_rpm": t.speed_rpm,
+            "speed_rpm": t.speed_rpm, "speed_x": x.quantise(t.speed_rpm),
             "switch_hi": x.quantise(hi) if math.isfinite(hi) else "INT32_MAX",
             "b": b_fmt.quantise(t.b), "c": c_fmt.quantise(t.c),
             "k": k_fmt.quantise_all(t.k), "k_x": kx_fmt.quantise(t.k_x), "k_dx": kx_fmt.quantise(t.k_dx),
@@ -141,6 +144,9 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         "soi_deg10": int(round(float(eng["soi_nominal_deg"]) * 10)),
         "firing_order": [int(c) for c in eng["firing_order"]], "delay": p.input_delay_steps,
         "eta": eta_fmt.quantise(p.feedback_gain),
+        # DOLMPC (online matrices): only the ratio of the weights matters, (gamma_u/gamma_y)^2 in Q20
+        "gu2_q20": weight_q20,
+        "m": p.control_horizon,
         "crank": {"teeth": n_teeth, "missing": int(eng["missing_teeth"]), "first_tooth_deg10": first10,
                   "cam_tooth": int(cam_tooth), "ctrl_phase_deg10": 600, "ctrl_interval_deg10": 1200,
                   # a tooth at twice rated speed is the shortest plausible period; the gap (three

@@ -292,6 +292,47 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
                           dict(emu.by_category))
 
 
+def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | None = None) -> dict:
+    """Cycles of the governor task per control step (the control tooth's handler call minus the
+    mean plain tooth handler), for DOLMMPC, DOLMPC or PID, on the inputs of a recorded SIL run."""
+    import can
+
+    from .ecu_build import load
+    from .frames import FrameCodec
+
+    emu = emulator or Emulator(build_elf())
+    host = load("release")
+    codes = {"DOLMMPC": 0, "PID": 1, "DOLMPC": 2}
+    codec = FrameCodec()
+    inputs, warm, u0 = record_inputs("DOLMMPC", scenario, seed)
+    emu.call("dg_b_init", codes[select], round(u0 * 2**host.lib.DG_F_U), 1 if warm else 0)
+    plain, control = [], []
+    f_x = host.lib.DG_F_X
+    for kind, fid, data in inputs:
+        if kind == "tick":
+            emu.call("dg_b_tick", fid)
+            continue
+        try:
+            d = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        except ValueError:
+            continue
+        sg = d.signals
+        if d.name == "CrankTooth":
+            before = emu.cycles
+            c = emu.call("dg_b_tooth", int(sg["EdgeTime"]))
+            (control if c else plain).append(emu.cycles - before)
+        elif d.name == "CamEdge":
+            emu.call("dg_b_cam", int(sg["EdgeTime"]))
+        elif d.name == "EngineSensors":
+            emu.call("dg_b_boost", int(round(float(sg["BoostPressure"]) * 1000)))
+        elif d.name == "SpeedReference":
+            emu.call("dg_b_reference", round(float(sg["TargetSpeed"]) * 2**f_x), round(float(sg["RampRate"]) * 2**f_x))
+    tooth = float(np.mean(plain))
+    task = np.array(control, dtype=float) - tooth
+    return {"controller": select, "steps": int(task.size), "task_mean": float(task.mean()),
+            "task_max": float(task.max()), "tooth_mean": tooth}
+
+
 def summary(b: IntervalBudget, share: float) -> dict:
     c = b.cycles
     return {"scenario": b.scenario, "intervals": int(c.size), "worst_cycles": float(c.max()),

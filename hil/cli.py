@@ -360,6 +360,16 @@ def _cmd_budget(args) -> int:
                     f"{gov['mean_cycles']:.0f} | {gov['worst_share_pct']:.3f} | "
                     f"{'yes' if gov['worst_cycles'] <= args.goal_cycles else 'NO'} | {frm['worst_cycles']:.0f} | "
                     f"{frm['mean_cycles']:.0f} | {frm['worst_share_pct']:.3f} |")
+    from hil.budget import task_cycles
+
+    comp = [task_cycles(name, scenario(scenarios[0]), emulator=Emulator(elf)) for name in ("DOLMMPC", "DOLMPC", "PID")]
+    ratio = comp[1]["task_mean"] / comp[0]["task_mean"]
+    comparison = ("\n\n## The computation comparison (governor task per control step, " + scenarios[0] + ")\n\n"
+                  "| controller | e200z4 cycles mean | max | us at 150 MHz |\n| --- | --- | --- | --- |\n"
+                  + "\n".join(f"| {r['controller']} | {r['task_mean']:.0f} | {r['task_max']:.0f} | "
+                               f"{r['task_mean'] / 150.0:.1f} |" for r in comp)
+                  + f"\n\nDOLMPC / DOLMMPC cycle ratio: {ratio:.2f}. Plain tooth handler: {comp[0]['tooth_mean']:.0f} cycles."
+                  " Float host times per step: `make bench`.\n")
     emu = Emulator(elf)
     sec = emu.sections
     flash = sec.get(".text", 0) + sec.get(".rodata", 0) + sec.get(".data", 0)
@@ -373,7 +383,7 @@ def _cmd_budget(args) -> int:
             + "\n".join(rows) +
             f"\n\nELF: .text {sec.get('.text', 0)} B, .rodata {sec.get('.rodata', 0)} B, .data {sec.get('.data', 0)} B, "
             f".bss {sec.get('.bss', 0)} B: flash {flash} B of {FLASH_BYTES} ({flash / FLASH_BYTES:.2%}), "
-            f"RAM {ram} B of {RAM_BYTES} ({ram / RAM_BYTES:.2%}) (stack not counted).\n")
+            f"RAM {ram} B of {RAM_BYTES} ({ram / RAM_BYTES:.2%}) (stack not counted).\n" + comparison)
     write_text(args.out / "budget.md", text)
     print(text)
     if over:

@@ -27,9 +27,9 @@ class CGovernor(Controller):
     def __init__(self, select: str = "DOLMMPC", *, variant: str = "release"):
         self.mod = load(variant)
         self.ffi, self.lib = self.mod.ffi, self.mod.lib
-        if select not in ("DOLMMPC", "PID"):
-            raise ValueError(f"the firmware governs with DOLMMPC or PID, not {select!r}")
-        self.select = self.lib.DG_GOV_PID if select == "PID" else self.lib.DG_GOV_DOLMMPC
+        if select not in ("DOLMMPC", "PID", "DOLMPC"):
+            raise ValueError(f"the firmware governs with DOLMMPC, DOLMPC or PID, not {select!r}")
+        self.select = {"PID": self.lib.DG_GOV_PID, "DOLMPC": self.lib.DG_GOV_DOLMPC}.get(select, self.lib.DG_GOV_DOLMMPC)
         self.name = f"{select}-C"
         self.g = self.ffi.new("dg_gov_t *")
         self.inp = self.ffi.new("dg_gov_in_t *")
@@ -83,7 +83,8 @@ class Ecu:
         self.ffi, self.lib = self.mod.ffi, self.mod.lib
         self.e = self.ffi.new("dg_ecu_t *")
         self._inj = self.ffi.new("dg_injection_t *")
-        self.lib.dg_ecu_init(self.e, self.lib.DG_GOV_PID if select == "PID" else self.lib.DG_GOV_DOLMMPC)
+        self.lib.dg_ecu_init(self.e, {"PID": self.lib.DG_GOV_PID, "DOLMPC": self.lib.DG_GOV_DOLMPC}.get(
+            select, self.lib.DG_GOV_DOLMMPC))
         self.fx, self.fu = self.lib.DG_F_X, self.lib.DG_F_U
 
     def set_reference(self, target_rpm: float, ramp_rpm_per_s: float) -> None:

@@ -85,17 +85,18 @@ uint32_t dg_isqrt64(uint64_t v);
 #define DG_N_TABLES ...
 #define DG_GOV_DOLMMPC ...
 #define DG_GOV_PID ...
+#define DG_GOV_DOLMPC ...
 #define DG_MODE_CRANKING ...
 #define DG_MODE_CLOSED ...
 #define DG_MODE_OVERSPEED ...
 #define DG_MODE_STOPPED ...
-typedef struct { int32_t switch_hi_x; int32_t b; int32_t c; int32_t k[...]; int32_t k_x; int32_t k_dx;
+typedef struct { int32_t speed_x; int32_t switch_hi_x; int32_t b; int32_t c; int32_t k[...]; int32_t k_x; int32_t k_dx;
                  int32_t k_dd; int32_t k_du; } dg_table_t;
 typedef struct { int32_t lambda; int32_t r0; int32_t c; int32_t k_h; int32_t pid_kp; int32_t pid_ki;
                  int32_t u_max; int32_t smoke; int32_t closed_loop_x; int32_t cranking_u; int32_t overspeed_x;
                  int32_t resume_x; uint32_t stall_us; uint32_t h_max_us; uint32_t dead_us; int32_t us_per_mg;
                  uint32_t pulse_max_us; int32_t soi_deg10; uint8_t firing_order[6]; uint8_t delay; int32_t eta;
-                 dg_crank_cal_t crank; } dg_cal_t;
+                 int32_t gu2_q20; dg_crank_cal_t crank; } dg_cal_t;
 extern const dg_table_t dg_tables[];
 extern const dg_cal_t dg_cal;
 typedef struct { uint32_t h_us; int32_t ref_x; int32_t target_x; int32_t ramp_x; uint32_t boost_pa; } dg_gov_in_t;
@@ -103,7 +104,7 @@ typedef struct { int32_t x; int32_t u_cmd; int32_t u; int32_t u_lmt; int32_t z1;
                  uint8_t table; } dg_gov_out_t;
 typedef struct { uint8_t select; uint8_t closed; uint8_t first; uint8_t active; uint8_t cut; int32_t x_prev;
                  int32_t u_prev; int32_t u_prev2; int32_t z1; int32_t z2; int32_t z2_prev; int32_t e1; int32_t e1_prev;
-                 int32_t h_prev; int32_t integ; uint32_t status; } dg_gov_t;
+                 int32_t h_prev; int32_t integ; int32_t b_cur; int32_t c_cur; uint32_t status; } dg_gov_t;
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed);
 void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out);
 int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault);

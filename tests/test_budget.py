@@ -94,3 +94,15 @@ def test_the_emulated_firmware_computes_what_the_host_build_computes():
             assert np.int32(np.uint32(u_e)) == ecu.last.u
             checked += 1
     assert checked > 50
+
+
+def test_dolmpc_costs_more_cycles_per_step_than_dolmmpc():
+    """The paper's computation comparison on the target: the online matrices and the 3x3 solve
+    of DOLMPC against DOLMMPC's offline tables."""
+    from hil.budget import task_cycles
+
+    sc = scenario("steady", duration_s=1.0)
+    lmm = task_cycles("DOLMMPC", sc, emulator=Emulator(build_elf()))
+    lm = task_cycles("DOLMPC", sc, emulator=Emulator(build_elf()))
+    assert lmm["steps"] > 50 and lm["steps"] == lmm["steps"]
+    assert lm["task_mean"] > 2.0 * lmm["task_mean"] > 0

@@ -109,7 +109,7 @@ def replay(design, name, select="DOLMMPC"):
 
 
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
-@pytest.mark.parametrize("select", ["DOLMMPC", "PID"])
+@pytest.mark.parametrize("select", ["DOLMMPC", "DOLMPC", "PID"])
 def test_c_output_matches_the_float_reference_at_every_step(design, name, select):
     errs, g = replay(design, name, select)
     assert errs.size > 100

@@ -14,6 +14,7 @@
 
 #define DG_GOV_DOLMMPC 0U
 #define DG_GOV_PID 1U
+#define DG_GOV_DOLMPC 2U  /* matrices rebuilt every step (the paper's computation comparison) */
 
 #define DG_MODE_CRANKING 0U   /* open-loop cranking fuel until closed_loop_x */
 #define DG_MODE_CLOSED 1U     /* closed loop */
@@ -55,6 +56,8 @@ typedef struct {
     int32_t e1_prev;
     int32_t h_prev;      /* step of the last observer update, Q DG_F_T (0: none yet) */
     int32_t integ;       /* PID integrator, Q DG_F_U */
+    int32_t b_cur;       /* DOLMPC: B, C the observer's model uses now, Q DG_F_B / DG_F_C */
+    int32_t c_cur;
     uint32_t status;     /* DG_FAULT_* bits */
 } dg_gov_t;
 

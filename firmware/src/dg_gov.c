@@ -38,11 +38,16 @@ static int64_t acc_add(int64_t a, int64_t b)
 /* Model rate B x + C u of eq (36) for one table.
  * Scaling and overflow: B (Q F_B) * x (Q F_X) and C (Q F_C) * u (Q F_U) in int64, each
  * requantised to Q F_D, summed in int64, one saturating narrow to Q F_D. */
+static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
+{
+    int64_t bx = dg_requant((int64_t)b * (int64_t)x, DG_F_B + DG_F_X, DG_F_D);
+    int64_t cu = dg_requant((int64_t)c * (int64_t)u, DG_F_C + DG_F_U, DG_F_D);
+    return bx + cu;
+}
+
 static int64_t model_rate(const dg_table_t *t, int32_t x, int32_t u)
 {
-    int64_t bx = dg_requant((int64_t)t->b * (int64_t)x, DG_F_B + DG_F_X, DG_F_D);
-    int64_t cu = dg_requant((int64_t)t->c * (int64_t)u, DG_F_C + DG_F_U, DG_F_D);
-    return bx + cu;
+    return model_rate_bc(t->b, t->c, x, u);
 }
 
 int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault)
@@ -88,7 +93,7 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
 {
     (void)memset(g, 0, sizeof(*g));
-    g->select = (select == DG_GOV_PID) ? DG_GOV_PID : DG_GOV_DOLMMPC;
+    g->select = (select <= DG_GOV_DOLMPC) ? select : DG_GOV_DOLMMPC;
     g->u_prev = u_init_q;
     g->u_prev2 = u_init_q;
     g->closed = 0U;
@@ -97,6 +102,35 @@ void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
     if (closed != 0U) {
         g->closed = 2U; /* enter closed loop at the first step, whatever the speed */
     }
+}
+
+/* B and C of eq (36) interpolated linearly in speed between the tables (held outside), Q F_B / F_C. */
+static void interpolated_bc(int32_t x, int32_t *b, int32_t *c)
+{
+    uint32_t i = 0U;
+    const dg_table_t *lo;
+    const dg_table_t *hi;
+    int64_t span;
+    int64_t frac;
+    if (x <= dg_tables[0].speed_x) {
+        *b = dg_tables[0].b;
+        *c = dg_tables[0].c;
+        return;
+    }
+    while (((i + 1U) < DG_N_TABLES) && (x >= dg_tables[i + 1U].speed_x)) {
+        i++;
+    }
+    if ((i + 1U) >= DG_N_TABLES) {
+        *b = dg_tables[DG_N_TABLES - 1U].b;
+        *c = dg_tables[DG_N_TABLES - 1U].c;
+        return;
+    }
+    lo = &dg_tables[i];
+    hi = &dg_tables[i + 1U];
+    span = (int64_t)hi->speed_x - (int64_t)lo->speed_x;
+    frac = (span > 0) ? ((((int64_t)x - (int64_t)lo->speed_x) << 30) / span) : 0; /* Q30, 0..1 */
+    *b = dg_sat32((int64_t)lo->b + dg_shr_round(frac * ((int64_t)hi->b - (int64_t)lo->b), 30U));
+    *c = dg_sat32((int64_t)lo->c + dg_shr_round(frac * ((int64_t)hi->c - (int64_t)lo->c), 30U));
 }
 
 /* Enter closed loop at speed x: the observer starts with z1 = x, z2 = 0 (paper IV-A). */
@@ -114,6 +148,7 @@ static void enter_closed_loop(dg_gov_t *g, int32_t x)
     g->x_prev = x;
     g->u_prev2 = g->u_prev;
     g->integ = g->u_prev; /* PID: bumpless, the integrator takes over the fuel so far */
+    interpolated_bc(x, &g->b_cur, &g->c_cur);
     g->active = 0U;
     for (i = 0U; (i + 1U) < DG_N_TABLES; i++) {
         if (x >= dg_tables[i].switch_hi_x) {
@@ -148,7 +183,9 @@ static void projected_reference(const dg_gov_in_t *in, int32_t h_q, int32_t xr[D
  * saturation. */
 static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
 {
-    const dg_table_t *t = &dg_tables[g->active];
+    /* the model under the observer: the active table (DOLMMPC) or the scheduled B, C (DOLMPC) */
+    int32_t mb = (g->select == DG_GOV_DOLMPC) ? g->b_cur : dg_tables[g->active].b;
+    int32_t mc = (g->select == DG_GOV_DOLMPC) ? g->c_cur : dg_tables[g->active].c;
     int32_t e2 = 0;
     int32_t x2;
     int32_t h0;
@@ -162,7 +199,7 @@ static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
     h0 = dg_sat32(dg_requant((int64_t)dg_cal.k_h * (int64_t)h_q, DG_F_CD + DG_F_T, DG_F_T));
     v = dg_fhan_q(g->e1, x2, dg_cal.r0, h0, &fault);
     v = dg_sat32((int64_t)v - dg_requant((int64_t)dg_cal.lambda * (int64_t)e2, DG_F_LAM + DG_F_D, DG_F_V));
-    rate = model_rate(t, g->x_prev, u) + (int64_t)g->z2;
+    rate = model_rate_bc(mb, mc, g->x_prev, u) + (int64_t)g->z2;
     g->z2_prev = g->z2;
     g->z1 = dg_sat32((int64_t)g->z1 + dg_requant((int64_t)h_q * (int64_t)dg_sat32(rate), DG_F_T + DG_F_D, DG_F_X));
     g->z2 = dg_sat32((int64_t)g->z2 + dg_requant((int64_t)h_q * (int64_t)v, DG_F_T + DG_F_V, DG_F_D));
@@ -189,6 +226,96 @@ static int32_t dolmmpc_move(const dg_table_t *t, const int32_t xr[DG_P], int32_t
     acc = acc_add(acc, -dg_requant((int64_t)t->k_dd * (int64_t)dd, DG_F_KDD + DG_F_D, facc));
     acc = acc_add(acc, -dg_requant((int64_t)t->k_du * (int64_t)du_prev, DG_F_KDU + DG_F_U, facc));
     return dg_sat32(dg_requant(acc, facc, DG_F_U));
+}
+
+/* DOLMPC first move: the prediction matrices of eq (44) rebuilt from h(k) and the scheduled
+ * B, C, then the m x m normal equations of (47) solved by Gaussian elimination. Only the ratio
+ * of the weights matters: (S_u' S_u + (gamma_u/gamma_y)^2 I) du = S_u' E_p.
+ * Scaling and overflow: a = 1 + B h and the power sums in Q30 (a in (0, 1], sums <= p + 1);
+ * S_x, S_d, S_u in Q20 (< 2^25); the prediction error in Q F_X, saturated to int32; the Hessian
+ * and the gradient in Q20 (products < 2^57, sums < 2^61); elimination and back substitution in
+ * int64 with one division per row; the move in Q F_U. */
+static int32_t dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t xr[DG_P], int32_t x, int32_t dx,
+                           int32_t dd, int32_t du_prev, uint32_t *fault)
+{
+    int64_t cum[DG_P + 1U]; /* sum_{j=0..i} a^j, Q30 */
+    int64_t d[DG_P];        /* D_1 .. D_p, Q20 */
+    int64_t ep[DG_P];       /* prediction error, Q F_X */
+    int64_t hs[DG_M][DG_M]; /* Hessian, Q20 */
+    int64_t gr[DG_M];       /* gradient, then the solution, Q20 */
+    int64_t a = ((int64_t)1 << 30) + dg_requant((int64_t)b * (int64_t)h_q, DG_F_B + DG_F_T, 30U);
+    int64_t ch = dg_requant((int64_t)c * (int64_t)h_q, DG_F_C + DG_F_T, 30U);
+    int64_t h20 = dg_requant((int64_t)h_q, DG_F_T, 20U);
+    int64_t pw = (int64_t)1 << 30;
+    uint32_t i;
+    uint32_t l;
+    uint32_t k;
+    if ((a <= 0) || (a > ((int64_t)1 << 30))) {
+        *fault = 1U; /* outside the stable models the design allows */
+        return 0;
+    }
+    cum[0] = pw;
+    for (i = 1U; i <= DG_P; i++) {
+        pw = dg_shr_round(pw * a, 30U);
+        cum[i] = cum[i - 1U] + pw;
+    }
+    for (i = 0U; i < DG_P; i++) {
+        int64_t s_x = dg_shr_round(cum[i + 1U] - ((int64_t)1 << 30), 10U); /* Q20 */
+        int64_t s_d = dg_shr_round(h20 * cum[i], 30U);                        /* Q20 */
+        int64_t e = (int64_t)xr[i] - (int64_t)x;
+        d[i] = dg_shr_round(dg_shr_round(ch * cum[i], 30U), 10U);             /* Q20 */
+        e -= dg_shr_round(s_x * (int64_t)dx, 20U);
+        e -= dg_requant(s_d * (int64_t)dd, 20U + DG_F_D, DG_F_X);
+        if (dg_cal.delay != 0U) {
+            e -= dg_requant(d[i] * (int64_t)du_prev, 20U + DG_F_U, DG_F_X);
+        }
+        ep[i] = (int64_t)dg_sat32(e);
+    }
+    for (l = 0U; l < DG_M; l++) {
+        gr[l] = 0;
+        for (k = 0U; k < DG_M; k++) {
+            hs[l][k] = (l == k) ? (int64_t)dg_cal.gu2_q20 : 0;
+        }
+    }
+    for (i = 0U; i < DG_P; i++) {
+        int64_t su[DG_M];
+        for (l = 0U; l < DG_M; l++) {
+            uint32_t lag = l + (uint32_t)dg_cal.delay;
+            su[l] = (i >= lag) ? d[i - lag] : 0; /* S_u[i][l], Q20 */
+        }
+        for (l = 0U; l < DG_M; l++) {
+            gr[l] += dg_shr_round(su[l] * ep[i], DG_F_X);
+            for (k = 0U; k < DG_M; k++) {
+                hs[l][k] += dg_shr_round(su[l] * su[k], 20U);
+            }
+        }
+    }
+    /* Gaussian elimination (symmetric positive definite: no pivoting needed) */
+    for (k = 0U; k < DG_M; k++) {
+        if (hs[k][k] <= 0) {
+            *fault = 1U;
+            return 0;
+        }
+        for (l = k + 1U; l < DG_M; l++) {
+            int64_t f = (hs[l][k] * ((int64_t)1 << 20)) / hs[k][k]; /* Q20 */
+            for (i = k; i < DG_M; i++) {
+                hs[l][i] -= dg_shr_round(f * hs[k][i], 20U);
+            }
+            gr[l] -= dg_shr_round(f * gr[k], 20U);
+        }
+    }
+    for (l = DG_M; l-- > 0U;) {
+        int64_t s = gr[l];
+        for (k = l + 1U; k < DG_M; k++) {
+            s -= dg_shr_round(hs[l][k] * gr[k], 20U);
+        }
+        if (hs[l][l] <= 0) {
+            *fault = 1U;
+            return 0;
+        }
+        gr[l] = dg_shl_sat(s, 20U) / hs[l][l]; /* the move, Q20 */
+    }
+    return dg_sat32(dg_requant(gr[0], 20U, DG_F_U));
 }
 
 /* PI baseline (the SIMC tuning has no D term): e = X_R(1) - x; I += kp/Ti h e; back-calculation
@@ -272,7 +399,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         int32_t du_prev;
         int32_t xr[DG_P];
         int32_t u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
-        if ((g->first == 0U) && (g->select == DG_GOV_DOLMMPC)) {
+        if ((g->first == 0U) && (g->select != DG_GOV_PID)) {
             observer_predict(g, u_model, h_q);
         }
         g->first = 0U;
@@ -297,6 +424,21 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
                 g->active = (uint8_t)idx;
             }
             u_cmd = sat_add(g->u_prev, dolmmpc_move(&dg_tables[idx], xr, x, dx, dd, du_prev));
+        } else if (g->select == DG_GOV_DOLMPC) {
+            int32_t bn;
+            int32_t cn;
+            uint32_t fault = 0U;
+            int64_t delta;
+            interpolated_bc(x, &bn, &cn);
+            delta = model_rate_bc(g->b_cur, g->c_cur, x, u_model) - model_rate_bc(bn, cn, x, u_model);
+            g->z2 = dg_sat32((int64_t)g->z2 + delta);
+            g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
+            g->b_cur = bn;
+            g->c_cur = cn;
+            u_cmd = sat_add(g->u_prev, dolmpc_move(bn, cn, h_q, xr, x, dx, dd, du_prev, &fault));
+            if (fault != 0U) {
+                g->status |= DG_FAULT_ARITH;
+            }
         } else {
             u_cmd = pid_move(g, dg_sat32((int64_t)xr[0] - (int64_t)x), h_q, u_lmt);
         }

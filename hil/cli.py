@@ -113,6 +113,8 @@ def _parser() -> argparse.ArgumentParser:
     bu.add_argument("--share", type=float, default=0.10, help="the speed governor's share of each interval (default 0.10)")
     bu.add_argument("--goal-cycles", type=float, default=2000.0, help="cycle goal per interval, reported (default 2000)")
     bu.add_argument("--out", type=Path, default=Path("build/budget"), help="where the report goes")
+    bu.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+                    help="design file the firmware was generated from (for the host float times)")
 
     e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
     e.add_argument("--interface", default="socketcan")
@@ -346,6 +348,11 @@ def _cmd_budget(args) -> int:
         raise ScenarioError(f"unknown or empty scenarios {bad or '(none)'}; the catalog has: {', '.join(SCENARIO_NAMES)}")
     if not 0.0 < args.share <= 1.0:
         raise ScenarioError(f"--share = {args.share} must be in (0, 1]")
+    if not args.design.exists():
+        print(f"dieselgov budget: error: design file {args.design} not found; run `make identify` "
+              "(or pass --design) so the host float times come from the design the firmware was generated from",
+              file=sys.stderr)
+        return 2
     try:
         elf = build_elf()
     except BudgetError as exc:
@@ -360,16 +367,32 @@ def _cmd_budget(args) -> int:
                     f"{gov['mean_cycles']:.0f} | {gov['worst_share_pct']:.3f} | "
                     f"{'yes' if gov['worst_cycles'] <= args.goal_cycles else 'NO'} | {frm['worst_cycles']:.0f} | "
                     f"{frm['mean_cycles']:.0f} | {frm['worst_share_pct']:.3f} |")
-    from hil.budget import task_cycles
+    from controllers.design import load_design
 
-    comp = [task_cycles(name, scenario(scenarios[0]), emulator=Emulator(elf)) for name in ("DOLMMPC", "DOLMPC", "PID")]
-    ratio = comp[1]["task_mean"] / comp[0]["task_mean"]
+    from hil.bench import bench_controllers
+    from hil.budget import task_cycles
+    from plant.params import load_engine_params
+
+    comp = {name: task_cycles(name, scenario(scenarios[0]), emulator=Emulator(elf)) for name in ("DOLMMPC", "DOLMPC", "PID")}
+    host = {b.controller: b for b in bench_controllers(load_design(args.design), load_engine_params(),
+                                                       scenario_name=scenarios[0])}
+    ratio = comp["DOLMPC"]["task_mean"] / comp["DOLMMPC"]["task_mean"]
+
+    def _row(name: str) -> str:
+        h = host[name]
+        c = comp.get(name)
+        target = (f"{c['task_mean']:.0f} | {c['task_max']:.0f} | {c['task_mean'] / 150.0:.1f}" if c
+                  else "(not on the ECU) | | ")
+        return f"| {name} | {target} | {h.mean_us:.1f} | {h.median_us:.1f} |"
+
     comparison = ("\n\n## The computation comparison (governor task per control step, " + scenarios[0] + ")\n\n"
-                  "| controller | e200z4 cycles mean | max | us at 150 MHz |\n| --- | --- | --- | --- |\n"
-                  + "\n".join(f"| {r['controller']} | {r['task_mean']:.0f} | {r['task_max']:.0f} | "
-                               f"{r['task_mean'] / 150.0:.1f} |" for r in comp)
-                  + f"\n\nDOLMPC / DOLMMPC cycle ratio: {ratio:.2f}. Plain tooth handler: {comp[0]['tooth_mean']:.0f} cycles."
-                  " Float host times per step: `make bench`.\n")
+                  "| controller | e200z4 cycles mean | max | us at 150 MHz | host float mean (us) | median (us) |\n"
+                  "| --- | --- | --- | --- | --- | --- |\n"
+                  + "\n".join(_row(n) for n in ("DONMPC", "DOLMPC", "DOLMMPC", "PID"))
+                  + f"\n\nDOLMPC / DOLMMPC cycle ratio on the target: {ratio:.2f}; host float ratio: "
+                  f"{host['DOLMPC'].mean_us / host['DOLMMPC'].mean_us:.2f}. Plain tooth handler: "
+                  f"{comp['DOLMMPC']['tooth_mean']:.0f} cycles. Host float: Python and numpy on this machine, closed loop "
+                  "over the same scenario (DONMPC: scipy SLSQP, warm-started).\n")
     emu = Emulator(elf)
     sec = emu.sections
     flash = sec.get(".text", 0) + sec.get(".rodata", 0) + sec.get(".data", 0)

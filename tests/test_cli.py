@@ -86,3 +86,12 @@ def test_socketcan_verbs_fail_with_the_way_out(capsys):
     assert main(["plant", "--scenario", "steady"]) == 2
     err = capsys.readouterr().err
     assert "vcan0" in err and "--interface virtual" in err
+
+
+def test_budget_without_a_design_file_says_which_file_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "budget"
+    rc = main(["budget", "--scenarios", "steady", "--design", str(tmp_path / "none.json"), "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "none.json" in err and "make identify" in err
+    assert not out.exists()

@@ -87,6 +87,10 @@ class Ecu:
             select, self.lib.DG_GOV_DOLMMPC))
         self.fx, self.fu = self.lib.DG_F_X, self.lib.DG_F_U
 
+    def warm_start(self, fuel_mg: float) -> None:
+        """Take over an engine already running on ``fuel_mg``: closed loop from the first step."""
+        self.lib.dg_ecu_warm_start(self.e, _q(fuel_mg, self.fu))
+
     def set_reference(self, target_rpm: float, ramp_rpm_per_s: float) -> None:
         self.lib.dg_ecu_set_reference(self.e, _q(target_rpm, self.fx), _q(ramp_rpm_per_s, self.fx))
 

@@ -274,9 +274,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     eng = scenario.make_engine(params, seed=seed, record=False)
     plant = PlantNode(plant_bus, eng, effects=effects, faults=faults, seed=seed)
     if not scenario.start_from_rest:  # a warm start: the ECU takes over an engine already running
-        g = ecu.ecu.e.gov
-        g.u_prev = round(scenario.initial_fuel_mg(params) * 2**ecu.ecu.fu)
-        g.closed = 2
+        ecu.ecu.warm_start(scenario.initial_fuel_mg(params))
     log: dict[str, list] = {k: [] for k in ("t", "x", "r", "u", "cl", "z2", "ld", "h", "pb")}
     inj_fuel = 0.0
     misses = 0
@@ -384,8 +382,7 @@ def run_direct(controller: str, scenario: Scenario, seed: int, *, params: Engine
     eng = scenario.make_engine(params, seed=seed, record=False)
     ecu = Ecu(controller)
     if not scenario.start_from_rest:
-        ecu.e.gov.u_prev = round(scenario.initial_fuel_mg(params) * 2**ecu.fu)
-        ecu.e.gov.closed = 2
+        ecu.warm_start(scenario.initial_fuel_mg(params))
     tg = scenario.telegraph
     log: dict[str, list] = {k: [] for k in ("t", "x", "r", "u", "cl", "z2", "ld", "h", "pb")}
     last_target = None

@@ -76,8 +76,7 @@ def test_the_emulated_firmware_computes_what_the_host_build_computes():
     lib.dg_ecu_init(ecu, 0)
     lib.dg_comm_init(comm)
     if warm:
-        ecu.gov.u_prev = round(u0 * 2**lib.DG_F_U)
-        ecu.gov.closed = 2
+        lib.dg_ecu_warm_start(ecu, round(u0 * 2**lib.DG_F_U))
     fuel = ffi.offsetof("dg_ecu_t", "last") + ffi.offsetof("dg_gov_out_t", "u")
     checked = 0
     for kind, fid, data in inputs:

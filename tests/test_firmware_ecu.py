@@ -39,8 +39,7 @@ def test_ecu_governs_the_engine_at_rated_speed():
     sc = scenario("steady", noise_fraction=0.0)
     eng = sc.make_engine(P, seed=2, record=False)
     ecu = Ecu("DOLMMPC")
-    ecu.e.gov.u_prev = round(sc.initial_fuel_mg(P) * 2**ecu.fu)  # warm start at the fuel in use
-    ecu.e.gov.closed = 2
+    ecu.warm_start(sc.initial_fuel_mg(P))  # warm start at the fuel in use
     log = drive(ecu, eng, 6.0, target=1500.0)
     assert len(log) > 300
     # the command is for the cylinder whose TDC is next, at its TDC angle
@@ -72,8 +71,7 @@ def test_ecu_reports_a_stall_and_cuts_fuel():
     sc = scenario("steady", noise_fraction=0.0, duration_s=2.0)
     eng = sc.make_engine(P, seed=4, record=False)
     ecu = Ecu("DOLMMPC")
-    ecu.e.gov.u_prev = round(sc.initial_fuel_mg(P) * 2**ecu.fu)
-    ecu.e.gov.closed = 2
+    ecu.warm_start(sc.initial_fuel_mg(P))
     drive(ecu, eng, 1.0, target=1500.0)
     last = ecu.e.crank.last_t_us
     assert ecu.check(last + 400_000) & ecu.lib.DG_FAULT_STALL == 0
@@ -86,8 +84,7 @@ def test_a_stale_boost_reading_is_flagged_and_the_smoke_limit_falls_back():
     sc = scenario("steady", noise_fraction=0.0, duration_s=1.0)
     eng = sc.make_engine(P, seed=5, record=False)
     ecu = Ecu("DOLMMPC")
-    ecu.e.gov.u_prev = round(sc.initial_fuel_mg(P) * 2**ecu.fu)
-    ecu.e.gov.closed = 2
+    ecu.warm_start(sc.initial_fuel_mg(P))
     drive(ecu, eng, 0.5, target=1500.0)
     assert ecu.status & ecu.lib.DG_FAULT_STALE_INPUT == 0
     ecu.set_boost = lambda boost_pa: None  # the boost sensor goes quiet

@@ -33,6 +33,9 @@ typedef struct {
 } dg_ecu_t;
 
 void dg_ecu_init(dg_ecu_t *e, uint8_t select);
+/* Right after dg_ecu_init: the ECU takes over an engine already running on u_q (Q DG_F_U) of fuel,
+ * closed loop from its first step whatever the speed. */
+void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q);
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x);
 void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa);
 /* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point). */

@@ -23,8 +23,7 @@ void dg_b_init(uint8_t select, int32_t u_warm_q, uint8_t warm)
     dg_comm_init(&dg_b_comm);
     dg_b_comm.governor = select;
     if (warm != 0U) {
-        dg_b_ecu.gov.u_prev = u_warm_q;
-        dg_b_ecu.gov.closed = 2U;
+        dg_ecu_warm_start(&dg_b_ecu, u_warm_q);
     }
 }
 

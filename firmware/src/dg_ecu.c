@@ -18,6 +18,11 @@ void dg_ecu_init(dg_ecu_t *e, uint8_t select)
     e->boost_age = DG_BOOST_MAX_AGE; /* no reading yet: the fallback applies until one arrives */
 }
 
+void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q)
+{
+    dg_gov_init(&e->gov, e->gov.select, u_q, 1U);
+}
+
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
 {
     if ((target_x < 0) || (ramp_x <= 0)) {

@@ -94,6 +94,13 @@ static void count(uint32_t *v)
     }
 }
 
+/* Seal an outgoing frame with the next alive counter of its slot (0..14, E2E profile 1) and the CRC. */
+static void seal(dg_comm_t *c, uint32_t slot, dg_frame_t *f)
+{
+    dg_comm_protect(f->id, c->tx_counter[slot], f->data);
+    c->tx_counter[slot] = (uint8_t)((c->tx_counter[slot] + 1U) % 15U);
+}
+
 /* Pack the outgoing frames of a governor step: the injection (if any) and the status. */
 static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out)
 {
@@ -113,14 +120,12 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
         out[n].id = DG_CAN_INJECTOR_COMMAND_FRAME_ID;
         out[n].len = 8U;
         (void)dg_can_injector_command_pack(out[n].data, &cmd, 8U);
-        dg_comm_protect(out[n].id, c->tx_counter[0], out[n].data);
-        c->tx_counter[0] = (uint8_t)((c->tx_counter[0] + 1U) % 15U);
+        seal(c, 0U, &out[n]);
         n++;
         /* the command is sent twice, back to back, with consecutive counters: a lost frame then
          * does not cost the cylinder its fuel (the receiver uses the first valid one) */
         out[n] = out[n - 1U];
-        dg_comm_protect(out[n].id, c->tx_counter[0], out[n].data);
-        c->tx_counter[0] = (uint8_t)((c->tx_counter[0] + 1U) % 15U);
+        seal(c, 0U, &out[n]);
         n++;
     }
     /* status: speed in 0.125 r/min, disturbance in r/min/s, fuel in 0.01 mg, saturated to the DBC */
@@ -134,8 +139,7 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     out[n].id = DG_CAN_ECU_STATUS_FRAME_ID;
     out[n].len = 8U;
     (void)dg_can_ecu_status_pack(out[n].data, &st, 8U);
-    dg_comm_protect(out[n].id, c->tx_counter[1], out[n].data);
-    c->tx_counter[1] = (uint8_t)((c->tx_counter[1] + 1U) % 15U);
+    seal(c, 1U, &out[n]);
     n++;
     (void)memset(&md, 0, sizeof(md));
     md.mode = (uint8_t)(e->last.mode & 7U);
@@ -144,8 +148,7 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     out[n].id = DG_CAN_ECU_MODE_FRAME_ID;
     out[n].len = 8U;
     (void)dg_can_ecu_mode_pack(out[n].data, &md, 8U);
-    dg_comm_protect(out[n].id, c->tx_counter[2], out[n].data);
-    c->tx_counter[2] = (uint8_t)((c->tx_counter[2] + 1U) % 15U);
+    seal(c, 2U, &out[n]);
     n++;
     return n;
 }

@@ -236,6 +236,31 @@ def record_inputs(controller: str, scenario, seed: int = 0, params=None) -> tupl
     return log, warm, (scenario.initial_fuel_mg(params) if warm else 0.0)
 
 
+def _deliver(emu: "Emulator", codec, fid: int, data: bytes, f_x: int) -> tuple[str | None, int]:
+    """Decode one received frame as the CAN layer would and call the ECU entry point it feeds.
+
+    Returns the frame's name and the entry point's return value (non-zero from the tooth handler
+    when the governor task ran), or (None, 0) for a frame the CAN layer refuses: that one never
+    reaches the ECU."""
+    import can
+
+    try:
+        d = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    except ValueError:
+        return None, 0
+    s = d.signals
+    result = 0
+    if d.name == "CrankTooth":
+        result = emu.call("dg_b_tooth", int(s["EdgeTime"]))
+    elif d.name == "CamEdge":
+        emu.call("dg_b_cam", int(s["EdgeTime"]))
+    elif d.name == "EngineSensors":
+        emu.call("dg_b_boost", int(round(float(s["BoostPressure"]) * 1000)))
+    elif d.name == "SpeedReference":
+        emu.call("dg_b_reference", round(float(s["TargetSpeed"]) * 2**f_x), round(float(s["RampRate"]) * 2**f_x))
+    return d.name, result
+
+
 def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | None = None,
             frames: bool = False) -> IntervalBudget:
     """Replay a scenario's recorded inputs into the emulated firmware; cycles per interval.
@@ -266,21 +291,7 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
             emu.write("dg_b_rx", data)
             control = emu.call("dg_b_rx_frame", fid)
         else:
-            import can
-
-            try:
-                d = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-            except ValueError:
-                continue  # a frame the CAN layer refuses never reaches the ECU's entry points
-            s = d.signals
-            if d.name == "CrankTooth":
-                control = emu.call("dg_b_tooth", int(s["EdgeTime"]))
-            elif d.name == "CamEdge":
-                emu.call("dg_b_cam", int(s["EdgeTime"]))
-            elif d.name == "EngineSensors":
-                emu.call("dg_b_boost", int(round(float(s["BoostPressure"]) * 1000)))
-            elif d.name == "SpeedReference":
-                emu.call("dg_b_reference", round(float(s["TargetSpeed"]) * 2**f_x), round(float(s["RampRate"]) * 2**f_x))
+            control = _deliver(emu, codec, fid, data, f_x)[1]
         acc += emu.cycles - before
         if control:  # a governor step ran: the interval ends here
             h_us = emu.read_u32(h_addr)
@@ -295,8 +306,6 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
 def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | None = None) -> dict:
     """Cycles of the governor task per control step (the control tooth's handler call minus the
     mean plain tooth handler), for DOLMMPC, DOLMPC or PID, on the inputs of a recorded SIL run."""
-    import can
-
     from .ecu_build import load
     from .frames import FrameCodec
 
@@ -312,21 +321,10 @@ def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | No
         if kind == "tick":
             emu.call("dg_b_tick", fid)
             continue
-        try:
-            d = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-        except ValueError:
-            continue
-        sg = d.signals
-        if d.name == "CrankTooth":
-            before = emu.cycles
-            c = emu.call("dg_b_tooth", int(sg["EdgeTime"]))
+        before = emu.cycles
+        name, c = _deliver(emu, codec, fid, data, f_x)
+        if name == "CrankTooth":
             (control if c else plain).append(emu.cycles - before)
-        elif d.name == "CamEdge":
-            emu.call("dg_b_cam", int(sg["EdgeTime"]))
-        elif d.name == "EngineSensors":
-            emu.call("dg_b_boost", int(round(float(sg["BoostPressure"]) * 1000)))
-        elif d.name == "SpeedReference":
-            emu.call("dg_b_reference", round(float(sg["TargetSpeed"]) * 2**f_x), round(float(sg["RampRate"]) * 2**f_x))
     tooth = float(np.mean(plain))
     task = np.array(control, dtype=float) - tooth
     return {"controller": select, "steps": int(task.size), "task_mean": float(task.mean()),

@@ -39,9 +39,10 @@ build: generate
 	$(PY) -c "from hil.ecu_build import build; print(build('release'))"
 
 ## check: static analysis of the firmware and generated C (cppcheck must be clean; MISRA C:2012
-## addon findings are counted and listed, not fatal)
+## addon findings are counted and listed, not fatal). After `build`: dg_comm.c includes the
+## cantools-generated dg_can.h, which the build writes.
 CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated firmware/src build/generated/dg_tables.c
-check: generate
+check: build
 	@command -v cppcheck >/dev/null || { echo "cppcheck not found: apt-get install cppcheck"; exit 1; }
 	cppcheck --enable=warning,style,performance,portability --error-exitcode=1 --inline-suppr $(CPPCHECK_ARGS)
 	@cppcheck --addon=misra $(CPPCHECK_ARGS) 2> build/misra.txt || true

@@ -99,7 +99,17 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
     switch = list(design.switch_points_rpm) + [math.inf]
     table_ctx = []
     for t, hi in zip(tables, switch):
+        kq = k_fmt.quantise_all(t.k)
+        # the closed-form first move (dg_gov.c) multiplies sums of the raw k by speeds below 2^31
+        # in int64: sum |k| < 2^32 keeps every product below 2^63
+        if sum(abs(v) for v in kq) >= 2**32:
+            raise GenerationError(
+                f"the gain row of the {t.speed_rpm:g} r/min table sums to {sum(abs(v) for v in kq) / 2**k_fmt.frac:.3g} "
+                f"mg per r/min in magnitude: the firmware's int64 first move needs it below {2**32 / 2**k_fmt.frac:.3g}; "
+                "lower mpc.gamma_y / mpc.gamma_u or the horizon")
         table_ctx.append({
+            "k_cum": [sum(kq[:n]) for n in range(len(kq) + 1)],
+            "w_cum": [sum((j + 1) * v for j, v in enumerate(kq[:n])) for n in range(len(kq) + 1)],
             "speed_rpm": t.speed_rpm, "speed_x": x.quantise(t.speed_rpm),
             "switch_hi": x.quantise(hi) if math.isfinite(hi) else "INT32_MAX",
             "b": b_fmt.quantise(t.b), "c": c_fmt.quantise(t.c),

@@ -33,11 +33,20 @@ def design():
 
 
 # ------------------------------------------------------------------------ fixed point --
-@pytest.mark.parametrize("v,s,expected", [(5, 1, 3), (-5, 1, -3), (4, 1, 2), (-4, 1, -2), (7, 2, 2), (-7, 2, -2),
-                                          (-1, 1, -1), (1, 1, 1), (-(2**40) - 3, 20, -(2**20)), (0, 5, 0)])
-def test_rounding_shift_is_symmetric(v, s, expected):
-    """Pins the rounding of negative values (no implementation-defined right shift)."""
+@pytest.mark.parametrize("v,s,expected", [(5, 1, 3), (-5, 1, -2), (4, 1, 2), (-4, 1, -2), (7, 2, 2), (-7, 2, -2),
+                                          (-6, 2, -1), (-1, 1, 0), (-3, 1, -1), (1, 1, 1), (-(2**40) - 3, 20, -(2**20)),
+                                          (0, 5, 0), (2**62 - 1, 62, 1), (-(2**62) + 1, 62, -1), (-(2**61), 62, 0),
+                                          (-(2**61) - 1, 62, -1)])
+def test_rounding_shift(v, s, expected):
+    """Pins the rounding: to nearest, ties toward +infinity, negative values included (computed
+    without an implementation-defined right shift)."""
     assert lib.dg_shr_round(v, s) == expected
+
+
+@given(st.integers(-(2**62) + 1, 2**62 - 1), st.integers(0, 62))
+@settings(max_examples=300, deadline=None, database=None)
+def test_rounding_shift_is_floor_of_half_up(v, s):
+    assert lib.dg_shr_round(v, s) == (v + (1 << s >> 1)) >> s
 
 
 def test_saturation_and_division_by_zero():

@@ -10,6 +10,11 @@
 
 #include <stdint.h>
 
+/* Limits of a usable calibration (dg_crank_init refuses others with DG_FAULT_BAD_INPUT): with
+ * them every period product in the decoder fits 32 bits (see dg_crank.c). */
+#define DG_CRANK_MAX_TEETH 360U              /* teeth of the full wheel, at most */
+#define DG_CRANK_MAX_PERIOD_US 0x100000UL    /* max_period_us at most 2^20 us (1.05 s per tooth) */
+
 typedef struct {
     uint32_t teeth;              /* teeth of the full wheel (60) */
     uint32_t missing;            /* missing teeth at the gap (2) */
@@ -48,11 +53,55 @@ typedef struct {
     uint32_t status;          /* DG_FAULT_* bits (dg_status.h), sticky until cleared */
     uint32_t rejected;        /* edges rejected as noise */
     uint32_t sync_losses;     /* times the sync was lost */
+    /* derived from the calibration at init (the tooth handler does no division) */
+    uint8_t ok;               /* the calibration is usable */
+    uint8_t ctrl_bit;         /* the bit of pos_flags for the revolution angles use now */
+    uint32_t fast_left;       /* normal teeth the short path may still take (see dg_crank.c) */
+    uint32_t pitch_deg10;     /* 3600 / teeth */
+    uint32_t angle0_deg10;    /* first_tooth_deg10 mod 7200 */
+    uint32_t last_tooth;      /* teeth - missing - 1: the tooth before the gap */
+    uint32_t cam_limit;       /* teeth without a cam edge before DG_FAULT_CAM */
+    uint32_t stop_us;         /* (missing + 2) * max_period_us: longer is a stop in any class */
+    uint8_t pos_flags[DG_CRANK_MAX_TEETH]; /* per wheel position: bit 0 a control point in rev 0
+                                              (and while the phase is unknown), bit 1 in rev 1 */
+    uint8_t ctrl_dist[2][DG_CRANK_MAX_TEETH]; /* [rev][pos]: positions to the next control point
+                                                 after pos in that revolution, at most 255 */
 } dg_crank_t;
 
 void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal);
 /* A crank tooth edge at t_us. Returns DG_CRANK_EV_* bits. */
 uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
+
+/* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth while synced
+ * that is not a control point, 0.75 <= p / last_period < 1.5 and min_period_us <= p <=
+ * max_period_us. It does what the full classification does with such an edge and returns
+ * DG_CRANK_EV_TOOTH; it returns 0, changing nothing, for any other edge (then call
+ * dg_crank_tooth). fast_left (kept by the decoder) is 0 unless synced without lost edges or a
+ * pending control point, and counts the teeth before the next control point, the gap, the cam
+ * watchdog's limit and the edge counter's saturation, whichever comes first.
+ * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
+static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
+{
+    const uint32_t p = t_us - c->last_t_us;
+    uint32_t lp3;
+    uint32_t a;
+    if ((c->fast_left == 0U) || (p < c->cal.min_period_us) || (p > c->cal.max_period_us)) {
+        return 0U;
+    }
+    lp3 = 3U * c->last_period_us;
+    if (((4U * p) < lp3) || ((2U * p) >= lp3)) {
+        return 0U;
+    }
+    a = c->angle_deg10 + c->pitch_deg10; /* < 7200 + 3600 */
+    c->fast_left -= 1U;
+    c->last_period_us = p;
+    c->last_t_us = t_us;
+    c->tooth += 1U;
+    c->edges += 1U;
+    c->teeth_since_cam += 1U;
+    c->angle_deg10 = (a >= 7200U) ? (a - 7200U) : a;
+    return DG_CRANK_EV_TOOTH;
+}
 /* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count). */
 void dg_crank_lost(dg_crank_t *c, uint32_t n);
 /* A cam edge at t_us. */

@@ -5,23 +5,21 @@
  * Products are formed in int64_t; every narrowing saturates, nothing wraps.
  *
  * Right shifts of negative values are implementation-defined in C99, so they are never used:
- * dg_shr_round() shifts magnitudes and restores the sign (tests pin its behaviour).
+ * dg_shr_round() shifts an offset unsigned value (tests pin its rounding: to nearest, ties up).
  */
 #ifndef DG_FIXED_H
 #define DG_FIXED_H
 
 #include <stdint.h>
 
-/* Saturate a 64-bit value to int32. */
+/* Saturate a 64-bit value to int32.
+ * Cost: v is in range when v + 2^31 (unsigned) has a zero high word: one add and one test. */
 static inline int32_t dg_sat32(int64_t v)
 {
-    if (v > (int64_t)INT32_MAX) {
-        return INT32_MAX;
+    if (((uint64_t)v + 0x80000000ULL) <= 0xFFFFFFFFULL) {
+        return (int32_t)v;
     }
-    if (v < (int64_t)INT32_MIN) {
-        return INT32_MIN;
-    }
-    return (int32_t)v;
+    return (v < 0) ? INT32_MIN : INT32_MAX;
 }
 
 /* Saturate to [lo, hi]. */
@@ -30,20 +28,22 @@ static inline int32_t dg_clamp32(int32_t v, int32_t lo, int32_t hi)
     return (v < lo) ? lo : ((v > hi) ? hi : v);
 }
 
-/* v / 2^s rounded to nearest (ties away from zero), s < 63, |v| < 2^62.
- * Scaling and overflow: no overflow for |v| < 2^62; exact for s = 0. */
+/* v / 2^s rounded to nearest, ties toward +infinity (floor(v / 2^s + 1/2)), s < 63, |v| < 2^62.
+ * Scaling and overflow: computed on u = v + 2^63 as an unsigned value (the sign bit flipped), where
+ * the rounding is floor(u / 2^s) plus bit s - 1 of u (no carry out of 64 bits), then the offset
+ * 2^(63 - s) is taken off again: no right shift of a negative value, no branch, exact for s = 0. */
 static inline int64_t dg_shr_round(int64_t v, uint32_t s)
 {
-    uint64_t mag;
+    uint64_t u;
     if (s == 0U) {
         return v;
     }
     if (s > 62U) {
         return 0; /* |v| < 2^62: rounds to zero */
     }
-    mag = (v < 0) ? (uint64_t)(-v) : (uint64_t)v;
-    mag = (mag + ((uint64_t)1U << (s - 1U))) >> s;
-    return (v < 0) ? -(int64_t)mag : (int64_t)mag;
+    u = (uint64_t)v ^ 0x8000000000000000ULL;
+    u = (u >> s) + ((u >> (s - 1U)) & 1U); /* < 2^(64 - s) + 1 <= 2^63 for |v| < 2^62 */
+    return (int64_t)u - ((int64_t)1 << (63U - s));
 }
 
 /* v * 2^s, s < 63, saturated to the int64 range that later narrows safely (|result| <= 2^62). */
@@ -79,38 +79,161 @@ static inline int32_t dg_mul_q(int32_t a, uint32_t fa, int32_t b, uint32_t fb, u
     return dg_sat32(dg_requant((int64_t)a * (int64_t)b, fa + fb, fo));
 }
 
+/* Leading zero bits of v (32 for v == 0); cntlzw on PowerPC. */
+static inline uint32_t dg_nlz32(uint32_t v)
+{
+#if defined(__GNUC__)
+    return (v == 0U) ? 32U : (uint32_t)__builtin_clz(v);
+#else
+    uint32_t n = 0U;
+    if (v == 0U) {
+        return 32U;
+    }
+    if (v <= 0x0000FFFFUL) { n += 16U; v <<= 16; }
+    if (v <= 0x00FFFFFFUL) { n += 8U; v <<= 8; }
+    if (v <= 0x0FFFFFFFUL) { n += 4U; v <<= 4; }
+    if (v <= 0x3FFFFFFFUL) { n += 2U; v <<= 2; }
+    if (v <= 0x7FFFFFFFUL) { n += 1U; }
+    return n;
+#endif
+}
+
+/* floor(n / d) for d != 0 and a quotient that fits 32 bits ((n >> 32) < d; the caller checks).
+ * Long division in two 16-bit digits on the 32-bit hardware divide (divwu), after normalising d
+ * (Knuth's algorithm D as in Hacker's Delight, divlu): no 64-bit division routine. Exact. */
+static inline uint32_t dg_udiv64_32(uint64_t n, uint32_t d)
+{
+    const uint32_t s = dg_nlz32(d);
+    const uint32_t v = d << s;
+    const uint32_t vn1 = v >> 16;
+    const uint32_t vn0 = v & 0xFFFFU;
+    const uint32_t u1 = (uint32_t)(n >> 32);
+    const uint32_t u0 = (uint32_t)n;
+    const uint32_t un32 = (s == 0U) ? u1 : ((u1 << s) | (u0 >> (32U - s)));
+    const uint32_t un10 = u0 << s;
+    const uint32_t un1 = un10 >> 16;
+    const uint32_t un0 = un10 & 0xFFFFU;
+    uint32_t q1 = un32 / vn1;
+    uint32_t rhat = un32 - (q1 * vn1);
+    uint32_t un21;
+    uint32_t q0;
+    while ((q1 > 0xFFFFU) || ((q1 * vn0) > ((rhat << 16) | un1))) {
+        q1 -= 1U;
+        rhat += vn1;
+        if (rhat > 0xFFFFU) {
+            break;
+        }
+    }
+    un21 = ((un32 << 16) | un1) - (q1 * v);
+    q0 = un21 / vn1;
+    rhat = un21 - (q0 * vn1);
+    while ((q0 > 0xFFFFU) || ((q0 * vn0) > ((rhat << 16) | un0))) {
+        q0 -= 1U;
+        rhat += vn1;
+        if (rhat > 0xFFFFU) {
+            break;
+        }
+    }
+    return (q1 << 16) | q0;
+}
+
+/* floor(n / d) for 0 < d < 2^16 and any n: four 16-bit digits, each a 32-bit division (with a
+ * constant d the compiler turns them into multiplications). Exact. */
+static inline uint64_t dg_udiv64_u16(uint64_t n, uint32_t d)
+{
+    uint64_t q = 0U;
+    uint32_t r = 0U;
+    uint32_t i;
+    for (i = 4U; i-- > 0U;) {
+        const uint32_t cur = (r << 16) | (uint32_t)((n >> (16U * i)) & 0xFFFFU); /* r < d < 2^16 */
+        const uint32_t qd = cur / d;
+        r = cur - (qd * d);
+        q |= (uint64_t)qd << (16U * i);
+    }
+    return q;
+}
+
+/* n / d truncated toward zero (as C's /) and saturated to int32, for d != 0 and |n| < 2^63.
+ * Scaling and overflow: magnitudes in uint64/uint32; a quotient of 2^32 or more saturates before
+ * dg_udiv64_32 is asked for it. */
+static inline int32_t dg_sdiv_sat(int64_t n, int32_t d)
+{
+    const uint64_t mag = (n < 0) ? ((uint64_t)0U - (uint64_t)n) : (uint64_t)n;
+    const uint32_t dm = (d < 0) ? ((uint32_t)0U - (uint32_t)d) : (uint32_t)d;
+    const int neg = ((n < 0) != (d < 0)) ? 1 : 0;
+    uint32_t q;
+    if ((uint32_t)(mag >> 32) >= dm) {
+        return (neg != 0) ? INT32_MIN : INT32_MAX;
+    }
+    q = dg_udiv64_32(mag, dm);
+    if (neg != 0) {
+        return (q >= 0x80000000UL) ? INT32_MIN : -(int32_t)q;
+    }
+    return (q > (uint32_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
+}
+
 /* a (Qfa) / b (Qfb) -> Qfo, saturated; b == 0 gives 0 and sets *fault (never divides by zero).
- * Scaling and overflow: the dividend is widened to Q(fo+fb) in 64 bits (saturating) before the
- * division; the quotient is narrowed with saturation. */
+ * Scaling and overflow: the dividend is widened to Q(fo+fb) in 64 bits (saturating, |num| <=
+ * 2^62) before the division; the quotient is truncated toward zero and saturated to int32. */
 static inline int32_t dg_div_q(int32_t a, uint32_t fa, int32_t b, uint32_t fb, uint32_t fo, uint32_t *fault)
 {
-    int64_t num;
     if (b == 0) {
         *fault = 1U;
         return 0;
     }
-    num = dg_requant((int64_t)a, fa, fo + fb);
-    return dg_sat32(num / (int64_t)b);
+    return dg_sdiv_sat(dg_requant((int64_t)a, fa, fo + fb), b);
 }
 
-/* floor(sqrt(v)) of a 64-bit unsigned value (bit-by-bit, 32 iterations, no division). */
+/* floor(sqrt(v)) of a 64-bit unsigned value, exact. The top 32 bits (normalised by an even
+ * shift) give a first guess from a 48-entry table, two Newton steps on 32 bits refine it to
+ * within 2 of their root (16 bits), one Newton step on the whole value (dg_udiv64_32) brings
+ * it within a few units of the root (the error squares), and comparisons of squares fix that.
+ * Scaling and overflow: the 32-bit guesses are <= 2^16; every root below 2^32 and its square
+ * below 2^64 (the last is checked before r + 1 is squared). */
 static inline uint32_t dg_isqrt64(uint64_t v)
 {
-    uint64_t res = 0U;
-    uint64_t bit = (uint64_t)1U << 62;
-    while (bit > v) {
-        bit >>= 2;
+    /* ceil(sqrt((i + 17) 2^26)): above sqrt(t) for t >> 26 == i + 16 */
+    static const uint32_t guess[48] = {
+        33777U, 34756U, 35709U, 36636U, 37541U, 38424U, 39288U, 40133U, 40960U, 41772U, 42567U, 43348U,
+        44116U, 44870U, 45612U, 46341U, 47060U, 47768U, 48465U, 49152U, 49830U, 50499U, 51160U, 51811U,
+        52455U, 53091U, 53719U, 54340U, 54954U, 55561U, 56162U, 56756U, 57344U, 57927U, 58503U, 59074U,
+        59639U, 60199U, 60754U, 61304U, 61849U, 62389U, 62924U, 63455U, 63982U, 64504U, 65022U, 65536U};
+    const uint32_t hi = (uint32_t)(v >> 32);
+    const uint32_t nlz = (hi != 0U) ? dg_nlz32(hi) : (32U + dg_nlz32((uint32_t)v));
+    uint32_t sh;  /* even: v >> sh has 31 or 32 significant bits (or v < 2^32) */
+    uint32_t up;
+    uint32_t t;
+    uint32_t r;
+    uint64_t rr;
+    if (v == 0U) {
+        return 0U;
     }
-    while (bit != 0U) {
-        if (v >= res + bit) {
-            v -= res + bit;
-            res = (res >> 1) + bit;
-        } else {
-            res >>= 1;
-        }
-        bit >>= 2;
+    sh = (nlz >= 32U) ? 0U : ((33U - nlz) & ~1U);
+    t = (uint32_t)(v >> sh);
+    up = (t < 0x40000000UL) ? (dg_nlz32(t) & ~1U) : 0U; /* v < 2^30: normalise t by an even left shift */
+    t <<= up;                                           /* 2^30 <= t < 2^32 */
+    r = guess[(t >> 26) - 16U];                         /* >= sqrt(t), within 3 % */
+    r = (r + (t / r)) >> 1;                             /* within 0.05 % */
+    r = (r + (t / r)) >> 1;                             /* >= floor(sqrt(t)), within 2 */
+    if (sh != 0U) {
+        /* one Newton step on the whole value from r 2^(sh/2) (capped below 2^32) */
+        const uint64_t big = (uint64_t)r << (sh / 2U);
+        const uint32_t r0 = (big > 0xFFFFFFFFULL) ? 0xFFFFFFFFUL : (uint32_t)big;
+        const uint32_t q = ((uint32_t)(v >> 32) >= r0) ? 0xFFFFFFFFUL : dg_udiv64_32(v, r0);
+        const uint64_t sum = ((uint64_t)r0 + (uint64_t)q) >> 1;
+        r = (sum > 0xFFFFFFFFULL) ? 0xFFFFFFFFUL : (uint32_t)sum;
+    } else {
+        r >>= up / 2U;
     }
-    return (uint32_t)res;
+    rr = (uint64_t)r * (uint64_t)r;
+    while (rr > v) {
+        r -= 1U;
+        rr = (uint64_t)r * (uint64_t)r;
+    }
+    while ((r < 0xFFFFFFFFUL) && ((((uint64_t)r + 1U) * ((uint64_t)r + 1U)) <= v)) {
+        r += 1U;
+    }
+    return r;
 }
 
 #endif /* DG_FIXED_H */

@@ -65,6 +65,8 @@ typedef struct {
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed);
 /* One control step. Never fails: bad inputs give no fuel and a status bit. */
 void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out);
+/* A step time h_us in Q DG_F_T seconds (exact floor, saturated). */
+int32_t dg_gov_time_q(uint32_t h_us);
 /* fhan of eq (24): x1 Q DG_F_X, x2 Q DG_F_D, r0 Q DG_F_R0, h0 Q DG_F_T; result Q DG_F_V. */
 int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault);
 

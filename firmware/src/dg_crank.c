@@ -2,7 +2,7 @@
  *
  * See dg_crank.h for the angle and time conventions. The decoder classifies each crank edge by
  * the ratio of its period p to the period of the last normal tooth (last_period_us), comparing
- * 64-bit products of integers (no floating point; the only divisors are calibration constants
+ * 32-bit products of integers (no floating point; the only divisors are calibration constants
  * that cal_valid() has checked to be non-zero):
  *
  *   p / last_period <  0.75               noise (bounce, extra edge): rejected, not timed
@@ -36,6 +36,20 @@
  * have_ctrl is cleared: the next control point only re-arms, h_us always spans one interval.
  *
  * Counters (edges, rejected, sync_losses, teeth_since_cam) saturate at UINT32_MAX.
+ *
+ * Cost: dg_crank_init derives from the calibration everything that needs a division (pitch,
+ * angle offset, the control points per wheel position in pos_flags and ctrl_dist), so the tooth
+ * handler divides only at the gap and after lost teeth. A normal tooth while synced that is not
+ * a control point takes a short path (dg_crank_tooth_fast in dg_crank.h) that applies the same
+ * rules as the full classification to the one class it can be; the counter fast_left, kept by
+ * refresh(), says when it may.
+ *
+ * Scaling and overflow: with teeth <= 360 and max_period_us <= 2^20 (cal_valid), every period
+ * the classification multiplies is bounded first: last_period_us <= 2 * max_period_us <= 2^21
+ * (each assignment below is of a period already checked against its class's limit, divided by
+ * its pitches), so a factor up to 2 * pitches + 1 <= 1439 keeps the product below 2^32; a new
+ * period p is multiplied only once p <= stop_us = (missing + 2) * max_period_us < 2^29 (a longer
+ * one is a stop whatever its class), or, after lost edges, p <= pitches * max_period_us < 2^30.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -58,7 +72,7 @@ static uint32_t sat_inc(uint32_t v)
  * test comes first, so a missing tooth then reads as a gap at the wrong place: a sync loss.) */
 static int cal_valid(const dg_crank_cal_t *cal)
 {
-    if ((cal->teeth < 4U) || (cal->teeth > DG_CRANK_REV_DEG10)) {
+    if ((cal->teeth < 4U) || (cal->teeth > DG_CRANK_MAX_TEETH)) {
         return 0;
     }
     if ((DG_CRANK_REV_DEG10 % cal->teeth) != 0U) {
@@ -71,14 +85,15 @@ static int cal_valid(const dg_crank_cal_t *cal)
         return 0;
     }
     if ((cal->ctrl_interval_deg10 == 0U) || (cal->max_period_us == 0U) ||
-        (cal->min_period_us > cal->max_period_us)) {
+        (cal->max_period_us > DG_CRANK_MAX_PERIOD_US) || (cal->min_period_us > cal->max_period_us)) {
         return 0;
     }
     return 1;
 }
 
 /* Cycle angle (0..7199 tenths) of wheel position `pos` (0..teeth-1, may be a missing position)
- * in revolution `rev`. Scaling and overflow: pos * pitch <= 3600, all terms reduced mod 7200. */
+ * in revolution `rev`, from the calibration (at init). Scaling and overflow: pos * pitch <= 3600,
+ * all terms reduced mod 7200. */
 static uint32_t pos_angle(const dg_crank_cal_t *cal, uint32_t pos, uint32_t rev)
 {
     const uint32_t pitch = DG_CRANK_REV_DEG10 / cal->teeth;
@@ -102,16 +117,60 @@ static uint32_t angle_rev(const dg_crank_t *c)
     return (c->phase_known != 0U) ? (uint32_t)c->rev : 0U;
 }
 
+/* Cycle angle of wheel position pos (< teeth) in the revolution angles use now, from the derived
+ * constants (no division). Scaling and overflow: angle0 < 7200, pos * pitch < 3600, plus at
+ * most 3600: below 14 400, one subtraction reduces it mod 7200. */
+static uint32_t tooth_angle(const dg_crank_t *c, uint32_t pos)
+{
+    uint32_t a = c->angle0_deg10 + (pos * c->pitch_deg10) + ((angle_rev(c) != 0U) ? DG_CRANK_REV_DEG10 : 0U);
+    return (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+}
+
+/* True when wheel position pos (< teeth) is a control point in the revolution of flag bit `bit`
+ * (1: rev 0, 2: rev 1). */
+static int is_ctrl_pos(const dg_crank_t *c, uint32_t pos, uint32_t bit)
+{
+    return ((pos < DG_CRANK_MAX_TEETH) && (((uint32_t)c->pos_flags[pos] & bit) != 0U)) ? 1 : 0;
+}
+
+/* Re-derive what follows from the state: the pos_flags bit for the revolution angles use, and
+ * how many normal teeth the short path may take (dg_crank_tooth_fast, see dg_crank.h): none
+ * unless synced without lost edges or a pending control point, then up to the tooth before the
+ * next control point, the tooth before the gap, the cam watchdog's limit and the edge
+ * counter's saturation. Called after every change of those states outside the short path. */
+static void refresh(dg_crank_t *c)
+{
+    uint32_t left = 0U;
+    c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
+    if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) &&
+        (c->tooth < c->last_tooth) && (c->teeth_since_cam < c->cam_limit)) {
+        const uint32_t to_ctrl = (uint32_t)c->ctrl_dist[c->ctrl_bit - 1U][c->tooth] - 1U; /* dist >= 1 */
+        const uint32_t to_cam = c->cam_limit - c->teeth_since_cam;
+        const uint32_t to_sat = UINT32_MAX - c->edges;
+        left = c->last_tooth - c->tooth;
+        left = (to_ctrl < left) ? to_ctrl : left;
+        left = (to_cam < left) ? to_cam : left;
+        left = (to_sat < left) ? to_sat : left;
+    }
+    c->fast_left = left;
+}
+
 /* The n wheel positions after `from` were skipped (a lost tooth or the gap) between the last
  * edge and the edge at t_us, p after it. A control point among them is timed by linear
  * interpolation across the skip (the speed hardly changes within a few degrees) and reported on
  * the edge at t_us (pending_ctrl), so one lost tooth does not cost a control step.
- * Scaling and overflow: p * i / (n + 1) in 64 bits, p < 2^32, i <= n <= teeth. */
+ * Scaling and overflow: p * i / (n + 1) in 64 bits, p < 2^30, i <= n < 2 teeth. */
 static void skip_positions(dg_crank_t *c, uint32_t from, uint32_t n, uint32_t p)
 {
     uint32_t i;
     for (i = 1U; i <= n; i++) {
-        if (is_ctrl_angle(&c->cal, pos_angle(&c->cal, from + i, angle_rev(c))) != 0) {
+        uint32_t pos = from + i;
+        uint32_t bit = c->ctrl_bit;
+        if (pos >= c->cal.teeth) {
+            pos -= c->cal.teeth; /* past the gap: the other revolution (from + n < 2 teeth) */
+            bit ^= 3U;
+        }
+        if (is_ctrl_pos(c, pos, bit) != 0) {
             uint32_t t_i = c->last_t_us + (uint32_t)(((uint64_t)p * (uint64_t)i) / ((uint64_t)n + 1U));
             if (c->have_ctrl != 0U) {
                 c->h_us = t_i - c->last_ctrl_t_us;
@@ -172,7 +231,6 @@ static uint32_t lose_sync(dg_crank_t *c, uint32_t t_us)
 static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
 {
     uint32_t ev = DG_CRANK_EV_TOOTH;
-    const uint32_t cam_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U;
 
     if (c->pending_ctrl != 0U) { /* a control point skipped just before this edge */
         c->pending_ctrl = 0U;
@@ -180,13 +238,13 @@ static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
     }
     c->last_t_us = t_us;
     c->edges = sat_inc(c->edges);
-    c->angle_deg10 = pos_angle(&c->cal, c->tooth, angle_rev(c));
+    c->angle_deg10 = tooth_angle(c, c->tooth);
     c->teeth_since_cam = sat_inc(c->teeth_since_cam);
-    if ((c->phase_known != 0U) && (c->teeth_since_cam > cam_limit)) {
+    if ((c->phase_known != 0U) && (c->teeth_since_cam > c->cam_limit)) {
         c->status |= DG_FAULT_CAM; /* cam edge missing: the phase is kept by counting */
     }
     /* Control points are found from the angle as if rev 0 while the phase is unknown. */
-    if (is_ctrl_angle(&c->cal, c->angle_deg10) != 0) {
+    if (is_ctrl_pos(c, c->tooth, c->ctrl_bit) != 0) {
         if (c->have_ctrl != 0U) {
             c->h_us = t_us - c->last_ctrl_t_us;
             ev |= DG_CRANK_EV_CONTROL;
@@ -197,10 +255,12 @@ static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
     return ev;
 }
 
-/* Zero the state and copy the calibration; an unusable calibration sets DG_FAULT_BAD_INPUT
- * (and every later call only sets it again). */
+/* Zero the state, copy the calibration and derive from it what the tooth handler needs; an
+ * unusable calibration sets DG_FAULT_BAD_INPUT (and every later call only sets it again). */
 void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
 {
+    uint32_t pos;
+    uint32_t rev;
     if (c == NULL) {
         return;
     }
@@ -212,26 +272,45 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
     (void)memcpy(&c->cal, cal, sizeof(c->cal));
     if (cal_valid(&c->cal) == 0) {
         c->status |= DG_FAULT_BAD_INPUT;
+        return;
     }
+    c->ok = 1U;
+    c->pitch_deg10 = DG_CRANK_REV_DEG10 / c->cal.teeth;
+    c->angle0_deg10 = c->cal.first_tooth_deg10 % DG_CRANK_CYCLE_DEG10;
+    c->last_tooth = c->cal.teeth - c->cal.missing - 1U;
+    c->cam_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U;
+    c->stop_us = (c->cal.missing + 2U) * c->cal.max_period_us; /* < 360 * 2^20 */
+    for (pos = 0U; pos < c->cal.teeth; pos++) {
+        uint32_t f = 0U;
+        if (is_ctrl_angle(&c->cal, pos_angle(&c->cal, pos, 0U)) != 0) {
+            f |= 1U;
+        }
+        if (is_ctrl_angle(&c->cal, pos_angle(&c->cal, pos, 1U)) != 0) {
+            f |= 2U;
+        }
+        c->pos_flags[pos] = (uint8_t)f;
+    }
+    for (rev = 0U; rev < 2U; rev++) {
+        uint32_t d = 255U; /* no control point up to the wrap (or one too far to count) */
+        for (pos = c->cal.teeth; pos-- > 0U;) {
+            c->ctrl_dist[rev][pos] = (uint8_t)d;
+            d = ((((uint32_t)c->pos_flags[pos] >> rev) & 1U) != 0U) ? 1U : ((d < 255U) ? (d + 1U) : 255U);
+        }
+    }
+    refresh(c);
 }
 
-/* A crank tooth edge at t_us: classify it by its period, track the tooth index, rev and angle,
- * and time the control points. Returns DG_CRANK_EV_* bits (see the file comment).
- * Scaling and overflow: periods are uint32 differences modulo 2^32; ratio tests compare 64-bit
- * products of a period (< 2^32) and a small factor (< 2^13), which cannot overflow. */
-uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
+/* Every edge the short path does not take: the full classification (see the file comment).
+ * Scaling and overflow: see the file comment; every product below is of bounded uint32 periods. */
+static uint32_t classify(dg_crank_t *c, uint32_t t_us)
 {
-    uint64_t p2;   /* 2 * period */
-    uint64_t lp;   /* last normal period */
-    uint64_t maxp; /* max_period_us */
-    uint64_t m;    /* missing teeth */
     uint32_t p;
+    uint32_t lp;   /* last normal period, <= 2 max_period_us */
+    uint32_t maxp; /* max_period_us */
+    uint32_t m;    /* missing teeth */
     uint32_t last;
 
-    if (c == NULL) {
-        return 0U;
-    }
-    if (cal_valid(&c->cal) == 0) {
+    if (c->ok == 0U) {
         c->status |= DG_FAULT_BAD_INPUT;
         return 0U;
     }
@@ -243,13 +322,14 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     if ((p == 0U) || (p < c->cal.min_period_us)) {
         return reject(c);
     }
-    maxp = (uint64_t)c->cal.max_period_us;
-    m = (uint64_t)c->cal.missing;
-    last = c->cal.teeth - c->cal.missing - 1U;
+    maxp = c->cal.max_period_us;
+    m = c->cal.missing;
+    last = c->last_tooth;
+    lp = c->last_period_us;
 
-    if (c->last_period_us == 0U) {
+    if (lp == 0U) {
         /* Second edge of a search: a first, provisional period. */
-        if ((uint64_t)p > maxp) {
+        if (p > maxp) {
             c->status |= DG_FAULT_TOOTH_TIME;
             return restart_at(c, t_us);
         }
@@ -259,20 +339,17 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
         return DG_CRANK_EV_TOOTH;
     }
 
-    p2 = 2U * (uint64_t)p;
-    lp = (uint64_t)c->last_period_us;
-
     /* Edges known to be lost (dg_crank_lost): the edge is the (lost + 1)-th after the last one. */
     if ((c->lost_edges != 0U) && (c->synced != 0U)) {
         uint32_t k = c->lost_edges;
-        uint32_t pitches = 0U;
+        uint32_t pitches = 0U; /* <= k + 1 + 2 missing <= teeth + missing + 1 < 720 */
         uint32_t tooth = c->tooth;
         uint32_t crossed = 0U;
         uint32_t i;
         c->lost_edges = 0U;
         for (i = 0U; i <= k; i++) {
             if (tooth == last) {
-                pitches += c->cal.missing + 1U;
+                pitches += m + 1U;
                 tooth = 0U;
                 crossed = 1U;
             } else {
@@ -280,25 +357,34 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
                 tooth += 1U;
             }
         }
-        if ((p2 >= (2U * (uint64_t)pitches - 1U) * lp) && (p2 <= (2U * (uint64_t)pitches + 1U) * lp) &&
-            ((uint64_t)p <= (uint64_t)pitches * maxp)) {
+        /* p is bounded by the first test before it is doubled */
+        if ((p <= (pitches * maxp)) && ((2U * p) >= ((2U * pitches - 1U) * lp)) &&
+            ((2U * p) <= ((2U * pitches + 1U) * lp))) {
             uint32_t from = c->tooth;
             c->status |= DG_FAULT_TOOTH_TIME;
             skip_positions(c, from, pitches - 1U, p);
             if ((crossed != 0U) && (c->phase_known != 0U)) {
                 c->rev = (uint8_t)(c->rev ^ 1U);
+                refresh(c);
             }
             c->tooth = tooth;
-            c->last_period_us = (uint32_t)((uint64_t)p / (uint64_t)pitches);
+            c->last_period_us = p / pitches;
             return synced_tooth(c, t_us);
         }
         /* the time does not fit the count: classify the edge as usual */
     }
 
+    /* Longer than any class allows (the gap with a lost tooth, m + 2 pitches, is the longest):
+     * the engine stopped; every class below would restart the search on it the same way. */
+    if (p > c->stop_us) {
+        c->status |= DG_FAULT_TOOTH_TIME;
+        return restart_at(c, t_us);
+    }
+
     /* The gap: m + 1 pitches. */
-    if ((p2 >= (2U * m + 1U) * lp) && (p2 <= (2U * m + 3U) * lp)) {
+    if (((2U * p) >= ((2U * m + 1U) * lp)) && ((2U * p) <= ((2U * m + 3U) * lp))) {
         uint32_t ev = DG_CRANK_EV_TOOTH;
-        if ((uint64_t)p > (m + 1U) * maxp) {
+        if (p > ((m + 1U) * maxp)) {
             c->status |= DG_FAULT_TOOTH_TIME;
             return restart_at(c, t_us);
         }
@@ -317,18 +403,19 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
             c->phase_known = 0U;
             c->rev = 0U;
         } else {
-            skip_positions(c, last, c->cal.missing, p);
+            skip_positions(c, last, m, p);
             if (c->phase_known != 0U) {
                 c->rev = (uint8_t)(c->rev ^ 1U);
             }
         }
-        c->last_period_us = (uint32_t)((uint64_t)p / (m + 1U));
+        refresh(c);
+        c->last_period_us = p / (m + 1U);
         c->tooth = 0U;
         return ev | synced_tooth(c, t_us);
     }
 
     /* Noise: much shorter than the last normal period. */
-    if ((4U * (uint64_t)p) < (3U * lp)) {
+    if ((4U * p) < (3U * lp)) {
         if ((c->synced == 0U) && (c->tooth == 0U)) {
             c->last_period_us = p; /* provisional reference: accept and re-measure */
             c->last_t_us = t_us;
@@ -339,8 +426,8 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     }
 
     /* A normal tooth. */
-    if (p2 < 3U * lp) {
-        if ((uint64_t)p > maxp) {
+    if ((2U * p) < (3U * lp)) {
+        if (p > maxp) {
             c->status |= DG_FAULT_TOOTH_TIME;
             return restart_at(c, t_us);
         }
@@ -359,8 +446,8 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     }
 
     /* One tooth missing (two pitches). */
-    if (p2 < 5U * lp) {
-        if ((uint64_t)p > 2U * maxp) {
+    if ((2U * p) < (5U * lp)) {
+        if (p > (2U * maxp)) {
             c->status |= DG_FAULT_TOOTH_TIME;
             return restart_at(c, t_us);
         }
@@ -386,32 +473,53 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
 
     /* The gap with one tooth lost next to it (m + 2 pitches): tooth `last` lost before it (this
      * edge is tooth 0) or tooth 0 lost after it (this edge is tooth 1). Sync and phase are kept. */
-    if ((c->synced != 0U) && (p2 >= (2U * m + 3U) * lp) && (p2 <= (2U * m + 5U) * lp) &&
-        ((uint64_t)p <= (m + 2U) * maxp) && ((c->tooth == last) || ((c->tooth + 1U) == last))) {
+    if ((c->synced != 0U) && ((2U * p) >= ((2U * m + 3U) * lp)) && ((2U * p) <= ((2U * m + 5U) * lp)) &&
+        ((c->tooth == last) || ((c->tooth + 1U) == last))) {
         uint32_t from = c->tooth;
         c->status |= DG_FAULT_TOOTH_TIME;
-        skip_positions(c, from, c->cal.missing + 1U, p);
+        skip_positions(c, from, m + 1U, p);
         if (c->phase_known != 0U) {
             c->rev = (uint8_t)(c->rev ^ 1U);
+            refresh(c);
         }
         c->tooth = (from == last) ? 1U : 0U;
-        c->last_period_us = (uint32_t)((uint64_t)p / (m + 2U));
+        c->last_period_us = p / (m + 2U);
         return synced_tooth(c, t_us);
     }
 
     /* Implausible (several teeth missing, or the engine stopped): the count is lost. */
-    if ((c->synced == 0U) && (c->tooth == 0U) && ((uint64_t)p <= maxp)) {
+    if ((c->synced == 0U) && (c->tooth == 0U) && (p <= maxp)) {
         c->last_period_us = p; /* provisional reference: accept and re-measure */
         c->last_t_us = t_us;
         c->edges = sat_inc(c->edges);
         return DG_CRANK_EV_TOOTH;
     }
     c->status |= DG_FAULT_TOOTH_TIME;
-    if ((c->synced != 0U) && ((uint64_t)p <= maxp)) {
+    if ((c->synced != 0U) && (p <= maxp)) {
         c->status |= DG_FAULT_SYNC_LOSS;
         c->sync_losses = sat_inc(c->sync_losses);
     }
     return restart_at(c, t_us);
+}
+
+/* Every edge the short path does not take: the full classification, then the derived state. */
+static uint32_t tooth_slow(dg_crank_t *c, uint32_t t_us)
+{
+    const uint32_t ev = classify(c, t_us);
+    refresh(c);
+    return ev;
+}
+
+/* A crank tooth edge at t_us: classify it by its period, track the tooth index, rev and angle,
+ * and time the control points. Returns DG_CRANK_EV_* bits (see the file comment). */
+uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
+{
+    uint32_t ev;
+    if (c == NULL) {
+        return 0U;
+    }
+    ev = dg_crank_tooth_fast(c, t_us);
+    return (ev != 0U) ? ev : tooth_slow(c, t_us);
 }
 
 /* The next edge comes after n lost edges (a frame counter or a capture count says so). */
@@ -419,6 +527,7 @@ void dg_crank_lost(dg_crank_t *c, uint32_t n)
 {
     if ((c != NULL) && (n <= (c->cal.teeth - c->cal.missing))) {
         c->lost_edges = n;
+        refresh(c);
     }
 }
 
@@ -430,7 +539,7 @@ void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
     if (c == NULL) {
         return;
     }
-    if (cal_valid(&c->cal) == 0) {
+    if (c->ok == 0U) {
         c->status |= DG_FAULT_BAD_INPUT;
         return;
     }
@@ -448,9 +557,10 @@ void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
             c->phase_known = 0U;
             c->rev = 0U;
         }
-        c->angle_deg10 = pos_angle(&c->cal, c->tooth, angle_rev(c));
+        c->angle_deg10 = tooth_angle(c, c->tooth);
     }
     c->teeth_since_cam = 0U;
+    refresh(c);
 }
 
 /* Microseconds since the last accepted edge (modulo 2^32); 0 before the first edge. */

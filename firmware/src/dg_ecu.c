@@ -50,11 +50,8 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
  * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64, saturated. */
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
-    int64_t h_q = ((int64_t)h_us << DG_F_T) / 1000000LL;
+    const int64_t h_q = (int64_t)dg_gov_time_q(h_us); /* < 2^31; |ramp| < 2^31: the product is below 2^62 */
     int64_t step;
-    if (h_q > (int64_t)INT32_MAX) {
-        h_q = (int64_t)INT32_MAX; /* |ramp| < 2^31 and h_q < 2^31: the product is below 2^62 */
-    }
     step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
     int64_t gap = (int64_t)e->target_x - (int64_t)e->ref_x;
     if (gap > step) {
@@ -67,16 +64,26 @@ static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
     e->ref_x = dg_sat32((int64_t)e->ref_x + gap);
 }
 
+/* The tooth interrupt. A plain tooth (the decoder's short path) returns at once; *out is written
+ * only when the governor step ran (return 1). */
 uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
-    uint32_t ev = dg_crank_tooth(&e->crank, t_us);
+    uint32_t ev;
     dg_gov_in_t in;
     uint32_t pos;
-    (void)memset(out, 0, sizeof(*out));
     e->stalled = 0U;
+    if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
+        return 0U;
+    }
+    ev = dg_crank_tooth(&e->crank, t_us);
     if ((ev & DG_CRANK_EV_CONTROL) == 0U) {
         return 0U;
     }
+    out->cylinder = 0U;
+    out->soi_deg10 = 0;
+    out->pulse_us = 0U;
+    out->fuel_q = 0;
+    out->tdc_deg10 = 0U;
     ramp_reference(e, e->crank.h_us);
     in.h_us = e->crank.h_us;
     in.ref_x = e->ref_x;

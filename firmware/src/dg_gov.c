@@ -10,6 +10,26 @@
 /* the shortest step whose speed still fits the speed format (x < 2^(31 - F_X) r/min) */
 #define DG_H_MIN_US ((uint32_t)(DG_SPEED_NUM_US / ((1LL << (31U - DG_F_X)) - 1LL)) + 1U)
 
+/* h in Q DG_F_T seconds from h_us: floor(h_us 2^F_T / 10^6), saturated (only while cranking).
+ * Scaling and overflow: 10^6 = 2^6 * 15625 and 2^(F_T - 6) = A 15625 + R, so the quotient is
+ * A h + floor(R h / 15625) exactly; below 2^18 us (262 ms, every closed-loop step) R h < 2^32 and
+ * A h < 2^31 (F_T <= 29); longer steps take the 64-bit form (a shift and a division by a 16-bit
+ * constant, dg_udiv64_u16). No 64-bit division routine either way. */
+#if (DG_F_T < 6) || (DG_F_T > 31)
+#error "dg_gov_time_q needs 6 <= DG_F_T <= 31"
+#endif
+#define DG_T_A ((1UL << (DG_F_T - 6U)) / 15625UL)
+#define DG_T_R ((1UL << (DG_F_T - 6U)) % 15625UL)
+int32_t dg_gov_time_q(uint32_t h_us)
+{
+    uint64_t q;
+    if (h_us < 0x40000UL) {
+        return (int32_t)((DG_T_A * h_us) + ((DG_T_R * h_us) / 15625UL));
+    }
+    q = dg_udiv64_u16(((uint64_t)h_us << DG_F_T) >> 6, 15625U);
+    return (q > (uint64_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
+}
+
 static int32_t abs32(int32_t v)
 {
     return (v == INT32_MIN) ? INT32_MAX : ((v < 0) ? -v : v);
@@ -20,11 +40,10 @@ static int32_t sat_add(int32_t a, int32_t b)
     return dg_sat32((int64_t)a + (int64_t)b);
 }
 
-/* a + b for wide accumulators, saturated to +/-2^62 (operands within +/-2^62). */
+/* Wide accumulators: a value saturated to +/-2^62, and a + b saturated (operands within +/-2^62). */
 #define DG_WIDE_LIM ((int64_t)0x4000000000000000LL)
-static int64_t acc_add(int64_t a, int64_t b)
+static int64_t sat_wide(int64_t s)
 {
-    int64_t s = a + b; /* |a|, |b| <= 2^62: no overflow */
     if (s > DG_WIDE_LIM) {
         s = DG_WIDE_LIM;
     } else if (s < -DG_WIDE_LIM) {
@@ -33,6 +52,11 @@ static int64_t acc_add(int64_t a, int64_t b)
         /* in range */
     }
     return s;
+}
+
+static int64_t acc_add(int64_t a, int64_t b)
+{
+    return sat_wide(a + b); /* |a|, |b| <= 2^62: no overflow */
 }
 
 /* Model rate B x + C u of eq (36) for one table.
@@ -86,8 +110,9 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
         *fault = 1U;
         return 0;
     }
-    /* -r0 a / d: r0 (Q F_R0) * a (Q F_D) / d (Q F_D) -> Q F_R0 -> Q F_V */
-    return dg_sat32(-dg_requant(((int64_t)r0 * (int64_t)a) / (int64_t)d, DG_F_R0, DG_F_V));
+    /* -r0 a / d: r0 (Q F_R0) * a (Q F_D) / d (Q F_D) -> Q F_R0 -> Q F_V; |a| <= d, so the
+     * quotient is within +/-r0 (int32): dg_sdiv_sat divides exactly without a 64-bit routine */
+    return dg_sat32(-dg_requant((int64_t)dg_sdiv_sat((int64_t)r0 * (int64_t)a, d), DG_F_R0, DG_F_V));
 }
 
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
@@ -157,22 +182,48 @@ static void enter_closed_loop(dg_gov_t *g, int32_t x)
     }
 }
 
-/* Reference over the horizon, X_R(i) = ref + sign * min(i ramp h, |target - ref|), i = 1..P.
- * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64; i * step in int64. */
+/* The reference over the horizon, X_R(i) = ref + sign * min(i step, mag), i = 1..P: the present
+ * ramp toward the target, step = |ramp| h per control step.
+ * Scaling and overflow: ref and target are in 0 .. 2 x overspeed (checked), so mag < 2^31 and
+ * every X_R(i) lies between them; ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64. */
+typedef struct {
+    int64_t step;   /* ramp per control step, Q DG_F_X, >= 0 */
+    uint32_t mag;   /* |target - ref|, Q DG_F_X */
+    uint8_t down;   /* the target is below ref */
+} dg_ramp_t;
+
+static void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
+{
+    const int64_t gap = (int64_t)in->target_x - (int64_t)in->ref_x;
+    r->down = (gap < 0) ? 1U : 0U;
+    r->mag = (uint32_t)((gap < 0) ? -gap : gap);
+    r->step = dg_requant((int64_t)((in->ramp_x < 0) ? -in->ramp_x : in->ramp_x) * (int64_t)h_q,
+                         DG_F_X + DG_F_T, DG_F_X);
+}
+
+/* X_R(i), i = 1..P (for DOLMPC, which rebuilds its matrices anyway). */
 static void projected_reference(const dg_gov_in_t *in, int32_t h_q, int32_t xr[DG_P])
 {
     uint32_t i;
-    int64_t gap = (int64_t)in->target_x - (int64_t)in->ref_x;
-    int64_t mag = (gap < 0) ? -gap : gap;
-    int64_t step = dg_requant((int64_t)((in->ramp_x < 0) ? -in->ramp_x : in->ramp_x) * (int64_t)h_q,
-                              DG_F_X + DG_F_T, DG_F_X);
+    dg_ramp_t r;
+    ramp_of(in, h_q, &r);
     for (i = 0U; i < DG_P; i++) {
-        int64_t move = step * (int64_t)(i + 1U);
-        if (move > mag) {
-            move = mag;
+        int64_t move = r.step * (int64_t)(i + 1U);
+        if (move > (int64_t)r.mag) {
+            move = (int64_t)r.mag;
         }
-        xr[i] = dg_sat32((int64_t)in->ref_x + ((gap < 0) ? -move : move));
+        xr[i] = dg_sat32((int64_t)in->ref_x + ((r.down != 0U) ? -move : move));
     }
+}
+
+/* X_R(1), the next step's reference (PID). */
+static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
+{
+    dg_ramp_t r;
+    int64_t move;
+    ramp_of(in, h_q, &r);
+    move = (r.step < (int64_t)r.mag) ? r.step : (int64_t)r.mag;
+    return dg_sat32((int64_t)in->ref_x + ((r.down != 0U) ? -move : move));
 }
 
 /* Linear DO (eq 42): advance from k-1 to k with the fuel u that drove the model over the step,
@@ -209,19 +260,36 @@ static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
     }
 }
 
-/* DOLMMPC first move (folded row), in Q F_U.
- * Scaling and overflow: sum_i k_i (X_R(i) - x) with k Q F_K and speeds Q F_X accumulated in
- * int64 at Q(F_K + F_X); each other term requantised to that format; one saturating narrow. */
-static int32_t dolmmpc_move(const dg_table_t *t, const int32_t xr[DG_P], int32_t x, int32_t dx, int32_t dd,
-                            int32_t du_prev)
+/* DOLMMPC first move (folded row), in Q F_U:
+ * du = sum_i k_i (X_R(i) - x) - k_dx dx - k_dd dD - k_du du_prev.
+ * The sum over the horizon is taken in closed form from the table's exact sums of k: with
+ * D = ref - x and m_i = min(i step, mag), sum_i k_i (X_R(i) - x) = K_P D + sign sum_i k_i m_i,
+ * and m_i = i step for the n first i (i step < mag), mag after, so sum_i k_i m_i =
+ * step w_cum[n] + mag (k_cum[P] - k_cum[n]): the same integers as the loop over i, in O(1).
+ * Scaling and overflow: sum |k| < 2^32 (codegen refuses more), |D| < 2^31, m_i <= mag < 2^31:
+ * K_P D, step w_cum[n] (= sum_{i<=n} k_i i step, each i step < mag), mag (k_cum[P] - k_cum[n])
+ * and the whole sum are below 2^63 in magnitude (two in-range int64 whose true sum is in range
+ * do not overflow); the sum is saturated to +/-2^62 (Q F_K + F_X), the other terms requantised
+ * to that format and added with saturation; one saturating narrow to Q F_U. */
+static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t h_q, int32_t x, int32_t dx,
+                            int32_t dd, int32_t du_prev)
 {
-    uint32_t i;
     const uint32_t facc = DG_F_K + DG_F_X;
-    int64_t acc = 0;
-    for (i = 0U; i < DG_P; i++) {
-        /* |k| < 2^31, |xr - x| < 2^32: the product is below 2^62 */
-        acc = acc_add(acc, (int64_t)t->k[i] * ((int64_t)xr[i] - (int64_t)x));
+    const int64_t k_p = t->k_cum[DG_P];
+    dg_ramp_t r;
+    int64_t ramp_sum = 0; /* sum_i k_i m_i */
+    int64_t acc;
+    ramp_of(in, h_q, &r);
+    if ((r.mag != 0U) && (r.step != 0)) {
+        uint32_t n = 0U;
+        if (r.step < (int64_t)r.mag) {
+            n = (r.mag - 1U) / (uint32_t)r.step; /* 0 < step < mag < 2^31 */
+            n = (n < DG_P) ? n : DG_P;
+        }
+        ramp_sum = (r.step * t->w_cum[n]) + ((int64_t)r.mag * (k_p - t->k_cum[n]));
     }
+    acc = (k_p * ((int64_t)in->ref_x - (int64_t)x)) + ((r.down != 0U) ? -ramp_sum : ramp_sum);
+    acc = sat_wide(acc); /* into acc_add's operand range */
     acc = acc_add(acc, -dg_requant((int64_t)t->k_dx * (int64_t)dx, DG_F_KX + DG_F_X, facc));
     acc = acc_add(acc, -dg_requant((int64_t)t->k_dd * (int64_t)dd, DG_F_KDD + DG_F_D, facc));
     acc = acc_add(acc, -dg_requant((int64_t)t->k_du * (int64_t)du_prev, DG_F_KDU + DG_F_U, facc));
@@ -351,7 +419,13 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
     dg_gov_in_t inp = *in;
     const int32_t ref_max = dg_sat32(2 * (int64_t)dg_cal.overspeed_x);
 
-    (void)memset(out, 0, sizeof(*out));
+    out->x = 0;
+    out->u_cmd = 0;
+    out->u = 0;
+    out->u_lmt = 0;
+    out->z1 = 0;
+    out->z2 = 0;
+    out->mode = DG_MODE_STOPPED;
     out->table = g->active;
     /* references outside 0 .. 2 x the overspeed limit, or a negative ramp, are implausible */
     if ((inp.ref_x < 0) || (inp.ref_x > ref_max) || (inp.target_x < 0) || (inp.target_x > ref_max) ||
@@ -375,10 +449,14 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         g->u_prev = 0;
         return;
     }
-    x = dg_sat32((DG_SPEED_NUM_US * ((int64_t)1 << DG_F_X)) / (int64_t)in->h_us);
-    h_q = dg_sat32(((int64_t)in->h_us << DG_F_T) / 1000000LL); /* saturates only while cranking */
-    /* u_lmt: the smoke limit from boost (mg per kPa * Pa / 1000) and u_max */
-    smoke = dg_requant((int64_t)dg_cal.smoke * (int64_t)in->boost_pa, DG_F_SM, DG_F_U) / 1000LL;
+    /* x = floor(20e6 2^F_X / h_us): h_us >= DG_H_MIN_US keeps the quotient below 2^31, so
+     * dg_udiv64_32's precondition holds (exact) */
+    x = dg_sat32((int64_t)dg_udiv64_32((uint64_t)DG_SPEED_NUM_US << DG_F_X, in->h_us));
+    h_q = dg_gov_time_q(in->h_us);
+    /* u_lmt: the smoke limit from boost (mg per kPa * Pa / 1000) and u_max; boost <= 2^32 Pa and
+     * smoke < 2^31 keep the product below 2^63, 1000 is a 16-bit divisor (exact) */
+    smoke = dg_requant((int64_t)dg_cal.smoke * (int64_t)in->boost_pa, DG_F_SM, DG_F_U);
+    smoke = (smoke < 0) ? -(int64_t)dg_udiv64_u16((uint64_t)-smoke, 1000U) : (int64_t)dg_udiv64_u16((uint64_t)smoke, 1000U);
     u_lmt = (smoke < (int64_t)dg_cal.u_max) ? (int32_t)smoke : dg_cal.u_max;
     out->x = x;
     out->u_lmt = u_lmt;
@@ -397,7 +475,6 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         int32_t dx;
         int32_t dd;
         int32_t du_prev;
-        int32_t xr[DG_P];
         int32_t u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
         if ((g->first == 0U) && (g->select != DG_GOV_PID)) {
             observer_predict(g, u_model, h_q);
@@ -410,7 +487,6 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         dd = dg_sat32(dg_requant((int64_t)dg_cal.eta * (int64_t)dd, DG_F_ETA + DG_F_D, DG_F_D));
         dx = dg_sat32((int64_t)x - (int64_t)g->x_prev);
         du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
-        projected_reference(in, h_q, xr);
         if (g->select == DG_GOV_DOLMMPC) {
             uint32_t idx = 0U;
             while (((idx + 1U) < DG_N_TABLES) && (x >= dg_tables[idx].switch_hi_x)) {
@@ -423,12 +499,14 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
                 g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
                 g->active = (uint8_t)idx;
             }
-            u_cmd = sat_add(g->u_prev, dolmmpc_move(&dg_tables[idx], xr, x, dx, dd, du_prev));
+            u_cmd = sat_add(g->u_prev, dolmmpc_move(&dg_tables[idx], in, h_q, x, dx, dd, du_prev));
         } else if (g->select == DG_GOV_DOLMPC) {
             int32_t bn;
             int32_t cn;
             uint32_t fault = 0U;
             int64_t delta;
+            int32_t xr[DG_P];
+            projected_reference(in, h_q, xr);
             interpolated_bc(x, &bn, &cn);
             delta = model_rate_bc(g->b_cur, g->c_cur, x, u_model) - model_rate_bc(bn, cn, x, u_model);
             g->z2 = dg_sat32((int64_t)g->z2 + delta);
@@ -440,7 +518,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
                 g->status |= DG_FAULT_ARITH;
             }
         } else {
-            u_cmd = pid_move(g, dg_sat32((int64_t)xr[0] - (int64_t)x), h_q, u_lmt);
+            u_cmd = pid_move(g, dg_sat32((int64_t)next_reference(in, h_q) - (int64_t)x), h_q, u_lmt);
         }
         out->mode = DG_MODE_CLOSED;
     }

@@ -79,6 +79,11 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         gain_fmt, _ = _coef("observer r0", [lo.r0], "r/min/s^2")
         lam_fmt, _ = _coef("observer lambda", [lo.lambda_], "1/s")
         cd_fmt, _ = _coef("observer c, k_h", [lo.c, lo.k_h], "1")
+        if not lo.k_h > 0.0:
+            raise FormatError(f"observer k_h = {lo.k_h:g}: the filter factor must be positive")
+        # 1/h0 = (1/h) / k_h with 1/h = x / 20 (x in r/min): the firmware multiplies, never divides
+        ikh_fmt, _ = _coef("observer 1/k_h", [1.0 / lo.k_h], "1")
+        ih_fmt = choose("observer 1/h0", 2.0 ** (31 - sig["X"].frac) / 20.0 / lo.k_h, unit="1/s")
         pid = design.pid
         kp_fmt, _ = _coef("PID kp", [pid.kp], "mg per r/min")
         ki_fmt, _ = _coef("PID kp/ti", [pid.kp / pid.ti_s], "mg per r/min s")
@@ -143,7 +148,7 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
     cam_tooth = ((cam10 - 3600 - first10) // pitch10) if cam10 >= 3600 else ((cam10 - first10) // pitch10)
     cal = {
         "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "c": cd_fmt.quantise(lo.c),
-        "k_h": cd_fmt.quantise(lo.k_h),
+        "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": ikh_fmt.quantise(1.0 / lo.k_h),
         "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
         "u_max": u.quantise(p.u_max_mg), "smoke": sm_fmt.quantise(smoke),
         "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": cranking_q,
@@ -168,7 +173,7 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
                "K": asdict(k_fmt), "KX": asdict(kx_fmt), "KDD": asdict(kdd_fmt), "KDU": asdict(kdu_fmt),
                "B": asdict(b_fmt), "C": asdict(c_fmt), "R0": asdict(gain_fmt), "LAM": asdict(lam_fmt),
                "CD": asdict(cd_fmt), "KP": asdict(kp_fmt), "KI": asdict(ki_fmt), "SM": asdict(sm_fmt),
-               "INJ": asdict(inj_fmt), "ETA": asdict(eta_fmt)}
+               "INJ": asdict(inj_fmt), "ETA": asdict(eta_fmt), "IKH": asdict(ikh_fmt), "IH": asdict(ih_fmt)}
     # floats in the context are rounded so that its hash (in every banner) does not depend on
     # the last bit of a library's summation order
     for fmt in formats.values():

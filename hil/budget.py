@@ -198,10 +198,12 @@ class Emulator:
 @dataclass
 class IntervalBudget:
     scenario: str
-    cycles: np.ndarray  # per control interval
+    cycles: np.ndarray  # per control interval: every handler call in it
     h_s: np.ndarray
     instructions: int
     by_category: dict[str, int] = field(default_factory=dict)
+    tooth_cycles: np.ndarray | None = None  # the tooth handler calls alone (the governor task included)
+    stepped: np.ndarray | None = None  # the interval ended with a governor step (else: 120 deg of teeth without one)
 
     @property
     def share(self) -> np.ndarray:
@@ -236,17 +238,25 @@ def record_inputs(controller: str, scenario, seed: int = 0, params=None) -> tupl
     return log, warm, (scenario.initial_fuel_mg(params) if warm else 0.0)
 
 
-def _deliver(emu: "Emulator", codec, fid: int, data: bytes, f_x: int) -> tuple[str | None, int]:
-    """Decode one received frame as the CAN layer would and call the ECU entry point it feeds.
+def _decode(codec, fid: int, data: bytes):
+    """The frame as the CAN layer decodes it, or None for a frame it refuses."""
+    import can
+
+    try:
+        return codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    except ValueError:
+        return None
+
+
+def _deliver(emu: "Emulator", codec, fid: int, data: bytes, f_x: int, d=None) -> tuple[str | None, int]:
+    """Decode one received frame as the CAN layer would (or take ``d``, already decoded) and call
+    the ECU entry point it feeds.
 
     Returns the frame's name and the entry point's return value (non-zero from the tooth handler
     when the governor task ran), or (None, 0) for a frame the CAN layer refuses: that one never
     reaches the ECU."""
-    import can
-
-    try:
-        d = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-    except ValueError:
+    d = d if d is not None else _decode(codec, fid, data)
+    if d is None:
         return None, 0
     s = d.signals
     result = 0
@@ -261,6 +271,15 @@ def _deliver(emu: "Emulator", codec, fid: int, data: bytes, f_x: int) -> tuple[s
     return d.name, result
 
 
+def interval_positions() -> int:
+    """Wheel positions (teeth, missing ones included) in one control interval: 120 deg of a
+    60-tooth wheel on six cylinders is 20."""
+    from plant.params import load_engine_params
+
+    p = load_engine_params()
+    return int(round(p.sensors.teeth * (720.0 / p.geometry.cylinders) / 360.0))
+
+
 def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | None = None,
             frames: bool = False) -> IntervalBudget:
     """Replay a scenario's recorded inputs into the emulated firmware; cycles per interval.
@@ -268,6 +287,10 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
     ``frames=False``: the ECU's entry points (tooth handler with the governor task, cam handler,
     boost, telegraph, background check), the speed governor's work. ``frames=True``: the whole CAN
     frame handlers (E2E check, unpacking, packing the answers) around them.
+
+    An interval ends with a governor step (h = the firmware's h(k)) or, where there is none (before
+    the first step after sync, while the engine stops), once it holds the tooth frames of one
+    control interval's wheel positions (h = the time those teeth span): 120 deg either way.
     """
     from .ecu_build import load
     from .frames import FrameCodec
@@ -276,13 +299,29 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
     host = load("release")
     ffi, f_u, f_x = host.ffi, host.lib.DG_F_U, host.lib.DG_F_X
     codec = FrameCodec()
+    per_interval = interval_positions()
     inputs, warm, u0 = record_inputs(controller, scenario, seed)
     emu.call("dg_b_init", 1 if controller == "PID" else 0, round(u0 * 2**f_u), 1 if warm else 0)
     emu.reset_counts()
-    cycles, hs = [], []
-    acc = 0
+    cycles, tooth_cycles, hs, stepped = [], [], [], []
+    acc = acc_tooth = teeth = 0
+    t_open = t_last = None  # edge times: the tooth before the interval, the interval's last tooth
+
+    def close(h_s: float, step: bool) -> None:
+        nonlocal acc, acc_tooth, teeth, t_open
+        cycles.append(acc)
+        tooth_cycles.append(acc_tooth)
+        hs.append(h_s)
+        stepped.append(step)
+        acc = acc_tooth = teeth = 0
+        t_open = t_last
+
     h_addr = emu.symbols["dg_b_ecu"] + ffi.offsetof("dg_ecu_t", "crank") + ffi.offsetof("dg_crank_t", "h_us")
     for kind, fid, data in inputs:
+        d = _decode(codec, fid, data) if kind == "rx" else None
+        tooth = d is not None and d.name == "CrankTooth"
+        if tooth and teeth >= per_interval:  # 120 deg of teeth without a governor step
+            close(((t_last - t_open) % 2**32) * 1e-6 if t_open is not None else math.nan, False)
         before = emu.cycles
         control = 0
         if kind == "tick":
@@ -291,16 +330,21 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
             emu.write("dg_b_rx", data)
             control = emu.call("dg_b_rx_frame", fid)
         else:
-            control = _deliver(emu, codec, fid, data, f_x)[1]
+            control = _deliver(emu, codec, fid, data, f_x, d)[1]
         acc += emu.cycles - before
-        if control:  # a governor step ran: the interval ends here
+        if tooth:
+            acc_tooth += emu.cycles - before
+            teeth += 1
+            t_last = int(d.signals["EdgeTime"])
+            t_open = t_last if t_open is None else t_open
+        if control and d is not None and d.name == "CrankTooth":  # a governor step ran: the interval ends here
             h_us = emu.read_u32(h_addr)
-            if h_us > 0:
-                cycles.append(acc)
-                hs.append(h_us * 1e-6)
-            acc = 0
-    return IntervalBudget(scenario.name, np.array(cycles, dtype=float), np.array(hs), emu.instructions,
-                          dict(emu.by_category))
+            close(h_us * 1e-6 if h_us > 0 else ((t_last - t_open) % 2**32) * 1e-6, True)
+    h = np.array(hs)
+    if np.isnan(h).any():  # a window that began with the very first tooth: its own span, or the shortest h seen
+        h[np.isnan(h)] = np.nanmin(h) if np.isfinite(h).any() else 1.0
+    return IntervalBudget(scenario.name, np.array(cycles, dtype=float), h, emu.instructions,
+                          dict(emu.by_category), np.array(tooth_cycles, dtype=float), np.array(stepped, dtype=bool))
 
 
 def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | None = None) -> dict:
@@ -333,8 +377,12 @@ def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | No
 
 def summary(b: IntervalBudget, share: float) -> dict:
     c = b.cycles
-    return {"scenario": b.scenario, "intervals": int(c.size), "worst_cycles": float(c.max()),
-            "p99_cycles": float(np.percentile(c, 99)), "mean_cycles": float(c.mean()),
+    t = b.tooth_cycles if b.tooth_cycles is not None else c
+    return {"scenario": b.scenario, "intervals": int(c.size),
+            "without_step": int((~b.stepped).sum()) if b.stepped is not None else 0,
+            "worst_cycles": float(c.max()), "p99_cycles": float(np.percentile(c, 99)), "mean_cycles": float(c.mean()),
+            "tooth_worst_cycles": float(t.max()), "tooth_p99_cycles": float(np.percentile(t, 99)),
+            "tooth_mean_cycles": float(t.mean()),
             "worst_share_pct": float(b.share.max() * 100), "budget_share_pct": share * 100,
             "within": bool(b.share.max() <= share), "min_interval_cycles": float(CLOCK_HZ * b.h_s.min())}
 

@@ -363,9 +363,11 @@ def _cmd_budget(args) -> int:
         gov = summary(measure(args.controller, scenario(s), emulator=Emulator(elf)), args.share)
         frm = summary(measure(args.controller, scenario(s), emulator=Emulator(elf), frames=True), args.share)
         over |= not gov["within"]
-        rows.append(f"| {s} | {gov['intervals']} | {gov['worst_cycles']:.0f} | {gov['p99_cycles']:.0f} | "
-                    f"{gov['mean_cycles']:.0f} | {gov['worst_share_pct']:.3f} | "
-                    f"{'yes' if gov['worst_cycles'] <= args.goal_cycles else 'NO'} | {frm['worst_cycles']:.0f} | "
+        rows.append(f"| {s} | {gov['intervals']} ({gov['without_step']}) | {gov['tooth_worst_cycles']:.0f} | "
+                    f"{gov['tooth_p99_cycles']:.0f} | {gov['tooth_mean_cycles']:.0f} | "
+                    f"{'yes' if gov['tooth_worst_cycles'] <= args.goal_cycles else 'NO'} | "
+                    f"{gov['worst_cycles']:.0f} | {gov['p99_cycles']:.0f} | "
+                    f"{gov['mean_cycles']:.0f} | {gov['worst_share_pct']:.3f} | {frm['worst_cycles']:.0f} | "
                     f"{frm['mean_cycles']:.0f} | {frm['worst_share_pct']:.3f} |")
     from controllers.design import load_design
 
@@ -398,11 +400,14 @@ def _cmd_budget(args) -> int:
     flash = sec.get(".text", 0) + sec.get(".rodata", 0) + sec.get(".data", 0)
     ram = sec.get(".data", 0) + sec.get(".bss", 0)
     text = (f"# Cycle budget ({args.controller} firmware, e200z4 timing, 150 MHz)\n\n"
-            f"Speed governor = tooth handler + governor task + cam, boost, telegraph and background handlers; "
-            f"CAN = the whole frame handlers (E2E, unpacking, packing) around them. Share: of 150 MHz x h(k); "
-            f"budget {args.share:.0%}; goal {args.goal_cycles:.0f} cycles per interval.\n\n"
-            "| scenario | intervals | governor worst | p99 | mean | worst share (%) | within goal | "
-            "with CAN worst | mean | worst share (%) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+            f"Per 120 deg interval (in brackets: intervals without a governor step, i.e. before the first step "
+            f"after sync or while stopped, cut at one interval's teeth). Teeth + task = the tooth handler calls "
+            f"with the governor task, against the goal of {args.goal_cycles:.0f} cycles; speed governor = those plus "
+            f"the cam, boost, telegraph and background handlers, against the budget of {args.share:.0%} of "
+            f"150 MHz x h(k); CAN = the whole frame handlers (E2E, unpacking, packing) around them.\n\n"
+            "| scenario | intervals | teeth + task worst | p99 | mean | within goal | governor worst | p99 | mean | "
+            "worst share (%) | with CAN worst | mean | worst share (%) |\n"
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
             + "\n".join(rows) +
             f"\n\nELF: .text {sec.get('.text', 0)} B, .rodata {sec.get('.rodata', 0)} B, .data {sec.get('.data', 0)} B, "
             f".bss {sec.get('.bss', 0)} B: flash {flash} B of {FLASH_BYTES} ({flash / FLASH_BYTES:.2%}), "

@@ -57,6 +57,8 @@ typedef struct {
     uint8_t ok;               /* the calibration is usable */
     uint8_t ctrl_bit;         /* the bit of pos_flags for the revolution angles use now */
     uint32_t fast_left;       /* normal teeth the short path may still take (see dg_crank.c) */
+    uint8_t ctrl_next;        /* the tooth after them is a control point (then timed without
+                                 the full classification when its period is normal) */
     uint32_t pitch_deg10;     /* 3600 / teeth */
     uint32_t angle0_deg10;    /* first_tooth_deg10 mod 7200 */
     uint32_t last_tooth;      /* teeth - missing - 1: the tooth before the gap */
@@ -72,20 +74,17 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal);
 /* A crank tooth edge at t_us. Returns DG_CRANK_EV_* bits. */
 uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
 
-/* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth while synced
- * that is not a control point, 0.75 <= p / last_period < 1.5 and min_period_us <= p <=
- * max_period_us. It does what the full classification does with such an edge and returns
- * DG_CRANK_EV_TOOTH; it returns 0, changing nothing, for any other edge (then call
- * dg_crank_tooth). fast_left (kept by the decoder) is 0 unless synced without lost edges or a
- * pending control point, and counts the teeth before the next control point, the gap, the cam
- * watchdog's limit and the edge counter's saturation, whichever comes first.
+/* A normal tooth while synced, as the full classification treats it: 0.75 <= p / last_period <
+ * 1.5 and min_period_us <= p <= max_period_us; then its time, period, index, counters and angle
+ * are taken (returns 1), else nothing changes (returns 0). Only for an index below the tooth
+ * before the gap and counters below their limits, which fast_left and ctrl_next guarantee.
  * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
-static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
+static inline uint32_t dg_crank_advance(dg_crank_t *c, uint32_t t_us)
 {
     const uint32_t p = t_us - c->last_t_us;
     uint32_t lp3;
     uint32_t a;
-    if ((c->fast_left == 0U) || (p < c->cal.min_period_us) || (p > c->cal.max_period_us)) {
+    if ((p < c->cal.min_period_us) || (p > c->cal.max_period_us)) {
         return 0U;
     }
     lp3 = 3U * c->last_period_us;
@@ -93,15 +92,30 @@ static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
         return 0U;
     }
     a = c->angle_deg10 + c->pitch_deg10; /* < 7200 + 3600 */
-    c->fast_left -= 1U;
     c->last_period_us = p;
     c->last_t_us = t_us;
     c->tooth += 1U;
     c->edges += 1U;
     c->teeth_since_cam += 1U;
     c->angle_deg10 = (a >= 7200U) ? (a - 7200U) : a;
+    return 1U;
+}
+
+/* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth while synced
+ * that is not a control point (dg_crank_advance). Returns DG_CRANK_EV_TOOTH, or 0, changing
+ * nothing, for any other edge (then call dg_crank_tooth). fast_left, kept by the decoder, is 0
+ * unless synced without lost edges or a pending control point, and counts the teeth before the
+ * gap, the cam watchdog's limit, the edge counter's saturation or the next control point,
+ * whichever comes first. */
+static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
+{
+    if ((c->fast_left == 0U) || (dg_crank_advance(c, t_us) == 0U)) {
+        return 0U;
+    }
+    c->fast_left -= 1U;
     return DG_CRANK_EV_TOOTH;
 }
+
 /* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count). */
 void dg_crank_lost(dg_crank_t *c, uint32_t n);
 /* A cam edge at t_us. */

@@ -12,6 +12,13 @@
 
 #include <stdint.h>
 
+/* Keep a function out of line, so that its caller's short path needs no stack frame. */
+#if defined(__GNUC__)
+#define DG_NOINLINE __attribute__((noinline))
+#else
+#define DG_NOINLINE
+#endif
+
 /* Saturate a 64-bit value to int32.
  * Cost: v is in range when v + 2^31 (unsigned) has a zero high word: one add and one test. */
 static inline int32_t dg_sat32(int64_t v)

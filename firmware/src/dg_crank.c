@@ -136,23 +136,44 @@ static int is_ctrl_pos(const dg_crank_t *c, uint32_t pos, uint32_t bit)
 /* Re-derive what follows from the state: the pos_flags bit for the revolution angles use, and
  * how many normal teeth the short path may take (dg_crank_tooth_fast, see dg_crank.h): none
  * unless synced without lost edges or a pending control point, then up to the tooth before the
- * next control point, the tooth before the gap, the cam watchdog's limit and the edge
- * counter's saturation. Called after every change of those states outside the short path. */
+ * gap, the cam watchdog's limit and the edge counter's saturation, stopping before the next
+ * control point (ctrl_next: dg_crank_tooth times that one without the full classification when
+ * its period is normal). Called after every change of those states outside the short path. */
 static void refresh(dg_crank_t *c)
 {
     uint32_t left = 0U;
+    uint8_t ctrl_next = 0U;
     c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
     if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) &&
         (c->tooth < c->last_tooth) && (c->teeth_since_cam < c->cam_limit)) {
-        const uint32_t to_ctrl = (uint32_t)c->ctrl_dist[c->ctrl_bit - 1U][c->tooth] - 1U; /* dist >= 1 */
+        const uint32_t to_ctrl = (uint32_t)c->ctrl_dist[c->ctrl_bit - 1U][c->tooth]; /* >= 1 */
         const uint32_t to_cam = c->cam_limit - c->teeth_since_cam;
         const uint32_t to_sat = UINT32_MAX - c->edges;
         left = c->last_tooth - c->tooth;
-        left = (to_ctrl < left) ? to_ctrl : left;
         left = (to_cam < left) ? to_cam : left;
         left = (to_sat < left) ? to_sat : left;
+        if (to_ctrl <= left) {
+            left = to_ctrl - 1U; /* the plain teeth before it */
+            ctrl_next = 1U;
+        }
     }
     c->fast_left = left;
+    c->ctrl_next = ctrl_next;
+}
+
+/* A control point after a run of the short path (ctrl_next), its period normal and its tooth
+ * taken by dg_crank_advance: time it as synced_tooth would, and set up the next run. */
+static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
+{
+    uint32_t ev = DG_CRANK_EV_TOOTH;
+    if (c->have_ctrl != 0U) {
+        c->h_us = t_us - c->last_ctrl_t_us;
+        ev |= DG_CRANK_EV_CONTROL;
+    }
+    c->last_ctrl_t_us = t_us;
+    c->have_ctrl = 1U;
+    refresh(c);
+    return ev;
 }
 
 /* The n wheel positions after `from` were skipped (a lost tooth or the gap) between the last
@@ -519,7 +540,13 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
         return 0U;
     }
     ev = dg_crank_tooth_fast(c, t_us);
-    return (ev != 0U) ? ev : tooth_slow(c, t_us);
+    if (ev != 0U) {
+        return ev;
+    }
+    if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (dg_crank_advance(c, t_us) != 0U)) {
+        return ctrl_point(c, t_us);
+    }
+    return tooth_slow(c, t_us);
 }
 
 /* The next edge comes after n lost edges (a frame counter or a capture count says so). */

@@ -66,17 +66,24 @@ static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 
 /* The tooth interrupt. A plain tooth (the decoder's short path) returns at once; *out is written
  * only when the governor step ran (return 1). */
+static DG_NOINLINE uint32_t ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
+
 uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
-    uint32_t ev;
-    dg_gov_in_t in;
-    uint32_t pos;
     e->stalled = 0U;
     if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
         return 0U;
     }
-    ev = dg_crank_tooth(&e->crank, t_us);
-    if ((ev & DG_CRANK_EV_CONTROL) == 0U) {
+    return ecu_tooth_full(e, t_us, out);
+}
+
+/* The rest of the tooth interrupt: the decoder's full path and, at a control point, the governor
+ * step. */
+static DG_NOINLINE uint32_t ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
+{
+    dg_gov_in_t in;
+    uint32_t pos;
+    if ((dg_crank_tooth(&e->crank, t_us) & DG_CRANK_EV_CONTROL) == 0U) {
         return 0U;
     }
     out->cylinder = 0U;

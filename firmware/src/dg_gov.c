@@ -74,17 +74,21 @@ static int64_t model_rate(const dg_table_t *t, int32_t x, int32_t u)
     return model_rate_bc(t->b, t->c, x, u);
 }
 
-int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault)
+/* fhan of eq (24) with 1/h0 given (inv_h0, Q DG_F_IH): the two divisions of the law by h0 and d
+ * = r0 h0 become multiplications (y / h0, and r0 a / d = a / h0).
+ * Scaling and overflow: d = r0 h0 in Q F_D, d0 = h0 d and y = x1 + h0 x2 in Q F_X, the square
+ * root argument d^2 + 8 r0 |y| in Q 2F_D (int64, both terms < 2^62 in the design envelope,
+ * saturated otherwise), a in Q F_D; y inv_h0 and a inv_h0 are products of two int32 (< 2^62)
+ * requantised to Q F_D and Q F_V; the result is clamped to +/-r0, in Q F_V. */
+static int32_t fhan_inv(int32_t x1, int32_t x2, int32_t r0, int32_t h0, int32_t inv_h0, uint32_t *fault)
 {
-    /* Scaling and overflow: d = r0 h0 in Q F_D, d0 = h0 d and y = x1 + h0 x2 in Q F_X, the
-     * square root argument d^2 + 8 r0 |y| in Q 2F_D (int64, both terms < 2^62 in the design
-     * envelope, saturated otherwise), a in Q F_D; the result is within +/-r0, in Q F_V. */
     int32_t d;
     int32_t d0;
     int32_t y;
     int32_t a;
-    int32_t r0v = dg_sat32(dg_requant((int64_t)r0, DG_F_R0, DG_F_V));
-    if ((r0 <= 0) || (h0 <= 0)) {
+    int32_t v;
+    const int32_t r0v = dg_sat32(dg_requant((int64_t)r0, DG_F_R0, DG_F_V));
+    if ((r0 <= 0) || (h0 <= 0) || (inv_h0 <= 0)) {
         *fault = 1U;
         return 0;
     }
@@ -101,7 +105,7 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
         int32_t half = dg_sat32((a0 - (int64_t)d) / 2);
         a = sat_add(x2, (y > 0) ? half : -half);
     } else {
-        a = sat_add(x2, dg_div_q(y, DG_F_X, h0, DG_F_T, DG_F_D, fault));
+        a = sat_add(x2, dg_sat32(dg_requant((int64_t)y * (int64_t)inv_h0, DG_F_X + DG_F_IH, DG_F_D)));
     }
     if (abs32(a) > d) {
         return (a > 0) ? -r0v : r0v;
@@ -110,9 +114,26 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
         *fault = 1U;
         return 0;
     }
-    /* -r0 a / d: r0 (Q F_R0) * a (Q F_D) / d (Q F_D) -> Q F_R0 -> Q F_V; |a| <= d, so the
-     * quotient is within +/-r0 (int32): dg_sdiv_sat divides exactly without a 64-bit routine */
-    return dg_sat32(-dg_requant((int64_t)dg_sdiv_sat((int64_t)r0 * (int64_t)a, d), DG_F_R0, DG_F_V));
+    /* -r0 a / d = -a / h0, within +/-r0 up to rounding (|a| <= d) */
+    v = dg_sat32(-dg_requant((int64_t)a * (int64_t)inv_h0, DG_F_D + DG_F_IH, DG_F_V));
+    return dg_clamp32(v, -r0v, r0v);
+}
+
+/* fhan of eq (24) from h0 alone: 1/h0 by one division (the observer passes it from the speed). */
+int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault)
+{
+    /* 1/h0 in Q F_IH = 2^(F_IH + F_T) / h0, saturated for h0 too short for the format */
+    const uint64_t num = (uint64_t)1U << (DG_F_IH + DG_F_T);
+    int32_t inv = INT32_MAX;
+    if (h0 <= 0) {
+        *fault = 1U;
+        return 0;
+    }
+    if ((uint32_t)(num >> 32) < (uint32_t)h0) {
+        const uint32_t q = dg_udiv64_32(num, (uint32_t)h0);
+        inv = (q > (uint32_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
+    }
+    return fhan_inv(x1, x2, r0, h0, inv, fault);
 }
 
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
@@ -227,12 +248,14 @@ static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
 }
 
 /* Linear DO (eq 42): advance from k-1 to k with the fuel u that drove the model over the step,
- * the step h (Q F_T), using the table active during that step.
- * Scaling and overflow: e2 = de1 / h in Q F_D by a saturating 64-bit division (h > 0 checked);
+ * the step h (Q F_T) and its reciprocal inv_h (1/s in Q (F_X + 2): x / 5, since x = 20 / h in
+ * r/min for h in s), using the table active during that step. No division: 1/h(k-1) comes from
+ * x(k-1) the same way, 1/h0 = inv_h / k_h.
+ * Scaling and overflow: e2 = de1 * inv_h(k-1) (< 2^31 * 2^29) requantised to Q F_D and saturated;
  * c e2 and k_h h requantised in int64; v from fhan in Q F_V with the lambda term subtracted in
  * int64; z1 += h rate (Q F_T * Q F_D -> Q F_X) and z2 += h v (-> Q F_D), each narrowed with
  * saturation. */
-static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
+static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q, int32_t inv_h)
 {
     /* the model under the observer: the active table (DOLMMPC) or the scheduled B, C (DOLMPC) */
     int32_t mb = (g->select == DG_GOV_DOLMPC) ? g->b_cur : dg_tables[g->active].b;
@@ -243,12 +266,16 @@ static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q)
     int32_t v;
     int64_t rate;
     uint32_t fault = 0U;
-    if (g->h_prev > 0) { /* e2 ~ (e1(k) - e1(k-1)) / h(k-1) */
-        e2 = dg_div_q(dg_sat32((int64_t)g->e1 - (int64_t)g->e1_prev), DG_F_X, g->h_prev, DG_F_T, DG_F_D, &fault);
+    if (g->h_prev > 0) { /* e2 ~ (e1(k) - e1(k-1)) / h(k-1), 1/h(k-1) = x(k-1) / 20 */
+        const int32_t inv_h_prev = g->x_prev / 5; /* 1/s, Q (F_X + 2) */
+        e2 = dg_sat32(dg_requant((int64_t)dg_sat32((int64_t)g->e1 - (int64_t)g->e1_prev) * (int64_t)inv_h_prev,
+                                 2U * DG_F_X + 2U, DG_F_D));
     }
     x2 = dg_sat32(dg_requant((int64_t)dg_cal.c * (int64_t)e2, DG_F_CD + DG_F_D, DG_F_D));
     h0 = dg_sat32(dg_requant((int64_t)dg_cal.k_h * (int64_t)h_q, DG_F_CD + DG_F_T, DG_F_T));
-    v = dg_fhan_q(g->e1, x2, dg_cal.r0, h0, &fault);
+    /* 1/h0 = (1/h) / k_h */
+    v = fhan_inv(g->e1, x2, dg_cal.r0, h0,
+                 dg_sat32(dg_requant((int64_t)inv_h * (int64_t)dg_cal.inv_k_h, DG_F_X + 2U + DG_F_IKH, DG_F_IH)), &fault);
     v = dg_sat32((int64_t)v - dg_requant((int64_t)dg_cal.lambda * (int64_t)e2, DG_F_LAM + DG_F_D, DG_F_V));
     rate = model_rate_bc(mb, mc, g->x_prev, u) + (int64_t)g->z2;
     g->z2_prev = g->z2;
@@ -477,7 +504,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         int32_t du_prev;
         int32_t u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
         if ((g->first == 0U) && (g->select != DG_GOV_PID)) {
-            observer_predict(g, u_model, h_q);
+            observer_predict(g, u_model, h_q, x / 5); /* 1/h(k) = x(k) / 20: in 1/s, Q (F_X + 2) */
         }
         g->first = 0U;
         /* correct: e1 = z1 - x; the disturbance increment since the last step */

@@ -64,6 +64,8 @@ typedef struct {
     uint32_t last_tooth;      /* teeth - missing - 1: the tooth before the gap */
     uint32_t cam_limit;       /* teeth without a cam edge before DG_FAULT_CAM */
     uint32_t stop_us;         /* (missing + 2) * max_period_us: longer is a stop in any class */
+    uint32_t gap_max_us;      /* (missing + 1) * max_period_us: the longest plausible gap */
+    uint8_t gap_ctrl;         /* a control point lies among the missing positions (either rev) */
     uint8_t pos_flags[DG_CRANK_MAX_TEETH]; /* per wheel position: bit 0 a control point in rev 0
                                               (and while the phase is unknown), bit 1 in rev 1 */
     uint8_t ctrl_dist[2][DG_CRANK_MAX_TEETH]; /* [rev][pos]: positions to the next control point

@@ -301,6 +301,7 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
     c->last_tooth = c->cal.teeth - c->cal.missing - 1U;
     c->cam_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U;
     c->stop_us = (c->cal.missing + 2U) * c->cal.max_period_us; /* < 360 * 2^20 */
+    c->gap_max_us = (c->cal.missing + 1U) * c->cal.max_period_us;
     for (pos = 0U; pos < c->cal.teeth; pos++) {
         uint32_t f = 0U;
         if (is_ctrl_angle(&c->cal, pos_angle(&c->cal, pos, 0U)) != 0) {
@@ -310,6 +311,9 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
             f |= 2U;
         }
         c->pos_flags[pos] = (uint8_t)f;
+        if ((pos > c->last_tooth) && (f != 0U)) {
+            c->gap_ctrl = 1U;
+        }
     }
     for (rev = 0U; rev < 2U; rev++) {
         uint32_t d = 255U; /* no control point up to the wrap (or one too far to count) */
@@ -523,6 +527,34 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     return restart_at(c, t_us);
 }
 
+/* The gap where it is expected (synced, at the tooth before it, nothing lost or pending, the
+ * cam watchdog and the edge counter below their limits, no control point in the gap): what the
+ * full classification does with it, without the classification. Returns 0, changing nothing,
+ * when the edge is not such a gap. Scaling and overflow: p <= (missing + 1) max_period_us < 2^29
+ * before 2 p is formed; last_period <= 2^21, (2 missing + 3) <= 719. */
+static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
+{
+    const uint32_t p = t_us - c->last_t_us;
+    const uint32_t lp = c->last_period_us;
+    const uint32_t m = c->cal.missing;
+    if ((c->ok == 0U) || (c->synced == 0U) || (c->lost_edges != 0U) || (c->pending_ctrl != 0U) ||
+        (c->gap_ctrl != 0U) || (c->tooth != c->last_tooth) || (c->teeth_since_cam >= c->cam_limit) ||
+        (c->edges == UINT32_MAX) || (lp == 0U)) {
+        return 0U;
+    }
+    if ((p < c->cal.min_period_us) || (p == 0U) || (p > c->gap_max_us) || ((2U * p) < ((2U * m + 1U) * lp)) ||
+        ((2U * p) > ((2U * m + 3U) * lp))) {
+        return 0U;
+    }
+    if (c->phase_known != 0U) {
+        c->rev = (uint8_t)(c->rev ^ 1U);
+        c->ctrl_bit = (uint8_t)((c->rev != 0U) ? 2U : 1U);
+    }
+    c->last_period_us = p / (m + 1U);
+    c->tooth = 0U;
+    return synced_tooth(c, t_us);
+}
+
 /* Every edge the short path does not take: the full classification, then the derived state. */
 static uint32_t tooth_slow(dg_crank_t *c, uint32_t t_us)
 {
@@ -545,6 +577,11 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     }
     if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (dg_crank_advance(c, t_us) != 0U)) {
         return ctrl_point(c, t_us);
+    }
+    ev = gap_expected(c, t_us);
+    if (ev != 0U) {
+        refresh(c);
+        return ev;
     }
     return tooth_slow(c, t_us);
 }

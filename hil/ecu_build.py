@@ -66,6 +66,7 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
 void dg_crank_cam(dg_crank_t *c, uint32_t t_us);
 uint32_t dg_crank_age_us(const dg_crank_t *c, uint32_t now_us);
 void dg_crank_lost(dg_crank_t *c, uint32_t n);
+void dg_crank_settle(dg_crank_t *c);
 """
 HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h"]
 GOV_CDEF = """

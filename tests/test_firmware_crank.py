@@ -126,7 +126,9 @@ def new_decoder(ffi, lib, **cal_changes):
     return c
 
 
-def snapshot(c) -> dict:
+def snapshot(lib, c) -> dict:
+    """The decoder's state, its settled fields brought up to date first (dg_crank_settle)."""
+    lib.dg_crank_settle(c)
     return {f: int(getattr(c, f)) for f in STATE_FIELDS}
 
 
@@ -140,7 +142,7 @@ def drive(ffi, lib, seq, c=None):
         else:
             lib.dg_crank_cam(c, e.t_us)
             ev = None
-        log.append((e, ev, snapshot(c)))
+        log.append((e, ev, snapshot(lib, c)))
     return c, log
 
 
@@ -498,6 +500,7 @@ def test_null_pointers(ecu):
 
 
 def check_invariants(lib, c, prev):
+    lib.dg_crank_settle(c)
     assert c.tooth < EDGES_PER_REV
     assert c.rev in (0, 1)
     for flag in ("have_edge", "synced", "phase_known", "have_ctrl"):
@@ -525,7 +528,7 @@ _periods = st.lists(st.tuples(st.sampled_from(["tooth"] * 6 + ["cam"]),
 def test_property_arbitrary_timestamps(ecu, events):
     ffi, lib = ecu
     c = new_decoder(ffi, lib)
-    prev = snapshot(c)
+    prev = snapshot(lib, c)
     for kind, t in events:
         if kind == "tooth":
             ev = lib.dg_crank_tooth(c, t)
@@ -533,7 +536,7 @@ def test_property_arbitrary_timestamps(ecu, events):
         else:
             lib.dg_crank_cam(c, t)
         check_invariants(lib, c, prev)
-        prev = snapshot(c)
+        prev = snapshot(lib, c)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -541,7 +544,7 @@ def test_property_arbitrary_timestamps(ecu, events):
 def test_property_near_regular_edges(ecu, events, t0):
     ffi, lib = ecu
     c = new_decoder(ffi, lib, min_period_us=0)
-    prev = snapshot(c)
+    prev = snapshot(lib, c)
     t = t0
     for kind, dt in events:
         t = (t + dt) % WRAP
@@ -552,7 +555,7 @@ def test_property_near_regular_edges(ecu, events, t0):
         else:
             lib.dg_crank_cam(c, t)
         check_invariants(lib, c, prev)
-        prev = snapshot(c)
+        prev = snapshot(lib, c)
 
 
 # --- the sanitizer build -----------------------------------------------------------------------------

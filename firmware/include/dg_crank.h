@@ -37,8 +37,8 @@ typedef struct {
     uint32_t last_t_us;       /* time of the last accepted edge */
     uint32_t last_period_us;  /* period of the last normal tooth */
     uint32_t tooth;           /* index of the last accepted tooth, 0..teeth-missing-1 (while not synced:
-                                 0 = period reference provisional, 1 = confirmed) */
-    uint32_t edges;           /* accepted edges since init */
+                                 0 = period reference provisional, 1 = confirmed); settled */
+    uint32_t edges;           /* accepted edges since init; settled */
     uint8_t have_edge;        /* at least one edge seen */
     uint8_t synced;           /* tooth index known (a gap has been seen) */
     uint8_t phase_known;      /* revolution known (cam seen at the right tooth) */
@@ -48,8 +48,8 @@ typedef struct {
     uint8_t pending_ctrl;     /* a skipped control point is reported on the next edge */
     uint32_t lost_edges;      /* edges known to be lost before the next one (dg_crank_lost) */
     uint32_t h_us;            /* time between the last two control points (the paper's h(k)) */
-    uint32_t angle_deg10;     /* cycle angle of the last accepted tooth (valid if phase_known) */
-    uint32_t teeth_since_cam; /* accepted teeth since the last cam edge */
+    uint32_t angle_deg10;     /* cycle angle of the last accepted tooth (valid if phase_known); settled */
+    uint32_t teeth_since_cam; /* accepted teeth since the last cam edge; settled */
     uint32_t status;          /* DG_FAULT_* bits (dg_status.h), sticky until cleared */
     uint32_t rejected;        /* edges rejected as noise */
     uint32_t sync_losses;     /* times the sync was lost */
@@ -57,6 +57,7 @@ typedef struct {
     uint8_t ok;               /* the calibration is usable */
     uint8_t ctrl_bit;         /* the bit of pos_flags for the revolution angles use now */
     uint32_t fast_left;       /* normal teeth the short path may still take (see dg_crank.c) */
+    uint32_t run_base;        /* fast_left when the settled fields were last brought up to date */
     uint8_t ctrl_next;        /* the tooth after them is a control point (then timed without
                                  the full classification when its period is normal) */
     uint32_t pitch_deg10;     /* 3600 / teeth */
@@ -79,7 +80,8 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
 /* A normal tooth while synced, as the full classification treats it: 0.75 <= p / last_period <
  * 1.5 and min_period_us <= p <= max_period_us; then its time, period, index, counters and angle
  * are taken (returns 1), else nothing changes (returns 0). Only for an index below the tooth
- * before the gap and counters below their limits, which fast_left and ctrl_next guarantee.
+ * before the gap and counters below their limits, which fast_left and ctrl_next guarantee, and
+ * with the settled fields up to date.
  * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
 static inline uint32_t dg_crank_advance(dg_crank_t *c, uint32_t t_us)
 {
@@ -104,16 +106,26 @@ static inline uint32_t dg_crank_advance(dg_crank_t *c, uint32_t t_us)
 }
 
 /* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth while synced
- * that is not a control point (dg_crank_advance). Returns DG_CRANK_EV_TOOTH, or 0, changing
- * nothing, for any other edge (then call dg_crank_tooth). fast_left, kept by the decoder, is 0
- * unless synced without lost edges or a pending control point, and counts the teeth before the
- * gap, the cam watchdog's limit, the edge counter's saturation or the next control point,
- * whichever comes first. */
+ * that is not a control point (as in dg_crank_advance). Returns DG_CRANK_EV_TOOTH, or 0, changing
+ * nothing, for any other edge (then call dg_crank_tooth). It takes the edge's time and period and
+ * counts it down in fast_left, leaving the settled fields to dg_crank_settle. fast_left, kept by
+ * the decoder, is 0 unless synced without lost edges or a pending control point, and counts the
+ * teeth before the gap, the cam watchdog's limit, the edge counter's saturation or the next
+ * control point, whichever comes first.
+ * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
 static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
 {
-    if ((c->fast_left == 0U) || (dg_crank_advance(c, t_us) == 0U)) {
+    const uint32_t p = t_us - c->last_t_us;
+    uint32_t lp3;
+    if ((c->fast_left == 0U) || (p < c->cal.min_period_us) || (p > c->cal.max_period_us)) {
         return 0U;
     }
+    lp3 = 3U * c->last_period_us;
+    if (((4U * p) < lp3) || ((2U * p) >= lp3)) {
+        return 0U;
+    }
+    c->last_period_us = p;
+    c->last_t_us = t_us;
     c->fast_left -= 1U;
     return DG_CRANK_EV_TOOTH;
 }
@@ -124,5 +136,10 @@ void dg_crank_lost(dg_crank_t *c, uint32_t n);
 void dg_crank_cam(dg_crank_t *c, uint32_t t_us);
 /* Microseconds since the last accepted edge at time now_us (modulo 2^32). */
 uint32_t dg_crank_age_us(const dg_crank_t *c, uint32_t now_us);
+/* Bring the fields marked "settled" (tooth, edges, teeth_since_cam, angle_deg10) up to date: the
+ * short path (dg_crank_tooth_fast) leaves them behind by the teeth it took; every other entry
+ * point settles them first, so they are exact after any edge that is not a plain normal tooth
+ * (a control point, the gap, a fault) and after this call. */
+void dg_crank_settle(dg_crank_t *c);
 
 #endif /* DG_CRANK_H */

@@ -139,10 +139,34 @@ static int is_ctrl_pos(const dg_crank_t *c, uint32_t pos, uint32_t bit)
  * gap, the cam watchdog's limit and the edge counter's saturation, stopping before the next
  * control point (ctrl_next: dg_crank_tooth times that one without the full classification when
  * its period is normal). Called after every change of those states outside the short path. */
+/* The teeth the short path took since the last settling, added to the settled fields.
+ * Scaling and overflow: taken <= the run refresh() allowed: below the gap (angle steps < 3600,
+ * one reduction mod 7200), the cam limit and the edge counter's saturation. */
+static void settle(dg_crank_t *c)
+{
+    const uint32_t taken = c->run_base - c->fast_left;
+    if (taken != 0U) {
+        const uint32_t a = c->angle_deg10 + (taken * c->pitch_deg10);
+        c->tooth += taken;
+        c->edges += taken;
+        c->teeth_since_cam += taken;
+        c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+        c->run_base = c->fast_left;
+    }
+}
+
+void dg_crank_settle(dg_crank_t *c)
+{
+    if (c != NULL) {
+        settle(c);
+    }
+}
+
 static void refresh(dg_crank_t *c)
 {
     uint32_t left = 0U;
     uint8_t ctrl_next = 0U;
+    settle(c);
     c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
     if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) &&
         (c->tooth < c->last_tooth) && (c->teeth_since_cam < c->cam_limit)) {
@@ -158,6 +182,7 @@ static void refresh(dg_crank_t *c)
         }
     }
     c->fast_left = left;
+    c->run_base = left;
     c->ctrl_next = ctrl_next;
 }
 
@@ -575,6 +600,7 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     if (ev != 0U) {
         return ev;
     }
+    settle(c);
     if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (dg_crank_advance(c, t_us) != 0U)) {
         return ctrl_point(c, t_us);
     }
@@ -603,6 +629,7 @@ void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
     if (c == NULL) {
         return;
     }
+    settle(c);
     if (c->ok == 0U) {
         c->status |= DG_FAULT_BAD_INPUT;
         return;

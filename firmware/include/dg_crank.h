@@ -60,6 +60,7 @@ typedef struct {
     uint32_t run_base;        /* fast_left when the settled fields were last brought up to date */
     uint8_t ctrl_next;        /* the tooth after them is a control point (then timed without
                                  the full classification when its period is normal) */
+    uint8_t gap_next;         /* the edge after them is the gap (likewise) */
     uint32_t pitch_deg10;     /* 3600 / teeth */
     uint32_t angle0_deg10;    /* first_tooth_deg10 mod 7200 */
     uint32_t last_tooth;      /* teeth - missing - 1: the tooth before the gap */

@@ -162,28 +162,49 @@ void dg_crank_settle(dg_crank_t *c)
     }
 }
 
-static void refresh(dg_crank_t *c)
+/* The next run of the short path from a synced state with nothing lost or pending and the
+ * settled fields up to date (see refresh). gap_next: the run ends at the tooth before the gap,
+ * with the cam watchdog and the edge counter below their limits when the gap comes and no control
+ * point in it, so the gap is taken without the full classification. */
+static void next_run(dg_crank_t *c)
 {
     uint32_t left = 0U;
     uint8_t ctrl_next = 0U;
-    settle(c);
-    c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
-    if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) &&
-        (c->tooth < c->last_tooth) && (c->teeth_since_cam < c->cam_limit)) {
+    uint8_t gap_next = 0U;
+    if ((c->tooth <= c->last_tooth) && (c->teeth_since_cam < c->cam_limit)) {
+        const uint32_t to_gap = c->last_tooth - c->tooth;
         const uint32_t to_ctrl = (uint32_t)c->ctrl_dist[c->ctrl_bit - 1U][c->tooth]; /* >= 1 */
         const uint32_t to_cam = c->cam_limit - c->teeth_since_cam;
         const uint32_t to_sat = UINT32_MAX - c->edges;
-        left = c->last_tooth - c->tooth;
-        left = (to_cam < left) ? to_cam : left;
+        left = (to_cam < to_gap) ? to_cam : to_gap;
         left = (to_sat < left) ? to_sat : left;
         if (to_ctrl <= left) {
             left = to_ctrl - 1U; /* the plain teeth before it */
             ctrl_next = 1U;
+        } else if ((to_gap < to_cam) && (to_gap < to_sat) && (c->gap_ctrl == 0U)) {
+            gap_next = 1U;
+        } else {
+            /* the run ends at a limit: the full classification takes the next edge */
         }
     }
     c->fast_left = left;
     c->run_base = left;
     c->ctrl_next = ctrl_next;
+    c->gap_next = gap_next;
+}
+
+static void refresh(dg_crank_t *c)
+{
+    settle(c);
+    c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
+    if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
+        next_run(c);
+    } else {
+        c->fast_left = 0U;
+        c->run_base = 0U;
+        c->ctrl_next = 0U;
+        c->gap_next = 0U;
+    }
 }
 
 /* A control point after a run of the short path (ctrl_next), its period normal and its tooth
@@ -197,7 +218,7 @@ static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
     }
     c->last_ctrl_t_us = t_us;
     c->have_ctrl = 1U;
-    refresh(c);
+    next_run(c);
     return ev;
 }
 
@@ -552,23 +573,18 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     return restart_at(c, t_us);
 }
 
-/* The gap where it is expected (synced, at the tooth before it, nothing lost or pending, the
- * cam watchdog and the edge counter below their limits, no control point in the gap): what the
- * full classification does with it, without the classification. Returns 0, changing nothing,
- * when the edge is not such a gap. Scaling and overflow: p <= (missing + 1) max_period_us < 2^29
- * before 2 p is formed; last_period <= 2^21, (2 missing + 3) <= 719. */
+/* The gap where it is expected (gap_next, see next_run): what the full classification does with
+ * it, without the classification. Returns 0, changing nothing, when the edge's period is not that
+ * of the gap. Scaling and overflow: p <= (missing + 1) max_period_us < 2^29 before 2 p is formed;
+ * last_period <= 2^21, (2 missing + 3) <= 719. */
 static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
 {
     const uint32_t p = t_us - c->last_t_us;
     const uint32_t lp = c->last_period_us;
     const uint32_t m = c->cal.missing;
-    if ((c->ok == 0U) || (c->synced == 0U) || (c->lost_edges != 0U) || (c->pending_ctrl != 0U) ||
-        (c->gap_ctrl != 0U) || (c->tooth != c->last_tooth) || (c->teeth_since_cam >= c->cam_limit) ||
-        (c->edges == UINT32_MAX) || (lp == 0U)) {
-        return 0U;
-    }
-    if ((p < c->cal.min_period_us) || (p == 0U) || (p > c->gap_max_us) || ((2U * p) < ((2U * m + 1U) * lp)) ||
-        ((2U * p) > ((2U * m + 3U) * lp))) {
+    uint32_t ev;
+    if ((lp == 0U) || (p == 0U) || (p < c->cal.min_period_us) || (p > c->gap_max_us) ||
+        ((2U * p) < ((2U * m + 1U) * lp)) || ((2U * p) > ((2U * m + 3U) * lp))) {
         return 0U;
     }
     if (c->phase_known != 0U) {
@@ -577,7 +593,9 @@ static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
     }
     c->last_period_us = p / (m + 1U);
     c->tooth = 0U;
-    return synced_tooth(c, t_us);
+    ev = synced_tooth(c, t_us);
+    next_run(c);
+    return ev;
 }
 
 /* Every edge the short path does not take: the full classification, then the derived state. */
@@ -604,10 +622,11 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (dg_crank_advance(c, t_us) != 0U)) {
         return ctrl_point(c, t_us);
     }
-    ev = gap_expected(c, t_us);
-    if (ev != 0U) {
-        refresh(c);
-        return ev;
+    if ((c->fast_left == 0U) && (c->gap_next != 0U)) {
+        ev = gap_expected(c, t_us);
+        if (ev != 0U) {
+            return ev;
+        }
     }
     return tooth_slow(c, t_us);
 }

@@ -35,7 +35,8 @@ static inline int32_t dg_clamp32(int32_t v, int32_t lo, int32_t hi)
     return (v < lo) ? lo : ((v > hi) ? hi : v);
 }
 
-/* v / 2^s rounded to nearest, ties toward +infinity (floor(v / 2^s + 1/2)), s < 63, |v| < 2^62.
+/* v / 2^s rounded to nearest, ties toward +infinity (floor(v / 2^s + 1/2)), s < 63, |v| < 2^62
+ * (any int64 v when 2 <= s <= 62).
  * Scaling and overflow: computed on u = v + 2^63 as an unsigned value (the sign bit flipped), where
  * the rounding is floor(u / 2^s) plus bit s - 1 of u (no carry out of 64 bits), then the offset
  * 2^(63 - s) is taken off again: no right shift of a negative value, no branch, exact for s = 0. */

@@ -30,6 +30,27 @@ int32_t dg_gov_time_q(uint32_t h_us)
     return (q > (uint64_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
 }
 
+/* x = floor(20e6 2^F_X / h_us) in Q DG_F_X r/min, for h_us >= DG_H_MIN_US (quotient < 2^31).
+ * Cost: 20e6 2^k < 2^32 for k <= 7, so the first k bits are one 32-bit division; the other F_X - k
+ * bits take one more while h_us < 2^(32 - (F_X - k)) (the remainder, below h_us, shifted by them
+ * stays in 32 bits): every closed-loop step. Longer steps take the 64-bit long division. Exact. */
+#define DG_X_K ((DG_F_X < 7U) ? DG_F_X : 7U)
+#define DG_X_REST (DG_F_X - DG_X_K)
+static int32_t speed_x(uint32_t h_us)
+{
+#if DG_X_REST == 0
+    return dg_sat32((int64_t)(((uint32_t)DG_SPEED_NUM_US << DG_X_K) / h_us));
+#else
+    if (h_us < (1UL << (32U - DG_X_REST))) {
+        const uint32_t a = (uint32_t)DG_SPEED_NUM_US << DG_X_K;
+        const uint32_t q1 = a / h_us;
+        const uint32_t r1 = a - (q1 * h_us);
+        return dg_sat32(((int64_t)q1 << DG_X_REST) + (int64_t)((r1 << DG_X_REST) / h_us));
+    }
+    return dg_sat32((int64_t)dg_udiv64_32((uint64_t)DG_SPEED_NUM_US << DG_F_X, h_us));
+#endif
+}
+
 static int32_t abs32(int32_t v)
 {
     return (v == INT32_MIN) ? INT32_MAX : ((v < 0) ? -v : v);
@@ -60,13 +81,18 @@ static int64_t acc_add(int64_t a, int64_t b)
 }
 
 /* Model rate B x + C u of eq (36) for one table.
- * Scaling and overflow: B (Q F_B) * x (Q F_X) and C (Q F_C) * u (Q F_U) in int64, each
- * requantised to Q F_D, summed in int64, one saturating narrow to Q F_D. */
+ * Scaling and overflow: B (Q F_B) * x (Q F_X) and C (Q F_C) * u (Q F_U) in int64 (each < 2^62),
+ * requantised to Q F_D (together when their formats agree), summed in int64; the caller narrows. */
 static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
 {
+#if (DG_F_B + DG_F_X) == (DG_F_C + DG_F_U)
+    /* the two products share a format: one requantisation of their sum (< 2^63) */
+    return dg_requant(((int64_t)b * (int64_t)x) + ((int64_t)c * (int64_t)u), DG_F_B + DG_F_X, DG_F_D);
+#else
     int64_t bx = dg_requant((int64_t)b * (int64_t)x, DG_F_B + DG_F_X, DG_F_D);
     int64_t cu = dg_requant((int64_t)c * (int64_t)u, DG_F_C + DG_F_U, DG_F_D);
     return bx + cu;
+#endif
 }
 
 static int64_t model_rate(const dg_table_t *t, int32_t x, int32_t u)
@@ -476,14 +502,11 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         g->u_prev = 0;
         return;
     }
-    /* x = floor(20e6 2^F_X / h_us): h_us >= DG_H_MIN_US keeps the quotient below 2^31, so
-     * dg_udiv64_32's precondition holds (exact) */
-    x = dg_sat32((int64_t)dg_udiv64_32((uint64_t)DG_SPEED_NUM_US << DG_F_X, in->h_us));
+    x = speed_x(in->h_us);
     h_q = dg_gov_time_q(in->h_us);
-    /* u_lmt: the smoke limit from boost (mg per kPa * Pa / 1000) and u_max; boost <= 2^32 Pa and
-     * smoke < 2^31 keep the product below 2^63, 1000 is a 16-bit divisor (exact) */
-    smoke = dg_requant((int64_t)dg_cal.smoke * (int64_t)in->boost_pa, DG_F_SM, DG_F_U);
-    smoke = (smoke < 0) ? -(int64_t)dg_udiv64_u16((uint64_t)-smoke, 1000U) : (int64_t)dg_udiv64_u16((uint64_t)smoke, 1000U);
+    /* u_lmt: the smoke limit from boost (mg per Pa * Pa) and u_max; smoke_pa < 2^31 and boost <
+     * 2^32 keep the product below 2^63 */
+    smoke = dg_requant((int64_t)dg_cal.smoke_pa * (int64_t)in->boost_pa, DG_F_SMP, DG_F_U);
     u_lmt = (smoke < (int64_t)dg_cal.u_max) ? (int32_t)smoke : dg_cal.u_max;
     out->x = x;
     out->u_lmt = u_lmt;

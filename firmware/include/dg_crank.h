@@ -107,12 +107,14 @@ static inline uint32_t dg_crank_advance(dg_crank_t *c, uint32_t t_us)
 }
 
 /* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth while synced
- * that is not a control point (as in dg_crank_advance). Returns DG_CRANK_EV_TOOTH, or 0, changing
+ * that is not a control point (as in dg_crank_advance), or while searching for the gap with a
+ * confirmed period reference. Returns DG_CRANK_EV_TOOTH, or 0, changing
  * nothing, for any other edge (then call dg_crank_tooth). It takes the edge's time and period and
  * counts it down in fast_left, leaving the settled fields to dg_crank_settle. fast_left, kept by
- * the decoder, is 0 unless synced without lost edges or a pending control point, and counts the
- * teeth before the gap, the cam watchdog's limit, the edge counter's saturation or the next
- * control point, whichever comes first.
+ * the decoder, is 0 unless synced without lost edges or a pending control point (then it counts
+ * the teeth before the gap, the cam watchdog's limit, the edge counter's saturation or the next
+ * control point, whichever comes first) or searching with a confirmed reference (then the edge
+ * counter's room).
  * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
 static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
 {

@@ -139,18 +139,20 @@ static int is_ctrl_pos(const dg_crank_t *c, uint32_t pos, uint32_t bit)
  * gap, the cam watchdog's limit and the edge counter's saturation, stopping before the next
  * control point (ctrl_next: dg_crank_tooth times that one without the full classification when
  * its period is normal). Called after every change of those states outside the short path. */
-/* The teeth the short path took since the last settling, added to the settled fields.
- * Scaling and overflow: taken <= the run refresh() allowed: below the gap (angle steps < 3600,
+/* The teeth the short path took since the last settling, added to the settled fields (while
+ * searching for the gap only the edge counter moves). Scaling and overflow: taken <= the run refresh() allowed: below the gap (angle steps < 3600,
  * one reduction mod 7200), the cam limit and the edge counter's saturation. */
 static void settle(dg_crank_t *c)
 {
     const uint32_t taken = c->run_base - c->fast_left;
     if (taken != 0U) {
-        const uint32_t a = c->angle_deg10 + (taken * c->pitch_deg10);
-        c->tooth += taken;
         c->edges += taken;
-        c->teeth_since_cam += taken;
-        c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+        if (c->synced != 0U) {
+            const uint32_t a = c->angle_deg10 + (taken * c->pitch_deg10);
+            c->tooth += taken;
+            c->teeth_since_cam += taken;
+            c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+        }
         c->run_base = c->fast_left;
     }
 }
@@ -199,6 +201,14 @@ static void refresh(dg_crank_t *c)
     c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
     if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
         next_run(c);
+    } else if ((c->ok != 0U) && (c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) &&
+               (c->last_period_us != 0U)) {
+        /* searching for the gap with a confirmed reference: a normal tooth only renews it, and
+         * anything else (the gap, noise, a stop) leaves the short path */
+        c->fast_left = UINT32_MAX - c->edges;
+        c->run_base = c->fast_left;
+        c->ctrl_next = 0U;
+        c->gap_next = 0U;
     } else {
         c->fast_left = 0U;
         c->run_base = 0U;

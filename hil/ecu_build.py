@@ -76,6 +76,10 @@ int64_t dg_requant(int64_t v, uint32_t from, uint32_t to);
 int32_t dg_mul_q(int32_t a, uint32_t fa, int32_t b, uint32_t fb, uint32_t fo);
 int32_t dg_div_q(int32_t a, uint32_t fa, int32_t b, uint32_t fb, uint32_t fo, uint32_t *fault);
 uint32_t dg_isqrt64(uint64_t v);
+uint32_t dg_udiv64_32(uint64_t n, uint32_t d);
+uint64_t dg_udiv64_u16(uint64_t n, uint32_t d);
+int32_t dg_sdiv_sat(int64_t n, int32_t d);
+#define DG_F_T ...
 #define DG_F_X ...
 #define DG_F_U ...
 #define DG_F_D ...
@@ -109,6 +113,7 @@ typedef struct { uint8_t select; uint8_t closed; uint8_t first; uint8_t active; 
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed);
 void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out);
 int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault);
+int32_t dg_gov_time_q(uint32_t h_us);
 typedef struct { uint8_t cylinder; int32_t soi_deg10; uint32_t pulse_us; int32_t fuel_q; uint32_t tdc_deg10; } dg_injection_t;
 typedef struct { dg_crank_t crank; dg_gov_t gov; dg_gov_out_t last; int32_t ref_x; int32_t target_x; int32_t ramp_x;
                  uint32_t boost_pa; uint32_t boost_age; uint32_t status; uint32_t steps; uint8_t stalled; } dg_ecu_t;

@@ -94,3 +94,25 @@ def test_every_feedback_gain_generates_its_own_constant(design_text):
         dd = dataclasses.replace(d, params=d.params.replace(mpc={"feedback_gain": eta}))
         etas[eta] = build_context(dd)["cal"]["eta"]
     assert etas[0.0] == 0 and etas[1.0] == 2 * etas[0.5] > 0
+
+
+def test_tables_carry_the_exact_sums_of_their_gain_row(design_text):
+    """k_cum and w_cum (the closed-form first move over the ramped reference) are the integer
+    prefix sums of the quantised row, in every table."""
+    ctx = build_context(design_from_json(design_text), design_text=design_text)
+    for t in ctx["tables"]:
+        k = t["k"]
+        assert t["k_cum"] == [sum(k[:n]) for n in range(len(k) + 1)]
+        assert t["w_cum"] == [sum((j + 1) * v for j, v in enumerate(k[:n])) for n in range(len(k) + 1)]
+        assert sum(abs(v) for v in k) < 2**32
+
+
+def test_a_gain_row_too_large_for_the_int64_first_move_is_refused(design_text, monkeypatch):
+    import dataclasses
+
+    d = design_from_json(design_text)
+    rows = d.gain_tables()
+    big = [dataclasses.replace(t, k=np.full_like(np.asarray(t.k, dtype=float), 0.3)) for t in rows]
+    monkeypatch.setattr(type(d), "gain_tables", lambda self: big)
+    with pytest.raises(GenerationError, match="gain row .* sums to"):
+        build_context(d, design_text=design_text)

@@ -477,7 +477,8 @@ def test_start_anywhere_no_fault(ecu, start_deg):
 
 @pytest.mark.parametrize("bad", [{"teeth": 0}, {"teeth": 7}, {"missing": 0}, {"missing": 59},
                                  {"ctrl_interval_deg10": 0}, {"max_period_us": 0}, {"cam_tooth": 58},
-                                 {"min_period_us": 30_000}])
+                                 {"min_period_us": 30_000}, {"teeth": 400},
+                                 {"max_period_us": 2**20 + 1, "min_period_us": 100}])
 def test_bad_calibration(ecu, bad):
     ffi, lib = ecu
     c = new_decoder(ffi, lib, **bad)
@@ -486,6 +487,30 @@ def test_bad_calibration(ecu, bad):
         assert lib.dg_crank_tooth(c, t) == 0
         lib.dg_crank_cam(c, t)
     assert c.synced == 0 and c.status == lib.DG_FAULT_BAD_INPUT
+
+
+def test_the_short_path_leaves_the_settled_fields_to_dg_crank_settle(ecu):
+    """Plain teeth on the short path take only their time and period; tooth, edges,
+    teeth_since_cam and angle_deg10 follow on dg_crank_settle (or on any other edge), exact."""
+    ffi, lib = ecu
+    seq = [e for e in edges(rpm=1200.0, cycles=2) if e.kind == "tooth"]
+    c = new_decoder(ffi, lib)
+    i_gap = None
+    for i, e in enumerate(seq):
+        ev = lib.dg_crank_tooth(c, e.t_us)
+        if ev & lib.DG_CRANK_EV_SYNC:
+            i_gap = i
+        if i_gap is not None and e.tooth == 10:  # inside the run from the gap to tooth 17
+            break
+    assert i_gap is not None and seq[i].tooth == 10
+    assert (c.tooth, c.edges, c.teeth_since_cam) == (0, i_gap + 1, 1)  # as the gap left them
+    assert c.last_t_us == seq[i].t_us  # the short path took the time
+    lib.dg_crank_settle(c)
+    assert (c.tooth, c.edges, c.teeth_since_cam) == (10, i + 1, 11)
+    assert c.angle_deg10 == (FIRST_DEG10 + PITCH_DEG10 * 10) % 7200  # phase unknown: as if rev 0
+    lib.dg_crank_settle(c)  # idempotent
+    assert (c.tooth, c.edges, c.teeth_since_cam) == (10, i + 1, 11)
+    lib.dg_crank_settle(ffi.NULL)
 
 
 def test_null_pointers(ecu):

@@ -64,6 +64,34 @@ def test_isqrt64(v):
     assert r * r <= v < (r + 1) * (r + 1)
 
 
+@given(st.integers(1, 2**32 - 1), st.data())
+@settings(max_examples=300, deadline=None, database=None)
+def test_64_by_32_division_is_exact(d, data):
+    """dg_udiv64_32 (two 16-bit digits on the 32-bit divide) for every quotient that fits 32 bits."""
+    n = data.draw(st.integers(0, (d << 32) - 1))
+    assert lib.dg_udiv64_32(n, d) == n // d
+
+
+@given(st.integers(0, 2**64 - 1), st.integers(1, 2**16 - 1))
+@settings(max_examples=300, deadline=None, database=None)
+def test_division_by_a_16_bit_divisor_is_exact(n, d):
+    assert lib.dg_udiv64_u16(n, d) == n // d
+
+
+@given(st.integers(-(2**62), 2**62), st.integers(-(2**31), 2**31 - 1).filter(lambda v: v != 0))
+@settings(max_examples=300, deadline=None, database=None)
+def test_signed_division_truncates_toward_zero_and_saturates(n, d):
+    q = abs(n) // abs(d) * (1 if (n < 0) == (d < 0) else -1)
+    assert lib.dg_sdiv_sat(n, d) == max(-(2**31), min(2**31 - 1, q))
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=300, deadline=None, database=None)
+def test_step_time_is_the_exact_floor_of_h_in_seconds(h_us):
+    """h in Q F_T without a 64-bit division: floor(h_us 2^F_T / 10^6), saturated."""
+    assert lib.dg_gov_time_q(h_us) == min(2**31 - 1, (h_us << lib.DG_F_T) // 10**6)
+
+
 def test_fhan_keeps_its_sign_when_the_root_saturates():
     fault = ffi.new("uint32_t *")
     for x1 in (2**31 - 1, -(2**31) + 1):

@@ -112,6 +112,8 @@ def _parser() -> argparse.ArgumentParser:
     bu.add_argument("--controller", choices=("DOLMMPC", "PID"), default="DOLMMPC")
     bu.add_argument("--share", type=float, default=0.10, help="the speed governor's share of each interval (default 0.10)")
     bu.add_argument("--goal-cycles", type=float, default=2000.0, help="cycle goal per interval, reported (default 2000)")
+    bu.add_argument("--timing", type=Path, default=None,
+                    help="cycle table to cost the instructions with (default hil/e200z4_timing.toml; same keys)")
     bu.add_argument("--out", type=Path, default=Path("build/budget"), help="where the report goes")
     bu.add_argument("--design", type=Path, default=Path("build/design/design.json"),
                     help="design file the firmware was generated from (for the host float times)")
@@ -353,6 +355,23 @@ def _cmd_budget(args) -> int:
               "(or pass --design) so the host float times come from the design the firmware was generated from",
               file=sys.stderr)
         return 2
+    from hil.budget import load_timing
+
+    try:
+        timing = load_timing(args.timing)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"dieselgov budget: error: timing table {args.timing}: {exc}", file=sys.stderr)
+        return 2
+    want = set(load_timing())
+    if set(timing) != want:
+        print(f"dieselgov budget: error: timing table {args.timing} must give cycles for exactly "
+              f"{', '.join(sorted(want))} (it has {', '.join(sorted(timing)) or 'none'})", file=sys.stderr)
+        return 2
+    bad = [k for k, v in timing.items() if not (isinstance(v, int) and v >= 0)]
+    if bad:
+        print(f"dieselgov budget: error: timing table {args.timing}: {', '.join(bad)} must be whole cycles >= 0",
+              file=sys.stderr)
+        return 2
     try:
         elf = build_elf()
     except BudgetError as exc:
@@ -360,8 +379,8 @@ def _cmd_budget(args) -> int:
         return 2
     rows, over = [], False
     for s in tqdm(scenarios, desc="budget", unit="scenario", disable=None):
-        gov = summary(measure(args.controller, scenario(s), emulator=Emulator(elf)), args.share)
-        frm = summary(measure(args.controller, scenario(s), emulator=Emulator(elf), frames=True), args.share)
+        gov = summary(measure(args.controller, scenario(s), emulator=Emulator(elf, timing)), args.share)
+        frm = summary(measure(args.controller, scenario(s), emulator=Emulator(elf, timing), frames=True), args.share)
         over |= not gov["within"]
         rows.append(f"| {s} | {gov['intervals']} ({gov['without_step']}) | {gov['tooth_worst_cycles']:.0f} | "
                     f"{gov['tooth_p99_cycles']:.0f} | {gov['tooth_mean_cycles']:.0f} | "
@@ -375,7 +394,8 @@ def _cmd_budget(args) -> int:
     from hil.budget import task_cycles
     from plant.params import load_engine_params
 
-    comp = {name: task_cycles(name, scenario(scenarios[0]), emulator=Emulator(elf)) for name in ("DOLMMPC", "DOLMPC", "PID")}
+    comp = {name: task_cycles(name, scenario(scenarios[0]), emulator=Emulator(elf, timing))
+            for name in ("DOLMMPC", "DOLMPC", "PID")}
     host = {b.controller: b for b in bench_controllers(load_design(args.design), load_engine_params(),
                                                        scenario_name=scenarios[0])}
     ratio = comp["DOLMPC"]["task_mean"] / comp["DOLMMPC"]["task_mean"]
@@ -399,7 +419,8 @@ def _cmd_budget(args) -> int:
     sec = emu.sections
     flash = sec.get(".text", 0) + sec.get(".rodata", 0) + sec.get(".data", 0)
     ram = sec.get(".data", 0) + sec.get(".bss", 0)
-    text = (f"# Cycle budget ({args.controller} firmware, e200z4 timing, 150 MHz)\n\n"
+    text = (f"# Cycle budget ({args.controller} firmware, {'e200z4 timing' if args.timing is None else f'timing {args.timing}'}, "
+            f"150 MHz)\n\n"
             f"Per 120 deg interval (in brackets: intervals without a governor step, i.e. before the first step "
             f"after sync or while stopped, cut at one interval's teeth). Teeth + task = the tooth handler calls "
             f"with the governor task, against the goal of {args.goal_cycles:.0f} cycles; speed governor = those plus "

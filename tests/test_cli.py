@@ -95,3 +95,23 @@ def test_budget_without_a_design_file_says_which_file_and_writes_nothing(tmp_pat
     err = capsys.readouterr().err
     assert "none.json" in err and "make identify" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("table,says", [("[cycles]\ninteger = 1\n", "must give cycles for exactly"),
+                                        ("not toml", "timing table"),
+                                        (None, "timing table")])
+def test_budget_with_a_bad_timing_table_says_what_is_wrong_and_writes_nothing(tmp_path, capsys, table, says):
+    from hil.budget import load_timing
+
+    path = tmp_path / "timing.toml"
+    if table is not None:
+        path.write_text(table)
+    out = tmp_path / "budget"
+    design = tmp_path / "design.json"
+    design.write_text("{}")
+    rc = main(["budget", "--scenarios", "steady", "--timing", str(path), "--design", str(design), "--out", str(out)])
+    assert rc == 2 and says in capsys.readouterr().err and not out.exists()
+    negative = tmp_path / "neg.toml"
+    negative.write_text("[cycles]\n" + "".join(f"{k} = {-1 if k == 'load' else v}\n" for k, v in load_timing().items()))
+    rc = main(["budget", "--scenarios", "steady", "--timing", str(negative), "--design", str(design), "--out", str(out)])
+    assert rc == 2 and "load must be whole cycles" in capsys.readouterr().err and not out.exists()

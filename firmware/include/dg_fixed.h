@@ -94,14 +94,15 @@ static inline uint32_t dg_nlz32(uint32_t v)
     return (v == 0U) ? 32U : (uint32_t)__builtin_clz(v);
 #else
     uint32_t n = 0U;
-    if (v == 0U) {
+    uint32_t w = v;
+    if (w == 0U) {
         return 32U;
     }
-    if (v <= 0x0000FFFFUL) { n += 16U; v <<= 16; }
-    if (v <= 0x00FFFFFFUL) { n += 8U; v <<= 8; }
-    if (v <= 0x0FFFFFFFUL) { n += 4U; v <<= 4; }
-    if (v <= 0x3FFFFFFFUL) { n += 2U; v <<= 2; }
-    if (v <= 0x7FFFFFFFUL) { n += 1U; }
+    if (w <= 0x0000FFFFUL) { n += 16U; w <<= 16; }
+    if (w <= 0x00FFFFFFUL) { n += 8U; w <<= 8; }
+    if (w <= 0x0FFFFFFFUL) { n += 4U; w <<= 4; }
+    if (w <= 0x3FFFFFFFUL) { n += 2U; w <<= 2; }
+    if (w <= 0x7FFFFFFFUL) { n += 1U; }
     return n;
 #endif
 }
@@ -152,11 +153,12 @@ static inline uint64_t dg_udiv64_u16(uint64_t n, uint32_t d)
     uint64_t q = 0U;
     uint32_t r = 0U;
     uint32_t i;
-    for (i = 4U; i-- > 0U;) {
-        const uint32_t cur = (r << 16) | (uint32_t)((n >> (16U * i)) & 0xFFFFU); /* r < d < 2^16 */
+    for (i = 0U; i < 4U; i++) {
+        const uint32_t sh = 16U * (3U - i); /* the digits from the top */
+        const uint32_t cur = (r << 16) | (uint32_t)((n >> sh) & 0xFFFFU); /* r < d < 2^16 */
         const uint32_t qd = cur / d;
         r = cur - (qd * d);
-        q |= (uint64_t)qd << (16U * i);
+        q |= (uint64_t)qd << sh;
     }
     return q;
 }

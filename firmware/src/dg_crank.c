@@ -338,6 +338,7 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
 {
     uint32_t pos;
     uint32_t rev;
+    uint32_t i;
     if (c == NULL) {
         return;
     }
@@ -373,7 +374,8 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
     }
     for (rev = 0U; rev < 2U; rev++) {
         uint32_t d = 255U; /* no control point up to the wrap (or one too far to count) */
-        for (pos = c->cal.teeth; pos-- > 0U;) {
+        for (i = 0U; i < c->cal.teeth; i++) {
+            pos = c->cal.teeth - 1U - i; /* from the last position back */
             c->ctrl_dist[rev][pos] = (uint8_t)d;
             d = ((((uint32_t)c->pos_flags[pos] >> rev) & 1U) != 0U) ? 1U : ((d < 255U) ? (d + 1U) : 255U);
         }

@@ -63,8 +63,9 @@ static int32_t sat_add(int32_t a, int32_t b)
 
 /* Wide accumulators: a value saturated to +/-2^62, and a + b saturated (operands within +/-2^62). */
 #define DG_WIDE_LIM ((int64_t)0x4000000000000000LL)
-static int64_t sat_wide(int64_t s)
+static int64_t sat_wide(int64_t v)
 {
+    int64_t s = v;
     if (s > DG_WIDE_LIM) {
         s = DG_WIDE_LIM;
     } else if (s < -DG_WIDE_LIM) {

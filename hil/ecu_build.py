@@ -30,6 +30,9 @@ STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "
           "-ffreestanding", "-fno-common"]
 VARIANTS = {
     "release": ["-O2"],
+    # the decoder without its short paths (every edge fully classified): the reference the tests
+    # hold the short paths to
+    "reference": ["-O2", "-DDG_CRANK_FULL_ONLY=1"],
     "sanitize": ["-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
                  "-fno-sanitize-recover=all"],
 }

@@ -622,3 +622,79 @@ def test_sanitize_build_cases_1_3_5():
                           cwd=str(hil.ecu_build.ROOT), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "sanitize ok" in proc.stdout
+
+
+# --- the short paths against the full classification ----------------------------------------------
+
+COMPARED = STATE_FIELDS + ("last_period_us", "have_edge", "have_ctrl", "last_ctrl_t_us")
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_short_paths_change_nothing_but_the_cost(ecu, seed):
+    """The release decoder (short paths for plain teeth, control points, the expected gap and the
+    search) against the same decoder built with every edge fully classified: the same events and,
+    settled, the same state after every edge of long random runs (speed changes, jitter, lost,
+    doubled and extra teeth, stops, lost frames told, cam edges; other wheels too)."""
+    import random
+
+    from hil.ecu_build import load
+
+    ffi, lib = ecu
+    ref = load("reference")
+    rng = random.Random(seed)
+    for trial in range(40):
+        cal = dict(CAL)
+        if trial % 3 == 2:
+            teeth = rng.choice([12, 24, 36, 120, 360])
+            cal.update(teeth=teeth, missing=rng.choice([1, 2, 3]), first_tooth_deg10=rng.randrange(7200),
+                       ctrl_phase_deg10=rng.randrange(7200), ctrl_interval_deg10=rng.choice([600, 1200, 2400]))
+            cal["cam_tooth"] = rng.randrange(teeth - cal["missing"])
+        a, b = ffi.new("dg_crank_t *"), ref.ffi.new("dg_crank_t *")
+        lib.dg_crank_init(a, ffi.new("dg_crank_cal_t *", cal))
+        ref.lib.dg_crank_init(b, ref.ffi.new("dg_crank_cal_t *", cal))
+        t, period, pos = rng.randrange(2**32), rng.choice([150, 400, 1500, 6000, 19_500, 21_000]), 0
+        p_cam = rng.choice([0.02, 0.004, 0.0])  # rare or no cam edges: the watchdog's limit
+        for _ in range(rng.randrange(100, 700)):
+            r = rng.random()
+            if r < p_cam:
+                lib.dg_crank_cam(a, t)
+                ref.lib.dg_crank_cam(b, t)
+            elif r < p_cam + 0.01:
+                n = rng.randrange(0, 4)
+                lib.dg_crank_lost(a, n)
+                ref.lib.dg_crank_lost(b, n)
+            else:
+                pos = (pos + 1) % cal["teeth"]
+                mult = 1
+                if pos >= cal["teeth"] - cal["missing"]:
+                    mult, pos = cal["missing"] + 1, 0
+                period = max(60, int(period * rng.uniform(0.98, 1.02)))
+                dt = int(period * mult * rng.uniform(0.99, 1.01))
+                r2 = rng.random()
+                dt = rng.randrange(0, 3 * period) if r2 < 0.02 else (dt * 2 if r2 < 0.035 else dt)
+                dt = rng.randrange(2**32) if r2 > 0.997 else dt
+                t = (t + dt) % 2**32
+                assert lib.dg_crank_tooth(a, t) == ref.lib.dg_crank_tooth(b, t)
+            lib.dg_crank_settle(a)
+            assert [int(getattr(a, f)) for f in COMPARED] == [int(getattr(b, f)) for f in COMPARED]
+
+
+def test_the_short_paths_keep_the_limits_at_the_slowest_plausible_speed(ecu):
+    """Synced, then teeth just inside max_period_us with the gap just beyond 3 x max_period_us (a
+    stop, for the full classification), or teeth just beyond it: the short paths see what it sees."""
+    from hil.ecu_build import load
+
+    ffi, lib = ecu
+    ref = load("reference")
+    for tooth_us, gap_factor in ((19_950, 3.02), (19_950, 2.98), (20_010, 3.0), (60, 3.0)):
+        a, b = ffi.new("dg_crank_t *"), ref.ffi.new("dg_crank_t *")
+        lib.dg_crank_init(a, ffi.new("dg_crank_cal_t *", CAL))
+        ref.lib.dg_crank_init(b, ref.ffi.new("dg_crank_cal_t *", CAL))
+        t = 5
+        for k in range(5 * (TEETH - MISSING)):
+            pos = k % (TEETH - MISSING)
+            per = 15_000 if k < 2 * (TEETH - MISSING) else tooth_us  # synced at 67 r/min first
+            t += int(per * gap_factor) if pos == 0 else per
+            assert lib.dg_crank_tooth(a, t) == ref.lib.dg_crank_tooth(b, t)
+            lib.dg_crank_settle(a)
+            assert [int(getattr(a, f)) for f in COMPARED] == [int(getattr(b, f)) for f in COMPARED]

@@ -165,18 +165,27 @@ void dg_crank_settle(dg_crank_t *c)
 }
 
 /* The next run of the short path from a synced state with nothing lost or pending and the
- * settled fields up to date (see refresh). gap_next: the run ends at the tooth before the gap,
- * with the cam watchdog and the edge counter below their limits when the gap comes and no control
- * point in it, so the gap is taken without the full classification. */
+ * settled fields up to date (see refresh). The cam watchdog limits the run only until it trips
+ * (then, or while the phase is unknown, only its counter's saturation does), so a failed cam
+ * sensor does not put every tooth on the full classification. gap_next: the run ends at the
+ * tooth before the gap, with the cam watchdog and the edge counter below their limits when the
+ * gap comes and no control point in it, so the gap is taken without the full classification. */
 static void next_run(dg_crank_t *c)
 {
     uint32_t left = 0U;
     uint8_t ctrl_next = 0U;
     uint8_t gap_next = 0U;
-    if ((c->tooth <= c->last_tooth) && (c->teeth_since_cam < c->cam_limit)) {
+    uint32_t to_cam; /* teeth before the cam watchdog must look (or its counter saturates) */
+    if (c->teeth_since_cam < c->cam_limit) {
+        to_cam = c->cam_limit - c->teeth_since_cam;
+    } else if ((c->phase_known == 0U) || ((c->status & DG_FAULT_CAM) != 0U)) {
+        to_cam = UINT32_MAX - c->teeth_since_cam; /* nothing for the watchdog to add: it has tripped */
+    } else {
+        to_cam = 0U;
+    }
+    if ((c->tooth <= c->last_tooth) && (to_cam != 0U)) {
         const uint32_t to_gap = c->last_tooth - c->tooth;
         const uint32_t to_ctrl = (uint32_t)c->ctrl_dist[c->ctrl_bit - 1U][c->tooth]; /* >= 1 */
-        const uint32_t to_cam = c->cam_limit - c->teeth_since_cam;
         const uint32_t to_sat = UINT32_MAX - c->edges;
         left = (to_cam < to_gap) ? to_cam : to_gap;
         left = (to_sat < left) ? to_sat : left;
@@ -195,11 +204,23 @@ static void next_run(dg_crank_t *c)
     c->gap_next = gap_next;
 }
 
+/* DG_CRANK_FULL_ONLY (a test build): no short path, every edge takes the full classification. */
+#if defined(DG_CRANK_FULL_ONLY)
+#define DG_CRANK_SHORT_PATHS 0
+#else
+#define DG_CRANK_SHORT_PATHS 1
+#endif
+
 static void refresh(dg_crank_t *c)
 {
     settle(c);
     c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
-    if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
+    if (DG_CRANK_SHORT_PATHS == 0) {
+        c->fast_left = 0U;
+        c->run_base = 0U;
+        c->ctrl_next = 0U;
+        c->gap_next = 0U;
+    } else if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
         next_run(c);
     } else if ((c->ok != 0U) && (c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) &&
                (c->last_period_us != 0U)) {

@@ -142,7 +142,7 @@ static int is_ctrl_pos(const dg_crank_t *c, uint32_t pos, uint32_t bit)
 /* The teeth the short path took since the last settling, added to the settled fields (while
  * searching for the gap only the edge counter moves). Scaling and overflow: taken <= the run refresh() allowed: below the gap (angle steps < 3600,
  * one reduction mod 7200), the cam limit and the edge counter's saturation. */
-static void settle(dg_crank_t *c)
+static inline void settle(dg_crank_t *c)
 {
     const uint32_t taken = c->run_base - c->fast_left;
     if (taken != 0U) {
@@ -170,7 +170,7 @@ void dg_crank_settle(dg_crank_t *c)
  * sensor does not put every tooth on the full classification. gap_next: the run ends at the
  * tooth before the gap, with the cam watchdog and the edge counter below their limits when the
  * gap comes and no control point in it, so the gap is taken without the full classification. */
-static void next_run(dg_crank_t *c)
+static inline void next_run(dg_crank_t *c)
 {
     uint32_t left = 0U;
     uint8_t ctrl_next = 0U;

@@ -50,10 +50,14 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
  * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64, saturated. */
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
-    const int64_t h_q = (int64_t)dg_gov_time_q(h_us); /* < 2^31; |ramp| < 2^31: the product is below 2^62 */
+    int64_t h_q;
     int64_t step;
-    step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
     int64_t gap = (int64_t)e->target_x - (int64_t)e->ref_x;
+    if (gap == 0) {
+        return; /* at the target: nothing to ramp */
+    }
+    h_q = (int64_t)dg_gov_time_q(h_us); /* < 2^31; |ramp| < 2^31: the product is below 2^62 */
+    step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
     if (gap > step) {
         gap = step;
     } else if (gap < -step) {

@@ -78,53 +78,29 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal);
 /* A crank tooth edge at t_us. Returns DG_CRANK_EV_* bits. */
 uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
 
-/* A normal tooth while synced, as the full classification treats it: 0.75 <= p / last_period <
- * 1.5 and min_period_us <= p <= max_period_us; then its time, period, index, counters and angle
- * are taken (returns 1), else nothing changes (returns 0). Only for an index below the tooth
- * before the gap and counters below their limits, which fast_left and ctrl_next guarantee, and
- * with the settled fields up to date.
+/* True when the period p since the last edge makes this edge a normal tooth for the full
+ * classification: 0.75 <= p / last_period < 1.5 and min_period_us <= p <= max_period_us.
  * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
-static inline uint32_t dg_crank_advance(dg_crank_t *c, uint32_t t_us)
+static inline int dg_crank_period_normal(const dg_crank_t *c, uint32_t p)
 {
-    const uint32_t p = t_us - c->last_t_us;
-    uint32_t lp3;
-    uint32_t a;
-    if ((p < c->cal.min_period_us) || (p > c->cal.max_period_us)) {
-        return 0U;
-    }
-    lp3 = 3U * c->last_period_us;
-    if (((4U * p) < lp3) || ((2U * p) >= lp3)) {
-        return 0U;
-    }
-    a = c->angle_deg10 + c->pitch_deg10; /* < 7200 + 3600 */
-    c->last_period_us = p;
-    c->last_t_us = t_us;
-    c->tooth += 1U;
-    c->edges += 1U;
-    c->teeth_since_cam += 1U;
-    c->angle_deg10 = (a >= 7200U) ? (a - 7200U) : a;
-    return 1U;
+    const uint32_t lp3 = 3U * c->last_period_us;
+    return ((p >= c->cal.min_period_us) && (p <= c->cal.max_period_us) && ((4U * p) >= lp3) && ((2U * p) < lp3))
+           ? 1 : 0;
 }
 
-/* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth while synced
- * that is not a control point (as in dg_crank_advance), or while searching for the gap with a
- * confirmed period reference. Returns DG_CRANK_EV_TOOTH, or 0, changing
+/* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth (see
+ * dg_crank_period_normal) while synced that is not a control point, or while searching for the
+ * gap with a confirmed period reference. Returns DG_CRANK_EV_TOOTH, or 0, changing
  * nothing, for any other edge (then call dg_crank_tooth). It takes the edge's time and period and
  * counts it down in fast_left, leaving the settled fields to dg_crank_settle. fast_left, kept by
  * the decoder, is 0 unless synced without lost edges or a pending control point (then it counts
  * the teeth before the gap, the cam watchdog's limit, the edge counter's saturation or the next
  * control point, whichever comes first) or searching with a confirmed reference (then the edge
- * counter's room).
- * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
+ * counter's room). */
 static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
 {
     const uint32_t p = t_us - c->last_t_us;
-    uint32_t lp3;
-    if ((c->fast_left == 0U) || (p < c->cal.min_period_us) || (p > c->cal.max_period_us)) {
-        return 0U;
-    }
-    lp3 = 3U * c->last_period_us;
-    if (((4U * p) < lp3) || ((2U * p) >= lp3)) {
+    if ((c->fast_left == 0U) || (dg_crank_period_normal(c, p) == 0)) {
         return 0U;
     }
     c->last_period_us = p;

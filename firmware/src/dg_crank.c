@@ -133,15 +133,16 @@ static int is_ctrl_pos(const dg_crank_t *c, uint32_t pos, uint32_t bit)
     return ((pos < DG_CRANK_MAX_TEETH) && (((uint32_t)c->pos_flags[pos] & bit) != 0U)) ? 1 : 0;
 }
 
-/* Re-derive what follows from the state: the pos_flags bit for the revolution angles use, and
- * how many normal teeth the short path may take (dg_crank_tooth_fast, see dg_crank.h): none
- * unless synced without lost edges or a pending control point, then up to the tooth before the
- * gap, the cam watchdog's limit and the edge counter's saturation, stopping before the next
- * control point (ctrl_next: dg_crank_tooth times that one without the full classification when
- * its period is normal). Called after every change of those states outside the short path. */
 /* The teeth the short path took since the last settling, added to the settled fields (while
- * searching for the gap only the edge counter moves). Scaling and overflow: taken <= the run refresh() allowed: below the gap (angle steps < 3600,
- * one reduction mod 7200), the cam limit and the edge counter's saturation. */
+ * searching for the gap only the edge counter moves). Scaling and overflow: taken <= the run
+ * refresh() allowed: below the gap (angle steps < 3600, one reduction mod 7200), the cam limit
+ * and the edge counter's saturation. */
+/* The pos_flags bit of the revolution angles use now: rev 1 only when the phase is known. */
+static void set_ctrl_bit(dg_crank_t *c)
+{
+    c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
+}
+
 static inline void settle(dg_crank_t *c)
 {
     const uint32_t taken = c->run_base - c->fast_left;
@@ -211,35 +212,54 @@ static inline void next_run(dg_crank_t *c)
 #define DG_CRANK_SHORT_PATHS 1
 #endif
 
+/* Re-derive what follows from the state, the settled fields brought up to date first: the
+ * pos_flags bit for the revolution angles use, and the run of the short path (see next_run, and
+ * while searching for the gap with a confirmed reference: a normal tooth only renews it, anything
+ * else — the gap, noise, a stop — leaves the short path). Called after every change of those
+ * states outside the short path and its lanes. */
 static void refresh(dg_crank_t *c)
 {
     settle(c);
-    c->ctrl_bit = (uint8_t)(((c->phase_known != 0U) && (c->rev != 0U)) ? 2U : 1U);
-    if (DG_CRANK_SHORT_PATHS == 0) {
-        c->fast_left = 0U;
-        c->run_base = 0U;
-        c->ctrl_next = 0U;
-        c->gap_next = 0U;
-    } else if ((c->ok != 0U) && (c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
-        next_run(c);
-    } else if ((c->ok != 0U) && (c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) &&
-               (c->last_period_us != 0U)) {
-        /* searching for the gap with a confirmed reference: a normal tooth only renews it, and
-         * anything else (the gap, noise, a stop) leaves the short path */
-        c->fast_left = UINT32_MAX - c->edges;
-        c->run_base = c->fast_left;
-        c->ctrl_next = 0U;
-        c->gap_next = 0U;
-    } else {
-        c->fast_left = 0U;
-        c->run_base = 0U;
-        c->ctrl_next = 0U;
-        c->gap_next = 0U;
+    set_ctrl_bit(c);
+    c->fast_left = 0U;
+    c->run_base = 0U;
+    c->ctrl_next = 0U;
+    c->gap_next = 0U;
+    if ((DG_CRANK_SHORT_PATHS != 0) && (c->ok != 0U)) {
+        if ((c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
+            next_run(c);
+        } else if ((c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) && (c->last_period_us != 0U)) {
+            c->fast_left = UINT32_MAX - c->edges;
+            c->run_base = c->fast_left;
+        } else {
+            /* no short path until the state changes */
+        }
     }
 }
 
+/* A normal tooth (dg_crank_period_normal) after a run of the short path: its time, period, index,
+ * counters and angle taken as the full classification takes them (returns 1), else nothing
+ * changes (returns 0). Only where fast_left and ctrl_next say the index is below the tooth before
+ * the gap and the counters below their limits, with the settled fields up to date. */
+static inline uint32_t advance(dg_crank_t *c, uint32_t t_us)
+{
+    const uint32_t p = t_us - c->last_t_us;
+    uint32_t a;
+    if (dg_crank_period_normal(c, p) == 0) {
+        return 0U;
+    }
+    a = c->angle_deg10 + c->pitch_deg10; /* < 7200 + 3600 */
+    c->last_period_us = p;
+    c->last_t_us = t_us;
+    c->tooth += 1U;
+    c->edges += 1U;
+    c->teeth_since_cam += 1U;
+    c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+    return 1U;
+}
+
 /* A control point after a run of the short path (ctrl_next), its period normal and its tooth
- * taken by dg_crank_advance: time it as synced_tooth would, and set up the next run. */
+ * taken by advance(): time it as synced_tooth would, and set up the next run. */
 static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
 {
     uint32_t ev = DG_CRANK_EV_TOOTH;
@@ -469,7 +489,7 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
             skip_positions(c, from, pitches - 1U, p);
             if ((crossed != 0U) && (c->phase_known != 0U)) {
                 c->rev = (uint8_t)(c->rev ^ 1U);
-                refresh(c);
+                set_ctrl_bit(c);
             }
             c->tooth = tooth;
             c->last_period_us = p / pitches;
@@ -512,7 +532,7 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
                 c->rev = (uint8_t)(c->rev ^ 1U);
             }
         }
-        refresh(c);
+        set_ctrl_bit(c);
         c->last_period_us = p / (m + 1U);
         c->tooth = 0U;
         return ev | synced_tooth(c, t_us);
@@ -584,7 +604,7 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
         skip_positions(c, from, m + 1U, p);
         if (c->phase_known != 0U) {
             c->rev = (uint8_t)(c->rev ^ 1U);
-            refresh(c);
+            set_ctrl_bit(c);
         }
         c->tooth = (from == last) ? 1U : 0U;
         c->last_period_us = p / (m + 2U);
@@ -622,7 +642,7 @@ static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
     }
     if (c->phase_known != 0U) {
         c->rev = (uint8_t)(c->rev ^ 1U);
-        c->ctrl_bit = (uint8_t)((c->rev != 0U) ? 2U : 1U);
+        set_ctrl_bit(c);
     }
     c->last_period_us = p / (m + 1U);
     c->tooth = 0U;
@@ -652,7 +672,7 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
         return ev;
     }
     settle(c);
-    if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (dg_crank_advance(c, t_us) != 0U)) {
+    if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (advance(c, t_us) != 0U)) {
         return ctrl_point(c, t_us);
     }
     if ((c->fast_left == 0U) && (c->gap_next != 0U)) {

@@ -89,8 +89,8 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         ki_fmt, _ = _coef("PID kp/ti", [pid.kp / pid.ti_s], "mg per r/min s")
         smoke = p.air_mg_per_bar / (p.lambda_min * p.afr_stoich) / 100.0  # mg per kPa of boost
         sm_fmt, _ = _coef("smoke limit", [smoke], "mg per kPa")
-        # the firmware takes boost in Pa: the same limit per Pa, 9 more fractional bits (1/1000 <
-        # 2^-9 keeps it inside int32 whenever the per-kPa value is)
+        # the firmware takes boost in Pa and keeps only the limit per Pa: 9 more fractional bits
+        # than the per-kPa format (1/1000 < 2^-9 keeps it inside int32 whenever that one is)
         smp_fmt = QFormat("smoke limit per Pa", sm_fmt.frac + 9, smoke / 1000.0, "mg per Pa")
         inj_fmt, _ = _coef("injector", [1000.0 / eng["injector_flow_mg_per_ms"]], "us per mg")
         eta_fmt = choose("observer feedback gain eta", 1.0, unit="1")
@@ -153,7 +153,7 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "c": cd_fmt.quantise(lo.c),
         "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": ikh_fmt.quantise(1.0 / lo.k_h),
         "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
-        "u_max": u.quantise(p.u_max_mg), "smoke": sm_fmt.quantise(smoke), "smoke_pa": smp_fmt.quantise(smoke / 1000.0),
+        "u_max": u.quantise(p.u_max_mg), "smoke_pa": smp_fmt.quantise(smoke / 1000.0),
         "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": cranking_q,
         "overspeed_x": x.quantise(OVERSPEED_FACTOR * rated), "resume_x": x.quantise(OVERSPEED_RESUME * rated),
         "stall_us": STALL_TIME_US, "h_max_us": int(round(20e6 / (0.5 * p.closed_loop_rpm))),

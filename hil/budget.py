@@ -54,9 +54,26 @@ def build_elf() -> Path:
     return ELF
 
 
+DEFAULT_TIMING = Path(__file__).with_name("e200z4_timing.toml")
+
+
 def load_timing(path: Path | None = None) -> dict[str, int]:
-    path = path or Path(__file__).with_name("e200z4_timing.toml")
-    return dict(tomllib.loads(path.read_text())["cycles"])
+    """The [cycles] table of a timing file (default: the e200z4 one); another file must give whole
+    cycles >= 0 for exactly the default's instruction classes. Raises BudgetError."""
+    path = path or DEFAULT_TIMING
+    try:
+        timing = dict(tomllib.loads(path.read_text())["cycles"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise BudgetError(f"timing table {path}: {exc}") from None
+    if path != DEFAULT_TIMING:
+        want = set(load_timing())
+        if set(timing) != want:
+            raise BudgetError(f"timing table {path} must give cycles for exactly {', '.join(sorted(want))} "
+                              f"(it has {', '.join(sorted(timing)) or 'none'})")
+        bad = [k for k, v in timing.items() if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0)]
+        if bad:
+            raise BudgetError(f"timing table {path}: {', '.join(bad)} must be whole cycles >= 0")
+    return timing
 
 
 def _category(mnemonic: str) -> str:
@@ -337,7 +354,7 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
             teeth += 1
             t_last = int(d.signals["EdgeTime"])
             t_open = t_last if t_open is None else t_open
-        if control and d is not None and d.name == "CrankTooth":  # a governor step ran: the interval ends here
+        if control and tooth:  # a governor step ran: the interval ends here
             h_us = emu.read_u32(h_addr)
             close(h_us * 1e-6 if h_us > 0 else ((t_last - t_open) % 2**32) * 1e-6, True)
     h = np.array(hs)

@@ -359,18 +359,8 @@ def _cmd_budget(args) -> int:
 
     try:
         timing = load_timing(args.timing)
-    except (OSError, KeyError, ValueError) as exc:
-        print(f"dieselgov budget: error: timing table {args.timing}: {exc}", file=sys.stderr)
-        return 2
-    want = set(load_timing())
-    if set(timing) != want:
-        print(f"dieselgov budget: error: timing table {args.timing} must give cycles for exactly "
-              f"{', '.join(sorted(want))} (it has {', '.join(sorted(timing)) or 'none'})", file=sys.stderr)
-        return 2
-    bad = [k for k, v in timing.items() if not (isinstance(v, int) and v >= 0)]
-    if bad:
-        print(f"dieselgov budget: error: timing table {args.timing}: {', '.join(bad)} must be whole cycles >= 0",
-              file=sys.stderr)
+    except BudgetError as exc:
+        print(f"dieselgov budget: error: {exc}", file=sys.stderr)
         return 2
     try:
         elf = build_elf()

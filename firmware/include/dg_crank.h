@@ -58,6 +58,8 @@ typedef struct {
     uint8_t ctrl_bit;         /* the bit of pos_flags for the revolution angles use now */
     uint32_t fast_left;       /* normal teeth the short path may still take (see dg_crank.c) */
     uint32_t run_base;        /* fast_left when the settled fields were last brought up to date */
+    uint32_t win_lo;          /* the short path's period window: p is in it when p - win_lo < win_n */
+    uint32_t win_n;           /* (unsigned); 0 = empty. See dg_crank_tooth_fast. */
     uint8_t ctrl_next;        /* the tooth after them is a control point (then timed without
                                  the full classification when its period is normal) */
     uint8_t gap_next;         /* the edge after them is the gap (likewise) */
@@ -90,17 +92,23 @@ static inline int dg_crank_period_normal(const dg_crank_t *c, uint32_t p)
 
 /* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth (see
  * dg_crank_period_normal) while synced that is not a control point, or while searching for the
- * gap with a confirmed period reference. Returns DG_CRANK_EV_TOOTH, or 0, changing
- * nothing, for any other edge (then call dg_crank_tooth). It takes the edge's time and period and
- * counts it down in fast_left, leaving the settled fields to dg_crank_settle. fast_left, kept by
- * the decoder, is 0 unless synced without lost edges or a pending control point (then it counts
- * the teeth before the gap, the cam watchdog's limit, the edge counter's saturation or the next
- * control point, whichever comes first) or searching with a confirmed reference (then the edge
- * counter's room). */
+ * gap with a confirmed period reference, whose period lies in the window [win_lo, win_lo + win_n).
+ * Returns DG_CRANK_EV_TOOTH, or 0, changing nothing, for any other edge (then call
+ * dg_crank_tooth, which takes a normal tooth outside the window the same way). It takes the
+ * edge's time and period and counts it down in fast_left, leaving the settled fields to
+ * dg_crank_settle. fast_left, kept by the decoder, is 0 unless synced without lost edges or a
+ * pending control point (then it counts the teeth before the gap, the cam watchdog's limit, the
+ * edge counter's saturation or the next control point, whichever comes first) or searching with a
+ * confirmed reference (then the edge counter's room).
+ * The window (kept by the decoder while fast_left != 0) holds last_period_us, lies within
+ * [min_period_us, max_period_us] and within [c - c/8, c + c/8 + c/32] of some period c >= 1, so
+ * any two periods p, q in it have 0.75 <= p / q < 1.5: a period in the window is normal against
+ * last_period_us, and stays so for the next tooth once it is stored, without the products of
+ * dg_crank_period_normal (one subtraction and one unsigned comparison instead). */
 static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
 {
     const uint32_t p = t_us - c->last_t_us;
-    if ((c->fast_left == 0U) || (dg_crank_period_normal(c, p) == 0)) {
+    if ((c->fast_left == 0U) || ((p - c->win_lo) >= c->win_n)) {
         return 0U;
     }
     c->last_period_us = p;

@@ -38,8 +38,21 @@ void dg_ecu_init(dg_ecu_t *e, uint8_t select);
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q);
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x);
 void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa);
-/* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point). */
-uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
+/* The tooth interrupt past the decoder's short path: the full decoder and, at a control point,
+ * the governor step (see dg_ecu_tooth). */
+uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
+
+/* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point); *out is
+ * written only then. Inline, so that a plain tooth (the decoder's short path) costs the interrupt
+ * only its own few instructions. */
+static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
+{
+    e->stalled = 0U;
+    if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
+        return 0U;
+    }
+    return dg_ecu_tooth_full(e, t_us, out);
+}
 void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us);
 /* Background check at now_us (stall detection); returns the status word. */
 uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us);

@@ -12,21 +12,33 @@
 
 #include <stdint.h>
 
-/* Keep a function out of line, so that its caller's short path needs no stack frame. */
+/* The exact 64-bit product of two int32 values.
+ * Cost: one 32 x 32 -> 64 bit multiplication (mullw and mulhw on PowerPC). The empty asm
+ * statement (GCC only; it emits nothing) makes the operands opaque 32-bit values: without it
+ * GCC, which can see that an operand narrowed by dg_sat32 equals the 64-bit value it came from,
+ * multiplies those 64-bit values in full (four multiplications). */
+static inline int64_t dg_mul32(int32_t a, int32_t b)
+{
+    int32_t x = a;
+    int32_t y = b;
 #if defined(__GNUC__)
-#define DG_NOINLINE __attribute__((noinline))
-#else
-#define DG_NOINLINE
+    __asm__("" : "+r"(x), "+r"(y));
 #endif
+    return (int64_t)x * (int64_t)y;
+}
 
 /* Saturate a 64-bit value to int32.
- * Cost: v is in range when v + 2^31 (unsigned) has a zero high word: one add and one test. */
+ * Cost: v is in range when its high word is the sign extension of its low word: one comparison
+ * of 32-bit words. The in-range result is taken from the low word, so that a compiler keeps it
+ * a 32-bit value (a product with it stays one 32 x 32 -> 64 bit multiplication). */
 static inline int32_t dg_sat32(int64_t v)
 {
-    if (((uint64_t)v + 0x80000000ULL) <= 0xFFFFFFFFULL) {
-        return (int32_t)v;
+    const uint32_t hi = (uint32_t)((uint64_t)v >> 32);
+    const uint32_t lo = (uint32_t)v;
+    if (hi == (0U - (lo >> 31))) {
+        return (int32_t)lo;
     }
-    return (v < 0) ? INT32_MIN : INT32_MAX;
+    return ((hi >> 31) != 0U) ? INT32_MIN : INT32_MAX;
 }
 
 /* Saturate to [lo, hi]. */

@@ -171,6 +171,28 @@ void dg_crank_settle(dg_crank_t *c)
  * sensor does not put every tooth on the full classification. gap_next: the run ends at the
  * tooth before the gap, with the cam watchdog and the edge counter below their limits when the
  * gap comes and no control point in it, so the gap is taken without the full classification. */
+/* The short path's period window around c = last_period_us (see dg_crank_tooth_fast): [c - c/8,
+ * c + c/8 + c/32] within [min_period_us, max_period_us]; empty when c is outside those limits.
+ * For p, q in it: 4 p >= 4 (c - c/8) >= 3 (c + c/8 + c/32) >= 3 q (as 7 (c/8) + 3 (c/32) <= c)
+ * and 2 p <= 2 (c + c/8 + c/32) < 3 (c - c/8) <= 3 q (as 5 (c/8) + 2 (c/32) < c for c >= 1).
+ * Scaling and overflow: c <= max_period_us <= 2^20, so c + c/8 + c/32 < 2^21. */
+static inline void set_window(dg_crank_t *c)
+{
+    const uint32_t lp = c->last_period_us;
+    uint32_t lo;
+    uint32_t hi;
+    c->win_lo = 0U;
+    c->win_n = 0U;
+    if ((lp != 0U) && (lp >= c->cal.min_period_us) && (lp <= c->cal.max_period_us)) {
+        lo = lp - (lp >> 3);
+        hi = lp + (lp >> 3) + (lp >> 5);
+        lo = (lo < c->cal.min_period_us) ? c->cal.min_period_us : lo;
+        hi = (hi > c->cal.max_period_us) ? c->cal.max_period_us : hi;
+        c->win_lo = lo;
+        c->win_n = (hi - lo) + 1U; /* lo <= lp <= hi */
+    }
+}
+
 static inline void next_run(dg_crank_t *c)
 {
     uint32_t left = 0U;
@@ -203,6 +225,9 @@ static inline void next_run(dg_crank_t *c)
     c->run_base = left;
     c->ctrl_next = ctrl_next;
     c->gap_next = gap_next;
+    if (left != 0U) {
+        set_window(c);
+    }
 }
 
 /* DG_CRANK_FULL_ONLY (a test build): no short path, every edge takes the full classification. */
@@ -231,6 +256,7 @@ static void refresh(dg_crank_t *c)
         } else if ((c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) && (c->last_period_us != 0U)) {
             c->fast_left = UINT32_MAX - c->edges;
             c->run_base = c->fast_left;
+            set_window(c);
         } else {
             /* no short path until the state changes */
         }
@@ -670,6 +696,15 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     ev = dg_crank_tooth_fast(c, t_us);
     if (ev != 0U) {
         return ev;
+    }
+    if ((c->fast_left != 0U) && (dg_crank_period_normal(c, t_us - c->last_t_us) != 0)) {
+        /* a normal tooth the short path may take, outside its window: taken as it would, and the
+         * window moved to it */
+        c->last_period_us = t_us - c->last_t_us;
+        c->last_t_us = t_us;
+        c->fast_left -= 1U;
+        set_window(c);
+        return DG_CRANK_EV_TOOTH;
     }
     settle(c);
     if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (advance(c, t_us) != 0U)) {

@@ -68,22 +68,9 @@ static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
     e->ref_x = dg_sat32((int64_t)e->ref_x + gap);
 }
 
-/* The tooth interrupt. A plain tooth (the decoder's short path) returns at once; *out is written
- * only when the governor step ran (return 1). */
-static DG_NOINLINE uint32_t ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
-
-uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
-{
-    e->stalled = 0U;
-    if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
-        return 0U;
-    }
-    return ecu_tooth_full(e, t_us, out);
-}
-
-/* The rest of the tooth interrupt: the decoder's full path and, at a control point, the governor
- * step. */
-static DG_NOINLINE uint32_t ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
+/* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path and, at a
+ * control point, the governor step. */
+uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
     dg_gov_in_t in;
     uint32_t pos;
@@ -123,7 +110,7 @@ static DG_NOINLINE uint32_t ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_inject
     out->fuel_q = e->last.u;
     if (e->last.u > 0) {
         int64_t pulse = (int64_t)dg_cal.dead_us +
-                dg_requant((int64_t)dg_cal.us_per_mg * (int64_t)e->last.u, DG_F_INJ + DG_F_U, 0U);
+                dg_requant(dg_mul32(dg_cal.us_per_mg, e->last.u), DG_F_INJ + DG_F_U, 0U);
         out->pulse_us = (pulse > (int64_t)dg_cal.pulse_max_us) ? dg_cal.pulse_max_us : (uint32_t)pulse;
     }
     return 1U;

@@ -88,10 +88,10 @@ static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
 {
 #if (DG_F_B + DG_F_X) == (DG_F_C + DG_F_U)
     /* the two products share a format: one requantisation of their sum (< 2^63) */
-    return dg_requant(((int64_t)b * (int64_t)x) + ((int64_t)c * (int64_t)u), DG_F_B + DG_F_X, DG_F_D);
+    return dg_requant((dg_mul32(b, x)) + (dg_mul32(c, u)), DG_F_B + DG_F_X, DG_F_D);
 #else
-    int64_t bx = dg_requant((int64_t)b * (int64_t)x, DG_F_B + DG_F_X, DG_F_D);
-    int64_t cu = dg_requant((int64_t)c * (int64_t)u, DG_F_C + DG_F_U, DG_F_D);
+    int64_t bx = dg_requant(dg_mul32(b, x), DG_F_B + DG_F_X, DG_F_D);
+    int64_t cu = dg_requant(dg_mul32(c, u), DG_F_C + DG_F_U, DG_F_D);
     return bx + cu;
 #endif
 }
@@ -119,20 +119,20 @@ static int32_t fhan_inv(int32_t x1, int32_t x2, int32_t r0, int32_t h0, int32_t 
         *fault = 1U;
         return 0;
     }
-    d = dg_sat32(dg_requant((int64_t)r0 * (int64_t)h0, DG_F_R0 + DG_F_T, DG_F_D));
-    d0 = dg_sat32(dg_requant((int64_t)h0 * (int64_t)d, DG_F_T + DG_F_D, DG_F_X));
-    y = dg_sat32((int64_t)x1 + dg_requant((int64_t)h0 * (int64_t)x2, DG_F_T + DG_F_D, DG_F_X));
+    d = dg_sat32(dg_requant(dg_mul32(r0, h0), DG_F_R0 + DG_F_T, DG_F_D));
+    d0 = dg_sat32(dg_requant(dg_mul32(h0, d), DG_F_T + DG_F_D, DG_F_X));
+    y = dg_sat32((int64_t)x1 + dg_requant(dg_mul32(h0, x2), DG_F_T + DG_F_D, DG_F_X));
     if (abs32(y) > d0) {
         const int64_t lim = (int64_t)1 << 62;
-        int64_t d2 = (int64_t)d * (int64_t)d;
+        int64_t d2 = dg_mul32(d, d);
         /* 8 r0 |y| in Q 2F_D is r0 |y| in Q (2F_D + 3) */
-        int64_t ry = dg_requant((int64_t)r0 * (int64_t)abs32(y), DG_F_R0 + DG_F_X, 2U * DG_F_D + 3U);
+        int64_t ry = dg_requant(dg_mul32(r0, abs32(y)), DG_F_R0 + DG_F_X, 2U * DG_F_D + 3U);
         int64_t arg = (d2 > lim - ry) ? lim : (d2 + ry);
         int64_t a0 = (int64_t)dg_isqrt64((uint64_t)arg); /* <= 2^31: kept wide */
         int32_t half = dg_sat32((a0 - (int64_t)d) / 2);
         a = sat_add(x2, (y > 0) ? half : -half);
     } else {
-        a = sat_add(x2, dg_sat32(dg_requant((int64_t)y * (int64_t)inv_h0, DG_F_X + DG_F_IH, DG_F_D)));
+        a = sat_add(x2, dg_sat32(dg_requant(dg_mul32(y, inv_h0), DG_F_X + DG_F_IH, DG_F_D)));
     }
     if (abs32(a) > d) {
         return (a > 0) ? -r0v : r0v;
@@ -142,7 +142,7 @@ static int32_t fhan_inv(int32_t x1, int32_t x2, int32_t r0, int32_t h0, int32_t 
         return 0;
     }
     /* -r0 a / d = -a / h0, within +/-r0 up to rounding (|a| <= d) */
-    v = dg_sat32(-dg_requant((int64_t)a * (int64_t)inv_h0, DG_F_D + DG_F_IH, DG_F_V));
+    v = dg_sat32(-dg_requant(dg_mul32(a, inv_h0), DG_F_D + DG_F_IH, DG_F_V));
     return dg_clamp32(v, -r0v, r0v);
 }
 
@@ -298,19 +298,19 @@ static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q, int32_t inv_h)
     uint32_t fault = 0U;
     if (g->h_prev > 0) { /* e2 ~ (e1(k) - e1(k-1)) / h(k-1), 1/h(k-1) = x(k-1) / 20 */
         const int32_t inv_h_prev = g->x_prev / 5; /* 1/s, Q (F_X + 2) */
-        e2 = dg_sat32(dg_requant((int64_t)dg_sat32((int64_t)g->e1 - (int64_t)g->e1_prev) * (int64_t)inv_h_prev,
+        e2 = dg_sat32(dg_requant(dg_mul32(dg_sat32((int64_t)g->e1 - (int64_t)g->e1_prev), inv_h_prev),
                                  2U * DG_F_X + 2U, DG_F_D));
     }
-    x2 = dg_sat32(dg_requant((int64_t)dg_cal.c * (int64_t)e2, DG_F_CD + DG_F_D, DG_F_D));
-    h0 = dg_sat32(dg_requant((int64_t)dg_cal.k_h * (int64_t)h_q, DG_F_CD + DG_F_T, DG_F_T));
+    x2 = dg_sat32(dg_requant(dg_mul32(dg_cal.c, e2), DG_F_CD + DG_F_D, DG_F_D));
+    h0 = dg_sat32(dg_requant(dg_mul32(dg_cal.k_h, h_q), DG_F_CD + DG_F_T, DG_F_T));
     /* 1/h0 = (1/h) / k_h */
     v = fhan_inv(g->e1, x2, dg_cal.r0, h0,
-                 dg_sat32(dg_requant((int64_t)inv_h * (int64_t)dg_cal.inv_k_h, DG_F_X + 2U + DG_F_IKH, DG_F_IH)), &fault);
-    v = dg_sat32((int64_t)v - dg_requant((int64_t)dg_cal.lambda * (int64_t)e2, DG_F_LAM + DG_F_D, DG_F_V));
+                 dg_sat32(dg_requant(dg_mul32(inv_h, dg_cal.inv_k_h), DG_F_X + 2U + DG_F_IKH, DG_F_IH)), &fault);
+    v = dg_sat32((int64_t)v - dg_requant(dg_mul32(dg_cal.lambda, e2), DG_F_LAM + DG_F_D, DG_F_V));
     rate = model_rate_bc(mb, mc, g->x_prev, u) + (int64_t)g->z2;
     g->z2_prev = g->z2;
-    g->z1 = dg_sat32((int64_t)g->z1 + dg_requant((int64_t)h_q * (int64_t)dg_sat32(rate), DG_F_T + DG_F_D, DG_F_X));
-    g->z2 = dg_sat32((int64_t)g->z2 + dg_requant((int64_t)h_q * (int64_t)v, DG_F_T + DG_F_V, DG_F_D));
+    g->z1 = dg_sat32((int64_t)g->z1 + dg_requant(dg_mul32(h_q, dg_sat32(rate)), DG_F_T + DG_F_D, DG_F_X));
+    g->z2 = dg_sat32((int64_t)g->z2 + dg_requant(dg_mul32(h_q, v), DG_F_T + DG_F_V, DG_F_D));
     g->h_prev = h_q;
     if (fault != 0U) {
         g->status |= DG_FAULT_ARITH;
@@ -347,9 +347,9 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
     }
     acc = (k_p * ((int64_t)in->ref_x - (int64_t)x)) + ((r.down != 0U) ? -ramp_sum : ramp_sum);
     acc = sat_wide(acc); /* into acc_add's operand range */
-    acc = acc_add(acc, -dg_requant((int64_t)t->k_dx * (int64_t)dx, DG_F_KX + DG_F_X, facc));
-    acc = acc_add(acc, -dg_requant((int64_t)t->k_dd * (int64_t)dd, DG_F_KDD + DG_F_D, facc));
-    acc = acc_add(acc, -dg_requant((int64_t)t->k_du * (int64_t)du_prev, DG_F_KDU + DG_F_U, facc));
+    acc = acc_add(acc, -dg_requant(dg_mul32(t->k_dx, dx), DG_F_KX + DG_F_X, facc));
+    acc = acc_add(acc, -dg_requant(dg_mul32(t->k_dd, dd), DG_F_KDD + DG_F_D, facc));
+    acc = acc_add(acc, -dg_requant(dg_mul32(t->k_du, du_prev), DG_F_KDU + DG_F_U, facc));
     return dg_sat32(dg_requant(acc, facc, DG_F_U));
 }
 
@@ -368,8 +368,8 @@ static int32_t dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t xr[D
     int64_t ep[DG_P];       /* prediction error, Q F_X */
     int64_t hs[DG_M][DG_M]; /* Hessian, Q20 */
     int64_t gr[DG_M];       /* gradient, then the solution, Q20 */
-    int64_t a = ((int64_t)1 << 30) + dg_requant((int64_t)b * (int64_t)h_q, DG_F_B + DG_F_T, 30U);
-    int64_t ch = dg_requant((int64_t)c * (int64_t)h_q, DG_F_C + DG_F_T, 30U);
+    int64_t a = ((int64_t)1 << 30) + dg_requant(dg_mul32(b, h_q), DG_F_B + DG_F_T, 30U);
+    int64_t ch = dg_requant(dg_mul32(c, h_q), DG_F_C + DG_F_T, 30U);
     int64_t h20 = dg_requant((int64_t)h_q, DG_F_T, 20U);
     int64_t pw = (int64_t)1 << 30;
     uint32_t i;
@@ -450,9 +450,9 @@ static int32_t dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t xr[D
 static int32_t pid_move(dg_gov_t *g, int32_t e, int32_t h_q, int32_t u_lmt)
 {
     /* ki e in mg/s kept in int64 (|ki e| < 2^34 in Q F_U), times h (< 2^28): below 2^62 */
-    int64_t ki_e = dg_requant((int64_t)dg_cal.pid_ki * (int64_t)e, DG_F_KI + DG_F_X, DG_F_U);
+    int64_t ki_e = dg_requant(dg_mul32(dg_cal.pid_ki, e), DG_F_KI + DG_F_X, DG_F_U);
     int32_t integ = sat_add(g->integ, dg_sat32(dg_requant(ki_e * (int64_t)h_q, DG_F_U + DG_F_T, DG_F_U)));
-    int32_t p = dg_sat32(dg_requant((int64_t)dg_cal.pid_kp * (int64_t)e, DG_F_KP + DG_F_X, DG_F_U));
+    int32_t p = dg_sat32(dg_requant(dg_mul32(dg_cal.pid_kp, e), DG_F_KP + DG_F_X, DG_F_U));
     int32_t u = sat_add(p, integ);
     if (u > u_lmt) {
         integ = dg_sat32((int64_t)integ - ((int64_t)u - (int64_t)u_lmt));
@@ -538,7 +538,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         g->e1_prev = g->e1;
         g->e1 = dg_sat32((int64_t)g->z1 - (int64_t)x);
         dd = dg_sat32((int64_t)g->z2 - (int64_t)g->z2_prev);
-        dd = dg_sat32(dg_requant((int64_t)dg_cal.eta * (int64_t)dd, DG_F_ETA + DG_F_D, DG_F_D));
+        dd = dg_sat32(dg_requant(dg_mul32(dg_cal.eta, dd), DG_F_ETA + DG_F_D, DG_F_D));
         dx = dg_sat32((int64_t)x - (int64_t)g->x_prev);
         du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
         if (g->select == DG_GOV_DOLMMPC) {

@@ -77,11 +77,6 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     if ((dg_crank_tooth(&e->crank, t_us) & DG_CRANK_EV_CONTROL) == 0U) {
         return 0U;
     }
-    out->cylinder = 0U;
-    out->soi_deg10 = 0;
-    out->pulse_us = 0U;
-    out->fuel_q = 0;
-    out->tdc_deg10 = 0U;
     ramp_reference(e, e->crank.h_us);
     in.h_us = e->crank.h_us;
     in.ref_x = e->ref_x;
@@ -99,15 +94,23 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     e->steps++;
     e->status |= e->gov.status | e->crank.status;
     if (e->crank.phase_known == 0U) {
-        return 1U; /* no cylinder known: nothing is injected */
+        /* no cylinder known: nothing is injected */
+        out->cylinder = 0U;
+        out->soi_deg10 = 0;
+        out->pulse_us = 0U;
+        out->fuel_q = 0;
+        out->tdc_deg10 = 0U;
+        return 1U;
     }
     /* the next TDC is 60 deg ahead of the control point (the event may come one tooth late,
-     * after a lost control tooth: round down to that TDC) */
-    out->tdc_deg10 = (((e->crank.angle_deg10 + 600U) / 1200U) * 1200U) % 7200U;
-    pos = (out->tdc_deg10 / 1200U) % 6U;
+     * after a lost control tooth: round down to that TDC): the q-th TDC from 0 deg, q mod 6 the
+     * position in the firing order (the cycle angle is below 7200, so q <= 6) */
+    pos = ((e->crank.angle_deg10 + 600U) / 1200U) % 6U;
+    out->tdc_deg10 = pos * 1200U;
     out->cylinder = dg_cal.firing_order[pos];
     out->soi_deg10 = dg_cal.soi_deg10;
     out->fuel_q = e->last.u;
+    out->pulse_us = 0U;
     if (e->last.u > 0) {
         int64_t pulse = (int64_t)dg_cal.dead_us +
                 dg_requant(dg_mul32(dg_cal.us_per_mg, e->last.u), DG_F_INJ + DG_F_U, 0U);

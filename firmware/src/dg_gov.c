@@ -61,26 +61,6 @@ static int32_t sat_add(int32_t a, int32_t b)
     return dg_sat32((int64_t)a + (int64_t)b);
 }
 
-/* Wide accumulators: a value saturated to +/-2^62, and a + b saturated (operands within +/-2^62). */
-#define DG_WIDE_LIM ((int64_t)0x4000000000000000LL)
-static int64_t sat_wide(int64_t v)
-{
-    int64_t s = v;
-    if (s > DG_WIDE_LIM) {
-        s = DG_WIDE_LIM;
-    } else if (s < -DG_WIDE_LIM) {
-        s = -DG_WIDE_LIM;
-    } else {
-        /* in range */
-    }
-    return s;
-}
-
-static int64_t acc_add(int64_t a, int64_t b)
-{
-    return sat_wide(a + b); /* |a|, |b| <= 2^62: no overflow */
-}
-
 /* Model rate B x + C u of eq (36) for one table.
  * Scaling and overflow: B (Q F_B) * x (Q F_X) and C (Q F_C) * u (Q F_U) in int64 (each < 2^62),
  * requantised to Q F_D (together when their formats agree), summed in int64; the caller narrows. */
@@ -326,12 +306,18 @@ static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q, int32_t inv_h)
  * Scaling and overflow: sum |k| < 2^32 (codegen refuses more), |D| < 2^31, m_i <= mag < 2^31:
  * K_P D, step w_cum[n] (= sum_{i<=n} k_i i step, each i step < mag), mag (k_cum[P] - k_cum[n])
  * and the whole sum are below 2^63 in magnitude (two in-range int64 whose true sum is in range
- * do not overflow); the sum is saturated to +/-2^62 (Q F_K + F_X), the other terms requantised
- * to that format and added with saturation; one saturating narrow to Q F_U. */
+ * do not overflow). That sum (Q F_K + F_X) and the three products of two int32 (each below
+ * 2^62) are rounded to Q DG_F_MACC = F_U + 8, at least 17 bits below each of their formats (the
+ * #error below), so each is below 2^46 and their sum below 2^48: no saturation before the one
+ * rounding narrow to Q F_U. */
+#define DG_F_MACC (DG_F_U + 8U)
+#if ((DG_F_K + DG_F_X) < (DG_F_MACC + 17U)) || ((DG_F_KX + DG_F_X) < (DG_F_MACC + 17U)) || \
+    ((DG_F_KDD + DG_F_D) < (DG_F_MACC + 17U)) || ((DG_F_KDU + DG_F_U) < (DG_F_MACC + 17U))
+#error "dolmmpc_move needs the gain formats at least 17 bits above DG_F_U + 8"
+#endif
 static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t h_q, int32_t x, int32_t dx,
                             int32_t dd, int32_t du_prev)
 {
-    const uint32_t facc = DG_F_K + DG_F_X;
     const int64_t k_p = t->k_cum[DG_P];
     dg_ramp_t r;
     int64_t ramp_sum = 0; /* sum_i k_i m_i */
@@ -345,12 +331,12 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
         }
         ramp_sum = (r.step * t->w_cum[n]) + ((int64_t)r.mag * (k_p - t->k_cum[n]));
     }
-    acc = (k_p * ((int64_t)in->ref_x - (int64_t)x)) + ((r.down != 0U) ? -ramp_sum : ramp_sum);
-    acc = sat_wide(acc); /* into acc_add's operand range */
-    acc = acc_add(acc, -dg_requant(dg_mul32(t->k_dx, dx), DG_F_KX + DG_F_X, facc));
-    acc = acc_add(acc, -dg_requant(dg_mul32(t->k_dd, dd), DG_F_KDD + DG_F_D, facc));
-    acc = acc_add(acc, -dg_requant(dg_mul32(t->k_du, du_prev), DG_F_KDU + DG_F_U, facc));
-    return dg_sat32(dg_requant(acc, facc, DG_F_U));
+    acc = dg_shr_round((k_p * ((int64_t)in->ref_x - (int64_t)x)) + ((r.down != 0U) ? -ramp_sum : ramp_sum),
+                       (DG_F_K + DG_F_X) - DG_F_MACC);
+    acc -= dg_shr_round(dg_mul32(t->k_dx, dx), (DG_F_KX + DG_F_X) - DG_F_MACC);
+    acc -= dg_shr_round(dg_mul32(t->k_dd, dd), (DG_F_KDD + DG_F_D) - DG_F_MACC);
+    acc -= dg_shr_round(dg_mul32(t->k_du, du_prev), (DG_F_KDU + DG_F_U) - DG_F_MACC);
+    return dg_sat32(dg_shr_round(acc, DG_F_MACC - DG_F_U));
 }
 
 /* DOLMPC first move: the prediction matrices of eq (44) rebuilt from h(k) and the scheduled
@@ -473,26 +459,20 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
     int32_t u_cmd;
     int64_t smoke;
 
-    dg_gov_in_t inp = *in;
+    dg_gov_in_t inp;
     const int32_t ref_max = dg_sat32(2 * (int64_t)dg_cal.overspeed_x);
 
-    out->x = 0;
-    out->u_cmd = 0;
-    out->u = 0;
-    out->u_lmt = 0;
-    out->z1 = 0;
-    out->z2 = 0;
-    out->mode = DG_MODE_STOPPED;
-    out->table = g->active;
-    /* references outside 0 .. 2 x the overspeed limit, or a negative ramp, are implausible */
-    if ((inp.ref_x < 0) || (inp.ref_x > ref_max) || (inp.target_x < 0) || (inp.target_x > ref_max) ||
-        (inp.ramp_x < 0) || (inp.ramp_x > ref_max)) {
+    /* references outside 0 .. 2 x the overspeed limit, or a negative ramp, are implausible:
+     * flagged, and a clamped copy is used */
+    if ((in->ref_x < 0) || (in->ref_x > ref_max) || (in->target_x < 0) || (in->target_x > ref_max) ||
+        (in->ramp_x < 0) || (in->ramp_x > ref_max)) {
         g->status |= DG_FAULT_BAD_INPUT;
+        inp = *in;
         inp.ref_x = dg_clamp32(inp.ref_x, 0, ref_max);
         inp.target_x = dg_clamp32(inp.target_x, 0, ref_max);
         inp.ramp_x = dg_clamp32(inp.ramp_x, 0, ref_max);
+        in = &inp;
     }
-    in = &inp;
     if (g->active >= DG_N_TABLES) {
         g->active = 0U; /* corrupted state: back to a valid table */
         g->status |= DG_FAULT_ARITH;
@@ -501,7 +481,14 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         /* no valid step time: faster than the speed format holds, or (in closed loop) slower
          * than the slowest step the observer's time format holds: no fuel */
         g->status |= DG_FAULT_BAD_INPUT;
+        out->x = 0;
+        out->u_cmd = 0;
+        out->u = 0;
+        out->u_lmt = 0;
+        out->z1 = 0;
+        out->z2 = 0;
         out->mode = DG_MODE_STOPPED;
+        out->table = g->active;
         g->u_prev2 = g->u_prev;
         g->u_prev = 0;
         return;

@@ -263,29 +263,8 @@ static void refresh(dg_crank_t *c)
     }
 }
 
-/* A normal tooth (dg_crank_period_normal) after a run of the short path: its time, period, index,
- * counters and angle taken as the full classification takes them (returns 1), else nothing
- * changes (returns 0). Only where fast_left and ctrl_next say the index is below the tooth before
- * the gap and the counters below their limits, with the settled fields up to date. */
-static inline uint32_t advance(dg_crank_t *c, uint32_t t_us)
-{
-    const uint32_t p = t_us - c->last_t_us;
-    uint32_t a;
-    if (dg_crank_period_normal(c, p) == 0) {
-        return 0U;
-    }
-    a = c->angle_deg10 + c->pitch_deg10; /* < 7200 + 3600 */
-    c->last_period_us = p;
-    c->last_t_us = t_us;
-    c->tooth += 1U;
-    c->edges += 1U;
-    c->teeth_since_cam += 1U;
-    c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
-    return 1U;
-}
-
 /* A control point after a run of the short path (ctrl_next), its period normal and its tooth
- * taken by advance(): time it as synced_tooth would, and set up the next run. */
+ * taken by ctrl_lane(): time it as synced_tooth would, and set up the next run. */
 static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
 {
     uint32_t ev = DG_CRANK_EV_TOOTH;
@@ -297,6 +276,31 @@ static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
     c->have_ctrl = 1U;
     next_run(c);
     return ev;
+}
+
+/* The control point that ends a run of the short path (fast_left == 0 with ctrl_next): a normal
+ * tooth (dg_crank_period_normal) is taken as settle() and the full classification take it, the
+ * run's teeth and this one added to the settled fields at once, and timed (returns its events,
+ * never 0); any other edge changes nothing (returns 0). ctrl_next is set only while synced, for a
+ * run that ends below the tooth before the gap with the counters below their limits (next_run):
+ * n teeth of one revolution, so n * pitch < 3600 and the angle wraps at most once. */
+static inline uint32_t ctrl_lane(dg_crank_t *c, uint32_t t_us)
+{
+    const uint32_t p = t_us - c->last_t_us;
+    const uint32_t n = c->run_base + 1U; /* run_base - fast_left teeth unsettled, and this one */
+    uint32_t a;
+    if (dg_crank_period_normal(c, p) == 0) {
+        return 0U;
+    }
+    a = c->angle_deg10 + (n * c->pitch_deg10); /* < 7200 + 3600 */
+    c->last_period_us = p;
+    c->last_t_us = t_us;
+    c->tooth += n;
+    c->edges += n;
+    c->teeth_since_cam += n;
+    c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+    c->run_base = 0U;
+    return ctrl_point(c, t_us);
 }
 
 /* The n wheel positions after `from` were skipped (a lost tooth or the gap) between the last
@@ -697,19 +701,25 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     if (ev != 0U) {
         return ev;
     }
-    if ((c->fast_left != 0U) && (dg_crank_period_normal(c, t_us - c->last_t_us) != 0)) {
-        /* a normal tooth the short path may take, outside its window: taken as it would, and the
-         * window moved to it */
-        c->last_period_us = t_us - c->last_t_us;
-        c->last_t_us = t_us;
-        c->fast_left -= 1U;
-        set_window(c);
-        return DG_CRANK_EV_TOOTH;
+    if (c->fast_left != 0U) {
+        if (dg_crank_period_normal(c, t_us - c->last_t_us) != 0) {
+            /* a normal tooth the short path may take, outside its window: taken as it would, and
+             * the window moved to it */
+            c->last_period_us = t_us - c->last_t_us;
+            c->last_t_us = t_us;
+            c->fast_left -= 1U;
+            set_window(c);
+            return DG_CRANK_EV_TOOTH;
+        }
+    } else if (c->ctrl_next != 0U) {
+        ev = ctrl_lane(c, t_us);
+        if (ev != 0U) {
+            return ev;
+        }
+    } else {
+        /* no run, or the gap is next (below) */
     }
     settle(c);
-    if ((c->fast_left == 0U) && (c->ctrl_next != 0U) && (advance(c, t_us) != 0U)) {
-        return ctrl_point(c, t_us);
-    }
     if ((c->fast_left == 0U) && (c->gap_next != 0U)) {
         ev = gap_expected(c, t_us);
         if (ev != 0U) {

@@ -64,6 +64,16 @@ def test_isqrt64(v):
     assert r * r <= v < (r + 1) * (r + 1)
 
 
+@given(st.integers(0, 2**32 - 1), st.sampled_from([-1, 0, 1, "2k", "2k+1"]))
+@settings(max_examples=300, deadline=None, database=None)
+def test_isqrt64_next_to_squares(k, step):
+    """Where the root changes (k^2 - 1, k^2, k^2 + 1, k^2 + 2k = (k+1)^2 - 1, (k+1)^2): the Newton step's
+    overshoot and the fix-up loops are tested where they matter."""
+    v = k * k + {"2k": 2 * k, "2k+1": 2 * k + 1}.get(step, step)
+    if 0 <= v < 2**64:
+        assert lib.dg_isqrt64(v) == math.isqrt(v)
+
+
 @given(st.integers(1, 2**32 - 1), st.data())
 @settings(max_examples=300, deadline=None, database=None)
 def test_64_by_32_division_is_exact(d, data):

@@ -117,6 +117,10 @@ static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
     return DG_CRANK_EV_TOOTH;
 }
 
+/* dg_crank_tooth for an edge dg_crank_tooth_fast has just returned 0 for (the interrupt's path
+ * past the inline short path: the short path is not tried again). */
+uint32_t dg_crank_tooth_full(dg_crank_t *c, uint32_t t_us);
+
 /* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count). */
 void dg_crank_lost(dg_crank_t *c, uint32_t n);
 /* A cam edge at t_us. */

@@ -206,12 +206,17 @@ static inline int32_t dg_div_q(int32_t a, uint32_t fa, int32_t b, uint32_t fb, u
     return dg_sdiv_sat(dg_requant((int64_t)a, fa, fo + fb), b);
 }
 
-/* floor(sqrt(v)) of a 64-bit unsigned value, exact. The top 32 bits (normalised by an even
- * shift) give a first guess from a 48-entry table, two Newton steps on 32 bits refine it to
- * within 2 of their root (16 bits), one Newton step on the whole value (dg_udiv64_32) brings
- * it within a few units of the root (the error squares), and comparisons of squares fix that.
- * Scaling and overflow: the 32-bit guesses are <= 2^16; every root below 2^32 and its square
- * below 2^64 (the last is checked before r + 1 is squared). */
+/* floor(sqrt(v)) of a 64-bit unsigned value, exact.
+ * v is normalised by an even left shift 2k to t in [2^62, 2^64), whose top word T is in [2^30,
+ * 2^32): a 48-entry table and two Newton steps on 32 bits give s = floor(sqrt(T)) (fixed by
+ * comparing squares), so R = s 2^16 <= sqrt(t) < R + 2^16 + 2. One Newton step from R on the
+ * whole t, r = floor((R^2 + t) / (2R)) = R + floor((t - R^2) / 2^17 / s), needs only a 32-bit
+ * division: t - R^2 = (T - s^2) 2^32 + (t mod 2^32) with T - s^2 <= 2s < 2^17, so
+ * floor((t - R^2) / 2^17) < 2^32. The step never falls below floor(sqrt(t)) (the Newton iterate
+ * (R + t/R)/2 is at least sqrt(t)) and overshoots it by at most (sqrt(t) - R)^2 / (2R) < 2, so
+ * at most two comparisons of squares fix it; floor(sqrt(v)) = floor(r / 2^k).
+ * Scaling and overflow: the 32-bit guesses are <= 2^16 (capped at 2^16 - 1 before squaring);
+ * r <= 2^32 + 2^17 is capped at 2^32 - 1 (above floor(sqrt(t)) <= 2^32 - 1) before squaring. */
 static inline uint32_t dg_isqrt64(uint64_t v)
 {
     /* ceil(sqrt((i + 17) 2^26)): above sqrt(t) for t >> 26 == i + 16 */
@@ -220,42 +225,32 @@ static inline uint32_t dg_isqrt64(uint64_t v)
         44116U, 44870U, 45612U, 46341U, 47060U, 47768U, 48465U, 49152U, 49830U, 50499U, 51160U, 51811U,
         52455U, 53091U, 53719U, 54340U, 54954U, 55561U, 56162U, 56756U, 57344U, 57927U, 58503U, 59074U,
         59639U, 60199U, 60754U, 61304U, 61849U, 62389U, 62924U, 63455U, 63982U, 64504U, 65022U, 65536U};
-    const uint32_t hi = (uint32_t)(v >> 32);
-    const uint32_t nlz = (hi != 0U) ? dg_nlz32(hi) : (32U + dg_nlz32((uint32_t)v));
-    uint32_t sh;  /* even: v >> sh has 31 or 32 significant bits (or v < 2^32) */
-    uint32_t up;
-    uint32_t t;
-    uint32_t r;
-    uint64_t rr;
+    const uint32_t v_hi = (uint32_t)(v >> 32);
+    uint32_t k2; /* the even normalising shift 2k */
+    uint64_t t;
+    uint32_t tt;
+    uint32_t s;
+    uint64_t r;
     if (v == 0U) {
         return 0U;
     }
-    sh = (nlz >= 32U) ? 0U : ((33U - nlz) & ~1U);
-    t = (uint32_t)(v >> sh);
-    up = (t < 0x40000000UL) ? (dg_nlz32(t) & ~1U) : 0U; /* v < 2^30: normalise t by an even left shift */
-    t <<= up;                                           /* 2^30 <= t < 2^32 */
-    r = guess[(t >> 26) - 16U];                         /* >= sqrt(t), within 3 % */
-    r = (r + (t / r)) >> 1;                             /* within 0.05 % */
-    r = (r + (t / r)) >> 1;                             /* >= floor(sqrt(t)), within 2 */
-    if (sh != 0U) {
-        /* one Newton step on the whole value from r 2^(sh/2) (capped below 2^32) */
-        const uint64_t big = (uint64_t)r << (sh / 2U);
-        const uint32_t r0 = (big > 0xFFFFFFFFULL) ? 0xFFFFFFFFUL : (uint32_t)big;
-        const uint32_t q = ((uint32_t)(v >> 32) >= r0) ? 0xFFFFFFFFUL : dg_udiv64_32(v, r0);
-        const uint64_t sum = ((uint64_t)r0 + (uint64_t)q) >> 1;
-        r = (sum > 0xFFFFFFFFULL) ? 0xFFFFFFFFUL : (uint32_t)sum;
-    } else {
-        r >>= up / 2U;
+    k2 = ((v_hi != 0U) ? dg_nlz32(v_hi) : (32U + dg_nlz32((uint32_t)v))) & ~1U;
+    t = v << k2;
+    tt = (uint32_t)(t >> 32);                 /* 2^30 <= tt < 2^32 */
+    s = guess[(tt >> 26) - 16U];              /* >= sqrt(tt), within 3 % */
+    s = (s + (tt / s)) >> 1;                  /* within 0.05 % */
+    s = (s + (tt / s)) >> 1;                  /* >= floor(sqrt(tt)), within 2 */
+    s = (s > 0xFFFFU) ? 0xFFFFU : s;          /* floor(sqrt(tt)) < 2^16 */
+    while ((s * s) > tt) {
+        s -= 1U;
     }
-    rr = (uint64_t)r * (uint64_t)r;
-    while (rr > v) {
+    r = ((uint64_t)s << 16) +
+        (uint64_t)((((tt - (s * s)) << 15) | ((uint32_t)t >> 17)) / s); /* s >= 2^15 */
+    r = (r > 0xFFFFFFFFULL) ? 0xFFFFFFFFULL : r;
+    while ((r * r) > t) {
         r -= 1U;
-        rr = (uint64_t)r * (uint64_t)r;
     }
-    while ((r < 0xFFFFFFFFUL) && ((((uint64_t)r + 1U) * ((uint64_t)r + 1U)) <= v)) {
-        r += 1U;
-    }
-    return r;
+    return (uint32_t)(r >> (k2 / 2U));
 }
 
 #endif /* DG_FIXED_H */

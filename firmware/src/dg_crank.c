@@ -701,6 +701,15 @@ uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us)
     if (ev != 0U) {
         return ev;
     }
+    return dg_crank_tooth_full(c, t_us);
+}
+
+uint32_t dg_crank_tooth_full(dg_crank_t *c, uint32_t t_us)
+{
+    uint32_t ev;
+    if (c == NULL) {
+        return 0U;
+    }
     if (c->fast_left != 0U) {
         if (dg_crank_period_normal(c, t_us - c->last_t_us) != 0) {
             /* a normal tooth the short path may take, outside its window: taken as it would, and

@@ -74,7 +74,7 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
     dg_gov_in_t in;
     uint32_t pos;
-    if ((dg_crank_tooth(&e->crank, t_us) & DG_CRANK_EV_CONTROL) == 0U) {
+    if ((dg_crank_tooth_full(&e->crank, t_us) & DG_CRANK_EV_CONTROL) == 0U) {
         return 0U;
     }
     ramp_reference(e, e->crank.h_us);

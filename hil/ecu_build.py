@@ -119,7 +119,8 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
 int32_t dg_gov_time_q(uint32_t h_us);
 typedef struct { uint8_t cylinder; int32_t soi_deg10; uint32_t pulse_us; int32_t fuel_q; uint32_t tdc_deg10; } dg_injection_t;
 typedef struct { dg_crank_t crank; dg_gov_t gov; dg_gov_out_t last; int32_t ref_x; int32_t target_x; int32_t ramp_x;
-                 uint32_t boost_pa; uint32_t boost_age; uint32_t status; uint32_t steps; uint8_t stalled; } dg_ecu_t;
+                 uint32_t boost_pa; uint32_t boost_age; uint32_t status; uint32_t steps; uint8_t stalled;
+                 uint32_t stall_t_us; } dg_ecu_t;
 void dg_ecu_init(dg_ecu_t *e, uint8_t select);
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q);
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x);

@@ -78,6 +78,15 @@ def test_ecu_reports_a_stall_and_cuts_fuel():
     status = ecu.check(last + 600_000)  # no tooth for 0.6 s
     assert status & ecu.lib.DG_FAULT_STALL
     assert ecu.e.gov.closed == 0  # back to the start mode, no fuel until it cranks again
+    ecu.e.gov.closed = 1  # (marks the governor: a repeated report would reset it again)
+    ecu.check(last + 700_000)
+    assert ecu.e.gov.closed == 1  # one report per stall
+    ecu.tooth(last + 800_000)  # the engine turns again: an accepted edge (a new search)
+    assert ecu.e.crank.last_t_us == last + 800_000
+    ecu.check(last + 800_100)
+    assert ecu.e.gov.closed == 1
+    ecu.check(last + 1_400_000)  # and stalls again: reported again
+    assert ecu.e.gov.closed == 0
 
 
 def test_a_stale_boost_reading_is_flagged_and_the_smoke_limit_falls_back():

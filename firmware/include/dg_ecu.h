@@ -29,7 +29,8 @@ typedef struct {
     uint32_t boost_age;    /* control steps since the last boost reading */
     uint32_t status;       /* DG_FAULT_* of the application (crank and governor bits are merged in) */
     uint32_t steps;        /* governor steps run */
-    uint8_t stalled;
+    uint8_t stalled;       /* a stall was reported and no edge has been accepted since */
+    uint32_t stall_t_us;   /* the time of the last accepted edge when it was reported */
 } dg_ecu_t;
 
 void dg_ecu_init(dg_ecu_t *e, uint8_t select);
@@ -47,7 +48,6 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
  * only its own few instructions. */
 static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
-    e->stalled = 0U;
     if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
         return 0U;
     }

@@ -128,10 +128,14 @@ void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us)
 uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
 {
     uint32_t age = dg_crank_age_us(&e->crank, now_us);
+    if ((e->stalled != 0U) && (e->crank.last_t_us != e->stall_t_us)) {
+        e->stalled = 0U; /* an edge was accepted since the stall: the engine turns again */
+    }
     /* an age above 2^31 us means now_us is (just) before the last edge: no stall */
     if ((e->crank.have_edge != 0U) && (age < 0x80000000UL) && (age > dg_cal.stall_us)) {
         if (e->stalled == 0U) {
             e->stalled = 1U;
+            e->stall_t_us = e->crank.last_t_us;
             e->status |= DG_FAULT_STALL;
             dg_gov_init(&e->gov, e->gov.select, 0, 0U); /* back to the start mode, no fuel */
         }

@@ -20,7 +20,7 @@
 #endif
 #define DG_T_A ((1UL << (DG_F_T - 6U)) / 15625UL)
 #define DG_T_R ((1UL << (DG_F_T - 6U)) % 15625UL)
-int32_t dg_gov_time_q(uint32_t h_us)
+static inline int32_t time_q(uint32_t h_us)
 {
     uint64_t q;
     if (h_us < 0x40000UL) {
@@ -28,6 +28,11 @@ int32_t dg_gov_time_q(uint32_t h_us)
     }
     q = dg_udiv64_u16(((uint64_t)h_us << DG_F_T) >> 6, 15625U);
     return (q > (uint64_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
+}
+
+int32_t dg_gov_time_q(uint32_t h_us)
+{
+    return time_q(h_us);
 }
 
 /* x = floor(20e6 2^F_X / h_us) in Q DG_F_X r/min, for h_us >= DG_H_MIN_US (quotient < 2^31).
@@ -321,7 +326,12 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
     dg_ramp_t r;
     int64_t ramp_sum = 0; /* sum_i k_i m_i */
     int64_t acc;
-    ramp_of(in, h_q, &r);
+    r.mag = 0U; /* at the target: every m_i is 0 */
+    r.step = 0;
+    r.down = 0U;
+    if (in->target_x != in->ref_x) {
+        ramp_of(in, h_q, &r);
+    }
     if ((r.mag != 0U) && (r.step != 0)) {
         uint32_t n = 0U;
         if (r.step < (int64_t)r.mag) {
@@ -493,7 +503,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         return;
     }
     x = speed_x(in->h_us);
-    h_q = dg_gov_time_q(in->h_us);
+    h_q = time_q(in->h_us);
     /* u_lmt: the smoke limit from boost (mg per Pa * Pa) and u_max; smoke_pa < 2^31 and boost <
      * 2^32 keep the product below 2^63 */
     smoke = dg_requant((int64_t)dg_cal.smoke_pa * (int64_t)in->boost_pa, DG_F_SMP, DG_F_U);

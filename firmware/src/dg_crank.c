@@ -676,7 +676,24 @@ static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
     }
     c->last_period_us = p / (m + 1U);
     c->tooth = 0U;
-    ev = synced_tooth(c, t_us);
+    /* synced_tooth without its limits: no control point is pending and the counters are below
+     * theirs when the gap is next (next_run) */
+    ev = DG_CRANK_EV_TOOTH;
+    c->last_t_us = t_us;
+    c->edges += 1U;
+    c->angle_deg10 = tooth_angle(c, 0U);
+    c->teeth_since_cam += 1U;
+    if ((c->phase_known != 0U) && (c->teeth_since_cam > c->cam_limit)) {
+        c->status |= DG_FAULT_CAM; /* cam edge missing: the phase is kept by counting */
+    }
+    if (is_ctrl_pos(c, 0U, c->ctrl_bit) != 0) {
+        if (c->have_ctrl != 0U) {
+            c->h_us = t_us - c->last_ctrl_t_us;
+            ev |= DG_CRANK_EV_CONTROL;
+        }
+        c->last_ctrl_t_us = t_us;
+        c->have_ctrl = 1U;
+    }
     next_run(c);
     return ev;
 }

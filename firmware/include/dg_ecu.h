@@ -22,10 +22,9 @@ typedef struct {
     dg_crank_t crank;
     dg_gov_t gov;
     dg_gov_out_t last;     /* outputs of the last governor step */
-    int32_t ref_x;         /* ramped reference, Q DG_F_X */
-    int32_t target_x;      /* telegraph target, Q DG_F_X */
-    int32_t ramp_x;        /* ramp rate, Q DG_F_X per s */
-    uint32_t boost_pa;
+    dg_gov_in_t in;        /* the governor's inputs, kept here: in.ref_x the ramped reference, in.target_x
+                              the telegraph target, in.ramp_x its ramp rate, in.boost_pa the last boost
+                              reading (the ambient pressure once it is stale), in.h_us set per step */
     uint32_t boost_age;    /* control steps since the last boost reading */
     uint32_t status;       /* DG_FAULT_* of the application (crank and governor bits are merged in) */
     uint32_t steps;        /* governor steps run */

@@ -27,6 +27,14 @@ static inline int64_t dg_mul32(int32_t a, int32_t b)
     return (int64_t)x * (int64_t)y;
 }
 
+/* The common case of a test (GCC: laid out as the fall-through path, so that it costs no taken
+ * branch; the rare case, e.g. a saturation, goes out of line). */
+#if defined(__GNUC__)
+#define DG_LIKELY(c) __builtin_expect((c) ? 1L : 0L, 1L)
+#else
+#define DG_LIKELY(c) (c)
+#endif
+
 /* Saturate a 64-bit value to int32.
  * Cost: v is in range when its high word is the sign extension of its low word: one comparison
  * of 32-bit words. The in-range result is taken from the low word, so that a compiler keeps it
@@ -35,7 +43,7 @@ static inline int32_t dg_sat32(int64_t v)
 {
     const uint32_t hi = (uint32_t)((uint64_t)v >> 32);
     const uint32_t lo = (uint32_t)v;
-    if (hi == (0U - (lo >> 31))) {
+    if (DG_LIKELY(hi == (0U - (lo >> 31)))) {
         return (int32_t)lo;
     }
     return ((hi >> 31) != 0U) ? INT32_MIN : INT32_MAX;

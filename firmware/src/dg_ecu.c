@@ -29,10 +29,10 @@ void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
         e->status |= DG_FAULT_BAD_INPUT;
         return;
     }
-    e->target_x = target_x;
-    e->ramp_x = ramp_x;
+    e->in.target_x = target_x;
+    e->in.ramp_x = ramp_x;
     if (e->steps == 0U) {
-        e->ref_x = target_x; /* before the first step the reference starts at the target */
+        e->in.ref_x = target_x; /* before the first step the reference starts at the target */
     }
 }
 
@@ -42,7 +42,7 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
         e->status |= DG_FAULT_BAD_INPUT; /* an implausible reading is not used */
         return;
     }
-    e->boost_pa = boost_pa;
+    e->in.boost_pa = boost_pa;
     e->boost_age = 0U;
 }
 
@@ -50,14 +50,14 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
  * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64, saturated. */
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
-    int64_t h_q;
+    int32_t h_q;
     int64_t step;
-    int64_t gap = (int64_t)e->target_x - (int64_t)e->ref_x;
+    int64_t gap = (int64_t)e->in.target_x - (int64_t)e->in.ref_x;
     if (gap == 0) {
         return; /* at the target: nothing to ramp */
     }
-    h_q = (int64_t)dg_gov_time_q(h_us); /* < 2^31; |ramp| < 2^31: the product is below 2^62 */
-    step = dg_requant((int64_t)e->ramp_x * h_q, DG_F_X + DG_F_T, DG_F_X);
+    h_q = dg_gov_time_q(h_us); /* < 2^31; |ramp| < 2^31: the product is below 2^62 */
+    step = dg_requant(dg_mul32(e->in.ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
     if (gap > step) {
         gap = step;
     } else if (gap < -step) {
@@ -65,32 +65,28 @@ static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
     } else {
         /* within one step of the target */
     }
-    e->ref_x = dg_sat32((int64_t)e->ref_x + gap);
+    e->in.ref_x = dg_sat32((int64_t)e->in.ref_x + gap);
 }
 
 /* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path and, at a
  * control point, the governor step. */
 uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
-    dg_gov_in_t in;
     uint32_t pos;
     if ((dg_crank_tooth_full(&e->crank, t_us) & DG_CRANK_EV_CONTROL) == 0U) {
         return 0U;
     }
     ramp_reference(e, e->crank.h_us);
-    in.h_us = e->crank.h_us;
-    in.ref_x = e->ref_x;
-    in.target_x = e->target_x;
-    in.ramp_x = e->ramp_x;
-    in.boost_pa = e->boost_pa;
+    e->in.h_us = e->crank.h_us;
     if (e->boost_age < DG_BOOST_MAX_AGE) {
         e->boost_age++;
     } else {
-        /* no (plausible) boost reading for two cycles: flag it and limit smoke as at ambient */
+        /* no (plausible) boost reading for two cycles: flag it and limit smoke as at ambient (the
+         * stale reading is not used again: the next one replaces it) */
         e->status |= DG_FAULT_STALE_INPUT;
-        in.boost_pa = DG_AMBIENT_PA;
+        e->in.boost_pa = DG_AMBIENT_PA;
     }
-    dg_gov_step(&e->gov, &in, &e->last);
+    dg_gov_step(&e->gov, &e->in, &e->last);
     e->steps++;
     e->status |= e->gov.status | e->crank.status;
     if (e->crank.phase_known == 0U) {

@@ -231,8 +231,7 @@ static void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
     r->mag = (uint32_t)((gap < 0) ? -gap : gap);
     r->step = 0; /* at the target every X_R(i) is the target, whatever the step */
     if (gap != 0) {
-        r->step = dg_requant((int64_t)((in->ramp_x < 0) ? -in->ramp_x : in->ramp_x) * (int64_t)h_q,
-                             DG_F_X + DG_F_T, DG_F_X);
+        r->step = dg_requant(dg_mul32((in->ramp_x < 0) ? 0 : in->ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
     }
 }
 

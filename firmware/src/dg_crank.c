@@ -225,8 +225,8 @@ static inline void next_run(dg_crank_t *c)
     c->run_base = left;
     c->ctrl_next = ctrl_next;
     c->gap_next = gap_next;
-    if (left != 0U) {
-        set_window(c);
+    if ((left != 0U) && ((c->last_period_us - c->win_lo) >= c->win_n)) {
+        set_window(c); /* any window set_window made stays valid while it holds last_period_us */
     }
 }
 

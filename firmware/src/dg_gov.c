@@ -217,9 +217,10 @@ static void enter_closed_loop(dg_gov_t *g, int32_t x)
 /* The reference over the horizon, X_R(i) = ref + sign * min(i step, mag), i = 1..P: the present
  * ramp toward the target, step = |ramp| h per control step.
  * Scaling and overflow: ref and target are in 0 .. 2 x overspeed (checked), so mag < 2^31 and
- * every X_R(i) lies between them; ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64. */
+ * every X_R(i) lies between them; ramp (Q F_X per s, >= 0: checked) * h (Q F_T) -> Q F_X in
+ * int64, then capped at INT32_MAX (>= mag: every use of a longer step takes mag instead). */
 typedef struct {
-    int64_t step;   /* ramp per control step, Q DG_F_X, >= 0 */
+    uint32_t step;  /* ramp per control step, Q DG_F_X, <= INT32_MAX */
     uint32_t mag;   /* |target - ref|, Q DG_F_X */
     uint8_t down;   /* the target is below ref */
 } dg_ramp_t;
@@ -229,9 +230,10 @@ static void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
     const int64_t gap = (int64_t)in->target_x - (int64_t)in->ref_x;
     r->down = (gap < 0) ? 1U : 0U;
     r->mag = (uint32_t)((gap < 0) ? -gap : gap);
-    r->step = 0; /* at the target every X_R(i) is the target, whatever the step */
+    r->step = 0U; /* at the target every X_R(i) is the target, whatever the step */
     if (gap != 0) {
-        r->step = dg_requant(dg_mul32((in->ramp_x < 0) ? 0 : in->ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
+        const int64_t step = dg_requant(dg_mul32((in->ramp_x < 0) ? 0 : in->ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
+        r->step = (step > (int64_t)INT32_MAX) ? (uint32_t)INT32_MAX : (uint32_t)step;
     }
 }
 
@@ -242,7 +244,7 @@ static void projected_reference(const dg_gov_in_t *in, int32_t h_q, int32_t xr[D
     dg_ramp_t r;
     ramp_of(in, h_q, &r);
     for (i = 0U; i < DG_P; i++) {
-        int64_t move = r.step * (int64_t)(i + 1U);
+        int64_t move = (int64_t)r.step * (int64_t)(i + 1U);
         if (move > (int64_t)r.mag) {
             move = (int64_t)r.mag;
         }
@@ -256,7 +258,7 @@ static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
     dg_ramp_t r;
     int64_t move;
     ramp_of(in, h_q, &r);
-    move = (r.step < (int64_t)r.mag) ? r.step : (int64_t)r.mag;
+    move = (int64_t)((r.step < r.mag) ? r.step : r.mag);
     return dg_sat32((int64_t)in->ref_x + ((r.down != 0U) ? -move : move));
 }
 
@@ -326,18 +328,18 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
     int64_t ramp_sum = 0; /* sum_i k_i m_i */
     int64_t acc;
     r.mag = 0U; /* at the target: every m_i is 0 */
-    r.step = 0;
+    r.step = 0U;
     r.down = 0U;
     if (in->target_x != in->ref_x) {
         ramp_of(in, h_q, &r);
     }
-    if ((r.mag != 0U) && (r.step != 0)) {
+    if ((r.mag != 0U) && (r.step != 0U)) {
         uint32_t n = 0U;
-        if (r.step < (int64_t)r.mag) {
-            n = (r.mag - 1U) / (uint32_t)r.step; /* 0 < step < mag < 2^31 */
+        if (r.step < r.mag) {
+            n = (r.mag - 1U) / r.step; /* 0 < step < mag < 2^31 */
             n = (n < DG_P) ? n : DG_P;
         }
-        ramp_sum = (r.step * t->w_cum[n]) + ((int64_t)r.mag * (k_p - t->k_cum[n]));
+        ramp_sum = ((int64_t)r.step * t->w_cum[n]) + ((int64_t)r.mag * (k_p - t->k_cum[n]));
     }
     acc = dg_shr_round((k_p * ((int64_t)in->ref_x - (int64_t)x)) + ((r.down != 0U) ? -ramp_sum : ramp_sum),
                        (DG_F_K + DG_F_X) - DG_F_MACC);

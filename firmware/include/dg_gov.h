@@ -10,6 +10,7 @@
 #define DG_GOV_H
 
 #include <stdint.h>
+#include "dg_fixed.h"
 #include "dg_tables.h"
 
 #define DG_GOV_DOLMMPC 0U
@@ -65,8 +66,35 @@ typedef struct {
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed);
 /* One control step. Never fails: bad inputs give no fuel and a status bit. */
 void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out);
-/* A step time h_us in Q DG_F_T seconds (exact floor, saturated). */
-int32_t dg_gov_time_q(uint32_t h_us);
+/* A step time h_us in Q DG_F_T seconds (exact floor, saturated): inline, for the governor and the
+ * ECU's reference ramp.
+ * Scaling and overflow: 10^6 = 2^6 * 15625 and 2^(F_T - 6) = A 15625 + R, so the quotient is
+ * A h + floor(R h / 15625) exactly; below 2^18 us (262 ms, every closed-loop step) R h < 2^32 and
+ * A h < 2^31 (F_T <= 29); longer steps take the 64-bit form (a shift and a division by a 16-bit
+ * constant, dg_udiv64_u16). No 64-bit division routine either way. */
+#if (DG_F_T < 6) || (DG_F_T > 31)
+#error "dg_gov_time_q needs 6 <= DG_F_T <= 31"
+#endif
+#define DG_T_A ((1UL << (DG_F_T - 6U)) / 15625UL)
+#define DG_T_R ((1UL << (DG_F_T - 6U)) % 15625UL)
+static inline int32_t dg_gov_time_q(uint32_t h_us)
+{
+    uint64_t q;
+    if (h_us < 0x40000UL) {
+        return (int32_t)((DG_T_A * h_us) + ((DG_T_R * h_us) / 15625UL));
+    }
+    q = dg_udiv64_u16(((uint64_t)h_us << DG_F_T) >> 6, 15625U);
+    return (q > (uint64_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
+}
+
+/* The ramp step of one control step, ramp_x (Q DG_F_X per s, a negative one taken as 0) times h_q
+ * (Q DG_F_T), in Q DG_F_X rounded, capped at INT32_MAX (above any reference gap: a longer step
+ * only reaches the target). Scaling and overflow: the int32 product is below 2^62. */
+static inline uint32_t dg_gov_ramp_step(int32_t ramp_x, int32_t h_q)
+{
+    const int64_t step = dg_requant(dg_mul32((ramp_x < 0) ? 0 : ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
+    return (step > (int64_t)INT32_MAX) ? (uint32_t)INT32_MAX : (uint32_t)step;
+}
 /* fhan of eq (24): x1 Q DG_F_X, x2 Q DG_F_D, r0 Q DG_F_R0, h0 Q DG_F_T; result Q DG_F_V. */
 int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *fault);
 

@@ -47,17 +47,16 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
 }
 
 /* Move the ramped reference toward the target by ramp * h.
- * Scaling and overflow: ramp (Q F_X per s) * h (Q F_T) -> Q F_X in int64, saturated. */
+ * Scaling and overflow: the step as the governor takes it (dg_gov_ramp_step, capped at INT32_MAX);
+ * the gap and the new reference in int64, saturated. */
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
-    int32_t h_q;
     int64_t step;
     int64_t gap = (int64_t)e->in.target_x - (int64_t)e->in.ref_x;
     if (gap == 0) {
         return; /* at the target: nothing to ramp */
     }
-    h_q = dg_gov_time_q(h_us); /* < 2^31; |ramp| < 2^31: the product is below 2^62 */
-    step = dg_requant(dg_mul32(e->in.ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
+    step = (int64_t)dg_gov_ramp_step(e->in.ramp_x, dg_gov_time_q(h_us));
     if (gap > step) {
         gap = step;
     } else if (gap < -step) {

@@ -10,31 +10,6 @@
 /* the shortest step whose speed still fits the speed format (x < 2^(31 - F_X) r/min) */
 #define DG_H_MIN_US ((uint32_t)(DG_SPEED_NUM_US / ((1LL << (31U - DG_F_X)) - 1LL)) + 1U)
 
-/* h in Q DG_F_T seconds from h_us: floor(h_us 2^F_T / 10^6), saturated (only while cranking).
- * Scaling and overflow: 10^6 = 2^6 * 15625 and 2^(F_T - 6) = A 15625 + R, so the quotient is
- * A h + floor(R h / 15625) exactly; below 2^18 us (262 ms, every closed-loop step) R h < 2^32 and
- * A h < 2^31 (F_T <= 29); longer steps take the 64-bit form (a shift and a division by a 16-bit
- * constant, dg_udiv64_u16). No 64-bit division routine either way. */
-#if (DG_F_T < 6) || (DG_F_T > 31)
-#error "dg_gov_time_q needs 6 <= DG_F_T <= 31"
-#endif
-#define DG_T_A ((1UL << (DG_F_T - 6U)) / 15625UL)
-#define DG_T_R ((1UL << (DG_F_T - 6U)) % 15625UL)
-static inline int32_t time_q(uint32_t h_us)
-{
-    uint64_t q;
-    if (h_us < 0x40000UL) {
-        return (int32_t)((DG_T_A * h_us) + ((DG_T_R * h_us) / 15625UL));
-    }
-    q = dg_udiv64_u16(((uint64_t)h_us << DG_F_T) >> 6, 15625U);
-    return (q > (uint64_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
-}
-
-int32_t dg_gov_time_q(uint32_t h_us)
-{
-    return time_q(h_us);
-}
-
 /* x = floor(20e6 2^F_X / h_us) in Q DG_F_X r/min, for h_us >= DG_H_MIN_US (quotient < 2^31).
  * Cost: 20e6 2^k < 2^32 for k <= 7, so the first k bits are one 32-bit division; the other F_X - k
  * bits take one more while h_us < 2^(32 - (F_X - k)) (the remainder, below h_us, shifted by them
@@ -232,8 +207,7 @@ static void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
     r->mag = (uint32_t)((gap < 0) ? -gap : gap);
     r->step = 0U; /* at the target every X_R(i) is the target, whatever the step */
     if (gap != 0) {
-        const int64_t step = dg_requant(dg_mul32((in->ramp_x < 0) ? 0 : in->ramp_x, h_q), DG_F_X + DG_F_T, DG_F_X);
-        r->step = (step > (int64_t)INT32_MAX) ? (uint32_t)INT32_MAX : (uint32_t)step;
+        r->step = dg_gov_ramp_step(in->ramp_x, h_q);
     }
 }
 
@@ -504,7 +478,7 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         return;
     }
     x = speed_x(in->h_us);
-    h_q = time_q(in->h_us);
+    h_q = dg_gov_time_q(in->h_us);
     /* u_lmt: the smoke limit from boost (mg per Pa * Pa) and u_max; smoke_pa < 2^31 and boost <
      * 2^32 keep the product below 2^63 */
     smoke = dg_requant((int64_t)dg_cal.smoke_pa * (int64_t)in->boost_pa, DG_F_SMP, DG_F_U);

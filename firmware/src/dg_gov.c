@@ -298,25 +298,24 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
                             int32_t dd, int32_t du_prev)
 {
     const int64_t k_p = t->k_cum[DG_P];
-    dg_ramp_t r;
-    int64_t ramp_sum = 0; /* sum_i k_i m_i */
+    int64_t ramp_sum = 0; /* sum_i k_i m_i, signed toward the target; 0 at the target */
     int64_t acc;
-    r.mag = 0U; /* at the target: every m_i is 0 */
-    r.step = 0U;
-    r.down = 0U;
     if (in->target_x != in->ref_x) {
-        ramp_of(in, h_q, &r);
-    }
-    if ((r.mag != 0U) && (r.step != 0U)) {
-        uint32_t n = 0U;
-        if (r.step < r.mag) {
-            n = (r.mag - 1U) / r.step; /* 0 < step < mag < 2^31 */
-            n = (n < DG_P) ? n : DG_P;
+        /* ramp_of, inline: ref and target are in 0 .. ref_max (checked), so the gap fits int32 */
+        const int32_t gap = in->target_x - in->ref_x;
+        const uint32_t mag = (gap < 0) ? (0U - (uint32_t)gap) : (uint32_t)gap;
+        const uint32_t step = dg_gov_ramp_step(in->ramp_x, h_q);
+        if (step != 0U) {
+            uint32_t n = 0U;
+            if (step < mag) {
+                n = (mag - 1U) / step; /* 0 < step < mag < 2^31 */
+                n = (n < DG_P) ? n : DG_P;
+            }
+            ramp_sum = ((int64_t)step * t->w_cum[n]) + ((int64_t)mag * (k_p - t->k_cum[n]));
+            ramp_sum = (gap < 0) ? -ramp_sum : ramp_sum;
         }
-        ramp_sum = ((int64_t)r.step * t->w_cum[n]) + ((int64_t)r.mag * (k_p - t->k_cum[n]));
     }
-    acc = dg_shr_round((k_p * ((int64_t)in->ref_x - (int64_t)x)) + ((r.down != 0U) ? -ramp_sum : ramp_sum),
-                       (DG_F_K + DG_F_X) - DG_F_MACC);
+    acc = dg_shr_round((k_p * ((int64_t)in->ref_x - (int64_t)x)) + ramp_sum, (DG_F_K + DG_F_X) - DG_F_MACC);
     acc -= dg_shr_round(dg_mul32(t->k_dx, dx), (DG_F_KX + DG_F_X) - DG_F_MACC);
     acc -= dg_shr_round(dg_mul32(t->k_dd, dd), (DG_F_KDD + DG_F_D) - DG_F_MACC);
     acc -= dg_shr_round(dg_mul32(t->k_du, du_prev), (DG_F_KDU + DG_F_U) - DG_F_MACC);

@@ -60,6 +60,8 @@ typedef struct {
     uint32_t run_base;        /* fast_left when the settled fields were last brought up to date */
     uint32_t win_lo;          /* the short path's period window: p is in it when p - win_lo < win_n */
     uint32_t win_n;           /* (unsigned); 0 = empty. See dg_crank_tooth_fast. */
+    uint32_t win_in_lo;       /* its inner part, an eighth of its width off each edge (the decoder */
+    uint32_t win_in_n;        /* moves the window at a control point or the gap outside it) */
     uint8_t ctrl_next;        /* the tooth after them is a control point (then timed without
                                  the full classification when its period is normal) */
     uint8_t gap_next;         /* the edge after them is the gap (likewise) */

@@ -183,13 +183,19 @@ static inline void set_window(dg_crank_t *c)
     uint32_t hi;
     c->win_lo = 0U;
     c->win_n = 0U;
+    c->win_in_lo = 0U;
+    c->win_in_n = 0U;
     if ((lp != 0U) && (lp >= c->cal.min_period_us) && (lp <= c->cal.max_period_us)) {
+        uint32_t n;
         lo = lp - (lp >> 3);
         hi = lp + (lp >> 3) + (lp >> 5);
         lo = (lo < c->cal.min_period_us) ? c->cal.min_period_us : lo;
         hi = (hi > c->cal.max_period_us) ? c->cal.max_period_us : hi;
+        n = (hi - lo) + 1U; /* lo <= lp <= hi */
         c->win_lo = lo;
-        c->win_n = (hi - lo) + 1U; /* lo <= lp <= hi */
+        c->win_n = n;
+        c->win_in_lo = lo + (n >> 3);
+        c->win_in_n = n - 2U * (n >> 3);
     }
 }
 
@@ -225,8 +231,11 @@ static inline void next_run(dg_crank_t *c)
     c->run_base = left;
     c->ctrl_next = ctrl_next;
     c->gap_next = gap_next;
-    if ((left != 0U) && ((c->last_period_us - c->win_lo) >= c->win_n)) {
-        set_window(c); /* any window set_window made stays valid while it holds last_period_us */
+    if ((left != 0U) && ((c->last_period_us - c->win_in_lo) >= c->win_in_n)) {
+        /* any window set_window made stays valid while it holds last_period_us; it is moved when
+         * last_period_us has left its inner part (an eighth of its width off each edge), so that a
+         * speed ramp rarely takes a plain tooth out of it */
+        set_window(c);
     }
 }
 

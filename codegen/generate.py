@@ -115,6 +115,12 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
                 f"the gain row of the {t.speed_rpm:g} r/min table sums to {sum(abs(v) for v in kq) / 2**k_fmt.frac:.3g} "
                 f"mg per r/min in magnitude: the firmware's int64 first move needs it below {2**32 / 2**k_fmt.frac:.3g}; "
                 "lower mpc.gamma_y / mpc.gamma_u or the horizon")
+        # the bumpless table switch (dg_gov.c) forms B and C differences of two tables in int32
+        for sym, fmt, val in (("B", b_fmt, t.b), ("C", c_fmt, t.c)):
+            if abs(fmt.quantise(val)) >= 2**30:
+                raise GenerationError(
+                    f"{sym} of the {t.speed_rpm:g} r/min table ({val:.6g}) leaves no guard bit in Q{fmt.frac}: "
+                    "the firmware's table switch needs |B|, |C| below 2^30 in their formats")
         table_ctx.append({
             "k_cum": [sum(kq[:n]) for n in range(len(kq) + 1)],
             "w_cum": [sum((j + 1) * v for j, v in enumerate(kq[:n])) for n in range(len(kq) + 1)],

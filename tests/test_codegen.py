@@ -116,3 +116,16 @@ def test_a_gain_row_too_large_for_the_int64_first_move_is_refused(design_text, m
     monkeypatch.setattr(type(d), "gain_tables", lambda self: big)
     with pytest.raises(GenerationError, match="gain row .* sums to"):
         build_context(d, design_text=design_text)
+
+
+def test_a_model_without_a_guard_bit_for_the_table_switch_is_refused(design_text, monkeypatch):
+    """B or C at the top of its format (|B| = 2^30 in Q F_B) would overflow the int32 difference
+    the firmware's bumpless table switch forms: refused by name."""
+    import dataclasses
+
+    d = design_from_json(design_text)
+    rows = d.gain_tables()
+    edge = [dataclasses.replace(rows[0], b=-4.0)] + list(rows[1:])  # the largest |B|, 4 -> Q28: exactly 2^30
+    monkeypatch.setattr(type(d), "gain_tables", lambda self: edge)
+    with pytest.raises(GenerationError, match="B of the .* no guard bit"):
+        build_context(d, design_text=design_text)

@@ -56,11 +56,6 @@ static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
 #endif
 }
 
-static int64_t model_rate(const dg_table_t *t, int32_t x, int32_t u)
-{
-    return model_rate_bc(t->b, t->c, x, u);
-}
-
 /* fhan of eq (24) with 1/h0 given (inv_h0, Q DG_F_IH): the two divisions of the law by h0 and d
  * = r0 h0 become multiplications (y / h0, and r0 a / d = a / h0).
  * Scaling and overflow: d = r0 h0 in Q F_D, d0 = h0 d and y = x1 + h0 x2 in Q F_X, the square
@@ -517,8 +512,11 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
                 idx++;
             }
             if (idx != (uint32_t)g->active) {
-                /* bumpless switch: keep model rate + estimate across the tables */
-                int64_t delta = model_rate(&dg_tables[g->active], x, u_model) - model_rate(&dg_tables[idx], x, u_model);
+                /* bumpless switch: keep model rate + estimate across the tables; B and C enter
+                 * the rate linearly, so one rate of their differences (int32: codegen keeps every
+                 * |B|, |C| below 2^30 in its format) */
+                const int64_t delta = model_rate_bc(dg_tables[g->active].b - dg_tables[idx].b,
+                                                    dg_tables[g->active].c - dg_tables[idx].c, x, u_model);
                 g->z2 = dg_sat32((int64_t)g->z2 + delta);
                 g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
                 g->active = (uint8_t)idx;

@@ -156,7 +156,7 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
     cam10 = int(round(float(eng["cam_edge_deg"]) * 10))
     cam_tooth = ((cam10 - 3600 - first10) // pitch10) if cam10 >= 3600 else ((cam10 - first10) // pitch10)
     cal = {
-        "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "c": cd_fmt.quantise(lo.c),
+        "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": sig["V"].quantise(lo.r0), "c": cd_fmt.quantise(lo.c),
         "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": ikh_fmt.quantise(1.0 / lo.k_h),
         "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
         "u_max": u.quantise(p.u_max_mg), "smoke_pa": smp_fmt.quantise(smoke / 1000.0),

@@ -100,7 +100,7 @@ int32_t dg_sdiv_sat(int64_t n, int32_t d);
 #define DG_MODE_STOPPED ...
 typedef struct { int32_t speed_x; int32_t switch_hi_x; int32_t b; int32_t c; int32_t k[...]; int32_t k_x; int32_t k_dx;
                  int32_t k_dd; int32_t k_du; int64_t k_cum[...]; int64_t w_cum[...]; } dg_table_t;
-typedef struct { int32_t lambda; int32_t r0; int32_t c; int32_t k_h; int32_t inv_k_h; int32_t pid_kp; int32_t pid_ki;
+typedef struct { int32_t lambda; int32_t r0; int32_t r0_v; int32_t c; int32_t k_h; int32_t inv_k_h; int32_t pid_kp; int32_t pid_ki;
                  int32_t u_max; int32_t smoke_pa; int32_t closed_loop_x; int32_t cranking_u; int32_t overspeed_x;
                  int32_t resume_x; uint32_t stall_us; uint32_t h_max_us; uint32_t dead_us; int32_t us_per_mg;
                  uint32_t pulse_max_us; int32_t soi_deg10; uint8_t firing_order[6]; uint8_t delay; int32_t eta;

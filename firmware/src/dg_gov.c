@@ -56,21 +56,21 @@ static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
 #endif
 }
 
-/* fhan of eq (24) with 1/h0 given (inv_h0, Q DG_F_IH): the two divisions of the law by h0 and d
- * = r0 h0 become multiplications (y / h0, and r0 a / d = a / h0).
+/* fhan of eq (24) with 1/h0 given (inv_h0, Q DG_F_IH) and r0 also in Q DG_F_V (r0v, the result's
+ * limit): the two divisions of the law by h0 and d = r0 h0 become multiplications (y / h0, and
+ * r0 a / d = a / h0).
  * Scaling and overflow: d = r0 h0 in Q F_D, d0 = h0 d and y = x1 + h0 x2 in Q F_X, the square
  * root argument d^2 + 8 r0 |y| in Q 2F_D (int64, both terms < 2^62 in the design envelope,
  * saturated otherwise), a in Q F_D; y inv_h0 and a inv_h0 are products of two int32 (< 2^62)
  * requantised to Q F_D and Q F_V; the result is clamped to +/-r0, in Q F_V. */
-static int32_t fhan_inv(int32_t x1, int32_t x2, int32_t r0, int32_t h0, int32_t inv_h0, uint32_t *fault)
+static int32_t fhan_inv(int32_t x1, int32_t x2, int32_t r0, int32_t r0v, int32_t h0, int32_t inv_h0, uint32_t *fault)
 {
     int32_t d;
     int32_t d0;
     int32_t y;
     int32_t a;
     int32_t v;
-    const int32_t r0v = dg_sat32(dg_requant((int64_t)r0, DG_F_R0, DG_F_V));
-    if ((r0 <= 0) || (h0 <= 0) || (inv_h0 <= 0)) {
+    if ((r0 <= 0) || (r0v < 0) || (h0 <= 0) || (inv_h0 <= 0)) {
         *fault = 1U;
         return 0;
     }
@@ -114,7 +114,7 @@ int32_t dg_fhan_q(int32_t x1, int32_t x2, int32_t r0, int32_t h0, uint32_t *faul
         const uint32_t q = dg_udiv64_32(num, (uint32_t)h0);
         inv = (q > (uint32_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
     }
-    return fhan_inv(x1, x2, r0, h0, inv, fault);
+    return fhan_inv(x1, x2, r0, dg_sat32(dg_requant((int64_t)r0, DG_F_R0, DG_F_V)), h0, inv, fault);
 }
 
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
@@ -258,7 +258,7 @@ static void observer_predict(dg_gov_t *g, int32_t u, int32_t h_q, int32_t inv_h)
     x2 = dg_sat32(dg_requant(dg_mul32(dg_cal.c, e2), DG_F_CD + DG_F_D, DG_F_D));
     h0 = dg_sat32(dg_requant(dg_mul32(dg_cal.k_h, h_q), DG_F_CD + DG_F_T, DG_F_T));
     /* 1/h0 = (1/h) / k_h */
-    v = fhan_inv(g->e1, x2, dg_cal.r0, h0,
+    v = fhan_inv(g->e1, x2, dg_cal.r0, dg_cal.r0_v, h0,
                  dg_sat32(dg_requant(dg_mul32(inv_h, dg_cal.inv_k_h), DG_F_X + 2U + DG_F_IKH, DG_F_IH)), &fault);
     v = dg_sat32((int64_t)v - dg_requant(dg_mul32(dg_cal.lambda, e2), DG_F_LAM + DG_F_D, DG_F_V));
     rate = model_rate_bc(mb, mc, g->x_prev, u) + (int64_t)g->z2;

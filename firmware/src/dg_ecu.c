@@ -47,24 +47,24 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
 }
 
 /* Move the ramped reference toward the target by ramp * h.
- * Scaling and overflow: the step as the governor takes it (dg_gov_ramp_step, capped at INT32_MAX);
- * the gap and the new reference in int64, saturated. */
+ * Scaling and overflow: the target is >= 0 (set_reference refuses less) and the reference starts
+ * at the target (or 0) and only moves toward it, so both lie in 0 .. INT32_MAX and their gap fits
+ * int32; the step as the governor takes it (dg_gov_ramp_step, <= INT32_MAX). */
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
-    int64_t step;
-    int64_t gap = (int64_t)e->in.target_x - (int64_t)e->in.ref_x;
+    const int32_t gap = e->in.target_x - e->in.ref_x;
+    int32_t step;
     if (gap == 0) {
         return; /* at the target: nothing to ramp */
     }
-    step = (int64_t)dg_gov_ramp_step(e->in.ramp_x, dg_gov_time_q(h_us));
+    step = (int32_t)dg_gov_ramp_step(e->in.ramp_x, dg_gov_time_q(h_us));
     if (gap > step) {
-        gap = step;
+        e->in.ref_x += step;
     } else if (gap < -step) {
-        gap = -step;
+        e->in.ref_x -= step;
     } else {
-        /* within one step of the target */
+        e->in.ref_x = e->in.target_x; /* within one step of the target */
     }
-    e->in.ref_x = dg_sat32((int64_t)e->in.ref_x + gap);
 }
 
 /* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path and, at a

@@ -32,7 +32,7 @@ static inline int64_t dg_mul32(int32_t a, int32_t b)
 #if defined(__GNUC__)
 #define DG_LIKELY(c) __builtin_expect((c) ? 1L : 0L, 1L)
 #else
-#define DG_LIKELY(c) (c)
+#define DG_LIKELY(c) ((c) ? 1L : 0L)
 #endif
 
 /* Saturate a 64-bit value to int32.
@@ -43,7 +43,7 @@ static inline int32_t dg_sat32(int64_t v)
 {
     const uint32_t hi = (uint32_t)((uint64_t)v >> 32);
     const uint32_t lo = (uint32_t)v;
-    if (DG_LIKELY(hi == (0U - (lo >> 31)))) {
+    if (DG_LIKELY(hi == (0U - (lo >> 31))) != 0L) {
         return (int32_t)lo;
     }
     return ((hi >> 31) != 0U) ? INT32_MIN : INT32_MAX;
@@ -238,6 +238,7 @@ static inline uint32_t dg_isqrt64(uint64_t v)
     uint64_t t;
     uint32_t tt;
     uint32_t s;
+    uint32_t step; /* the Newton step from s 2^16 */
     uint64_t r;
     if (v == 0U) {
         return 0U;
@@ -252,8 +253,8 @@ static inline uint32_t dg_isqrt64(uint64_t v)
     while ((s * s) > tt) {
         s -= 1U;
     }
-    r = ((uint64_t)s << 16) +
-        (uint64_t)((((tt - (s * s)) << 15) | ((uint32_t)t >> 17)) / s); /* s >= 2^15 */
+    step = (((tt - (s * s)) << 15) | ((uint32_t)t >> 17)) / s; /* s >= 2^15 */
+    r = ((uint64_t)s << 16) + (uint64_t)step;
     r = (r > 0xFFFFFFFFULL) ? 0xFFFFFFFFULL : r;
     while ((r * r) > t) {
         r -= 1U;

@@ -179,16 +179,14 @@ void dg_crank_settle(dg_crank_t *c)
 static inline void set_window(dg_crank_t *c)
 {
     const uint32_t lp = c->last_period_us;
-    uint32_t lo;
-    uint32_t hi;
     c->win_lo = 0U;
     c->win_n = 0U;
     c->win_in_lo = 0U;
     c->win_in_n = 0U;
     if ((lp != 0U) && (lp >= c->cal.min_period_us) && (lp <= c->cal.max_period_us)) {
+        uint32_t lo = lp - (lp >> 3);
+        uint32_t hi = lp + (lp >> 3) + (lp >> 5);
         uint32_t n;
-        lo = lp - (lp >> 3);
-        hi = lp + (lp >> 3) + (lp >> 5);
         lo = (lo < c->cal.min_period_us) ? c->cal.min_period_us : lo;
         hi = (hi > c->cal.max_period_us) ? c->cal.max_period_us : hi;
         n = (hi - lo) + 1U; /* lo <= lp <= hi */

@@ -213,7 +213,7 @@ static void projected_reference(const dg_gov_in_t *in, int32_t h_q, int32_t xr[D
     dg_ramp_t r;
     ramp_of(in, h_q, &r);
     for (i = 0U; i < DG_P; i++) {
-        int64_t move = (int64_t)r.step * (int64_t)(i + 1U);
+        int64_t move = (int64_t)r.step * ((int64_t)i + 1);
         if (move > (int64_t)r.mag) {
             move = (int64_t)r.mag;
         }

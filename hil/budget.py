@@ -365,8 +365,9 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
 
 
 def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | None = None) -> dict:
-    """Cycles of the governor task per control step (the control tooth's handler call minus the
-    mean plain tooth handler), for DOLMMPC, DOLMPC or PID, on the inputs of a recorded SIL run."""
+    """Cycles of the governor task per control step (the control tooth's handler call minus a plain
+    tooth handler, the median of the calls without a step), for DOLMMPC, DOLMPC or PID, on the
+    inputs of a recorded SIL run."""
     from .ecu_build import load
     from .frames import FrameCodec
 
@@ -386,10 +387,10 @@ def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | No
         name, c = _deliver(emu, codec, fid, data, f_x)
         if name == "CrankTooth":
             (control if c else plain).append(emu.cycles - before)
-    tooth = float(np.mean(plain))
+    tooth = float(np.median(plain))  # the plain tooth (the gap and the rare slow edges are not)
     task = np.array(control, dtype=float) - tooth
     return {"controller": select, "steps": int(task.size), "task_mean": float(task.mean()),
-            "task_max": float(task.max()), "tooth_mean": tooth}
+            "task_max": float(task.max()), "tooth_plain": tooth, "tooth_mean": float(np.mean(plain))}
 
 
 def summary(b: IntervalBudget, share: float) -> dict:

@@ -403,7 +403,8 @@ def _cmd_budget(args) -> int:
                   + "\n".join(_row(n) for n in ("DONMPC", "DOLMPC", "DOLMMPC", "PID"))
                   + f"\n\nDOLMPC / DOLMMPC cycle ratio on the target: {ratio:.2f}; host float ratio: "
                   f"{host['DOLMPC'].mean_us / host['DOLMMPC'].mean_us:.2f}. Plain tooth handler: "
-                  f"{comp['DOLMMPC']['tooth_mean']:.0f} cycles. Host float: Python and numpy on this machine, closed loop "
+                  f"{comp['DOLMMPC']['tooth_plain']:.0f} cycles (mean of every call without a governor step, the gap "
+                  f"included: {comp['DOLMMPC']['tooth_mean']:.0f}). Host float: Python and numpy on this machine, closed loop "
                   "over the same scenario (DONMPC: scipy SLSQP, warm-started).\n")
     emu = Emulator(elf)
     sec = emu.sections

@@ -52,6 +52,17 @@ def _signal_formats(design: Design) -> dict[str, QFormat]:
     }
 
 
+def _requant_int(q: int, frac: int, fmt: QFormat) -> int:
+    """A quantised value moved to ``fmt`` as the firmware's dg_requant would (rounding to nearest,
+    ties toward +infinity), so that a constant codegen precomputes equals the one the firmware
+    used to derive. Raises FormatError when it does not fit."""
+    s = frac - fmt.frac
+    v = ((q + (1 << (s - 1))) >> s) if s > 0 else (q << -s)
+    if abs(v) > 2**31 - 1:
+        raise FormatError(f"{fmt.name}: {q} in Q{frac} overflows Q{fmt.frac}")
+    return v
+
+
 def _coef(name: str, values, unit: str) -> tuple[QFormat, list[int]]:
     v = np.abs(np.asarray(values, dtype=float))
     fmt = choose(name, float(v.max()) if v.size else 0.0, unit=unit)
@@ -156,7 +167,7 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
     cam10 = int(round(float(eng["cam_edge_deg"]) * 10))
     cam_tooth = ((cam10 - 3600 - first10) // pitch10) if cam10 >= 3600 else ((cam10 - first10) // pitch10)
     cal = {
-        "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": sig["V"].quantise(lo.r0), "c": cd_fmt.quantise(lo.c),
+        "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": _requant_int(gain_fmt.quantise(lo.r0), gain_fmt.frac, sig["V"]), "c": cd_fmt.quantise(lo.c),
         "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": ikh_fmt.quantise(1.0 / lo.k_h),
         "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
         "u_max": u.quantise(p.u_max_mg), "smoke_pa": smp_fmt.quantise(smoke / 1000.0),

@@ -679,6 +679,31 @@ def test_the_short_paths_change_nothing_but_the_cost(ecu, seed):
             assert [int(getattr(a, f)) for f in COMPARED] == [int(getattr(b, f)) for f in COMPARED]
 
 
+@pytest.mark.parametrize("phase, interval", [(605, 1200), (0, 7200), (55, 3600)])
+def test_the_short_paths_on_a_wheel_with_long_stretches_without_a_control_point(ecu, phase, interval):
+    """A 360-tooth wheel whose control points are more than 254 positions apart, or that has none
+    (a phase between teeth): ctrl_dist counts only up to 254, and the short path must not invent a
+    control point beyond that (a review found it did). Steady teeth and the gap, several cycles."""
+    from hil.ecu_build import load
+
+    ffi, lib = ecu
+    ref = load("reference")
+    cal = dict(CAL, teeth=360, missing=2, first_tooth_deg10=0, cam_tooth=100, ctrl_phase_deg10=phase,
+               ctrl_interval_deg10=interval)
+    a, b = ffi.new("dg_crank_t *"), ref.ffi.new("dg_crank_t *")
+    lib.dg_crank_init(a, ffi.new("dg_crank_cal_t *", cal))
+    ref.lib.dg_crank_init(b, ref.ffi.new("dg_crank_cal_t *", cal))
+    t, events = 1000, 0
+    for k in range(6 * 358):
+        t += 3 * 200 if k % 358 == 0 else 200
+        ev = lib.dg_crank_tooth(a, t)
+        assert ev == ref.lib.dg_crank_tooth(b, t)
+        events += bool(ev & lib.DG_CRANK_EV_CONTROL)
+        lib.dg_crank_settle(a)
+        assert [int(getattr(a, f)) for f in COMPARED] == [int(getattr(b, f)) for f in COMPARED]
+    assert (events == 0) == (phase % 10 != 0)  # a phase between teeth: no control point at all
+
+
 def test_the_short_paths_keep_the_limits_at_the_slowest_plausible_speed(ecu):
     """Synced, then teeth just inside max_period_us with the gap just beyond 3 x max_period_us (a
     stop, for the full classification), or teeth just beyond it: the short paths see what it sees."""

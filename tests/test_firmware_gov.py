@@ -221,6 +221,29 @@ def test_overspeed_cuts_fuel_with_hysteresis():
     assert out.mode == lib.DG_MODE_CLOSED
 
 
+@pytest.mark.parametrize("select", ["DOLMMPC", "PID"])
+def test_a_warm_start_with_a_step_too_long_for_the_time_format_gives_no_fuel(select):
+    """closed = 2 (a warm start enters closed loop at its first step): a first step slower than
+    h_max is refused as in closed loop (it overflowed the PI integrator's int64 product before)."""
+    g = ffi.new("dg_gov_t *")
+    lib.dg_gov_init(g, getattr(lib, f"DG_GOV_{select}"), 150 << FU, 1)
+    i = ffi.new("dg_gov_in_t *", {"h_us": 2**32 - 1, "ref_x": 900 << FX, "target_x": 900 << FX,
+                                  "ramp_x": 100 << FX, "boost_pa": 250_000})
+    o = ffi.new("dg_gov_out_t *")
+    lib.dg_gov_step(g, i, o)
+    assert o.mode == lib.DG_MODE_STOPPED and o.u == 0 and g.status & lib.DG_FAULT_BAD_INPUT
+    assert g.closed == 2  # still to enter closed loop at the next valid step
+    i.h_us = 13_333
+    lib.dg_gov_step(g, i, o)
+    assert o.mode == lib.DG_MODE_CLOSED and g.closed == 1
+
+
+def test_r0_in_the_result_format_is_the_firmware_s_own_requantisation():
+    """dg_cal.r0_v (codegen) equals r0 moved from Q F_R0 to Q F_V as dg_requant rounds it."""
+    s = FR - FV
+    assert lib.dg_cal.r0_v == ((lib.dg_cal.r0 + (1 << (s - 1))) >> s if s > 0 else lib.dg_cal.r0 << -s)
+
+
 @given(h_us=st.integers(0, 2**32 - 1), ref=st.floats(-5000, 5000), target=st.floats(-5000, 5000),
        ramp=st.floats(-1e4, 1e4), boost=st.integers(0, 2**32 - 1), steps=st.integers(1, 4))
 @settings(max_examples=300, deadline=None, database=None)
@@ -246,6 +269,10 @@ m = load("sanitize"); ffi, lib = m.ffi, m.lib
 g = ffi.new("dg_gov_t *"); i = ffi.new("dg_gov_in_t *"); o = ffi.new("dg_gov_out_t *")
 rng = np.random.default_rng(1)
 lib.dg_gov_init(g, lib.DG_GOV_DOLMMPC, 150 << lib.DG_F_U, 1)
+for sel in (lib.DG_GOV_DOLMMPC, lib.DG_GOV_PID, lib.DG_GOV_DOLMPC):  # warm starts at the longest step
+    lib.dg_gov_init(g, sel, 150 << lib.DG_F_U, 1)
+    i.h_us = 2**32 - 1; i.ref_x = i.target_x = 2 * lib.dg_cal.overspeed_x; i.ramp_x = 100 << lib.DG_F_X; i.boost_pa = 250000
+    lib.dg_gov_step(g, i, o)
 for k in range(20000):
     i.h_us = int(rng.choice([0, 1, 100, 13333, 33333, 2**32 - 1, int(rng.integers(0, 2**32))]))
     i.ref_x = int(rng.integers(-2**31, 2**31)); i.target_x = int(rng.integers(-2**31, 2**31))

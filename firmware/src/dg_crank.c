@@ -216,9 +216,13 @@ static inline void next_run(dg_crank_t *c)
         const uint32_t to_sat = UINT32_MAX - c->edges;
         left = (to_cam < to_gap) ? to_cam : to_gap;
         left = (to_sat < left) ? to_sat : left;
-        if (to_ctrl <= left) {
+        if ((to_ctrl != 255U) && (to_ctrl <= left)) {
             left = to_ctrl - 1U; /* the plain teeth before it */
             ctrl_next = 1U;
+        } else if ((to_ctrl == 255U) && (left > 254U)) {
+            /* 255: no control point within the 254 positions ctrl_dist counts; the run stops
+             * short of where one could be, and the full classification takes the edge after it */
+            left = 254U;
         } else if ((to_gap < to_cam) && (to_gap < to_sat) && (c->gap_ctrl == 0U)) {
             gap_next = 1U;
         } else {

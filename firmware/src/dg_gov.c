@@ -455,9 +455,10 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
         g->active = 0U; /* corrupted state: back to a valid table */
         g->status |= DG_FAULT_ARITH;
     }
-    if ((in->h_us < DG_H_MIN_US) || ((g->closed == 1U) && (in->h_us > dg_cal.h_max_us))) {
-        /* no valid step time: faster than the speed format holds, or (in closed loop) slower
-         * than the slowest step the observer's time format holds: no fuel */
+    if ((in->h_us < DG_H_MIN_US) || ((g->closed != 0U) && (in->h_us > dg_cal.h_max_us))) {
+        /* no valid step time: faster than the speed format holds, or (in closed loop, or about
+         * to enter it on a warm start) slower than the slowest step the observer's and the PI
+         * integrator's time formats hold: no fuel */
         g->status |= DG_FAULT_BAD_INPUT;
         out->x = 0;
         out->u_cmd = 0;

@@ -274,17 +274,25 @@ static void refresh(dg_crank_t *c)
     }
 }
 
+/* A control point at t_us: h_us is the time since the last one (DG_CRANK_EV_CONTROL, once there
+ * was one since sync), and it becomes the last. Returns the event bit or 0. */
+static inline uint32_t time_ctrl(dg_crank_t *c, uint32_t t_us)
+{
+    uint32_t ev = 0U;
+    if (c->have_ctrl != 0U) {
+        c->h_us = t_us - c->last_ctrl_t_us;
+        ev = DG_CRANK_EV_CONTROL;
+    }
+    c->last_ctrl_t_us = t_us;
+    c->have_ctrl = 1U;
+    return ev;
+}
+
 /* A control point after a run of the short path (ctrl_next), its period normal and its tooth
  * taken by ctrl_lane(): time it as synced_tooth would, and set up the next run. */
 static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
 {
-    uint32_t ev = DG_CRANK_EV_TOOTH;
-    if (c->have_ctrl != 0U) {
-        c->h_us = t_us - c->last_ctrl_t_us;
-        ev |= DG_CRANK_EV_CONTROL;
-    }
-    c->last_ctrl_t_us = t_us;
-    c->have_ctrl = 1U;
+    const uint32_t ev = DG_CRANK_EV_TOOTH | time_ctrl(c, t_us);
     next_run(c);
     return ev;
 }
@@ -404,12 +412,7 @@ static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
     }
     /* Control points are found from the angle as if rev 0 while the phase is unknown. */
     if (is_ctrl_pos(c, c->tooth, c->ctrl_bit) != 0) {
-        if (c->have_ctrl != 0U) {
-            c->h_us = t_us - c->last_ctrl_t_us;
-            ev |= DG_CRANK_EV_CONTROL;
-        }
-        c->last_ctrl_t_us = t_us;
-        c->have_ctrl = 1U;
+        ev |= time_ctrl(c, t_us);
     }
     return ev;
 }
@@ -698,12 +701,7 @@ static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
         c->status |= DG_FAULT_CAM; /* cam edge missing: the phase is kept by counting */
     }
     if (is_ctrl_pos(c, 0U, c->ctrl_bit) != 0) {
-        if (c->have_ctrl != 0U) {
-            c->h_us = t_us - c->last_ctrl_t_us;
-            ev |= DG_CRANK_EV_CONTROL;
-        }
-        c->last_ctrl_t_us = t_us;
-        c->have_ctrl = 1U;
+        ev |= time_ctrl(c, t_us);
     }
     next_run(c);
     return ev;

@@ -48,7 +48,7 @@ static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
 {
 #if (DG_F_B + DG_F_X) == (DG_F_C + DG_F_U)
     /* the two products share a format: one requantisation of their sum (< 2^63) */
-    return dg_requant((dg_mul32(b, x)) + (dg_mul32(c, u)), DG_F_B + DG_F_X, DG_F_D);
+    return dg_requant(dg_mul32(b, x) + dg_mul32(c, u), DG_F_B + DG_F_X, DG_F_D);
 #else
     int64_t bx = dg_requant(dg_mul32(b, x), DG_F_B + DG_F_X, DG_F_D);
     int64_t cu = dg_requant(dg_mul32(c, u), DG_F_C + DG_F_U, DG_F_D);
@@ -195,11 +195,11 @@ typedef struct {
     uint8_t down;   /* the target is below ref */
 } dg_ramp_t;
 
-static void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
+static inline void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
 {
-    const int64_t gap = (int64_t)in->target_x - (int64_t)in->ref_x;
-    r->down = (gap < 0) ? 1U : 0U;
-    r->mag = (uint32_t)((gap < 0) ? -gap : gap);
+    const int32_t gap = in->target_x - in->ref_x; /* both in 0 .. ref_max (checked): fits int32 */
+    r->down = (uint8_t)((gap < 0) ? 1U : 0U);
+    r->mag = (gap < 0) ? (0U - (uint32_t)gap) : (uint32_t)gap;
     r->step = 0U; /* at the target every X_R(i) is the target, whatever the step */
     if (gap != 0) {
         r->step = dg_gov_ramp_step(in->ramp_x, h_q);
@@ -296,18 +296,16 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
     int64_t ramp_sum = 0; /* sum_i k_i m_i, signed toward the target; 0 at the target */
     int64_t acc;
     if (in->target_x != in->ref_x) {
-        /* ramp_of, inline: ref and target are in 0 .. ref_max (checked), so the gap fits int32 */
-        const int32_t gap = in->target_x - in->ref_x;
-        const uint32_t mag = (gap < 0) ? (0U - (uint32_t)gap) : (uint32_t)gap;
-        const uint32_t step = dg_gov_ramp_step(in->ramp_x, h_q);
-        if (step != 0U) {
+        dg_ramp_t r;
+        ramp_of(in, h_q, &r);
+        if (r.step != 0U) {
             uint32_t n = 0U;
-            if (step < mag) {
-                n = (mag - 1U) / step; /* 0 < step < mag < 2^31 */
+            if (r.step < r.mag) {
+                n = (r.mag - 1U) / r.step; /* 0 < step < mag < 2^31 */
                 n = (n < DG_P) ? n : DG_P;
             }
-            ramp_sum = ((int64_t)step * t->w_cum[n]) + ((int64_t)mag * (k_p - t->k_cum[n]));
-            ramp_sum = (gap < 0) ? -ramp_sum : ramp_sum;
+            ramp_sum = ((int64_t)r.step * t->w_cum[n]) + ((int64_t)r.mag * (k_p - t->k_cum[n]));
+            ramp_sum = (r.down != 0U) ? -ramp_sum : ramp_sum;
         }
     }
     acc = dg_shr_round((k_p * ((int64_t)in->ref_x - (int64_t)x)) + ramp_sum, (DG_F_K + DG_F_X) - DG_F_MACC);

@@ -29,6 +29,13 @@ OVERSPEED_RESUME = 1.10  # hysteresis: fuel back below 1.10 x rated
 STALL_TIME_US = 500_000  # no crank tooth for 0.5 s: stalled
 ENVELOPE_SPEED = 1.2  # speed 0 .. 1.2 x rated
 TOLERANCE_SHARE = 0.05  # the quantised law may use 5 % of the 0.1 % u_max equivalence tolerance
+# SpeedReference older than 3 of its cycle times (GenMsgCycleTime in the DBC) is timed out: one or
+# two lost frames in a row pass unreported, a third means the telegraph link is gone
+REF_TIMEOUT_CYCLES = 3
+# no cam edge at the right tooth for 2 engine cycles' worth of control points after crank sync:
+# DG_FAULT_CAM and a stop (a healthy cam shows within one cycle; the second is the margin)
+CAM_WAIT_CYCLES = 2
+DBC_PATH = Path(__file__).resolve().parent.parent / "hil" / "engine.dbc"  # the frames' one definition
 
 
 class GenerationError(ValueError):
@@ -69,7 +76,22 @@ def _coef(name: str, values, unit: str) -> tuple[QFormat, list[int]]:
     return fmt, fmt.quantise_all(values)
 
 
-def build_context(design: Design, *, design_text: str | None = None) -> dict:
+def _cycle_time_ms(dbc_path: Path, name: str) -> int:
+    """The cycle time (GenMsgCycleTime, cantools' ``Message.cycle_time``) of frame ``name``, ms."""
+    import cantools
+
+    try:
+        cycle = cantools.database.load_file(dbc_path, database_format="dbc", strict=True) \
+            .get_message_by_name(name).cycle_time
+    except (OSError, KeyError, ValueError, cantools.database.Error) as exc:
+        raise GenerationError(f"{dbc_path}: cannot read the cycle time of {name}: {exc}") from None
+    if not cycle or cycle <= 0:
+        raise GenerationError(f"{dbc_path}: {name} has no GenMsgCycleTime: the firmware's timeout for it is "
+                              "derived from it")
+    return int(cycle)
+
+
+def build_context(design: Design, *, design_text: str | None = None, dbc_path: Path = DBC_PATH) -> dict:
     """Everything the templates need, as plain data. Raises GenerationError."""
     missing = [k for k in ENGINE_KEYS if k not in design.engine]
     if missing:
@@ -181,6 +203,10 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
         "eta": eta_fmt.quantise(p.feedback_gain),
         # DOLMPC (online matrices): only the ratio of the weights matters, (gamma_u/gamma_y)^2 in Q20
         "gu2_q20": weight_q20,
+        # the telegraph: its frame's timeout from the DBC, the reference before any frame
+        "ref_timeout_us": REF_TIMEOUT_CYCLES * _cycle_time_ms(dbc_path, "SpeedReference") * 1000,
+        "default_ref_x": x.quantise(p.default_rpm),
+        "cam_wait_steps": CAM_WAIT_CYCLES * int(eng["cylinders"]),  # one control point per firing
         "m": p.control_horizon,
         "crank": {"teeth": n_teeth, "missing": int(eng["missing_teeth"]), "first_tooth_deg10": first10,
                   "cam_tooth": int(cam_tooth), "ctrl_phase_deg10": 600, "ctrl_interval_deg10": 1200,

@@ -2,7 +2,8 @@
 
 Same rules as the engine's parameter file: an unknown, missing, mistyped or out-of-range key is
 a :class:`DesignError` that names the key and its allowed range; so are inconsistent values
-(p <= m, unsorted or duplicate reference speeds, non-positive weights or observer gains).
+(p <= m, unsorted or duplicate reference speeds, a default reference outside them, non-positive
+weights or observer gains).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ class DesignError(ValueError):
 
 # section -> key -> (kind, low, high); kind "float", "int" or "floats" (a list of floats)
 _SCHEMA: dict[str, dict[str, tuple[str, float, float]]] = {
-    "reference": {"speeds_rpm": ("floats", 100.0, 3000.0)},
+    "reference": {"speeds_rpm": ("floats", 100.0, 3000.0), "default_rpm": ("float", 100.0, 3000.0)},
     "mpc": {
         "prediction_horizon": ("int", 1, 100),
         "control_horizon": ("int", 1, 50),
@@ -59,6 +60,7 @@ class DesignParams:
     """Every controller design parameter (the sections of ``design.toml``)."""
 
     speeds_rpm: tuple[float, ...]
+    default_rpm: float
     prediction_horizon: int
     control_horizon: int
     gamma_y: float
@@ -83,7 +85,7 @@ class DesignParams:
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The parameters in the shape of the TOML file."""
         return {
-            "reference": {"speeds_rpm": list(self.speeds_rpm)},
+            "reference": {"speeds_rpm": list(self.speeds_rpm), "default_rpm": self.default_rpm},
             "mpc": {"prediction_horizon": self.prediction_horizon, "control_horizon": self.control_horizon,
                     "gamma_y": self.gamma_y, "gamma_u": self.gamma_u, "feedback_gain": self.feedback_gain,
                     "input_delay_steps": self.input_delay_steps},
@@ -154,6 +156,10 @@ def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
     speeds = vals["reference"]["speeds_rpm"]
     if any(b <= a for a, b in zip(speeds, speeds[1:])):
         raise DesignError(f"{source}: reference.speeds_rpm = {list(speeds)} must be strictly ascending (sorted, no duplicates)")
+    default = vals["reference"]["default_rpm"]
+    if not speeds[0] <= default <= speeds[-1]:
+        raise DesignError(f"{source}: reference.default_rpm = {default:g} must lie within reference.speeds_rpm "
+                          f"[{speeds[0]:g}, {speeds[-1]:g}] (the speeds the governor has models for)")
     mpc = vals["mpc"]
     if mpc["control_horizon"] >= mpc["prediction_horizon"]:
         raise DesignError(
@@ -161,7 +167,7 @@ def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
             f"mpc.prediction_horizon ({mpc['prediction_horizon']})"
         )
     return DesignParams(
-        speeds_rpm=speeds, prediction_horizon=mpc["prediction_horizon"], control_horizon=mpc["control_horizon"],
+        speeds_rpm=speeds, default_rpm=default, prediction_horizon=mpc["prediction_horizon"], control_horizon=mpc["control_horizon"],
         gamma_y=mpc["gamma_y"], gamma_u=mpc["gamma_u"], feedback_gain=mpc["feedback_gain"],
         input_delay_steps=mpc["input_delay_steps"],
         observer_linear=ObserverGains(**vals["observer_linear"]),

@@ -104,7 +104,8 @@ typedef struct { int32_t lambda; int32_t r0; int32_t r0_v; int32_t c; int32_t k_
                  int32_t u_max; int32_t smoke_pa; int32_t closed_loop_x; int32_t cranking_u; int32_t overspeed_x;
                  int32_t resume_x; uint32_t stall_us; uint32_t h_max_us; uint32_t dead_us; int32_t us_per_mg;
                  uint32_t pulse_max_us; int32_t soi_deg10; uint8_t firing_order[6]; uint8_t delay; int32_t eta;
-                 int32_t gu2_q20; dg_crank_cal_t crank; } dg_cal_t;
+                 int32_t gu2_q20; uint32_t ref_timeout_us; int32_t default_ref_x; uint32_t cam_wait_steps;
+                 dg_crank_cal_t crank; } dg_cal_t;
 extern const dg_table_t dg_tables[];
 extern const dg_cal_t dg_cal;
 typedef struct { uint32_t h_us; int32_t ref_x; int32_t target_x; int32_t ramp_x; uint32_t boost_pa; } dg_gov_in_t;

@@ -2,7 +2,8 @@
 
 * :class:`CGovernor` — the firmware's governor task as a :class:`controllers.base.Controller`,
   so the study's loop can close around it exactly as around the float controllers.
-* :class:`Ecu` — the whole ECU application: crank/cam edges in, injection commands out.
+* :class:`Ecu` — the whole ECU application: crank/cam edges in, injection commands out; frames
+  through the firmware's CAN layer (``dg_comm_rx``) with :meth:`Ecu.receive`.
 """
 
 from __future__ import annotations
@@ -66,6 +67,11 @@ class CGovernor(Controller):
         return int(self.g.status)
 
 
+# The status word's bits (dg_status.h), in bit order: Ecu.faults names the ones set.
+FAULT_NAMES = ("SYNC_LOSS", "TOOTH_TIME", "CAM", "OVERSPEED", "STALL", "STALE_INPUT", "ARITH", "BAD_INPUT",
+               "REF_TIMEOUT")
+
+
 @dataclass(frozen=True)
 class Injection:
     cylinder: int
@@ -86,6 +92,16 @@ class Ecu:
         self.lib.dg_ecu_init(self.e, {"PID": self.lib.DG_GOV_PID, "DOLMPC": self.lib.DG_GOV_DOLMPC}.get(
             select, self.lib.DG_GOV_DOLMMPC))
         self.fx, self.fu = self.lib.DG_F_X, self.lib.DG_F_U
+        self.comm = self.ffi.new("dg_comm_t *")  # the CAN layer's state, for receive()
+        self.lib.dg_comm_init(self.comm)
+        self._out = self.ffi.new("dg_frame_t[]", self.lib.DG_COMM_TX_FRAMES)
+
+    def receive(self, frame_id: int, data: bytes) -> list[tuple[int, bytes]]:
+        """A received CAN frame through the firmware's CAN layer (E2E check, unpacking, dispatch);
+        returns the frames the ECU sends in answer, as (ID, 8 bytes)."""
+        data = bytes(data)
+        n = self.lib.dg_comm_rx(self.comm, self.e, int(frame_id), data, len(data), self._out)
+        return [(int(self._out[i].id), bytes(self.ffi.buffer(self._out[i].data, self._out[i].len))) for i in range(n)]
 
     def warm_start(self, fuel_mg: float) -> None:
         """Take over an engine already running on ``fuel_mg``: closed loop from the first step."""
@@ -122,3 +138,18 @@ class Ecu:
     @property
     def mode(self) -> int:
         return int(self.e.last.mode)
+
+    @property
+    def faults(self) -> tuple[str, ...]:
+        """The names of the status bits set (FAULT_NAMES)."""
+        return tuple(name for bit, name in enumerate(FAULT_NAMES) if self.status >> bit & 1)
+
+    @property
+    def reference_rpm(self) -> float:
+        """The reference in force (ramped toward the target), r/min."""
+        return getattr(self.e, "in").ref_x / (1 << self.fx)
+
+    @property
+    def target_rpm(self) -> float:
+        """The target in force (the last valid SpeedReference's, or the default), r/min."""
+        return getattr(self.e, "in").target_x / (1 << self.fx)

@@ -5,7 +5,9 @@
  * AUTOSAR E2E profile 1 (CRC-8 SAE J1850 over the data ID and bytes 1..7, a 4-bit alive
  * counter 0..14) and dispatches what it accepts to the ECU. A frame with an unknown ID, a wrong
  * length, a bad CRC, a repeated counter or a counter jump above DG_COMM_MAX_DELTA is dropped
- * and counted, never acted on.
+ * and counted, never acted on: it is a missing frame, reported by the watchdog of the data it
+ * would have carried (firmware/README.md). A SpeedReference with a value outside the DBC's range
+ * is dropped, counted (bad_value) and flagged (DG_FAULT_BAD_INPUT).
  */
 #ifndef DG_COMM_H
 #define DG_COMM_H

@@ -1,7 +1,14 @@
 /* dieselgov firmware: the ECU's speed-governor application.
  *
  * Crank and cam edges come in from the timer captures; at each control point (60 deg before the
- * next cylinder's TDC) the governor task runs and schedules that cylinder's injection.
+ * next cylinder's TDC) the governor task runs and schedules that cylinder's injection. Its fault
+ * reactions are listed in firmware/README.md.
+ *
+ * The reference: from init the governor governs to dg_cal.default_ref_x until a valid
+ * SpeedReference arrives (dg_ecu_set_reference). The background check (dg_ecu_check) times the
+ * reference's age: older than dg_cal.ref_timeout_us, DG_FAULT_REF_TIMEOUT is set (a live bit) and
+ * the last valid target and ramp are held (or the default, if none ever came); the next valid
+ * frame clears it. A target of 0 is a commanded stop: no fuel, mode STOPPED.
  */
 #ifndef DG_ECU_H
 #define DG_ECU_H
@@ -30,12 +37,22 @@ typedef struct {
     uint32_t steps;        /* governor steps run */
     uint8_t stalled;       /* a stall was reported and no edge has been accepted since */
     uint32_t stall_t_us;   /* the time of the last accepted edge when it was reported */
+    uint32_t ref_t_us;     /* the check's time at which the reference was last refreshed */
+    uint32_t ref_timeouts; /* times the reference timed out (saturating) */
+    uint8_t ref_fresh;     /* a valid reference has come since the last check */
+    uint8_t ref_clock;     /* ref_t_us has been set (the check has run since init) */
+    uint8_t have_ref;      /* a valid reference has come since init */
 } dg_ecu_t;
 
 void dg_ecu_init(dg_ecu_t *e, uint8_t select);
 /* Right after dg_ecu_init: the ECU takes over an engine already running on u_q (Q DG_F_U) of fuel,
  * closed loop from its first step whatever the speed. */
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q);
+/* A reference from a valid SpeedReference frame: target and ramp rate in Q DG_F_X (r/min, r/min/s).
+ * A negative value, or a ramp of 0 with a target above 0, is refused (DG_FAULT_BAD_INPUT). A target
+ * of 0 is a stop request (its ramp may be 0). The reference jumps to the target (no ramp) before the
+ * first governor step, after a stop, and for the first frame since init unless the default has
+ * already timed out; otherwise it ramps toward it. */
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x);
 void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa);
 /* The tooth interrupt past the decoder's short path: the full decoder and, at a control point,
@@ -53,7 +70,9 @@ static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *
     return dg_ecu_tooth_full(e, t_us, out);
 }
 void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us);
-/* Background check at now_us (stall detection); returns the status word. */
+/* Background check at now_us (stall detection, the reference's age); returns the status word. Run it
+ * periodically, well within dg_cal.ref_timeout_us: a reference's age counts from the first check
+ * after it came. */
 uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us);
 
 #endif /* DG_ECU_H */

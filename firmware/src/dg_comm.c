@@ -211,6 +211,7 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         (void)dg_can_speed_reference_unpack(&f, data, 8U);
         if ((f.target_speed > 16000U) || (f.ramp_rate > 16000U) || (f.governor > 1U)) {
             count(&c->bad_value);
+            e->status |= DG_FAULT_BAD_INPUT; /* refused as dg_ecu_set_reference refuses its values */
             break;
         }
         count(&c->accepted);

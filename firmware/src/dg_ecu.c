@@ -10,12 +10,27 @@
 #define DG_BOOST_MIN_PA 20000U   /* plausible absolute boost readings */
 #define DG_BOOST_MAX_PA 1000000U
 
+/* Out of line (GCC): a rare path whose registers the common path should not save. */
+#if defined(__GNUC__)
+#define DG_NOINLINE __attribute__((noinline))
+#else
+#define DG_NOINLINE
+#endif
+
 void dg_ecu_init(dg_ecu_t *e, uint8_t select)
 {
     (void)memset(e, 0, sizeof(*e));
     dg_crank_init(&e->crank, &dg_cal.crank);
     dg_gov_init(&e->gov, select, 0, 0U);
     e->boost_age = DG_BOOST_MAX_AGE; /* no reading yet: the fallback applies until one arrives */
+    /* no reference yet: the default governs (target = reference, so no ramp is needed); one that
+     * is not a plausible running speed is refused for the lowest table's speed */
+    e->in.target_x = dg_cal.default_ref_x;
+    if ((e->in.target_x <= 0) || (e->in.target_x > dg_cal.overspeed_x)) {
+        e->status |= DG_FAULT_BAD_INPUT;
+        e->in.target_x = dg_tables[0].speed_x;
+    }
+    e->in.ref_x = e->in.target_x;
 }
 
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q)
@@ -25,15 +40,22 @@ void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q)
 
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
 {
-    if ((target_x < 0) || (ramp_x <= 0)) {
-        e->status |= DG_FAULT_BAD_INPUT;
+    if ((target_x < 0) || (ramp_x < 0) || ((ramp_x == 0) && (target_x != 0))) {
+        e->status |= DG_FAULT_BAD_INPUT; /* refused: the reference in force is kept (and ages) */
         return;
+    }
+    /* the reference starts at the target: before the first step, after a stop (the engine comes
+     * back through the start mode), and for the first frame while only the default has governed
+     * and it has not timed out yet (a takeover: the telegraph's standing command, not a change) */
+    if ((e->steps == 0U) || (e->in.target_x == 0) ||
+        ((e->have_ref == 0U) && ((e->status & DG_FAULT_REF_TIMEOUT) == 0U))) {
+        e->in.ref_x = target_x;
     }
     e->in.target_x = target_x;
     e->in.ramp_x = ramp_x;
-    if (e->steps == 0U) {
-        e->in.ref_x = target_x; /* before the first step the reference starts at the target */
-    }
+    e->have_ref = 1U;
+    e->ref_fresh = 1U; /* the next check restarts its age */
+    e->status &= ~(uint32_t)DG_FAULT_REF_TIMEOUT;
 }
 
 void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
@@ -48,8 +70,8 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa)
 
 /* Move the ramped reference toward the target by ramp * h.
  * Scaling and overflow: the target is >= 0 (set_reference refuses less) and the reference starts
- * at the target (or 0) and only moves toward it, so both lie in 0 .. INT32_MAX and their gap fits
- * int32; the step as the governor takes it (dg_gov_ramp_step, <= INT32_MAX). */
+ * at the target (or at the default, > 0) and only moves toward it, so both lie in 0 .. INT32_MAX
+ * and their gap fits int32; the step as the governor takes it (dg_gov_ramp_step, <= INT32_MAX). */
 static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
 {
     const int32_t gap = e->in.target_x - e->in.ref_x;
@@ -65,6 +87,23 @@ static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
     } else {
         e->in.ref_x = e->in.target_x; /* within one step of the target */
     }
+}
+
+/* A control point that schedules no fuel: a stop was commanded (target 0). Reported as STOPPED
+ * with no fuel; the governor is held in its start mode (no fuel, nothing wound up), so that it
+ * starts over (cranking fuel or closed loop, as it decides) once it may fuel again. */
+static DG_NOINLINE uint32_t no_fuel(dg_ecu_t *e, dg_injection_t *out);
+static uint32_t no_fuel(dg_ecu_t *e, dg_injection_t *out)
+{
+    dg_gov_init(&e->gov, e->gov.select, 0, 0U); /* stopped: the start mode, no fuel */
+    e->last.u = 0;
+    e->last.mode = DG_MODE_STOPPED;
+    out->cylinder = 0U;
+    out->soi_deg10 = 0;
+    out->pulse_us = 0U;
+    out->fuel_q = 0;
+    out->tdc_deg10 = 0U;
+    return 1U;
 }
 
 /* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path and, at a
@@ -97,6 +136,9 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
         out->tdc_deg10 = 0U;
         return 1U;
     }
+    if (DG_LIKELY(e->in.target_x != 0) == 0L) {
+        return no_fuel(e, out); /* (the fuelled case is the fall-through path) */
+    }
     /* the next TDC is 60 deg ahead of the control point (the event may come one tooth late,
      * after a lost control tooth: round down to that TDC): the q-th TDC from 0 deg, q mod 6 the
      * position in the firing order (the cycle angle is below 7200, so q <= 6) */
@@ -120,6 +162,29 @@ void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us)
     e->status |= e->crank.status;
 }
 
+/* The reference's watchdog. Its age counts from the first check after the frame that brought it
+ * (before any frame, from the first check after init), so the timeout is seen up to one check
+ * period late. The bit is live: set here, cleared by the next valid frame (dg_ecu_set_reference);
+ * while it is set, target and ramp stay as the last valid frame (or the default) left them. */
+static void watch_reference(dg_ecu_t *e, uint32_t now_us)
+{
+    const uint32_t age = now_us - e->ref_t_us;
+    if ((e->ref_fresh != 0U) || (e->ref_clock == 0U)) {
+        e->ref_fresh = 0U;
+        e->ref_clock = 1U;
+        e->ref_t_us = now_us;
+    } else if (((e->status & DG_FAULT_REF_TIMEOUT) == 0U) && (age < 0x80000000UL) &&
+               (age > dg_cal.ref_timeout_us)) {
+        /* (an age above 2^31 us means now_us is before the refresh: not late) */
+        e->status |= DG_FAULT_REF_TIMEOUT;
+        if (e->ref_timeouts < UINT32_MAX) {
+            e->ref_timeouts++;
+        }
+    } else {
+        /* fresh enough, or already reported */
+    }
+}
+
 uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
 {
     uint32_t age = dg_crank_age_us(&e->crank, now_us);
@@ -131,9 +196,12 @@ uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
         if (e->stalled == 0U) {
             e->stalled = 1U;
             e->stall_t_us = e->crank.last_t_us;
-            e->status |= DG_FAULT_STALL;
+            if (e->in.target_x != 0) {
+                e->status |= DG_FAULT_STALL; /* (after a commanded stop the engine was meant to stop) */
+            }
             dg_gov_init(&e->gov, e->gov.select, 0, 0U); /* back to the start mode, no fuel */
         }
     }
+    watch_reference(e, now_us);
     return e->status;
 }

@@ -123,7 +123,7 @@ int32_t dg_gov_time_q(uint32_t h_us);
 typedef struct { uint8_t cylinder; int32_t soi_deg10; uint32_t pulse_us; int32_t fuel_q; uint32_t tdc_deg10; } dg_injection_t;
 typedef struct { dg_crank_t crank; dg_gov_t gov; dg_gov_out_t last; dg_gov_in_t in;
                  uint32_t boost_age; uint32_t status; uint32_t steps; uint8_t stalled;
-                 uint32_t stall_t_us; uint32_t ref_t_us; uint32_t ref_timeouts;
+                 uint32_t stall_t_us; uint32_t cam_wait; uint32_t ref_t_us; uint32_t ref_timeouts;
                  uint8_t ref_fresh; uint8_t ref_clock; uint8_t have_ref; } dg_ecu_t;
 void dg_ecu_init(dg_ecu_t *e, uint8_t select);
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q);

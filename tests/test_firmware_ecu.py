@@ -78,6 +78,7 @@ def test_ecu_reports_a_stall_and_cuts_fuel():
     status = ecu.check(last + 600_000)  # no tooth for 0.6 s
     assert status & ecu.lib.DG_FAULT_STALL
     assert ecu.e.gov.closed == 0  # back to the start mode, no fuel until it cranks again
+    assert ecu.mode == ecu.lib.DG_MODE_STOPPED and ecu.e.last.u == 0  # and reported so
     ecu.e.gov.closed = 1  # (marks the governor: a repeated report would reset it again)
     ecu.check(last + 700_000)
     assert ecu.e.gov.closed == 1  # one report per stall

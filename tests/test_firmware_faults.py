@@ -1,6 +1,6 @@
 """Fault reactions of the ECU application (firmware/README.md, the fault-reaction table), on the
 engine model closed loop with the firmware called directly: the speed reference's timeout, the
-default reference and the stop request.
+default reference and the stop request, the cam dead from power-up and the cam lost mid-run.
 
 The speed reference goes through the firmware's CAN layer (``dg_comm_rx``) as frames the codec
 packs from ``hil/engine.dbc``; crank and cam edges go straight to the ECU's handlers."""
@@ -57,8 +57,10 @@ class Telegraph:
 class Bench:
     """The ECU (its CAN layer for the reference) on the engine model, one firing at a time."""
 
-    def __init__(self, ecu, eng, telegraph=None):
-        self.ecu, self.eng, self.tg = ecu, eng, telegraph
+    def __init__(self, ecu, eng, telegraph=None, *, cam=lambda t: True, cam_shift_s=0.0):
+        """``cam(t)``: the cam edge of time t reaches the ECU (a dead sensor: False), ``cam_shift_s``
+        later (a cam edge at the wrong tooth)."""
+        self.ecu, self.eng, self.tg, self.cam, self.cam_shift_s = ecu, eng, telegraph, cam, cam_shift_s
         self.steps = []  # per control step: dict t, inj, mode, status, speed, expected cylinder
         self.rx = []     # per delivered reference frame: (t, status right after it)
         self.rec = eng.step_firing()
@@ -73,7 +75,8 @@ class Bench:
                     if not lost:
                         ecu.receive(msg.arbitration_id, msg.data)
                         self.rx.append((t, ecu.status))
-            edges = [(t, 0) for t in rec.tooth_time_s] + [(t, 1) for t in rec.cam_time_s]
+            edges = [(t, 0) for t in rec.tooth_time_s] + [(t + self.cam_shift_s, 1) for t in rec.cam_time_s
+                                                               if self.cam(t)]
             inj = None
             for t, kind in sorted(edges):
                 t_us = round(t * 1e6)
@@ -85,7 +88,7 @@ class Bench:
                         inj = step
                         self.steps.append({"t": t, "inj": step, "mode": ecu.mode, "status": ecu.status,
                                            "fuel": ecu.e.last.u / 2**ecu.fu,
-                                           "speed": rec.mean_speed_rpm, "next": rec.next_cylinder})
+                                           "cam_wait": ecu.e.cam_wait, "speed": rec.mean_speed_rpm, "next": rec.next_cylinder})
             if inj is not None and inj.cylinder:
                 eng.inject(inj.cylinder, inj.soi_deg, pulse_us=inj.pulse_us)
             ecu.check(round(eng.time_s * 1e6))
@@ -290,3 +293,120 @@ def test_a_commanded_target_of_zero_is_a_reported_stop():
     b.run(15.0)
     assert abs(b.speeds(14.0, 15.0).mean() - 600.0) < 5.0 and ecu.mode == ecu.lib.DG_MODE_CLOSED
     assert ecu.status & ecu.lib.DG_FAULT_STALL == 0
+
+
+# --------------------------------------------------------------------------------- cam --
+
+
+@pytest.mark.parametrize("fault", ["dead", "wrong tooth"])
+def test_cam_dead_from_power_up_is_diagnosed_within_two_cycles_and_stops_the_engine_deliberately(fault):
+    """Warm start at rated speed with the cam sensor dead, or its edge 10 teeth late: crank sync,
+    but never the phase."""
+    ecu, eng = warm()
+    tooth_s = 60.0 / 1500.0 / P.sensors.teeth
+    cam = {"dead": {"cam": lambda t: False}, "wrong tooth": {"cam_shift_s": 10 * tooth_s}}[fault]
+    b = Bench(ecu, eng, Telegraph(), **cam).run(1.0)
+    lib = ecu.lib
+    assert b.steps and all(s["inj"].cylinder == 0 and s["inj"].pulse_us == 0 for s in b.steps)
+    assert eng.counters.accepted == 0  # no fuel at all
+    # never reported as closed loop: nothing can be injected without the phase
+    assert all(s["mode"] == lib.DG_MODE_STOPPED and s["fuel"] == 0 for s in b.steps)
+    # diagnosed (and stopped: the governor held in its start mode) at the 12th control point after
+    # sync; a cam edge at the wrong tooth is flagged by the decoder already, at the edge
+    bound = 2 * CONTROL_POINTS_PER_CYCLE
+    flagged = [i for i, s in enumerate(b.steps) if s["status"] & lib.DG_FAULT_CAM]
+    stopped = [i for i, s in enumerate(b.steps) if s["cam_wait"] == bound]
+    assert stopped[0] == bound - 1 and stopped == list(range(bound - 1, len(b.steps)))
+    assert flagged[0] == bound - 1 if fault == "dead" else flagged[0] < bound - 1
+    assert ecu.e.gov.closed == 0 and ecu.e.gov.u_prev == 0
+    assert ecu.e.crank.phase_known == 0 and ecu.e.crank.synced == 1
+
+
+def test_cam_dead_from_power_up_stops_and_the_engine_starts_when_the_cam_comes_back():
+    ecu, eng = cold()
+    back_s = 3.0
+    b = Bench(ecu, eng, Telegraph(targets=((0.0, 600.0),)), cam=lambda t: t > back_s).run(back_s)
+    lib = ecu.lib
+    assert len(b.steps) > 2 * CONTROL_POINTS_PER_CYCLE
+    assert all(s["inj"].cylinder == 0 and s["mode"] == lib.DG_MODE_STOPPED for s in b.steps)
+    assert eng.counters.accepted == 0
+    assert [s["status"] & lib.DG_FAULT_CAM != 0 for s in b.steps].index(True) == 2 * CONTROL_POINTS_PER_CYCLE - 1
+    assert ecu.e.gov.closed == 0  # held in the start mode
+    n = len(b.steps)
+    b.run(8.0)
+    fuelled = [s for s in b.steps[n:] if s["inj"].cylinder]
+    assert fuelled and fuelled[0]["t"] < back_s + 0.8  # within a cycle or so of the first cam edge
+    for s in fuelled:
+        assert s["inj"].cylinder == s["next"]
+    assert abs(b.speeds(7.0, 8.0).mean() - 600.0) < 5.0
+    assert ecu.mode == lib.DG_MODE_CLOSED and ecu.status & lib.DG_FAULT_CAM  # the report stays
+
+
+def test_cam_lost_mid_run_keeps_the_engine_running_on_the_counted_phase():
+    ecu, eng = warm()
+    lost_s = 1.0
+    b = Bench(ecu, eng, Telegraph(), cam=lambda t: t < lost_s).run(4.0)
+    lib = ecu.lib
+    assert ecu.status & lib.DG_FAULT_CAM and ecu.e.crank.phase_known == 1
+    late = [s for s in b.steps if s["t"] > lost_s + 0.5]
+    assert late and all(s["mode"] == lib.DG_MODE_CLOSED and s["inj"].cylinder == s["next"] for s in late)
+    assert abs(b.speeds(3.0, 4.0).mean() - 1500.0) < 3.0
+    assert not eng.stalled
+
+
+def test_the_mode_never_says_closed_loop_without_the_phase():
+    """The first steps of a warm start come before the first cam edge: nothing is injected then."""
+    ecu, eng = warm()
+    b = Bench(ecu, eng, Telegraph()).run(1.0)
+    lib = ecu.lib
+    unfuelled = [s for s in b.steps if s["inj"].cylinder == 0]
+    assert 0 < len(unfuelled) <= CONTROL_POINTS_PER_CYCLE + 1
+    assert all(s["mode"] == lib.DG_MODE_STOPPED and s["fuel"] == 0 for s in unfuelled)
+    assert all(s["mode"] == lib.DG_MODE_CLOSED for s in b.steps if s["inj"].cylinder)
+    assert ecu.status & lib.DG_FAULT_CAM == 0
+
+
+# ------------------------------------------------------------------------- sanitizers --
+
+
+def test_sanitizers_find_nothing_in_the_fault_paths():
+    """A steady 60-2 wheel with the cam dead, then working, then at the wrong tooth; references of
+    every kind (stop, refused, huge) and background checks across the timer's wrap, on the
+    -fsanitize=address,undefined build."""
+    import subprocess
+    import sys
+
+    from hil.ecu_build import sanitizer_env
+
+    env = sanitizer_env()
+    if env["LD_PRELOAD"] in ("", "libasan.so"):
+        pytest.skip("libasan not found (gcc -print-file-name=libasan.so)")
+    code = r"""
+import numpy as np
+from hil.ecu_build import load
+m = load("sanitize"); ffi, lib = m.ffi, m.lib
+e = ffi.new("dg_ecu_t *"); inj = ffi.new("dg_injection_t *")
+rng = np.random.default_rng(5)
+refs = [-5, 0, 600 << lib.DG_F_X, 1500 << lib.DG_F_X, 2**31 - 1]
+ramps = [-1, 0, 100 << lib.DG_F_X, 2**31 - 1]
+for case in range(3):
+    lib.dg_ecu_init(e, case)
+    if case == 1:
+        lib.dg_ecu_warm_start(e, 150 << lib.DG_F_U)
+    t = 2**32 - 3_000_000 + case  # the timer wraps during the run
+    for k in range(40_000):
+        pos = k % 58
+        t = (t + (3000 if pos == 0 else 1000) + int(rng.integers(-3, 4))) & 0xFFFFFFFF
+        lib.dg_ecu_tooth(e, t, inj)
+        cycle = k // 116
+        if pos == 41 and (k // 58) % 2 == 1 and cycle > 20:
+            lib.dg_ecu_cam(e, (t + (0 if cycle < 200 else 9000)) & 0xFFFFFFFF)
+        if k % 20 == 0:
+            lib.dg_ecu_check(e, (t + int(rng.integers(0, 700_000))) & 0xFFFFFFFF)
+        if k % 300 == 0:
+            lib.dg_ecu_set_reference(e, int(rng.choice(refs)), int(rng.choice(ramps)))
+print("sanitize ok")
+"""
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "sanitize ok" in proc.stdout

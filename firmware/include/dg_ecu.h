@@ -9,6 +9,11 @@
  * reference's age: older than dg_cal.ref_timeout_us, DG_FAULT_REF_TIMEOUT is set (a live bit) and
  * the last valid target and ramp are held (or the default, if none ever came); the next valid
  * frame clears it. A target of 0 is a commanded stop: no fuel, mode STOPPED.
+ *
+ * No fuel without the phase: a control point while the cam has not given the 720 deg phase
+ * schedules nothing and reports STOPPED; dg_cal.cam_wait_steps such control points in a row (two
+ * engine cycles after crank sync) set DG_FAULT_CAM and hold the governor in its start mode (a
+ * deliberate stop) until a cam edge at the right tooth gives the phase.
  */
 #ifndef DG_ECU_H
 #define DG_ECU_H
@@ -37,6 +42,8 @@ typedef struct {
     uint32_t steps;        /* governor steps run */
     uint8_t stalled;       /* a stall was reported and no edge has been accepted since */
     uint32_t stall_t_us;   /* the time of the last accepted edge when it was reported */
+    uint32_t cam_wait;     /* control points without the phase since init, a stall or the last cam edge
+                              that gave it, up to dg_cal.cam_wait_steps (reached: DG_FAULT_CAM, stop) */
     uint32_t ref_t_us;     /* the check's time at which the reference was last refreshed */
     uint32_t ref_timeouts; /* times the reference timed out (saturating) */
     uint8_t ref_fresh;     /* a valid reference has come since the last check */

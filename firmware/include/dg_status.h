@@ -9,7 +9,7 @@
 
 #define DG_FAULT_SYNC_LOSS      (1UL << 0)  /* crank: gap at the wrong tooth count, or missing */
 #define DG_FAULT_TOOTH_TIME     (1UL << 1)  /* crank: implausible tooth period (noise, too fast/slow) */
-#define DG_FAULT_CAM            (1UL << 2)  /* cam: edge missing or at the wrong crank angle */
+#define DG_FAULT_CAM            (1UL << 2)  /* cam: edge missing or at the wrong crank angle, or none since sync */
 #define DG_FAULT_OVERSPEED      (1UL << 3)  /* governor: speed above the overspeed limit, fuel cut */
 #define DG_FAULT_STALL          (1UL << 4)  /* governor: no tooth for the stall time */
 #define DG_FAULT_STALE_INPUT    (1UL << 5)  /* an input used by the task is older than allowed */

@@ -31,6 +31,7 @@ void dg_ecu_init(dg_ecu_t *e, uint8_t select)
         e->in.target_x = dg_tables[0].speed_x;
     }
     e->in.ref_x = e->in.target_x;
+    e->last.mode = DG_MODE_STOPPED; /* nothing injected before the first step */
 }
 
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q)
@@ -89,13 +90,35 @@ static void ramp_reference(dg_ecu_t *e, uint32_t h_us)
     }
 }
 
-/* A control point that schedules no fuel: a stop was commanded (target 0). Reported as STOPPED
- * with no fuel; the governor is held in its start mode (no fuel, nothing wound up), so that it
- * starts over (cranking fuel or closed loop, as it decides) once it may fuel again. */
+/* A control point that schedules no fuel: the phase is unknown (no cylinder can be named: fuel might
+ * go into the wrong stroke) or a stop was commanded (target 0). Reported as STOPPED with no fuel.
+ * After dg_cal.cam_wait_steps control points without the phase (two engine cycles: a healthy cam
+ * shows within one) the cam is diagnosed dead (DG_FAULT_CAM) and the engine is stopped
+ * deliberately; while stopped (that, or commanded), the governor is held in its start mode (no
+ * fuel, nothing wound up), so that it starts over (cranking fuel or closed loop, as it decides)
+ * once it may fuel again. Before the bound the governor runs on as if fuelled, so that a phase
+ * found within it (the first cycle of every start) resumes without a bump. */
 static DG_NOINLINE uint32_t no_fuel(dg_ecu_t *e, dg_injection_t *out);
 static uint32_t no_fuel(dg_ecu_t *e, dg_injection_t *out)
 {
-    dg_gov_init(&e->gov, e->gov.select, 0, 0U); /* stopped: the start mode, no fuel */
+    /* cam_wait is reset by a cam edge that gives the phase (dg_ecu_cam) and by a stall
+     * (dg_ecu_check), and counts only here, so the fuelled path keeps no count: it counts the
+     * control points without the phase since init, the last stall or the last cam edge that gave
+     * the phase. (A sync loss with the phase known restarts from 0, the phase having been known;
+     * sync losses before the phase was ever known add up, the engine having had no fuel
+     * throughout: they show as SYNC_LOSS beside CAM.) */
+    if (e->crank.phase_known == 0U) {
+        if (e->cam_wait < dg_cal.cam_wait_steps) {
+            e->cam_wait++;
+        }
+        if (e->cam_wait >= dg_cal.cam_wait_steps) {
+            e->status |= DG_FAULT_CAM;
+        }
+    }
+    if (((e->crank.phase_known == 0U) && (e->cam_wait >= dg_cal.cam_wait_steps)) || (e->in.target_x == 0)) {
+        /* stopped: the start mode, no fuel */
+        dg_gov_init(&e->gov, e->gov.select, 0, 0U);
+    }
     e->last.u = 0;
     e->last.mode = DG_MODE_STOPPED;
     out->cylinder = 0U;
@@ -127,17 +150,12 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     dg_gov_step(&e->gov, &e->in, &e->last);
     e->steps++;
     e->status |= e->gov.status | e->crank.status;
-    if (e->crank.phase_known == 0U) {
-        /* no cylinder known: nothing is injected */
-        out->cylinder = 0U;
-        out->soi_deg10 = 0;
-        out->pulse_us = 0U;
-        out->fuel_q = 0;
-        out->tdc_deg10 = 0U;
-        return 1U;
+    /* (two tests, each with the fuelled case as the fall-through path) */
+    if (DG_LIKELY(e->crank.phase_known != 0U) == 0L) {
+        return no_fuel(e, out);
     }
     if (DG_LIKELY(e->in.target_x != 0) == 0L) {
-        return no_fuel(e, out); /* (the fuelled case is the fall-through path) */
+        return no_fuel(e, out);
     }
     /* the next TDC is 60 deg ahead of the control point (the event may come one tooth late,
      * after a lost control tooth: round down to that TDC): the q-th TDC from 0 deg, q mod 6 the
@@ -160,6 +178,9 @@ void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us)
 {
     dg_crank_cam(&e->crank, t_us);
     e->status |= e->crank.status;
+    if (e->crank.phase_known != 0U) {
+        e->cam_wait = 0U; /* the phase is known: the cam works (a later loss counts from here) */
+    }
 }
 
 /* The reference's watchdog. Its age counts from the first check after the frame that brought it
@@ -200,6 +221,9 @@ uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
                 e->status |= DG_FAULT_STALL; /* (after a commanded stop the engine was meant to stop) */
             }
             dg_gov_init(&e->gov, e->gov.select, 0, 0U); /* back to the start mode, no fuel */
+            e->cam_wait = 0U; /* the next start has the cam's whole window again */
+            e->last.u = 0;
+            e->last.mode = DG_MODE_STOPPED;
         }
     }
     watch_reference(e, now_us);

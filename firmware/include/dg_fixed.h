@@ -55,6 +55,16 @@ static inline int32_t dg_clamp32(int32_t v, int32_t lo, int32_t hi)
     return (v < lo) ? lo : ((v > hi) ? hi : v);
 }
 
+/* 2^62 as int64: the saturation limit of the wide values. */
+#define DG_LIM62 0x4000000000000000LL
+
+/* 2^s as int64 for s <= 62, formed as an unsigned shift (no shift of a signed value). */
+static inline int64_t dg_pow2_64(uint32_t s)
+{
+    const uint64_t p = 1ULL << s;
+    return (int64_t)p;
+}
+
 /* v / 2^s rounded to nearest, ties toward +infinity (floor(v / 2^s + 1/2)), s < 63, |v| < 2^62
  * (any int64 v when 2 <= s <= 62).
  * Scaling and overflow: computed on u = v + 2^63 as an unsigned value (the sign bit flipped), where
@@ -63,6 +73,8 @@ static inline int32_t dg_clamp32(int32_t v, int32_t lo, int32_t hi)
 static inline int64_t dg_shr_round(int64_t v, uint32_t s)
 {
     uint64_t u;
+    uint64_t half_bit;
+    uint32_t s1;
     if (s == 0U) {
         return v;
     }
@@ -70,27 +82,33 @@ static inline int64_t dg_shr_round(int64_t v, uint32_t s)
         return 0; /* |v| < 2^62: rounds to zero */
     }
     u = (uint64_t)v ^ 0x8000000000000000ULL;
-    u = (u >> s) + ((u >> (s - 1U)) & 1U); /* < 2^(64 - s) + 1 <= 2^63 for |v| < 2^62 */
-    return (int64_t)u - ((int64_t)1 << (63U - s));
+    s1 = s - 1U;
+    half_bit = (u >> s1) & 1ULL;
+    u = (u >> s) + half_bit; /* < 2^(64 - s) + 1 <= 2^63 for |v| < 2^62 */
+    return (int64_t)u - dg_pow2_64(63U - s);
 }
 
 /* v * 2^s, s < 63, saturated to the int64 range that later narrows safely (|result| <= 2^62). */
 static inline int64_t dg_shl_sat(int64_t v, uint32_t s)
 {
-    const int64_t lim = (int64_t)1 << 62;
+    const int64_t lim = DG_LIM62;
+    uint64_t room_u;
+    int64_t room;
     if (s == 0U) {
         return v;
     }
     if (s > 62U) {
         return (v > 0) ? lim : ((v < 0) ? -lim : 0);
     }
-    if (v > (lim >> s)) {
+    room_u = (uint64_t)DG_LIM62 >> s; /* lim / 2^s, formed unsigned */
+    room = (int64_t)room_u;
+    if (v > room) {
         return lim;
     }
-    if (v < -(lim >> s)) {
+    if (v < -room) {
         return -lim;
     }
-    return v * ((int64_t)1 << s);
+    return v * dg_pow2_64(s);
 }
 
 /* Change the format of a wide value from Qfrom to Qto.
@@ -190,13 +208,16 @@ static inline int32_t dg_sdiv_sat(int64_t n, int32_t d)
 {
     const uint64_t mag = (n < 0) ? ((uint64_t)0U - (uint64_t)n) : (uint64_t)n;
     const uint32_t dm = (d < 0) ? ((uint32_t)0U - (uint32_t)d) : (uint32_t)d;
-    const int neg = ((n < 0) != (d < 0)) ? 1 : 0;
+    uint32_t neg = 0U;
     uint32_t q;
+    if ((n < 0) != (d < 0)) {
+        neg = 1U;
+    }
     if ((uint32_t)(mag >> 32) >= dm) {
-        return (neg != 0) ? INT32_MIN : INT32_MAX;
+        return (neg != 0U) ? INT32_MIN : INT32_MAX;
     }
     q = dg_udiv64_32(mag, dm);
-    if (neg != 0) {
+    if (neg != 0U) {
         return (q >= 0x80000000UL) ? INT32_MIN : -(int32_t)q;
     }
     return (q > (uint32_t)INT32_MAX) ? INT32_MAX : (int32_t)q;
@@ -235,6 +256,7 @@ static inline uint32_t dg_isqrt64(uint64_t v)
         59639U, 60199U, 60754U, 61304U, 61849U, 62389U, 62924U, 63455U, 63982U, 64504U, 65022U, 65536U};
     const uint32_t v_hi = (uint32_t)(v >> 32);
     uint32_t k2; /* the even normalising shift 2k */
+    uint32_t half;
     uint64_t t;
     uint32_t tt;
     uint32_t s;
@@ -259,7 +281,8 @@ static inline uint32_t dg_isqrt64(uint64_t v)
     while ((r * r) > t) {
         r -= 1U;
     }
-    return (uint32_t)(r >> (k2 / 2U));
+    half = k2 / 2U;
+    return (uint32_t)(r >> half);
 }
 
 #endif /* DG_FIXED_H */

@@ -75,13 +75,14 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out);
 #if (DG_F_T < 6) || (DG_F_T > 31)
 #error "dg_gov_time_q needs 6 <= DG_F_T <= 31"
 #endif
-#define DG_T_A ((1UL << (DG_F_T - 6U)) / 15625UL)
-#define DG_T_R ((1UL << (DG_F_T - 6U)) % 15625UL)
+#define DG_T_A (((uint32_t)1U << (DG_F_T - 6U)) / 15625U)
+#define DG_T_R (((uint32_t)1U << (DG_F_T - 6U)) % 15625U)
 static inline int32_t dg_gov_time_q(uint32_t h_us)
 {
     uint64_t q;
     if (h_us < 0x40000UL) {
-        return (int32_t)((DG_T_A * h_us) + ((DG_T_R * h_us) / 15625UL));
+        const uint32_t q32 = (DG_T_A * h_us) + ((DG_T_R * h_us) / 15625U); /* < 2^31 */
+        return (int32_t)q32;
     }
     q = dg_udiv64_u16(((uint64_t)h_us << DG_F_T) >> 6, 15625U);
     return (q > (uint64_t)INT32_MAX) ? INT32_MAX : (int32_t)q;

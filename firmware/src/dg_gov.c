@@ -8,7 +8,9 @@
 /* 20e6 us r/min: x = 20e6 / h_us is the mean speed over 120 deg (six cylinders, four strokes). */
 #define DG_SPEED_NUM_US 20000000LL
 /* the shortest step whose speed still fits the speed format (x < 2^(31 - F_X) r/min) */
-#define DG_H_MIN_US ((uint32_t)(DG_SPEED_NUM_US / ((1LL << (31U - DG_F_X)) - 1LL)) + 1U)
+#define DG_H_MIN_US ((uint32_t)((uint64_t)DG_SPEED_NUM_US / ((1ULL << (31U - DG_F_X)) - 1ULL)) + 1U)
+#define DG_ONE_Q30 0x40000000LL  /* 1.0 in Q30 */
+#define DG_ONE_Q20 0x100000LL    /* 1.0 in Q20 */
 
 /* x = floor(20e6 2^F_X / h_us) in Q DG_F_X r/min, for h_us >= DG_H_MIN_US (quotient < 2^31).
  * Cost: 20e6 2^k < 2^32 for k <= 7, so the first k bits are one 32-bit division; the other F_X - k
@@ -25,7 +27,9 @@ static int32_t speed_x(uint32_t h_us)
         const uint32_t a = (uint32_t)DG_SPEED_NUM_US << DG_X_K;
         const uint32_t q1 = a / h_us;
         const uint32_t r1 = a - (q1 * h_us);
-        return dg_sat32(((int64_t)q1 << DG_X_REST) + (int64_t)((r1 << DG_X_REST) / h_us));
+        const uint64_t hi = (uint64_t)q1 << DG_X_REST; /* < 2^63 */
+        const uint32_t lo = (r1 << DG_X_REST) / h_us;
+        return dg_sat32((int64_t)hi + (int64_t)lo);
     }
     return dg_sat32((int64_t)dg_udiv64_32((uint64_t)DG_SPEED_NUM_US << DG_F_X, h_us));
 #endif
@@ -155,7 +159,7 @@ static void interpolated_bc(int32_t x, int32_t *b, int32_t *c)
     lo = &dg_tables[i];
     hi = &dg_tables[i + 1U];
     span = (int64_t)hi->speed_x - (int64_t)lo->speed_x;
-    frac = (span > 0) ? ((((int64_t)x - (int64_t)lo->speed_x) << 30) / span) : 0; /* Q30, 0..1 */
+    frac = (span > 0) ? ((((int64_t)x - (int64_t)lo->speed_x) * DG_ONE_Q30) / span) : 0; /* Q30, 0..1 */
     *b = dg_sat32((int64_t)lo->b + dg_shr_round(frac * ((int64_t)hi->b - (int64_t)lo->b), 30U));
     *c = dg_sat32((int64_t)lo->c + dg_shr_round(frac * ((int64_t)hi->c - (int64_t)lo->c), 30U));
 }
@@ -330,14 +334,14 @@ static int32_t dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t xr[D
     int64_t ep[DG_P];       /* prediction error, Q F_X */
     int64_t hs[DG_M][DG_M]; /* Hessian, Q20 */
     int64_t gr[DG_M];       /* gradient, then the solution, Q20 */
-    int64_t a = ((int64_t)1 << 30) + dg_requant(dg_mul32(b, h_q), DG_F_B + DG_F_T, 30U);
+    int64_t a = DG_ONE_Q30 + dg_requant(dg_mul32(b, h_q), DG_F_B + DG_F_T, 30U);
     int64_t ch = dg_requant(dg_mul32(c, h_q), DG_F_C + DG_F_T, 30U);
     int64_t h20 = dg_requant((int64_t)h_q, DG_F_T, 20U);
-    int64_t pw = (int64_t)1 << 30;
+    int64_t pw = DG_ONE_Q30;
     uint32_t i;
     uint32_t l;
     uint32_t k;
-    if ((a <= 0) || (a > ((int64_t)1 << 30))) {
+    if ((a <= 0) || (a > DG_ONE_Q30)) {
         *fault = 1U; /* outside the stable models the design allows */
         return 0;
     }
@@ -347,7 +351,7 @@ static int32_t dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t xr[D
         cum[i] = cum[i - 1U] + pw;
     }
     for (i = 0U; i < DG_P; i++) {
-        int64_t s_x = dg_shr_round(cum[i + 1U] - ((int64_t)1 << 30), 10U); /* Q20 */
+        int64_t s_x = dg_shr_round(cum[i + 1U] - DG_ONE_Q30, 10U); /* Q20 */
         int64_t s_d = dg_shr_round(h20 * cum[i], 30U);                        /* Q20 */
         int64_t e = (int64_t)xr[i] - (int64_t)x;
         d[i] = dg_shr_round(dg_shr_round(ch * cum[i], 30U), 10U);             /* Q20 */
@@ -384,15 +388,17 @@ static int32_t dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t xr[D
             return 0;
         }
         for (l = k + 1U; l < DG_M; l++) {
-            int64_t f = (hs[l][k] * ((int64_t)1 << 20)) / hs[k][k]; /* Q20 */
+            int64_t f = (hs[l][k] * DG_ONE_Q20) / hs[k][k]; /* Q20 */
             for (i = k; i < DG_M; i++) {
                 hs[l][i] -= dg_shr_round(f * hs[k][i], 20U);
             }
             gr[l] -= dg_shr_round(f * gr[k], 20U);
         }
     }
-    for (l = DG_M; l-- > 0U;) {
-        int64_t s = gr[l];
+    for (i = 0U; i < DG_M; i++) { /* back substitution, from the last row up */
+        int64_t s;
+        l = (DG_M - 1U) - i;
+        s = gr[l];
         for (k = l + 1U; k < DG_M; k++) {
             s -= dg_shr_round(hs[l][k] * gr[k], 20U);
         }
@@ -427,8 +433,9 @@ static int32_t pid_move(dg_gov_t *g, int32_t e, int32_t h_q, int32_t u_lmt)
     return u;
 }
 
-void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_out_t *out)
+void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in_raw, dg_gov_out_t *out)
 {
+    const dg_gov_in_t *in = in_raw; /* the inputs used: in_raw, or a clamped copy of it */
     int32_t x;
     int32_t h_q;
     int32_t u_lmt;

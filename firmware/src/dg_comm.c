@@ -6,6 +6,11 @@
 #include "dg_fixed.h"
 #include "dg_status.h"
 
+/* SpeedReference in 0.125 r/min (at most 16000) to Q DG_F_X by a shift that stays below 2^31 */
+#if (DG_F_X < 3) || (DG_F_X > 20)
+#error "dg_comm.c needs 3 <= DG_F_X <= 20"
+#endif
+
 /* CRC-8 SAE J1850: polynomial 0x1D, MSB first; the caller applies start value and final XOR. */
 uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start)
 {
@@ -66,8 +71,11 @@ static int32_t rx_index(uint32_t id)
 static uint32_t counter_ok(dg_comm_t *c, uint32_t k, uint8_t counter)
 {
     /* the crank teeth tolerate longer gaps: their tooth count says exactly how many were lost */
-    const uint32_t max_delta = (k == 0U) ? DG_COMM_MAX_DELTA_TOOTH : DG_COMM_MAX_DELTA;
+    uint32_t max_delta = DG_COMM_MAX_DELTA;
     uint32_t delta;
+    if (k == 0U) {
+        max_delta = DG_COMM_MAX_DELTA_TOOTH;
+    }
     if (counter > 14U) {
         return 0U;
     }
@@ -208,6 +216,8 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
     }
     default: {
         struct dg_can_speed_reference_t f;
+        uint32_t target_q;
+        uint32_t ramp_q;
         (void)dg_can_speed_reference_unpack(&f, data, 8U);
         if ((f.target_speed > 16000U) || (f.ramp_rate > 16000U) || (f.governor > 1U)) {
             count(&c->bad_value);
@@ -215,8 +225,10 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
             break;
         }
         count(&c->accepted);
-        /* 0.125 r/min -> Q F_X */
-        dg_ecu_set_reference(e, (int32_t)f.target_speed << (DG_F_X - 3U), (int32_t)f.ramp_rate << (DG_F_X - 3U));
+        /* 0.125 r/min -> Q F_X, formed unsigned: at most 16000 * 2^(F_X - 3) < 2^31 */
+        target_q = (uint32_t)f.target_speed << (DG_F_X - 3U);
+        ramp_q = (uint32_t)f.ramp_rate << (DG_F_X - 3U);
+        dg_ecu_set_reference(e, (int32_t)target_q, (int32_t)ramp_q);
         if (f.governor != c->governor) {
             c->governor = f.governor;
             e->gov.select = (f.governor == 1U) ? DG_GOV_PID : DG_GOV_DOLMMPC;

@@ -4,6 +4,12 @@ The design file (JSON) holds everything the controllers and the later code gener
 the design parameters, the nonlinear model (A0, B0, g0), the linear model (B, C) at each
 reference speed with its fit quality, the PID gains, and for each reference speed the
 prediction matrices S_x, S_u, S_d of eq (44) and the folded gain row of eq (47).
+
+The gain tables in the file are the contract: a design read from a file hands out the file's
+tables (codegen quantises those numbers), and the reader refuses a file whose tables no longer
+match the ones computed from its models and parameters (to ``TABLE_RTOL``). Every value of the
+file is checked on reading (:func:`check_document`), and an error names its JSON path
+(``linear[1].B``), what is wrong and the allowed range.
 """
 
 from __future__ import annotations
@@ -22,6 +28,20 @@ from .config import DesignError, DesignParams, design_from_dict
 from .identify import Fit
 
 FORMAT = "dieselgov-design/1"
+
+# A gain table in the file must equal the one computed from its model and the design parameters
+# to within TABLE_RTOL of the largest magnitude in each array (or of the scalar). That is six
+# orders of magnitude above what another LAPACK's rounding gives, and half an LSB of Q30 (the
+# finest format a gain gets) for gains below 1: an accepted table moves a quantised entry by at
+# most one LSB, and any edit meant to change the governor is refused.
+TABLE_RTOL = 1e-9
+
+# the keys of a design file, of one gain table and of one fit, in the order they are checked
+DOCUMENT_KEYS = ("format", "params", "nonlinear", "linear", "pid", "switch_points_rpm", "gain_tables", "fits",
+                 "engine")
+TABLE_KEYS = ("speed_rpm", "h_s", "B", "C", "S_x", "S_u", "S_d", "s_prev", "k", "k_x", "k_dx", "k_dd", "k_du")
+FIT_KEYS = ("names", "values", "std_errors", "r_squared", "rms_residual", "samples", "condition")
+ENGINE_INT_KEYS = ("cylinders", "teeth", "missing_teeth")
 
 # Engine facts the firmware needs beside the control design, copied from the engine
 # parameters by the identification step (codegen does not read engine.toml itself).
@@ -183,6 +203,15 @@ class Design:
         return bisect.bisect_right(self.switch_points_rpm, speed_rpm)
 
     def gain_tables(self) -> tuple[GainTable, ...]:
+        """The DOLMMPC tables: those of the design file this design was read from (the contract
+        codegen quantises; :func:`design_from_json` checked them against the models), else the
+        ones computed from the models. A copy made with ``dataclasses.replace`` is a new design
+        (other models or parameters, maybe): it computes its own."""
+        read = self.__dict__.get("_file_tables")
+        return read if read is not None else self.model_tables()
+
+    def model_tables(self) -> tuple[GainTable, ...]:
+        """The tables computed from the linear models and the design parameters."""
         return tuple(gain_table(m, self.params) for m in self.linear)
 
     def interpolated_linear(self, speed_rpm: float) -> tuple[float, float]:
@@ -219,14 +248,218 @@ class Design:
         return hashlib.sha256(self.to_json().encode()).hexdigest()
 
 
+# ------------------------------------------------------------------ checks of the file --
+def _interval(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    return f"{'(' if lo_open or lo == -math.inf else '['}{lo:g}, {hi:g}{')' if hi_open or hi == math.inf else ']'}"
+
+
+def _number(v: Any, path: str, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False,
+            hi_open: bool = False, integer: bool = False, why: str = "") -> float:
+    """``v`` as a float after checking it is a finite number (an integer if asked) in the range."""
+    bounded = lo != -math.inf or hi != math.inf
+    rng = _interval(lo, hi, lo_open, hi_open)
+    kind = "an integer" if integer else "a number"
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+        raise DesignError(f"{path}: expected {kind}{f' in {rng}' if bounded else ''}, got {type(v).__name__} {v!r}")
+    try:
+        x = float(v)
+    except OverflowError:  # an integer beyond any float
+        raise DesignError(f"{path} = {v} is out of range; allowed {rng}{why}") from None
+    if not math.isfinite(x):
+        raise DesignError(f"{path} = {v!r} is not a finite number" + (f"; allowed {rng}{why}" if bounded else ""))
+    if not ((x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)):
+        raise DesignError(f"{path} = {v!r} is out of range; allowed {rng}{why}")
+    return x
+
+
+def _object(v: Any, path: str, keys: tuple[str, ...]) -> dict[str, Any]:
+    """``v`` after checking it is a JSON object with exactly ``keys``."""
+    if not isinstance(v, dict):
+        raise DesignError(f"{path}: expected an object with keys {', '.join(keys)}, got {type(v).__name__}")
+    missing = [k for k in keys if k not in v]
+    unknown = sorted(set(v) - set(keys))
+    if missing or unknown:
+        what = "; ".join(x for x in (f"missing key(s) {', '.join(missing)}" if missing else "",
+                                     f"unknown key(s) {', '.join(unknown)}" if unknown else "") if x)
+        raise DesignError(f"{path}: {what}; expected exactly {', '.join(keys)}")
+    return v
+
+
+def _numbers(v: Any, path: str, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A list (of lists) of finite numbers of ``shape`` as an array; ``what`` says where the
+    shape comes from."""
+    def walk(x: Any, where: str, dims: tuple[int, ...]) -> list:
+        if not dims:
+            return [_number(x, where)]
+        if not isinstance(x, list) or len(x) != dims[0]:
+            got = f"{len(x)} entries" if isinstance(x, list) else f"a {type(x).__name__}"
+            raise DesignError(f"{path}: expected {' x '.join(map(str, shape))} numbers ({what}), got {got}"
+                              + (f" at {where}" if where != path else ""))
+        return [y for i, item in enumerate(x) for y in walk(item, f"{where}[{i}]", dims[1:])]
+
+    return np.array(walk(v, path, shape), dtype=float).reshape(shape)
+
+
+def _check_tables(raw: list, params: DesignParams, linear: list[LinearModel]) -> tuple[GainTable, ...]:
+    """The file's gain tables, checked value by value and then against the models."""
+    p, m, n = params.prediction_horizon, params.control_horizon, len(linear)
+    if not isinstance(raw, list) or len(raw) != n:
+        got = f"{len(raw)}" if isinstance(raw, list) else f"a {type(raw).__name__}"
+        raise DesignError(f"gain_tables: expected {n} tables (one per params.reference.speeds_rpm), got {got}")
+    shapes = {"S_x": ((p,), "params.mpc.prediction_horizon"), "S_d": ((p,), "params.mpc.prediction_horizon"),
+              "s_prev": ((p,), "params.mpc.prediction_horizon"), "k": ((p,), "params.mpc.prediction_horizon"),
+              "S_u": ((p, m), "params.mpc.prediction_horizon x control_horizon")}
+    read = []
+    for i, t in enumerate(raw):
+        where = f"gain_tables[{i}]"
+        _object(t, where, TABLE_KEYS)
+        vals = {k: (_numbers(t[k], f"{where}.{k}", *shapes[k]) if k in shapes else _number(t[k], f"{where}.{k}"))
+                for k in TABLE_KEYS}
+        read.append(vals)
+    tables = []
+    for i, (vals, model) in enumerate(zip(read, linear)):
+        where = f"gain_tables[{i}]"
+        if vals["speed_rpm"] != model.speed_rpm:
+            raise DesignError(f"{where}.speed_rpm = {vals['speed_rpm']:g} is not linear[{i}].speed_rpm = "
+                              f"{model.speed_rpm:g}: one table per linear model, in their order")
+        for key, value in (("B", model.b), ("C", model.c)):
+            if abs(vals[key] - value) > TABLE_RTOL * abs(value):
+                raise DesignError(f"{where}.{key} = {vals[key]!r} is not linear[{i}].{key} = {value!r}, the model "
+                                  f"of the {model.speed_rpm:g} r/min table (largest difference "
+                                  f"{abs(vals[key] - value):.3g}): the tables follow from the models; re-run "
+                                  "`dieselgov identify` rather than edit them")
+        ref = gain_table(model, params)
+        expected = {"h_s": ref.h_s, "S_x": ref.s_x, "S_u": ref.s_u, "S_d": ref.s_d, "s_prev": ref.s_prev, "k": ref.k,
+                    "k_x": ref.k_x, "k_dx": ref.k_dx, "k_dd": ref.k_dd, "k_du": ref.k_du}
+        for key, want in expected.items():
+            got, want = np.asarray(vals[key], dtype=float), np.asarray(want, dtype=float)
+            diff = np.abs(got - want)
+            tol = TABLE_RTOL * float(np.max(np.abs(want))) if want.size else 0.0
+            if diff.size and float(diff.max()) > tol:
+                at = np.unravel_index(int(np.argmax(diff)), diff.shape)
+                at_s = key + "".join(f"[{j}]" for j in at)
+                raise DesignError(
+                    f"{where}.{key} ({model.speed_rpm:g} r/min) does not match the table computed from linear[{i}] "
+                    f"and params: largest difference {float(diff.max()):.3g} at {at_s} (tolerance {tol:.3g}, "
+                    f"{TABLE_RTOL:g} of its largest magnitude); the tables follow from the models: re-run "
+                    "`dieselgov identify` rather than edit them")
+        tables.append(GainTable(model.speed_rpm, vals["h_s"], vals["B"], vals["C"], vals["S_x"], vals["S_u"],
+                                vals["S_d"], vals["s_prev"], vals["k"]))
+    return tuple(tables)
+
+
+def _check_fits(raw: Any) -> None:
+    if not isinstance(raw, dict):
+        raise DesignError(f"fits: expected an object of fits by name, got {type(raw).__name__}")
+    for name, fit in raw.items():
+        where = f"fits.{name}"
+        _object(fit, where, FIT_KEYS)
+        names = fit["names"]
+        if not isinstance(names, list) or not all(isinstance(x, str) for x in names):
+            raise DesignError(f"{where}.names: expected a list of parameter names, got {names!r}")
+        for key in ("values", "std_errors"):
+            _numbers(fit[key], f"{where}.{key}", (len(names),), f"one per {where}.names")
+        for e, v in enumerate(fit["std_errors"]):
+            _number(v, f"{where}.std_errors[{e}]", 0.0)
+        _number(fit["r_squared"], f"{where}.r_squared", hi=1.0)
+        _number(fit["rms_residual"], f"{where}.rms_residual", 0.0)
+        _number(fit["samples"], f"{where}.samples", 1, integer=True)
+        _number(fit["condition"], f"{where}.condition", 1.0)
+
+
+def _check_engine(raw: Any) -> None:
+    """Types of the engine facts; their ranges and the crank wheel are codegen's (codegen/validate.py)."""
+    if not isinstance(raw, dict):
+        raise DesignError(f"engine: expected an object of engine facts, got {type(raw).__name__}")
+    unknown = sorted(set(raw) - set(ENGINE_KEYS))
+    if unknown:
+        raise DesignError(f"engine: unknown key(s) {', '.join(unknown)}; the engine facts are {', '.join(ENGINE_KEYS)}")
+    for key, v in raw.items():
+        if key == "firing_order":
+            if not isinstance(v, list) or not all(isinstance(c, int) and not isinstance(c, bool) for c in v):
+                raise DesignError(f"engine.firing_order: expected a list of cylinder numbers, got {v!r}")
+        else:
+            _number(v, f"engine.{key}", integer=key in ENGINE_INT_KEYS)
+
+
+def _check_document(raw: dict[str, Any]) -> tuple[DesignParams, tuple[GainTable, ...]]:
+    missing = [k for k in DOCUMENT_KEYS if k not in raw]
+    unknown = sorted(set(raw) - set(DOCUMENT_KEYS))
+    if missing or unknown:
+        what = "; ".join(x for x in (f"missing key(s) {', '.join(missing)}" if missing else "",
+                                     f"unknown key(s) {', '.join(unknown)}" if unknown else "") if x)
+        raise DesignError(f"{what}; a design file has exactly {', '.join(DOCUMENT_KEYS)}")
+    params = design_from_dict(raw["params"], source="params")
+    speeds = params.speeds_rpm
+
+    nl = _object(raw["nonlinear"], "nonlinear", ("A0", "B0", "g0"))
+    a0, b0 = _number(nl["A0"], "nonlinear.A0"), _number(nl["B0"], "nonlinear.B0")
+    _number(nl["g0"], "nonlinear.g0", 0.0, lo_open=True, why=" r/min/s per mg (more fuel, more speed)")
+    for x in speeds:
+        rate = (a0 * x + b0) * x
+        if not rate < 0.0:
+            raise DesignError(f"nonlinear.A0 = {a0!r}, nonlinear.B0 = {b0!r}: without fuel the model engine does not "
+                              f"slow at {x:g} r/min ((A0 x + B0) x = {rate:+.4g} r/min/s); need < 0 at every "
+                              "reference speed")
+
+    lin = raw["linear"]
+    if not isinstance(lin, list) or len(lin) != len(speeds):
+        got = f"{len(lin)}" if isinstance(lin, list) else f"a {type(lin).__name__}"
+        raise DesignError(f"linear: expected {len(speeds)} models (one per params.reference.speeds_rpm), got {got}")
+    models = []
+    for i, item in enumerate(lin):
+        where = f"linear[{i}]"
+        _object(item, where, ("speed_rpm", "B", "C"))
+        speed = _number(item["speed_rpm"], f"{where}.speed_rpm")
+        if speed != speeds[i]:
+            raise DesignError(f"{where}.speed_rpm = {item['speed_rpm']!r} is not params.reference.speeds_rpm[{i}] = "
+                              f"{speeds[i]:g}: one model per reference speed, in their order")
+        h = step_time_s(speed)
+        b = _number(item["B"], f"{where}.B", -1.0 / h, 0.0, lo_open=True, hi_open=True,
+                    why=f" 1/s at {speed:g} r/min: B < 0 (a stable engine on its load) and the one-step model "
+                        f"a = 1 + B h in (0, 1) (h = {h:.4g} s)")
+        c = _number(item["C"], f"{where}.C", 0.0, lo_open=True, why=" r/min/s per mg (more fuel, more speed)")
+        models.append(LinearModel(speed, b, c))
+
+    pid = _object(raw["pid"], "pid", ("kp", "ti_s", "td_s", "tf_s"))
+    _number(pid["kp"], "pid.kp", 0.0, lo_open=True, why=" mg per r/min")
+    _number(pid["ti_s"], "pid.ti_s", 0.0, lo_open=True, why=" s (the integral time)")
+    _number(pid["td_s"], "pid.td_s", 0.0, why=" s (the derivative time)")
+    _number(pid["tf_s"], "pid.tf_s", 0.0, lo_open=True, why=" s (the derivative filter)")
+
+    sw = _numbers(raw["switch_points_rpm"], "switch_points_rpm", (len(speeds) - 1,), "one between each two reference speeds")
+    for i, (v, lo, hi) in enumerate(zip(sw, speeds, speeds[1:])):
+        mid = 0.5 * (lo + hi)
+        if abs(v - mid) > 1e-9 * mid:
+            raise DesignError(f"switch_points_rpm[{i}] = {v:g} is not {mid:g}, the midpoint of the reference speeds "
+                              f"{lo:g} and {hi:g}: the switch points follow from params.reference.speeds_rpm")
+
+    tables = _check_tables(raw["gain_tables"], params, models)
+    _check_fits(raw["fits"])
+    _check_engine(raw["engine"])
+    return params, tables
+
+
+def check_document(raw: Any, *, source: str = "<json>") -> tuple[GainTable, ...]:
+    """Check every value of a parsed design file; returns its gain tables (checked against the
+    models). Raises :class:`DesignError` naming the file, the value's JSON path (``linear[1].B``),
+    what is wrong and the allowed range."""
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
+        raise DesignError(f"{source}: not a {FORMAT} file (run `dieselgov identify` to make one)")
+    try:
+        return _check_document(raw)[1]
+    except DesignError as exc:
+        raise DesignError(f"{source}: {exc}") from None
+
+
 def design_from_json(text: str, *, source: str = "<json>") -> Design:
-    """Read a design file's text; refuses other formats and inconsistent content."""
+    """Read a design file's text; refuses other formats and any value :func:`check_document`
+    refuses. The design hands out the file's gain tables (:meth:`Design.gain_tables`)."""
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as exc:
         raise DesignError(f"{source}: not a JSON design file: {exc}") from None
-    if not isinstance(raw, dict) or raw.get("format") != FORMAT:
-        raise DesignError(f"{source}: not a {FORMAT} file (run `dieselgov identify` to make one)")
+    tables = check_document(raw, source=source)
     try:
         params = design_from_dict(raw["params"], source=f"{source} [params]")
         nl = raw["nonlinear"]
@@ -238,12 +471,13 @@ def design_from_json(text: str, *, source: str = "<json>") -> Design:
             linear=tuple(LinearModel(float(m["speed_rpm"]), float(m["B"]), float(m["C"])) for m in raw["linear"]),
             pid=PidGains(**{k: float(v) for k, v in raw["pid"].items()}),
             fits=fits,
-            engine=dict(raw.get("engine", {})),
+            engine=dict(raw["engine"]),
         )
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:  # a backstop: check_document refuses these first
         if isinstance(exc, DesignError):
             raise
         raise DesignError(f"{source}: malformed design file: {exc!r}") from None
+    object.__setattr__(design, "_file_tables", tables)  # not a field: dataclasses.replace drops it
     return design
 
 

@@ -165,7 +165,9 @@ def build_context(design: Design, *, design_text: str | None = None) -> dict:
     pitch10 = 3600 // n_teeth
     first10 = int(round(float(eng["first_tooth_deg"]) * 10))
     cam10 = int(round(float(eng["cam_edge_deg"]) * 10))
-    cam_tooth = ((cam10 - 3600 - first10) // pitch10) if cam10 >= 3600 else ((cam10 - first10) // pitch10)
+    # the last tooth before the cam edge, counted in revolution 1 (first_tooth + 360 .. + 720 deg,
+    # mod 720): a cam edge below first_tooth_deg lies in that revolution's wrapped end
+    cam_tooth = ((cam10 - first10 - 3600) % 7200) // pitch10
     cal = {
         "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": _requant_int(gain_fmt.quantise(lo.r0), gain_fmt.frac, sig["V"]), "c": cd_fmt.quantise(lo.c),
         "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": ikh_fmt.quantise(1.0 / lo.k_h),
@@ -219,9 +221,19 @@ def render(ctx: dict) -> dict[str, str]:
     return {name: env.get_template(name + ".j2").render(**ctx, context_sha256=ctx_hash) for name in OUTPUTS}
 
 
-def generate(design: Design, *, design_text: str | None = None) -> dict[str, str]:
-    """All generated files as strings, plus the render context as ``dg_context.json``."""
+def generate(design: Design, *, design_text: str | None = None, engine=None, source: str = "<design>") -> dict[str, str]:
+    """All generated files as strings, plus the render context as ``dg_context.json``.
+
+    The design is checked first (codegen/validate.py): ``design_text`` value by value as the
+    design file ``source`` it was read from, and its engine facts against ``engine``, the engine
+    parameters (``plant.params.EngineParams``) when given. Raises DesignError or GenerationError
+    (both ValueErrors) naming the value.
+    """
+    from .validate import check_context, check_design
+
+    check_design(design, design_text=design_text, engine=engine, source=source)
     ctx = build_context(design, design_text=design_text)
+    check_context(ctx, design)
     files = render(ctx)
     files["dg_context.json"] = context_json(ctx)
     return files

@@ -129,3 +129,85 @@ def test_a_model_without_a_guard_bit_for_the_table_switch_is_refused(design_text
     monkeypatch.setattr(type(d), "gain_tables", lambda self: edge)
     with pytest.raises(GenerationError, match="B of the .* no guard bit"):
         build_context(d, design_text=design_text)
+
+
+# ------------------------------------------------------------------ validation (validate.py) --
+def test_the_engine_fact_ranges_are_those_of_the_engine_file():
+    """codegen does not import plant: its copy of the ranges is held to plant/params.py's."""
+    import dataclasses
+
+    from codegen.validate import ENGINE_FACTS
+    from plant import params as pp
+
+    sections = {"rated": pp.Rated, "geometry": pp.Geometry, "injector": pp.Injector, "sensors": pp.Sensors}
+    for key, (toml, lo, hi, hi_open) in ENGINE_FACTS.items():
+        section, name = toml.split(".")
+        meta = {f.name: f.metadata for f in dataclasses.fields(sections[section])}[name]
+        if "range" in meta:
+            plo, phi, lo_open, phi_open = meta["range"]
+            assert (lo, hi, hi_open) == (plo, phi, phi_open) and not lo_open, key
+
+
+def test_engine_facts_of_the_engine_file_are_the_ones_identify_writes(design_text):
+    from codegen.validate import engine_facts
+    from plant.params import load_engine_params
+
+    assert engine_facts(load_engine_params()) == json.loads(design_text)["engine"]
+
+
+def test_the_decoder_gets_the_control_points_validate_checks(design_text):
+    from codegen.validate import CTRL_INTERVAL_DEG10, CTRL_PHASE_DEG10
+
+    crank = build_context(design_from_json(design_text), design_text=design_text)["cal"]["crank"]
+    assert (crank["ctrl_phase_deg10"], crank["ctrl_interval_deg10"]) == (CTRL_PHASE_DEG10, CTRL_INTERVAL_DEG10)
+
+
+@pytest.mark.parametrize("cam_deg,tooth", [(687.0, 41), (30.0, 52), (438.0 + 1.0, 0), (59.0, 56)])
+def test_the_cam_tooth_is_counted_in_revolution_1(design_text, cam_deg, tooth):
+    """Revolution 1 runs from first_tooth_deg + 360 to first_tooth_deg + 720, wrapping at 720: a cam
+    edge at 30 deg follows tooth 52 of it (the C once got -8 there, which the decoder refuses)."""
+    import dataclasses
+
+    d = design_from_json(design_text)
+    dd = dataclasses.replace(d, engine={**d.engine, "cam_edge_deg": cam_deg})
+    generate(dd)  # accepted
+    assert build_context(dd)["cal"]["crank"]["cam_tooth"] == tooth
+
+
+def test_a_design_made_in_memory_is_validated_by_generate_too(design_text):
+    import dataclasses
+
+    from controllers.config import DesignError
+    from controllers.design import PidGains
+
+    d = design_from_json(design_text)
+    with pytest.raises(DesignError, match=r"pid\.ti_s = 0\.0 is out of range; allowed \(0, inf\)"):
+        generate(dataclasses.replace(d, pid=PidGains(d.pid.kp, 0.0, 0.0, d.pid.tf_s)))
+    with pytest.raises(DesignError, match=r"engine\.teeth = 7: .*0\.1 deg"):
+        generate(dataclasses.replace(d, engine={**d.engine, "teeth": 7}))
+
+
+def test_generate_compares_the_engine_facts_with_the_engine_file_it_is_given(design_text):
+    import dataclasses
+
+    from controllers.config import DesignError
+    from plant.params import load_engine_params
+
+    d = design_from_json(design_text)
+    engine = load_engine_params()
+    assert generate(d, design_text=design_text, engine=engine) == generate(d, design_text=design_text)
+    other = dataclasses.replace(d, engine={**d.engine, "injector_dead_time_us": 260.0})
+    generate(other)  # a plausible engine
+    with pytest.raises(DesignError, match=r"engine\.injector_dead_time_us = 260\.0 .* injector\.dead_time_us = 250\.0"):
+        generate(other, engine=engine)
+
+
+def test_a_copy_of_a_design_read_from_a_file_computes_its_own_tables(design_text):
+    """dataclasses.replace makes a new design (other weights here): it must not hand out the
+    tables of the file the original came from."""
+    import dataclasses
+
+    d = design_from_json(design_text)
+    dd = dataclasses.replace(d, params=d.params.replace(mpc={"gamma_u": 0.8}))
+    assert not np.allclose(dd.gain_tables()[0].k, d.gain_tables()[0].k)
+    np.testing.assert_array_equal(dd.gain_tables()[0].k, dd.model_tables()[0].k)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -29,8 +30,17 @@ EPILOG = """examples:
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its error on one line (no usage block above it), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    from hil import argtypes as t
+
+    p = _Parser(
         prog="dieselgov",
         description="Toolchain and test bench for the model-predictive speed governor of a marine diesel.",
         epilog=EPILOG,
@@ -42,37 +52,45 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--params", "--file", dest="params", type=Path, default=None, metavar="TOML",
                         help="engine parameter file (default: the packaged plant/engine.toml)")
 
+    def seed(sp, what: str = "of noise and combustion variation"):
+        sp.add_argument("--seed", type=t.seed, default=0, help=f"seed {what}, 0 .. 2^32-1 (default 0)")
+
+    def out(sp, default: str, what: str = "output folder"):
+        sp.add_argument("--out", type=t.output_folder, default=Path(default), help=f"{what} (default {default})")
+
     d = sub.add_parser("demo", help="write the engine-model figures (paper Figs. 3 and 4) as PNG")
-    d.add_argument("--out", type=Path, default=Path("build/report"), help="output folder (default: build/report)")
-    d.add_argument("--seed", type=int, default=0, help="seed of noise and combustion variation (default 0)")
+    out(d, "build/report")
+    seed(d)
     engine_file(d)
 
     b = sub.add_parser("bench", help="print the speed of the engine model")
-    b.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run (default 20)")
-    b.add_argument("--resolution", type=float, default=1.0, help="crank-angle resolution in degrees (default 1)")
-    b.add_argument("--repeats", type=int, default=5, help="timed runs; median and best are reported (default 5)")
-    b.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+    b.add_argument("--seconds", type=t.positive_float, default=20.0, help="simulated seconds per run (default 20)")
+    b.add_argument("--resolution", type=t.positive_float, default=1.0,
+                   help="crank-angle resolution in degrees, dividing 120 (default 1)")
+    b.add_argument("--repeats", type=t.positive_int, default=5,
+                   help="timed runs; median and best are reported (default 5)")
+    b.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                    help="design file for the controller figures (identified on the fly if missing)")
     engine_file(b)
 
     i = sub.add_parser("identify", help="identify the control models and write the design file")
     i.add_argument("--design-params", type=Path, default=None, metavar="TOML",
                    help="controller design parameters (default: the packaged controllers/design.toml)")
-    i.add_argument("--out", type=Path, default=Path("build/design/design.json"), help="design file to write")
-    i.add_argument("--seed", type=int, default=0, help="seed of the identification runs (default 0)")
+    i.add_argument("--out", type=t.output_file, default=Path("build/design/design.json"), help="design file to write")
+    seed(i, "of the identification runs")
     engine_file(i)
 
     g = sub.add_parser("generate", help="generate the fixed-point ECU tables and calibration (C) from the design")
-    g.add_argument("--design", type=Path, default=Path("build/design/design.json"),
-                   help="design file (made with `dieselgov identify` if missing)")
-    g.add_argument("--out", type=Path, default=Path("build/generated"), help="output folder (default build/generated)")
+    g.add_argument("--design", type=t.design_file, default=Path("build/design/design.json"),
+                   help="design file, made with `dieselgov identify` (default build/design/design.json)")
+    out(g, "build/generated", "output folder, the only place written")
     engine_file(g)
 
     r = sub.add_parser("report", help="run the software study and write its metrics and figures")
-    r.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+    r.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                    help="design file (made with `dieselgov identify` if missing; default build/design/design.json)")
-    r.add_argument("--out", type=Path, default=Path("build/report"), help="output folder (default: build/report)")
-    r.add_argument("--seed", type=int, default=0, help="seed of the plant noise (default 0)")
+    out(r, "build/report")
+    seed(r, "of the plant noise")
     r.add_argument("--controllers", default=",".join(CONTROLLER_NAMES),
                    help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
     r.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
@@ -83,46 +101,51 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--channel", default=None, help="bus channel (default: a private virtual channel, or vcan0)")
     s.add_argument("--controllers", default="DOLMMPC,PID", help="firmware governors to run (default DOLMMPC,PID)")
     s.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
-    s.add_argument("--out", type=Path, default=Path("build/sil"), help="output folder (default build/sil)")
-    s.add_argument("--seed", type=int, default=0)
+    out(s, "build/sil")
+    seed(s)
     s.add_argument("--log", choices=("blf", "asc", "none"), default="blf", help="frame log format (default blf)")
-    s.add_argument("--latency-ms", type=float, default=0.0, help="transport latency of ECU frames")
-    s.add_argument("--jitter-ms", type=float, default=0.0, help="1-sigma jitter of ECU frames")
-    s.add_argument("--timer-us", type=int, default=1, help="edge timer resolution in us (default 1)")
-    s.add_argument("--loss", type=float, default=0.0, help="frame loss probability (e.g. 0.02)")
-    s.add_argument("--corrupt", type=float, default=0.0, help="probability of a corrupted frame")
-    s.add_argument("--command-delay-ms", type=float, default=0.0, help="extra delay of every injector command")
-    s.add_argument("--missing-tooth-every", type=int, default=0, help="drop every Nth tooth edge")
-    s.add_argument("--extra-tooth-every", type=int, default=0, help="add a spurious edge every N teeth")
+    s.add_argument("--latency-ms", type=t.non_negative_float, default=0.0, help="transport latency of ECU frames")
+    s.add_argument("--jitter-ms", type=t.non_negative_float, default=0.0, help="1-sigma jitter of ECU frames")
+    s.add_argument("--timer-us", type=t.positive_int, default=1, help="edge timer resolution in us (default 1)")
+    s.add_argument("--loss", type=t.probability, default=0.0, help="frame loss probability in [0, 1) (e.g. 0.02)")
+    s.add_argument("--corrupt", type=t.probability, default=0.0, help="probability of a corrupted frame, in [0, 1)")
+    s.add_argument("--command-delay-ms", type=t.non_negative_float, default=0.0,
+                   help="extra delay of every injector command")
+    s.add_argument("--missing-tooth-every", type=t.non_negative_int, default=0, help="drop every Nth tooth edge (0: none)")
+    s.add_argument("--extra-tooth-every", type=t.non_negative_int, default=0,
+                   help="add a spurious edge every N teeth (0: none)")
     s.add_argument("--cam-loss", action="store_true", help="never send the cam edge")
-    s.add_argument("--silence", type=float, nargs=2, metavar=("START_S", "END_S"), default=None,
-                   help="bus silence from START_S to END_S")
+    s.add_argument("--silence", action=t.TimeSpan, default=None,
+                   help="bus silence from START_S to END_S (0 <= START_S < END_S)")
 
     pl = sub.add_parser("plant", help="run the engine model as a CAN node alone, against `dieselgov ecu` or a real ECU")
     pl.add_argument("--interface", default="socketcan")
     pl.add_argument("--channel", default="vcan0")
     pl.add_argument("--scenario", default="start", choices=SCENARIO_NAMES)
     pl.add_argument("--governor", choices=("DOLMMPC", "PID"), default="DOLMMPC", help="asked for in SpeedReference")
-    pl.add_argument("--seed", type=int, default=0)
-    pl.add_argument("--wait-ms", type=float, default=200.0, help="how long to wait for the ECU's answer per firing")
-    pl.add_argument("--out", type=Path, default=Path("build/sil"), help="where the log and the trace go")
+    seed(pl)
+    pl.add_argument("--wait-ms", type=t.positive_float, default=200.0,
+                    help="how long to wait for the ECU's answer per firing")
+    out(pl, "build/sil", "where the log and the trace go")
 
     bu = sub.add_parser("budget", help="cycles per control interval of the firmware, cross-compiled for PowerPC and emulated")
     bu.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
     bu.add_argument("--controller", choices=("DOLMMPC", "PID"), default="DOLMMPC")
-    bu.add_argument("--share", type=float, default=0.10, help="the speed governor's share of each interval (default 0.10)")
-    bu.add_argument("--goal-cycles", type=float, default=2000.0, help="cycle goal per interval, reported (default 2000)")
+    bu.add_argument("--share", type=t.share, default=0.10,
+                    help="the speed governor's share of each interval, in (0, 1] (default 0.10)")
+    bu.add_argument("--goal-cycles", type=t.positive_float, default=2000.0,
+                    help="cycle goal per interval, reported (default 2000)")
     bu.add_argument("--timing", type=Path, default=None,
                     help="cycle table to cost the instructions with (default hil/e200z4_timing.toml; same keys)")
-    bu.add_argument("--out", type=Path, default=Path("build/budget"), help="where the report goes")
-    bu.add_argument("--design", type=Path, default=Path("build/design/design.json"),
+    out(bu, "build/budget", "where the report goes")
+    bu.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                     help="design file the firmware was generated from (for the host float times)")
 
     e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
     e.add_argument("--interface", default="socketcan")
     e.add_argument("--channel", default="vcan0")
     e.add_argument("--governor", choices=("DOLMMPC", "PID"), default="DOLMMPC")
-    e.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    e.add_argument("--seconds", type=t.positive_float, default=None, help="stop after this long (default: until Ctrl-C)")
 
     pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
     engine_file(pa)
@@ -467,22 +490,53 @@ COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "
             "params": _cmd_params, "scenarios": _cmd_scenarios}
 
 
-def _sil_error():
-    from hil.sil import SilError
+def _expected_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that carry a message for the user (imported only when one is raised)."""
+    errors: list[type[BaseException]] = [ParameterError, ScenarioError, DesignError, IdentificationError]
+    for module, names in (("codegen.fixedpoint", ("FormatError",)), ("codegen.generate", ("GenerationError",)),
+                          ("hil.sil", ("SilError",)), ("hil.budget", ("BudgetError",)),
+                          ("hil.ecu_build", ("BuildError",)), ("hil.frames", ("DbcError", "FrameError"))):
+        try:
+            mod = __import__(module, fromlist=list(names))
+        except Exception:  # a module that cannot be imported raised none of its errors
+            continue
+        errors += [getattr(mod, n) for n in names]
+    return tuple(errors)
 
-    return SilError
+
+def _one_line(exc: BaseException) -> str:
+    text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    return text or type(exc).__name__
+
+
+def _os_error(exc: OSError) -> str:
+    names = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+    return f"{exc.strerror or _one_line(exc)}: {names}" if names else _one_line(exc)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. Exit codes: 0 done; 1 a run failed its verdict or an internal error;
+    2 bad input (argparse's one-line error, or the command's); 130 interrupted. No traceback
+    reaches the user unless DIESELGOV_TRACEBACK=1."""
     args = _parser().parse_args(argv)
+    prog = f"dieselgov {args.command}"
     try:
         return COMMANDS[args.command](args)
-    except (ParameterError, ScenarioError, DesignError, IdentificationError, _sil_error()) as exc:
-        print(f"dieselgov {args.command}: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
-        print(f"dieselgov {args.command}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a file that cannot be read or written
+        print(f"{prog}: error: {_os_error(exc)}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        if isinstance(exc, _expected_errors()):
+            print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+            return 2
+        if os.environ.get("DIESELGOV_TRACEBACK") == "1":
+            raise
+        print(f"{prog}: internal error: {type(exc).__name__}: {_one_line(exc)} "
+              "(set DIESELGOV_TRACEBACK=1 for the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

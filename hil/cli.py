@@ -235,29 +235,30 @@ def _cmd_identify(args) -> int:
 def _cmd_generate(args) -> int:
     from codegen.generate import GenerationError, generate
     from controllers.design import design_from_json
+    from hil.ecu_build import DESIGN, GENERATED
+    from hil.fileset import write_all_or_none
 
-    from hil.ecu_build import write_generated
-
-    if not args.design.exists():
-        print(f"{args.design} not found: identifying first")
-        _cmd_identify(argparse.Namespace(params=args.params, design_params=None, out=args.design, seed=0))
-    text = args.design.read_text(encoding="utf-8")
+    params = load_engine_params(args.params)
     try:
-        files = generate(design_from_json(text, source=str(args.design)), design_text=text)
+        text = args.design.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) else "not a UTF-8 text file"
+        raise DesignError(f"cannot read design file {args.design}: {why}") from None
+    try:
+        files = generate(design_from_json(text, source=str(args.design)), design_text=text, engine=params,
+                         source=str(args.design))
     except GenerationError as exc:
-        raise DesignError(f"generation refused: {exc}") from None
-    from hil.ecu_build import DESIGN
-
-    if args.design.resolve() != DESIGN.resolve():  # the host build uses the design in force
-        from hil.files import write_text
-
-        write_text(DESIGN, text)
-        print(f"copied {args.design} to {DESIGN} (the design the host build and the tests use)")
-    changed = write_generated(files, args.out)
+        raise DesignError(f"{args.design}: generation refused: {exc}") from None
+    # everything checked and rendered: only now is anything written, all of it or none, and only
+    # into --out (the design in force is the host build's; generate never replaces it)
+    changed = write_all_or_none(args.out, files)
     for name in sorted(files):
         print(f"{'wrote' if args.out / name in changed else 'unchanged'} {args.out / name}")
     ctx = __import__("json").loads(files["dg_context.json"])
     print(f"  worst-case error of the quantised law {ctx['error_bound_mg']:.3g} mg (tolerance {ctx['tolerance_mg']:.3g} mg)")
+    if args.out.resolve() == GENERATED.resolve() and args.design.resolve() != DESIGN.resolve():
+        print(f"note: the host build (sil, budget, the tests) regenerates {GENERATED} from {DESIGN}; "
+              f"to build this design, identify it into {DESIGN}")
     return 0
 
 

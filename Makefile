@@ -38,16 +38,19 @@ generate: $(STAMP)
 build: generate
 	$(PY) -c "from hil.ecu_build import build; print(build('release'))"
 
-## check: static analysis of the firmware and generated C (cppcheck must be clean; MISRA C:2012
-## addon findings are counted and listed, not fatal). After `build`: dg_comm.c includes the
+## check: static analysis of the firmware and generated C (cppcheck must be clean). MISRA C:2012
+## addon findings are counted by category (Mandatory / Required / Advisory) for the hand-written
+## firmware and the generated code apart (hil/misra.py; the report in build/misra.txt); with
+## MISRA_STRICT=1 a Mandatory or Required finding in the hand-written firmware fails the check
+## (0 for now: the firmware still has Required findings). After `build`: dg_comm.c includes the
 ## cantools-generated dg_can.h, which the build writes.
+MISRA_STRICT ?= 0
 CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated firmware/src build/generated/dg_tables.c
 check: build
 	@command -v cppcheck >/dev/null || { echo "cppcheck not found: apt-get install cppcheck"; exit 1; }
 	cppcheck --enable=warning,style,performance,portability --error-exitcode=1 --inline-suppr $(CPPCHECK_ARGS)
 	@cppcheck --addon=misra $(CPPCHECK_ARGS) 2> build/misra.txt || true
-	@echo "MISRA C:2012 addon findings: $$(grep -c 'misra-c2012' build/misra.txt) (by rule, in build/misra.txt):"
-	@grep -o 'misra-c2012-[0-9.]*' build/misra.txt | sort | uniq -c | sort -rn
+	$(PY) -m hil.misra build/misra.txt --strict $(MISRA_STRICT)
 
 ## sil: the firmware (DOLMMPC and PID) governs the engine model over a python-can virtual bus
 sil: generate

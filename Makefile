@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build check report sil budget test bench clean
+.PHONY: setup demo identify generate build check report sil budget fuzz test bench clean
 
 setup: $(STAMP)
 
@@ -62,6 +62,18 @@ SCENARIOS ?= start,first_loading,accel_decel,load_step,periodic_load,steady
 budget: generate
 	@command -v powerpc-linux-gnu-gcc >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc-powerpc-linux-gnu; }
 	$(VENV)/bin/dieselgov budget --scenarios $(SCENARIOS) --out build/budget
+
+## fuzz: libFuzzer over the CAN frame handlers and the crank/cam decoder (firmware/fuzz/), for
+## FUZZ_SECONDS, then the line coverage of the firmware from a replay of the corpus; fails on a
+## finding (in build/fuzz/). FUZZ_RECOVERY=0 drops the assertion that governing resumes after the
+## fuzzed input. Installs Debian's clang, llvm and libclang-rt-dev when missing.
+FUZZ_SECONDS ?= 600
+FUZZ_RECOVERY ?= 1
+fuzz: $(STAMP)
+	@{ command -v clang && command -v llvm-profdata && command -v llvm-cov && \
+	   test -e "$$(clang -print-resource-dir)/lib/linux/libclang_rt.fuzzer-$$(uname -m).a"; } >/dev/null 2>&1 || \
+	   { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq clang llvm libclang-rt-dev; }
+	$(PY) firmware/fuzz/run.py --seconds $(FUZZ_SECONDS) --recovery $(FUZZ_RECOVERY)
 
 ## report: the software study (every controller over every scenario): metrics and Figs. 7-11
 report: $(STAMP)

@@ -1,0 +1,149 @@
+"""Seed corpus of the fuzz target (firmware/fuzz/dg_fuzz.c) from bench traffic and by hand.
+
+Run from the repository root: ``python firmware/fuzz/make_corpus.py [OUT]`` (default
+``firmware/fuzz/corpus``). The bench seeds are the plant's and the telegraph's frames of short
+software-in-the-loop runs (``hil.sil.run_sil``, the firmware closing the loop), fed to the target
+byte for byte as raw frames, with the harness clock following their timestamps and a background
+check once per EngineSensors frame; the hand-made ones use the target's own events (wheel bursts,
+decoder calls, stalls, the timer's wrap). Deterministic: the same files every time.
+
+The input format is the one dg_fuzz.c reads: a header of 7 bytes (select, warm-start fuel, initial
+timer value, the clean stream's start position), then events, each an opcode (its value modulo
+16) and its arguments, little endian.
+"""
+
+from __future__ import annotations
+
+import struct
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+# opcodes (dg_fuzz.c, LLVMFuzzerTestOneInput)
+OP_TOOTH, OP_CAM, OP_SENSORS, OP_REFERENCE, OP_PAYLOAD, OP_RAW = 0, 3, 4, 5, 6, 7
+OP_BURST, OP_DEC_TOOTH, OP_DEC_CAM, OP_DEC_LOST, OP_CHECK, OP_TIME = 8, 10, 11, 12, 13, 14
+# ev_raw's selector: 0..159 a receive ID (sel % 4), 160..239 another (sel % 6 of its table)
+RAW_SEL = {0x080: 0, 0x081: 1, 0x0A0: 2, 0x100: 3, 0x090: 162, 0x180: 163, 0x181: 164, 0x700: 165}
+ECU_TX = {0x090, 0x180, 0x181}
+U_MAX_MG = 330.0  # dg_cal.u_max (the warm start's fuel byte is a fraction of it)
+
+
+def header(*, select: int = 0, warm_fuel_mg: float | None = None, t0_us: int = 0, start: int = 0,
+           clean_law: int = 0) -> bytes:
+    """select 0 DOLMMPC, 1 PID, 2 DOLMPC; warm_fuel_mg: a warm start on that fuel; clean_law: the
+    clean stream's law (0 DOLMMPC, 1 PID)."""
+    h0 = select | (0x04 if warm_fuel_mg is not None else 0) | (clean_law << 3)
+    fuel = 0 if warm_fuel_mg is None else max(0, min(255, round(255 * warm_fuel_mg / U_MAX_MG)))
+    return struct.pack("<BBIB", h0, fuel, t0_us & 0xFFFFFFFF, start)
+
+
+def time_advance(dt_us: int) -> bytes:
+    """The harness clock forward by dt_us (shift 0: steps of at most 65535 us)."""
+    out = b""
+    while dt_us > 0:
+        step = min(dt_us, 0xFFFF)
+        out += struct.pack("<BHB", OP_TIME, step, 0)
+        dt_us -= step
+    return out
+
+
+def raw_frame(can_id: int, data: bytes) -> bytes:
+    return struct.pack("<BBB", OP_RAW, RAW_SEL[can_id], len(data)) + bytes(data)
+
+
+def burst(n: int, period_us: int, *, position: int | None = None, cam: bool = True, sensors: bool = True) -> bytes:
+    fl = (0x80 if position is not None else 0) | (0 if cam else 0x01) | (0x02 if sensors else 0)
+    out = struct.pack("<BBBH", OP_BURST, fl, n - 1, period_us - 200)
+    return out + (struct.pack("<B", position) if position is not None else b"")
+
+
+def reference(target_rpm: float, ramp_rpm_s: float, governor: int = 0) -> bytes:
+    return struct.pack("<BBHH", OP_REFERENCE, governor, round(target_rpm * 8), round(ramp_rpm_s * 8))
+
+
+def sensors(boost_kpa: float) -> bytes:
+    return struct.pack("<BH", OP_SENSORS, round(boost_kpa * 100))
+
+
+def bench_seed(controller: str, scenario_name: str, duration_s: float, *, seed: int = 1, max_frames: int = 400,
+               faults=None, start: int = 0, stop_s: float = 0.0) -> bytes:
+    """The plant's and the telegraph's frames of a short SIL run as raw-frame events; then, if
+    stop_s, the clock advanced by that much (the engine stops) and a background check.
+
+    A seed must let the target's clean stream (1200 r/min) govern again, and the decoder does not
+    follow a speed that jumps by a factor of 2 or more between two teeth (see the fuzz finding
+    firmware/fuzz/findings/): a run that ends far from 1200 r/min ends with a stop."""
+    from hil.sil import Faults, run_sil
+    from plant.params import load_engine_params
+    from plant.scenarios import scenario
+
+    sc = scenario(scenario_name).with_(duration_s=duration_s)
+    res = run_sil(controller, sc, seed, keep_frames=True, faults=faults if faults is not None else Faults())
+    frames = [m for m in res.frames if m.arbitration_id not in ECU_TX][:max_frames]
+    t0 = round(frames[0].timestamp * 1e6)
+    warm = None if sc.start_from_rest else sc.initial_fuel_mg(load_engine_params())
+    out = bytearray(header(select=1 if controller == "PID" else 0, warm_fuel_mg=warm, t0_us=t0, start=start,
+                           clean_law=1 if controller == "PID" else 0))
+    now = t0
+    for m in frames:
+        t = round(m.timestamp * 1e6)
+        if t > now:
+            out += time_advance(t - now)
+            now = t
+        out += raw_frame(m.arbitration_id, bytes(m.data))
+        if m.arbitration_id == 0x0A0:
+            out.append(OP_CHECK)
+    if stop_s > 0.0:
+        out += time_advance(round(stop_s * 1e6)) + bytes([OP_CHECK])
+    return bytes(out)
+
+
+def hand_seeds() -> dict[str, bytes]:
+    p1200 = 833  # us per tooth at 1200 r/min
+    seeds = {}
+    # an engine at 1200 r/min for a cycle, governed
+    seeds["burst-1200.bin"] = header(t0_us=1000, start=5) + reference(1200, 100) + sensors(150) + \
+        burst(116, p1200, position=0) + burst(116, p1200) + bytes([OP_CHECK])
+    # the same across the timer's wrap, a stall and a restart, the PID law
+    seeds["wrap-stall-pid.bin"] = header(select=1, t0_us=0xFFFF0000, start=77, clean_law=1) + \
+        reference(900, 200, governor=1) + sensors(120) + burst(128, 1111, position=40) + burst(60, 1111) + \
+        time_advance(700_000) + bytes([OP_CHECK]) + burst(100, 5000, position=10) + b"".join(burst(30, p) for p in (3800, 2900, 2200, 1700, 1300, 1000)) + burst(128, 850)
+    # garbage: raw frames of every kind, bad CRC, short and long frames, decoder calls, big jumps
+    g = bytearray(header(select=2, warm_fuel_mg=80.0, t0_us=123456, start=30))
+    g += burst(90, 700, position=55)
+    g += raw_frame(0x080, bytes(8)) + raw_frame(0x0A0, b"\x01\x02\x03") + raw_frame(0x700, bytes(range(8)))
+    g += struct.pack("<BBB", OP_RAW, 5, 0x80)  # a NULL data pointer, length 0
+    g += struct.pack("<BBH", OP_DEC_TOOTH, 0, 300) + struct.pack("<BBH", OP_DEC_CAM, 0, 10)
+    g += struct.pack("<BB", OP_DEC_LOST, 3) + struct.pack("<BBI", OP_DEC_LOST, 0x80, 0xFFFFFFFF)
+    g += struct.pack("<BBHB", OP_TOOTH, 0x60, 900, 7) + bytes([9])  # tooth count and counter jumps
+    g += struct.pack("<BBH", OP_CAM, 0x10 | (15 << 1), 50)  # counter 15
+    g += struct.pack("<BBB", OP_PAYLOAD, 3, 0x30) + bytes([0xFF] * 6)  # SpeedReference out of range
+    g += reference(2000, 2000) + reference(0, 0) + sensors(0) + sensors(655.35)
+    g += struct.pack("<BHB", OP_TIME, 0xFFFF, 16) + bytes([OP_CHECK]) + burst(116, 600)
+    seeds["garbage.bin"] = bytes(g)
+    return seeds
+
+
+def main(argv: list[str]) -> int:
+    from hil.sil import Faults
+
+    out = Path(argv[1]) if len(argv) > 1 else ROOT / "firmware" / "fuzz" / "corpus"
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = {
+        "bench-start-dolmmpc.bin": bench_seed("DOLMMPC", "start", 0.8, max_frames=300, start=3, stop_s=1.0),
+        "bench-steady-pid.bin": bench_seed("PID", "steady", 0.25, max_frames=300, start=60),
+        "bench-loadstep-faults.bin": bench_seed("DOLMMPC", "load_step", 0.25, max_frames=300, start=100,
+                                                faults=Faults(frame_loss=0.03, corrupt=0.03)),
+        **hand_seeds(),
+    }
+    for name, data in sorted(seeds.items()):
+        (out / name).write_bytes(data)
+        print(f"{out / name}: {len(data)} bytes")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv))

@@ -132,8 +132,8 @@ def coverage(cov: Path, corpus: Path, extra: list[Path]) -> list[tuple[str, int,
     prof_dir = OUT / "profile"
     shutil.rmtree(prof_dir, ignore_errors=True)
     prof_dir.mkdir()
-    env = dict(os.environ, LLVM_PROFILE_FILE=str(prof_dir / "replay-%p.profraw"))
-    env.pop("DG_FUZZ_STATS", None)
+    env = dict(os.environ, LLVM_PROFILE_FILE=str(prof_dir / "replay-%p.profraw"),
+               DG_FUZZ_STATS=str(OUT / "replay-stats.txt"))
     proc = subprocess.run([str(cov), str(corpus), *map(str, extra)], capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise FuzzError(f"replaying the corpus failed:\n{proc.stderr[-4000:]}")
@@ -170,8 +170,10 @@ def parse_report(report: str) -> list[tuple[str, int, int]]:
 def describe(finding: Path, fuzz: Path) -> str:
     """The first lines that say what went wrong, from replaying the finding."""
     proc = subprocess.run([str(fuzz), str(finding)], capture_output=True, text=True, cwd=OUT, timeout=60)
+    # the target's own message, the sanitizer's, and the stack frames in the harness and the firmware
     keep = [ln for ln in proc.stderr.splitlines()
-            if ln.startswith(("dg_fuzz:", "SUMMARY:", "==")) or "runtime error" in ln or re.match(r"\s+#\d+ ", ln)]
+            if ln.startswith(("dg_fuzz:", "SUMMARY:", "==")) or "runtime error" in ln
+            or (re.match(r"\s+#\d+ ", ln) and "/firmware/" in ln)]
     keep = [ln for ln in keep if "Running 1 inputs" not in ln]
     return "\n".join("    " + ln for ln in keep[:24])
 
@@ -197,6 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     corpus_n = sum(1 for p in res["corpus"].iterdir() if p.is_file())
     print(f"fuzz: {execs} execs in {wall:.0f} s ({execs / max(wall, 1e-9):.0f}/s), recovery assertion "
           f"{'on' if args.recovery else 'OFF'}; corpus {corpus_n} inputs ({res['corpus'].relative_to(ROOT)})")
+    rst = read_stats(OUT / "replay-stats.txt")
+    if rst.get("inputs"):
+        n = rst["inputs"]
+        per = (rst.get("frames_fuzz", 0) + rst.get("frames_clean", 0)) / n
+        print(f"fuzz: the final corpus{' and the findings' if found else ''}: {n} inputs, {per:.0f} frames each on "
+              f"average ({rst.get('frames_fuzz', 0) / n:.1f} fuzzed, {rst.get('frames_clean', 0) / n:.0f} clean)"
+              + ("" if inputs else f"; about {per * execs:.0f} frames over the {execs} execs"))
     if inputs:
         print(f"fuzz: frames tried: {frames} through dg_comm_rx over {inputs} inputs counted by the harness "
               f"({frames / inputs:.0f} per input: {st.get('frames_fuzz', 0) / inputs:.1f} fuzzed, "

@@ -114,7 +114,7 @@ def test_replay_is_deterministic(replay):
 @needs_clang
 def test_an_undefined_status_bit_is_a_finding(replay):
     # pretend DG_BAD_INPUT (bit 7) were not defined: the garbage seed sets it, the target must abort
-    exe = replay("-DDG_FAULT_ALL=0x7FUL")
+    exe = replay("-DDG_FUZZ_FAULT_MASK=0x7FUL")
     proc = _replay(exe, CORPUS / "garbage.bin")
     assert proc.returncode != 0
     assert "invariant violated: ECU status has undefined bits" in proc.stderr

@@ -43,7 +43,11 @@
 #include "dg_ecu.h"
 #include "dg_status.h"
 
-#ifdef DG_FAULT_ALL
+/* the defined status bits: DG_FAULT_ALL once dg_status.h has it (DG_FUZZ_FAULT_MASK overrides it, for
+ * the test that the check fires) */
+#if defined(DG_FUZZ_FAULT_MASK)
+#define FZ_FAULT_MASK ((uint32_t)(DG_FUZZ_FAULT_MASK))
+#elif defined(DG_FAULT_ALL)
 #define FZ_FAULT_MASK ((uint32_t)(DG_FAULT_ALL))
 #else
 #define FZ_FAULT_MASK 0xFFUL /* the eight DG_FAULT_* bits of dg_status.h today */
@@ -56,7 +60,7 @@
 #define FZ_REF_RPM 1250U
 #define FZ_RAMP_RPM_S 2000U
 #define FZ_BOOST 15000U
-#define FZ_CLEAN_CYCLES 12U
+#define FZ_CLEAN_CYCLES 14U
 #define FZ_CHECK_CYCLES 2U
 
 /* DG_FUZZ_RECOVERY=0: the clean stream still runs (and every per-frame invariant holds for it),
@@ -123,7 +127,8 @@ static unsigned long long st_recover_steps; /* clean control steps until governi
 static unsigned long long st_recover_worst;
 static unsigned long long st_not_recovered;
 
-static int trace; /* DG_FUZZ_TRACE set: one line per input on stderr (the state the fuzz left, recovery) */
+static int trace; /* DG_FUZZ_TRACE set: one line per input on stderr (the state the fuzz left, recovery);
+                     DG_FUZZ_TRACE=2: and one per control point of the clean stream */
 
 static unsigned long long st_findings;
 
@@ -538,11 +543,13 @@ static uint32_t clean_time(uint64_t half_pitches)
  * width > 0, in closed loop; no other tooth of those cycles returns a frame. Not asserted
  * earlier: the first clean frame of each ID may be refused (a counter jump from whatever the
  * fuzz left resynchronises the receiver, the next frame passes), the first ToothCount may tell the
- * decoder of lost teeth, the decoder needs the gap and then the cam edge (up to 1.5 cycles), the
- * first control point only re-arms h, and the reference ramps from wherever the fuzz left it (0
- * .. 2000 r/min) at 2000 r/min/s (up to 0.63 s, 6.3 cycles at 1200 r/min). The reference lies
- * above the engine's speed, so the law's move is positive and the fuel must be too once the
- * reference has come near (at the reference itself a law may rest at zero fuel). */
+ * decoder of lost teeth, the decoder must leave whatever state the fuzz left it in, find the gap
+ * and then the cam edge (from a clean state up to 1.5 cycles; from a fuzzed one 3.5 cycles have
+ * been seen), the first control point only re-arms h, and only then does the reference ramp, from
+ * wherever the fuzz left it (0 .. 2000 r/min) at 2000 r/min/s (up to 0.63 s, 6.3 cycles at 1200
+ * r/min): governing is required from cycle 12 of 14. The reference lies above the engine's speed,
+ * so the law's move is positive and the fuel must be too once the reference has come near (at the
+ * reference itself a law may rest at zero fuel). */
 static void recover(uint8_t law, uint8_t start)
 {
     const uint32_t e2 = 2U * wheel_edges();
@@ -592,6 +599,15 @@ static void recover(uint8_t law, uint8_t start)
                               (unsigned long)clean_time(2U), (unsigned long)fz.ecu.crank.rejected,
                               (unsigned long)fz.comm.bad_crc, (unsigned long)fz.comm.bad_counter);
                 finding();
+            }
+            if (trace > 1) {
+                (void)fprintf(stderr, "dg_fuzz: clean step %u (tooth %u): frames %u, cylinder %u (expected %u), pulse %u, "
+                              "mode %u, ref %ld, x %ld, u %ld, synced %u, phase %u, status 0x%lx\n",
+                              (unsigned)ctrl_steps, (unsigned)i, (unsigned)rx.n, (unsigned)rx.cyl,
+                              (unsigned)dg_cal.firing_order[wheel_tdc(q) / 1200U], (unsigned)rx.pulse,
+                              (unsigned)fz.ecu.last.mode, (long)fz.ecu.in.ref_x, (long)fz.ecu.last.x,
+                              (long)fz.ecu.last.u, (unsigned)fz.ecu.crank.synced, (unsigned)fz.ecu.crank.phase_known,
+                              (unsigned long)fz.ecu.status);
             }
             ctrl_steps++;
             send_sensors(FZ_BOOST, t, 1);
@@ -649,7 +665,10 @@ int LLVMFuzzerInitialize(int *argc, char ***argv)
     (void)argc;
     (void)argv;
     (void)atexit(write_stats);
-    trace = (getenv("DG_FUZZ_TRACE") != NULL) ? 1 : 0;
+    {
+        const char *tr = getenv("DG_FUZZ_TRACE");
+        trace = (tr == NULL) ? 0 : ((tr[0] == '2') ? 2 : 1);
+    }
     return 0;
 }
 

@@ -9,8 +9,10 @@ in ``hil/engine.dbc`` only"). This module
 * checks a receiving node's stream of frames the way AUTOSAR E2E profile 1 does --
   CRC, alive counter, lost frames -- and counts every refusal by its reason
   (:class:`E2EReceiver`);
-* estimates bus load (:func:`frame_bits`, :func:`bus_load_percent`);
-* writes and reads BLF/ASC logs with python-can (:func:`write_log`, :func:`read_log`);
+* estimates bus load (:func:`frame_bits`, :func:`bus_load_percent`, incrementally :class:`BusLoad`);
+* writes BLF/ASC logs with python-can as the frames come (:class:`FrameLog`, or :func:`write_log`
+  for frames at hand) and reads them back (:func:`read_log`);
+* gives the frames' cycle times (:func:`cycle_times_s`, the DBC's ``GenMsgCycleTime``);
 * renders the firmware's pack/unpack C with cantools (:func:`generate_c_sources`).
 
 E2E protection, in the manner of AUTOSAR E2E profile 1 (data ID mode "both"): byte 0 of
@@ -41,6 +43,7 @@ from cantools.database.can import Database, Message, Signal
 from cantools.database.can.c_source import generate as _cantools_generate
 
 __all__ = [
+    "BusLoad",
     "DBC_PATH",
     "DbcError",
     "Decoded",
@@ -48,10 +51,12 @@ __all__ = [
     "FrameCodec",
     "FrameEncodeError",
     "FrameError",
+    "FrameLog",
     "Reason",
     "Verdict",
     "bus_load_percent",
     "crc8_sae_j1850",
+    "cycle_times_s",
     "e2e_crc",
     "find_floating_point",
     "frame_bits",
@@ -764,7 +769,49 @@ def bus_load_percent(frames: Iterable[can.Message], span_s: float, *, bitrate_bp
     if not rate or rate <= 0:
         raise ValueError(f"bitrate_bps = {rate} must be positive")
     bits = sum(frame_bits(m, stuffing=stuffing) for m in frames)
+    return _load_percent(bits, span_s, rate)
+
+
+def _load_percent(bits: int, span_s: float, rate: int | None) -> float:
+    if not (span_s > 0 and math.isfinite(span_s)):
+        raise ValueError(f"span_s = {span_s} must be a positive finite number of seconds")
+    if not rate or rate <= 0:
+        raise ValueError(f"bitrate_bps = {rate} must be positive")
     return 100.0 * bits / (rate * span_s)
+
+
+class BusLoad:
+    """Frames and bits put on the bus, counted as they go (no list of frames is kept).
+
+    ``add(msg)`` per frame; :meth:`percent` gives what :func:`bus_load_percent` gives for the
+    same frames. Not thread-safe: one counter per sending thread, summed with ``+``.
+    """
+
+    def __init__(self, *, stuffing: Literal["worst", "none"] = "worst") -> None:
+        self.stuffing = stuffing
+        self.frames = 0
+        self.bits = 0
+
+    def add(self, msg: can.Message) -> None:
+        self.frames += 1
+        self.bits += frame_bits(msg, stuffing=self.stuffing)
+
+    def __add__(self, other: "BusLoad") -> "BusLoad":
+        out = BusLoad(stuffing=self.stuffing)
+        out.frames, out.bits = self.frames + other.frames, self.bits + other.bits
+        return out
+
+    def percent(self, span_s: float, *, bitrate_bps: int | None = None) -> float:
+        """Load in % of the bit rate (default the DBC's) over ``span_s``."""
+        return _load_percent(self.bits, span_s, load_database().buses[0].baudrate if bitrate_bps is None
+                             else bitrate_bps)
+
+
+def cycle_times_s(db: Database | None = None) -> dict[str, float]:
+    """The cycle time of every frame the DBC gives one (``GenMsgCycleTime`` > 0, read by
+    cantools as ``Message.cycle_time`` in ms), in seconds, by frame name."""
+    db = load_database() if db is None else db
+    return {m.name: m.cycle_time / 1000.0 for m in db.messages if m.cycle_time}
 
 
 # --------------------------------------------------------------------------- logs
@@ -780,14 +827,63 @@ def _log_suffix(path: Path) -> str:
     return suffix
 
 
-def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
-    """Write frames to a Vector BLF or ASC log with python-can's writer (chosen by suffix).
+class FrameLog:
+    """A Vector BLF or ASC log written frame by frame as a run goes (python-can's
+    ``BLFWriter``/``ASCWriter``, chosen by suffix): memory stays bounded however long the run.
 
     Both writers store times relative to the first event and python-can's readers only
     restore an absolute start that is a Unix time (BLF) or not at all (ASC). To keep the
     bench's timestamps (simulation seconds from 0) exactly, the log starts with a marker
     event at t = 0; frame timestamps are then stored as times since 0 and read back
     unchanged (ASC to 1 us, BLF to 1 ns). Unix-time timestamps survive the same way.
+
+    Use as a context manager (or call :meth:`close`); ``log(msg)`` writes one frame.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``*.blf`` or ``*.asc``.
+
+    Raises
+    ------
+    ValueError
+        For another suffix; from ``log(msg)``, for a negative or non-finite timestamp.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        suffix = _log_suffix(self.path)
+        self._writer: can.BLFWriter | can.ASCWriter = (can.BLFWriter(self.path) if suffix == ".blf"
+                                                        else can.ASCWriter(self.path))
+        self.count = 0
+        self._writer.log_event(_TIME_ORIGIN_EVENT, 0.0)
+
+    def __call__(self, msg: can.Message) -> None:
+        if not (math.isfinite(msg.timestamp) and msg.timestamp >= 0.0):
+            raise ValueError(f"log {self.path}: frame {self.count} has timestamp {msg.timestamp}; logs need t >= 0 s")
+        if msg.channel is not None:  # the bench's log is of one bus: a received frame's channel name (a virtual
+            # bus's "dieselgov-..." would become a number out of BLF's range) is not kept
+            msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id, data=msg.data,
+                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                              is_error_frame=msg.is_error_frame, dlc=msg.dlc, is_fd=msg.is_fd,
+                              bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
+        self._writer.on_message_received(msg)
+        self.count += 1
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.stop()
+            self._writer = None
+
+    def __enter__(self) -> "FrameLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
+    """Write frames to a Vector BLF or ASC log (see :class:`FrameLog`, which this uses).
 
     Parameters
     ----------
@@ -806,20 +902,10 @@ def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
     ValueError
         For another suffix or a negative or non-finite timestamp.
     """
-    path = Path(path)
-    suffix = _log_suffix(path)
-    writer: can.BLFWriter | can.ASCWriter = can.BLFWriter(path) if suffix == ".blf" else can.ASCWriter(path)
-    count = 0
-    try:
-        writer.log_event(_TIME_ORIGIN_EVENT, 0.0)
+    with FrameLog(path) as log:
         for msg in frames:
-            if not (math.isfinite(msg.timestamp) and msg.timestamp >= 0.0):
-                raise ValueError(f"log {path}: frame {count} has timestamp {msg.timestamp}; logs need t >= 0 s")
-            writer.on_message_received(msg)
-            count += 1
-    finally:
-        writer.stop()
-    return count
+            log(msg)
+        return log.count
 
 
 def read_log(path: str | Path, *, codec: FrameCodec | None = None, strict: bool = True) -> list[Decoded]:

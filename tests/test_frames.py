@@ -407,6 +407,29 @@ def test_bus_load_of_a_known_frame_set():
         fr.bus_load_percent(frames, 0.0)
 
 
+def test_bus_load_counted_as_the_frames_go_matches_the_frame_set():
+    codec = FrameCodec()
+    frames = [codec.encode("CamEdge", EdgeTime=i) for i in range(600)] + \
+        [codec.encode("InjectorCommand", **SAMPLES["InjectorCommand"]) for _ in range(400)]
+    a, b = fr.BusLoad(), fr.BusLoad()
+    for m in frames[:300]:
+        a.add(m)
+    for m in frames[300:]:
+        b.add(m)
+    total = a + b
+    assert (total.frames, total.bits) == (1000, 135_000)
+    assert total.percent(1.0) == pytest.approx(fr.bus_load_percent(frames, 1.0))
+    assert total.percent(2.0, bitrate_bps=250_000) == pytest.approx(27.0)
+    with pytest.raises(ValueError, match="span_s"):
+        total.percent(0.0)
+
+
+def test_cycle_times_come_from_the_dbc():
+    times = fr.cycle_times_s()
+    assert times == {m.name: m.cycle_time / 1000.0 for m in DB.messages if m.cycle_time}
+    assert times["SpeedReference"] == pytest.approx(0.1)  # GenMsgCycleTime 100 ms in engine.dbc
+
+
 # --------------------------------------------------------------------------- logs
 
 
@@ -434,6 +457,26 @@ def test_log_round_trip(tmp_path, suffix, t0):
         assert (d.name, d.counter) == (want.name, want.counter)
         assert d.timestamp == pytest.approx(m.timestamp, abs=1e-6, rel=0)
         assert_close(d.name, d.signals, want.signals)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+def test_frame_log_streams_frame_by_frame(tmp_path, suffix):
+    """FrameLog writes as the frames come (what write_log does for a list), and drops a received
+    frame's channel name (a virtual bus's "dieselgov-123-4" is no BLF channel number)."""
+    frames = mixed_frames(0.0)
+    path = tmp_path / f"stream{suffix}"
+    with fr.FrameLog(path) as log:
+        for m in frames:
+            if m.arbitration_id == 0x90:
+                m = can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=m.data,
+                                is_extended_id=False, channel="dieselgov-1234567-9-99999999")
+            log(m)
+        assert log.count == len(frames)
+        with pytest.raises(ValueError, match="timestamp"):
+            log(can.Message(timestamp=math.inf, arbitration_id=1, data=bytes(8)))
+    decoded = fr.read_log(path)
+    assert [(d.frame_id, d.timestamp) for d in decoded] == \
+        [(m.arbitration_id, pytest.approx(m.timestamp, abs=1e-6)) for m in frames]
 
 
 def test_read_log_strict_and_suffix(tmp_path):

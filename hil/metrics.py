@@ -8,10 +8,12 @@ cylinder-to-cylinder scatter that no governor acts on (its size is what ``fluct_
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .study import Run
+if TYPE_CHECKING:
+    from .study import Run
 
 BAND = 0.01  # settling band: +/-1 % of the reference
 FIRINGS_PER_CYCLE = 6
@@ -20,12 +22,11 @@ FIRINGS_PER_CYCLE = 6
 def cycle_mean(x: np.ndarray) -> np.ndarray:
     """Moving mean over one working cycle (centred where possible; shorter at the ends)."""
     k = FIRINGS_PER_CYCLE
+    x = np.asarray(x)
     c = np.cumsum(np.concatenate(([0.0], x)))
-    out = np.empty_like(x)
-    for i in range(x.size):
-        lo, hi = max(0, i - k // 2), min(x.size, i - k // 2 + k)
-        out[i] = (c[hi] - c[lo]) / (hi - lo)
-    return out
+    i = np.arange(x.size)
+    lo, hi = np.maximum(0, i - k // 2), np.minimum(x.size, i - k // 2 + k)
+    return ((c[hi] - c[lo]) / (hi - lo)).astype(np.result_type(x, float), copy=False)
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,9 @@ def _time_to_band(t, x, ref, t0, t1) -> float:
 def compute(run: Run) -> Metrics:
     sc = run.scenario
     t, x, ref = run.t_s, run.speed_rpm, run.ref_rpm
+    if t.size == 0:  # a run that ended before its first firing was logged (its verdict says why)
+        nan = float("nan")
+        return Metrics(run.controller, sc.name, nan, nan, nan, nan, nan, nan, nan, 0.0, nan, 0.0, 0.0)
     cl = run.closed_loop
     xm = cycle_mean(x)
     dt = np.diff(np.concatenate(([t[0]], t)))

@@ -26,6 +26,8 @@ from plant.mvem import equilibrium_fuel_mg
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import Scenario
 
+from .verdict import Expect, Limits, Timeline, Verdict, judge, parse_expect
+
 CONTROLLER_NAMES = ("PID", "DONMPC", "DOLMPC", "DOLMMPC")
 
 
@@ -94,7 +96,12 @@ def make_controller(name: str, design: Design) -> Controller:
 # --------------------------------------------------------------------------- the loop --
 @dataclass
 class Run:
-    """Per-firing log of one closed-loop run."""
+    """Per-firing log of one closed-loop run, and its verdict.
+
+    The record :func:`hil.verdict.judge` reads: the per-firing arrays, ``due`` (an injection was
+    due this firing) and ``applied`` (a command for it was applied in time; None for either:
+    every firing), and ``timeline``. ``verdict`` is set by the runner that made the record.
+    """
 
     controller: str
     scenario: Scenario
@@ -114,6 +121,10 @@ class Run:
     h_s: np.ndarray  # the step time the controller was given
     boost_pa: np.ndarray  # the boost the limiter was given
     counters: dict = field(default_factory=dict)
+    due: np.ndarray | None = None
+    applied: np.ndarray | None = None
+    timeline: Timeline | None = None
+    verdict: Verdict | None = None
 
 
 def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
@@ -123,13 +134,18 @@ def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
 
 
 def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, design: Design,
-             params: EngineParams | None = None, ecu_inputs: bool = False) -> Run:
-    """Run ``controller`` over ``scenario`` with the plant's noise seeded by ``seed``.
+             params: EngineParams | None = None, ecu_inputs: bool = False, expect: str | Expect | None = None,
+             limits: Limits | None = None) -> Run:
+    """Run ``controller`` over ``scenario`` with the plant's noise seeded by ``seed``; the run is
+    judged (``Run.verdict``, :mod:`hil.verdict`): the loop commands every firing, so every
+    firing is due, from the first.
 
     ``ecu_inputs``: quantise the measurements as the ECU sees them (h in whole microseconds,
     boost in whole pascals), so that a float controller and the firmware get identical inputs.
+    ``expect``: the documented outcome (default governed); ``limits``: the verdict's band.
     """
     params = params if params is not None else load_engine_params()
+    exp = parse_expect(expect) or Expect("governed")
     ctrl = make_controller(controller, design) if isinstance(controller, str) else controller
     dp = design.params
     eng = scenario.make_engine(params, seed=seed, record=False)
@@ -143,7 +159,10 @@ def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, des
     eng.inject(eng.next_cylinder, soi, fuel_mg=u_applied)
     rec = eng.step_firing()
     started = False
+    stalled_at = None
     while rec.time_s < scenario.duration_s:
+        if rec.stalled and stalled_at is None:
+            stalled_at = rec.time_s
         x, h, t, boost = rec.measured_speed_rpm, rec.measured_h_s, rec.time_s, rec.p_im_pa
         if ecu_inputs and not rec.stalled:
             h = round(h * 1e6) * 1e-6
@@ -178,6 +197,11 @@ def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, des
         rec = eng.step_firing()
     arr = {k: np.asarray(v, dtype=float) for k, v in log.items()}
     c = eng.counters
-    return Run(ctrl.name, scenario, seed, arr["t"], arr["x"], arr["xt"], arr["r"], arr["uc"], arr["u"], arr["ul"],
-               arr["cl"].astype(bool), arr["z2"], arr["z1"], arr["ct"], arr["ld"], arr["h"], arr["pb"],
-               {"fired": c.fired, "missed": c.missed, "rejected": c.rejected_total, "late": c.late})
+    timeline = Timeline(scenario.duration_s, params.rated.speed_rpm, None, float(arr["t"][0]) if arr["t"].size else None,
+                        stalled_at, None, exp, limits if limits is not None else Limits())
+    run = Run(ctrl.name, scenario, seed, arr["t"], arr["x"], arr["xt"], arr["r"], arr["uc"], arr["u"], arr["ul"],
+              arr["cl"].astype(bool), arr["z2"], arr["z1"], arr["ct"], arr["ld"], arr["h"], arr["pb"],
+              {"fired": c.fired, "missed": c.missed, "rejected": c.rejected_total, "late": c.late},
+              timeline=timeline)
+    run.verdict = judge(run)
+    return run

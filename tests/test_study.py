@@ -112,3 +112,31 @@ def test_same_seed_same_run(design):
     b = simulate("DOLMMPC", scenario("steady", duration_s=1.0), 5, design=design, params=P)
     np.testing.assert_array_equal(a.speed_rpm, b.speed_rpm)
     np.testing.assert_array_equal(a.u_mg, b.u_mg)
+
+
+@pytest.mark.parametrize("controller,name", [("PID", "load_step"), ("DOLMMPC", "load_step"), ("DONMPC", "accel_decel"),
+                                             ("DOLMMPC", "start"), ("PID", "steady")])
+def test_study_runs_have_a_verdict_and_are_governed(runs, controller, name):
+    r = runs(controller, name)
+    v = r.verdict
+    assert (v.outcome, v.passed, v.misses, v.due) == ("governed", True, 0, r.t_s.size)  # every firing due
+    assert v.max_dev_pct < 10.0 and v.max_speed_rpm < 1.15 * P.rated.speed_rpm
+
+
+def test_a_float_run_that_stalls_is_lost(design):
+    from controllers.base import Controller
+
+    class NoFuel(Controller):
+        name = "no fuel"
+
+        def start(self, x_rpm, u_mg):
+            pass
+
+        def step(self, m):
+            return 0.0
+
+    r = simulate(NoFuel(), scenario("steady", duration_s=8.0), 1, design=design, params=P)
+    v = r.verdict
+    assert v.outcome == "lost" and "stalled" in v.kinds and v.stalled_at_s < 8.0 and not v.passed
+    assert simulate(NoFuel(), scenario("steady", duration_s=8.0), 1, design=design, params=P,
+                    expect="lost:stalled").verdict.passed

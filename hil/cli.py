@@ -97,6 +97,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--cam-loss", action="store_true", help="never send the cam edge")
     s.add_argument("--silence", type=float, nargs=2, metavar=("START_S", "END_S"), default=None,
                    help="bus silence from START_S to END_S")
+    s.add_argument("--expect", default=None, metavar="OUTCOME[:CAUSES]",
+                   help="documented outcome of the runs, e.g. 'lost:never fuelled' (default: governed; with faults, at worst degraded)")
 
     pl = sub.add_parser("plant", help="run the engine model as a CAN node alone, against `dieselgov ecu` or a real ECU")
     pl.add_argument("--interface", default="socketcan")
@@ -106,6 +108,8 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--wait-ms", type=float, default=200.0, help="how long to wait for the ECU's answer per firing")
     pl.add_argument("--out", type=Path, default=Path("build/sil"), help="where the log and the trace go")
+    pl.add_argument("--expect", default=None, metavar="OUTCOME[:CAUSES]",
+                    help="documented outcome of the run, e.g. 'lost:never fuelled' (default: governed)")
 
     bu = sub.add_parser("budget", help="cycles per control interval of the firmware, cross-compiled for PowerPC and emulated")
     bu.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
@@ -240,7 +244,8 @@ def _cmd_generate(args) -> int:
 
 def _cmd_report(args) -> int:
     from controllers.design import load_design
-    from hil.report import run_all, write_report
+    from hil.files import output_folder
+    from hil.report import REPORT_FILES, run_all, verdict_status, write_report
 
     params = load_engine_params(args.params)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
@@ -256,20 +261,21 @@ def _cmd_report(args) -> int:
         _cmd_identify(argparse.Namespace(params=args.params, design_params=None, out=args.design, seed=0))
     design = load_design(args.design)
     runs = run_all(design, params, seed=args.seed, controllers=controllers, scenarios=scenarios)
-    for path in write_report(runs, args.out):
-        print(f"wrote {path}")
+    with output_folder(args.out, owns=REPORT_FILES) as tmp:  # the results replace the old ones as a whole
+        written = write_report(runs, tmp)
+    for path in written:
+        print(f"wrote {args.out / path.relative_to(tmp)}")
     print((args.out / "metrics.md").read_text(encoding="utf-8"))
-    return 0
+    return verdict_status("report", runs.values())
 
 
 def _cmd_sil(args) -> int:
     from tqdm import tqdm
 
-    from hil.frames import write_log
+    from hil.files import output_folder, write_text
     from hil.metrics import compute
-    from hil.report import fig_control, metrics_table
-    from hil.files import write_text
-    from hil.sil import Effects, Faults, run_sil, write_trace_csv
+    from hil.report import fig_control, metrics_table, verdict_status
+    from hil.sil import SIL_FILES, Effects, Faults, open_bus, run_sil, write_trace_csv
     from plant.scenarios import scenario
 
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
@@ -281,60 +287,65 @@ def _cmd_sil(args) -> int:
     for name, v in (("--loss", args.loss), ("--corrupt", args.corrupt)):
         if not 0.0 <= v < 1.0:
             raise ScenarioError(f"{name} = {v} must be a probability in [0, 1)")
+    # out-of-range effects and faults, and an unknown --expect, are refused here (SilError: exit 2)
     effects = Effects(args.latency_ms * 1e-3, args.jitter_ms * 1e-3, max(1, args.timer_us))
     faults = Faults(args.loss, args.corrupt, args.command_delay_ms * 1e-3, args.missing_tooth_every,
-                    args.extra_tooth_every, args.cam_loss, tuple(args.silence) if args.silence else None)
+                    args.extra_tooth_every, args.cam_loss, tuple(args.silence) if args.silence else None,
+                    getattr(args, "expect", None))
     params = load_engine_params(None)
+    if args.channel is not None or args.interface != "virtual":
+        open_bus(args.interface, args.channel).shutdown()  # a missing interface fails before any file is made
     runs, metrics, lines = {}, [], []
-    for c, s in tqdm([(c, s) for s in scenarios for c in controllers], desc="sil", unit="run", disable=None):
-        res = run_sil(c, scenario(s), args.seed, params=params, interface=args.interface, channel=args.channel,
-                      effects=effects, faults=faults, keep_frames=args.log != "none")
-        runs[(c, s)] = res.run
-        m = compute(res.run)
-        metrics.append(m)
-        stem = args.out / f"{c}_{s}"
-        if args.log != "none":  # written whole or not at all: a temporary file renamed into place
-            final = stem.with_suffix(f".{args.log}")
-            final.parent.mkdir(parents=True, exist_ok=True)
-            tmp = final.with_name(f".{final.stem}.tmp{final.suffix}")
-            write_log(tmp, res.frames)
-            tmp.replace(final)
-        write_trace_csv(stem.with_name(stem.name + "_trace.csv"), res)
-        lines.append(f"| {c} | {s} | {res.run.t_s[-1]:.1f} | {res.deadline_misses} | {res.bus_load_pct:.1f} | "
-                     f"{res.sent_frames} | {res.ecu_counters['accepted']} | "
-                     f"{sum(v for k, v in res.ecu_counters.items() if k.startswith('bad'))} | {res.ecu_counters['lost']} | "
-                     f"{res.realtime_factor:.1f} |")
-    md, csv_text = metrics_table(metrics)
-    bench = ("| firmware | scenario | simulated (s) | deadline misses | bus load (%) | frames | accepted by ECU | "
-             "refused by ECU | lost (counters) | x real time |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
-             + "\n".join(lines) + "\n")
-    write_text(args.out / "metrics.md", "# SIL over CAN: metrics\n\n" + md + "\n## Bench\n\n" + bench)
-    write_text(args.out / "metrics.csv", csv_text)
-    for path in fig_control(runs, args.out, controllers, numbers=(None, 13, 14), label="SIL over CAN"):
-        print(f"wrote {path}")
+    with output_folder(args.out, owns=SIL_FILES) as tmp:  # the results replace the old ones as a whole
+        for c, s in tqdm([(c, s) for s in scenarios for c in controllers], desc="sil", unit="run", disable=None):
+            stem = tmp / f"{c}_{s}"
+            res = run_sil(c, scenario(s), args.seed, params=params, interface=args.interface, channel=args.channel,
+                          effects=effects, faults=faults, log=stem.with_suffix(f".{args.log}") if args.log != "none"
+                          else None)
+            runs[(c, s)] = res.run
+            metrics.append(compute(res.run))
+            write_trace_csv(stem.with_name(stem.name + "_trace.csv"), res)
+            sim = float(res.run.t_s[-1]) if res.run.t_s.size else 0.0
+            lines.append(f"| {c} | {s} | {sim:.1f} | {res.deadline_misses} | {res.bus_load_pct:.1f} | "
+                         f"{res.sent_frames} | {res.ecu_counters['accepted']} | "
+                         f"{sum(v for k, v in res.ecu_counters.items() if k.startswith('bad'))} | "
+                         f"{res.ecu_counters['lost']} | {res.realtime_factor:.1f} |")
+        md, csv_text = metrics_table(metrics, [r.verdict for r in runs.values()])
+        bench = ("| firmware | scenario | simulated (s) | deadline misses | bus load (%) | frames | accepted by ECU | "
+                 "refused by ECU | lost (counters) | x real time |\n"
+                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n" + "\n".join(lines) + "\n")
+        note = ("\nDeadline misses: due injections (from the first due one, hil/verdict.py) without a command in "
+                "time. Verdict: governed / degraded / lost and its causes, against the run's expectation.\n")
+        write_text(tmp / "metrics.md", "# SIL over CAN: metrics\n\n" + md + "\n## Bench\n\n" + bench + note)
+        write_text(tmp / "metrics.csv", csv_text)
+        figures = fig_control(runs, tmp, controllers, numbers=(None, 13, 14), label="SIL over CAN")
+    for path in figures:
+        print(f"wrote {args.out / path.relative_to(tmp)}")
     print(md)
     print(bench)
-    return 0
+    return verdict_status("sil", runs.values())
 
 
 def _cmd_plant(args) -> int:
-    from hil.frames import write_log
+    from hil.files import output_folder
     from hil.metrics import compute
-    from hil.sil import run_plant, write_trace_csv
+    from hil.report import verdict_status
+    from hil.sil import Faults, open_bus, run_plant, write_trace_csv
     from plant.scenarios import scenario
 
-    res = run_plant(args.governor, scenario(args.scenario), args.seed, interface=args.interface,
-                    channel=args.channel, wait_s=args.wait_ms * 1e-3)
-    stem = args.out / f"plant_{args.scenario}"
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    tmp = stem.with_name(f".{stem.name}.tmp.blf")
-    write_log(tmp, res.frames)
-    tmp.replace(stem.with_suffix(".blf"))
-    write_trace_csv(stem.with_name(stem.name + "_trace.csv"), res)
+    faults = Faults(expect=getattr(args, "expect", None))  # an unknown --expect is refused here (exit 2)
+    open_bus(args.interface, args.channel).shutdown()  # a missing interface fails before any file is made
+    name = f"plant_{args.scenario}"
+    with output_folder(args.out, owns=(f"{name}.*", f"{name}_*")) as tmp:  # replaces this run's old results
+        res = run_plant(args.governor, scenario(args.scenario), args.seed, interface=args.interface,
+                        channel=args.channel, wait_s=args.wait_ms * 1e-3, faults=faults, log=tmp / f"{name}.blf")
+        write_trace_csv(tmp / f"{name}_trace.csv", res)
     m = compute(res.run)
-    print(f"{args.scenario}: {res.run.t_s[-1]:.1f} s simulated, {res.deadline_misses} deadline misses, "
-          f"IAE {m.iae_rpm_s:.1f} r/min s, bus load {res.bus_load_pct:.1f} %; log {stem.with_suffix('.blf')}")
-    return 0
+    sim = float(res.run.t_s[-1]) if res.run.t_s.size else 0.0
+    print(f"{args.scenario}: {sim:.1f} s simulated, {res.deadline_misses} deadline misses, "
+          f"IAE {m.iae_rpm_s:.1f} r/min s, bus load {res.bus_load_pct:.1f} %; log {args.out / (name + '.blf')}")
+    print(f"verdict: {res.verdict}")
+    return verdict_status("plant", [res.run])
 
 
 def _cmd_budget(args) -> int:
@@ -437,6 +448,9 @@ def _cmd_ecu(args) -> int:
 
     node = serve_ecu(args.interface, args.channel, select=args.governor, duration_s=args.seconds)
     print(f"ECU node stopped: {node.counters}")
+    if node.error is not None:  # no engine timeline here, so no verdict: a dead node is the failure
+        print(f"dieselgov ecu: the ECU node died: {node.error}\n{node.traceback}", file=sys.stderr)
+        return 1
     return 0
 
 

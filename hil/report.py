@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import sys
 from pathlib import Path
 
 from controllers.design import Design
@@ -15,6 +16,7 @@ from .figures import plt, save_figure
 from .files import write_text
 from .metrics import Metrics, compute
 from .study import CONTROLLER_NAMES, Run, simulate
+from .verdict import Verdict
 
 COLUMNS = (
     ("controller", "controller", "{}"), ("scenario", "scenario", "{}"),
@@ -41,19 +43,56 @@ def run_all(design: Design, params: EngineParams, *, seed: int = 0, controllers=
     return runs
 
 
-def metrics_table(metrics: list[Metrics]) -> tuple[str, str]:
-    """(Markdown, CSV) of the metrics."""
-    head = "| " + " | ".join(h for _, h, _ in COLUMNS) + " |"
-    rule = "| " + " | ".join("---" for _ in COLUMNS) + " |"
+VERDICT_COLUMNS = (("verdict", "verdict"), ("passed", "passed (expected)"))
+
+
+def verdict_cells(v: Verdict | None) -> dict[str, str]:
+    """The verdict columns of a run: its summary, and whether it passed against its expectation."""
+    if v is None:
+        return {"verdict": "(none)", "passed": "NO (no verdict)"}
+    return {"verdict": v.summary(), "passed": f"{'yes' if v.passed else 'NO'} ({v.expect})"}
+
+
+def metrics_table(metrics: list[Metrics], verdicts: list[Verdict | None] | None = None) -> tuple[str, str]:
+    """(Markdown, CSV) of the metrics; with ``verdicts`` (one per row) a verdict and a passed
+    column after the scenario."""
+    keys = [(k, h) for k, h, _ in COLUMNS]
+    if verdicts is not None:
+        keys[2:2] = VERDICT_COLUMNS
+    fmts = {k: fmt for k, _, fmt in COLUMNS} | {k: "{}" for k, _ in VERDICT_COLUMNS}
+    head = "| " + " | ".join(h for _, h in keys) + " |"
+    rule = "| " + " | ".join("---" for _ in keys) + " |"
     rows = []
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([k for k, _, _ in COLUMNS])
-    for m in metrics:
-        d = m.to_dict()
-        rows.append("| " + " | ".join(fmt.format(d[k]) for k, _, fmt in COLUMNS) + " |")
-        w.writerow([d[k] if isinstance(d[k], str) else f"{d[k]:.6g}" for k, _, _ in COLUMNS])
+    w.writerow([k for k, _ in keys])
+    for i, m in enumerate(metrics):
+        d = m.to_dict() | (verdict_cells(verdicts[i]) if verdicts is not None else {})
+        rows.append("| " + " | ".join(fmts[k].format(d[k]).replace("|", "/") for k, _ in keys) + " |")
+        w.writerow([d[k] if isinstance(d[k], str) else f"{d[k]:.6g}" for k, _ in keys])
     return "\n".join([head, rule, *rows]) + "\n", buf.getvalue()
+
+
+def failed_runs(runs) -> list[str]:
+    """``controller / scenario: verdict`` of every run that failed its verdict."""
+    out = []
+    for r in runs:
+        v = r.verdict
+        if v is None or not v.passed:
+            out.append(f"{r.controller} / {r.scenario.name}: {v if v is not None else 'no verdict'}")
+    return out
+
+
+def verdict_status(command: str, runs) -> int:
+    """A command's exit status from its runs' verdicts: 0 if every run passed; else 1, after
+    printing to stderr which runs failed and how."""
+    runs = list(runs)
+    failed = failed_runs(runs)
+    if not failed:
+        return 0
+    print(f"dieselgov {command}: {len(failed)} of {len(runs)} runs failed their verdict:\n  " + "\n  ".join(failed),
+          file=sys.stderr)
+    return 1
 
 
 def fig_observers(runs, out: Path) -> list[Path]:
@@ -152,14 +191,20 @@ def fig_control(runs, out: Path, controllers=CONTROLLER_NAMES, *, numbers=(9, 10
     return written
 
 
+# what a report writes into its folder (hil.files.output_folder: other entries, e.g. the figures
+# of `dieselgov demo`, are kept when the report replaces its results)
+REPORT_FILES = ("metrics.md", "metrics.csv", "fig7_*", "fig8_*", "fig9_*", "fig10_*", "fig11_*")
+
+
 def write_report(runs, out: Path) -> list[Path]:
     metrics = [compute(r) for r in runs.values()]
-    md, csv_text = metrics_table(metrics)
+    md, csv_text = metrics_table(metrics, [r.verdict for r in runs.values()])
     title = "# dieselgov software study: metrics of every controller over every scenario\n\n"
     notes = (
         "\nSpeeds are per-firing measurements; overshoot and settling use the cycle mean (6 firings). "
         "IAE over the closed-loop part. Fluctuation: the last 3 s of each run. "
-        "Compute: wall time of the controller's step on this machine (Python, float).\n"
+        "Compute: wall time of the controller's step on this machine (Python, float). "
+        "Verdict: governed / degraded / lost and its causes (hil/verdict.py), against the run's expectation.\n"
     )
     written = [write_text(out / "metrics.md", title + md + notes), write_text(out / "metrics.csv", csv_text)]
     written += fig_observers(runs, out)

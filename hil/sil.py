@@ -46,8 +46,8 @@ from plant.scenarios import Scenario, Telegraph
 from .ecu import Ecu
 from .frames import BusLoad, E2EReceiver, FrameCodec, FrameLog, cycle_times_s, load_database
 from .study import Run
-from .verdict import DecoderTimeline, Expect, ExpectError, Limits, Timeline, Verdict, default_expect, judge, \
-    parse_expect
+from .verdict import DecoderTimeline, Expect, ExpectError, Limits, Timeline, Verdict, default_expect, ecu_report, \
+    judge, parse_expect
 
 TIMER_WRAP = 2**32
 CONTROL_TO_SOI_DEG = 60.0  # the control point is 60 deg before TDC; SOI is soi_deg after TDC
@@ -375,8 +375,8 @@ class PlantNode:
         self.rng = np.random.default_rng([seed, 0xB05])
         # the telegraph is a node of its own: its frames draw their faults from their own stream, so
         # the plant's fault realisation does not depend on the telegraph's traffic (its cycle time)
-        self._rng_by_id = {m.frame_id: np.random.default_rng([seed, 0x7E1]) for m in self.codec.db.messages
-                           if "Plant" not in m.senders}
+        telegraph = np.random.default_rng([seed, 0x7E1])
+        self._rng_by_id = {m.frame_id: telegraph for m in self.codec.db.messages if "Telegraph" in m.senders}
         self.tooth_count = 0
         self.teeth_seen = 0
         self.load = BusLoad()  # what this node put on the bus
@@ -469,7 +469,8 @@ class _Trace:
             self.cols[k].append(values[k])
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.frombuffer(v, dtype=float).copy() if len(v) else np.zeros(0) for k, v in self.cols.items()}
+        """The columns as arrays over the same memory (no copy: the trace is complete)."""
+        return {k: np.frombuffer(v, dtype=float) if len(v) else np.zeros(0) for k, v in self.cols.items()}
 
 
 def _run_from_log(name: str, scenario: Scenario, seed: int, log: _Trace, eng: CylinderEngine,
@@ -616,7 +617,8 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             if frame_log is not None:
                 frame_log.close()
     timeline = Timeline(scenario.duration_s, params.rated.speed_rpm, decoder.first_tooth_s, decoder.first_due_s,
-                        stalled_at, ecu.error, exp, limits if limits is not None else Limits())
+                        stalled_at, ecu.error, exp, limits if limits is not None else Limits(),
+                        ecu_report(int(ecu.ecu.e.last.mode), ecu.ecu.status))
     run = _run_from_log(f"{controller}-SIL", scenario, seed, trace, eng, timeline)
     load = plant.load + ecu.load
     span = float(run.t_s[-1] - run.t_s[0]) if run.t_s.size > 1 else 0.0
@@ -698,7 +700,8 @@ def run_direct(controller: str, scenario: Scenario, seed: int, *, params: Engine
         feed(rec)
         ecu.set_boost(round(min(600.0, rec.p_im_pa / 1e3) * 100.0) * 10.0)
     timeline = Timeline(scenario.duration_s, params.rated.speed_rpm, decoder.first_tooth_s, decoder.first_due_s,
-                        rec.time_s if rec.stalled else None, None, exp, limits if limits is not None else Limits())
+                        rec.time_s if rec.stalled else None, None, exp, limits if limits is not None else Limits(),
+                        ecu_report(ecu.mode, ecu.status))
     return _run_from_log(f"{controller}-direct", scenario, seed, trace, eng, timeline)
 
 
@@ -766,6 +769,7 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
         trace = _Trace()
         decoder = DecoderTimeline()
         replies: list[can.Message] = []  # one step's answers
+        reported: list = []  # the ECU's last EcuMode (mode, fault word)
         received = BusLoad()
         startup = 0
         in_business = False
@@ -811,6 +815,7 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
                     z2 = float(s["ObservedDisturbance"])
                 elif d.name == "EcuMode":
                     mode = _mode_number(s["Mode"])
+                    reported[:] = [mode, int(s["FaultWord"])]
             replies.clear()
             in_business |= applied
             if not applied and not in_business:
@@ -829,7 +834,8 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
         if frame_log is not None:
             frame_log.close()
     timeline = Timeline(scenario.duration_s, params.rated.speed_rpm, decoder.first_tooth_s, decoder.first_due_s,
-                        rec.time_s if rec.stalled else None, None, exp, limits if limits is not None else Limits())
+                        rec.time_s if rec.stalled else None, None, exp, limits if limits is not None else Limits(),
+                        ecu_report(*reported) if reported else "no EcuMode frame")
     run = _run_from_log(f"{controller}-bus", scenario, seed, trace, eng, timeline)
     load = plant.load + received
     span = float(run.t_s[-1] - run.t_s[0]) if run.t_s.size > 1 else 0.0

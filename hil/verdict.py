@@ -142,6 +142,8 @@ class Timeline:
     node_error : the exception that killed the ECU node, as text (None: it lived)
     expect : the documented outcome (None: the default for the run, see :func:`default_expect`)
     limits : the band and the overspeed limit
+    ecu_report : what the ECU last reported (its mode and fault word, :func:`ecu_report`), shown with
+        a lost run's causes ("the engine is never left without fuel silently"); None: no ECU
     """
 
     duration_s: float
@@ -152,6 +154,16 @@ class Timeline:
     node_error: str | None = None
     expect: Expect | None = None
     limits: Limits = field(default_factory=Limits)
+    ecu_report: str | None = None
+
+
+MODES = ("CRANKING", "CLOSED", "OVERSPEED", "STOPPED")  # EcuMode.Mode, the firmware's DG_MODE_*
+
+
+def ecu_report(mode: int, fault_word: int) -> str:
+    """``"mode STOPPED, faults 0x0104"``: the ECU's last mode and fault word as the verdict shows them."""
+    name = MODES[mode] if 0 <= mode < len(MODES) else str(mode)
+    return f"ECU mode {name}, faults 0x{fault_word & 0xFFFF:04X}"
 
 
 @dataclass(frozen=True)
@@ -242,12 +254,13 @@ def judge(run) -> Verdict:
         causes.append(Cause("node died", tl.node_error))
     n_due = int(due.sum())
     n_fuelled = int((due & fuelled_rows).sum())
+    said = f"; {tl.ecu_report}" if tl.ecu_report else ""
     if not fuelled_rows.any():
         end = float(t[-1]) if n else 0.0
-        causes.append(Cause("never fuelled", f"{n_due} injections due from {tl.first_due_s:.2f} s"
-                            if n_due and tl.first_due_s is not None else f"no injection came due by {end:.2f} s"))
+        causes.append(Cause("never fuelled", (f"{n_due} injections due from {tl.first_due_s:.2f} s"
+                            if n_due and tl.first_due_s is not None else f"no injection came due by {end:.2f} s") + said))
     if tl.stalled_at_s is not None:
-        causes.append(Cause("stalled", f"at {tl.stalled_at_s:.2f} s", tl.stalled_at_s))
+        causes.append(Cause("stalled", f"at {tl.stalled_at_s:.2f} s{said}", tl.stalled_at_s))
     vmax = float(np.max(run.true_speed_rpm)) if n else math.nan
     limit = lim.overspeed_factor * tl.rated_rpm
     if n and vmax > limit:

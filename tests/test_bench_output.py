@@ -223,3 +223,13 @@ def test_report_exits_nonzero_when_a_study_run_fails(tmp_path, capsys, monkeypat
     assert main(["report", "--design", str(design), "--out", str(tmp_path / "r"), "--controllers", "PID",
                  "--scenarios", "steady"]) == 1
     assert "PID / steady: lost: off band" in capsys.readouterr().err
+
+
+def test_the_soak_benchmark_prints_its_figures(tmp_path, capsys):
+    """`python -m hil.bench soak` (here one simulated second; its figures are printed, not asserted)."""
+    from hil.bench import _main
+
+    assert _main(["soak", "--seconds", "1", "--log", "blf", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "soak: 1 s simulated on the virtual bus" in out and "peak RSS" in out and "MB goal" in out
+    assert "verdict: governed" in out and (tmp_path / "soak.blf").stat().st_size > 10_000

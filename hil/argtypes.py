@@ -129,3 +129,14 @@ class TimeSpan(argparse.Action):
             raise argparse.ArgumentError(self, f"'{values[0]} {values[1]}' is not a span START END of finite seconds "
                                                "with 0 <= START < END")
         setattr(namespace, self.dest, (start, end))
+
+
+def expectation(text: str) -> str:
+    """A run's documented outcome, ``OUTCOME[:CAUSE,...]`` (see :mod:`hil.verdict`)."""
+    from .verdict import ExpectError, parse_expect
+
+    try:
+        parse_expect(text)
+    except ExpectError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+    return text

@@ -130,11 +130,11 @@ def test_a_report_keeps_the_demo_figures_beside_it(tmp_path, design):
 
 
 # ---------------------------------------------------------------------- exit status --
-@pytest.mark.parametrize("args,cause", [(["--cam-loss"], "never fuelled"), (["--latency-ms", "inf"], "never fuelled"),
-                                        (["--loss", "0.1", "--seed", "4"], "off band")])
+@pytest.mark.parametrize("args,cause", [(["--cam-loss"], "never fuelled"), (["--latency-ms", "1000"], "never fuelled"),
+                                        (["--silence", "0", "100"], "never fuelled")])
 def test_sil_exits_nonzero_when_a_run_loses_control(tmp_path, capsys, args, cause):
     """Total loss of control is no success: the run is lost and the command exits 1, naming it
-    (10 % frame loss, seed 4: the speed falls to 300 r/min and is 35 % low at the end)."""
+    (a dead cam, every command 1 s late, or the plant's frames never on the bus)."""
     out = tmp_path / "sil"
     assert main(SIL + ["--out", str(out)] + args) == 1
     err = capsys.readouterr().err
@@ -156,11 +156,19 @@ def test_sil_expected_failure_that_governs_fails(tmp_path, capsys):
     assert "steady: governed" in capsys.readouterr().err
 
 
+def _exit_code(argv) -> int:
+    """main()'s return value, or the code of argparse's exit on a refused argument."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
 def test_sil_refuses_a_bad_expectation_or_effect(tmp_path, capsys):
-    assert main(SIL + ["--out", str(tmp_path / "a"), "--expect", "lost:exploded"]) == 2
-    assert "exploded" in capsys.readouterr().err
-    assert main(SIL + ["--out", str(tmp_path / "b"), "--jitter-ms", "-1"]) == 2
-    assert "jitter_s = -0.001 must be a finite number >= 0" in capsys.readouterr().err
+    assert _exit_code(SIL + ["--out", str(tmp_path / "a"), "--expect", "lost:exploded"]) == 2
+    assert "unknown cause 'exploded'" in capsys.readouterr().err
+    assert _exit_code(SIL + ["--out", str(tmp_path / "b"), "--jitter-ms", "-1"]) == 2
+    assert "argument --jitter-ms: '-1' is not a finite number in [0, inf)" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 

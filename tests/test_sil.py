@@ -171,9 +171,6 @@ def test_a_lost_reference_frame_is_repeated_within_its_cycle(interface, monkeypa
     assert cycle_mean(r.run.speed_rpm)[-1] == pytest.approx(900.0, abs=10.0)
 
 
-@pytest.mark.xfail(reason="firmware: a reference that first arrives after the ECU's first control step starts its "
-                          "ramp at 0 r/min (dg_ecu_set_reference sets ref = target only while steps == 0); the "
-                          "firmware's reference timeout with a default reference is to address it")
 def test_a_lost_first_reference_frame_is_harmless(interface, monkeypatch):
     real = PlantNode.deliver
     dropped = []

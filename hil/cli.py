@@ -37,6 +37,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
+def _choices(what: str, kind: str):
+    """An argparse type: a comma-separated subset of the fault matrix's cases, the scenario catalog
+    or the firmware governors."""
+    def parse(text: str) -> tuple[str, ...]:
+        from hil.faults import CASE_NAMES, FIRMWARE_GOVERNORS
+
+        allowed = {"faults": CASE_NAMES, "scenarios": SCENARIO_NAMES, "governors": FIRMWARE_GOVERNORS}[kind]
+        picked = tuple(x.strip() for x in text.split(",") if x.strip())
+        bad = [x for x in picked if x not in allowed]
+        if bad or not picked:
+            raise argparse.ArgumentTypeError(f"unknown or empty {what} {bad or '(none)'}; choose from: "
+                                             f"{', '.join(allowed)}")
+        return picked
+    return parse
+
+
 def _parser() -> argparse.ArgumentParser:
     from hil import argtypes as t
 
@@ -117,6 +133,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--cam-loss", action="store_true", help="never send the cam edge")
     s.add_argument("--silence", action=t.TimeSpan, default=None,
                    help="bus silence from START_S to END_S (0 <= START_S < END_S)")
+    s.add_argument("--cam-fails-at", type=t.non_negative_float, default=None, metavar="S",
+                   help="the cam sensor dies at S seconds (mid-run cam loss)")
+    s.add_argument("--reference-loss", action=t.TimeSpan, default=None,
+                   help="every SpeedReference frame lost from START_S to END_S (the telegraph link down)")
     s.add_argument("--expect", type=t.expectation, default=None, metavar="OUTCOME[:CAUSES]",
                    help="documented outcome of the runs, e.g. 'lost:never fuelled' (default: governed; with faults, at worst degraded)")
 
@@ -153,6 +173,19 @@ def _parser() -> argparse.ArgumentParser:
 
     pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
     engine_file(pa)
+
+    fm = sub.add_parser("faults", help="the fault matrix: every fault on every scenario, DOLMMPC and PID firmware over "
+                                       "the SIL bus, each run checked (verdict, overspeed, status bits)")
+    fm.add_argument("--cases", type=_choices("fault case", "faults"), default=None,
+                    help="comma-separated subset of the cases (default all; `dieselgov faults --list` names them)")
+    fm.add_argument("--scenarios", type=_choices("scenario", "scenarios"), default=None,
+                    help="comma-separated subset of the catalog (default all)")
+    fm.add_argument("--controllers", type=_choices("firmware governor", "governors"), default=None,
+                    help="comma-separated subset of DOLMMPC,PID (default both)")
+    fm.add_argument("--jobs", type=t.positive_int, default=None, help="worker processes (default: one per core)")
+    fm.add_argument("--list", action="store_true", help="print the cases with their expectations and stop")
+    out(fm, "build/faults")
+    seed(fm, "of the plant and the bench faults")
 
     sub.add_parser("scenarios", help="list the scenario catalog")
     return p
@@ -313,9 +346,11 @@ def _cmd_sil(args) -> int:
             raise ScenarioError(f"{name} = {v} must be a probability in [0, 1)")
     # out-of-range effects and faults, and an unknown --expect, are refused here (SilError: exit 2)
     effects = Effects(args.latency_ms * 1e-3, args.jitter_ms * 1e-3, max(1, args.timer_us))
-    faults = Faults(args.loss, args.corrupt, args.command_delay_ms * 1e-3, args.missing_tooth_every,
-                    args.extra_tooth_every, args.cam_loss, tuple(args.silence) if args.silence else None,
-                    getattr(args, "expect", None))
+    faults = Faults(frame_loss=args.loss, corrupt=args.corrupt, command_delay_s=args.command_delay_ms * 1e-3,
+                    missing_tooth_every=args.missing_tooth_every, extra_tooth_every=args.extra_tooth_every,
+                    cam_loss=args.cam_loss, silence=tuple(args.silence) if args.silence else None,
+                    expect=args.expect, cam_fails_at_s=args.cam_fails_at,
+                    reference_loss=tuple(args.reference_loss) if args.reference_loss else None)
     params = load_engine_params(None)
     if args.channel is not None or args.interface != "virtual":
         open_bus(args.interface, args.channel).shutdown()  # a missing interface fails before any file is made
@@ -500,7 +535,27 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
-COMMANDS = {"demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "generate": _cmd_generate,
+def _cmd_faults(args) -> int:
+    from hil.faults import CASE_NAMES, FIRMWARE_GOVERNORS, describe, run_matrix, table, write_report
+
+    if args.list:
+        print(describe())
+        return 0
+    rows = run_matrix(args.cases or CASE_NAMES, args.scenarios or SCENARIO_NAMES,
+                      args.controllers or FIRMWARE_GOVERNORS, seed=args.seed, jobs=args.jobs, progress=True)
+    for path in write_report(rows, args.out):
+        print(f"wrote {path}")
+    print(table(rows))
+    failed = [r for r in rows if not r.ok]
+    if failed:
+        print(f"dieselgov faults: {len(failed)} of {len(rows)} runs failed a check (see {args.out / 'faults.md'})",
+              file=sys.stderr)
+        return 1
+    print(f"all {len(rows)} runs pass")
+    return 0
+
+
+COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "generate": _cmd_generate,
             "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant, "budget": _cmd_budget,
             "params": _cmd_params, "scenarios": _cmd_scenarios}
 

@@ -107,8 +107,12 @@ class Faults:
     corrupt : probability that a frame is delivered with one bit flipped
     command_delay_s : extra delay of every injector command (simulated time)
     missing_tooth_every, extra_tooth_every : drop / add a tooth edge every N teeth (0: never)
-    cam_loss : the cam edge frames are never sent
+    cam_loss : the cam edge frames are never sent (a cam sensor dead from power-up)
+    cam_fails_at_s : the cam edge frames are not sent from this instant on (a cam sensor that dies
+        mid-run; None: never)
     silence : (start_s, end_s) during which the plant's frames do not reach the bus
+    reference_loss : (start_s, end_s) during which every SpeedReference frame is lost (the telegraph's
+        link is down; None: never)
     expect : the documented outcome, e.g. ``"lost:never fuelled"`` (:func:`hil.verdict.parse_expect`);
         None: governed without faults, at worst degraded with them
     """
@@ -121,6 +125,8 @@ class Faults:
     cam_loss: bool = False
     silence: tuple[float, float] | None = None
     expect: str | None = None
+    cam_fails_at_s: float | None = None
+    reference_loss: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("frame_loss", "corrupt"):
@@ -130,9 +136,13 @@ class Faults:
         for name in ("missing_tooth_every", "extra_tooth_every"):
             v = getattr(self, name)
             _check(int(v) == v and v >= 0, f"{name} = {v} must be a whole number >= 0")
-        if self.silence is not None:
-            a, b = self.silence
-            _check(0.0 <= a < b, f"silence = {self.silence} must be (start_s, end_s) with 0 <= start < end")
+        for name in ("silence", "reference_loss"):
+            span = getattr(self, name)
+            if span is not None:
+                a, b = span
+                _check(0.0 <= a < b, f"{name} = {span} must be (start_s, end_s) with 0 <= start < end")
+        if self.cam_fails_at_s is not None:
+            _nonneg("cam_fails_at_s", self.cam_fails_at_s)
         try:
             parse_expect(self.expect)
         except ExpectError as exc:
@@ -385,6 +395,7 @@ class PlantNode:
         self.log = log
         db = self.codec.db
         self._silenced = frozenset(m.frame_id for m in db.messages if "Plant" in m.senders)
+        self._reference_id = db.get_message_by_name("SpeedReference").frame_id
 
     @property
     def sent_count(self) -> int:
@@ -419,7 +430,8 @@ class PlantNode:
                                     GapFlag=int(i == 0), EdgeTime=self._edge_us(float(t))))
         if not f.cam_loss:
             for t in rec.cam_time_s:
-                out.append(c.encode_raw("CamEdge", timestamp=float(t), EdgeTime=self._edge_us(float(t))))
+                if f.cam_fails_at_s is None or t < f.cam_fails_at_s:
+                    out.append(c.encode_raw("CamEdge", timestamp=float(t), EdgeTime=self._edge_us(float(t))))
         out.sort(key=lambda m: m.timestamp)
         if sensors:
             out.append(c.encode("EngineSensors", timestamp=rec.time_s, BoostPressure=min(600.0, rec.p_im_pa / 1e3),
@@ -434,6 +446,10 @@ class PlantNode:
         for m in msgs:
             if f.silence is not None and m.arbitration_id in self._silenced \
                     and f.silence[0] <= m.timestamp < f.silence[1]:
+                continue
+            if f.reference_loss is not None and m.arbitration_id == self._reference_id \
+                    and f.reference_loss[0] <= m.timestamp < f.reference_loss[1]:
+                self.lost += 1
                 continue
             rng = self._rng_by_id.get(m.arbitration_id, self.rng)
             if f.frame_loss and rng.random() < f.frame_loss:
@@ -535,6 +551,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
         startup_firings = 0
         in_business = False
         stalled_at = None
+        reported = 0  # every FaultWord bit the ECU's EcuMode frames carried (bit 8 is live)
         t_wall = time.perf_counter()
         pitch = 360.0 / params.sensors.teeth
 
@@ -579,6 +596,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
                     z2 = float(s["ObservedDisturbance"])
                 elif v.decoded.name == "EcuMode":
                     mode = _mode_number(s["Mode"])
+                    reported |= int(s["FaultWord"])
                 elif v.decoded.name == "InjectorCommand" and not applied:
                     on_time = m.timestamp <= t_soi
                     same_cycle = int(s["Cylinder"]) == cyl and abs(float(s["TdcAngle"]) - tdc % 720.0) < 0.05
@@ -628,7 +646,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
                      dict(plant.rx.refused), load.frames, wall, load.percent(span) if span > 0 else 0.0,
                      "overspeed" in run.verdict.kinds,
                      {"ecu_status": int(ecu.ecu.status), "ecu_mode": int(ecu.ecu.e.last.mode),
-                      "startup_firings": startup_firings, "corrupted": dict(plant.corrupted),
+                      "faults_reported": reported, "startup_firings": startup_firings, "corrupted": dict(plant.corrupted),
                       "lost_plant_frames": plant.lost, "lost_ecu_frames": ecu.lost_tx,
                       "never_arrived": ecu.never_arrived, "node_traceback": ecu.traceback,
                       "crank": {k: int(getattr(ecu.ecu.e.crank, k)) for k in ("sync_losses", "rejected", "status")}},

@@ -9,6 +9,8 @@ wheel of plant/engine.toml).
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from test_firmware_crank import CAL, EDGES_PER_REV, controls, drive, edges, expected_controls
@@ -26,6 +28,13 @@ def build(request):
 
 def teeth_of(seq):
     return [e for e in seq if e.kind == "tooth"]
+
+
+def first_visible_gap(fed):
+    """Index of the first tooth-0 edge a clean search can sync on: the 3rd edge or later (one edge,
+    a provisional period, a confirming one), right after teeth 56 and 57 of the same revolution."""
+    return next(g for g in range(3, len(fed)) if fed[g].tooth == 0 and fed[g - 1].tooth == EDGES_PER_REV - 1
+                and fed[g - 2].tooth == EDGES_PER_REV - 2 and fed[g].abs_deg10 - fed[g - 2].abs_deg10 == 4 * 60)
 
 
 @pytest.mark.parametrize("lost", [(1, 3), (2, 4), (0, 2)])
@@ -54,3 +63,315 @@ def test_edges_lost_at_power_up_do_not_lock_the_decoder_on_a_multiple_of_the_per
     assert all(abs(h - h_true) <= 1.0 for _, _, h in got)
     assert c.synced == 1 and c.phase_known == 1
     assert log[-1][2]["edges"] > 3 * EDGES_PER_REV
+
+
+# --- power-up under faults, then clean edges: the properties --------------------------------------
+
+from dataclasses import dataclass  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from test_firmware_crank import CTRL_ANGLES_DEG10, WRAP, Edge  # noqa: E402
+
+SYNC_LIMIT = 2 * EDGES_PER_REV + 4  # the decoder's sync_limit for this wheel (dg_crank_init)
+REV10 = 3600
+# examples per build; DG_CRANK_EXAMPLES=3000 for a longer run
+PROPERTY_EXAMPLES = int(os.environ.get("DG_CRANK_EXAMPLES", "400"))
+
+
+@dataclass
+class Fed:
+    """One input to the decoder: a real edge (tooth or cam) or an extra tooth edge."""
+
+    edge: Edge
+    real: bool
+    lost_before: int = 0  # real tooth edges lost since the last tooth edge fed
+    lost_ctrl_before: bool = False  # one of them was a control point
+
+
+def faulty_stream(seq, faults_from, faults_revs, lost, extra):
+    """The edges of `seq` with faults in `faults_revs` revolutions' worth of real tooth edges from
+    the `faults_from`-th on: lost[r] and extra[r] are the positions (0..EDGES_PER_REV-1, within
+    revolution r of the faults) of the lost edges and of the real edges after which an extra edge
+    comes (with the fraction of the way to the next real edge). Returns (fed, index of the first fed
+    real tooth edge after the last fault, 0 without faults)."""
+    out = []
+    n_tooth = 0
+    pending = 0
+    pending_ctrl = False
+    last_fault = -1
+    teeth = [e for e in seq if e.kind == "tooth"]
+    nxt = {id(a): b for a, b in zip(teeth, teeth[1:])}
+    for e in seq:
+        if e.kind != "tooth":
+            out.append(Fed(e, True))
+            continue
+        r, k = divmod(n_tooth, EDGES_PER_REV)
+        r -= faults_from
+        n_tooth += 1
+        if 0 <= r < faults_revs and k in lost[r]:
+            pending += 1
+            pending_ctrl = pending_ctrl or e.angle_deg10 in CTRL_ANGLES_DEG10
+            last_fault = len(out)
+            continue
+        out.append(Fed(e, True, pending, pending_ctrl))
+        pending, pending_ctrl = 0, False
+        if 0 <= r < faults_revs and k in extra[r] and id(e) in nxt:
+            b = nxt[id(e)]
+            t = e.t_true_us + extra[r][k] * (b.t_true_us - e.t_true_us)
+            t0 = (e.t_us - round(e.t_true_us)) % WRAP  # the run's timer offset (jitter aside)
+            out.append(Fed(Edge("tooth", int(round(t0 + t)) % WRAP, -1), False))
+            last_fault = len(out) - 1
+    end = next((i for i in range(last_fault + 1, len(out)) if out[i].real and out[i].edge.kind == "tooth"), None)
+    return out, (0 if last_fault < 0 else end)
+
+
+def feed(ffi, lib, fed, *, told):
+    """Drive a fresh decoder; `told`: lost edges are told with dg_crank_lost before the next edge (as
+    the CAN frames' tooth count does), else they are silent. Returns [(events, state)] per fed edge."""
+    c = ffi.new("dg_crank_t *")
+    lib.dg_crank_init(c, ffi.new("dg_crank_cal_t *", CAL))
+    log = []
+    for f in fed:
+        if f.edge.kind == "tooth":
+            if told and f.lost_before:
+                lib.dg_crank_lost(c, f.lost_before)
+            ev = int(lib.dg_crank_tooth(c, f.edge.t_us))
+        else:
+            lib.dg_crank_cam(c, f.edge.t_us)
+            ev = None
+        lib.dg_crank_settle(c)
+        log.append((ev, {k: int(getattr(c, k)) for k in ("synced", "tooth", "h_us", "sync_losses", "status")}))
+    return log
+
+
+def check_sync_properties(lib, fed, log, i_end, *, jitter_us):
+    """The properties of the search (see test_power_up_under_faults_then_clean_edges)."""
+    teeth = [i for i, f in enumerate(fed) if f.edge.kind == "tooth" and f.real]
+    right = {i: log[i][1]["synced"] == 1 and log[i][1]["tooth"] == fed[i].edge.tooth for i in teeth}
+    a_end = fed[i_end].edge.abs_deg10
+    last_loss_count = log[-1][1]["sync_losses"]
+
+    # 1. synchronised at the right tooth within two revolutions after the faults stop, and it stays so
+    i_ok = next(i for i in reversed(teeth) if not right[i]) if not all(right.values()) else -1
+    i_ok = next(i for i in teeth if i > i_ok)
+    assert fed[i_ok].edge.abs_deg10 <= a_end + 2 * REV10, (
+        f"right from {(fed[i_ok].edge.abs_deg10 - a_end) / 10:.0f} deg after the faults stopped")
+    assert fed[teeth[-1]].edge.abs_deg10 - a_end >= 3 * REV10  # and it stayed right for a revolution
+
+    # 2. a wrong tooth count (synced at a wrong tooth, or a sync declared at one) is followed by a
+    #    SYNC_LOSS: within a revolution after the faults stop, before the end of the run during them
+    for i in teeth:
+        ev, s = log[i]
+        wrong = (s["synced"] == 1 and not right[i]) or (ev & lib.DG_CRANK_EV_SYNC and fed[i].edge.tooth != 0)
+        if wrong:
+            later = [j for j in range(i + 1, len(log)) if log[j][1]["sync_losses"] > s["sync_losses"]]
+            assert later, f"synced at a wrong tooth at edge {i} and never a SYNC_LOSS after it"
+            if i >= i_end:
+                assert fed[later[0]].edge.abs_deg10 <= fed[i].edge.abs_deg10 + REV10 + 3 * 60
+    assert last_loss_count == log[max(i_ok, i_end)][1]["sync_losses"]  # none once right after the faults
+
+    # 3. control events: while the count is right, only at a true control point (or on the edge after
+    #    a lost one, which is timed by interpolation); once right after the faults, at every control
+    #    point, with h(k) the true time of the last 120 deg when that interval had no fault in it
+    t_true = {fed[i].edge.abs_deg10: fed[i].edge.t_true_us for i in teeth}
+    for i in teeth:
+        ev, s = log[i]
+        if ev & lib.DG_CRANK_EV_CONTROL and right[i]:
+            e = fed[i].edge
+            assert e.angle_deg10 in CTRL_ANGLES_DEG10 or fed[i].lost_ctrl_before, f"control event at {e.angle_deg10}"
+            if i > i_ok and e.abs_deg10 - 1200 > a_end:  # the interval began after the faults
+                h_true = e.t_true_us - t_true[e.abs_deg10 - 1200]
+                assert abs(s["h_us"] - h_true) <= 8.0 * jitter_us + 1.0
+    i_from = max(i_ok, i_end)
+    ctrl_after = [i for i in teeth if i > i_from and fed[i].edge.angle_deg10 in CTRL_ANGLES_DEG10]
+    got = [i for i in teeth if i > i_from and log[i][0] & lib.DG_CRANK_EV_CONTROL]
+    assert got in (ctrl_after, ctrl_after[1:])  # the first one only arms after a (re)sync
+    return i_ok
+
+
+def _fault_sets(max_n):
+    return st.lists(st.tuples(st.integers(0, EDGES_PER_REV - 1), st.floats(0.02, 0.98)), max_size=max_n)
+
+
+@st.composite
+def scenarios(draw):
+    rpm = draw(st.floats(100.0, 1650.0))
+    rpm_end = min(1650.0, max(100.0, rpm * draw(st.sampled_from([1.0, 1.0, 0.95, 1.05]))))
+    start_deg = draw(st.integers(0, 7199)) / 10.0
+    faults_from = draw(st.sampled_from([0, 0, 1, 2]))  # from power-up, or once running
+    faults_revs = draw(st.integers(0, 3))
+    lost, extra = [], []
+    for _ in range(faults_revs):
+        lost.append(set(k for k, _ in draw(_fault_sets(3))))
+        extra.append(dict(draw(_fault_sets(3))))
+    return dict(rpm=rpm, rpm_end=rpm_end, start_deg=start_deg, faults_from=faults_from, faults_revs=faults_revs,
+                lost=lost, extra=extra,
+                told=draw(st.booleans()), jitter_us=draw(st.sampled_from([0.0, 2.0])),
+                t0=draw(st.integers(0, WRAP - 1)), seed=draw(st.integers(0, 2**16)))
+
+
+def make_run(sc):
+    revs = sc["faults_from"] + sc["faults_revs"] + 4  # two revolutions to recover, one to stay right, a margin
+    seq = edges(rpm=sc["rpm"], rpm_end=sc["rpm_end"], cycles=revs // 2 + 2, start_deg=sc["start_deg"],
+                t0_us=sc["t0"], jitter_us=sc["jitter_us"], seed=sc["seed"])
+    return faulty_stream(seq, sc["faults_from"], sc["faults_revs"], sc["lost"], sc["extra"])
+
+
+@settings(max_examples=PROPERTY_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(sc=scenarios())
+def test_power_up_under_faults_then_clean_edges(build, sc):
+    """From power-up at any speed of the catalog's range and any crank angle, with up to 3 lost and 3
+    extra edges per revolution (lost ones silent, or told as the CAN tooth count tells them) in the
+    first 0..3 revolutions, then clean edges: the decoder is synchronised at the right tooth within
+    two revolutions after the faults stop and stays so; a wrong count is always followed by a
+    SYNC_LOSS (within a revolution once the faults stopped); control events, while the count is right,
+    come only at true control points, and at every one once right after the faults, with the true
+    h(k) when no fault lay in the interval."""
+    ffi, lib = build
+    fed, i_end = make_run(sc)
+    log = feed(ffi, lib, fed, told=sc["told"])
+    check_sync_properties(lib, fed, log, i_end, jitter_us=sc["jitter_us"])
+
+
+COMPARED = ("tooth", "synced", "phase_known", "rev", "have_ctrl", "h_us", "angle_deg10", "teeth_since_cam",
+            "status", "rejected", "sync_losses", "edges", "last_t_us", "last_period_us", "last_ctrl_t_us")
+
+
+@settings(max_examples=PROPERTY_EXAMPLES, deadline=None)
+@given(sc=scenarios())
+def test_the_short_paths_change_nothing_in_the_search(sc):
+    """The release build against the reference build (every edge fully classified) on the streams of
+    the property test: the same events and, settled, the same state after every edge (the search's
+    time is counted down by the short path's runs through dg_crank_settle)."""
+    from hil.ecu_build import load
+
+    rel, ref = load("release"), load("reference")
+    fed, _ = make_run(sc)
+    a, b = rel.ffi.new("dg_crank_t *"), ref.ffi.new("dg_crank_t *")
+    rel.lib.dg_crank_init(a, rel.ffi.new("dg_crank_cal_t *", CAL))
+    ref.lib.dg_crank_init(b, ref.ffi.new("dg_crank_cal_t *", CAL))
+    for f in fed:
+        if f.edge.kind == "tooth":
+            if sc["told"] and f.lost_before:
+                rel.lib.dg_crank_lost(a, f.lost_before)
+                ref.lib.dg_crank_lost(b, f.lost_before)
+            assert rel.lib.dg_crank_tooth(a, f.edge.t_us) == ref.lib.dg_crank_tooth(b, f.edge.t_us)
+        else:
+            rel.lib.dg_crank_cam(a, f.edge.t_us)
+            ref.lib.dg_crank_cam(b, f.edge.t_us)
+        rel.lib.dg_crank_settle(a)
+        assert [int(getattr(a, k)) for k in COMPARED] == [int(getattr(b, k)) for k in COMPARED]
+
+
+# --- the rules, one at a time ----------------------------------------------------------------------
+
+def run_teeth(ffi, lib, times, c=None, *, lost=None):
+    """Feed tooth edges at `times` (lost: {index: n} tells n lost edges before times[index])."""
+    if c is None:
+        c = ffi.new("dg_crank_t *")
+        lib.dg_crank_init(c, ffi.new("dg_crank_cal_t *", CAL))
+    out = []
+    for i, t in enumerate(times):
+        if lost and i in lost:
+            lib.dg_crank_lost(c, lost[i])
+        ev = int(lib.dg_crank_tooth(c, t % WRAP))
+        lib.dg_crank_settle(c)
+        out.append((ev, int(c.synced), int(c.tooth), int(c.sync_losses), int(c.status)))
+    return c, out
+
+
+@pytest.mark.parametrize("rpm", [100.0, 600.0, 1650.0])
+def test_a_clean_start_syncs_within_a_revolution_from_any_tooth_without_a_fault(build, rpm):
+    """From every tooth (just before and after the gap too) and at the ends of the speed range: sync
+    at the right tooth on the first gap it can see (see first_visible_gap: a search from tooth 56
+    sees its first gap on a reference not yet confirmed, and takes the next), within 60 edges after
+    the first one, no status bit, never the timeout."""
+    ffi, lib = build
+    for start10 in range(780 - 60 * 12, 780 + 3600 - 60 * 12, 60):
+        seq = teeth_of(edges(rpm=rpm, cycles=2, start_deg=(start10 - 30) / 10.0))
+        c, out = run_teeth(ffi, lib, [e.t_us for e in seq])
+        i_sync = next(i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC)
+        assert i_sync == first_visible_gap(seq) and i_sync <= 60
+        assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], seq[i_sync:]))
+        assert c.status == 0 and c.sync_losses == 0 and c.rejected == 0
+
+
+def test_a_search_that_finds_no_gap_times_out_with_sync_loss_and_recovers(build):
+    """Every other edge lost (silently) for five revolutions: the wheel looks like 29 teeth of twice
+    the period and the gap never fits. After sync_limit = 2 * 58 + 4 = 120 edges of the search, the
+    search times out: SYNC_LOSS, counted, and it starts again (every 120 edges while this goes on).
+    Then clean edges: sync at the right tooth within two revolutions."""
+    ffi, lib = build
+    seq = teeth_of(edges(rpm=900.0, cycles=6))
+    n_bad = 5 * EDGES_PER_REV
+    fed = [e for i, e in enumerate(seq) if i >= n_bad or i % 2 == 0]
+    i_clean = next(i for i, e in enumerate(fed) if seq.index(e) >= n_bad)
+    c, out = run_teeth(ffi, lib, [e.t_us for e in fed])
+    assert all(o[1] == 0 for o in out[:i_clean])
+    losses = [i for i in range(1, i_clean) if out[i][3] > out[i - 1][3]]
+    assert losses[0] == SYNC_LIMIT and out[SYNC_LIMIT][4] & lib.DG_FAULT_SYNC_LOSS
+    assert all(b - a == SYNC_LIMIT for a, b in zip(losses, losses[1:])) and len(losses) == (i_clean - 1) // SYNC_LIMIT
+    i_sync = next(i for i in range(i_clean, len(out)) if out[i][0] & lib.DG_CRANK_EV_SYNC)
+    assert fed[i_sync].tooth == 0 and fed[i_sync].abs_deg10 - fed[i_clean].abs_deg10 <= 2 * 3600
+    assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], fed[i_sync:]))
+    assert c.sync_losses == len(losses)
+
+
+@pytest.mark.parametrize("lost_at", [(1,), (1, 3), (2, 4, 5), (9, 10), (55,), (56, 57)])
+def test_edges_told_lost_while_searching_are_accounted(build, lost_at):
+    """Edges lost at power-up and told by dg_crank_lost (the CAN tooth count): the period after them
+    spans n + 1 pitches (or more, when the gap was among them) and is only a provisional reference,
+    p / (n + 1): no reference of a multiple of the period, sync at the right tooth on the first gap
+    the search can see with a confirmed reference. TOOTH_TIME says that teeth were lost."""
+    ffi, lib = build
+    seq = teeth_of(edges(rpm=1200.0, cycles=2, start_deg=1.0))  # teeth 48.. of the last revolution first
+    gone = set(lost_at)
+    fed, told, n = [], {}, 0
+    for i, e in enumerate(seq):
+        if i in gone:
+            n += 1
+            continue
+        if n:
+            told[len(fed)] = n
+        fed.append(e)
+        n = 0
+    c, out = run_teeth(ffi, lib, [e.t_us for e in fed], lost=told)
+    i_sync = next(i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC)
+    assert i_sync == first_visible_gap(fed)
+    assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], fed[i_sync:]))
+    assert c.rejected == 0 and c.sync_losses == 0 and c.status == lib.DG_FAULT_TOOTH_TIME
+
+
+def test_a_reference_of_half_the_period_is_dropped(build):
+    """Two extra edges halfway between the first teeth confirm a reference of half the tooth period;
+    each real tooth then reads as one tooth missing. The second such edge in a row drops the
+    reference, and the search syncs at the right tooth on the next gap."""
+    ffi, lib = build
+    seq = teeth_of(edges(rpm=700.0, cycles=2, start_deg=90.0))  # tooth 2 first
+    half = (seq[1].t_us - seq[0].t_us) // 2
+    times = [seq[0].t_us, seq[0].t_us + half, seq[1].t_us, seq[1].t_us + half] + [e.t_us for e in seq[2:]]
+    truth = [seq[0], None, seq[1], None] + seq[2:]
+    c, out = run_teeth(ffi, lib, times)
+    assert out[2][2] == 1  # confirmed at half the period
+    i_sync = next(i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC)
+    assert truth[i_sync].tooth == 0 and truth[i_sync].abs_deg10 < seq[0].abs_deg10 + 3600
+    assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], truth[i_sync:]))
+    assert c.sync_losses == 0 and c.status == lib.DG_FAULT_TOOTH_TIME
+
+
+def test_two_lost_teeth_that_look_like_the_gap_give_a_sync_that_the_next_gap_drops(build):
+    """The limit of any decoder that counts teeth: two teeth lost in a row (silently) during the
+    search are a period of three pitches, as the gap is, so the decoder syncs at a wrong tooth. The
+    next gap then comes at the wrong count: SYNC_LOSS, and the decoder resyncs on it at the right
+    tooth. (Told losses do not do this: see test_edges_told_lost_while_searching_are_accounted.)"""
+    ffi, lib = build
+    seq = teeth_of(edges(rpm=1000.0, cycles=3, start_deg=100.0))  # tooth 4 first
+    fed = [e for e in seq if not (e.rev == 0 and e.tooth in (20, 21) and e.abs_deg10 < 7200)]
+    c, out = run_teeth(ffi, lib, [e.t_us for e in fed])
+    syncs = [i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC]
+    assert fed[syncs[0]].tooth == 22  # the wrong tooth: indistinguishable from the gap
+    assert fed[syncs[1]].tooth == 0 and out[syncs[1]][3] == 1 and out[syncs[1]][4] & lib.DG_FAULT_SYNC_LOSS
+    assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[syncs[1]:], fed[syncs[1]:]))
+    assert c.sync_losses == 1

@@ -37,7 +37,7 @@ typedef struct {
     uint32_t last_t_us;       /* time of the last accepted edge */
     uint32_t last_period_us;  /* period of the last normal tooth */
     uint32_t tooth;           /* index of the last accepted tooth, 0..teeth-missing-1 (while not synced:
-                                 0 = period reference provisional, 1 = confirmed); settled */
+                                 0 = period reference provisional, 1 = confirmed, see dg_crank.c); settled */
     uint32_t edges;           /* accepted edges since init; settled */
     uint8_t have_edge;        /* at least one edge seen */
     uint8_t synced;           /* tooth index known (a gap has been seen) */
@@ -46,7 +46,13 @@ typedef struct {
     uint32_t last_ctrl_t_us;  /* time of the last control point */
     uint8_t have_ctrl;        /* at least one control point seen since sync */
     uint8_t pending_ctrl;     /* a skipped control point is reported on the next edge */
+    uint8_t odd_edge;         /* while synced: an edge was rejected, or taken as one tooth missing, since
+                                 the last accepted edge or at it (the next edge is classified in full) */
     uint32_t lost_edges;      /* edges known to be lost before the next one (dg_crank_lost) */
+    uint32_t search_left;     /* while not synced: edges the search may still take before it times out
+                                 (DG_FAULT_SYNC_LOSS, see dg_crank.c); sync_limit when a search starts */
+    uint32_t odd_at;          /* search_left at the last edge that did not fit the confirmed reference
+                                 (noise or one tooth missing), UINT32_MAX when none since it was confirmed */
     uint32_t h_us;            /* time between the last two control points (the paper's h(k)) */
     uint32_t angle_deg10;     /* cycle angle of the last accepted tooth (valid if phase_known); settled */
     uint32_t teeth_since_cam; /* accepted teeth since the last cam edge; settled */
@@ -69,6 +75,7 @@ typedef struct {
     uint32_t angle0_deg10;    /* first_tooth_deg10 mod 7200 */
     uint32_t last_tooth;      /* teeth - missing - 1: the tooth before the gap */
     uint32_t cam_limit;       /* teeth without a cam edge before DG_FAULT_CAM */
+    uint32_t sync_limit;      /* 2 * (teeth - missing) + 4: edges a search may take without finding the gap */
     uint32_t stop_us;         /* (missing + 2) * max_period_us: longer is a stop in any class */
     uint32_t gap_max_us;      /* (missing + 1) * max_period_us: the longest plausible gap */
     uint8_t gap_ctrl;         /* a control point lies among the missing positions (either rev) */

@@ -153,6 +153,8 @@ static inline void settle(dg_crank_t *c)
             c->tooth += taken;
             c->teeth_since_cam += taken;
             c->angle_deg10 = (a >= DG_CRANK_CYCLE_DEG10) ? (a - DG_CRANK_CYCLE_DEG10) : a;
+        } else {
+            c->search_left -= taken; /* taken < search_left (refresh) */
         }
         c->run_base = c->fast_left;
     }
@@ -262,10 +264,14 @@ static void refresh(dg_crank_t *c)
     c->ctrl_next = 0U;
     c->gap_next = 0U;
     if ((DG_CRANK_SHORT_PATHS != 0) && (c->ok != 0U)) {
-        if ((c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U)) {
+        if ((c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) && (c->odd_edge == 0U)) {
             next_run(c);
-        } else if ((c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) && (c->last_period_us != 0U)) {
-            c->fast_left = UINT32_MAX - c->edges;
+        } else if ((c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) && (c->last_period_us != 0U) &&
+                   (c->lost_edges == 0U)) {
+            /* the edge that uses the last of the search's time is classified in full (its timeout) */
+            const uint32_t to_sat = UINT32_MAX - c->edges;
+            const uint32_t to_timeout = (c->search_left != 0U) ? (c->search_left - 1U) : 0U;
+            c->fast_left = (to_sat < to_timeout) ? to_sat : to_timeout;
             c->run_base = c->fast_left;
             set_window(c);
         } else {
@@ -349,14 +355,25 @@ static void skip_positions(dg_crank_t *c, uint32_t from, uint32_t n, uint32_t p)
     }
 }
 
-/* Forget the tooth index (and with it phase and control timing). */
+/* A search for the gap starts: its time (search_left) is sync_limit edges, nothing odd seen yet. */
+static void search_start(dg_crank_t *c)
+{
+    c->search_left = c->sync_limit;
+    c->odd_at = UINT32_MAX;
+}
+
+/* Forget the tooth index (and with it phase and control timing); when synced, a search starts. */
 static void drop_sync(dg_crank_t *c)
 {
+    if (c->synced != 0U) {
+        search_start(c);
+    }
     c->synced = 0U;
     c->phase_known = 0U;
     c->rev = 0U;
     c->have_ctrl = 0U;
     c->pending_ctrl = 0U;
+    c->odd_edge = 0U;
     c->lost_edges = 0U;
 }
 
@@ -372,11 +389,68 @@ static uint32_t restart_at(dg_crank_t *c, uint32_t t_us)
     return DG_CRANK_EV_TOOTH;
 }
 
+/* The engine turns too slowly for the edge's class (or stopped): TOOTH_TIME, and a new search, with
+ * its own time, starts at the edge. */
+static uint32_t too_slow(dg_crank_t *c, uint32_t t_us)
+{
+    c->status |= DG_FAULT_TOOTH_TIME;
+    search_start(c);
+    return restart_at(c, t_us);
+}
+
+/* While searching: accept the edge at t_us and make lp the provisional period reference (see the
+ * file comment). lp <= 2 max_period_us at every call. */
+static uint32_t provisional(dg_crank_t *c, uint32_t t_us, uint32_t lp)
+{
+    c->last_period_us = lp;
+    c->tooth = 0U;
+    c->odd_at = UINT32_MAX;
+    c->last_t_us = t_us;
+    c->edges = sat_inc(c->edges);
+    return DG_CRANK_EV_TOOTH;
+}
+
+/* While searching with a confirmed reference, an edge of period p that does not fit it: noise
+ * (noise != 0: rejected) or one tooth missing (accepted, the reference kept). Either sets TOOTH_TIME.
+ * The second such edge with at most one edge between the two (the search's clock search_left
+ * moved by 1 or 2 since odd_at) is what a reference of a multiple or a fraction of the tooth period
+ * gives (at twice the period every other tooth is noise; at half of it every tooth is one missing),
+ * and a real wheel does not: the reference is dropped, and the edge (its period p) starts a new
+ * provisional one. Scaling and overflow: odd_at >= search_left within a search (the clock counts
+ * down), or odd_at = UINT32_MAX with search_left <= sync_limit < 2^10: the difference does not wrap. */
+static uint32_t search_odd(dg_crank_t *c, uint32_t t_us, uint32_t p, int noise)
+{
+    c->status |= DG_FAULT_TOOTH_TIME;
+    if ((c->odd_at - c->search_left) <= 2U) {
+        return provisional(c, t_us, p);
+    }
+    c->odd_at = c->search_left;
+    if (noise != 0) {
+        c->rejected = sat_inc(c->rejected);
+        return DG_CRANK_EV_REJECTED;
+    }
+    c->last_t_us = t_us;
+    c->edges = sat_inc(c->edges);
+    return DG_CRANK_EV_TOOTH;
+}
+
+/* The search has taken sync_limit edges without finding the gap: SYNC_LOSS, counted, and the
+ * search starts again (the reference measured anew from the last accepted edge, the time renewed). */
+static void search_timeout(dg_crank_t *c)
+{
+    c->status |= DG_FAULT_SYNC_LOSS;
+    c->sync_losses = sat_inc(c->sync_losses);
+    c->last_period_us = 0U;
+    c->tooth = 0U;
+    search_start(c);
+}
+
 /* Reject the edge as noise: no timing update, counted, TOOTH_TIME. */
 static uint32_t reject(dg_crank_t *c)
 {
     c->rejected = sat_inc(c->rejected);
     c->status |= DG_FAULT_TOOTH_TIME;
+    c->odd_edge = c->synced; /* (while synced) */
     return DG_CRANK_EV_REJECTED;
 }
 
@@ -399,6 +473,7 @@ static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
 {
     uint32_t ev = DG_CRANK_EV_TOOTH;
 
+    c->odd_edge = 0U;
     if (c->pending_ctrl != 0U) { /* a control point skipped just before this edge */
         c->pending_ctrl = 0U;
         ev |= DG_CRANK_EV_CONTROL;
@@ -442,6 +517,7 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
     c->angle0_deg10 = c->cal.first_tooth_deg10 % DG_CRANK_CYCLE_DEG10;
     c->last_tooth = c->cal.teeth - c->cal.missing - 1U;
     c->cam_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U;
+    c->sync_limit = 2U * (c->cal.teeth - c->cal.missing) + 4U; /* <= 720 */
     c->stop_us = (c->cal.missing + 2U) * c->cal.max_period_us; /* < 360 * 2^20 */
     c->gap_max_us = (c->cal.missing + 1U) * c->cal.max_period_us;
     for (pos = 0U; pos < c->cal.teeth; pos++) {
@@ -465,6 +541,7 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal)
             d = ((((uint32_t)c->pos_flags[pos] >> rev) & 1U) != 0U) ? 1U : ((d < 255U) ? (d + 1U) : 255U);
         }
     }
+    search_start(c);
     refresh(c);
 }
 
@@ -485,6 +562,9 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     if (c->have_edge == 0U) {
         return restart_at(c, t_us); /* first edge ever: only its time is recorded */
     }
+    if ((c->synced == 0U) && (c->search_left != 0U)) {
+        c->search_left -= 1U; /* the search's clock: every edge it sees (tooth_slow times it out) */
+    }
 
     p = t_us - c->last_t_us;
     if ((p == 0U) || (p < c->cal.min_period_us)) {
@@ -495,16 +575,25 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     last = c->last_tooth;
     lp = c->last_period_us;
 
-    if (lp == 0U) {
-        /* Second edge of a search: a first, provisional period. */
-        if (p > maxp) {
-            c->status |= DG_FAULT_TOOTH_TIME;
-            return restart_at(c, t_us);
+    if ((c->synced == 0U) && (c->lost_edges != 0U)) {
+        /* Searching, after n edges known to be lost: p spans at least n + 1 pitches (more if the
+         * gap was among them), so p / (n + 1) is only a provisional reference. n + 1 <= teeth. */
+        const uint32_t q = p / (c->lost_edges + 1U);
+        c->lost_edges = 0U;
+        if (q > maxp) {
+            return too_slow(c, t_us);
         }
-        c->last_period_us = p;
-        c->last_t_us = t_us;
-        c->edges = sat_inc(c->edges);
-        return DG_CRANK_EV_TOOTH;
+        c->status |= DG_FAULT_TOOTH_TIME;
+        return provisional(c, t_us, q);
+    }
+
+    if (lp == 0U) {
+        /* Second edge of a search: a first, provisional period (longer than max_period_us, but a
+         * plausible gap: the gap's period per pitch, as provisional as any). */
+        if (p > maxp) {
+            return (p > c->gap_max_us) ? too_slow(c, t_us) : provisional(c, t_us, p / (m + 1U));
+        }
+        return provisional(c, t_us, p);
     }
 
     /* Edges known to be lost (dg_crank_lost): the edge is the (lost + 1)-th after the last one. */
@@ -545,16 +634,19 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     /* Longer than any class allows (the gap with a lost tooth, m + 2 pitches, is the longest):
      * the engine stopped; every class below would restart the search on it the same way. */
     if (p > c->stop_us) {
-        c->status |= DG_FAULT_TOOTH_TIME;
-        return restart_at(c, t_us);
+        return too_slow(c, t_us);
     }
 
     /* The gap: m + 1 pitches. */
     if (((2U * p) >= ((2U * m + 1U) * lp)) && ((2U * p) <= ((2U * m + 3U) * lp))) {
         uint32_t ev = DG_CRANK_EV_TOOTH;
         if (p > ((m + 1U) * maxp)) {
-            c->status |= DG_FAULT_TOOTH_TIME;
-            return restart_at(c, t_us);
+            return too_slow(c, t_us);
+        }
+        if ((c->synced == 0U) && (c->tooth == 0U)) {
+            /* a provisional reference is not trusted with a sync: if this was the gap, p / (m + 1)
+             * is the period, and the next tooth confirms it */
+            return provisional(c, t_us, p / (m + 1U));
         }
         if (c->synced == 0U) {
             ev |= DG_CRANK_EV_SYNC;
@@ -584,11 +676,9 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
 
     /* Noise: much shorter than the last normal period. */
     if ((4U * p) < (3U * lp)) {
-        if ((c->synced == 0U) && (c->tooth == 0U)) {
-            c->last_period_us = p; /* provisional reference: accept and re-measure */
-            c->last_t_us = t_us;
-            c->edges = sat_inc(c->edges);
-            return DG_CRANK_EV_TOOTH;
+        if (c->synced == 0U) {
+            /* provisional reference: accept and re-measure; a confirmed one: see search_odd */
+            return (c->tooth == 0U) ? provisional(c, t_us, p) : search_odd(c, t_us, p, 1);
         }
         return reject(c);
     }
@@ -596,8 +686,7 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     /* A normal tooth. */
     if ((2U * p) < (3U * lp)) {
         if (p > maxp) {
-            c->status |= DG_FAULT_TOOTH_TIME;
-            return restart_at(c, t_us);
+            return too_slow(c, t_us);
         }
         c->last_period_us = p;
         if (c->synced == 0U) {
@@ -615,28 +704,25 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
 
     /* One tooth missing (two pitches). */
     if ((2U * p) < (5U * lp)) {
+        uint32_t ev;
         if (p > (2U * maxp)) {
-            c->status |= DG_FAULT_TOOTH_TIME;
-            return restart_at(c, t_us);
+            return too_slow(c, t_us);
         }
-        if ((c->synced == 0U) && (c->tooth == 0U)) {
-            c->last_period_us = p; /* provisional reference: accept and re-measure */
-            c->last_t_us = t_us;
-            c->edges = sat_inc(c->edges);
-            return DG_CRANK_EV_TOOTH;
+        if (c->synced == 0U) {
+            /* provisional reference: accept and re-measure; a confirmed one: see search_odd */
+            return (c->tooth == 0U) ? provisional(c, t_us, p) : search_odd(c, t_us, p, 0);
         }
         c->status |= DG_FAULT_TOOTH_TIME;
-        if (c->synced == 0U) {
-            c->last_t_us = t_us;
-            c->edges = sat_inc(c->edges);
-            return DG_CRANK_EV_TOOTH;
-        }
-        if ((c->tooth + 2U) > last) {
-            return lose_sync(c, t_us); /* the count does not fit the wheel */
+        if (((c->tooth + 2U) > last) || (c->odd_edge != 0U)) {
+            /* the count does not fit the wheel, or the last edge was odd too (rejected, or one
+             * missing as well): a real wheel gives neither, a reference that is not its period does */
+            return lose_sync(c, t_us);
         }
         skip_positions(c, c->tooth, 1U, p);
         c->tooth += 2U;
-        return synced_tooth(c, t_us);
+        ev = synced_tooth(c, t_us);
+        c->odd_edge = 1U;
+        return ev;
     }
 
     /* The gap with one tooth lost next to it (m + 2 pitches): tooth `last` lost before it (this
@@ -657,17 +743,14 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
 
     /* Implausible (several teeth missing, or the engine stopped): the count is lost. */
     if ((c->synced == 0U) && (c->tooth == 0U) && (p <= maxp)) {
-        c->last_period_us = p; /* provisional reference: accept and re-measure */
-        c->last_t_us = t_us;
-        c->edges = sat_inc(c->edges);
-        return DG_CRANK_EV_TOOTH;
+        return provisional(c, t_us, p); /* provisional reference: accept and re-measure */
     }
     c->status |= DG_FAULT_TOOTH_TIME;
-    if ((c->synced != 0U) && (p <= maxp)) {
+    if (c->synced != 0U) {
         c->status |= DG_FAULT_SYNC_LOSS;
         c->sync_losses = sat_inc(c->sync_losses);
     }
-    return restart_at(c, t_us);
+    return restart_at(c, t_us); /* while searching: the reference is measured anew, the time runs on */
 }
 
 /* The gap where it is expected (gap_next, see next_run): what the full classification does with
@@ -711,6 +794,9 @@ static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
 static uint32_t tooth_slow(dg_crank_t *c, uint32_t t_us)
 {
     const uint32_t ev = classify(c, t_us);
+    if ((c->ok != 0U) && (c->synced == 0U) && (c->search_left == 0U)) {
+        search_timeout(c);
+    }
     refresh(c);
     return ev;
 }

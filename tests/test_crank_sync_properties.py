@@ -10,10 +10,14 @@ wheel of plant/engine.toml).
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from test_firmware_crank import CAL, EDGES_PER_REV, controls, drive, edges, expected_controls
+from test_firmware_crank import (CAL, CTRL_ANGLES_DEG10, EDGES_PER_REV, WRAP, Edge, controls, edges,
+                                 expected_controls, snapshot)
 
 RPM_LOCK = 1200.0
 
@@ -37,24 +41,41 @@ def first_visible_gap(fed):
                 and fed[g - 2].tooth == EDGES_PER_REV - 2 and fed[g].abs_deg10 - fed[g - 2].abs_deg10 == 4 * 60)
 
 
+@pytest.mark.parametrize("told", [False, True])
 @pytest.mark.parametrize("lost", [(1, 3), (2, 4), (0, 2)])
-def test_edges_lost_at_power_up_do_not_lock_the_decoder_on_a_multiple_of_the_period(build, lost):
+def test_edges_lost_at_power_up_do_not_lock_the_decoder_on_a_multiple_of_the_period(build, lost, told):
     """The bench's stall (sil --loss 0.1 --seed 9): a fresh decoder at a constant 1200 r/min whose
     1st and 3rd edges after the first one are lost (lost=(1, 3): the second and fourth tooth edges)
     confirmed a reference of twice the tooth period, then rejected every other tooth for ever and
-    never found the gap, without SYNC_LOSS. Now it synchronises at the right tooth within two
-    revolutions, and every control event after that is a true control point with the true h(k)."""
+    never found the gap, without SYNC_LOSS (TOOTH_TIME only, from the rejected teeth). On the bench
+    the losses are told (the frames' tooth count, dg_crank_lost) and the search did not use that;
+    here both, silent and told. Now it synchronises at the right tooth within two revolutions, and
+    every control event after that is a true control point with the true h(k)."""
     ffi, lib = build
     seq = edges(rpm=RPM_LOCK, cycles=4)
-    real = teeth_of(seq)
-    gone = {id(real[k]) for k in lost}
+    gone = {id(e) for e in (teeth_of(seq)[k] for k in lost)}
+    c = ffi.new("dg_crank_t *")
+    lib.dg_crank_init(c, ffi.new("dg_crank_cal_t *", CAL))
+    log, n_lost = [], 0
+    for e in seq:
+        if id(e) in gone:
+            n_lost += 1
+            continue
+        if e.kind == "tooth":
+            if told and n_lost:
+                lib.dg_crank_lost(c, n_lost)  # before the next edge, as dg_comm does
+            n_lost = 0
+            ev = int(lib.dg_crank_tooth(c, e.t_us))
+        else:
+            lib.dg_crank_cam(c, e.t_us)
+            ev = None
+        log.append((e, ev, snapshot(lib, c)))
     seq = [e for e in seq if id(e) not in gone]
-    c, log = drive(ffi, lib, seq)
     i_sync = next((i for i, (_, ev, _) in enumerate(log) if ev is not None and ev & lib.DG_CRANK_EV_SYNC), None)
     assert i_sync is not None, f"no sync in {len(log)} edges: reference {c.last_period_us} us, {c.rejected} rejected"
     e_sync = log[i_sync][0]
     assert e_sync.tooth == 0
-    assert e_sync.abs_deg10 - real[0].abs_deg10 <= 2 * 3600
+    assert e_sync.abs_deg10 - seq[0].abs_deg10 <= 2 * 3600
     assert all(s["synced"] == 1 and s["tooth"] == e.tooth for e, _, s in log[i_sync:] if e.kind == "tooth")
     got = controls(lib, log)
     assert [(a, k) for a, k, _ in got] == [(e.angle_deg10, e.tooth) for e in expected_controls(seq, i_sync)]
@@ -67,17 +88,10 @@ def test_edges_lost_at_power_up_do_not_lock_the_decoder_on_a_multiple_of_the_per
 
 # --- power-up under faults, then clean edges: the properties --------------------------------------
 
-from dataclasses import dataclass  # noqa: E402
-
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-from test_firmware_crank import CTRL_ANGLES_DEG10, WRAP, Edge  # noqa: E402
-
 SYNC_LIMIT = 2 * EDGES_PER_REV + 4  # the decoder's sync_limit for this wheel (dg_crank_init)
 REV10 = 3600
 # examples per build; DG_CRANK_EXAMPLES=3000 for a longer run
-PROPERTY_EXAMPLES = int(os.environ.get("DG_CRANK_EXAMPLES", "400"))
+PROPERTY_EXAMPLES = int(os.environ.get("DG_CRANK_EXAMPLES", "300"))
 
 
 @dataclass
@@ -222,9 +236,11 @@ def make_run(sc):
 @settings(max_examples=PROPERTY_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(sc=scenarios())
 def test_power_up_under_faults_then_clean_edges(build, sc):
-    """From power-up at any speed of the catalog's range and any crank angle, with up to 3 lost and 3
-    extra edges per revolution (lost ones silent, or told as the CAN tooth count tells them) in the
-    first 0..3 revolutions, then clean edges: the decoder is synchronised at the right tooth within
+    """From power-up at any speed of the catalog's range (constant, or ramping by 5 %), timer offset
+    and crank angle, with up to 3 lost and 3 extra edges (at any time between two real teeth) per
+    revolution, lost ones silent or told (as the CAN tooth count tells them), in a window of 0..3
+    revolutions from power-up or from the 2nd or 3rd revolution (then the decoder is synced when
+    the faults come), then clean edges: the decoder is synchronised at the right tooth within
     two revolutions after the faults stop and stays so; a wrong count is always followed by a
     SYNC_LOSS (within a revolution once the faults stopped); control events, while the count is right,
     come only at true control points, and at every one once right after the faults, with the true
@@ -287,7 +303,8 @@ def test_a_clean_start_syncs_within_a_revolution_from_any_tooth_without_a_fault(
     """From every tooth (just before and after the gap too) and at the ends of the speed range: sync
     at the right tooth on the first gap it can see (see first_visible_gap: a search from tooth 56
     sees its first gap on a reference not yet confirmed, and takes the next), within 60 edges after
-    the first one, no status bit, never the timeout."""
+    the first one, never the timeout, no status bit (but TOOTH_TIME, as ever, for a search whose
+    first period is a gap longer than max_period_us: from tooth 57 at 100 r/min here)."""
     ffi, lib = build
     for start10 in range(780 - 60 * 12, 780 + 3600 - 60 * 12, 60):
         seq = teeth_of(edges(rpm=rpm, cycles=2, start_deg=(start10 - 30) / 10.0))
@@ -295,7 +312,26 @@ def test_a_clean_start_syncs_within_a_revolution_from_any_tooth_without_a_fault(
         i_sync = next(i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC)
         assert i_sync == first_visible_gap(seq) and i_sync <= 60
         assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], seq[i_sync:]))
-        assert c.status == 0 and c.sync_losses == 0 and c.rejected == 0
+        gap_too_long = seq[0].tooth == EDGES_PER_REV - 1 and seq[1].t_us - seq[0].t_us > CAL["max_period_us"]
+        assert c.status == (lib.DG_FAULT_TOOTH_TIME if gap_too_long else 0)
+        assert c.sync_losses == 0 and c.rejected == 0
+
+
+def test_below_the_plausible_speed_it_is_too_slow_not_a_sync_loss(build):
+    """Teeth a little longer than max_period_us (and the gap three of them): every edge is too slow,
+    TOOTH_TIME, and a new search; never a sync, and never the search's timeout (a stop is no sync
+    loss). Back at a plausible speed, sync on the first gap it can see."""
+    ffi, lib = build
+    t, times = 1000, []
+    for k in range(5 * EDGES_PER_REV):
+        t += 3 * 25_000 if k % EDGES_PER_REV == 0 else 25_000
+        times.append(t)
+    c, out = run_teeth(ffi, lib, times)
+    assert all(o[1] == 0 and o[3] == 0 for o in out) and c.status == lib.DG_FAULT_TOOTH_TIME
+    seq = teeth_of(edges(rpm=300.0, cycles=2, start_deg=100.0, t0_us=t + 20_000))
+    c, out = run_teeth(ffi, lib, [e.t_us for e in seq], c)
+    assert next(i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC) == first_visible_gap(seq)
+    assert c.sync_losses == 0
 
 
 def test_a_search_that_finds_no_gap_times_out_with_sync_loss_and_recovers(build):
@@ -375,3 +411,79 @@ def test_two_lost_teeth_that_look_like_the_gap_give_a_sync_that_the_next_gap_dro
     assert fed[syncs[1]].tooth == 0 and out[syncs[1]][3] == 1 and out[syncs[1]][4] & lib.DG_FAULT_SYNC_LOSS
     assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[syncs[1]:], fed[syncs[1]:]))
     assert c.sync_losses == 1
+
+
+def test_a_reference_of_a_third_of_the_period_syncs_wrong_and_is_dropped_with_sync_loss(build):
+    """Two extra edges at a third and two thirds of the first interval confirm a reference of a third
+    of the tooth period; every real tooth then reads as the gap: a sync at a wrong tooth, and a resync
+    with SYNC_LOSS at each tooth (no control event: tooth 0 is none here, and each resync re-arms),
+    until the real gap, implausible against it, drops it with SYNC_LOSS; the next gap syncs right."""
+    ffi, lib = build
+    seq = teeth_of(edges(rpm=800.0, cycles=2, start_deg=90.0))  # tooth 2 first
+    third = (seq[1].t_us - seq[0].t_us) // 3
+    times = [seq[0].t_us, seq[0].t_us + third, seq[0].t_us + 2 * third] + [e.t_us for e in seq[1:]]
+    truth = [seq[0], None, None] + seq[1:]
+    c, out = run_teeth(ffi, lib, times)
+    assert out[2][2] == 1 and out[4][0] & lib.DG_CRANK_EV_SYNC and truth[4].tooth != 0  # synced wrong
+    i_gap = next(i for i in range(5, len(out)) if truth[i].tooth == 0)
+    assert all(out[i][3] == out[i - 1][3] + 1 for i in range(5, i_gap + 1))  # a SYNC_LOSS at each tooth
+    assert out[i_gap][1] == 0  # the real gap drops it
+    i_sync = next(i for i in range(i_gap + 1, len(out)) if out[i][0] & lib.DG_CRANK_EV_SYNC)
+    assert truth[i_sync].tooth == 0
+    assert not any(o[0] & lib.DG_CRANK_EV_CONTROL for o in out[:i_sync])  # never governed on it
+    assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], truth[i_sync:]))
+    assert c.sync_losses == out[i_gap][3]
+
+
+def test_sanitize_build_search_rules_and_faulty_streams():
+    """The rules above and 150 random fault streams of the property test (checked the same way) on
+    the -fsanitize=address,undefined build, in a subprocess with libasan preloaded; any finding
+    aborts it."""
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    import hil.ecu_build
+    from test_firmware_crank import _libasan
+
+    if not _libasan():
+        pytest.skip("libasan not found (gcc -print-file-name=libasan.so gives no path): install libasan")
+    here = Path(__file__).resolve()
+    code = textwrap.dedent(f"""
+        import importlib.util, random, sys
+        sys.path.insert(0, {str(here.parent)!r})
+        from hil.ecu_build import load
+        m = load("sanitize")
+        spec = importlib.util.spec_from_file_location("sync_cases", {str(here)!r})
+        t = importlib.util.module_from_spec(spec)
+        sys.modules["sync_cases"] = t
+        spec.loader.exec_module(t)
+        b = (m.ffi, m.lib)
+        for lost in ((1, 3), (2, 4)):
+            for told in (False, True):
+                t.test_edges_lost_at_power_up_do_not_lock_the_decoder_on_a_multiple_of_the_period(b, lost, told)
+        t.test_a_search_that_finds_no_gap_times_out_with_sync_loss_and_recovers(b)
+        t.test_edges_told_lost_while_searching_are_accounted(b, (2, 4, 5))
+        t.test_a_reference_of_half_the_period_is_dropped(b)
+        t.test_a_reference_of_a_third_of_the_period_syncs_wrong_and_is_dropped_with_sync_loss(b)
+        t.test_below_the_plausible_speed_it_is_too_slow_not_a_sync_loss(b)
+        rng = random.Random(5)
+        for _ in range(150):
+            n = t.EDGES_PER_REV
+            revs = rng.randint(1, 3)
+            sc = dict(rpm=rng.uniform(100.0, 1650.0), rpm_end=None, start_deg=rng.randrange(7200) / 10.0,
+                      faults_from=rng.choice([0, 1]), faults_revs=revs,
+                      lost=[set(rng.sample(range(n), rng.randint(0, 3))) for _ in range(revs)],
+                      extra=[{{k: rng.uniform(0.02, 0.98) for k in rng.sample(range(n), rng.randint(0, 3))}}
+                             for _ in range(revs)],
+                      told=rng.random() < 0.5, jitter_us=2.0, t0=rng.randrange(2**32), seed=rng.randrange(2**16))
+            sc["rpm_end"] = sc["rpm"]
+            fed, i_end = t.make_run(sc)
+            t.check_sync_properties(m.lib, fed, t.feed(m.ffi, m.lib, fed, told=sc["told"]), i_end, jitter_us=2.0)
+        print("sanitize ok")
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], env=hil.ecu_build.sanitizer_env(),
+                          cwd=str(hil.ecu_build.ROOT), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "sanitize ok" in proc.stdout

@@ -4,6 +4,13 @@
  * (0 = first tooth after the gap) sits at first_tooth_deg10 + k * pitch in each revolution;
  * the cam edge tells the revolution. Times are a free-running 32-bit microsecond timer that
  * wraps at 2^32 (differences are taken modulo 2^32).
+ *
+ * Sync: the decoder syncs on the gap only with a period reference that two periods in a row have
+ * confirmed, drops a reference that edges show not to be the wheel's, accounts the edges told lost,
+ * and checks a sync at the next gap (SYNC_LOSS when it comes at the wrong count). A search that has
+ * not found the gap within sync_limit = 2 (teeth - missing) + 4 edges sets DG_FAULT_SYNC_LOSS,
+ * counts it in sync_losses and starts again by itself. The rules, and every fault with its status
+ * bit and reaction, are in the comment at the top of dg_crank.c.
  */
 #ifndef DG_CRANK_H
 #define DG_CRANK_H
@@ -28,7 +35,8 @@ typedef struct {
 
 /* Events returned by dg_crank_tooth (bit set). */
 #define DG_CRANK_EV_TOOTH    (1UL << 0)  /* a tooth was accepted */
-#define DG_CRANK_EV_SYNC     (1UL << 1)  /* crank synchronised on this tooth (gap seen) */
+#define DG_CRANK_EV_SYNC     (1UL << 1)  /* crank synchronised on this tooth (gap seen, on a confirmed
+                                            period reference; checked at the next gap) */
 #define DG_CRANK_EV_CONTROL  (1UL << 2)  /* this tooth is a control point; h_us and angle are fresh */
 #define DG_CRANK_EV_REJECTED (1UL << 3)  /* the edge was rejected as noise */
 
@@ -46,8 +54,9 @@ typedef struct {
     uint32_t last_ctrl_t_us;  /* time of the last control point */
     uint8_t have_ctrl;        /* at least one control point seen since sync */
     uint8_t pending_ctrl;     /* a skipped control point is reported on the next edge */
-    uint8_t odd_edge;         /* while synced: an edge was rejected, or taken as one tooth missing, since
-                                 the last accepted edge or at it (the next edge is classified in full) */
+    uint8_t odd_edge;         /* while synced: 1 the last edge was odd (rejected, or one tooth missing),
+                                 2 the last accepted tooth came right after an odd edge, else 0 (while
+                                 not 0 the next edge is classified in full; see dg_crank.c) */
     uint32_t lost_edges;      /* edges known to be lost before the next one (dg_crank_lost) */
     uint32_t search_left;     /* while not synced: edges the search may still take before it times out
                                  (DG_FAULT_SYNC_LOSS, see dg_crank.c); sync_limit when a search starts */
@@ -58,7 +67,7 @@ typedef struct {
     uint32_t teeth_since_cam; /* accepted teeth since the last cam edge; settled */
     uint32_t status;          /* DG_FAULT_* bits (dg_status.h), sticky until cleared */
     uint32_t rejected;        /* edges rejected as noise */
-    uint32_t sync_losses;     /* times the sync was lost */
+    uint32_t sync_losses;     /* times the sync was lost, or a search timed out (DG_FAULT_SYNC_LOSS) */
     /* derived from the calibration at init (the tooth handler does no division) */
     uint8_t ok;               /* the calibration is usable */
     uint8_t ctrl_bit;         /* the bit of pos_flags for the revolution angles use now */
@@ -105,10 +114,12 @@ static inline int dg_crank_period_normal(const dg_crank_t *c, uint32_t p)
  * Returns DG_CRANK_EV_TOOTH, or 0, changing nothing, for any other edge (then call
  * dg_crank_tooth, which takes a normal tooth outside the window the same way). It takes the
  * edge's time and period and counts it down in fast_left, leaving the settled fields to
- * dg_crank_settle. fast_left, kept by the decoder, is 0 unless synced without lost edges or a
- * pending control point (then it counts the teeth before the gap, the cam watchdog's limit, the
- * edge counter's saturation or the next control point, whichever comes first) or searching with a
- * confirmed reference (then the edge counter's room).
+ * dg_crank_settle. fast_left, kept by the decoder, is 0 unless synced without lost edges, a
+ * pending control point or an odd edge just before (then it counts the teeth before the gap, the
+ * cam watchdog's limit, the edge counter's saturation or the next control point, whichever comes
+ * first) or searching with a confirmed reference and no edge known lost (then the edge counter's
+ * room or the search's time left but one, whichever is less: the edge that uses the last of it is
+ * classified in full, it may time the search out; see dg_crank.c).
  * The window (kept by the decoder while fast_left != 0) holds last_period_us, lies within
  * [min_period_us, max_period_us] and within [c - c/8, c + c/8 + c/32] of some period c >= 1, so
  * any two periods p, q in it have 0.75 <= p / q < 1.5: a period in the window is normal against
@@ -130,7 +141,10 @@ static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
  * past the inline short path: the short path is not tried again). */
 uint32_t dg_crank_tooth_full(dg_crank_t *c, uint32_t t_us);
 
-/* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count). */
+/* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count);
+ * n <= teeth - missing, a larger n is ignored. While synced the count goes on across them (when
+ * the next edge's time fits n + 1 pitches); while searching, the next edge's period is taken as
+ * n + 1 pitches, only a provisional reference (see dg_crank.c). */
 void dg_crank_lost(dg_crank_t *c, uint32_t n);
 /* A cam edge at t_us. */
 void dg_crank_cam(dg_crank_t *c, uint32_t t_us);

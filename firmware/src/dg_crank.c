@@ -18,14 +18,86 @@
  * 0.5) is rejected with margin; a real tooth never comes 25 % early (tooth jitter is a few
  * microseconds against periods of hundreds). Period limits apply per pitch: a class of n pitches
  * is plausible while p <= n * max_period_us; a longer period means the engine stopped (sync is
- * dropped without counting a sync loss and the edge starts a new search). p < min_period_us, and
- * p == 0 (a duplicate timestamp), is rejected as noise.
+ * dropped without counting a sync loss and the edge starts a new search, with its own time, see
+ * below). The implausible class has no pitch count: only p > stop_us = (m + 2) max_period_us, longer
+ * than any class allows, is a stop there. p < min_period_us, and p == 0 (a duplicate timestamp), is
+ * rejected as noise.
  *
- * While not synced, `tooth` is not an index: it is 0 while the period reference is provisional
- * (fewer than two periods measured since the (re)start, the first of which may have been the gap)
- * and 1 once a normal tooth has confirmed it. A provisional reference is not used to reject
- * edges: every non-gap edge is accepted and becomes the new reference, so a start just after the
- * gap does not raise a fault. Once the reference is confirmed, noise is rejected as when synced.
+ * The search for the gap. While not synced, `tooth` is not an index: it is 0 while the period
+ * reference is provisional and 1 once a normal tooth has confirmed it (two periods in a row within
+ * [0.75, 1.5) of each other, the last one, which becomes the reference, within [min_period_us,
+ * max_period_us]). A provisional reference is not used to reject edges: every edge that is not a
+ * normal tooth is accepted and its period becomes the new provisional reference, so a start just
+ * after the gap does not raise a fault. Once the reference is confirmed, noise is rejected as when
+ * synced. The rules that keep a reference the wheel does not have (a multiple of the tooth period
+ * after lost edges, a fraction of it after extra ones) from being confirmed, kept or synced on:
+ *
+ *   S1 provisional   the reference is provisional after: the first period of a search; an edge
+ *                    after n edges known to be lost (dg_crank_lost): p / (n + 1), TOOTH_TIME (p
+ *                    spans n + 1 pitches, more if the gap was among them); while provisional, any
+ *                    edge that is not a normal tooth (its period, up to max_period_us for the
+ *                    implausible class); S2, S3 and S4 below. A first period > max_period_us (also
+ *                    when it is the gap at a speed where the gap is longer than max_period_us: a
+ *                    search that starts at the tooth before the gap then), or p / (n + 1) >
+ *                    max_period_us, is too slow: TOOTH_TIME, a new search.
+ *   S2 sync          only on a confirmed reference (DG_CRANK_EV_SYNC with tooth 0). A period of the
+ *                    gap's class against a provisional one is the next provisional reference, as any
+ *                    other (p / (m + 1) when p > max_period_us: the gap at a low speed); the search
+ *                    syncs on the next gap (a search whose first edges are teeth 56, 57, or 57 alone,
+ *                    syncs one revolution later). A provisional reference is thus the last period
+ *                    itself, per pitch only where the pitches are told (S1) or it is a gap longer
+ *                    than max_period_us after a tooth that was not: clean edges confirm it within
+ *                    two edges.
+ *   S3 odd edges     against a confirmed reference, noise (rejected) and one tooth missing (accepted,
+ *                    the reference kept) are odd edges, TOOTH_TIME. A second odd edge with at most
+ *                    one edge between the two drops the reference, and its own period becomes the
+ *                    provisional one (the edge is accepted, not counted as rejected). At k times the
+ *                    tooth period every k-th tooth only is normal (k = 2: every other one is noise);
+ *                    at half of it every tooth is one missing; a real wheel with one noise edge or
+ *                    one lost tooth at a time does neither. (A third of the period reads every tooth
+ *                    as the gap: a sync at a wrong tooth, resynced at each tooth with SYNC_LOSS
+ *                    until the real gap, implausible then, drops it with SYNC_LOSS.)
+ *   S4 timeout       the search's time, search_left, is sync_limit = 2 (teeth - missing) + 4 edges
+ *                    (120 for 60-2): every edge it classifies counts (accepted, rejected, or one
+ *                    that restarts the reference), including the plain teeth of the short path. A
+ *                    clean search syncs within 60 edges after its first one from any tooth (S2), so
+ *                    the limit allows one missed gap and a margin. When the edge that uses the last
+ *                    of it has not synced: DG_FAULT_SYNC_LOSS, counted in sync_losses, and the
+ *                    search starts again by itself (reference measured anew from the last accepted
+ *                    edge, time renewed); it syncs once clean edges come. A new search with its own
+ *                    time starts when sync is dropped, at a stop or a too slow period (above), and at
+ *                    a timeout; not at the other faults met while searching (an implausible period
+ *                    measures the reference anew, S1, S3), so that no pattern of faults keeps the
+ *                    decoder searching without SYNC_LOSS, other than the engine stopping.
+ *
+ * A first sync is checked at the next gap: while synced, the gap where the count is not the last
+ * tooth resynchronises on it with SYNC_LOSS, and a normal tooth after the last one (the gap missing)
+ * drops sync with SYNC_LOSS, the search going on with the confirmed reference; edges known to be
+ * lost are counted across (the lost path below). Two edges lost in a row (silently) while searching
+ * are a period of m + 1 pitches, as the gap is: a sync at a wrong tooth that only the next gap can
+ * show (SYNC_LOSS there); told ones (dg_crank_lost) are accounted, S1. While synced, S3's rule holds
+ * too: a second odd edge (rejected, or one tooth missing) with at most one tooth between the two
+ * (odd_edge) drops sync with SYNC_LOSS, the search going on with the confirmed reference (S3 then
+ * drops that too if it is not the wheel's). A reference of twice the period rejects every other
+ * tooth, one of half the period reads every tooth as one missing; extra edges can walk the
+ * reference there (an extra edge taken as a tooth, the real one rejected: the reference is the
+ * extra's period), and an extra edge taken as a tooth followed by a missing tooth counts one tooth
+ * twice. One noise edge, or one lost tooth, at a time costs no sync.
+ *
+ * Faults and reactions (status bits, dg_status.h; every reaction recovers by itself on clean edges):
+ *
+ *   noise (p < 0.75 reference, p < min_period_us)   TOOTH_TIME, rejected (counted)
+ *   one tooth lost (synced)                         TOOTH_TIME, counted across; a control point
+ *                                                   in it timed by interpolation (pending_ctrl)
+ *   edges told lost (dg_crank_lost)                 TOOTH_TIME; synced: counted across when the
+ *                                                   time fits; searching: S1
+ *   gap at a wrong count, gap missing, implausible  SYNC_LOSS (counted), TOOTH_TIME too for the
+ *   period, two odd edges close together (synced)   last two; resync on the gap or a new search
+ *   reference inconsistent while searching          TOOTH_TIME (S3), reference dropped
+ *   no gap within sync_limit edges of a search      SYNC_LOSS (counted), search restarted (S4)
+ *   stop, or too slow for the class                 TOOTH_TIME, sync dropped (not a sync loss)
+ *   cam at a wrong tooth, or missing                CAM; phase forgotten, or kept by counting
+ *   unusable calibration                            BAD_INPUT; every call only sets it again
  *
  * Events: every accepted edge returns DG_CRANK_EV_TOOTH, including the very first edge and an
  * edge that restarts the search after a stop (its index is unknown). DG_CRANK_EV_SYNC comes with
@@ -35,14 +107,18 @@
  * A control point inside a skipped position (a missing tooth, or the gap) cannot be timed, so
  * have_ctrl is cleared: the next control point only re-arms, h_us always spans one interval.
  *
- * Counters (edges, rejected, sync_losses, teeth_since_cam) saturate at UINT32_MAX.
+ * Counters (edges, rejected, sync_losses, teeth_since_cam) saturate at UINT32_MAX; sync_losses
+ * counts the search timeouts (S4) too.
  *
  * Cost: dg_crank_init derives from the calibration everything that needs a division (pitch,
  * angle offset, the control points per wheel position in pos_flags and ctrl_dist), so the tooth
- * handler divides only at the gap and after lost teeth. A normal tooth while synced that is not
- * a control point takes a short path (dg_crank_tooth_fast in dg_crank.h) that applies the same
- * rules as the full classification to the one class it can be; the counter fast_left, kept by
- * refresh(), says when it may.
+ * handler divides only at a gap-like period and after lost teeth. A normal tooth while synced that
+ * is not a control point takes a short path (dg_crank_tooth_fast in dg_crank.h) that applies the
+ * same rules as the full classification to the one class it can be; the counter fast_left, kept by
+ * refresh(), says when it may. While searching with a confirmed reference and no edge known lost,
+ * the short path takes normal teeth too, at most search_left - 1 of them (the edge that would use
+ * the last of the search's time is classified in full, S4); dg_crank_settle() counts them off
+ * search_left. After an odd edge while synced (odd_edge) the next two edges are classified in full.
  *
  * Scaling and overflow: with teeth <= 360 and max_period_us <= 2^20 (cal_valid), every period
  * the classification multiplies is bounded first: last_period_us <= 2 * max_period_us <= 2^21
@@ -50,6 +126,13 @@
  * its pitches), so a factor up to 2 * pitches + 1 <= 1439 keeps the product below 2^32; a new
  * period p is multiplied only once p <= stop_us = (missing + 2) * max_period_us < 2^29 (a longer
  * one is a stop whatever its class), or, after lost edges, p <= pitches * max_period_us < 2^30.
+ * The search's provisional references: p / (n + 1) with n + 1 <= teeth - missing + 1 (dg_crank_lost
+ * refuses more) kept only when <= max_period_us; p / (m + 1) only for p <= (m + 1) max_period_us
+ * (gap_max_us), so <= max_period_us; the period of an odd edge: noise p < 0.75 last_period_us, one
+ * missing p <= 2 max_period_us; all within the bound above. The search's clock: sync_limit <=
+ * 2 * 358 + 4 = 720; search_left only counts down, by one per classified edge while it is not 0 and
+ * by the short path's run, which refresh() keeps below it; odd_at is UINT32_MAX or a value search_left
+ * had earlier in the same search, so odd_at - search_left does not wrap (and is > 2 for UINT32_MAX).
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -445,12 +528,23 @@ static void search_timeout(dg_crank_t *c)
     search_start(c);
 }
 
-/* Reject the edge as noise: no timing update, counted, TOOTH_TIME. */
+/* Reject the edge as noise: no timing update, counted, TOOTH_TIME. While synced it is an odd edge:
+ * the second one with at most one tooth between the two drops sync with SYNC_LOSS (the search goes
+ * on with the confirmed reference, as after lose_sync; see the file comment). */
 static uint32_t reject(dg_crank_t *c)
 {
     c->rejected = sat_inc(c->rejected);
     c->status |= DG_FAULT_TOOTH_TIME;
-    c->odd_edge = c->synced; /* (while synced) */
+    if (c->synced != 0U) {
+        if (c->odd_edge != 0U) {
+            drop_sync(c);
+            c->status |= DG_FAULT_SYNC_LOSS;
+            c->sync_losses = sat_inc(c->sync_losses);
+            c->tooth = 1U;
+        } else {
+            c->odd_edge = 1U;
+        }
+    }
     return DG_CRANK_EV_REJECTED;
 }
 
@@ -473,7 +567,7 @@ static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
 {
     uint32_t ev = DG_CRANK_EV_TOOTH;
 
-    c->odd_edge = 0U;
+    c->odd_edge = (c->odd_edge == 1U) ? 2U : 0U; /* 2: the tooth right after an odd edge */
     if (c->pending_ctrl != 0U) { /* a control point skipped just before this edge */
         c->pending_ctrl = 0U;
         ev |= DG_CRANK_EV_CONTROL;
@@ -588,10 +682,9 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     }
 
     if (lp == 0U) {
-        /* Second edge of a search: a first, provisional period (longer than max_period_us, but a
-         * plausible gap: the gap's period per pitch, as provisional as any). */
+        /* Second edge of a search: a first, provisional period. */
         if (p > maxp) {
-            return (p > c->gap_max_us) ? too_slow(c, t_us) : provisional(c, t_us, p / (m + 1U));
+            return too_slow(c, t_us);
         }
         return provisional(c, t_us, p);
     }
@@ -644,9 +737,9 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
             return too_slow(c, t_us);
         }
         if ((c->synced == 0U) && (c->tooth == 0U)) {
-            /* a provisional reference is not trusted with a sync: if this was the gap, p / (m + 1)
-             * is the period, and the next tooth confirms it */
-            return provisional(c, t_us, p / (m + 1U));
+            /* a provisional reference is not trusted with a sync: p is the next provisional one (or
+             * p / (m + 1) when p itself is too long for a reference: the gap at a low speed) */
+            return provisional(c, t_us, (p <= maxp) ? p : (p / (m + 1U)));
         }
         if (c->synced == 0U) {
             ev |= DG_CRANK_EV_SYNC;
@@ -714,8 +807,8 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
         }
         c->status |= DG_FAULT_TOOTH_TIME;
         if (((c->tooth + 2U) > last) || (c->odd_edge != 0U)) {
-            /* the count does not fit the wheel, or the last edge was odd too (rejected, or one
-             * missing as well): a real wheel gives neither, a reference that is not its period does */
+            /* the count does not fit the wheel, or a second odd edge with at most one tooth
+             * between (see the file comment) */
             return lose_sync(c, t_us);
         }
         skip_positions(c, c->tooth, 1U, p);

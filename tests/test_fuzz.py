@@ -21,12 +21,10 @@ CORPUS = FUZZ / "corpus"
 FINDINGS = FUZZ / "findings"
 
 # Open findings: replaying them must still fail until the firmware is fixed; then the strict xfail
-# turns into a failure, to say: delete the entry here and FUZZ_RECOVERY=0 in .ci/run.
-OPEN_FINDINGS = {
-    "crank-subharmonic-lock-3x.bin": "the decoder's period reference confirmed at 3 pitches stays (every third "
-                                     "tooth normal, the others noise, no gap ever seen): no sync",
-    "crank-subharmonic-lock-2x.bin": "the same at 2 pitches",
-}
+# turns into a failure, to say: delete the entry here and FUZZ_RECOVERY=0 in .ci/run. None is open:
+# the decoder's subharmonic locks (crank-subharmonic-lock-*.bin) were fixed in dg_crank.c (a search
+# cannot confirm a reference the wheel does not have) and now replay clean as regression inputs.
+OPEN_FINDINGS: dict[str, str] = {}
 
 
 def _load_run():

@@ -41,10 +41,10 @@ build: generate
 ## check: static analysis of the firmware and generated C (cppcheck must be clean). MISRA C:2012
 ## addon findings are counted by category (Mandatory / Required / Advisory) for the hand-written
 ## firmware and the generated code apart (hil/misra.py; the report in build/misra.txt); with
-## MISRA_STRICT=1 a Mandatory or Required finding in the hand-written firmware fails the check
-## (0 for now: the firmware still has Required findings). After `build`: dg_comm.c includes the
-## cantools-generated dg_can.h, which the build writes.
-MISRA_STRICT ?= 0
+## MISRA_STRICT=1 (the default) a Mandatory or Required finding in the hand-written firmware fails
+## the check (the kept Advisory deviations are listed in firmware/README.md). After `build`:
+## dg_comm.c includes the cantools-generated dg_can.h, which the build writes.
+MISRA_STRICT ?= 1
 CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated firmware/src build/generated/dg_tables.c
 check: build
 	@command -v cppcheck >/dev/null || { echo "cppcheck not found: apt-get install cppcheck"; exit 1; }

@@ -140,6 +140,7 @@ typedef struct { uint8_t governor; uint32_t accepted; uint32_t lost; uint32_t ba
 uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);
 void dg_comm_init(dg_comm_t *c);
 uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data, uint32_t len, dg_frame_t *out);
+uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out);
 void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
 """
 

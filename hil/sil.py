@@ -312,6 +312,10 @@ class EcuNode(can.Listener):
     def _receive(self, msg: can.Message) -> None:
         data = bytes(msg.data)
         n = self.lib.dg_comm_rx(self.comm, self.ecu.e, msg.arbitration_id, data, len(data), self._out)
+        self._transmit(n, msg.timestamp)
+
+    def _transmit(self, n: int, t_s: float) -> None:
+        """Put the firmware's n answers (in ``_out``), made at t_s, on the bus (effects and faults)."""
         for i in range(n):
             f = self._out[i]
             delay = self.effects.latency_s + (self.rng.normal(0.0, self.effects.jitter_s) if self.effects.jitter_s else 0.0)
@@ -321,7 +325,7 @@ class EcuNode(can.Listener):
                 self.never_arrived += 1
                 continue
             out = can.Message(arbitration_id=f.id, data=bytes(self.ffi.buffer(f.data, f.len)), is_extended_id=False,
-                              timestamp=msg.timestamp + max(0.0, delay))
+                              timestamp=t_s + max(0.0, delay))
             if self.faults.frame_loss and self.rng.random() < self.faults.frame_loss:
                 self.lost_tx += 1  # lost on the bus
                 continue
@@ -329,9 +333,15 @@ class EcuNode(can.Listener):
             self.load.add(out)
 
     def tick(self, now_s: float) -> None:
-        """The ECU's timer reaches ``now_s`` (stall detection runs)."""
+        """The ECU's timer reaches ``now_s``: its background task (``dg_comm_background``: stall and
+        reference checks, and EcuMode when no control step sent one for its cycle time)."""
         if self.error is None:
-            self.ecu.check(int(round(now_s * 1e6)) % TIMER_WRAP)
+            try:
+                n = self.lib.dg_comm_background(self.comm, self.ecu.e, int(round(now_s * 1e6)) % TIMER_WRAP,
+                                                self._out)
+                self._transmit(n, now_s)
+            except Exception as exc:  # noqa: BLE001 -- as in on_message_received
+                self._die(exc)
 
     def wait_processed(self, count: int, timeout_s: float) -> bool:
         """Wait until ``count`` frames are processed (True), the node died or the time is up (False)."""

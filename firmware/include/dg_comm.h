@@ -40,12 +40,17 @@ typedef struct {
     uint32_t bad_crc;
     uint32_t bad_counter;                /* repeated, 15, or jumped too far */
     uint32_t bad_value;                  /* unpacked but out of range */
+    uint32_t mode_t_us;                  /* when the last EcuMode frame went out */
+    uint8_t have_mode;                   /* one has */
 } dg_comm_t;
 
 uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);
 void dg_comm_init(dg_comm_t *c);
-/* A received frame. Returns how many frames to send (0..3) written to out. */
+/* A received frame. Returns how many frames to send (0..DG_COMM_TX_FRAMES) written to out. */
 uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data, uint32_t len, dg_frame_t *out);
+/* The background task at now_us (dg_ecu_check, then EcuMode if none was sent for its DBC cycle
+ * time). Returns how many frames to send (0 or 1) written to out. */
+uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out);
 /* Fill CRC and counter of an outgoing E2E frame (data[0] CRC, low nibble of data[1] counter). */
 void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
 

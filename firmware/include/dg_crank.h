@@ -34,11 +34,11 @@ typedef struct {
 } dg_crank_cal_t;
 
 /* Events returned by dg_crank_tooth (bit set). */
-#define DG_CRANK_EV_TOOTH    (1UL << 0)  /* a tooth was accepted */
-#define DG_CRANK_EV_SYNC     (1UL << 1)  /* crank synchronised on this tooth (gap seen, on a confirmed
+#define DG_CRANK_EV_TOOTH    0x01U  /* a tooth was accepted */
+#define DG_CRANK_EV_SYNC     0x02U  /* crank synchronised on this tooth (gap seen, on a confirmed
                                             period reference; checked at the next gap) */
-#define DG_CRANK_EV_CONTROL  (1UL << 2)  /* this tooth is a control point; h_us and angle are fresh */
-#define DG_CRANK_EV_REJECTED (1UL << 3)  /* the edge was rejected as noise */
+#define DG_CRANK_EV_CONTROL  0x04U  /* this tooth is a control point; h_us and angle are fresh */
+#define DG_CRANK_EV_REJECTED 0x08U  /* the edge was rejected as noise */
 
 typedef struct {
     dg_crank_cal_t cal;

@@ -11,6 +11,9 @@
 #error "dg_comm.c needs 3 <= DG_F_X <= 20"
 #endif
 
+/* EcuMode at least every its DBC cycle time (GenMsgCycleTime, the cantools-generated macro) */
+#define DG_COMM_MODE_CYCLE_US (DG_CAN_ECU_MODE_CYCLE_TIME_MS * 1000U)
+
 /* CRC-8 SAE J1850: polynomial 0x1D, MSB first; the caller applies start value and final XOR. */
 uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start)
 {
@@ -109,12 +112,27 @@ static void seal(dg_comm_t *c, uint32_t slot, dg_frame_t *f)
     c->tx_counter[slot] = (uint8_t)((c->tx_counter[slot] + 1U) % 15U);
 }
 
-/* Pack the outgoing frames of a governor step: the injection (if any) and the status. */
-static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out)
+/* Pack the EcuMode frame (the mode and the fault word) into *f, sent at t_us. */
+static void tx_mode(dg_comm_t *c, const dg_ecu_t *e, uint32_t t_us, dg_frame_t *f)
+{
+    struct dg_can_ecu_mode_t md;
+    (void)memset(&md, 0, sizeof(md));
+    md.mode = (uint8_t)(e->last.mode & 7U);
+    md.active_model = (uint8_t)(e->last.table & 7U);
+    md.fault_word = (uint16_t)(e->status & 0xFFFFU);
+    f->id = DG_CAN_ECU_MODE_FRAME_ID;
+    f->len = 8U;
+    (void)dg_can_ecu_mode_pack(f->data, &md, 8U);
+    seal(c, 2U, f);
+    c->mode_t_us = t_us;
+    c->have_mode = 1U;
+}
+
+/* Pack the outgoing frames of a governor step at t_us: the injection (if any) and the status. */
+static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, uint32_t t_us, dg_frame_t *out)
 {
     uint32_t n = 0U;
     struct dg_can_ecu_status_t st;
-    struct dg_can_ecu_mode_t md;
     int32_t speed8;
     int32_t fuel100;
     int32_t dist;
@@ -149,14 +167,7 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     (void)dg_can_ecu_status_pack(out[n].data, &st, 8U);
     seal(c, 1U, &out[n]);
     n++;
-    (void)memset(&md, 0, sizeof(md));
-    md.mode = (uint8_t)(e->last.mode & 7U);
-    md.active_model = (uint8_t)(e->last.table & 7U);
-    md.fault_word = (uint16_t)(e->status & 0xFFFFU);
-    out[n].id = DG_CAN_ECU_MODE_FRAME_ID;
-    out[n].len = 8U;
-    (void)dg_can_ecu_mode_pack(out[n].data, &md, 8U);
-    seal(c, 2U, &out[n]);
+    tx_mode(c, e, t_us, &out[n]);
     n++;
     return n;
 }
@@ -196,7 +207,7 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         c->tooth_count = f.tooth_count;
         c->have_tooth_count = 1U;
         if (dg_ecu_tooth(e, f.edge_time, &inj) != 0U) {
-            n = tx_step(c, e, &inj, out);
+            n = tx_step(c, e, &inj, f.edge_time, out);
         }
         break;
     }
@@ -237,4 +248,20 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
     }
     }
     return n;
+}
+
+/* The background task at now_us: the ECU's check, then EcuMode when none went out for its DBC
+ * cycle time (a governor step sends one; without steps -- no sync, a stall, a stop -- this keeps
+ * the mode and the fault word on the bus). Returns the frames to send (0 or 1) written to out.
+ * Scaling and overflow: times are differences modulo 2^32; a difference above 2^31 (now_us before
+ * the last frame) is taken as none due. */
+uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out)
+{
+    const uint32_t age = now_us - c->mode_t_us;
+    (void)dg_ecu_check(e, now_us);
+    if ((c->have_mode != 0U) && ((age < DG_COMM_MODE_CYCLE_US) || (age >= 0x80000000UL))) {
+        return 0U;
+    }
+    tx_mode(c, e, now_us, out);
+    return 1U;
 }

@@ -829,7 +829,10 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
             c->rev = (uint8_t)(c->rev ^ 1U);
             set_ctrl_bit(c);
         }
-        c->tooth = (from == last) ? 1U : 0U;
+        c->tooth = 0U;
+        if (from == last) {
+            c->tooth = 1U;
+        }
         c->last_period_us = p / (m + 2U);
         return synced_tooth(c, t_us);
     }

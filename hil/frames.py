@@ -608,6 +608,10 @@ class E2EReceiver:
         (e.g. the ECU never reads ``PlantTruth``). Default: every frame in the DBC.
     max_delta_counter : int, default 2
         Largest counter jump still accepted, 1..14.
+    max_delta_by_frame : dict of frame name -> int, optional
+        A larger (or smaller) limit for some frames, 1..14 each: a frame whose content says by
+        itself whether it is current (the ECU's InjectorCommand names its cylinder and TDC, the
+        CrankTooth its tooth count) may bridge longer losses.
 
     Attributes
     ----------
@@ -620,10 +624,11 @@ class E2EReceiver:
     """
 
     def __init__(self, codec: FrameCodec | None = None, *, frames: Iterable[str] | None = None,
-                 max_delta_counter: int = 2) -> None:
-        if isinstance(max_delta_counter, bool) or not isinstance(max_delta_counter, int) \
-                or not 1 <= max_delta_counter < COUNTER_MODULO:
-            raise ValueError(f"max_delta_counter = {max_delta_counter!r} must be an integer in 1..14")
+                 max_delta_counter: int = 2, max_delta_by_frame: dict[str, int] | None = None) -> None:
+        limits = {"max_delta_counter": max_delta_counter, **(max_delta_by_frame or {})}
+        for name, v in limits.items():
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v < COUNTER_MODULO:
+                raise ValueError(f"{name} = {v!r} must be an integer in 1..14")
         self.codec = FrameCodec() if codec is None else codec
         if frames is None:
             self.frames = frozenset(self.codec.names)
@@ -633,6 +638,10 @@ class E2EReceiver:
             if unknown:
                 raise ValueError(f"frames {', '.join(unknown)} are not in the CAN database")
         self.max_delta_counter = max_delta_counter
+        unknown = sorted(set(max_delta_by_frame or {}) - set(self.codec.names))
+        if unknown:
+            raise ValueError(f"max_delta_by_frame: frames {', '.join(unknown)} are not in the CAN database")
+        self._max_delta = {self.codec.message(n).frame_id: v for n, v in (max_delta_by_frame or {}).items()}
         self.accepted: Counter[str] = Counter()
         self.refused: Counter[Reason] = Counter()
         self.lost: Counter[str] = Counter()
@@ -687,9 +696,10 @@ class E2EReceiver:
                 if delta == 0:
                     return Verdict(Reason.REPEATED, f"{message.name}: counter {received} repeated")
                 state.last = received
-                if delta > self.max_delta_counter:
+                limit = self._max_delta.get(frame.frame_id, self.max_delta_counter)
+                if delta > limit:
                     return Verdict(Reason.WRONG_SEQUENCE, f"{message.name}: counter jumped by {delta} to {received} "
-                                                          f"(at most {self.max_delta_counter} allowed)")
+                                                          f"(at most {limit} allowed)")
                 if delta > 1:
                     accept, lost = Reason.OK_SOME_LOST, delta - 1
         reason, detail, decoded = self.codec._decode_checked(frame, message)

@@ -50,6 +50,7 @@ from .verdict import DecoderTimeline, Expect, ExpectError, Limits, Timeline, Ver
     judge, parse_expect
 
 TIMER_WRAP = 2**32
+COMMAND_MAX_DELTA = 6  # counter jump the plant accepts on InjectorCommand: three steps' commands lost
 CONTROL_TO_SOI_DEG = 60.0  # the control point is 60 deg before TDC; SOI is soi_deg after TDC
 BENCH_NODES = ("Plant", "Telegraph")  # the DBC nodes whose frames the bench sends
 
@@ -390,7 +391,11 @@ class PlantNode:
                  faults: Faults = Faults(), seed: int = 0, log: Callable[[can.Message], None] | None = None):
         self.bus, self.eng = bus, engine
         self.codec = FrameCodec()
-        self.rx = E2EReceiver(self.codec, frames=["InjectorCommand", "EcuStatus", "EcuMode"])
+        # the injector driver takes a command after lost ones as the firmware takes a tooth after lost
+        # ones (DG_COMM_MAX_DELTA_TOOTH): each step sends its command twice, and a command names its
+        # cylinder and TDC, so a stale one is recognised by its content, not only by its counter
+        self.rx = E2EReceiver(self.codec, frames=["InjectorCommand", "EcuStatus", "EcuMode"],
+                              max_delta_by_frame={"InjectorCommand": COMMAND_MAX_DELTA})
         self.effects, self.faults = effects, faults
         self.rng = np.random.default_rng([seed, 0xB05])
         # the telegraph is a node of its own: its frames draw their faults from their own stream, so
@@ -564,6 +569,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
         reported = 0  # every FaultWord bit the ECU's EcuMode frames carried (bit 8 is live)
         t_wall = time.perf_counter()
         pitch = 360.0 / params.sensors.teeth
+        soi_angle = CONTROL_TO_SOI_DEG + params.injector.soi_nominal_deg  # control point to SOI, deg
 
         def send(rec, sensors: bool) -> None:
             decoder.observe(rec)
@@ -590,42 +596,60 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             cyl = rec_a.next_cylinder
             tdc = eng.tdc_deg(cyl)
             t_soi = t_ctrl + (CONTROL_TO_SOI_DEG + params.injector.soi_nominal_deg) / (6.0 * max(n_ctrl, 1.0))
-            applied = False
-            z2, mode = math.nan, 0
-            while True:
-                m = plant_bus.recv(timeout=0.0)
-                if m is None:
+            firing = {"applied": False, "fuel": 0.0, "z2": math.nan, "mode": 0}
+
+            def answers() -> None:
+                """The ECU's frames on the bus so far: its status, and the command for this firing."""
+                nonlocal reported
+                while (m := plant_bus.recv(timeout=0.0)) is not None:
+                    if frame_log is not None:
+                        frame_log(m)
+                    v = plant.rx.check(m)
+                    if v.decoded is None:
+                        continue
+                    s = v.decoded.signals
+                    if v.decoded.name == "EcuStatus":
+                        firing["z2"] = float(s["ObservedDisturbance"])
+                    elif v.decoded.name == "EcuMode":
+                        firing["mode"] = _mode_number(s["Mode"])
+                        reported |= int(s["FaultWord"])
+                    elif v.decoded.name == "InjectorCommand" and not firing["applied"]:
+                        on_time = m.timestamp <= t_soi
+                        same_cycle = int(s["Cylinder"]) == cyl and abs(float(s["TdcAngle"]) - tdc % 720.0) < 0.05
+                        if on_time and same_cycle:
+                            st = eng.inject(cyl, float(s["SOI"]), pulse_us=float(s["PulseWidth"]), tdc_deg=tdc)
+                            firing["applied"] = st.accepted
+                            if st.accepted:
+                                firing["fuel"] = params.injector.fuel_mg_from_pulse(float(s["PulseWidth"]))
+
+            answers()
+            # a due command not there yet may still come before this cylinder's start of injection
+            # (its control tooth and the next were lost: the ECU steps at the first tooth it gets):
+            # the plant goes on tooth by tooth while a whole tooth is left before the SOI
+            moved = [rec_a]
+            while due and not firing["applied"] and (len(moved) + 1) * pitch < soi_angle:
+                rec_x = eng.advance(pitch)
+                moved.append(rec_x)
+                if rec_x.stalled:
                     break
-                if frame_log is not None:
-                    frame_log(m)
-                v = plant.rx.check(m)
-                if v.decoded is None:
-                    continue
-                s = v.decoded.signals
-                if v.decoded.name == "EcuStatus":
-                    z2 = float(s["ObservedDisturbance"])
-                elif v.decoded.name == "EcuMode":
-                    mode = _mode_number(s["Mode"])
-                    reported |= int(s["FaultWord"])
-                elif v.decoded.name == "InjectorCommand" and not applied:
-                    on_time = m.timestamp <= t_soi
-                    same_cycle = int(s["Cylinder"]) == cyl and abs(float(s["TdcAngle"]) - tdc % 720.0) < 0.05
-                    if on_time and same_cycle:
-                        st = eng.inject(cyl, float(s["SOI"]), pulse_us=float(s["PulseWidth"]), tdc_deg=tdc)
-                        applied = st.accepted
-                        if applied:
-                            inj_fuel = params.injector.fuel_mg_from_pulse(float(s["PulseWidth"]))
+                send(rec_x, False)
+                if ecu.error is not None:
+                    break
+                answers()
+            if moved[-1].stalled or ecu.error is not None:
+                rec = moved[-1]
+                break
+            applied, z2, mode = firing["applied"], firing["z2"], firing["mode"]
+            inj_fuel = firing["fuel"] if applied else 0.0
             if applied:
                 in_business = True
             elif not in_business:  # before its first command the ECU is still finding sync and phase
                 startup_firings += 1
-            if not applied:
-                inj_fuel = 0.0
-            rec = eng.advance(120.0 - pitch)  # to the next control point
+            rec = eng.advance(120.0 - pitch * len(moved))  # to the next control point
             if rec.stalled:
                 break
-            h = rec_a.h_s + rec.h_s
-            trace.add(t=rec.time_s, x=20.0 / (rec_a.measured_h_s + rec.measured_h_s), xt=20.0 / h,
+            h = sum(r.h_s for r in moved) + rec.h_s
+            trace.add(t=rec.time_s, x=20.0 / (sum(r.measured_h_s for r in moved) + rec.measured_h_s), xt=20.0 / h,
                       r=float(tg.reference_rpm(rec.time_s)), u=inj_fuel, cl=mode == 1, z2=z2, ld=rec.load_nm, h=h,
                       pb=rec.p_im_pa, due=due, ok=applied)
             send(rec, True)

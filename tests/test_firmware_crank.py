@@ -382,8 +382,9 @@ def test_gap_at_wrong_place(ecu, jump):
 
 
 def test_cam_at_wrong_tooth(ecu):
-    """The second cam edge comes at 650 deg (after tooth 35 of rev 1): CAM fault, phase lost; the
-    third one, at the right tooth, brings the phase back."""
+    """The second cam edge comes at 650 deg (after tooth 35 of rev 1): CAM fault, the counted phase
+    kept (it more likely follows teeth lost just before it than a wrong count of revolutions); the
+    third one, at the right tooth, agrees with it."""
     ffi, lib = ecu
     pos = [(a if not (kind == "cam" and 7200 < a < 14400) else a - 370, kind, k, rev)
            for a, kind, k, rev in wheel_angles(4)]
@@ -393,8 +394,10 @@ def test_cam_at_wrong_tooth(ecu):
     cams = [i for i, (e, _, _) in enumerate(log) if e.kind == "cam"]
     assert log[cams[0]][2]["phase_known"] == 1 and log[cams[0]][2]["status"] == 0
     s = log[cams[1]][2]
-    assert s["status"] == lib.DG_FAULT_CAM and s["phase_known"] == 0 and s["tooth"] == 35
+    assert s["status"] == lib.DG_FAULT_CAM and s["phase_known"] == 1 and s["rev"] == 1 and s["tooth"] == 35
     assert s["synced"] == 1
+    # the kept phase is the true one: every angle after the wrong cam edge is right
+    assert all(st["angle_deg10"] == e.angle_deg10 for e, _, st in log[cams[1]:] if e.kind == "tooth")
     assert log[cams[2]][2]["phase_known"] == 1 and c.phase_known == 1
     assert c.status == lib.DG_FAULT_CAM and c.sync_losses == 0
     # control timing needs crank sync only: no control point lost

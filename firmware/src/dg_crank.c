@@ -956,7 +956,8 @@ void dg_crank_lost(dg_crank_t *c, uint32_t n)
 }
 
 /* A cam edge at t_us: at the cam tooth it fixes the revolution (rev 1); at any other tooth it is
- * a fault and the phase is forgotten. The decision is by tooth count only; t_us is not used. */
+ * a fault (DG_FAULT_CAM) that changes no phase (a known one is kept, see below). The decision is
+ * by tooth count only; t_us is not used. */
 void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
 {
     (void)t_us;
@@ -978,9 +979,12 @@ void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
             c->rev = 1U;
             c->phase_known = 1U;
         } else {
+            /* not at the cam tooth: a fault. A phase known (from an earlier cam edge, kept by
+             * counting the gaps since) is kept: the edge more likely follows teeth lost just before
+             * it and not yet told (the next frame's count tells), or a faulty cam sensor, than a
+             * wrong count of revolutions (a wrong tooth count drops the sync, and the phase with
+             * it). No phase yet: the edge gives none. */
             c->status |= DG_FAULT_CAM;
-            c->phase_known = 0U;
-            c->rev = 0U;
         }
         c->angle_deg10 = tooth_angle(c, c->tooth);
     }

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build check report sil budget fuzz test bench clean
+.PHONY: setup demo identify generate build check report sil faults soak budget fuzz test bench clean
 
 setup: $(STAMP)
 
@@ -55,6 +55,16 @@ check: build
 ## sil: the firmware (DOLMMPC and PID) governs the engine model over a python-can virtual bus
 sil: generate
 	$(VENV)/bin/dieselgov sil --out build/sil
+
+## faults: the fault matrix: every fault (frame loss, jitter, missing and extra teeth, cam, bus silence,
+## corruption, lost reference) on every scenario with the DOLMMPC and PID firmware over the SIL bus,
+## each run checked (verdict, overspeed, status bits), into build/faults/ (about 2 min on 2 cores)
+faults: generate
+	$(VENV)/bin/dieselgov faults --out build/faults
+
+## soak: one long SIL run on the virtual bus (3 600 s simulated), peak memory against 300 MB
+soak: generate
+	$(PY) -m hil.bench soak
 
 ## budget: cycles per control interval, the firmware cross-compiled for PowerPC and emulated
 ## (installs Debian's gcc-powerpc-linux-gnu when missing); SCENARIOS=steady for one scenario

@@ -47,6 +47,8 @@ class FaultCase:
     bits : DG_FAULT_* names (without the prefix) the ECU must report
     default_reference : the telegraph is never heard: the band is judged against the ECU's default
     why : the reasoning behind expect and bits, from the firmware's fault table
+    expect_by_scenario : scenario name -> documented outcome where it differs from ``expect`` (the
+        physics of that scenario decides it; ``why`` says how)
     """
 
     name: str
@@ -56,6 +58,10 @@ class FaultCase:
     bits: tuple[str, ...] = ()
     default_reference: bool = False
     why: str = ""
+    expect_by_scenario: tuple[tuple[str, str], ...] = ()
+
+    def expect_for(self, scenario_name: str) -> str | None:
+        return dict(self.expect_by_scenario).get(scenario_name, self.expect)
 
 
 TOOTHS_LOST = "teeth lost on the bus show as ToothCount gaps: the decoder skips their positions (TOOTH_TIME)"
@@ -84,7 +90,11 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("bus silence 0.3 s", Faults(silence=(3.0, 3.3)), bits=("TOOTH_TIME",),
               why="no edges for 0.3 s: an implausible period, the search restarts (TOOTH_TIME), below the stall time"),
     FaultCase("bus silence 1 s", Faults(silence=(3.0, 4.0)), bits=("TOOTH_TIME", "STALL"),
-              why="no edges for 1 s: a stall is reported at 0.5 s (STALL), fuel from the start mode after resync"),
+              expect_by_scenario=(("load_step", "lost:stalled"),),
+              why="no edges for 1 s: a stall is reported at 0.5 s (STALL), fuel from the start mode after resync; "
+                  "on load_step the engine carries 130 % of its propeller load at 3 s and runs down to about "
+                  "260 r/min in the second without fuel, below what it recovers from while the decoder finds the "
+                  "gap and the cam again: it stalls, reported (STALL, Mode STOPPED)"),
     FaultCase("corruption 5 %", Faults(corrupt=0.05), bits=("TOOTH_TIME",),
               why="refused by the E2E CRC, so a missing frame: " + TOOTHS_LOST),
     FaultCase("corruption 20 %", Faults(corrupt=0.20), bits=("TOOTH_TIME",),
@@ -158,7 +168,7 @@ def run_case(case: FaultCase, scenario_name: str, governor: str, seed: int = 0) 
 
     params = load_engine_params()
     res = run_sil(governor, scenario(scenario_name), seed, params=params, faults=case.faults, effects=case.effects,
-                  expect=case.expect)
+                  expect=case.expect_for(scenario_name))
     run = res.run
     if case.default_reference:  # the band the fault allows: the ECU's documented default reference
         default = load_design_params().default_rpm
@@ -230,7 +240,7 @@ def table(rows: list[FaultRun]) -> str:
             reported |= r.bits_reported
         bad = [f"{r.scenario}: {_why_failed(r)}" for r in sel if not r.ok]
         lines.append(f"| {case} | {gov} | {sum(r.ok for r in sel)}/{len(sel)} | "
-                     f"{', '.join(f'{k} {v}' for k, v in outcomes.items())} | {sel[0].expected or '-'} | "
+                     f"{', '.join(f'{k} {v}' for k, v in outcomes.items())} | {', '.join(dict.fromkeys(r.expected for r in sel if r.expected)) or '-'} | "
                      f"{np.nanmax([r.max_speed_pct for r in sel]):.1f} | {np.nanmax([r.max_dev_pct for r in sel]):.1f} | "
                      f"{sum(r.misses for r in sel)} of {sum(r.due for r in sel)} | {bit_names(sel[0].bits_expected)} | "
                      f"{bit_names(reported)} | {'; '.join(bad) or '-'} |")
@@ -267,7 +277,8 @@ def describe() -> str:
     """The cases with their reasoning, as Markdown."""
     lines = ["| fault | expectation | bits | why |", "| --- | --- | --- | --- |"]
     for c in CASES:
-        lines.append(f"| {c.name} | {c.expect or 'governed or degraded'} | {', '.join(c.bits) or '-'} | {c.why} |")
+        special = "".join(f"; {s}: {e}" for s, e in c.expect_by_scenario)
+        lines.append(f"| {c.name} | {c.expect or 'governed or degraded'}{special} | {', '.join(c.bits) or '-'} | {c.why} |")
     return "\n".join(lines) + "\n"
 
 

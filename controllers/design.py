@@ -276,13 +276,18 @@ def _object(v: Any, path: str, keys: tuple[str, ...]) -> dict[str, Any]:
     """``v`` after checking it is a JSON object with exactly ``keys``."""
     if not isinstance(v, dict):
         raise DesignError(f"{path}: expected an object with keys {', '.join(keys)}, got {type(v).__name__}")
-    missing = [k for k in keys if k not in v]
-    unknown = sorted(set(v) - set(keys))
-    if missing or unknown:
-        what = "; ".join(x for x in (f"missing key(s) {', '.join(missing)}" if missing else "",
-                                     f"unknown key(s) {', '.join(unknown)}" if unknown else "") if x)
+    what = _key_problems(v, keys)
+    if what:
         raise DesignError(f"{path}: {what}; expected exactly {', '.join(keys)}")
     return v
+
+
+def _key_problems(v: dict[str, Any], keys: tuple[str, ...]) -> str:
+    """``"missing key(s) a; unknown key(s) b"`` for an object against its exact keys ("" if none)."""
+    missing = [k for k in keys if k not in v]
+    unknown = sorted(set(v) - set(keys))
+    return "; ".join(x for x in (f"missing key(s) {', '.join(missing)}" if missing else "",
+                                 f"unknown key(s) {', '.join(unknown)}" if unknown else "") if x)
 
 
 def _numbers(v: Any, path: str, shape: tuple[int, ...], what: str) -> np.ndarray:
@@ -383,11 +388,8 @@ def _check_engine(raw: Any) -> None:
 
 
 def _check_document(raw: dict[str, Any]) -> tuple[DesignParams, tuple[GainTable, ...]]:
-    missing = [k for k in DOCUMENT_KEYS if k not in raw]
-    unknown = sorted(set(raw) - set(DOCUMENT_KEYS))
-    if missing or unknown:
-        what = "; ".join(x for x in (f"missing key(s) {', '.join(missing)}" if missing else "",
-                                     f"unknown key(s) {', '.join(unknown)}" if unknown else "") if x)
+    what = _key_problems(raw, DOCUMENT_KEYS)
+    if what:
         raise DesignError(f"{what}; a design file has exactly {', '.join(DOCUMENT_KEYS)}")
     params = design_from_dict(raw["params"], source="params")
     speeds = params.speeds_rpm

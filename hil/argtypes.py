@@ -76,15 +76,20 @@ def _file_above(path: Path) -> Path | None:
     return None
 
 
+def _no_file_above(text: str, path: Path) -> Path:
+    """``path``, after checking no file stands where one of its folders would have to be made."""
+    above = _file_above(path)
+    if above is not None:
+        raise argparse.ArgumentTypeError(f"{text}: {above} is a file, so no folder can be made there")
+    return path
+
+
 def output_folder(text: str) -> Path:
     """A folder to write into: may not exist yet; not an existing file, nor below one."""
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is an existing file, not a folder to write into")
-    above = _file_above(path)
-    if above is not None:
-        raise argparse.ArgumentTypeError(f"{text}: {above} is a file, so no folder can be made there")
-    return path
+    return _no_file_above(text, path)
 
 
 def output_file(text: str) -> Path:
@@ -92,10 +97,7 @@ def output_file(text: str) -> Path:
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder; name the file to write (e.g. {path / 'design.json'})")
-    above = _file_above(path)
-    if above is not None:
-        raise argparse.ArgumentTypeError(f"{text}: {above} is a file, so no folder can be made there")
-    return path
+    return _no_file_above(text, path)
 
 
 def design_file(text: str) -> Path:

@@ -94,6 +94,7 @@ class Ecu:
         self.fx, self.fu = self.lib.DG_F_X, self.lib.DG_F_U
         self.comm = self.ffi.new("dg_comm_t *")  # the CAN layer's state, for receive()
         self.lib.dg_comm_init(self.comm)
+        self.comm.governor = 1 if select == "PID" else 0  # the law in force, as SpeedReference names it
         self._out = self.ffi.new("dg_frame_t[]", self.lib.DG_COMM_TX_FRAMES)
 
     def receive(self, frame_id: int, data: bytes) -> list[tuple[int, bytes]]:

@@ -31,10 +31,9 @@ import numpy as np
 from plant.scenarios import SCENARIO_NAMES
 
 from .sil import Effects, Faults, run_sil
-from .verdict import judge
+from .verdict import Limits, judge
 
 FIRMWARE_GOVERNORS = ("DOLMMPC", "PID")
-OVERSPEED_FACTOR = 1.15  # the firmware's fuel cut (dg_cal.overspeed_x), relative to the rated speed
 
 
 @dataclass(frozen=True)
@@ -87,8 +86,9 @@ CASES: tuple[FaultCase, ...] = (
               why="no phase, no fuel: a deliberate, reported stop (CAM, Mode STOPPED) after two cycles"),
     FaultCase("cam dies at 2 s", Faults(cam_fails_at_s=2.0), bits=("CAM",),
               why="limp-home: the phase is kept by counting the gaps (CAM)"),
-    FaultCase("bus silence 0.3 s", Faults(silence=(3.0, 3.3)), bits=("TOOTH_TIME",),
-              why="no edges for 0.3 s: an implausible period, the search restarts (TOOTH_TIME), below the stall time"),
+    FaultCase("bus silence 0.3 s", Faults(silence=(3.0, 3.3)), bits=("TOOTH_TIME", "SYNC_LOSS"),
+              why="no edges for 0.3 s: an implausible period while synced, shorter than a stop: the count is lost "
+                  "(TOOTH_TIME, SYNC_LOSS), the search restarts; below the stall time (no STALL)"),
     FaultCase("bus silence 1 s", Faults(silence=(3.0, 4.0)), bits=("TOOTH_TIME", "STALL"),
               expect_by_scenario=(("load_step", "lost:stalled"),),
               why="no edges for 1 s: a stall is reported at 0.5 s (STALL), fuel from the start mode after resync; "
@@ -178,8 +178,8 @@ def run_case(case: FaultCase, scenario_name: str, governor: str, seed: int = 0) 
     got = int(res.extra["faults_reported"])
     max_pct = 100.0 * v.max_speed_rpm / params.rated.speed_rpm if math.isfinite(v.max_speed_rpm) else math.nan
     return FaultRun(case.name, scenario_name, governor, v.summary(), str(v.expect), v.passed, max_pct,
-                    max_pct < 100.0 * OVERSPEED_FACTOR, want, got, (got & want) == want, v.max_dev_pct, v.misses,
-                    v.due)
+                    "overspeed" not in v.kinds and math.isfinite(max_pct), want, got, (got & want) == want,
+                    v.max_dev_pct, v.misses, v.due)
 
 
 def _job(args: tuple[str, str, str, int]) -> FaultRun:
@@ -288,7 +288,7 @@ def write_report(rows: list[FaultRun], out: Path) -> list[Path]:
     failed = [r for r in rows if not r.ok]
     text = ("# Fault matrix (SIL over the python-can virtual bus)\n\n"
             f"{len(rows)} runs, {len(rows) - len(failed)} pass every check (verdict against its expectation, speed "
-            f"below {OVERSPEED_FACTOR:.2f} x rated, every expected status bit reported on the bus).\n\n"
+            f"below {Limits().overspeed_factor:.2f} x rated, every expected status bit reported on the bus).\n\n"
             + table(rows) + "\n## The cases\n\n" + describe())
     with output_folder(out, owns=("faults.md", "faults.csv")) as tmp:
         write_text(tmp / "faults.md", text)

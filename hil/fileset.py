@@ -11,8 +11,9 @@ already renamed from the contents read beforehand.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
+
+from .files import _temp_name
 
 
 def _make_folders(folder: Path) -> list[Path]:
@@ -49,7 +50,8 @@ def write_all_or_none(folder: Path, files: dict[str, str]) -> list[Path]:
     renamed: list[str] = []
     try:
         for name in before:
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}-", dir=folder)
+            tmp = str(_temp_name(folder / name, "tmp"))  # created with the umask's permissions, as files.py's
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
             temps[name] = tmp
             with os.fdopen(fd, "wb") as f:
                 f.write(data[name])

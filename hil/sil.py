@@ -272,10 +272,7 @@ class EcuNode(can.Listener):
         self.bus = bus
         self.ecu = Ecu(select, variant=variant)
         self.ffi, self.lib = self.ecu.ffi, self.ecu.lib
-        self.comm = self.ffi.new("dg_comm_t *")
-        self.lib.dg_comm_init(self.comm)
-        self.comm.governor = 1 if select == "PID" else 0
-        self._out = self.ffi.new("dg_frame_t[]", self.lib.DG_COMM_TX_FRAMES)
+        self.comm, self._out = self.ecu.comm, self.ecu._out  # the firmware's CAN layer and its answers
         self._command_id = FrameCodec().message("InjectorCommand").frame_id
         self.effects, self.faults = effects, faults
         self.rng = np.random.default_rng([seed, 0xECC])
@@ -286,6 +283,9 @@ class EcuNode(can.Listener):
         self.error: str | None = None
         self.traceback: str | None = None
         self.cond = threading.Condition()
+        # the firmware is one task set on one core: the receive handler (notifier thread) and the
+        # background task (the caller's thread) never run at once, nor share _out while sending
+        self._firmware = threading.Lock()
 
     def on_message_received(self, msg: can.Message) -> None:
         if self.error is not None:
@@ -312,8 +312,9 @@ class EcuNode(can.Listener):
 
     def _receive(self, msg: can.Message) -> None:
         data = bytes(msg.data)
-        n = self.lib.dg_comm_rx(self.comm, self.ecu.e, msg.arbitration_id, data, len(data), self._out)
-        self._transmit(n, msg.timestamp)
+        with self._firmware:
+            n = self.lib.dg_comm_rx(self.comm, self.ecu.e, msg.arbitration_id, data, len(data), self._out)
+            self._transmit(n, msg.timestamp)
 
     def _transmit(self, n: int, t_s: float) -> None:
         """Put the firmware's n answers (in ``_out``), made at t_s, on the bus (effects and faults)."""
@@ -338,9 +339,10 @@ class EcuNode(can.Listener):
         reference checks, and EcuMode when no control step sent one for its cycle time)."""
         if self.error is None:
             try:
-                n = self.lib.dg_comm_background(self.comm, self.ecu.e, int(round(now_s * 1e6)) % TIMER_WRAP,
-                                                self._out)
-                self._transmit(n, now_s)
+                with self._firmware:
+                    n = self.lib.dg_comm_background(self.comm, self.ecu.e, int(round(now_s * 1e6)) % TIMER_WRAP,
+                                                    self._out)
+                    self._transmit(n, now_s)
             except Exception as exc:  # noqa: BLE001 -- as in on_message_received
                 self._die(exc)
 

@@ -255,7 +255,7 @@ def judge(run) -> Verdict:
     n_due = int(due.sum())
     n_fuelled = int((due & fuelled_rows).sum())
     said = f"; {tl.ecu_report}" if tl.ecu_report else ""
-    if not fuelled_rows.any():
+    if n_fuelled == 0:  # no due injection got fuel
         end = float(t[-1]) if n else 0.0
         causes.append(Cause("never fuelled", (f"{n_due} injections due from {tl.first_due_s:.2f} s"
                             if n_due and tl.first_due_s is not None else f"no injection came due by {end:.2f} s") + said))

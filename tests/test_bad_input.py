@@ -455,17 +455,29 @@ def test_a_failure_before_the_renames_leaves_no_folder_behind(tmp_path, monkeypa
         made.append(1)
         return real(*args, **kwargs)
 
-    real = fs.tempfile.mkstemp
-    monkeypatch.setattr(fs.tempfile, "mkstemp", full)
+    real = fs.os.open  # the temporary files are made with os.open (the umask's permissions)
+    monkeypatch.setattr(fs.os, "open", full)
     (tmp_path / "keep.txt").write_text("keep\n")
     before = snapshot(tmp_path)
     with pytest.raises(OSError):
         fs.write_all_or_none(tmp_path / "new" / "gen", {"a.h": "a\n", "b.c": "b\n"})
+    monkeypatch.setattr(fs.os, "open", real)
     after = snapshot(tmp_path)
     # the same entries and files; only tmp_path's own time moved (a folder was made and removed
     # again: the one thing a disk failing mid-write leaves)
     assert after.keys() == before.keys()
     assert {k: v for k, v in after.items() if not v[0]} == {k: v for k, v in before.items() if not v[0]}
+
+
+def test_generated_files_get_the_umask_permissions(tmp_path):
+    from hil.fileset import write_all_or_none
+
+    old = os.umask(0o027)
+    try:
+        write_all_or_none(tmp_path / "g", {"a.h": "a\n"})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "g" / "a.h").stat().st_mode & 0o777 == 0o640
 
 
 def test_unchanged_outputs_are_not_rewritten(tmp_path):

@@ -410,3 +410,47 @@ print("sanitize ok")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "sanitize ok" in proc.stdout
+
+
+# ---------------------------------------------------------------- EcuMode from the background --
+def _background(ecu, now_us):
+    """dg_comm_background at now_us: the frames it sends, decoded."""
+    n = ecu.lib.dg_comm_background(ecu.comm, ecu.e, now_us, ecu._out)
+    codec = FrameCodec()
+    import can
+
+    return [codec.decode(can.Message(arbitration_id=int(ecu._out[i].id), is_extended_id=False,
+                                     data=bytes(ecu.ffi.buffer(ecu._out[i].data, ecu._out[i].len))))
+            for i in range(n)]
+
+
+def test_the_background_reports_the_mode_when_no_control_step_does():
+    """Without control steps (no sync: here no edge at all) the background task sends EcuMode once
+    per its DBC cycle time (100 ms), with Mode STOPPED and the fault word; never more often, and
+    never while the steps send it."""
+    period_us = load_database().get_message_by_name("EcuMode").cycle_time * 1000
+    ecu = Ecu("DOLMMPC")
+    sent = [(t, f) for t in range(0, 1_000_001, 10_000) for f in _background(ecu, t)]
+    times = [t for t, _ in sent]
+    assert len(sent) == 10 and all(b - a == period_us for a, b in zip(times, times[1:]))
+    assert all(f.name == "EcuMode" and f.signals["Mode"] in ("STOPPED", 3) for _, f in sent)
+    # the reference has timed out by then (no SpeedReference at all): the word says so
+    assert sent[-1][1].signals["FaultWord"] & ecu.lib.DG_FAULT_REF_TIMEOUT
+
+
+def test_the_background_is_quiet_while_the_governor_steps_and_reports_a_stall():
+    ecu, eng = warm()
+    bench = Bench(ecu, eng, Telegraph())
+    extra = []
+    while eng.time_s < 2.0:  # one firing at a time, the background after each
+        bench.run(eng.time_s + 1e-6)
+        frames = _background(ecu, round(eng.time_s * 1e6))
+        if eng.time_s > 0.5:  # synced and phased long before
+            extra += frames
+    assert ecu.mode == ecu.lib.DG_MODE_CLOSED and extra == []  # every step sent its own EcuMode
+    # the edges stop: the background reports the stall on the bus, Mode STOPPED
+    t0 = round(eng.time_s * 1e6)
+    frames = [f for t in range(t0, t0 + 1_000_001, 10_000) for f in _background(ecu, t)]
+    assert frames and all(f.name == "EcuMode" for f in frames)
+    assert frames[-1].signals["FaultWord"] & ecu.lib.DG_FAULT_STALL
+    assert frames[-1].signals["Mode"] in ("STOPPED", 3)

@@ -47,6 +47,15 @@ def test_a_run_without_due_injection_is_never_fuelled():
     assert v.outcome == "lost" and v.kinds == ("never fuelled",) and "no injection came due" in str(v.causes[0])
 
 
+def test_fuel_before_any_due_injection_is_not_fuelling_the_run():
+    """Never fuelled means no *due* injection got fuel: fuel on firings before the first due one (a
+    start-up the ECU was not yet responsible for) does not count."""
+    due = np.r_[np.zeros(5, bool), np.ones(295, bool)]
+    applied = ~due  # fuel on the five firings before the first due injection only
+    v = judge(record(np.linspace(1500, 300, 300), due=due, applied=applied))
+    assert "never fuelled" in v.kinds and v.fuelled == 0
+
+
 def test_stall_is_lost_and_says_when():
     v = judge(record(np.full(100, 1500.0), stalled_at_s=1.25))
     assert v.outcome == "lost" and v.kinds == ("stalled",) and v.stalled_at_s == 1.25

@@ -13,7 +13,7 @@
  *   burst    1..128 crank teeth of a 60-2 wheel at a fuzzed constant period, with the cam edge
  *            where it belongs (or not), as valid frames: a fast way to a synchronised decoder
  *   decoder  dg_crank_tooth, dg_crank_cam, dg_crank_lost called directly on the ECU's decoder
- *   check    dg_ecu_check(now), the background stall check
+ *   check    dg_comm_background(now): the background check (stall, reference age) and EcuMode when due
  *   time     the harness clock advanced (by up to 2^32 - 1 us: the timer wraps)
  *
  * After every event the invariants below are checked; a violation prints what was wrong and
@@ -507,9 +507,21 @@ static void ev_decoder_lost(fz_reader_t *r)
 
 static void ev_check(void)
 {
-    const uint32_t st = dg_ecu_check(&fz.ecu, fz.now);
-    if ((st & ~FZ_FAULT_MASK) != 0U) {
-        fail("dg_ecu_check returned undefined bits", st, FZ_FAULT_MASK);
+    uint8_t cyl = 0U;
+    uint32_t tdc = 0U;
+    uint32_t pulse = 0U;
+    uint32_t n;
+    (void)memset(out, 0xA5, sizeof(out));
+    n = dg_comm_background(&fz.comm, &fz.ecu, fz.now, out); /* dg_ecu_check, and EcuMode when due */
+    if (n > 1U) {
+        fail("dg_comm_background returned more than one frame", n, 1U);
+    }
+    if ((n == 1U) && (out[0].id != DG_CAN_ECU_MODE_FRAME_ID)) {
+        fail("dg_comm_background sent a frame other than EcuMode", out[0].id, 0U);
+    }
+    (void)check_frames(n, &cyl, &tdc, &pulse);
+    if ((fz.ecu.status & ~FZ_FAULT_MASK) != 0U) {
+        fail("the background check left undefined bits", fz.ecu.status, FZ_FAULT_MASK);
     }
     check_state();
 }

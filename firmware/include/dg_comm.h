@@ -40,8 +40,9 @@ typedef struct {
     uint32_t bad_crc;
     uint32_t bad_counter;                /* repeated, 15, or jumped too far */
     uint32_t bad_value;                  /* unpacked but out of range */
-    uint32_t mode_t_us;                  /* when the last EcuMode frame went out */
-    uint8_t have_mode;                   /* one has */
+    uint32_t mode_t_us;                  /* background clock: the last EcuMode (or step) it saw */
+    uint32_t mode_steps;                 /* the ECU's step count then */
+    uint8_t have_mode;                   /* the background has run once */
 } dg_comm_t;
 
 uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);

@@ -112,8 +112,8 @@ static void seal(dg_comm_t *c, uint32_t slot, dg_frame_t *f)
     c->tx_counter[slot] = (uint8_t)((c->tx_counter[slot] + 1U) % 15U);
 }
 
-/* Pack the EcuMode frame (the mode and the fault word) into *f, sent at t_us. */
-static void tx_mode(dg_comm_t *c, const dg_ecu_t *e, uint32_t t_us, dg_frame_t *f)
+/* Pack the EcuMode frame (the mode and the fault word) into *f. */
+static void tx_mode(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *f)
 {
     struct dg_can_ecu_mode_t md;
     (void)memset(&md, 0, sizeof(md));
@@ -124,12 +124,10 @@ static void tx_mode(dg_comm_t *c, const dg_ecu_t *e, uint32_t t_us, dg_frame_t *
     f->len = 8U;
     (void)dg_can_ecu_mode_pack(f->data, &md, 8U);
     seal(c, 2U, f);
-    c->mode_t_us = t_us;
-    c->have_mode = 1U;
 }
 
-/* Pack the outgoing frames of a governor step at t_us: the injection (if any) and the status. */
-static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, uint32_t t_us, dg_frame_t *out)
+/* Pack the outgoing frames of a governor step: the injection (if any) and the status. */
+static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out)
 {
     uint32_t n = 0U;
     struct dg_can_ecu_status_t st;
@@ -167,7 +165,7 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     (void)dg_can_ecu_status_pack(out[n].data, &st, 8U);
     seal(c, 1U, &out[n]);
     n++;
-    tx_mode(c, e, t_us, &out[n]);
+    tx_mode(c, e, &out[n]);
     n++;
     return n;
 }
@@ -207,7 +205,7 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         c->tooth_count = f.tooth_count;
         c->have_tooth_count = 1U;
         if (dg_ecu_tooth(e, f.edge_time, &inj) != 0U) {
-            n = tx_step(c, e, &inj, f.edge_time, out);
+            n = tx_step(c, e, &inj, out);
         }
         break;
     }
@@ -252,16 +250,24 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
 
 /* The background task at now_us: the ECU's check, then EcuMode when none went out for its DBC
  * cycle time (a governor step sends one; without steps -- no sync, a stall, a stop -- this keeps
- * the mode and the fault word on the bus). Returns the frames to send (0 or 1) written to out.
+ * the mode and the fault word on the bus). Only the background's own clock is used: a step since
+ * the last call counts as an EcuMode sent now. Returns the frames to send (0 or 1) written to out.
  * Scaling and overflow: times are differences modulo 2^32; a difference above 2^31 (now_us before
- * the last frame) is taken as none due. */
+ * the last one) restarts the count. */
 uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out)
 {
     const uint32_t age = now_us - c->mode_t_us;
     (void)dg_ecu_check(e, now_us);
-    if ((c->have_mode != 0U) && ((age < DG_COMM_MODE_CYCLE_US) || (age >= 0x80000000UL))) {
+    if ((c->have_mode == 0U) || (e->steps != c->mode_steps) || (age >= 0x80000000UL)) {
+        c->have_mode = 1U; /* (re)start the count: a step's EcuMode, or the first call */
+        c->mode_steps = e->steps;
+        c->mode_t_us = now_us;
         return 0U;
     }
-    tx_mode(c, e, now_us, out);
+    if (age < DG_COMM_MODE_CYCLE_US) {
+        return 0U;
+    }
+    tx_mode(c, e, out);
+    c->mode_t_us = now_us;
     return 1U;
 }

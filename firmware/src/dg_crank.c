@@ -96,7 +96,7 @@
  *   reference inconsistent while searching          TOOTH_TIME (S3), reference dropped
  *   no gap within sync_limit edges of a search      SYNC_LOSS (counted), search restarted (S4)
  *   stop, or too slow for the class                 TOOTH_TIME, sync dropped (not a sync loss)
- *   cam at a wrong tooth, or missing                CAM; phase forgotten, or kept by counting
+ *   cam at a wrong tooth, or missing                CAM; a known phase kept (by counting)
  *   unusable calibration                            BAD_INPUT; every call only sets it again
  *
  * Events: every accepted edge returns DG_CRANK_EV_TOOTH, including the very first edge and an

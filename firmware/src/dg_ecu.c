@@ -226,9 +226,9 @@ uint32_t dg_ecu_check(dg_ecu_t *e, uint32_t now_us)
             e->last.mode = DG_MODE_STOPPED;
         }
     }
-    /* the decoder searching for the gap: no control point, nothing injected until sync and phase,
-     * and the mode says so (the background EcuMode frame carries it) */
-    if (e->crank.synced == 0U) {
+    /* the decoder searching for the gap, or synced without the phase: nothing is injected until
+     * sync and phase, and the mode says so (the background EcuMode frame carries it) */
+    if ((e->crank.synced == 0U) || (e->crank.phase_known == 0U)) {
         e->last.mode = DG_MODE_STOPPED;
     }
     e->status |= e->crank.status; /* the decoder's faults, also while no control point comes */

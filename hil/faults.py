@@ -241,10 +241,16 @@ def table(rows: list[FaultRun]) -> str:
         bad = [f"{r.scenario}: {_why_failed(r)}" for r in sel if not r.ok]
         lines.append(f"| {case} | {gov} | {sum(r.ok for r in sel)}/{len(sel)} | "
                      f"{', '.join(f'{k} {v}' for k, v in outcomes.items())} | {', '.join(dict.fromkeys(r.expected for r in sel if r.expected)) or '-'} | "
-                     f"{np.nanmax([r.max_speed_pct for r in sel]):.1f} | {np.nanmax([r.max_dev_pct for r in sel]):.1f} | "
+                     f"{_finite_max(r.max_speed_pct for r in sel):.1f} | {_finite_max(r.max_dev_pct for r in sel):.1f} | "
                      f"{sum(r.misses for r in sel)} of {sum(r.due for r in sel)} | {bit_names(sel[0].bits_expected)} | "
                      f"{bit_names(reported)} | {'; '.join(bad) or '-'} |")
     return "\n".join(lines) + "\n"
+
+
+def _finite_max(values) -> float:
+    """The largest finite value (NaN when there is none: e.g. every run a bench error)."""
+    finite = [v for v in values if math.isfinite(v)]
+    return max(finite) if finite else math.nan
 
 
 def _why_failed(r: FaultRun) -> str:

@@ -20,15 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .ecu_build import FIRMWARE, GENERATED, ROOT, ensure_generated
+from .ecu_build import FIRMWARE, GENERATED, ROOT, STRICT, VARIANTS, ensure_generated
 
 CROSS = os.environ.get("DG_PPC_CC", "powerpc-linux-gnu-gcc")
 ELF = ROOT / "build" / "ppc" / "dg_ecu.elf"
 CLOCK_HZ = 150e6
 FLASH_BYTES = 4 * 1024 * 1024
 RAM_BYTES = 192 * 1024
-FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic", "-ffreestanding", "-fno-builtin",
-         "-msoft-float", "-mcpu=powerpc", "-mbig-endian", "-O2", "-fno-pic", "-mno-sdata", "-G0"]
+# the host build's strict flags and release optimisation (one list, hil/ecu_build.py), then the target's
+FLAGS = [*STRICT, *VARIANTS["release"], "-fno-builtin", "-msoft-float", "-mcpu=powerpc", "-mbig-endian", "-fno-pic",
+         "-mno-sdata", "-G0"]
 RET_ADDR = 0x00008000  # a mapped page the called functions return to
 STACK_TOP = 0x50010000
 

@@ -228,7 +228,10 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         uint32_t target_q;
         uint32_t ramp_q;
         (void)dg_can_speed_reference_unpack(&f, data, 8U);
-        if ((f.target_speed > 16000U) || (f.ramp_rate > 16000U) || (f.governor > 1U)) {
+        /* the DBC's ranges, through the cantools-generated checks */
+        if ((!dg_can_speed_reference_target_speed_is_in_range(f.target_speed)) ||
+            (!dg_can_speed_reference_ramp_rate_is_in_range(f.ramp_rate)) ||
+            (!dg_can_speed_reference_governor_is_in_range(f.governor))) {
             count(&c->bad_value);
             e->status |= DG_FAULT_BAD_INPUT; /* refused as dg_ecu_set_reference refuses its values */
             break;

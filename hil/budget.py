@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.registry import firmware_code
+
 from .ecu_build import FIRMWARE, GENERATED, ROOT, STRICT, VARIANTS, ensure_generated
 
 CROSS = os.environ.get("DG_PPC_CC", "powerpc-linux-gnu-gcc")
@@ -319,7 +321,7 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
     codec = FrameCodec()
     per_interval = interval_positions()
     inputs, warm, u0 = record_inputs(controller, scenario, seed)
-    emu.call("dg_b_init", 1 if controller == "PID" else 0, round(u0 * 2**f_u), 1 if warm else 0)
+    emu.call("dg_b_init", firmware_code(controller, host.lib), round(u0 * 2**f_u), 1 if warm else 0)
     emu.reset_counts()
     cycles, tooth_cycles, hs, stepped = [], [], [], []
     acc = acc_tooth = teeth = 0
@@ -374,10 +376,9 @@ def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | No
 
     emu = emulator or Emulator(build_elf())
     host = load("release")
-    codes = {"DOLMMPC": 0, "PID": 1, "DOLMPC": 2}
     codec = FrameCodec()
     inputs, warm, u0 = record_inputs("DOLMMPC", scenario, seed)
-    emu.call("dg_b_init", codes[select], round(u0 * 2**host.lib.DG_F_U), 1 if warm else 0)
+    emu.call("dg_b_init", firmware_code(select, host.lib), round(u0 * 2**host.lib.DG_F_U), 1 if warm else 0)
     plain, control = [], []
     f_x = host.lib.DG_F_X
     for kind, fid, data in inputs:

@@ -9,11 +9,11 @@ import sys
 from pathlib import Path
 
 from controllers.config import DesignError
+from controllers.registry import CONTROLLER_NAMES, ECU_GOVERNORS, FIRMWARE_NAMES
 from controllers.identify import IdentificationError
 from plant.params import ParameterError, load_engine_params
 from plant.scenarios import SCENARIO_NAMES, ScenarioError
 
-CONTROLLER_NAMES = ("PID", "DONMPC", "DOLMPC", "DOLMMPC")
 
 EPILOG = """examples:
   dieselgov demo                      figures of the engine model into build/report/
@@ -144,7 +144,7 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--interface", default="socketcan")
     pl.add_argument("--channel", default="vcan0")
     pl.add_argument("--scenario", default="start", choices=SCENARIO_NAMES)
-    pl.add_argument("--governor", choices=("DOLMMPC", "PID"), default="DOLMMPC", help="asked for in SpeedReference")
+    pl.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC", help="asked for in SpeedReference")
     seed(pl)
     pl.add_argument("--wait-ms", type=t.positive_float, default=200.0,
                     help="how long to wait for the ECU's answer per firing")
@@ -154,7 +154,7 @@ def _parser() -> argparse.ArgumentParser:
 
     bu = sub.add_parser("budget", help="cycles per control interval of the firmware, cross-compiled for PowerPC and emulated")
     bu.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated subset of the catalog")
-    bu.add_argument("--controller", choices=("DOLMMPC", "PID"), default="DOLMMPC")
+    bu.add_argument("--controller", choices=ECU_GOVERNORS, default="DOLMMPC")
     bu.add_argument("--share", type=t.share, default=0.10,
                     help="the speed governor's share of each interval, in (0, 1] (default 0.10)")
     bu.add_argument("--goal-cycles", type=t.positive_float, default=2000.0,
@@ -168,7 +168,7 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
     e.add_argument("--interface", default="socketcan")
     e.add_argument("--channel", default="vcan0")
-    e.add_argument("--governor", choices=("DOLMMPC", "PID"), default="DOLMMPC")
+    e.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC")
     e.add_argument("--seconds", type=t.positive_float, default=None, help="stop after this long (default: until Ctrl-C)")
 
     pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
@@ -337,9 +337,9 @@ def _cmd_sil(args) -> int:
 
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
     scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
-    bad = [x for x in controllers if x not in ("DOLMMPC", "PID")] + [x for x in scenarios if x not in SCENARIO_NAMES]
+    bad = [x for x in controllers if x not in ECU_GOVERNORS] + [x for x in scenarios if x not in SCENARIO_NAMES]
     if bad or not controllers or not scenarios:
-        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: DOLMMPC, PID; "
+        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: {', '.join(ECU_GOVERNORS)}; "
                             f"scenarios: {', '.join(SCENARIO_NAMES)}")
     for name, v in (("--loss", args.loss), ("--corrupt", args.corrupt)):
         if not 0.0 <= v < 1.0:
@@ -455,7 +455,7 @@ def _cmd_budget(args) -> int:
     from plant.params import load_engine_params
 
     comp = {name: task_cycles(name, scenario(scenarios[0]), emulator=Emulator(elf, timing))
-            for name in ("DOLMMPC", "DOLMPC", "PID")}
+            for name in FIRMWARE_NAMES}
     host = {b.controller: b for b in bench_controllers(load_design(args.design), load_engine_params(),
                                                        scenario_name=scenarios[0])}
     ratio = comp["DOLMPC"]["task_mean"] / comp["DOLMMPC"]["task_mean"]

@@ -12,8 +12,10 @@ import math
 from dataclasses import dataclass
 
 from controllers.base import Controller, Measurement
+from controllers.registry import firmware_code, spec
 
 from .ecu_build import load
+from .frames import choice_value
 
 
 def _q(value: float, frac: int) -> int:
@@ -28,9 +30,7 @@ class CGovernor(Controller):
     def __init__(self, select: str = "DOLMMPC", *, variant: str = "release"):
         self.mod = load(variant)
         self.ffi, self.lib = self.mod.ffi, self.mod.lib
-        if select not in ("DOLMMPC", "PID", "DOLMPC"):
-            raise ValueError(f"the firmware governs with DOLMMPC, DOLMPC or PID, not {select!r}")
-        self.select = {"PID": self.lib.DG_GOV_PID, "DOLMPC": self.lib.DG_GOV_DOLMPC}.get(select, self.lib.DG_GOV_DOLMMPC)
+        self.select = firmware_code(select, self.lib)
         self.name = f"{select}-C"
         self.g = self.ffi.new("dg_gov_t *")
         self.inp = self.ffi.new("dg_gov_in_t *")
@@ -89,12 +89,12 @@ class Ecu:
         self.ffi, self.lib = self.mod.ffi, self.mod.lib
         self.e = self.ffi.new("dg_ecu_t *")
         self._inj = self.ffi.new("dg_injection_t *")
-        self.lib.dg_ecu_init(self.e, {"PID": self.lib.DG_GOV_PID, "DOLMPC": self.lib.DG_GOV_DOLMPC}.get(
-            select, self.lib.DG_GOV_DOLMMPC))
+        self.lib.dg_ecu_init(self.e, firmware_code(select, self.lib))
         self.fx, self.fu = self.lib.DG_F_X, self.lib.DG_F_U
         self.comm = self.ffi.new("dg_comm_t *")  # the CAN layer's state, for receive()
         self.lib.dg_comm_init(self.comm)
-        self.comm.governor = 1 if select == "PID" else 0  # the law in force, as SpeedReference names it
+        if spec(select).on_ecu:  # the law in force, as SpeedReference's Governor names it
+            self.comm.governor = choice_value("SpeedReference", "Governor", select)
         self._out = self.ffi.new("dg_frame_t[]", self.lib.DG_COMM_TX_FRAMES)
 
     def receive(self, frame_id: int, data: bytes) -> list[tuple[int, bytes]]:

@@ -28,12 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.registry import ECU_GOVERNORS
 from plant.scenarios import SCENARIO_NAMES
 
 from .sil import Effects, Faults, run_sil
 from .verdict import Limits, judge
 
-FIRMWARE_GOVERNORS = ("DOLMMPC", "PID")
+FIRMWARE_GOVERNORS = ECU_GOVERNORS  # the ECU's governors (controllers/registry.py)
 
 
 @dataclass(frozen=True)

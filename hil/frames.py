@@ -824,6 +824,16 @@ def cycle_times_s(db: Database | None = None) -> dict[str, float]:
     return {m.name: m.cycle_time / 1000.0 for m in db.messages if m.cycle_time}
 
 
+def choice_value(frame: str, signal: str, label: str, db: Database | None = None) -> int:
+    """The raw value of a signal's named choice in the DBC (e.g. SpeedReference.Governor "PID")."""
+    db = load_database() if db is None else db
+    sig = db.get_message_by_name(frame).get_signal_by_name(signal)
+    for value, name in (sig.choices or {}).items():
+        if str(name) == label:
+            return int(value)
+    raise ValueError(f"{frame}.{signal} has no choice {label!r} in the CAN database")
+
+
 # --------------------------------------------------------------------------- logs
 
 _LOG_SUFFIXES = (".blf", ".asc")

@@ -18,8 +18,9 @@ from controllers.base import Controller, Measurement
 from controllers.config import DesignParams, load_design_params
 from controllers.design import Design, LinearModel, NonlinearModel
 from controllers.identify import Fit, fit_linear, fit_nonlinear
-from controllers.mpc import DOLMMPC, DOLMPC, DONMPC
-from controllers.pid import PidController, simc_gains
+from controllers import registry
+from controllers.pid import simc_gains
+from controllers.registry import CONTROLLER_NAMES
 from plant.loads import LoadState
 from plant.engine import CylinderEngine
 from plant.mvem import equilibrium_fuel_mg
@@ -28,7 +29,6 @@ from plant.scenarios import Scenario
 
 from .verdict import Expect, Limits, Timeline, Verdict, judge, parse_expect
 
-CONTROLLER_NAMES = ("PID", "DONMPC", "DOLMPC", "DOLMMPC")
 
 
 # ------------------------------------------------------------------------ identification --
@@ -86,11 +86,8 @@ def identify(params: EngineParams | None = None, dp: DesignParams | None = None,
 
 
 def make_controller(name: str, design: Design) -> Controller:
-    table = {"PID": lambda d: PidController(d.pid), "DONMPC": DONMPC, "DOLMPC": DOLMPC, "DOLMMPC": DOLMMPC}
-    try:
-        return table[name](design)
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}") from None
+    """The float controller ``name`` (controllers/registry.py) for ``design``."""
+    return registry.make_controller(name, design)
 
 
 # --------------------------------------------------------------------------- the loop --

@@ -243,7 +243,8 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         dg_ecu_set_reference(e, (int32_t)target_q, (int32_t)ramp_q);
         if (f.governor != c->governor) {
             c->governor = f.governor;
-            e->gov.select = (f.governor == 1U) ? DG_GOV_PID : DG_GOV_DOLMMPC;
+            /* the DBC's choices (cantools-generated) to the firmware's laws */
+            e->gov.select = (f.governor == DG_CAN_SPEED_REFERENCE_GOVERNOR_PID_CHOICE) ? DG_GOV_PID : DG_GOV_DOLMMPC;
         }
         break;
     }

@@ -1,0 +1,73 @@
+"""The controllers, in one place: each one's float factory, whether the fixed-point firmware has it
+and whether the ECU runs it (a law the telegraph's SpeedReference can select).
+
+The firmware's code of a law is its ``DG_GOV_<NAME>`` constant (``firmware/include/dg_gov.h``,
+read through the host build, :func:`firmware_code`) and the telegraph's its choice of
+``SpeedReference.Governor`` in ``hil/engine.dbc`` (cantools encodes the name, the firmware reads
+the cantools-generated ``..._CHOICE`` macros): neither is restated here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """name : as the CLI, the reports and the DBC spell it
+    factory : Design -> the float controller (controllers/)
+    in_firmware : the fixed-point firmware has the law (dg_gov.c)
+    on_ecu : the ECU runs it as its governor (selectable over CAN); DOLMPC is in the firmware only
+        for the paper's computation comparison"""
+
+    name: str
+    factory: Callable
+    in_firmware: bool
+    on_ecu: bool
+
+
+def _pid(design):
+    from .pid import PidController
+
+    return PidController(design.pid)
+
+
+def _mpc(kind: str):
+    def make(design):
+        from . import mpc
+
+        return getattr(mpc, kind)(design)
+    return make
+
+
+# the order is the study's (reports, figures)
+CONTROLLERS: tuple[ControllerSpec, ...] = (
+    ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True),
+    ControllerSpec("DONMPC", _mpc("DONMPC"), in_firmware=False, on_ecu=False),
+    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False),
+    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True),
+)
+CONTROLLER_NAMES = tuple(c.name for c in CONTROLLERS)
+FIRMWARE_NAMES = tuple(c.name for c in CONTROLLERS if c.in_firmware)
+# the ECU's governors, the default first (the bench's runs and the CLI's defaults)
+ECU_GOVERNORS = tuple(sorted((c.name for c in CONTROLLERS if c.on_ecu), key=lambda n: n != "DOLMMPC"))
+
+
+def spec(name: str) -> ControllerSpec:
+    for c in CONTROLLERS:
+        if c.name == name:
+            return c
+    raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}")
+
+
+def make_controller(name: str, design):
+    """The float controller ``name`` for ``design``."""
+    return spec(name).factory(design)
+
+
+def firmware_code(name: str, lib) -> int:
+    """The firmware's code of law ``name`` (``DG_GOV_<NAME>`` of the loaded host build ``lib``)."""
+    if not spec(name).in_firmware:
+        raise ValueError(f"the firmware has no {name}; it has {', '.join(FIRMWARE_NAMES)}")
+    return int(getattr(lib, f"DG_GOV_{name}"))

@@ -146,12 +146,11 @@ def fault_bits(names: tuple[str, ...]) -> int:
 
 
 def bit_names(mask: int) -> str:
-    from .ecu_build import load
+    """The DG_FAULT_* names of the bits set in ``mask`` (hil.ecu.FAULT_NAMES, held to the header by
+    its test), comma-separated in name order; "-" for none."""
+    from .ecu import FAULT_NAMES
 
-    lib = load("release").lib
-    names = [n[len("DG_FAULT_"):] for n in dir(lib) if n.startswith("DG_FAULT_") and n != "DG_FAULT_ALL"
-             and int(getattr(lib, n)) & mask]
-    return ",".join(sorted(names)) or "-"
+    return ",".join(sorted(n for bit, n in enumerate(FAULT_NAMES) if mask >> bit & 1)) or "-"
 
 
 def case_by_name(name: str) -> FaultCase:

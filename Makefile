@@ -101,11 +101,12 @@ soak: $(HOST)
 ## budget: cycles per 120 deg window of all CPU work (interrupts through the port layer, the memory system),
 ## the firmware cross-compiled for PowerPC and emulated, over the scenarios and fault runs (installs Debian's
 ## gcc-powerpc-linux-gnu when missing); SCENARIOS=steady for one scenario, FAULTS="case,.." or none,
-## ENFORCE=1 to fail on the 2000-cycle goal as well as on the share
+## fails on the 2000-cycle goal as well as on the share; ENFORCE=0 reports the goal without failing on it
+ENFORCE ?= 1
 SCENARIOS ?= start,first_loading,accel_decel,load_step,periodic_load,steady
 FAULTS ?=
 budget: $(ELF) $(HOST) $(DESIGN)
-	$(DG) budget --scenarios $(SCENARIOS) $(if $(FAULTS),--faults "$(FAULTS)") $(if $(filter 1,$(ENFORCE)),--enforce) --out build/budget
+	$(DG) budget --scenarios $(SCENARIOS) $(if $(FAULTS),--faults "$(FAULTS)") $(if $(filter 0,$(ENFORCE)),--no-enforce) --out build/budget
 
 ## fuzz: libFuzzer over the CAN frame handlers and the crank/cam decoder (firmware/fuzz/), for
 ## FUZZ_SECONDS, then the line coverage of the firmware from a replay of the corpus; fails on a

@@ -261,7 +261,7 @@ def _cmd_budget(args) -> int:
         worst = max(report.honest, key=lambda r: r.summary["worst"])
         print(f"dieselgov budget: {'error' if args.enforce else 'note'}: all CPU work in a 120 deg window reaches "
               f"{worst.summary['worst']:.0f} cycles ({worst.label}), over the goal of {args.goal_cycles:.0f}"
-              + ("" if args.enforce else " (pass --enforce to fail on it)"), file=sys.stderr)
+              + ("" if args.enforce else " (--no-enforce given: not failing on it)"), file=sys.stderr)
         rc = 1 if args.enforce else rc
     return rc
 

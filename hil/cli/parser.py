@@ -230,8 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the speed governor's share of each interval, in (0, 1] (default 0.10)")
     bu.add_argument("--goal-cycles", type=t.positive_float, default=2000.0,
                     help="cycle goal per 120 deg window of all CPU work with the memory system (default 2000)")
-    bu.add_argument("--enforce", action="store_true",
-                    help="exit 1 when a window exceeds --goal-cycles (as it does when the share is exceeded)")
+    bu.add_argument("--enforce", action=argparse.BooleanOptionalAction, default=True,
+                    help="exit 1 when a window exceeds --goal-cycles, as when the share is exceeded (default); "
+                         "--no-enforce reports the goal without failing on it")
     bu.add_argument("--warm", action="store_true",
                     help="keep the instruction cache and flash buffers between interrupts (default: cold at every "
                          "control-point interrupt, other ECU software ran between steps)")

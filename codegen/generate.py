@@ -94,6 +94,14 @@ def _requant_int(q: int, frac: int, fmt: QFormat) -> int:
     return v
 
 
+def inv_k_h(k_h_q: int, f_cd: int, f_ikh: int) -> int:
+    """1/k_h in Q ``f_ikh`` from k_h quantised in Q ``f_cd``, as the firmware derives it after a
+    calibration change (``dg_cal_derive``): round(2^(f_ikh + f_cd) / k_h), exact in integers."""
+    if k_h_q <= 0:
+        raise FormatError(f"observer k_h quantises to {k_h_q}: it must be positive")
+    return (2**(f_ikh + f_cd) + k_h_q // 2) // k_h_q
+
+
 def _coef(name: str, values, unit: str) -> tuple[QFormat, list[int]]:
     v = np.abs(np.asarray(values, dtype=float))
     fmt = choose(name, float(v.max()) if v.size else 0.0, unit=unit)
@@ -294,7 +302,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     cam_tooth = ((cam10 - first10 - 3600) % 7200) // pitch10
     cal = {
         "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": _requant_int(gain_fmt.quantise(lo.r0), gain_fmt.frac, sig["V"]), "c": cd_fmt.quantise(lo.c),
-        "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": ikh_fmt.quantise(1.0 / lo.k_h),
+        "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": inv_k_h(cd_fmt.quantise(lo.k_h), cd_fmt.frac, ikh_fmt.frac),
         "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
         "u_max": u.quantise(p.u_max_mg), "smoke_pa": smp_fmt.quantise(smoke / 1000.0),
         "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": cranking_q,
@@ -338,19 +346,30 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     # the last bit of a library's summation order
     for fmt in formats.values():
         fmt["bound"] = float(f"{fmt['bound']:.9g}")
-    return {
+    ctx = {
         "prefix": PREFIX, "design_sha256": digest, "design_format": "dieselgov-design/1",
         "horizon": p.prediction_horizon, "n_tables": len(tables), "tables": table_ctx, "formats": formats,
         "cal": cal, "error_bound_mg": float(f"{bound:.6g}"), "tolerance_mg": float(f"{tolerance:.6g}"),
         "speeds_rpm": list(p.speeds_rpm), "switch_points_rpm": list(design.switch_points_rpm),
         "limits": input_limits(p, dbc_path),
         "droop_shift": DROOP_SHIFT,
+        # what the calibration ranges (calpage.py) need of the engine
+        "engine": {"rated_speed_rpm": rated, "fuel_max_mg": float(eng["fuel_max_mg"])},
         **extra,
         "timing": {"cylinders": int(eng["cylinders"]), "interval_deg10": ctrl_interval10(p),
                    "tdc_ahead_deg10": int(round(p.control_phase_deg * 10)),
                    # x = (interval / 6) / h: interval_deg10 / 60 r/min s, in us (exact: the interval is 720 / n)
                    "speed_num_us": ctrl_interval10(p) * 1_000_000 // 60},
     }
+    return with_calibration(ctx)
+
+
+def with_calibration(ctx: dict) -> dict:
+    """The context with its calibration page (``calpage.calibration``): the objects an engineer may
+    read and write live, their layout, conversions and ranges."""
+    from .calpage import calibration
+
+    return {**ctx, "calibration": calibration(ctx)}
 
 
 def context_json(ctx: dict) -> str:

@@ -1,6 +1,7 @@
 /* dieselgov firmware: the ECU's speed-governor application (see dg_ecu.h). */
 #include <string.h>
 
+#include "dg_cal.h"
 #include "dg_ecu.h"
 #include "dg_fixed.h"
 #include "dg_status.h"
@@ -12,6 +13,7 @@
 void dg_ecu_init(dg_ecu_t *e, uint8_t select)
 {
     (void)memset(e, 0, sizeof(*e));
+    dg_cal_reset(); /* power-up: the released calibration */
     dg_crank_init(&e->crank, &dg_cal.crank);
     dg_gov_init(&e->gov, select, 0, 0U);
     e->boost_age = DG_BOOST_MAX_AGE; /* no reading yet: the fallback applies until one arrives */

@@ -41,7 +41,7 @@ VARIANTS = {
 # What Python sees of the firmware: its public headers (and the generated ones), in include order. The
 # cffi declarations are rendered from them (hil/host/cdef.py), not kept by hand: structs whole, so
 # cffi checks every field against the real headers when it compiles the module.
-HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h", "dg_formats.h", "dg_tables.h", "dg_gov.h", "dg_ecu.h",
+HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h", "dg_formats.h", "dg_tables.h", "dg_cal.h", "dg_gov.h", "dg_ecu.h", "dg_meas.h",
            "dg_comm.h"]
 
 

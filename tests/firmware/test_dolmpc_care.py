@@ -39,10 +39,10 @@ I32_MAX = 2**31 - 1
 
 HARNESS = r"""
 #include "dg_gov.c"
-const dg_cal_t dg_cal = { .delay = T_DELAY, .gu2_q20 = T_W };
-const dg_table_t dg_tables[DG_N_TABLES];
+dg_cal_t dg_cal = { .delay = T_DELAY, .gu2_q20 = T_W };
+dg_table_t dg_tables[DG_N_TABLES];
 #ifdef DG_PID_SCHED_N
-const dg_pid_gains_t dg_pid_sched[DG_PID_SCHED_N];
+dg_pid_gains_t dg_pid_sched[DG_PID_SCHED_N];
 #endif
 int32_t t_dolmpc_move(int32_t b, int32_t c, int32_t h_q, const int32_t *xr, int32_t x, int32_t dx, int32_t dd,
                       int32_t du_prev, uint32_t *fault);

@@ -146,6 +146,8 @@ def input_limits(dp, dbc_path: Path = DBC_PATH) -> dict:
     for msg in db.messages:
         if "Ecu" not in msg.senders:
             continue  # received frames are checked with cantools' _is_in_range functions
+        if not any(sig.name == "E2E_CRC" for sig in msg.signals):
+            continue  # XCP: packets of bytes, not signals the firmware saturates
         for sig in msg.signals:
             if sig.minimum is None or sig.maximum is None:
                 continue

@@ -24,6 +24,8 @@ SAMPLES: dict[str, dict[str, float | int]] = {
     "SpeedReference": {"TargetSpeed": 1237.625, "RampRate": 100.125, "Governor": 1},
     "EcuStatus": {"MeasuredSpeed": 1499.875, "ObservedDisturbance": -1234, "FuelMass": 295.37},
     "EcuMode": {"Mode": 2, "ActiveModel": 5, "FaultWord": 0x8009},
+    "XcpCmd": {"Pid": 0xFF, **{f"Byte{i}": 0 for i in range(1, 8)}},  # CONNECT, padded
+    "XcpRes": {"Pid": 0xFF, "Byte1": 0x15, "Byte2": 0x80, "Byte3": 8, "Byte4": 8, "Byte5": 0, "Byte6": 1, "Byte7": 1},
     "PlantTruth": {"TrueSpeed": 1500.125, "LoadTorque": -2546, "SimTime": 3_600_000_000},
 }
 

@@ -16,7 +16,7 @@ def test_dbc_layout_and_rules():
     assert min(ids, key=ids.get) == "CrankTooth"  # highest priority
     assert max(ids, key=ids.get) == "PlantTruth"  # bench only, lowest priority
     assert DB.buses[0].baudrate == 500_000
-    assert set(E2E_NAMES) == set(SAMPLES) - {"PlantTruth"}
+    assert set(E2E_NAMES) == set(SAMPLES) - {"PlantTruth", "XcpCmd", "XcpRes"}  # XCP has its own checks
     for m in DB.messages:
         assert m.length == 8 and not m.is_extended_frame and m.comment
         for s in m.signals:

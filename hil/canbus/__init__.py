@@ -11,8 +11,10 @@
   (:class:`E2EReceiver`, one :class:`FrameVerdict` per frame);
 * :mod:`hil.canbus.busload` estimates bus load (:func:`frame_bits`, :func:`bus_load_percent`,
   incrementally :class:`BusLoad`);
-* :mod:`hil.canbus.logs` writes BLF/ASC logs as the frames come (:class:`FrameLog`, or
-  :func:`write_log` for frames at hand) and reads them back (:func:`read_log`).
+* :mod:`hil.canbus.logs` writes BLF/ASC/MF4 logs as the frames come (:class:`FrameLog`, or
+  :func:`write_log` for frames at hand) and reads them back (:func:`read_log`);
+  :mod:`hil.canbus.mf4` (imported where needed: asammdf) is the MF4 writer and decodes an MF4
+  log's signals with the DBC (:func:`~hil.canbus.mf4.decode_bus_log`).
 
 The firmware's pack/unpack C is rendered from the same DBC by :mod:`codegen.can_c`.
 """

@@ -1,5 +1,5 @@
-"""Frame logs: Vector BLF or ASC written with python-can as the frames come, read back and
-decoded with the DBC (frames logged as frames, decoded later).
+"""Frame logs: Vector BLF or ASC, or ASAM MDF4 bus logging (``.mf4``), written with python-can as
+the frames come, read back and decoded with the DBC (frames logged as frames, decoded later).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from hil.canbus.e2e import FrameError
 
 __all__ = ["FrameLog", "read_log", "write_log"]
 
-_LOG_SUFFIXES = (".blf", ".asc")
+_LOG_SUFFIXES = (".blf", ".asc", ".mf4")
 _TIME_ORIGIN_EVENT = "dieselgov bench log: time origin 0 s"
 
 
@@ -27,21 +27,27 @@ def _log_suffix(path: Path) -> str:
 
 
 class FrameLog:
-    """A Vector BLF or ASC log written frame by frame as a run goes (python-can's
-    ``BLFWriter``/``ASCWriter``, chosen by suffix): memory stays bounded however long the run.
+    """A Vector BLF or ASC log, or an ASAM MDF4 bus log, written frame by frame as a run goes
+    (python-can's ``BLFWriter``/``ASCWriter``, or its ``MF4Writer`` as
+    :class:`hil.canbus.mf4.BusLogWriter`: chosen by suffix): memory stays bounded however long the run.
+    More than one path: every frame goes into each (e.g. a BLF and its MF4 twin).
 
-    Both writers store times relative to the first event and python-can's readers only
+    The BLF and ASC writers store times relative to the first event and python-can's readers only
     restore an absolute start that is a Unix time (BLF) or not at all (ASC). To keep the
     bench's timestamps (simulation seconds from 0) exactly, the log starts with a marker
     event at t = 0; frame timestamps are then stored as times since 0 and read back
-    unchanged (ASC to 1 us, BLF to 1 ns). Unix-time timestamps survive the same way.
+    unchanged (ASC to 1 us, BLF to 1 ns). Unix-time timestamps survive the same way. An MF4
+    log needs no marker: it starts at the Unix epoch and stores the timestamps as they are
+    (float64 seconds; the DBC is attached; it is renamed into place when closed).
 
     Use as a context manager (or call :meth:`close`); ``log(msg)`` writes one frame.
 
     Parameters
     ----------
     path : str or Path
-        ``*.blf`` or ``*.asc``.
+        ``*.blf``, ``*.asc`` or ``*.mf4`` (``path``: the first).
+    *more : str or Path
+        Further logs of the same frames.
 
     Raises
     ------
@@ -49,13 +55,28 @@ class FrameLog:
         For another suffix; from ``log(msg)``, for a negative or non-finite timestamp.
     """
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        suffix = _log_suffix(self.path)
-        self._writer: can.BLFWriter | can.ASCWriter = (can.BLFWriter(self.path) if suffix == ".blf"
-                                                        else can.ASCWriter(self.path))
+    def __init__(self, path: str | Path, *more: str | Path) -> None:
+        self.paths = tuple(Path(p) for p in (path, *more))
+        self.path = self.paths[0]
+        suffixes = [_log_suffix(p) for p in self.paths]
+        self._writers: list[can.io.generic.MessageWriter] = []
+        try:
+            for p, suffix in zip(self.paths, suffixes):
+                if suffix == ".mf4":
+                    from hil.canbus.mf4 import BusLogWriter  # asammdf is imported only for an MF4 log
+
+                    self._writers.append(BusLogWriter(p))
+                    continue
+                w = can.BLFWriter(p) if suffix == ".blf" else can.ASCWriter(p)
+                self._writers.append(w)
+                w.log_event(_TIME_ORIGIN_EVENT, 0.0)
+        except BaseException:  # none of the logs is left behind
+            made = self.paths[:len(self._writers)]
+            self.close()
+            for p in made:
+                p.unlink(missing_ok=True)
+            raise
         self.count = 0
-        self._writer.log_event(_TIME_ORIGIN_EVENT, 0.0)
 
     def __call__(self, msg: can.Message) -> None:
         if not (math.isfinite(msg.timestamp) and msg.timestamp >= 0.0):
@@ -66,13 +87,20 @@ class FrameLog:
                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                               is_error_frame=msg.is_error_frame, dlc=msg.dlc, is_fd=msg.is_fd,
                               bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
-        self._writer.on_message_received(msg)
+        for w in self._writers:
+            w.on_message_received(msg)
         self.count += 1
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.stop()
-            self._writer = None
+        writers, self._writers = self._writers, []
+        errors = []
+        for w in writers:  # every log closed, the first failure raised
+            try:
+                w.stop()
+            except Exception as exc:
+                errors.append(exc)
+        if errors:
+            raise errors[0]
 
     def __enter__(self) -> "FrameLog":
         return self
@@ -82,12 +110,13 @@ class FrameLog:
 
 
 def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
-    """Write frames to a Vector BLF or ASC log (see :class:`FrameLog`, which this uses).
+    """Write frames to a Vector BLF or ASC log or an MDF4 bus log (see :class:`FrameLog`, which
+    this uses).
 
     Parameters
     ----------
     path : str or Path
-        ``*.blf`` or ``*.asc``.
+        ``*.blf``, ``*.asc`` or ``*.mf4``.
     frames : iterable of can.Message
         Frames in time order, timestamps >= 0 s.
 
@@ -108,7 +137,8 @@ def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
 
 
 def read_log(path: str | Path, *, codec: FrameCodec | None = None, strict: bool = True) -> list[Decoded]:
-    """Read a BLF or ASC log with ``can.LogReader`` and decode every frame with cantools.
+    """Read a BLF, ASC or MF4 log with ``can.LogReader`` and decode every frame with cantools
+    (for an MF4 log's signals with units and conversions, see :func:`hil.canbus.mf4.decode_bus_log`).
 
     Each frame goes through :meth:`FrameCodec.decode` (structure, CRC, counter value,
     ranges; not the counter sequence -- feed the frames to an :class:`E2EReceiver` for
@@ -117,7 +147,7 @@ def read_log(path: str | Path, *, codec: FrameCodec | None = None, strict: bool 
     Parameters
     ----------
     path : str or Path
-        ``*.blf`` or ``*.asc``.
+        ``*.blf``, ``*.asc`` or ``*.mf4``.
     codec : FrameCodec, optional
         Default one on the bench's DBC.
     strict : bool, default True

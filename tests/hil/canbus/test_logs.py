@@ -1,4 +1,4 @@
-"""hil/canbus/logs.py: BLF/ASC logs written as the frames come and read back decoded."""
+"""hil/canbus/logs.py: BLF/ASC/MF4 logs written as the frames come and read back decoded."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def mixed_frames(t0: float) -> list[can.Message]:
     return out
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".mf4"])
 @pytest.mark.parametrize("t0", [0.0, 5.5, 1.7e9])
 def test_log_round_trip(tmp_path, suffix, t0):
     frames = mixed_frames(t0)
@@ -36,7 +36,7 @@ def test_log_round_trip(tmp_path, suffix, t0):
         assert_close(d.name, d.signals, want.signals)
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".mf4"])
 def test_frame_log_streams_frame_by_frame(tmp_path, suffix):
     """FrameLog writes as the frames come (what write_log does for a list), and drops a received
     frame's channel name (a virtual bus's "dieselgov-123-4" is no BLF channel number)."""
@@ -68,3 +68,15 @@ def test_read_log_strict_and_suffix(tmp_path):
         write_log(tmp_path / "x.csv", frames)
     with pytest.raises(ValueError, match="timestamp"):
         write_log(tmp_path / "neg.blf", [can.Message(timestamp=-1.0, arbitration_id=1, data=bytes(8))])
+
+
+def test_frame_log_writes_the_same_frames_into_each_of_its_logs(tmp_path):
+    frames = mixed_frames(0.0)
+    paths = [tmp_path / "twin.blf", tmp_path / "twin.mf4"]
+    with FrameLog(*paths) as log:
+        assert log.path == paths[0] and log.paths == tuple(paths)
+        for m in frames:
+            log(m)
+    a, b = (read_log(p) for p in paths)
+    assert [(d.frame_id, d.counter, d.signals) for d in a] == [(d.frame_id, d.counter, d.signals) for d in b]
+    assert [d.timestamp for d in b] == pytest.approx([d.timestamp for d in a], abs=1e-9)

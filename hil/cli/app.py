@@ -157,7 +157,7 @@ def _cmd_sil(args) -> int:
 
     from hil.files import output_folder
     from hil.canbus import LOCKSTEP_INTERFACE
-    from hil.sil import SIL_FILES, Effects, Faults, open_bus, run_sil, write_trace_csv
+    from hil.sil import SIL_FILES, Effects, Faults, open_bus, run_sil, write_trace_csv, write_trace_mf4
     from hil.sil.report import write_report
     from hil.study.report import verdict_status
     from plant.scenarios import scenario
@@ -182,28 +182,39 @@ def _cmd_sil(args) -> int:
     if args.channel is not None or args.interface not in ("virtual", LOCKSTEP_INTERFACE):
         open_bus(args.interface, args.channel).shutdown()  # a missing interface fails before any file is made
     results = {}
+    # the bus log in the chosen format and as ASAM MDF4 bus logging beside it
+    suffixes = () if args.log == "none" else (f".{args.log}", ".mf4")
     with output_folder(args.out, owns=SIL_FILES) as tmp:  # the results replace the old ones as a whole
         for c, s in tqdm([(c, s) for s in scenarios for c in controllers], desc="sil", unit="run", disable=None):
             stem = tmp / f"{c}_{s}"
             res = run_sil(c, scenario(s), args.seed, params=params, interface=args.interface, channel=args.channel,
-                          effects=effects, faults=faults, log=stem.with_suffix(f".{args.log}") if args.log != "none"
-                          else None)
+                          effects=effects, faults=faults, log=[stem.with_suffix(x) for x in suffixes])
             results[(c, s)] = res
             write_trace_csv(stem.with_name(stem.name + "_trace.csv"), res)
+            write_trace_mf4(stem.with_name(stem.name + "_trace.mf4"), res)
         md, bench, figures = write_report(results, tmp, controllers)
     for path in figures:
         print(f"wrote {args.out / path.relative_to(tmp)}")
+    print(_per_run_line(args.out, len(results), "trace", ("_trace.csv", "_trace.mf4")))
+    if suffixes:
+        print(_per_run_line(args.out, len(results), "bus log", suffixes))
     print(md)
     print(bench)
     runs = {k: r.run for k, r in results.items()}
     return verdict_status("sil", runs.values())
 
 
+def _per_run_line(out, runs: int, what: str, endings, who: str = "governor") -> str:
+    """One line for the files every run writes (``what``: singular), e.g. ``wrote 12 traces:
+    build/sil/<governor>_<scenario>_trace.csv, _trace.mf4``."""
+    return f"wrote {runs} {what}{'' if runs == 1 else 's'}: {out}/<{who}>_<scenario>" + ", ".join(endings)
+
+
 def _cmd_plant(args) -> int:
     from hil.files import output_folder
     from hil.study.metrics import compute
     from hil.study.report import verdict_status
-    from hil.sil import Faults, open_bus, run_plant, write_trace_csv
+    from hil.sil import Faults, open_bus, run_plant, write_trace_csv, write_trace_mf4
     from plant.scenarios import scenario
 
     faults = Faults(expect=getattr(args, "expect", None))  # an unknown --expect is refused here (exit 2)
@@ -211,12 +222,15 @@ def _cmd_plant(args) -> int:
     name = f"plant_{args.scenario}"
     with output_folder(args.out, owns=(f"{name}.*", f"{name}_*")) as tmp:  # replaces this run's old results
         res = run_plant(args.governor, scenario(args.scenario), args.seed, interface=args.interface,
-                        channel=args.channel, wait_s=args.wait_ms * 1e-3, faults=faults, log=tmp / f"{name}.blf")
+                        channel=args.channel, wait_s=args.wait_ms * 1e-3, faults=faults,
+                        log=[tmp / f"{name}.blf", tmp / f"{name}.mf4"])
         write_trace_csv(tmp / f"{name}_trace.csv", res)
+        write_trace_mf4(tmp / f"{name}_trace.mf4", res)
     m = compute(res.run)
     sim = float(res.run.t_s[-1]) if res.run.t_s.size else 0.0
     print(f"{args.scenario}: {sim:.1f} s simulated, {res.deadline_misses} deadline misses, "
-          f"IAE {m.iae_rpm_s:.1f} r/min s, bus load {res.bus_load_pct:.1f} %; log {args.out / (name + '.blf')}")
+          f"IAE {m.iae_rpm_s:.1f} r/min s, bus load {res.bus_load_pct:.1f} %; log {args.out / (name + '.blf')}, .mf4; "
+          f"trace {args.out / (name + '_trace.csv')}, .mf4")
     print(f"verdict: {res.verdict}")
     return verdict_status("plant", [res.run])
 

@@ -190,7 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated scenarios of the catalog (default the six propulsion ones; `dieselgov scenarios` lists all)")
     out(s, "build/sil")
     seed(s)
-    s.add_argument("--log", choices=("blf", "asc", "none"), default="blf", help="frame log format (default blf)")
+    s.add_argument("--log", choices=("blf", "asc", "none"), default="blf",
+                   help="frame log format (default blf); an ASAM MDF4 bus log (.mf4) is written beside it (none: no log)")
     s.add_argument("--latency-ms", type=t.non_negative_float, default=0.0, help="transport latency of ECU frames")
     s.add_argument("--jitter-ms", type=t.non_negative_float, default=0.0, help="1-sigma jitter of ECU frames")
     s.add_argument("--timer-us", type=t.positive_int, default=1, help="edge timer resolution in us (default 1)")

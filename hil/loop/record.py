@@ -3,7 +3,8 @@
 The one firing loop (:mod:`hil.loop.firing`) writes a row at every control point it resolves;
 the columns are typed arrays (8 bytes a float, 1 byte a flag: a 3 600 s run at rated speed is
 about 270 000 firings, under 30 MB), and a :class:`Recorder` can stream its rows to a CSV file
-as they come (``stream=path``; with ``keep=False`` nothing is kept in memory).
+as they come (``stream=path``; with ``keep=False`` nothing is kept in memory). A finished run's
+rows go to CSV (:func:`write_csv`) or to an MDF4 trace with units and conversions (:func:`write_mdf`).
 
 A :class:`Run` is the finished record with what is not per firing (its timeline, counters and
 verdict); its columns read as attributes (``run.speed_rpm``).
@@ -27,13 +28,15 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Field:
-    """One column: its name (with its unit in it), the unit, its type and what it is."""
+    """One column: its name (with its unit in it), the unit, its type and what it is; a flag's
+    ``states`` name its values 0 and 1 (the MDF4 trace's value-to-text conversion)."""
 
     name: str
     unit: str
     kind: str  # "f": float, "b": flag
     doc: str
     fmt: str = ".6g"  # how the CSV writes it
+    states: tuple[str, ...] = ()
 
 
 FIELDS: tuple[Field, ...] = (
@@ -44,15 +47,15 @@ FIELDS: tuple[Field, ...] = (
     Field("u_cmd_mg", "mg", "f", "fuel the governor commanded for the next firing (before the limiter; NaN: not known)", ".3f"),
     Field("u_mg", "mg", "f", "fuel applied to that firing (0: no command in time)", ".3f"),
     Field("u_lmt_mg", "mg", "f", "the limiter's bound u_lmt (NaN: inside the firmware)", ".3f"),
-    Field("closed_loop", "", "b", "the governor is in closed loop"),
+    Field("closed_loop", "", "b", "the governor is in closed loop", states=("open loop", "closed loop")),
     Field("z2", "r/min/s", "f", "the observed disturbance z2 (NaN: none, e.g. PID)", ".1f"),
     Field("z1", "r/min", "f", "the observer's speed estimate z1 (NaN: not known)", ".3f"),
     Field("compute_s", "s", "f", "wall time of the governor's step on this machine (0: not measured)", ".3g"),
     Field("load_nm", "N m", "f", "the load torque at t_s", ".1f"),
     Field("h_s", "s", "f", "the step time h(k) the governor was given", ".7f"),
     Field("boost_pa", "Pa", "f", "the boost the limiter was given", ".0f"),
-    Field("due", "", "b", "an injection was due this firing (hil.loop.verdict)"),
-    Field("applied", "", "b", "a command for this firing was applied in time"),
+    Field("due", "", "b", "an injection was due this firing (hil.loop.verdict)", states=("not due", "due")),
+    Field("applied", "", "b", "a command for this firing was applied in time", states=("not applied", "applied")),
 )
 FIELD_NAMES = tuple(f.name for f in FIELDS)
 _BY_NAME = {f.name: f for f in FIELDS}
@@ -173,3 +176,20 @@ def write_csv(path: str | Path, run: Run) -> None:
     for k in range(len(cols["t_s"])):
         w.writerow([int(cols[f.name][k]) if f.kind == "b" else format(float(cols[f.name][k]), f.fmt) for f in FIELDS])
     write_text(path, buf.getvalue())
+
+
+def write_mdf(path: str | Path, run: Run) -> Path:
+    """The run's rows as an MDF4 trace (:func:`hil.mdf.write_trace_mdf`), written atomically: ``t_s``
+    the time channel, every other field a channel with its unit and what it is (:data:`FIELDS`), the
+    flags raw (0/1) with their ``states`` as a value-to-text conversion; the file's comment names
+    the controller, the scenario, the seed and the verdict."""
+    from hil.mdf import value_to_text, write_trace_mdf
+
+    chans = [f for f in FIELDS if f.name != "t_s"]
+    verdict = f"; verdict {run.verdict}" if run.verdict is not None else ""
+    return write_trace_mdf(
+        path, {f.name: run.columns[f.name] for f in chans}, time_s=run.columns["t_s"],
+        units={f.name: f.unit for f in chans}, comments={f.name: f.doc for f in chans},
+        conversions={f.name: value_to_text(dict(enumerate(f.states))) for f in chans if f.states},
+        comment=f"dieselgov record: {run.controller} on {run.scenario.name}, seed {run.seed}{verdict}",
+        time_comment=_BY_NAME["t_s"].doc)

@@ -4,7 +4,9 @@ effects and faults (:mod:`hil.sil.effects`) and the fault matrix (:mod:`hil.sil.
 
 from hil.sil.effects import BenchConfigError, Effects, Faults, SilError
 from hil.sil.nodes import EcuNode, PlantNode, open_bus
-from hil.sil.run import LOCKSTEP, SIL_FILES, SilResult, run_direct, run_plant, run_sil, serve_ecu, write_trace_csv
+from hil.sil.run import (LOCKSTEP, SIL_FILES, SilResult, run_direct, run_plant, run_sil, serve_ecu, write_trace_csv,
+                         write_trace_mf4)
 
 __all__ = ["BenchConfigError", "Effects", "Faults", "SilError", "EcuNode", "PlantNode", "open_bus", "LOCKSTEP",
-           "SIL_FILES", "SilResult", "run_direct", "run_plant", "run_sil", "serve_ecu", "write_trace_csv"]
+           "SIL_FILES", "SilResult", "run_direct", "run_plant", "run_sil", "serve_ecu", "write_trace_csv",
+           "write_trace_mf4"]

@@ -17,13 +17,16 @@ gets no fuel that cycle, as on a real engine.
 Every run ends with a verdict (:mod:`hil.loop.verdict`): ``SilResult.verdict``, ``Run.verdict``.
 An exception in the ECU node is caught, recorded (``EcuNode.error``) and ends the run: verdict
 lost, cause ``node died``. Memory is bounded: frames are not kept; a frame log streams to disk as
-the run goes (``log=path``); bus load and counters are counted as the frames go.
+the run goes (``log=path``, or several: a BLF and its MF4 twin); bus load and counters are counted
+as the frames go.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -36,7 +39,7 @@ from plant.scenarios import Scenario
 from hil.canbus import LOCKSTEP_INTERFACE, FrameLog
 from hil.loop.direct import DirectFirmware
 from hil.loop.firing import run_loop
-from hil.loop.record import Recorder, Run, write_csv
+from hil.loop.record import Recorder, Run, write_csv, write_mdf
 from hil.loop.verdict import Expect, Limits, Verdict
 from hil.sil.effects import Effects, Faults, SilError, expectation
 from hil.sil.nodes import EcuNode, open_bus
@@ -59,7 +62,8 @@ class SilResult:
     bus_load_pct: float = 0.0
     overspeed: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
-    log: Path | None = None  # the frame log written, if any
+    log: Path | None = None  # the frame log written, if any (the first of ``logs``)
+    logs: tuple[Path, ...] = ()  # every frame log written (e.g. the BLF and the MF4)
 
     @property
     def verdict(self) -> Verdict:
@@ -71,21 +75,31 @@ class SilResult:
         return sim / self.wall_s if self.wall_s > 0 else math.inf
 
 
-def _bus_result(res, gov: BusGovernor, log: str | Path | None, extra: dict[str, Any]) -> SilResult:
+LogPaths = str | os.PathLike | Sequence[str | os.PathLike] | None
+
+
+def _log_paths(log: LogPaths) -> tuple[Path, ...]:
+    if log is None:
+        return ()
+    return (Path(log),) if isinstance(log, (str, os.PathLike)) else tuple(Path(p) for p in log)
+
+
+def _bus_result(res, gov: BusGovernor, log: LogPaths, extra: dict[str, Any]) -> SilResult:
     run = res.run
     load = gov.load
     span = float(run.t_s[-1] - run.t_s[0]) if run.t_s.size > 1 else 0.0
     c = run.counters
+    logs = _log_paths(log)
     return SilResult(run, run.verdict.misses, gov.ecu.counters if gov.ecu is not None else {},
                      {"fired": c["fired"], "missed": c["missed"], "late": c["late"], "rejected": c["rejected_by"]},
                      dict(gov.plant.rx.refused), load.frames, res.wall_s, load.percent(span) if span > 0 else 0.0,
                      "overspeed" in run.verdict.kinds, {"startup_firings": res.startup_firings, **extra},
-                     Path(log) if log is not None else None)
+                     logs[0] if logs else None, logs)
 
 
 def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None,
             interface: str = LOCKSTEP_INTERFACE, channel: str | None = None, effects: Effects = Effects(),
-            faults: Faults = Faults(), wait_s: float = 0.5, log: str | Path | None = None,
+            faults: Faults = Faults(), wait_s: float = 0.5, log: LogPaths = None,
             expect: str | Expect | None = None, limits: Limits | None = None, preroll: bool = True,
             ecu_input: Callable[[str, int, bytes], None] | None = None,
             recorder: Recorder | None = None, profile: dict[str, float] | None = None) -> SilResult:
@@ -96,7 +110,8 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     ----------
     interface : ``dieselgov-lockstep`` (default: the ECU node takes each frame inside ``send``),
         ``virtual`` (python-can's; the node behind a ``can.Notifier``), or any other interface
-    log : path of a ``.blf`` or ``.asc`` frame log to stream every frame on the bus to (None: no log)
+    log : path of a ``.blf``, ``.asc`` or ``.mf4`` frame log to stream every frame on the bus to, or
+        several paths (each gets every frame: :class:`hil.canbus.FrameLog`); None: no log
     expect : the documented outcome (overrides ``faults.expect``; see :mod:`hil.loop.verdict`)
     limits : the band and overspeed limit of the verdict (default :class:`hil.loop.verdict.Limits`)
     preroll : on a warm start, bring the ECU to the running engine before t = 0 (see
@@ -136,7 +151,7 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             ecu_bus.attach(node.on_message_received)
         else:
             notifier = can.Notifier(ecu_bus, [node], timeout=0.05)
-        frame_log = FrameLog(log) if log is not None else None
+        frame_log = FrameLog(*_log_paths(log)) if _log_paths(log) else None
     except BaseException:
         close()
         raise
@@ -168,14 +183,15 @@ def run_direct(controller: str, scenario: Scenario, seed: int, *, params: Engine
 
 def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None,
               interface: str = "socketcan", channel: str | None = "vcan0", wait_s: float = 0.2,
-              effects: Effects = Effects(), faults: Faults = Faults(), log: str | Path | None = None,
+              effects: Effects = Effects(), faults: Faults = Faults(), log: LogPaths = None,
               expect: str | Expect | None = None, limits: Limits | None = None) -> SilResult:
     """The plant node alone (``dieselgov plant``), for an ECU on the other end of a real bus:
     another process (``dieselgov ecu``) or a real ECU that speaks ``engine.dbc``. Lockstep by
     the bus: after each step's frames the plant waits (bounded, wall clock) for the ECU's answer
     to the control tooth, which ends with its EcuMode frame. The ECU starts cold (nothing can
     warm-start it over the bus): it finds sync and phase on its own, and governs from its start
-    mode. ``log``: a frame log of every frame the plant sends and receives, streamed."""
+    mode. ``log``: a frame log (or several, as :func:`run_sil`'s) of every frame the plant sends and
+    receives, streamed."""
     params = params if params is not None else load_engine_params()
     exp = expectation(expect, faults, effects)
     bus = open_bus(interface, channel)
@@ -187,7 +203,7 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
             frame_log.close()
 
     try:
-        frame_log = FrameLog(log) if log is not None else None
+        frame_log = FrameLog(*_log_paths(log)) if _log_paths(log) else None
     except BaseException:
         close()
         raise
@@ -220,8 +236,14 @@ def serve_ecu(interface: str, channel: str | None, *, select: str = "DOLMMPC",
 
 def write_trace_csv(path, result: SilResult) -> None:
     """The per-firing trace of a bench run as CSV, every field of the record with its unit (the
-    frames themselves go to a BLF/ASC log)."""
+    frames themselves go to a BLF/ASC/MF4 log)."""
     write_csv(path, result.run)
+
+
+def write_trace_mf4(path, result: SilResult) -> Path:
+    """The same trace as an MDF4 file (:func:`hil.loop.record.write_mdf`: units, what each channel
+    is, the flags' value-to-text conversions), to sit beside the CSV."""
+    return write_mdf(path, result.run)
 
 
 # what `dieselgov sil` writes into its folder (hil.files.output_folder: other entries, e.g. the

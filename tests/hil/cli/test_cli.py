@@ -73,6 +73,18 @@ def test_sil_verb_writes_metrics_figures_and_logs(tmp_path, capsys):
     md = (out / "metrics.md").read_text()
     assert "| DOLMMPC-SIL | first_loading |" in md and "deadline misses" in md
     assert not list(out.glob(".*"))
+    # the MDF4 trace beside the CSV and the MF4 bus log beside the BLF, each as long as its twin
+    from hil.canbus import read_log
+    from hil.canbus.mf4 import decode_bus_log
+    from hil.mdf import read_trace_mdf
+
+    rows = (out / "DOLMMPC_first_loading_trace.csv").read_text().count("\n") - 1
+    assert read_trace_mdf(out / "DOLMMPC_first_loading_trace.mf4")["speed_rpm"].values.size == rows
+    frames = sum(1 for d in read_log(out / "DOLMMPC_first_loading.blf") if d.name == "InjectorCommand")
+    assert decode_bus_log(out / "DOLMMPC_first_loading.mf4")["InjectorCommand.Cylinder"].values.size == frames
+    printed = capsys.readouterr().out
+    assert f"wrote 1 trace: {out}/<governor>_<scenario>_trace.csv, _trace.mf4\n" in printed
+    assert f"wrote 1 bus log: {out}/<governor>_<scenario>.blf, .mf4\n" in printed
 
 
 def test_socketcan_verbs_fail_with_the_way_out(capsys):

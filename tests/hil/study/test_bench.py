@@ -198,6 +198,8 @@ def test_plant_exits_nonzero_without_an_ecu(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert "verdict: lost: never fuelled" in out and "plant: 1 of 1 runs failed" in err
     assert (tmp_path / "sil" / "plant_start.blf").stat().st_size > 1000
+    assert (tmp_path / "sil" / "plant_start.mf4").stat().st_size > 1000  # its MDF4 twin, and the trace's
+    assert (tmp_path / "sil" / "plant_start_trace.mf4").is_file() and "plant_start.blf, .mf4; trace " in out
     assert main(["plant", "--interface", "virtual", "--channel", chan, "--scenario", "start", "--wait-ms", "1",
                  "--out", str(tmp_path / "sil"), "--expect", "lost:never fuelled"]) == 0
 

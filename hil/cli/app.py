@@ -114,7 +114,7 @@ def _cmd_generate(args) -> int:
 def _cmd_report(args) -> int:
     from controllers.design_file import load_design
     from hil.files import output_folder
-    from hil.study.report import REPORT_FILES, run_all, verdict_status, write_report
+    from hil.study.report import REPORT_FILES, run_all, verdict_status, write_report, write_traces
 
     from hil.study.runs import study_controllers
 
@@ -146,8 +146,10 @@ def _cmd_report(args) -> int:
         bounds = {s: limiter_bound(scenario(s), args.seed, design=design, params=params) for s in scenarios}
     with output_folder(args.out, owns=REPORT_FILES) as tmp:  # the results replace the old ones as a whole
         written = write_report(runs, tmp, bounds)
+        traces = write_traces(runs, tmp)
     for path in written:
         print(f"wrote {args.out / path.relative_to(tmp)}")
+    print(_per_run_line(args.out, len(traces), "trace", ("_trace.mf4",), who="controller"))
     print((args.out / "metrics.md").read_text(encoding="utf-8"))
     return verdict_status("report", runs.values())
 

@@ -283,7 +283,15 @@ def fig_control(runs, out: Path, controllers=CONTROLLER_NAMES, *, numbers=(9, 10
 
 # what a report writes into its folder (hil.files.output_folder: other entries, e.g. the figures
 # of `dieselgov demo`, are kept when the report replaces its results)
-REPORT_FILES = ("metrics.md", "metrics.csv", "fig7_*", "fig8_*", "fig9_*", "fig10_*", "fig11_*")
+REPORT_FILES = ("metrics.md", "metrics.csv", "fig7_*", "fig8_*", "fig9_*", "fig10_*", "fig11_*", "*_trace.mf4")
+
+
+def write_traces(runs, out: Path) -> list[Path]:
+    """Every run's trace as MDF4 (:func:`hil.loop.record.write_mdf`: units, conversions) into
+    ``out``, as ``<controller>_<scenario>_trace.mf4``; the paths written."""
+    from hil.loop.record import write_mdf
+
+    return [write_mdf(out / f"{c}_{s}_trace.mf4", run) for (c, s), run in runs.items()]
 
 
 def write_report(runs, out: Path, bounds=None) -> list[Path]:

@@ -188,6 +188,12 @@ def test_the_report_of_a_tuned_design_compares_with_the_best_tuned_pid(pipeline,
     assert main(["report", "--design", str(design), "--scenarios", "first_loading", "--out", str(out)]) == 0
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert [r["controller"] for r in rows] == ["PID", "DONMPC", "DOLMPC", "DOLMMPC", "PID-T", "PID-GS"]
+    from hil.mdf import read_trace_mdf  # every run's trace as MDF4, with the record's units
+
+    assert f"wrote 6 traces: {out}/<controller>_<scenario>_trace.mf4\n" in capsys.readouterr().out
+    for r in rows:
+        tr = read_trace_mdf(out / f"{r['controller']}_first_loading_trace.mf4")
+        assert tr["speed_rpm"].unit == "r/min" and tr["u_mg"].values.size > 100
     head = [k for k, _, _ in COLUMNS]
     head[2:2] = [k for k, _ in VERDICT_COLUMNS]
     assert list(rows[0]) == head + ["iae_vs_best_tuned"]  # the new column at the end

@@ -151,7 +151,8 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             ecu_bus.attach(node.on_message_received)
         else:
             notifier = can.Notifier(ecu_bus, [node], timeout=0.05)
-        frame_log = FrameLog(*_log_paths(log)) if _log_paths(log) else None
+        logs = _log_paths(log)
+        frame_log = FrameLog(*logs) if logs else None
     except BaseException:
         close()
         raise
@@ -203,7 +204,8 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
             frame_log.close()
 
     try:
-        frame_log = FrameLog(*_log_paths(log)) if _log_paths(log) else None
+        logs = _log_paths(log)
+        frame_log = FrameLog(*logs) if logs else None
     except BaseException:
         close()
         raise

@@ -42,7 +42,7 @@ VARIANTS = {
 # cffi declarations are rendered from them (hil/host/cdef.py), not kept by hand: structs whole, so
 # cffi checks every field against the real headers when it compiles the module.
 HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h", "dg_formats.h", "dg_tables.h", "dg_gov.h", "dg_ecu.h",
-           "dg_comm.h"]
+           "dg_comm.h", "dg_xcp.h"]
 
 
 def firmware_cdef(generated: Path = GENERATED) -> str:

@@ -1,0 +1,262 @@
+/* dieselgov firmware: an XCP slave's protocol layer (ASAM XCP 1.x, for XCP on CAN: MAX_CTO = MAX_DTO
+ * = 8), transport-agnostic: dg_xcp_rx takes one received command packet (a CAN frame's data) and
+ * writes the response packet, dg_xcp_event writes the DAQ packets of an event; the caller sends
+ * them (on CAN: one frame each, the slave's ID).
+ *
+ * What the master may address: the segments of dg_xcp_cfg_t (one per A2L MEMORY_SEGMENT; XCP
+ * address = the ELF link address, extension 0, granularity BYTE). Every UPLOAD, SHORT_UPLOAD,
+ * DOWNLOAD and WRITE_DAQ range lies inside one segment with the right flag, or is refused
+ * (ERR_ACCESS_DENIED) without a byte read or written.
+ *
+ * Calibration writes never write memory directly: DOWNLOAD and DOWNLOAD_NEXT stage their bytes
+ * (DG_XCP_STAGE_MAX bytes, DG_XCP_STAGE_RUNS contiguous runs), each byte inside a writable object
+ * (dg_xcp_obj_t), each element checked against the object's [min, max] once all its bytes are
+ * staged; dg_xcp_commit, called at the control step boundary, copies every complete element into
+ * memory at once. A table written between two steps (one block transfer, or several frames)
+ * therefore switches at one step boundary; a block transfer is held back until complete.
+ *
+ * Seed and key: CAL_PAG (calibration writes) and DAQ (DAQ list set-up and start) are protected
+ * after every CONNECT; GET_SEED returns 4 bytes, UNLOCK takes the 4-byte key of dg_xcp_key (the
+ * master's mirror: hil/xcp/seedkey.py). UPLOAD and SHORT_UPLOAD need no unlock (the XCP resource
+ * table protects writes and DAQ, not reads). Every refusal is counted in dg_xcp_t by its error code.
+ *
+ * Multi-byte fields of commands, responses and DAQ packets are in the CPU's byte order, reported in
+ * CONNECT (DG_XCP_BIG_ENDIAN: from the compiler's __BYTE_ORDER__, big-endian on the PowerPC build).
+ *
+ * Bounded time: a command costs O(its 8 bytes), O(the segments, objects and DAQ pools) or, for a
+ * block transfer's first frame, O(the block's bytes); dg_xcp_commit O(DG_XCP_STAGE_MAX);
+ * dg_xcp_event O(ODT entries). No heap, no recursion, no floating point.
+ */
+#ifndef DG_XCP_H
+#define DG_XCP_H
+
+#include <stdint.h>
+
+#define DG_XCP_MAX_CTO 8U  /* command and response packets: one classic CAN frame */
+#define DG_XCP_MAX_DTO 8U  /* DAQ packets likewise */
+
+/* The CPU's byte order (1: big-endian, Motorola; 0: little-endian, Intel). */
+#ifndef DG_XCP_BIG_ENDIAN
+#if defined(__BYTE_ORDER__) && defined(__ORDER_BIG_ENDIAN__)
+#if (__BYTE_ORDER__ == __ORDER_BIG_ENDIAN__)
+#define DG_XCP_BIG_ENDIAN 1
+#else
+#define DG_XCP_BIG_ENDIAN 0
+#endif
+#else
+#define DG_XCP_BIG_ENDIAN 0
+#endif
+#endif
+
+/* segment flags */
+#define DG_XCP_SEG_READ  1U  /* UPLOAD, SHORT_UPLOAD, DAQ */
+#define DG_XCP_SEG_WRITE 2U  /* calibration RAM: DOWNLOAD (of the objects in it) */
+
+/* resources (CONNECT's RESOURCE, the protection status of GET_STATUS and UNLOCK, GET_SEED) */
+#define DG_XCP_RES_CAL_PAG 0x01U
+#define DG_XCP_RES_DAQ     0x04U
+
+/* command codes */
+#define DG_XCP_CMD_CONNECT                 0xFFU
+#define DG_XCP_CMD_DISCONNECT              0xFEU
+#define DG_XCP_CMD_GET_STATUS              0xFDU
+#define DG_XCP_CMD_SYNCH                   0xFCU
+#define DG_XCP_CMD_GET_COMM_MODE_INFO      0xFBU
+#define DG_XCP_CMD_GET_ID                  0xFAU
+#define DG_XCP_CMD_GET_SEED                0xF8U
+#define DG_XCP_CMD_UNLOCK                  0xF7U
+#define DG_XCP_CMD_SET_MTA                 0xF6U
+#define DG_XCP_CMD_UPLOAD                  0xF5U
+#define DG_XCP_CMD_SHORT_UPLOAD            0xF4U
+#define DG_XCP_CMD_DOWNLOAD                0xF0U
+#define DG_XCP_CMD_DOWNLOAD_NEXT           0xEFU
+#define DG_XCP_CMD_SET_DAQ_PTR             0xE2U
+#define DG_XCP_CMD_WRITE_DAQ               0xE1U
+#define DG_XCP_CMD_SET_DAQ_LIST_MODE       0xE0U
+#define DG_XCP_CMD_START_STOP_DAQ_LIST     0xDEU
+#define DG_XCP_CMD_START_STOP_SYNCH        0xDDU
+#define DG_XCP_CMD_GET_DAQ_PROCESSOR_INFO  0xDAU
+#define DG_XCP_CMD_GET_DAQ_RESOLUTION_INFO 0xD9U
+#define DG_XCP_CMD_GET_DAQ_EVENT_INFO      0xD7U
+#define DG_XCP_CMD_FREE_DAQ                0xD6U
+#define DG_XCP_CMD_ALLOC_DAQ               0xD5U
+#define DG_XCP_CMD_ALLOC_ODT               0xD4U
+#define DG_XCP_CMD_ALLOC_ODT_ENTRY         0xD3U
+
+/* packet identifiers of responses, and the error codes this slave sends */
+#define DG_XCP_PID_RES 0xFFU
+#define DG_XCP_PID_ERR 0xFEU
+#define DG_XCP_ERR_CMD_SYNCH       0x00U
+#define DG_XCP_ERR_DAQ_ACTIVE      0x11U
+#define DG_XCP_ERR_CMD_UNKNOWN     0x20U
+#define DG_XCP_ERR_CMD_SYNTAX      0x21U
+#define DG_XCP_ERR_OUT_OF_RANGE    0x22U
+#define DG_XCP_ERR_WRITE_PROTECTED 0x23U
+#define DG_XCP_ERR_ACCESS_DENIED   0x24U
+#define DG_XCP_ERR_ACCESS_LOCKED   0x25U
+#define DG_XCP_ERR_SEQUENCE        0x29U
+#define DG_XCP_ERR_DAQ_CONFIG      0x2AU
+#define DG_XCP_ERR_MEMORY_OVERFLOW 0x30U
+
+/* Calibration staging: bytes and runs (contiguous address ranges) held until dg_xcp_commit. A block
+ * transfer (DOWNLOAD of more bytes than its frame carries, then DOWNLOAD_NEXT) is at most
+ * DG_XCP_MAX_BS frames of 6 bytes, so that a block always fits an empty stage; GET_COMM_MODE_INFO
+ * reports it (pyxcp's push then sends blocks of min(6 MAX_BS, 255) bytes). */
+#ifndef DG_XCP_STAGE_MAX
+#define DG_XCP_STAGE_MAX 256U
+#endif
+#define DG_XCP_STAGE_RUNS 8U
+#define DG_XCP_DOWNLOAD_MAX 6U  /* data bytes in a DOWNLOAD / DOWNLOAD_NEXT frame: MAX_CTO - 2 */
+#define DG_XCP_MAX_BS (((DG_XCP_STAGE_MAX / DG_XCP_DOWNLOAD_MAX) > 255U) ? 255U : \
+                       (DG_XCP_STAGE_MAX / DG_XCP_DOWNLOAD_MAX))
+#define DG_XCP_BLOCK_MAX (((DG_XCP_MAX_BS * DG_XCP_DOWNLOAD_MAX) > 255U) ? 255U : \
+                          (DG_XCP_MAX_BS * DG_XCP_DOWNLOAD_MAX))  /* DOWNLOAD's n is one byte */
+
+/* dynamic DAQ: the pools, and what an ODT holds */
+#define DG_XCP_DAQ_LISTS   4U
+#define DG_XCP_ODTS        16U  /* absolute ODT numbers 0..15: the DAQ packets' PID */
+#define DG_XCP_ENTRIES     64U
+#define DG_XCP_ODT_PAYLOAD 7U   /* MAX_DTO - 1 PID byte */
+#define DG_XCP_TS_BYTES    4U   /* timestamp, 1 us per tick (now_us), in the first ODT of a list */
+#define DG_XCP_DAQ_MODE_TIMESTAMP 0x10U  /* SET_DAQ_LIST_MODE */
+#define DG_XCP_EVENTS      1U   /* event channel 0: the control step */
+
+#define DG_XCP_SEED_BYTES 4U
+#define DG_XCP_KEY_BYTES  4U
+
+/* memory the master may address: one entry per A2L MEMORY_SEGMENT (addr: the ELF link address) */
+typedef struct {
+    uint32_t addr;
+    uint32_t size;
+    uint8_t *ptr;
+    uint8_t flags;   /* DG_XCP_SEG_READ | DG_XCP_SEG_WRITE */
+} dg_xcp_seg_t;
+
+/* one calibration object inside a writable segment: count elements of elem_size bytes (1, 2, 4, 8)
+ * from addr, each in [min, max] (as int64: an unsigned 8-byte element needs 0 <= min <= max).
+ * The objects are sorted by address and do not overlap (dg_xcp_init checks it). */
+typedef struct {
+    uint32_t addr;
+    uint16_t count;
+    uint8_t elem_size;
+    uint8_t is_signed;
+    uint8_t writable;
+    int64_t min;
+    int64_t max;
+} dg_xcp_obj_t;
+
+typedef struct {
+    const dg_xcp_seg_t *segs;
+    uint8_t n_segs;
+    const dg_xcp_obj_t *objs;
+    uint16_t n_objs;
+    const char *id;  /* GET_ID type 1 (the A2L name), NUL-terminated, at most 255 characters used */
+} dg_xcp_cfg_t;
+
+/* a run of the stage: len bytes for addr.. at stage[off..], inside segment seg */
+typedef struct {
+    uint32_t addr;
+    uint16_t off;
+    uint16_t len;
+    uint8_t seg;
+} dg_xcp_run_t;
+
+/* an ODT entry: size bytes sampled from ptr (NULL: not written yet) */
+typedef struct {
+    const uint8_t *ptr;
+    uint32_t addr;
+    uint8_t size;
+} dg_xcp_entry_t;
+
+/* an ODT: count entries of the pool from first */
+typedef struct {
+    uint8_t first;
+    uint8_t count;
+} dg_xcp_odt_t;
+
+/* a DAQ list: n_odt ODTs of the pool from first_odt (its first PID) */
+typedef struct {
+    uint8_t first_odt;
+    uint8_t n_odt;
+    uint8_t mode;      /* DG_XCP_DAQ_MODE_TIMESTAMP or 0 */
+    uint8_t selected;  /* START_STOP_DAQ_LIST mode 2, for START_STOP_SYNCH */
+    uint8_t running;
+} dg_xcp_daq_t;
+
+/* the whole slave state */
+typedef struct {
+    const dg_xcp_cfg_t *cfg;
+    uint8_t cfg_ok;          /* the configuration passed dg_xcp_init's checks (else nothing is addressable) */
+    uint8_t connected;
+    uint8_t locked;          /* resources still protected: DG_XCP_RES_* */
+    uint8_t seed_res;        /* the resource of the last GET_SEED, awaiting UNLOCK (0: none) */
+    uint8_t seed[DG_XCP_SEED_BYTES];
+    uint32_t rng;            /* xorshift32 state, stirred by now_us at each GET_SEED */
+    uint32_t seeds;          /* GET_SEEDs answered with a seed */
+    uint16_t id_len;
+    /* the memory transfer address; txt != NULL: it points into a text (GET_ID, GET_DAQ_EVENT_INFO) */
+    uint32_t mta;
+    const uint8_t *txt;
+    uint16_t txt_len;
+    uint16_t txt_pos;
+    /* calibration staging */
+    uint8_t stage[DG_XCP_STAGE_MAX];
+    dg_xcp_run_t run[DG_XCP_STAGE_RUNS];
+    uint8_t n_runs;
+    uint8_t run_open;        /* the last run takes a contiguous DOWNLOAD (SET_MTA and SHORT_UPLOAD close it) */
+    uint16_t st_len;         /* bytes staged */
+    uint16_t st_chk;         /* stage[0 .. st_chk): complete elements, each within its range */
+    uint16_t blk_hold;       /* open block: its bytes from here on are held back */
+    uint16_t blk_left;       /* open block: bytes DOWNLOAD_NEXT still owes (0: no block open) */
+    /* dynamic DAQ */
+    dg_xcp_daq_t daq[DG_XCP_DAQ_LISTS];
+    dg_xcp_odt_t odt[DG_XCP_ODTS];
+    dg_xcp_entry_t entry[DG_XCP_ENTRIES];
+    uint8_t daq_state;       /* 0 freed, 1 lists allocated, 2 ODTs allocated, 3 entries allocated */
+    uint8_t n_daq;
+    uint8_t n_odt;
+    uint8_t n_entry;
+    uint8_t ptr_valid;       /* SET_DAQ_PTR: list ptr_daq, absolute ODT ptr_odt, entry ptr_entry */
+    uint8_t ptr_daq;
+    uint8_t ptr_odt;
+    uint8_t ptr_entry;
+    /* counters (saturating) */
+    uint32_t frames;         /* command packets handled (dg_xcp_rx calls) */
+    uint32_t ignored;        /* packets before CONNECT: no answer */
+    uint32_t positive;       /* positive responses */
+    uint32_t synch;          /* SYNCH, answered ERR_CMD_SYNCH */
+    uint32_t cmd_unknown;    /* refusals by error code */
+    uint32_t cmd_syntax;
+    uint32_t out_of_range;
+    uint32_t write_protected;
+    uint32_t access_denied;
+    uint32_t access_locked;
+    uint32_t sequence;
+    uint32_t daq_config;
+    uint32_t daq_active;
+    uint32_t memory_overflow;
+    uint32_t bad_key;        /* UNLOCKs with a wrong key (also counted in access_locked) */
+    uint32_t stage_dropped;  /* staged bytes discarded (a refused transfer, an abandoned element or block) */
+    uint32_t commits;        /* dg_xcp_commit calls that changed memory */
+    uint32_t committed;      /* bytes written by them */
+    uint32_t daq_sent;       /* DAQ packets written by dg_xcp_event */
+    uint32_t daq_overruns;   /* ODTs that did not fit */
+} dg_xcp_t;
+
+void dg_xcp_init(dg_xcp_t *x, const dg_xcp_cfg_t *cfg);
+/* One received command packet (data[0 .. len)). Writes the response (0 or 1 packet, at most
+ * DG_XCP_MAX_CTO bytes) into resp and returns its length (0: no response). */
+uint32_t dg_xcp_rx(dg_xcp_t *x, const uint8_t *data, uint32_t len, uint32_t now_us, uint8_t *resp);
+/* The control step boundary (call before the step computes): copies every complete staged element
+ * into memory; returns 1 when calibration memory changed (the caller re-derives what depends on it). */
+uint32_t dg_xcp_commit(dg_xcp_t *x);
+/* Event channel ch (0: the control step) at now_us: samples every running DAQ list on it into at most
+ * max_dto packets dto[i][0 .. dto_len[i]); returns their count. A list whose ODTs do not all fit is
+ * not sent and its ODTs are counted in daq_overruns. */
+uint32_t dg_xcp_event(dg_xcp_t *x, uint8_t ch, uint32_t now_us, uint8_t dto[][DG_XCP_MAX_DTO], uint8_t *dto_len,
+                      uint32_t max_dto);
+/* The key of a seed for a resource (the master's mirror: hil/xcp/seedkey.py). Writes DG_XCP_KEY_BYTES
+ * into key and returns that count; 0 (nothing written) for a seed of another length. */
+uint32_t dg_xcp_key(const uint8_t *seed, uint32_t seed_len, uint8_t resource, uint8_t *key);
+
+#endif /* DG_XCP_H */

@@ -14,9 +14,12 @@
 
 #include <stdint.h>
 #include "dg_ecu.h"
+#include "dg_xcp.h"
 
 #define DG_COMM_RX_FRAMES 4U  /* CrankTooth, CamEdge, EngineSensors, SpeedReference */
-#define DG_COMM_TX_FRAMES 4U  /* InjectorCommand (twice), EcuStatus, EcuMode */
+#define DG_COMM_STEP_FRAMES 4U  /* a step's own: InjectorCommand (twice), EcuStatus, EcuMode */
+#define DG_COMM_DAQ_FRAMES 8U   /* XCP DAQ packets at most per step (more ODTs: counted as overruns) */
+#define DG_COMM_TX_FRAMES (DG_COMM_STEP_FRAMES + DG_COMM_DAQ_FRAMES)
 #define DG_COMM_MAX_DELTA 2U  /* a counter jump of 2 is accepted (one frame lost), more is refused */
 #define DG_COMM_MAX_DELTA_TOOTH 6U  /* CrankTooth: up to five lost, bridged by the tooth count */
 
@@ -43,6 +46,9 @@ typedef struct {
     uint32_t mode_t_us;                  /* background clock: the last EcuMode (or step) it saw */
     uint32_t mode_steps;                 /* the ECU's step count then */
     uint8_t have_mode;                   /* the background has run once */
+    uint8_t cal_changes;                 /* calibration switches at a step boundary (mod 256) */
+    uint32_t cal_faults;                 /* dg_cal_derive refusals after a switch (none while XCP's ranges hold) */
+    dg_xcp_t xcp;                        /* the XCP slave on XcpCmd / XcpRes (dg_comm_xcp.c) */
 } dg_comm_t;
 
 uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);
@@ -55,6 +61,13 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
  * injection, when inj->cylinder is not 0, and the status. Returns how many it wrote to out. */
 uint32_t dg_comm_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out);
 uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out);
+/* XCP on CAN (dg_comm_xcp.c): the slave's configuration (the calibration pages, their reference pages,
+ * the speed axis and dg_meas as segments; dg_cal_objs as its objects), an XcpCmd frame's answer (0 or 1
+ * XcpRes frame, padded to 8 bytes), and a step's boundary: dg_meas filled, staged calibration switched
+ * (then re-derived), DAQ sampled into at most room frames. */
+void dg_comm_xcp_init(dg_xcp_t *x);
+uint32_t dg_comm_xcp_rx(dg_xcp_t *x, uint32_t now_us, const uint8_t *data, uint32_t len, dg_frame_t *out);
+uint32_t dg_comm_xcp_step(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *out, uint32_t room);
 /* Fill CRC and counter of an outgoing E2E frame (data[0] CRC, low nibble of data[1] counter). */
 void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
 

@@ -74,6 +74,7 @@ void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data)
 void dg_comm_init(dg_comm_t *c)
 {
     (void)memset(c, 0, sizeof(*c));
+    dg_comm_xcp_init(&c->xcp);
 }
 
 static int32_t rx_index(uint32_t id)
@@ -196,6 +197,7 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     n++;
     tx_mode(c, e, &out[n]);
     n++;
+    n += dg_comm_xcp_step(c, e, &out[n], DG_COMM_TX_FRAMES - n);
     return n;
 }
 
@@ -208,6 +210,10 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
 {
     int32_t k = rx_index(id);
     uint32_t n = 0U;
+    if ((id == DG_CAN_XCP_CMD_FRAME_ID) && (data != NULL) && (len <= 8U)) {
+        /* XCP: its own checks (no E2E); any length up to 8 (a master may not pad) */
+        return dg_comm_xcp_rx(&c->xcp, e->crank.last_t_us, data, len, out);
+    }
     if (k < 0) {
         count(&c->bad_id);
         return 0U;

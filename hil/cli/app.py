@@ -11,6 +11,7 @@ from controllers.registry import ALL_NAMES, ECU_GOVERNORS
 from controllers.identify import IdentificationError
 from hil.cli.parser import build_parser
 from hil.cli.tuning import cmd_tune
+from hil.cli.xcp import cmd_xcp
 from plant.params import ParameterError, load_engine_params
 from plant.scenarios import ALL_SCENARIO_NAMES, SCENARIO_NAMES, ScenarioError
 
@@ -370,7 +371,7 @@ def _cmd_typetest(args) -> int:
     return 0
 
 
-COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "tune": cmd_tune,
+COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "tune": cmd_tune, "xcp": cmd_xcp,
             "generate": _cmd_generate,
             "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant, "budget": _cmd_budget,
             "params": _cmd_params, "scenarios": _cmd_scenarios, "typetest": _cmd_typetest}

@@ -127,6 +127,19 @@ def build_parser() -> argparse.ArgumentParser:
     seed(i, "of the identification runs")
     engine_file(i)
 
+    xc = sub.add_parser("xcp", help="pyxcp as the XCP master of the firmware during a SIL run: read and write calibration "
+                                     "values by their A2L names, record DAQ at the control step (MDF4, CSV)")
+    xc.add_argument("--list", action="store_true", help="list the calibration values and measurements, with ranges")
+    xc.add_argument("--get", action="append", default=[], metavar="NAME@T",
+                    help="read NAME at T s simulated (repeatable), e.g. cal.pid_kp@1.0")
+    xc.add_argument("--set", action="append", default=[], metavar="NAME=V@T",
+                    help="write NAME (physical units; V,V.. for an array) at T s (repeatable), e.g. cal.pid_kp=0.8@1.0")
+    xc.add_argument("--daq", default="", metavar="NAME,..",
+                    help="measurements to record at every control step (DAQ, event channel 0), e.g. meas.x,meas.u")
+    xc.add_argument("--scenario", default="load_step", help="the SIL run's scenario (default load_step)")
+    xc.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC")
+    xc.add_argument("--out", type=Path, default=Path("build/xcp"), help="where the DAQ record goes (default build/xcp)")
+    seed(xc)
     tu = sub.add_parser("tune", help="tune the PID (PID-T) and the gain-scheduled PID (PID-GS) over closed loops; "
                                      "write a new design file with their gains")
     tu.add_argument("--design", type=t.design_file, default=Path("build/design/design.json"),

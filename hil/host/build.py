@@ -144,7 +144,7 @@ def _build_locked(variant: str, force: bool, generated: Path) -> Path:
         shutil.rmtree(out)
     objdir = out / "obj"
     objdir.mkdir(parents=True)
-    flags = STRICT + VARIANTS[variant] + ["-fPIC", f"-I{FIRMWARE / 'include'}", f"-I{generated}"]
+    flags = STRICT + VARIANTS[variant] + ["-fPIC", "-DDG_XCP_LINK_OFFSET", f"-I{FIRMWARE / 'include'}", f"-I{generated}"]
     objects = []
     for src in _sources(generated):
         obj = objdir / (src.stem + ".o")

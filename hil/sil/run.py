@@ -102,7 +102,8 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             faults: Faults = Faults(), wait_s: float = 0.5, log: LogPaths = None,
             expect: str | Expect | None = None, limits: Limits | None = None, preroll: bool = True,
             ecu_input: Callable[[str, int, bytes], None] | None = None,
-            recorder: Recorder | None = None, profile: dict[str, float] | None = None) -> SilResult:
+            recorder: Recorder | None = None, profile: dict[str, float] | None = None,
+            attach: Callable[[str, str], list[tuple[float, Callable[[], None]]]] | None = None) -> SilResult:
     """Both nodes in this process over a python-can bus; returns the judged run and the bench
     counters.
 
@@ -120,6 +121,9 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     recorder : where the rows go (e.g. one streaming to disk); default in memory
     profile : a dict the run's wall time is added to by part (:func:`hil.loop.firing.run_loop`), the
         governor's inputs split into the plant node's frame encoding and the rest (bus and ECU)
+    attach : called with (interface, channel) once the bus is up, before the run: a third node joins
+        the bus (an XCP master, :class:`hil.xcp.session.XcpSession`); it returns its actions,
+        (simulated time s, callable), run between frames when the plant's time reaches them
     """
     params = params if params is not None else load_engine_params()
     exp = expectation(expect, faults, effects)
@@ -158,6 +162,12 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
         raise
     gov = BusGovernor(controller, plant_bus, ecu=node, synchronous=synchronous, effects=effects, faults=faults,
                       seed=seed, wait_s=wait_s, frame_log=frame_log, label="SIL", close=close)
+    if attach is not None:
+        try:
+            gov.actions = sorted(attach(interface, chan), key=lambda a: a[0])
+        except BaseException:
+            close()
+            raise
     if profile is not None:
         gov.profile = profile
     res = run_loop(gov, controller, scenario, seed, params=params, expect=exp, limits=limits, preroll=preroll,

@@ -31,7 +31,7 @@ import can
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from hil.canbus import BusLoad, FrameLog, choice_value
+from hil.canbus import BusLoad, FrameCodec, FrameLog, choice_value
 from hil.loop.cyclic import CyclicSchedule, TelegraphSource
 from hil.loop.firing import Command, Status, Timing
 from hil.loop.verdict import ecu_report
@@ -78,6 +78,10 @@ class BusGovernor:
         self._replies: list[tuple[can.Message, Any]] = []  # (frame, decoded) taken off the bus, not yet read
         self._preroll = False
         self.profile: dict[str, float] | None = None  # see run_sil(profile=)
+        # (simulated time s, action): run between frames once the plant's time reaches it (an XCP
+        # master's commands during the run: hil.xcp.session)
+        self.actions: list[tuple[float, Callable[[], None]]] = []
+        self._xcp_ids = frozenset(FrameCodec().message(n).frame_id for n in ("XcpCmd", "XcpRes"))
         # the firmware's own timing when it runs here; an ECU elsewhere: design.toml's
         self.timing = Timing.of_firmware(ecu.lib) if ecu is not None else None
 
@@ -121,6 +125,8 @@ class BusGovernor:
             self.ecu.tick(seg.time_s)
         elif not self._preroll:
             self._await_answer(self.wait_s if control else 0.0)
+        while self.actions and self.actions[0][0] <= seg.time_s and not self._preroll:
+            self.actions.pop(0)[1]()
 
     def _send(self, msgs: list[can.Message], *, faults: bool) -> None:
         ecu = self.ecu
@@ -180,6 +186,8 @@ class BusGovernor:
         yield from pending
         while (m := self.bus.recv(timeout=0.0)) is not None:
             self._took(m)
+            if m.arbitration_id in self._xcp_ids:
+                continue  # XCP: between the ECU and a master; logged and counted, not the plant's
             v = self.plant.rx.check(m)
             if v.decoded is not None:
                 yield m, v.decoded
@@ -198,6 +206,8 @@ class BusGovernor:
             if m is None:
                 return
             self._took(m)
+            if m.arbitration_id in self._xcp_ids:
+                continue
             v = self.plant.rx.check(m)
             if v.decoded is not None:
                 self._replies.append((m, v.decoded))

@@ -1,0 +1,164 @@
+"""pyxcp as the XCP master of the firmware, over a python-can bus, configured in code.
+
+pyxcp 0.29's own configuration (its TOML, its command line) is not used: its legacy TOML swaps the
+master and slave IDs, and its application object parses ``sys.argv``. :func:`open_master` builds
+pyxcp's ``General`` and ``Transport`` objects from a traitlets ``Config`` directly, with the IDs of
+``hil/engine.dbc`` (XcpCmd: master to slave, XcpRes: slave to master), frames padded to 8 bytes,
+pyxcp's error handler off (a refusal raises at once, no retries) and the key function of
+:mod:`hil.xcp.seedkey`.
+
+pyxcp quirks this module works around (found by reading pyxcp 0.29.20):
+
+- ``Master.download`` does not split data longer than a frame, and ``push`` does not wait for the
+  responses: :meth:`XcpClient.write` sends SET_MTA and one DOWNLOAD per 6 bytes, each answered;
+- ``upload`` returns the padding of a padded response: reads go through ``fetch``;
+- ``import pyxcp`` replaces ``sys.excepthook``: it is put back.
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import Any, Callable
+
+import can
+
+_hook = sys.excepthook
+import pyxcp  # noqa: E402  (installs rich's excepthook; restored below)
+
+sys.excepthook = _hook
+from pyxcp.config import General, Transport  # noqa: E402
+from pyxcp.master import Master  # noqa: E402
+from pyxcp.transport.base import FrameAcquisitionPolicy, FrameCategory  # noqa: E402
+from pyxcp.types import XcpResponseError, XcpTimeoutError  # noqa: E402
+from traitlets.config import Config  # noqa: E402
+
+from hil.canbus import FrameCodec  # noqa: E402
+from hil.xcp.seedkey import key_for  # noqa: E402
+
+DOWNLOAD_CHUNK = 6  # MAX_CTO - 2
+ERROR_NAMES = {0x10: "ERR_CMD_BUSY", 0x11: "ERR_DAQ_ACTIVE", 0x20: "ERR_CMD_UNKNOWN", 0x21: "ERR_CMD_SYNTAX",
+               0x22: "ERR_OUT_OF_RANGE", 0x23: "ERR_WRITE_PROTECTED", 0x24: "ERR_ACCESS_DENIED",
+               0x25: "ERR_ACCESS_LOCKED", 0x29: "ERR_SEQUENCE", 0x2A: "ERR_DAQ_CONFIG", 0x30: "ERR_MEMORY_OVERFLOW"}
+
+
+class XcpError(RuntimeError):
+    """The slave refused a command (``code``: its XCP error code) or did not answer (``code`` None)."""
+
+    def __init__(self, what: str, code: int | None):
+        name = ERROR_NAMES.get(code, f"0x{code:02X}") if code is not None else "no answer"
+        super().__init__(f"{what}: {name}")
+        self.code = code
+
+
+def frame_ids(codec: FrameCodec | None = None) -> tuple[int, int]:
+    """(master to slave, slave to master) CAN IDs: XcpCmd and XcpRes of the DBC."""
+    codec = codec or FrameCodec()
+    return codec.message("XcpCmd").frame_id, codec.message("XcpRes").frame_id
+
+
+class DaqPolicy(FrameAcquisitionPolicy):
+    """Every DAQ packet pyxcp receives, with its frame's timestamp (ns): ``(t_ns, PID + data)``."""
+
+    def __init__(self):
+        super().__init__()
+        self.packets: queue.SimpleQueue = queue.SimpleQueue()
+
+    def feed(self, frame_category, counter, timestamp, payload):  # noqa: D401 (pyxcp's hook)
+        if frame_category == FrameCategory.DAQ:
+            self.packets.put((int(timestamp), bytes(payload)))
+
+    def finalize(self):
+        pass
+
+    def drain(self) -> list[tuple[int, bytes]]:
+        out = []
+        while not self.packets.empty():
+            out.append(self.packets.get())
+        return out
+
+
+def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisitionPolicy | None = None,
+                key: Callable[[int, bytes], bytes] = key_for, listener: bool = True) -> Master:
+    """A pyxcp ``Master`` on ``bus`` (which it then owns: it sets the bus's filters). ``listener``
+    False: no receive thread of pyxcp's; the caller feeds it (:func:`feed_from`)."""
+    master_id, slave_id = frame_ids()
+    c = Config()
+    c.Transport.layer = "CAN"
+    c.Transport.timeout = float(timeout_s)
+    c.Transport.create_daq_timestamps = True
+    c.Transport.Can.interface = "virtual"  # a known name; unused with a bus given
+    c.Transport.Can.can_id_master = master_id
+    c.Transport.Can.can_id_slave = slave_id
+    c.Transport.Can.max_dlc_required = True  # commands padded to the DBC's 8 bytes
+    c.Transport.Can.padding_value = 0
+    c.Transport.Can.use_default_listener = listener
+    c.General.disable_error_handling = True  # a refusal raises XcpResponseError at once
+    c.General.connect_retries = 0
+    c.General.seed_n_key_function = key
+    cfg = SimpleNamespace(general=General(config=c), transport=Transport(config=c))
+    return Master("can", config=cfg, policy=policy, transport_layer_interface=bus)
+
+
+def feed_from(master: Master) -> Callable[[can.Message], None]:
+    """A bus listener handing the slave's frames to ``master`` (the threadless form, for the lockstep bus)."""
+    slave_id = frame_ids()[1]
+
+    def on_frame(msg: can.Message) -> None:
+        if msg.arbitration_id == slave_id:
+            master.transport.data_received(bytes(msg.data), int(msg.timestamp * 1e9))
+    return on_frame
+
+
+@dataclass
+class XcpClient:
+    """An open XCP session: what ``dieselgov xcp`` and the tests do with the slave."""
+
+    master: Master
+    policy: DaqPolicy | None = None
+    sent: int = 0            # command frames sent by this client
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def _do(self, what: str, fn, *args):
+        self.sent += 1
+        try:
+            return fn(*args)
+        except XcpResponseError as exc:
+            raise XcpError(what, int(exc.get_error_code())) from None
+        except XcpTimeoutError:
+            raise XcpError(what, None) from None
+
+    def connect(self, *, unlock: str | None = "CALPAG DAQ") -> None:
+        self.master.transport.connect()
+        r = self._do("CONNECT", self.master.connect)
+        self.info = {"max_cto": r.maxCto, "max_dto": r.maxDto, "byte_order": str(r.commModeBasic.byteOrder)}
+        self._do("GET_COMM_MODE_INFO", self.master.getCommModeInfo)
+        if unlock:
+            self._do("UNLOCK", self.master.cond_unlock, unlock)
+
+    def close(self) -> None:
+        try:
+            self._do("DISCONNECT", self.master.disconnect)
+        finally:
+            self.master.close()
+
+    @property
+    def little_endian(self) -> bool:
+        return "INTEL" in self.info.get("byte_order", "INTEL").upper()
+
+    def read(self, address: int, n: int) -> bytes:
+        """n bytes from ``address`` (SET_MTA, then UPLOADs)."""
+        self._do(f"SET_MTA 0x{address:08X}", self.master.setMta, address, 0)
+        return bytes(self._do(f"UPLOAD {n} bytes at 0x{address:08X}", self.master.fetch, n))
+
+    def write(self, address: int, data: bytes) -> None:
+        """``data`` to ``address``: SET_MTA, then one DOWNLOAD per 6 bytes, each answered."""
+        self._do(f"SET_MTA 0x{address:08X}", self.master.setMta, address, 0)
+        for i in range(0, len(data), DOWNLOAD_CHUNK):
+            self._do(f"DOWNLOAD at 0x{address + i:08X}", self.master.download, bytes(data[i:i + DOWNLOAD_CHUNK]))
+
+    def command(self, name: str, *args):
+        """Any pyxcp Master method by name, errors as :class:`XcpError`."""
+        return self._do(name, getattr(self.master, name), *args)

@@ -20,12 +20,12 @@
 
 #if defined(DG_XCP_LINK_OFFSET)
 extern const char __ehdr_start[];
-static uint32_t link_addr(const void *p)
+static uint32_t link_addr(const uint8_t *p)
 {
-    return (uint32_t)((uintptr_t)p - (uintptr_t)__ehdr_start);
+    return (uint32_t)((uintptr_t)p - (uintptr_t)(const uint8_t *)__ehdr_start);
 }
 #else
-static uint32_t link_addr(const void *p)
+static uint32_t link_addr(const uint8_t *p)
 {
     return (uint32_t)(uintptr_t)p;
 }
@@ -58,12 +58,12 @@ void dg_comm_xcp_init(dg_xcp_t *x)
         segs[n].flags = DG_XCP_SEG_READ;
         n++;
     }
-    segs[n].addr = link_addr(dg_speed_axis);
+    segs[n].addr = link_addr((const uint8_t *)dg_speed_axis);
     segs[n].size = (uint32_t)sizeof(dg_speed_axis);
     segs[n].ptr = (uint8_t *)(uintptr_t)dg_speed_axis;
     segs[n].flags = DG_XCP_SEG_READ;
     n++;
-    segs[n].addr = link_addr(&dg_meas);
+    segs[n].addr = link_addr((const uint8_t *)&dg_meas);
     segs[n].size = (uint32_t)sizeof(dg_meas);
     segs[n].ptr = (uint8_t *)&dg_meas;
     segs[n].flags = DG_XCP_SEG_READ;

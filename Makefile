@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build check report sil faults soak budget fuzz test bench tune typetest clean
+.PHONY: setup demo identify generate build check report sil faults soak budget fuzz test bench tune typetest xcp clean
 
 setup: $(STAMP)
 
@@ -97,6 +97,13 @@ faults: $(HOST)
 ## soak: one long SIL run on the lockstep bus (3 600 s simulated), peak memory against 300 MB
 soak: $(HOST)
 	$(PY) -m hil.study.bench soak
+
+## xcp: pyxcp as the XCP master of the firmware during a SIL run (load_step, PID): reads Kp, halves it live,
+## reads it back, records DAQ of speed, fuel and disturbance at every control step (build/xcp/: MDF4 and CSV).
+## XCP_ARGS replaces the example (`.venv/bin/python -m hil.cli xcp --help`; --list names every value)
+XCP_ARGS ?= --governor PID --get cal.pid_kp@0.5 --set cal.pid_kp=0.64@1.0 --get cal.pid_kp@1.1 --daq meas.x,meas.u,meas.z2
+xcp: $(HOST)
+	$(DG) xcp $(XCP_ARGS) --out build/xcp
 
 ## budget: cycles per 120 deg window of all CPU work (interrupts through the port layer, the memory system),
 ## the firmware cross-compiled for PowerPC and emulated, over the scenarios and fault runs (installs Debian's

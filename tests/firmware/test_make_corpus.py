@@ -24,4 +24,4 @@ def test_a_bench_seed_is_made_from_the_sil_runs_frames():
     mc = _module()
     seed = mc.bench_seed("PID", "steady", 0.1, max_frames=50, start=0)
     assert len(seed) > 50 * 9  # every frame an opcode, an ID and its bytes
-    assert mc.ECU_TX == {mc.frame_id(n) for n in ("InjectorCommand", "EcuStatus", "EcuMode")}
+    assert mc.ECU_TX == {mc.frame_id(n) for n in ("InjectorCommand", "EcuStatus", "EcuMode", "XcpRes")}

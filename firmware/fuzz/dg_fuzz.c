@@ -15,6 +15,9 @@
  *   decoder  dg_crank_tooth, dg_crank_cam, dg_crank_lost called directly on the ECU's decoder
  *   check    dg_comm_background(now): the background check (stall, reference age) and EcuMode when due
  *   time     the harness clock advanced (by up to 2^32 - 1 us: the timer wraps)
+ *   xcp      an XCP command packet (raw, or one of the slave's commands, an unlock, a block transfer,
+ *            a DAQ set-up), a commit or a DAQ event, through the XCP slave of dg_fuzz_xcp.c: its own
+ *            state over its own guarded memory, reset for every input, with its own invariants
  *
  * After every event the invariants below are checked; a violation prints what was wrong and
  * aborts (libFuzzer saves the input). Then a clean, E2E-valid stream of an engine turning at a
@@ -183,10 +186,12 @@ static void write_stats(void)
     }
     (void)fprintf(f, "inputs %llu\nframes_fuzz %llu\nframes_clean %llu\ndecoder_calls %llu\n"
                      "recover_steps_total %llu\nrecover_steps_worst %llu\nnot_recovered %llu\nfindings %llu\n"
-                     "clean_steps %u\nchecked_from_step %u\n",
+                     "clean_steps %u\nchecked_from_step %u\n"
+                     "xcp_frames %llu\nxcp_positive %llu\nxcp_refused %llu\nxcp_commits %llu\nxcp_dtos %llu\n",
                   st_inputs, st_frames_fuzz, st_frames_clean, st_decoder_calls, st_recover_steps,
                   st_recover_worst, st_not_recovered, st_findings, (unsigned)(6U * FZ_CLEAN_CYCLES),
-                  (unsigned)(6U * (FZ_CLEAN_CYCLES - FZ_CHECK_CYCLES)));
+                  (unsigned)(6U * (FZ_CLEAN_CYCLES - FZ_CHECK_CYCLES)), st_xcp_frames, st_xcp_positive,
+                  st_xcp_refused, st_xcp_commits, st_xcp_dtos);
     (void)fclose(f);
 }
 
@@ -235,6 +240,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     fz.now = rd32(&r);
     start = rd8(&r);
     fz_check_state();
+    fz_xcp_reset();
     while (r.i < r.n) {
         const uint8_t op = rd8(&r);
         switch (op % 16U) {
@@ -274,8 +280,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         case 13U:
             ev_check();
             break;
-        default:
+        case 14U:
             ev_time(&r);
+            break;
+        default:
+            ev_xcp(&r);
             break;
         }
     }
@@ -291,6 +300,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                       (unsigned)fz.ecu.crank.synced, (unsigned)fz.ecu.crank.phase_known, (unsigned)fz.ecu.last.mode,
                       (unsigned long)fz.ecu.status);
     }
+    fz_xcp_finish();
     fz_recover(law, start);
     return 0;
 }

@@ -1,6 +1,7 @@
 /* dieselgov fuzz target: what its parts share (dg_fuzz.c: the entry points, the state and the
  * invariants; dg_fuzz_frames.c: the CAN frame events; dg_fuzz_decoder.c: the decoder called
- * directly; dg_fuzz_recover.c: the clean stream after the fuzz). See dg_fuzz.c for the input format. */
+ * directly; dg_fuzz_recover.c: the clean stream after the fuzz; dg_fuzz_xcp.c: the XCP slave). See
+ * dg_fuzz.c for the input format. */
 #ifndef DG_FUZZ_H
 #define DG_FUZZ_H
 
@@ -132,6 +133,16 @@ void ev_decoder_lost(fz_reader_t *r);
 
 /* dg_fuzz_recover.c: the clean stream after the fuzz; governing must resume */
 void fz_recover(uint8_t law, uint8_t start);
+
+/* dg_fuzz_xcp.c: the XCP slave (its own state and memory, reset per input), opcode 15 */
+extern unsigned long long st_xcp_frames;
+extern unsigned long long st_xcp_positive;
+extern unsigned long long st_xcp_refused;
+extern unsigned long long st_xcp_commits;
+extern unsigned long long st_xcp_dtos;
+void fz_xcp_reset(void);
+void ev_xcp(fz_reader_t *r);
+void fz_xcp_finish(void);
 
 /* --- the wheel: positions 0 .. 2E-1 of the cycle (rev = q / E, tooth = q % E) ---------------- */
 

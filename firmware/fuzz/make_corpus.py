@@ -9,7 +9,7 @@ decoder calls, stalls, the timer's wrap). Deterministic: the same files every ti
 
 The input format is the one dg_fuzz.c reads: a header of 7 bytes (select, warm-start fuel, initial
 timer value, the clean stream's start position), then events, each an opcode (its value modulo
-16) and its arguments, little endian.
+16) and its arguments, little endian (opcode 15: the XCP slave's event, dg_fuzz_xcp.c).
 """
 
 from __future__ import annotations
@@ -24,7 +24,11 @@ if str(ROOT) not in sys.path:
 
 # opcodes (dg_fuzz.c, LLVMFuzzerTestOneInput)
 OP_TOOTH, OP_CAM, OP_SENSORS, OP_REFERENCE, OP_PAYLOAD, OP_RAW = 0, 3, 4, 5, 6, 7
-OP_BURST, OP_DEC_TOOTH, OP_DEC_CAM, OP_DEC_LOST, OP_CHECK, OP_TIME = 8, 10, 11, 12, 13, 14
+OP_BURST, OP_DEC_TOOTH, OP_DEC_CAM, OP_DEC_LOST, OP_CHECK, OP_TIME, OP_XCP = 8, 10, 11, 12, 13, 14, 15
+# the XCP event's sub-operations (dg_fuzz_xcp.c) and its SET_MTA address table's indices
+XCP_RAW, XCP_CMD, XCP_UNLOCK, XCP_MTA, XCP_COMMIT, XCP_EVENT, XCP_CONNECT, XCP_DOWNLOAD, XCP_BLOCK, XCP_DAQ, \
+    XCP_TIME, XCP_DISCONNECT = 0, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15
+XCP_AT_CAL, XCP_AT_U32, XCP_AT_RO, XCP_AT_I32, XCP_AT_U8, XCP_AT_MEAS, XCP_AT_TOP = 0, 1, 3, 6, 8, 10, 12
 from hil.canbus import frame_id, load_database  # noqa: E402  (the IDs from the DBC)
 
 # ev_raw's selector: 0..159 a receive ID (sel % 4), 160..239 another (sel % 6 of its table), by frame name
@@ -136,7 +140,37 @@ def hand_seeds() -> dict[str, bytes]:
     g += reference(2000, 2000) + reference(0, 0) + sensors(0) + sensors(655.35)
     g += struct.pack("<BHB", OP_TIME, 0xFFFF, 16) + bytes([OP_CHECK]) + burst(116, 600)
     seeds["garbage.bin"] = bytes(g)
+    seeds["xcp-session.bin"] = xcp_session()
     return seeds
+
+
+def xcp(*args: int) -> bytes:
+    return bytes([OP_XCP, *args])
+
+
+def xcp_session() -> bytes:
+    """An XCP session on the fuzz target's slave (dg_fuzz_xcp.c): CONNECT, both unlocks, downloads
+    normal and in a block with commits between, a refused value and refused writes, a DAQ list with a
+    timestamp sampled at a few events, truncated and unknown packets, DISCONNECT; then the ECU's
+    clean stream as for every input."""
+    s = bytearray(header(t0_us=5000, start=0))
+    s += reference(1200, 100) + sensors(150) + burst(116, 833, position=0)  # the ECU governs meanwhile
+    s += xcp(XCP_CONNECT) + xcp(XCP_UNLOCK, 0) + xcp(XCP_UNLOCK, 1)
+    s += xcp(XCP_MTA, XCP_AT_CAL, 0) + xcp(XCP_DOWNLOAD, 3, *struct.pack("<hh", -700, 900)) + xcp(XCP_COMMIT)
+    s += xcp(XCP_MTA, XCP_AT_U32, 0) + xcp(XCP_BLOCK, 1, *struct.pack("<II", 100000, 42)) + xcp(XCP_COMMIT)
+    s += xcp(XCP_MTA, XCP_AT_I32, 0) + xcp(XCP_BLOCK, 9, *struct.pack("<iiii", 1, -1, 6, 2)) + xcp(XCP_COMMIT)
+    s += xcp(XCP_MTA, XCP_AT_U8, 0) + xcp(XCP_BLOCK, 60 + 13, *range(20)) + xcp(XCP_COMMIT)  # one frame lost
+    s += xcp(XCP_MTA, XCP_AT_RO, 0) + xcp(XCP_DOWNLOAD, 0, 1)
+    s += xcp(XCP_MTA, XCP_AT_MEAS, 0) + xcp(XCP_DOWNLOAD, 1, 1, 2)
+    s += xcp(XCP_MTA, XCP_AT_TOP, 12) + xcp(XCP_CMD, 1, 9, 4)  # UPLOAD 4 from 2^32 - 4
+    s += xcp(XCP_DAQ, 0, 1, 1, 10, 1, 25, 0, 40, 0, 2, 10, 3, 25, 2, 40, 1, 1)
+    for _ in range(3):
+        s += xcp(XCP_EVENT, 0, 16) + xcp(XCP_TIME, 0x10, 0x27, 0)
+    s += xcp(XCP_EVENT, 0, 1) + xcp(XCP_EVENT, 1, 16)
+    s += xcp(XCP_RAW, 1, 0xF6) + xcp(XCP_RAW, 3, 0xF0, 5, 1) + xcp(XCP_RAW, 2, 0xC0, 0) + xcp(XCP_RAW, 0)
+    s += xcp(XCP_DISCONNECT) + xcp(XCP_EVENT, 0, 16) + xcp(XCP_RAW, 1, 0xFD)
+    s += burst(116, 833) + bytes([OP_CHECK])
+    return bytes(s)
 
 
 def main(argv: list[str]) -> int:

@@ -1,5 +1,8 @@
 """`make fuzz`: build the fuzz target, run libFuzzer for a while, measure line coverage, report.
 
+The target fuzzes the CAN frame handlers and the crank/cam decoder, and the XCP slave
+(dg_fuzz_xcp.c: its command packets, commits and DAQ events).
+
 Run from the repository root (``python firmware/fuzz/run.py --seconds 600``). Steps:
 
 1. the generated sources (checked by ``hil.host.build.generated_folder``; `make fuzz` generates them first);
@@ -225,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{'' if args.recovery else ' when the recovery assertion is on'})")
         if st.get("not_recovered"):
             print(f"fuzz: {st['not_recovered']} inputs after which governing did not resume (not asserted)")
+        if st.get("xcp_frames"):
+            print(f"fuzz: XCP: {st['xcp_frames']} command packets through dg_xcp_rx ({st.get('xcp_positive', 0)} "
+                  f"answered positively, {st.get('xcp_refused', 0)} refused), {st.get('xcp_commits', 0)} commits that "
+                  f"wrote memory, {st.get('xcp_dtos', 0)} DAQ packets")
     print("fuzz: line coverage (replay of the final corpus, llvm-cov; build/fuzz/coverage.txt):")
     for name, n, missed in rows:
         print(f"  {name:<16} {100.0 * (n - missed) / max(n, 1):5.1f} %  ({n - missed} of {n} lines)")

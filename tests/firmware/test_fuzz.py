@@ -116,6 +116,26 @@ def test_an_undefined_status_bit_is_a_finding(replay):
 
 
 @needs_clang
+def test_the_xcp_memory_check_is_a_finding(replay):
+    # pretend the slave's int16[4] were read-only: the XCP seed's download into it must abort
+    proc = _replay(replay("-DDG_FUZZ_XCP_CHECK_FIRES=1"), CORPUS / "xcp-session.bin")
+    assert proc.returncode != 0
+    assert "invariant violated: XCP: a byte outside the writable objects changed" in proc.stderr
+
+
+@needs_clang
+def test_the_xcp_seed_drives_the_slave(replay, tmp_path):
+    stats = tmp_path / "stats.txt"
+    env = {"PATH": "/usr/bin:/bin", "ASAN_OPTIONS": "detect_leaks=0", "DG_FUZZ_STATS": str(stats)}
+    proc = subprocess.run([str(replay()), str(CORPUS / "xcp-session.bin")], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    st = run.read_stats(stats)
+    assert st["xcp_frames"] > 40 and st["xcp_positive"] > 20 and st["xcp_refused"] >= 5
+    assert st["xcp_commits"] >= 2 and st["xcp_dtos"] == 6
+
+
+@needs_clang
 @pytest.mark.parametrize("name", sorted(OPEN_FINDINGS))
 def test_open_findings_keep_the_per_frame_invariants(replay, name):
     proc = _replay(replay("-DDG_FUZZ_RECOVERY=0"), FINDINGS / name)

@@ -983,3 +983,51 @@ def test_big_endian_build_reports_and_uses_motorola_order(big_endian):
     s.ok(0xE0, 0x10, 0, 0, 0, 0, 1, 0)
     s.ok(0xDE, 1, 0, 0)
     assert s.event(now=0x01020304) == [bytes([0, 1, 2, 3, 4, 1, 2])]
+
+
+# --- more of the session ------------------------------------------------------------------------------------
+
+
+def test_connect_while_connected_starts_a_new_session(slave):
+    slave.connect()
+    daq_setup(slave, [(False, [[(MEAS, 1)]])])
+    slave.ok(0xDD, 1)
+    slave.set_mta(I32)
+    slave.ok(0xF0, 6, *le("ih", 1, 0))  # one int32 and half of the next
+    assert slave.ok(0xFF, 0) == bytes([0xFF, 0x05, 0x80, 0x08, 0x08, 0x00, 0x01, 0x01])
+    assert slave.x.locked == 0x05 and slave.x.n_daq == 0 and slave.event() == []
+    slave.refused(E_LOCKED, 0xF0, 2, 0, 0)
+    assert slave.commit() == 1 and slave.mem(I32, 8) == bytes(le("i", 1)) + bytes(4)  # the acknowledged element
+
+
+def test_a_new_seed_replaces_the_last(slave):
+    slave.connect(unlock=())
+    old = slave.ok(0xF8, 0, 1)[2:6]
+    new = slave.ok(0xF8, 0, 1)[2:6]
+    assert new != old
+    slave.refused(E_LOCKED, 0xF7, 4, *key_for(1, old))
+    slave.connect(unlock=())
+    seed = slave.ok(0xF8, 0, 1)[2:6]
+    slave.refused(E_LOCKED, 0xF7, 6, *key_for(1, seed), 0, 0)  # the key's length byte says 6
+    assert slave.x.bad_key == 2
+
+
+def test_download_length_limits(slave, firmware):
+    _ffi, lib = firmware
+    slave.connect()
+    slave.set_mta(BIG)
+    for n in (lib.DG_XCP_BLOCK_MAX + 1, 255):
+        slave.refused(E_RANGE, 0xF0, n, 1, 2, 3, 4, 5, 6)
+    assert slave.x.st_len == 0
+
+
+def test_start_stop_synch_stops_the_selected(slave):
+    slave.connect()
+    daq_setup(slave, [(False, [[(MEAS, 1)]]), (False, [[(MEAS + 1, 1)]])])
+    slave.ok(0xDD, 1)
+    assert [d[0] for d in slave.event()] == [0, 1]
+    slave.ok(0xDE, 2, *u16(1))  # select list 1
+    slave.ok(0xDD, 2)           # stop the selected
+    assert [d[0] for d in slave.event()] == [0]
+    slave.ok(0xDD, 2)           # nothing selected any more: as it is
+    assert [d[0] for d in slave.event()] == [0]

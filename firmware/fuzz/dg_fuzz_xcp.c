@@ -1,6 +1,6 @@
 /* dieselgov fuzz target: the XCP slave (dg_xcp.h) under the fuzzer (see dg_fuzz.c, opcode 15).
  *
- * A slave of its own, reset for every input, over a static buffer: guard bytes, a calibration
+ * A slave of its own, reset (and connected) for every input, over a static buffer: guard bytes, a calibration
  * segment (read and write) holding objects of every element size with padding between them and a
  * read-only object, guard bytes, a measurement segment (read only), guard bytes; and a readable
  * segment ending at 2^32 (an address arithmetic that wraps would show there). The XCP event reads
@@ -405,6 +405,7 @@ void fz_xcp_reset(void)
     if (fx.cfg_ok == 0U) {
         fz_fail("XCP: the harness's configuration was refused", 0U, 0U);
     }
+    (void)fx_rx2(DG_XCP_CMD_CONNECT, 0U); /* connected from the start: the fuzz reaches the commands */
 }
 
 void ev_xcp(fz_reader_t *r)

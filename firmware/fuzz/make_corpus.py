@@ -141,11 +141,81 @@ def hand_seeds() -> dict[str, bytes]:
     g += struct.pack("<BHB", OP_TIME, 0xFFFF, 16) + bytes([OP_CHECK]) + burst(116, 600)
     seeds["garbage.bin"] = bytes(g)
     seeds["xcp-session.bin"] = xcp_session()
+    seeds["xcp-commands.bin"] = xcp_commands()
     return seeds
 
 
 def xcp(*args: int) -> bytes:
     return bytes([OP_XCP, *args])
+
+
+# the command codes of the XCP event's sub-operation 4 (fx_codes in dg_fuzz_xcp.c), by index
+XCP_CODES = (0xFF, 0xFE, 0xFD, 0xFC, 0xFB, 0xFA, 0xF8, 0xF7, 0xF6, 0xF5, 0xF4, 0xF0, 0xEF, 0xE2, 0xE1, 0xE0, 0xDE,
+             0xDD, 0xDA, 0xD9, 0xD7, 0xD6, 0xD5, 0xD4, 0xD3)
+
+
+def xcp_cmd(code: int, *args: int) -> bytes:
+    """A packet of code and args (1..8 bytes) through the XCP event's sub-operation 4."""
+    assert len(args) <= 7
+    return xcp(XCP_CMD, len(args), XCP_CODES.index(code), *args)
+
+
+def xcp_commands() -> bytes:
+    """Every command of the XCP slave whole and cut short, the text uploads, a wrong key, the DAQ
+    refusals (a running list, pools, sequence), SYNCH; then the ECU's clean stream."""
+    le32 = lambda v: tuple(struct.pack("<I", v))  # noqa: E731
+    cal, meas = 0x40000000, 0x40001000
+    full = {0xFF: (0,), 0xFE: (), 0xFD: (), 0xFC: (), 0xFB: (), 0xFA: (1,), 0xF8: (0, 1), 0xF7: (4, 1, 2, 3, 4),
+            0xF6: (0, 0, 0, *le32(meas)), 0xF5: (4,), 0xF4: (4, 0, 0, *le32(meas + 2)), 0xF0: (2, 1, 0),
+            0xEF: (2, 1, 0), 0xE2: (0, 0, 0, 0, 0), 0xE1: (0xFF, 2, 0, *le32(meas)), 0xE0: (0x10, 0, 0, 0, 0, 1, 0),
+            0xDE: (2, 0, 0), 0xDD: (1,), 0xDA: (), 0xD9: (), 0xD7: (0, 0, 0), 0xD6: (), 0xD5: (0, 1, 0),
+            0xD4: (0, 0, 0, 1), 0xD3: (0, 0, 0, 0, 1)}
+    s = bytearray(header(t0_us=7000, start=9, select=1, clean_law=1))
+    s += reference(1200, 100, governor=1) + sensors(150) + burst(116, 833, position=0)
+    s += xcp(XCP_CONNECT)
+    for code, args in full.items():
+        if code in (0xFF, 0xFE, 0xF7):
+            continue
+        s += xcp_cmd(code, *args)
+        if args:
+            s += xcp_cmd(code, *args[:len(args) // 2])  # cut short
+    s += xcp_cmd(0xFA, 1) + xcp_cmd(0xF5, 7) + xcp_cmd(0xF5, 7) + xcp_cmd(0xF5, 7)  # the id, then past it
+    s += xcp_cmd(0xD7, 0, 0, 0) + xcp_cmd(0xF5, 7) + xcp_cmd(0xF5, 5) + xcp_cmd(0xD7, 0, 1, 0)
+    s += xcp_cmd(0xF8, 1, 1) + xcp_cmd(0xF8, 0, 2) + xcp_cmd(0xF7, 4, 0, 0, 0, 0)  # no seed; a key without one
+    s += xcp_cmd(0xF8, 0, 1) + xcp_cmd(0xF8, 1, 1) + xcp_cmd(0xF7, 4, 1, 2, 3, 4)  # a wrong key: disconnected
+    s += xcp_cmd(0xFD) + xcp(XCP_CONNECT) + xcp(XCP_UNLOCK, 0) + xcp(XCP_UNLOCK, 1) + xcp_cmd(0xF8, 0, 1)
+    s += xcp_cmd(0xD6) + xcp_cmd(0xD4, 0, 0, 0, 1) + xcp_cmd(0xD5, 0, 5, 0) + xcp_cmd(0xD5, 0, 2, 0)
+    s += xcp_cmd(0xD5, 0, 1, 0) + xcp_cmd(0xD3, 0, 0, 0, 0, 1) + xcp_cmd(0xD4, 0, 0, 0, 17) + xcp_cmd(0xD4, 0, 0, 0, 2)
+    s += xcp_cmd(0xD4, 0, 0, 0, 1) + xcp_cmd(0xD3, 0, 0, 0, 0, 8) + xcp_cmd(0xD3, 0, 0, 0, 0, 7)
+    s += xcp_cmd(0xD3, 0, 0, 0, 0, 1) + xcp_cmd(0xD3, 0, 0, 0, 1, 7) + xcp_cmd(0xD4, 0, 1, 0, 1)
+    s += xcp_cmd(0xE1, 0xFF, 1, 0, *le32(meas)) + xcp_cmd(0xE2, 0, 0, 0, 0, 0)
+    s += xcp_cmd(0xE1, 0xFF, 4, 0, *le32(meas)) + xcp_cmd(0xE1, 0xFF, 4, 0, *le32(meas))
+    s += xcp_cmd(0xE1, 0xFF, 3, 0, *le32(meas)) + xcp_cmd(0xE1, 0x00, 1, 0, *le32(meas))
+    s += xcp_cmd(0xE1, 0xFF, 1, 1, *le32(meas)) + xcp_cmd(0xE1, 0xFF, 1, 0, *le32(cal - 1))
+    s += xcp_cmd(0xE0, 0x10, 0, 0, 0, 0, 1, 0) + xcp_cmd(0xE0, 0x02, 0, 0, 0, 0, 1, 0)
+    s += xcp_cmd(0xE0, 0x00, 0, 0, 1, 0, 1, 0) + xcp_cmd(0xE0, 0x00, 0, 0, 0, 0, 2, 0)
+    s += xcp_cmd(0xDE, 1, 0, 0) + xcp_cmd(0xE2, 0, 0, 0, 0, 0) + xcp_cmd(0xE0, 0, 0, 0, 0, 0, 1, 0)
+    s += xcp_cmd(0xDE, 1, 1, 0) + xcp_cmd(0xDE, 3, 0, 0) + xcp_cmd(0xDD, 3) + xcp(XCP_EVENT, 0, 2)
+    s += xcp_cmd(0xDE, 2, 0, 0) + xcp_cmd(0xDD, 2) + xcp_cmd(0xDD, 0) + xcp(XCP_EVENT, 0, 2)
+    s += xcp_cmd(0xF6, 0, 0, 0, *le32(cal + 0x50)) + xcp(XCP_BLOCK, 20, *range(27)) + xcp_cmd(0xFC)
+    s += xcp_cmd(0xEF, 3, 1, 2, 3) + xcp(XCP_COMMIT)
+    # session refusals: CONNECT cut short or in another mode, UNLOCK cut short, extension, sizes, denied reads
+    s += xcp(XCP_RAW, 1, 0xFF) + xcp_cmd(0xFF, 1) + xcp(XCP_RAW, 1, 0xF7) + xcp_cmd(0xF7, 5, 1, 2)
+    s += xcp_cmd(0xF6, 0, 0, 1, *le32(meas)) + xcp_cmd(0xF5, 0) + xcp_cmd(0xF5, 8) + xcp_cmd(0xF4, 8, 0, 0, *le32(meas))
+    s += xcp_cmd(0xF4, 2, 0, 0, *le32(meas - 1)) + xcp_cmd(0xF6, 0, 0, 0, *le32(0xFFFFFFFF)) + xcp_cmd(0xF5, 2)
+    s += xcp(XCP_CONNECT) + xcp_cmd(0xF8, 1, 1) + xcp(XCP_UNLOCK, 0)
+    # staging: an element across a commit, a block closed by a DOWNLOAD, a start inside an element,
+    # a DOWNLOAD too long, the runs and the stage full
+    s += xcp_cmd(0xF6, 0, 0, 0, *le32(cal + 0x28)) + xcp(XCP_DOWNLOAD, 5, 1, 0, 0, 0, 2, 0) + xcp(XCP_COMMIT)
+    s += xcp(XCP_DOWNLOAD, 1, 0, 0) + xcp(XCP_COMMIT)
+    s += xcp_cmd(0xF6, 0, 0, 0, *le32(cal)) + xcp_cmd(0xF0, 8, 1, 0, 2, 0, 3, 0) + xcp_cmd(0xF0, 2, 4, 0)
+    s += xcp_cmd(0xF6, 0, 0, 0, *le32(cal + 1)) + xcp_cmd(0xF0, 1, 0) + xcp_cmd(0xF0, 253, 0, 0, 0, 0, 0)
+    for i in range(9):
+        s += xcp_cmd(0xF6, 0, 0, 0, *le32(cal + 0x50 + i)) + xcp_cmd(0xF0, 1, i)
+    s += xcp(XCP_COMMIT) + xcp_cmd(0xF6, 0, 0, 0, *le32(cal + 0x50))
+    s += xcp(XCP_BLOCK, 33, *range(40)) + xcp(XCP_BLOCK, 1, *range(8)) + xcp(XCP_COMMIT) + xcp_cmd(0xFE)
+    s += burst(116, 833) + bytes([OP_CHECK])
+    return bytes(s)
 
 
 def xcp_session() -> bytes:
@@ -160,7 +230,7 @@ def xcp_session() -> bytes:
     s += xcp(XCP_MTA, XCP_AT_U32, 0) + xcp(XCP_BLOCK, 1, *struct.pack("<II", 100000, 42)) + xcp(XCP_COMMIT)
     s += xcp(XCP_MTA, XCP_AT_I32, 0) + xcp(XCP_BLOCK, 9, *struct.pack("<iiii", 1, -1, 6, 2)) + xcp(XCP_COMMIT)
     s += xcp(XCP_MTA, XCP_AT_U8, 0) + xcp(XCP_BLOCK, 60 + 13, *range(20)) + xcp(XCP_COMMIT)  # one frame lost
-    s += xcp(XCP_MTA, XCP_AT_RO, 0) + xcp(XCP_DOWNLOAD, 0, 1)
+    s += xcp(XCP_MTA, XCP_AT_RO, 0) + xcp(XCP_DOWNLOAD, 0, 1) + xcp(XCP_DOWNLOAD, 0, 1)  # the open block, then RO
     s += xcp(XCP_MTA, XCP_AT_MEAS, 0) + xcp(XCP_DOWNLOAD, 1, 1, 2)
     s += xcp(XCP_MTA, XCP_AT_TOP, 12) + xcp(XCP_CMD, 1, 9, 4)  # UPLOAD 4 from 2^32 - 4
     s += xcp(XCP_DAQ, 0, 1, 1, 10, 1, 25, 0, 40, 0, 2, 10, 3, 25, 2, 40, 1, 1)

@@ -115,7 +115,7 @@ MEAS_FIELDS = (
     ("boost_pa", "uint32_t", None, "Pa", "boost pressure (absolute)", (0.0, 1e6)),
     ("status", "uint32_t", None, "", "status word (DG_FAULT_* bits)", (0.0, 4294967295.0)),
     ("steps", "uint32_t", None, "", "governor steps run", (0.0, 4294967295.0)),
-    ("mode", "uint8_t", None, "", "mode (0 stopped, 1 cranking, 2 closed, 3 overspeed)", (0.0, 255.0)),
+    ("mode", "uint8_t", None, "", "mode (DG_MODE_*: 0 cranking, 1 closed loop, 2 overspeed cut, 3 stopped)", (0.0, 255.0)),
     ("table", "uint8_t", None, "", "active DOLMMPC table", (0.0, 255.0)),
     ("governor", "uint8_t", None, "", "law (0 DOLMMPC, 1 PID, 2 DOLMPC, 3 PID-GS)", (0.0, 255.0)),
     ("cal_changes", "uint8_t", None, "", "calibration switches at a step boundary (mod 256)", (0.0, 255.0)),

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build check report sil faults soak budget fuzz test bench tune typetest xcp clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp clean
 
 setup: $(STAMP)
 
@@ -69,6 +69,17 @@ generate: $(GEN_STAMP)
 
 ## build: the firmware for the host (strict flags) wrapped by cffi, into build/ecu/
 build: $(HOST)
+
+## a2l: the ECU's A2L (ASAM MCD-2 MC 1.7, XCP on CAN: calibration, measurements, DAQ at the control step)
+## for the host module and for the PowerPC ELF, from the generated calibration and each build's symbols;
+## each is re-imported with pya2ldb and read back, and the target fails on any warning or error
+A2L_INPUTS := codegen/a2l.py codegen/templates/dg_ecu.a2l.j2 codegen/templates/dg_xcp.aml hil/engine.dbc \
+              firmware/include/dg_gov.h firmware/include/dg_status.h hil/cli/calibration.py
+build/a2l/dg_ecu_host.a2l: $(HOST) $(A2L_INPUTS) | $(STAMP)
+	$(DG) a2l --elf host --out $@
+build/a2l/dg_ecu_ppc.a2l: $(ELF) $(A2L_INPUTS) | $(STAMP)
+	$(DG) a2l --elf ppc --out $@
+a2l: build/a2l/dg_ecu_host.a2l build/a2l/dg_ecu_ppc.a2l
 
 ## check: static analysis of the firmware and generated C (cppcheck must be clean). MISRA C:2012
 ## addon findings are counted by category (Mandatory / Required / Advisory) for the hand-written

@@ -9,6 +9,7 @@ import sys
 from controllers.config import DesignError
 from controllers.registry import ALL_NAMES, ECU_GOVERNORS
 from controllers.identify import IdentificationError
+from hil.cli.calibration import cmd_a2l
 from hil.cli.parser import build_parser
 from hil.cli.tuning import cmd_tune
 from hil.cli.xcp import cmd_xcp
@@ -371,8 +372,8 @@ def _cmd_typetest(args) -> int:
     return 0
 
 
-COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "tune": cmd_tune, "xcp": cmd_xcp,
-            "generate": _cmd_generate,
+COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "tune": cmd_tune,
+            "xcp": cmd_xcp, "generate": _cmd_generate, "a2l": cmd_a2l,
             "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant, "budget": _cmd_budget,
             "params": _cmd_params, "scenarios": _cmd_scenarios, "typetest": _cmd_typetest}
 
@@ -381,6 +382,7 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that carry a message for the user (imported only when one is raised)."""
     errors: list[type[BaseException]] = [ParameterError, ScenarioError, DesignError, IdentificationError]
     for module, names in (("hil.study.tune", ("TuningError",)), ("codegen.fixedpoint", ("FormatError",)), ("codegen.generate", ("GenerationError",)),
+                          ("codegen.a2l", ("A2lError",)),
                           ("hil.sil", ("SilError",)), ("hil.budget", ("BudgetError",)),
                           ("hil.host.build", ("BuildError",)), ("hil.canbus", ("DbcError", "FrameError")),
                           ("hil.typetest.limits", ("TypeTestError",))):

@@ -20,6 +20,7 @@ EPILOG = """examples:
   dieselgov tune --mpc                tune DOLMMPC into the same file; the trade-off in build/tune/pareto.png
   dieselgov report                    the software study: metrics table and Figs. 7-11 into build/report/
   dieselgov generate                  fixed-point ECU tables and calibration (C) into build/generated/
+  dieselgov a2l --elf ppc             the PowerPC ECU's A2L (XCP on CAN), checked by re-import, build/a2l/
   dieselgov sil                       the firmware governs the engine over a python-can bus (build/sil/)
   dieselgov sil --loss 0.02 --jitter-ms 1    ... with faults and semi-physical effects
   dieselgov ecu --interface socketcan --channel vcan0    the firmware as a node on vcan0, and in
@@ -179,6 +180,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="design file, made with `dieselgov identify` (default build/design/design.json)")
     out(g, "build/generated", "output folder, the only place written (the host and PowerPC builds read build/generated)")
     engine_file(g)
+
+    a2 = sub.add_parser("a2l", help="the ECU's A2L (ASAM MCD-2 MC 1.7, XCP on CAN) for a build, from the generated "
+                                    "calibration and the build's symbols; written once pya2ldb re-imports it cleanly")
+    a2.add_argument("--elf", default="host", metavar="host|ppc|PATH",
+                    help="the build it describes: host (the cffi module of `make build`, default), ppc (the PowerPC "
+                         "ELF, build/ppc/dg_ecu.elf) or an ELF file's path")
+    a2.add_argument("--out", type=t.output_file, default=None,
+                    help="A2L file to write (default build/a2l/dg_ecu_host.a2l, build/a2l/dg_ecu_ppc.a2l, or "
+                         "build/a2l/<ELF name>.a2l)")
+    a2.add_argument("--generated", type=Path, default=Path("build/generated"),
+                    help="generated folder whose render context (dg_context.json) the build was compiled from "
+                         "(default build/generated)")
 
     r = sub.add_parser("report", help="run the software study and write its metrics and figures")
     r.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),

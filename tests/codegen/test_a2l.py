@@ -264,3 +264,22 @@ def test_a_read_back_that_differs_from_the_rendering_is_refused(builds):
     with pytest.raises(A2lError, match=r"CHARACTERISTIC cal.pid_kp: \(address.*COEFFS"):
         validate_a2l(path, expect=expect)
 
+
+def test_the_cli_writes_both_and_fails_on_a_rejected_a2l(elves, tmp_path, capsys, monkeypatch):
+    from hil.cli.app import main
+
+    out = tmp_path / "host.a2l"
+    assert main(["a2l", "--elf", "host", "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert f"wrote {out}" in said and "characteristics," in said and "measurements," in said
+    assert "re-imported it without a warning" in said and "0x7E0/0x7E1" in said
+    import codegen.a2l
+
+    render = codegen.a2l.render_a2l_context
+    monkeypatch.setattr(codegen.a2l, "render_a2l_context", lambda a: render(a).replace("READ_ONLY", "READ_ONLY 1", 1))
+    bad = tmp_path / "bad.a2l"
+    assert main(["a2l", "--elf", "host", "--out", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert "dieselgov a2l:" in err and "pya2ldb" in err and not bad.exists()
+    assert main(["a2l", "--elf", str(tmp_path / "none.elf"), "--out", str(bad)]) == 2
+    assert "does not exist" in capsys.readouterr().err

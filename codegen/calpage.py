@@ -202,6 +202,13 @@ def ranges(ctx: dict) -> dict[str, tuple[int, int]]:
     }
 
 
+def _meas_range(ctype: str, frac: int, lo: float, hi: float) -> dict:
+    """A measurement's physical range: its plausible range, inside what its type holds."""
+    size, signed, _ = CTYPES[ctype]
+    t_lo, t_hi = (-(2**(8 * size - 1)), 2**(8 * size - 1) - 1) if signed else (0, 2**(8 * size) - 1)
+    return {"phys_min": max(lo, t_lo / 2.0**frac), "phys_max": min(hi, t_hi / 2.0**frac)}
+
+
 def calibration(ctx: dict) -> dict:
     """The calibration page's descriptors from a render context (``generate.build_context``).
 
@@ -253,7 +260,7 @@ def calibration(ctx: dict) -> dict:
     m_layout, m_size, _ = _layout(tuple((f, t, 1) for f, t, *_ in MEAS_FIELDS), p, {})
     measurements = [{"name": f"meas.{f}", "member": f".{f}", "offset": off, "ctype": t, "size": CTYPES[t][0],
                      "signed": CTYPES[t][1], "a2l_type": CTYPES[t][2], "frac": _frac(key, formats), "unit": unit,
-                     "comment": comment, "phys_min": lo, "phys_max": hi}
+                     "comment": comment, **_meas_range(t, _frac(key, formats), lo, hi)}
                     for ((f, t, _), off), (_, _, key, unit, comment, (lo, hi)) in zip(m_layout, MEAS_FIELDS)]
     return {
         "measurements": measurements, "meas_size": m_size,

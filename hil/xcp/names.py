@@ -8,11 +8,15 @@ offset, as in the A2L. ``raw = round(physical x 2^frac)``.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 FORMATS = {"int32_t": "i", "uint32_t": "I", "int64_t": "q", "uint8_t": "B"}  # struct codes
+FORMAT_SIZES = {"int32_t": 4, "uint32_t": 4, "int64_t": 8, "uint8_t": 1}
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,54 @@ class CalMap:
     @classmethod
     def of_build(cls, context_path: Path, elf: Path) -> "CalMap":
         return cls(json.loads(Path(context_path).read_text()), elf)
+
+    @classmethod
+    def of_a2l(cls, path: Path) -> "CalMap":
+        """The names as the A2L gives them (pya2ldb): CHARACTERISTICs with their addresses, datatypes,
+        RAT_FUNC conversions and limits (a writable one's limits are its write range), and the
+        MEASUREMENTs (the status word's bit views left out). Raises ValueError on an A2L pya2ldb
+        does not read cleanly."""
+        from codegen.a2l import A2lError, _captured, _import_pya2l
+
+        ctypes = {"SLONG": "int32_t", "ULONG": "uint32_t", "UBYTE": "uint8_t", "A_INT64": "int64_t"}
+        pya2l = _import_pya2l()
+        from pya2l import model
+        from pya2l.api import inspect
+
+        def frac_of(cm) -> int:
+            if getattr(cm, "conversionType", None) != "RAT_FUNC":
+                return 0
+            return int(round(math.log2(cm.coeffs.b)))
+
+        self = cls.__new__(cls)
+        self.entries = {}
+        with _captured() as problems:
+            session = pya2l.import_a2l(str(path), in_memory=True, encoding="latin-1", loglevel="WARN",
+                                       progress_bar=False)
+            try:
+                for c in session.query(model.Characteristic).all():
+                    ch = inspect.Characteristic(session, c.name)
+                    f = frac_of(ch.compuMethod)
+                    ctype = ctypes[ch.deposit.fnc_asam_dtype]
+                    count = int(np.prod(ch.fnc_np_shape)) if ch.type == "VAL_BLK" else 1
+                    self.entries[c.name] = Entry(c.name, int(ch.address), ctype, FORMAT_SIZES[ctype], count, f,
+                                                 ch.physUnit or "", int(round(ch.lowerLimit * 2**f)),
+                                                 int(round(ch.upperLimit * 2**f)), not ch.readOnly,
+                                                 ch.longIdentifier or "")
+                for m in session.query(model.Measurement).all():
+                    mm = inspect.Measurement(session, m.name)
+                    if mm.bitMask is not None:
+                        continue
+                    f = frac_of(mm.compuMethod)
+                    ctype = ctypes[mm.datatype]
+                    self.entries[m.name] = Entry(m.name, int(mm.ecuAddress), ctype, FORMAT_SIZES[ctype], 1, f,
+                                                 mm.physUnit or "", int(round(mm.lowerLimit * 2**f)),
+                                                 int(round(mm.upperLimit * 2**f)), False, mm.longIdentifier or "")
+            finally:
+                session.close()
+        if problems:
+            raise A2lError(f"{path}: pya2ldb: " + "; ".join(dict.fromkeys(problems)))
+        return self
 
     def __getitem__(self, name: str) -> Entry:
         try:

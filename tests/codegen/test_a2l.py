@@ -222,10 +222,9 @@ def test_the_can_ids_are_the_dbcs(ctx, elves, tmp_path):
     from hil.canbus import DBC_PATH
 
     dbc = tmp_path / "other.dbc"
-    dbc.write_text(DBC_PATH.read_text().replace("BO_ 2016 XcpCmd", "BO_ 1536 XcpCmd").replace("BO_ 2017 XcpRes",
-                                                                                             "BO_ 1537 XcpRes"))
+    dbc.write_text(DBC_PATH.read_text().replace(" 1536 ", " 1552 ").replace(" 1537 ", " 1553 "))  # 0x610, 0x611
     text = render_a2l(ctx, elves["host"], dbc_path=dbc)
-    assert "CAN_ID_MASTER 0x600" in text and "CAN_ID_SLAVE 0x601" in text
+    assert "CAN_ID_MASTER 0x610" in text and "CAN_ID_SLAVE 0x611" in text
     dbc.write_text(DBC_PATH.read_text().replace("XcpRes", "XcpAnswer"))
     with pytest.raises(A2lError, match="cannot read the XCP frames"):
         render_a2l(ctx, elves["host"], dbc_path=dbc)
@@ -272,7 +271,7 @@ def test_the_cli_writes_both_and_fails_on_a_rejected_a2l(elves, tmp_path, capsys
     assert main(["a2l", "--elf", "host", "--out", str(out)]) == 0
     said = capsys.readouterr().out
     assert f"wrote {out}" in said and "characteristics," in said and "measurements," in said
-    assert "re-imported it without a warning" in said and "0x7E0/0x7E1" in said
+    assert "re-imported it without a warning" in said and "0x600/0x601" in said
     import codegen.a2l
 
     render = codegen.a2l.render_a2l_context

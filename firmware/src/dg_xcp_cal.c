@@ -186,7 +186,9 @@ static uint8_t stage_frame(dg_xcp_t *x, const uint8_t *data, uint32_t nb, uint32
     }
     if ((x->n_runs != 0U) && (x->txt == NULL) && ((x->run_open != 0U) || (pend != 0U))) {
         const dg_xcp_run_t *r = &x->run[x->n_runs - 1U];
-        if ((x->mta == (r->addr + r->len)) && (seg == (int32_t)r->seg)) {
+        /* at the run's end and not in another segment (one that starts there: a new transfer); a
+         * range past every segment continues the transfer, to be refused with it */
+        if ((x->mta == (r->addr + r->len)) && ((seg < 0) || (seg == (int32_t)r->seg))) {
             cont = 1U;
         }
     }

@@ -1031,3 +1031,15 @@ def test_start_stop_synch_stops_the_selected(slave):
     assert [d[0] for d in slave.event()] == [0]
     slave.ok(0xDD, 2)           # nothing selected any more: as it is
     assert [d[0] for d in slave.event()] == [0]
+
+
+def test_a_transfer_continued_past_its_segment_is_denied_and_dropped(slave):
+    slave.connect()
+    slave.set_mta(BIG + 250)
+    assert slave.ok(0xF0, 6, 1, 2, 3, 4, 5, 6)       # up to the segment's end
+    slave.refused(E_DENIED, 0xF0, 1, 7)             # on past it: the transfer dropped
+    assert slave.commit() == 0 and slave.x.stage_dropped == 6
+    slave.set_mta(U64)
+    assert slave.ok(0xF0, 3, 1, 2, 3)               # an incomplete element
+    slave.refused(E_WPROT, 0xF0, 200, 4, 5, 6, 7, 8, 0)  # a block from it over padding: dropped with it
+    assert slave.x.st_len == 0 and slave.commit() == 0 and slave.mem(U64, 8) == bytes(8)

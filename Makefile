@@ -55,8 +55,8 @@ $(ELF): $(GEN_STAMP) $(FIRMWARE_INPUTS) $(wildcard firmware/port/*) hil/budget/e
 
 # ----------------------------------------------------------------------------- the verbs --
 ## demo: the main job: engine-model figures, the software study (build/report/), the ECU C
-## (build/generated/), and the SIL run over CAN (build/sil/)
-demo: $(DESIGN) $(HOST)
+## (build/generated/) and its A2L (build/a2l/), and the SIL run over CAN (build/sil/)
+demo: $(DESIGN) $(HOST) build/a2l/dg_ecu_host.a2l
 	$(DG) demo --out build/report
 	$(DG) report --design $(DESIGN) --out build/report
 	$(DG) sil --out build/sil

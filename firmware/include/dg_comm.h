@@ -48,6 +48,8 @@ typedef struct {
     uint8_t have_mode;                   /* the background has run once */
     uint8_t cal_changes;                 /* calibration switches at a step boundary (mod 256) */
     uint32_t cal_faults;                 /* dg_cal_derive refusals after a switch (none while XCP's ranges hold) */
+    uint32_t cal_steps;                  /* the ECU's step count at the last background: no step since, the
+                                            background switches staged calibration (a stopped engine) */
     dg_xcp_t xcp;                        /* the XCP slave on XcpCmd / XcpRes (dg_comm_xcp.c) */
 } dg_comm_t;
 
@@ -68,6 +70,9 @@ uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame
 void dg_comm_xcp_init(dg_xcp_t *x);
 uint32_t dg_comm_xcp_rx(dg_xcp_t *x, uint32_t now_us, const uint8_t *data, uint32_t len, dg_frame_t *out);
 uint32_t dg_comm_xcp_step(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *out, uint32_t room);
+/* The background's part: with no step since its last call (engine stopped, no sync) it switches the
+ * staged calibration itself, so that a stopped engine can be calibrated too. */
+void dg_comm_xcp_background(dg_comm_t *c, const dg_ecu_t *e);
 /* Fill CRC and counter of an outgoing E2E frame (data[0] CRC, low nibble of data[1] counter). */
 void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
 

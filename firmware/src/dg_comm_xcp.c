@@ -109,6 +109,25 @@ uint32_t dg_comm_xcp_rx(dg_xcp_t *x, uint32_t now_us, const uint8_t *data, uint3
     return 1U;
 }
 
+/* The switch: staged calibration into the working page, the derived values again. */
+static void commit(dg_comm_t *c)
+{
+    if (dg_xcp_commit(&c->xcp) != 0U) {
+        if (dg_cal_derive() != 0U) {
+            c->cal_faults++;
+        }
+        c->cal_changes++;
+    }
+}
+
+void dg_comm_xcp_background(dg_comm_t *c, const dg_ecu_t *e)
+{
+    if (e->steps == c->cal_steps) {
+        commit(c); /* no step ran since the last background: nothing is computing, nor will be mid-write */
+    }
+    c->cal_steps = e->steps;
+}
+
 uint32_t dg_comm_xcp_step(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *out, uint32_t room)
 {
     uint8_t dto[DG_COMM_DAQ_FRAMES][DG_XCP_MAX_DTO];
@@ -116,12 +135,7 @@ uint32_t dg_comm_xcp_step(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *out, uint
     uint32_t i;
     uint32_t n;
     const uint32_t max = (room < DG_COMM_DAQ_FRAMES) ? room : DG_COMM_DAQ_FRAMES;
-    if (dg_xcp_commit(&c->xcp) != 0U) { /* the switch at this step boundary: the next step uses it */
-        if (dg_cal_derive() != 0U) {
-            c->cal_faults++;
-        }
-        c->cal_changes++;
-    }
+    commit(c); /* the switch at this step boundary: the next step uses it */
     dg_meas_update(e);
     dg_meas.cal_changes = c->cal_changes;
     n = dg_xcp_event(&c->xcp, 0U, e->crank.last_t_us, dto, dto_len, max);

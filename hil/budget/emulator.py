@@ -26,6 +26,9 @@ SOURCE_PARTS = {
     "dg_gov.c": "governor: reference, limiter, modes", "dg_gov_int.h": "governor: reference, limiter, modes",
     "dg_ecu.c": "ECU application", "dg_comm.c": "CAN layer", "dg_can.c": "CAN layer", "dg_can.h": "CAN layer",
     "dg_fixed.h": "fixed-point helpers", "dg_crank.h": "decoder", "dg_gov.h": "governor: reference, limiter, modes", "dg_budget_main.c": "harness", "dg_port.c": "libc (memset, memcpy)",
+    # XCP: the slave, and at each step the switch check, dg_meas and the DAQ event
+    "dg_xcp.c": "XCP slave", "dg_xcp_cal.c": "XCP slave", "dg_xcp_daq.c": "XCP slave", "dg_xcp_int.h": "XCP slave",
+    "dg_comm_xcp.c": "XCP slave", "dg_meas.c": "XCP slave", "dg_cal.c": "XCP slave",
 }
 PORT_FUNCTIONS = {"output": "output: injector, next control point, status frames", "can_tx": "output: injector, next control point, status frames",
                   "extend": "port: capture drain", "ring_fill": "port: capture drain", "dg_isr_crank": "port: capture drain",

@@ -88,6 +88,7 @@ class BudgetReport:
     ratios: dict[str, float] | None = None  # DOLMPC / DOLMMPC task cycles per scenario
     stack_static: dict[str, int] | None = None  # -fstack-usage: the largest frames
     locked_bytes: int = 0  # code the port locks in the instruction cache
+    xcp: list | None = None  # hil.budget.xcp.FrameCycles: the XCP slave per frame
 
     @property
     def over_goal(self) -> bool:
@@ -152,8 +153,12 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
 
     mem = load_memory(timing_path)
     locked = len(locked_lines(controller, timing_path)) * mem.line_bytes if mem.icache_locked_bytes else 0
+    from hil.budget.xcp import measure_xcp
+    from hil.host.build import GENERATED
+
+    xcp = measure_xcp(elf=elf, timing_path=timing_path, context=GENERATED / "dg_context.json")
     return BudgetReport(controller, timing_path, share, goal_cycles, rows, tasks, host, section_sizes(elf), honest,
-                        warm, ratios, static_stack(elf), locked)
+                        warm, ratios, static_stack(elf), locked, xcp)
 
 
 def static_stack(elf: Path) -> dict[str, int]:
@@ -279,7 +284,13 @@ def render(report: BudgetReport) -> str:
             f"\n\nELF: .text {sec.get('.text', 0)} B, .rodata {sec.get('.rodata', 0)} B, .data {sec.get('.data', 0)} B, "
             f".bss {sec.get('.bss', 0)} B: flash {flash} B of {FLASH_BYTES} ({flash / FLASH_BYTES:.2%}), "
             f"RAM {ram + stack} B of {RAM_BYTES} ({(ram + stack) / RAM_BYTES:.2%}) with the deepest interrupt stack "
-            f"({stack} B; {ram} B without).\n" + _comparison(report))
+            f"({stack} B; {ram} B without).\n" + _comparison(report) + _xcp(report))
+
+
+def _xcp(report: BudgetReport) -> str:
+    from hil.budget.xcp import xcp_section
+
+    return "\n" + xcp_section(report.xcp) if report.xcp else ""
 
 
 def write_report(report: BudgetReport, out: Path) -> str:

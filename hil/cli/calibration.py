@@ -56,3 +56,23 @@ def cmd_a2l(args) -> int:
     print(f"  pya2ldb {version('pya2ldb')} re-imported it without a warning and read back {report.compared} objects "
           "(addresses, datatypes, limits, conversions)")
     return 0
+
+
+def host_a2l(path: Path | None = None) -> Path:
+    """The host module's A2L (``build/a2l/dg_ecu_host.a2l`` by default), written again (and checked by
+    the re-import) when it is missing or older than the module or the generated context."""
+    import json
+
+    from codegen.a2l import a2l_context, render_a2l_context, write_a2l
+    from hil.host.build import generated_folder
+
+    elf, stem = elf_of("host")
+    out = path if path is not None else A2L_FOLDER / f"{stem}.a2l"
+    folder = generated_folder(None)
+    ctx_path = folder / "dg_context.json"
+    if out.exists() and out.stat().st_mtime >= max(Path(elf).stat().st_mtime, ctx_path.stat().st_mtime):
+        return out
+    a2l = a2l_context(json.loads(ctx_path.read_text(encoding="utf-8")), elf)
+    write_a2l(out, render_a2l_context(a2l), expect=a2l["expect"])
+    print(f"wrote {out} (the host module's A2L, re-imported by pya2ldb)")
+    return out

@@ -23,18 +23,22 @@ def _parse_at(text: str, *, value: bool) -> tuple:
 
 
 def cmd_xcp(args) -> int:
-    import glob
-
+    from codegen.a2l import A2lError
+    from hil.cli.calibration import host_a2l
     from hil.files import write_text
-    from hil.host.build import GENERATED, build
+    from hil.host.build import build
     from hil.sil.run import run_sil
     from hil.xcp.names import CalMap
     from hil.xcp.session import Read, Write, XcpSession
     from plant.scenarios import scenario
 
     build("release")
-    so = sorted(glob.glob(str(Path("build/ecu/release") / "_dg_ecu_release*.so")))
-    calmap = CalMap.of_build(GENERATED / "dg_context.json", Path(so[0]))
+    try:
+        a2l = host_a2l(args.a2l)
+        calmap = CalMap.of_a2l(a2l)  # every name, address and conversion as the A2L says
+    except (A2lError, OSError) as exc:
+        print(f"dieselgov xcp: error: {exc}", file=sys.stderr)
+        return 2
     if args.list:
         for e in calmap:
             kind = "measurement" if e.name.startswith("meas.") else ("writable" if e.writable else "read-only")

@@ -84,6 +84,7 @@ class XcpSession:
     stop_s: float | None = None  # stop DAQ and disconnect then (the run's end)
     _bus = None
     _stopped = False
+    _packets: list = field(default_factory=list)
 
     def attach(self, interface: str, channel: str) -> list[tuple[float, Callable[[], None]]]:
         """run_sil's ``attach``: open a bus on the run's channel and a master on it."""
@@ -177,7 +178,8 @@ class XcpSession:
         rows: dict[int, dict] = {}
         order: list[int] = []
         key = 0
-        for t_ns, pkt in self.client.policy.drain():
+        self._packets.extend(self.client.policy.drain())  # kept: samples() may be asked again
+        for t_ns, pkt in self._packets:
             odt = pkt[0] - lay.first_pid
             if not 0 <= odt < n_odt:
                 continue

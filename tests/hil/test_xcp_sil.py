@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import glob
 import json
 from pathlib import Path
 
@@ -28,9 +27,11 @@ def ctx():
 
 
 @pytest.fixture(scope="module")
-def calmap(firmware):
-    so = sorted(glob.glob(str(Path("build/ecu/release") / "_dg_ecu_release*.so")))[0]
-    return CalMap.of_build(CONTEXT, Path(so))
+def calmap(firmware, tmp_path_factory):
+    """The names as the host module's A2L gives them (written and re-imported by pya2ldb)."""
+    from hil.cli.calibration import host_a2l
+
+    return CalMap.of_a2l(host_a2l(tmp_path_factory.mktemp("a2l") / "dg_ecu_host.a2l"))
 
 
 @pytest.fixture(scope="module")
@@ -150,3 +151,40 @@ def test_calibration_before_unlock_is_refused(calmap):
     run_sil("PID", scenario("steady", duration_s=0.5), 0, attach=lambda i, ch: sess.attach(i, ch) + [(0.3, probe)])
     sess.close()
     assert seen["code"] == 0x25  # ERR_ACCESS_LOCKED
+
+
+def test_a_gain_row_written_in_seven_frames_switches_at_one_step_boundary(calmap, firmware):
+    """DOLMMPC's 1500 r/min gain row (10 x int32: seven DOWNLOADs) switches whole, at one step
+    boundary: the calibration switch counter DAQ samples moves by one, and the row reads back."""
+    row = calmap["t1500.k"]
+    ref = [firmware.lib.dg_tables_ref[3].k[j] / 2**row.frac for j in range(row.count)]
+    new = [0.9 * v for v in ref]
+    sess = XcpSession(calmap, actions=[Write(1.0, "t1500.k", new), Read(1.2, "t1500.k"), Read(1.2, "t1500.k_cum")],
+                      daq=["meas.cal_changes", "meas.x"], stop_s=1.9)
+    res = run_sil("DOLMMPC", scenario("steady", duration_s=2.0), 0, attach=sess.attach)
+    sess.close()
+    assert res.verdict.passed and not sess.errors
+    s = sess.samples()
+    changes = s["meas.cal_changes"]
+    assert changes[0] == 0 and changes[-1] == 1 and np.all(np.diff(changes) >= 0)
+    t_switch = s["t_s"][np.argmax(changes == 1)]
+    assert 1.0 <= t_switch < 1.0 + 0.02  # the first step after the write
+    got = dict((n, v) for _, n, v in sess.reads)
+    assert row.to_raw(got["t1500.k"]) == row.to_raw(new)
+    # the derived sums follow the new row (dg_cal_derive at the switch)
+    cum = calmap["t1500.k_cum"]
+    assert cum.to_raw(got["t1500.k_cum"])[-1] == sum(row.to_raw(new))
+
+
+def test_the_daq_record_reads_back_from_mdf4(calmap, tmp_path):
+    from hil.mdf import read_trace_mdf
+
+    sess = XcpSession(calmap, daq=["meas.x", "meas.u"], stop_s=0.9)
+    run_sil("DOLMMPC", scenario("steady", duration_s=1.0), 0, attach=sess.attach)
+    sess.close()
+    path = tmp_path / "daq.mf4"
+    sess.write_daq_mdf(path)
+    back = read_trace_mdf(path)
+    s = sess.samples()
+    assert back["meas.x"].unit == "r/min" and back["meas.u"].unit == "mg"
+    assert np.allclose(back["meas.x"].values, s["meas.x"]) and np.allclose(back["meas.x"].timestamps, s["t_s"])

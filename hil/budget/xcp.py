@@ -1,0 +1,118 @@
+"""The XCP slave's cycles per frame on the emulated e200z4.
+
+A master's session is replayed into the PowerPC build: every XcpCmd frame enters the firmware's CAN
+layer (``dg_comm_rx``, as the FlexCAN receive interrupt hands it over) and is answered there. The
+session is what ``dieselgov xcp`` does: CONNECT, the seed and key of both resources, SET_MTA and
+UPLOADs of a gain row, a SHORT_UPLOAD, a DOWNLOAD of a gain, a dynamic DAQ list of four entries, its
+start; then the control steps with that list running (the DAQ event's own cycles), and a few
+refusals (out of range, outside the segments, an unknown command; truncated frames are the unit tests').
+
+Each frame is counted with the memory system cold (as an interrupt arriving between other software)
+and without the memory system. Interrupt entry and exit (the port's IVOR4 code, 109 cycles) come on
+top of each frame, as for every interrupt (``hil.budget.isr``).
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+from hil.budget.elf import ELF
+from hil.budget.emulator import Emulator, load_timing
+from hil.budget.memory import MemoryModel, load_memory
+from hil.xcp.names import CalMap
+from hil.xcp.seedkey import key_for
+
+XCP_CMD = 0x600  # the DBC's XcpCmd (checked against the ELF's dg_can.h value through CalMap's context)
+
+
+@dataclass(frozen=True)
+class FrameCycles:
+    command: str
+    cycles: int          # with the memory system, cold
+    cycles_flat: int     # without it
+    answer: bytes
+
+
+def _session(cm: CalMap) -> list[tuple[str, bytes]]:
+    """(label, command bytes) of the master's session, the seed-dependent UNLOCKs left as None."""
+    row, kp, x = cm["t1500.k"] if "t1500.k" in cm.entries else next(e for e in cm if e.name.endswith(".k")), \
+        cm["cal.pid_kp"], cm["meas.x"]
+    be = lambda a: struct.pack(">I", a)  # noqa: E731 (the PowerPC build is big-endian)
+    daq = [cm["meas.steps"], x, cm["meas.u"], cm["meas.mode"]]  # ODTs: steps | x | u + mode
+    out = [("CONNECT", b"\xff\x00"), ("GET_STATUS", b"\xfd"), ("GET_COMM_MODE_INFO", b"\xfb"),
+           ("GET_SEED (CAL_PAG)", b"\xf8\x00\x01"), ("UNLOCK (CAL_PAG)", None),
+           ("GET_SEED (DAQ)", b"\xf8\x00\x04"), ("UNLOCK (DAQ)", None),
+           ("SET_MTA", b"\xf6\x00\x00\x00" + be(row.address)), ("UPLOAD 7", b"\xf5\x07"),
+           ("SHORT_UPLOAD 4", b"\xf4\x04\x00\x00" + be(kp.address)),
+           ("SET_MTA", b"\xf6\x00\x00\x00" + be(kp.address)),
+           ("DOWNLOAD 4", b"\xf0\x04" + struct.pack(">i", (kp.raw_min + kp.raw_max) // 4)),
+           ("FREE_DAQ", b"\xd6"), ("ALLOC_DAQ", b"\xd5\x00\x00\x01"), ("ALLOC_ODT", b"\xd4\x00\x00\x00\x03"),
+           ("ALLOC_ODT_ENTRY", b"\xd3\x00\x00\x00\x00\x01"), ("ALLOC_ODT_ENTRY", b"\xd3\x00\x00\x00\x01\x01"),
+           ("ALLOC_ODT_ENTRY", b"\xd3\x00\x00\x00\x02\x02")]
+    for odt, entries in enumerate(([daq[0]], [daq[1]], [daq[2], daq[3]])):
+        out.append(("SET_DAQ_PTR", b"\xe2\x00\x00\x00" + bytes([odt, 0])))
+        for e in entries:
+            out.append(("WRITE_DAQ", b"\xe1\xff" + bytes([e.size, 0]) + be(e.address)))
+    out += [("SET_DAQ_LIST_MODE", b"\xe0\x00\x00\x00\x00\x00\x01\x00"), ("START_STOP_DAQ_LIST", b"\xde\x02\x00\x00"),
+            ("START_STOP_SYNCH", b"\xdd\x01"),
+            ("refused: DOWNLOAD out of range", b"\xf0\x04" + struct.pack(">i", -1)),
+            ("refused: SHORT_UPLOAD outside", b"\xf4\x04\x00\x00" + be(0x7FFFFF00)),
+            ("refused: unknown command", b"\xc0")]
+    return out
+
+
+def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Path, select: int = 0) -> list[FrameCycles]:
+    """Replay the session into the PowerPC build; cycles per frame, cold and flat. ``context``: the
+    generated dg_context.json the ELF was built from."""
+    cm = CalMap(json.loads(Path(context).read_text()), elf)
+    timing = load_timing(timing_path)
+    cold = Emulator(elf, timing, memory=MemoryModel(load_memory(timing_path)))
+    flat = Emulator(elf, timing)
+    out: list[FrameCycles] = []
+    for emu in (cold, flat):
+        emu.call_uncounted("dg_b_init", select, 0, 0)
+    seed: bytes = b""
+    for label, data in _session(cm):
+        if data is None:  # the key of the last seed
+            res = 1 if "CAL_PAG" in label else 4
+            data = b"\xf7\x04" + key_for(res, seed)
+        frame = data + bytes(8 - len(data))
+        results = []
+        for emu in (cold, flat):
+            emu.write("dg_b_rx", frame)
+            if emu.memory is not None:
+                emu.memory.invalidate()
+            emu.reset_counts()
+            n = emu.call("dg_b_rx_frame", XCP_CMD)
+            ans = bytes(emu.uc.mem_read(emu.symbols["dg_b_out"] + 5, 8)) if n else b""  # dg_frame_t: id (4), len (1), data
+            results.append((emu.total_cycles, ans))
+        if label.startswith("GET_SEED"):
+            seed = results[0][1][2:6]
+        out.append(FrameCycles(label, results[0][0], results[1][0], results[0][1]))
+    # a control step's XCP work with that list running: the commit check, dg_meas, the DAQ event
+    step = []
+    for emu in (cold, flat):
+        if emu.memory is not None:
+            emu.memory.invalidate()
+        emu.reset_counts()
+        n = emu.call("dg_comm_xcp_step", emu.symbols["dg_b_comm"], emu.symbols["dg_b_ecu"], emu.symbols["dg_b_out"], 8)
+        step.append((emu.total_cycles, n))
+    out.append(FrameCycles(f"control step: commit check, dg_meas, DAQ event ({step[0][1]} DTOs)", step[0][0],
+                           step[1][0], b""))
+    return out
+
+
+def xcp_section(rows: list[FrameCycles]) -> str:
+    """The report's table."""
+    lines = ["## The XCP slave per frame (PowerPC build, dg_comm_rx of an XcpCmd frame)\n",
+             "Cold: the memory system of hil/e200z4_timing.toml with the cache invalidated before each frame; "
+             "flat: without it. Interrupt entry and exit (109 cycles) come on top of each.\n",
+             "| frame | cycles (cold) | cycles (flat) | answer |", "| --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r.command} | {r.cycles} | {r.cycles_flat} | {r.answer[:2].hex() or '-'} |")
+    worst = max(rows, key=lambda r: r.cycles)
+    lines.append(f"\nWorst: {worst.command}, {worst.cycles} cycles cold ({worst.cycles_flat} flat).")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,32 @@
+"""The XCP slave's cycles per frame on the emulated e200z4 (hil/budget/xcp.py)."""
+
+import pytest
+
+from hil.budget import build_elf
+from hil.budget.xcp import measure_xcp, xcp_section
+from hil.host.build import GENERATED
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return measure_xcp(elf=build_elf(), context=GENERATED / "dg_context.json")
+
+
+def test_a_session_runs_on_the_target_and_every_frame_is_bounded(rows):
+    by = {r.command: r for r in rows}
+    assert by["CONNECT"].answer[:1] == b"\xff" and by["CONNECT"].answer[2] & 1 == 1  # Motorola: big-endian build
+    assert by["UNLOCK (CAL_PAG)"].answer[:1] == b"\xff" and by["UNLOCK (DAQ)"].answer[:2] == b"\xff\x00"
+    assert by["DOWNLOAD 4"].answer[:1] == b"\xff"
+    assert by["refused: DOWNLOAD out of range"].answer[:2] == b"\xfe\x22"
+    assert by["refused: SHORT_UPLOAD outside"].answer[:2] == b"\xfe\x24"
+    assert by["refused: unknown command"].answer[:2] == b"\xfe\x20"
+    step = rows[-1]
+    assert "3 DTOs" in step.command
+    for r in rows:
+        assert 0 < r.cycles_flat <= r.cycles < 4000, r  # bounded: no frame loops over more than its pools
+
+
+def test_the_section_names_the_worst(rows):
+    text = xcp_section(rows)
+    worst = max(rows, key=lambda r: r.cycles)
+    assert f"Worst: {worst.command}, {worst.cycles} cycles" in text and text.count("\n| ") == len(rows) + 2  # header, rule, rows

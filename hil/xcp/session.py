@@ -52,18 +52,22 @@ class DaqLayout:
 
 
 def pack_odts(names: list[str], calmap: CalMap) -> list[list[str]]:
-    """The entries in order, a new ODT whenever the next would not fit 7 bytes."""
-    odts: list[list[str]] = [[]]
-    room = ODT_PAYLOAD
+    """The entries in ODTs of at most 7 bytes, each into the first ODT with room for it (first fit:
+    a small entry fills a gap a 4-byte one left). On CAN a DTO carries one 4-byte value and up to
+    3 bytes beside it."""
+    odts: list[list[str]] = []
+    room: list[int] = []
     for n in names:
         size = calmap[n].size * calmap[n].count
         if size > ODT_PAYLOAD:
             raise ValueError(f"{n} is {size} bytes: a DAQ entry holds at most {ODT_PAYLOAD}")
-        if size > room:
+        i = next((k for k, r in enumerate(room) if r >= size), None)
+        if i is None:
             odts.append([])
-            room = ODT_PAYLOAD
-        odts[-1].append(n)
-        room -= size
+            room.append(ODT_PAYLOAD)
+            i = len(odts) - 1
+        odts[i].append(n)
+        room[i] -= size
     return odts
 
 

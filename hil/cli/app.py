@@ -10,6 +10,7 @@ from controllers.config import DesignError
 from controllers.registry import ALL_NAMES, ECU_GOVERNORS
 from controllers.identify import IdentificationError
 from hil.cli.calibration import cmd_a2l
+from hil.cli.campaign import cmd_campaign, cmd_replay
 from hil.cli.parser import build_parser
 from hil.cli.tuning import cmd_tune
 from hil.cli.xcp import cmd_xcp
@@ -375,7 +376,8 @@ def _cmd_typetest(args) -> int:
 COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "tune": cmd_tune,
             "xcp": cmd_xcp, "generate": _cmd_generate, "a2l": cmd_a2l,
             "report": _cmd_report, "sil": _cmd_sil, "ecu": _cmd_ecu, "plant": _cmd_plant, "budget": _cmd_budget,
-            "params": _cmd_params, "scenarios": _cmd_scenarios, "typetest": _cmd_typetest}
+            "params": _cmd_params, "scenarios": _cmd_scenarios, "typetest": _cmd_typetest,
+            "campaign": cmd_campaign, "replay": cmd_replay}
 
 
 def _expected_errors() -> tuple[type[BaseException], ...]:
@@ -385,7 +387,7 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
                           ("codegen.a2l", ("A2lError",)),
                           ("hil.sil", ("SilError",)), ("hil.budget", ("BudgetError",)),
                           ("hil.host.build", ("BuildError",)), ("hil.canbus", ("DbcError", "FrameError")),
-                          ("hil.typetest.limits", ("TypeTestError",))):
+                          ("hil.typetest.limits", ("TypeTestError",)), ("hil.campaign.spec", ("CampaignError",))):
         try:
             mod = __import__(module, fromlist=list(names))
         except Exception:  # a module that cannot be imported raised none of its errors

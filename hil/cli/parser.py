@@ -28,6 +28,8 @@ EPILOG = """examples:
   dieselgov bench                     speed of the engine model (simulated s per wall s)
   dieselgov params --file my.toml     check a parameter file and print the engine it describes
   dieselgov scenarios                 the operating conditions of the study
+  dieselgov campaign campaigns/sea_and_engine.toml   DOLMMPC vs PID-GS over engine and sea spreads (Dask)
+  dieselgov replay 00017-DOLMMPC --campaign build/campaign/sea_and_engine   one campaign run again, traced
 """
 
 
@@ -317,4 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     engine_file(tt)
 
     sub.add_parser("scenarios", help="list the scenario catalog")
+    from hil.cli.campaign import add_parsers as campaign_parsers
+
+    campaign_parsers(sub, t)
     return p

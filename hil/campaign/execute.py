@@ -1,0 +1,193 @@
+"""Running a campaign on dask.distributed, and its results as Parquet.
+
+The runs not yet in the results are cut into batches (tasks of several seconds: the per-task
+overhead of the scheduler, a few ms, stays small) and submitted to a ``LocalCluster`` of worker
+processes (one per core, one thread each) or to an existing scheduler (``scheduler=ADDRESS``, or
+``DIESELGOV_SCHEDULER``). The batches are gathered as they complete (``as_completed``): each one's
+rows are written at once as one Parquet file in ``DIR/results/`` and released, so memory stays
+bounded and an interrupt loses at most the batches in flight. A resume reads the run ids of the
+files there and submits only the others; a run that failed is a row with its error (it is not run
+again on resume: it is a result, and ``dieselgov replay`` reruns it).
+
+The campaign folder::
+
+    DIR/spec.toml          the campaign file, as run (a resume must be given the same one)
+    DIR/results/*.parquet  one file per batch, one row per run
+    DIR/traces/            per-run trace CSVs (keep_traces = true only)
+    DIR/report.md, *.png   the report (hil.campaign.report)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from hil.campaign.spec import CampaignError, CampaignSpec, load_spec
+from hil.files import write_atomic, write_text
+
+SCHEDULER_ENV = "DIESELGOV_SCHEDULER"
+SPEC_NAME = "spec.toml"
+TARGET_TASK_RUNS = 50  # runs per task at most (a 20 s firmware run is about 0.3 s: tasks of ~15 s)
+
+
+def results_dir(out: Path) -> Path:
+    return Path(out) / "results"
+
+
+def done_ids(out: Path) -> set[str]:
+    """The run ids already in the results (a file being written is under a temporary name)."""
+    import pyarrow.parquet as pq
+
+    ids: set[str] = set()
+    for f in sorted(results_dir(out).glob("*.parquet")):
+        ids.update(pq.read_table(f, columns=["run_id"]).column("run_id").to_pylist())
+    return ids
+
+
+def read_results(out: Path):
+    """Every result row of the campaign in ``out`` as one pyarrow Table, sorted by run id (a run
+    found twice is an error: resumes never write one twice)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = sorted(results_dir(out).glob("*.parquet"))
+    if not files:
+        raise CampaignError(f"{out}: no results (run `dieselgov campaign SPEC --out {out}` first)")
+    table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="permissive")
+    ids = table.column("run_id").to_pylist()
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})[:5]
+        raise CampaignError(f"{out}: run ids found twice in the results: {', '.join(dup)}")
+    return table.take(pa.compute.sort_indices(table, [("run_id", "ascending")]))
+
+
+def write_batch(out: Path, rows: list[dict]) -> Path:
+    """One batch's rows as a Parquet file, written whole or not at all."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    keys: dict[str, None] = {}
+    for r in rows:
+        keys.update(dict.fromkeys(r))
+    cols = {k: [r.get(k) for r in rows] for k in keys}
+    table = pa.table(cols)
+    name = hashlib.sha1(",".join(r["run_id"] for r in rows).encode()).hexdigest()[:12]
+    path = results_dir(out) / f"batch-{rows[0]['run_id']}-{name}.parquet"
+    return write_atomic(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
+    """Runs per task: the spec's, else enough tasks for every worker to get several (load balance)
+    and never more than TARGET_TASK_RUNS (progress, and what an interrupt loses)."""
+    if spec.batch_size is not None:
+        return spec.batch_size
+    return max(1, min(TARGET_TASK_RUNS, math.ceil(todo / max(1, workers * 6))))
+
+
+def prepare(spec_path: Path, out: Path, *, resume: bool) -> CampaignSpec:
+    """Validate the spec and the folder: a new campaign needs an empty results folder, a resume
+    the same campaign file as the one it continues."""
+    spec = load_spec(spec_path)
+    out = Path(out)
+    text = Path(spec_path).read_text(encoding="utf-8")
+    saved = out / SPEC_NAME
+    have = list(results_dir(out).glob("*.parquet"))
+    if have and not resume:
+        raise CampaignError(f"{out} already holds {len(have)} result file(s): --resume to continue that campaign, "
+                            "or another --out")
+    if saved.exists() and resume and saved.read_text(encoding="utf-8") != text:
+        raise CampaignError(f"{out}/{SPEC_NAME} differs from {spec_path}: a resume continues the same campaign file")
+    write_text(saved, text)
+    return spec
+
+
+@contextlib.contextmanager
+def client_for(scheduler: str | None, workers: int | None) -> Iterator:
+    """A ``distributed.Client``: to ``scheduler`` (or ``$DIESELGOV_SCHEDULER``) when given, else
+    to a new LocalCluster of ``workers`` processes (default: one per core), one thread each."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    address = scheduler or os.environ.get(SCHEDULER_ENV) or None
+    if address:
+        with Client(address, timeout="30s") as client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.WARNING) as cluster, Client(cluster) as client:
+        yield client
+
+
+@dataclass
+class Outcome:
+    total: int
+    skipped: int
+    ran: int
+    failed: int
+    wall_s: float
+    workers: int
+    batch_size: int
+
+    @property
+    def runs_per_hour(self) -> float:
+        return self.ran / self.wall_s * 3600.0 if self.wall_s > 0 else math.nan
+
+
+def run_campaign(spec: CampaignSpec, out: Path, *, workers: int | None = None, scheduler: str | None = None,
+                 progress: bool = True, max_batches: int | None = None) -> Outcome:
+    """Run every run of ``spec`` not yet in ``out``'s results; returns the counts and the wall time.
+    ``max_batches``: stop after that many batches are written (an interrupt, for the tests)."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    from hil.campaign.runner import run_batch
+
+    out = Path(out)
+    results_dir(out).mkdir(parents=True, exist_ok=True)
+    done = done_ids(out)
+    ids = spec.run_ids()
+    todo = [r for r in ids if r not in done]
+    trace_dir = None
+    if spec.keep_traces:
+        trace_dir = out / "traces"
+        trace_dir.mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    ran = failed = 0
+    with client_for(scheduler, workers) as client:
+        n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"])) if todo else 0
+        size = batch_size(spec, len(todo), n_workers)
+        batches = [todo[i:i + size] for i in range(0, len(todo), size)]
+        if not batches:
+            return Outcome(len(ids), len(done), 0, 0, 0.0, n_workers, size)
+        spec_f = client.scatter(spec, broadcast=True)
+        futures = [client.submit(run_batch, spec_f, b, str(trace_dir) if trace_dir else None, pure=False,
+                                 key=f"campaign-{spec.name}-{b[0]}-{time.time_ns()}") for b in batches]
+        bar = tqdm(total=len(todo), unit="run", desc=spec.name, disable=not progress, smoothing=0.1)
+        written = 0
+        ac = as_completed(futures)
+        try:
+            for fut in ac:
+                rows = fut.result()
+                fut.release()
+                write_batch(out, rows)
+                ran += len(rows)
+                failed += sum(r.get("error") is not None for r in rows)
+                bar.update(len(rows))
+                bar.set_postfix(failed=failed)
+                written += 1
+                if max_batches is not None and written >= max_batches:
+                    break
+        finally:
+            bar.close()
+            for f in futures:
+                f.cancel()
+    return Outcome(len(ids), len(done), ran, failed, time.perf_counter() - t0, n_workers, size)

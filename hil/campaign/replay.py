@@ -1,0 +1,105 @@
+"""``dieselgov replay RUN_ID --campaign DIR``: one run of a campaign again, exactly (the same
+variant draws, seed, calibration and transport, from the campaign file kept in ``DIR``), with its
+full trace (CSV and MDF4) and a plot, and its metrics checked against the row the campaign stored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from hil.campaign.execute import SPEC_NAME, read_results
+from hil.campaign.spec import METRICS, CampaignError, load_spec, parse_run_id
+
+
+@dataclass
+class Replay:
+    run_id: str
+    row: dict  # the replayed row
+    stored: dict | None  # the campaign's row (None: the run is not in the results yet)
+    written: list[Path]
+
+    def mismatches(self) -> list[str]:
+        """The metrics, verdict and criteria where the replay differs from the stored row."""
+        if self.stored is None:
+            return []
+        out = []
+        for k, v in self.row.items():
+            if k in ("wall_s", "traceback") or k not in self.stored:
+                continue
+            s = self.stored[k]
+            same = (s == v) or (isinstance(s, float) and isinstance(v, float) and math.isnan(s) and math.isnan(v))
+            if not same:
+                out.append(f"{k}: stored {s!r}, replay {v!r}")
+        return out
+
+
+def stored_row(out: Path, rid: str) -> dict | None:
+    import pyarrow.compute as pc
+
+    t = read_results(out)
+    t = t.filter(pc.equal(t.column("run_id"), rid))
+    if t.num_rows == 0:
+        return None
+    return {c: t.column(c)[0].as_py() for c in t.column_names}
+
+
+def replay(out: Path, rid: str, dest: Path | None = None) -> Replay:
+    """Rerun ``rid`` of the campaign in ``out``; its trace and plot go to ``dest`` (default
+    ``DIR/replay/RUN_ID/``)."""
+    from hil.campaign.runner import run_row
+    from hil.loop.record import write_csv, write_mdf
+
+    out = Path(out)
+    spec_path = out / SPEC_NAME
+    if not spec_path.exists():
+        raise CampaignError(f"{out}: no {SPEC_NAME}: not a campaign folder (dieselgov campaign SPEC --out {out})")
+    spec = load_spec(spec_path)
+    index, gov = parse_run_id(rid)
+    if gov not in spec.governors or not 0 <= index < spec.runs:
+        raise CampaignError(f"run {rid}: the campaign has variants 0..{spec.runs - 1} of {', '.join(spec.governors)}")
+    stored = stored_row(out, rid)
+    dest = Path(dest) if dest is not None else out / "replay" / rid
+    dest.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    runs: list = []
+    row = run_row(spec, index, gov, runs=runs)
+    if runs:
+        run = runs[0]
+        write_csv(dest / f"{rid}_trace.csv", run)
+        written.append(dest / f"{rid}_trace.csv")
+        written.append(write_mdf(dest / f"{rid}_trace.mf4", run))
+        written.append(plot(run, dest / f"{rid}.png", title=f"{spec.name} {rid}: {run.verdict.summary()}"))
+    return Replay(rid, row, stored, written)
+
+
+def plot(run, path: Path, *, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    ax[0].plot(run.t_s, run.speed_rpm, lw=0.7, label="speed (measured)")
+    ax[0].plot(run.t_s, run.ref_rpm, "k--", lw=0.8, label="reference")
+    ax[0].set_ylabel("r/min")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(run.t_s, run.u_mg, lw=0.7, label="fuel applied")
+    ax[1].plot(run.t_s, run.u_lmt_mg, lw=0.7, label="limit")
+    ax[1].set_ylabel("mg / injection")
+    ax[1].legend(fontsize=8)
+    ax[2].plot(run.t_s, run.load_nm, lw=0.7)
+    ax[2].set_ylabel("load N m")
+    ax[2].set_xlabel("t s")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def metric_keys() -> list[str]:
+    return [f"m.{m}" for m in METRICS]

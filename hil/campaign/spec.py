@@ -1,0 +1,489 @@
+"""The campaign file: which governors, over which spread of engines, designs, seas and faults.
+
+A campaign is ``runs`` *variants* (each one engine, design, scenario and fault draw), every variant
+run by every governor of ``governors`` (a paired comparison: both governors meet the same engine,
+sea and noise seed). Every value of the spread is a distribution or a grid over a key of
+``plant/engine.toml`` (``[engine]``, ``"section.key"``), of ``controllers/design.toml``
+(``[design]``), a firmware calibration value by name (``[calibration]``, ``cal.pid_kp``), a
+parameter of the scenario (``[scenario.params]``), a bus fault or effect (``[faults]``,
+``[effects]``, SIL transport). A value is one of::
+
+    1.5                                          # fixed (any TOML value)
+    {dist = "fixed", value = 1.5}
+    {dist = "uniform", low = 5.0, high = 7.0}
+    {dist = "normal", mean = 6.0, std = 0.3}     # optional low/high: truncated by redrawing
+    {dist = "lognormal", median = 6.0, sigma = 0.05}
+    {dist = "choice", values = [0.1, 0.2], weights = [3, 1]}
+    {dist = "grid", values = [1, 2, 3]}          # variant i walks the grids' full factorial
+
+Every key is validated on load (:func:`load_spec`): an unknown key, a malformed distribution or an
+engine value its range refuses (:func:`plant.params.params_from_dict` on the low and high ends)
+is a :class:`CampaignError` naming it. The draw of a value depends only on the master seed, the
+variant index and the key's name (:func:`variant_values`), so adding a key or resuming leaves the
+other draws as they were.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TRANSPORTS = ("direct", "sil", "float")
+DISTRIBUTIONS = {
+    "fixed": {"value"},
+    "uniform": {"low", "high"},
+    "normal": {"mean", "std", "low", "high"},
+    "lognormal": {"median", "sigma"},
+    "choice": {"values", "weights"},
+    "grid": {"values"},
+}
+REQUIRED = {"fixed": {"value"}, "uniform": {"low", "high"}, "normal": {"mean", "std"},
+            "lognormal": {"median", "sigma"}, "choice": {"values"}, "grid": {"values"}}
+CAMPAIGN_KEYS = {"name", "runs", "seed", "governors", "transport", "batch_size", "keep_traces", "fail_runs",
+                 "design_file"}
+TOP_KEYS = {"campaign", "scenario", "engine", "design", "calibration", "faults", "effects", "typetest", "criteria"}
+SCENARIO_KEYS = {"name", "params"}
+TYPETEST_KEYS = {"class", "events"}
+EVENT_KEYS = {"name", "kind", "initial_pct", "final_pct", "t_event_s", "duration_s"}
+CRITERION_KEYS = {"max", "min"}
+FAULT_KEYS = ("frame_loss", "corrupt", "command_delay_s", "missing_tooth_every", "extra_tooth_every", "cam_loss",
+              "cam_fails_at_s")
+EFFECT_KEYS = ("latency_s", "jitter_s", "timer_quantum_us", "tooth_noise_us")
+
+# design keys that a firmware governor takes as calibration values of its working page (the rest
+# change the identification or the generated tables: a new design, `dieselgov identify`, and a build)
+FIRMWARE_DESIGN_KEYS = ("observer_linear.lambda_", "observer_linear.r0", "observer_linear.c", "observer_linear.k_h",
+                        "mpc.feedback_gain", "mpc.gamma_u", "mpc.gamma_y", "limits.u_max_mg", "limits.lambda_min",
+                        "limits.air_mg_per_bar", "limits.afr_stoich", "limits.overspeed_factor",
+                        "limits.overspeed_resume_factor", "start.closed_loop_rpm", "start.cranking_fuel_mg",
+                        "reference.default_rpm", "reference.droop_pct")
+# design keys a float governor takes without a new identification (its gains are computed from
+# the models and these when it is made)
+FLOAT_REFUSED_SECTIONS = ("identification", "timing")
+FLOAT_REFUSED_KEYS = ("reference.speeds_rpm", "mpc.input_delay_steps", "pid.tau_c_factor", "pid.tf_s")
+
+
+class CampaignError(ValueError):
+    """A campaign file, or a request on a campaign, that is malformed (the message names the key)."""
+
+
+@dataclass(frozen=True)
+class Dist:
+    """One value of the spread: a distribution (or a grid, or a fixed value) over one key."""
+
+    key: str
+    kind: str
+    args: dict[str, Any]
+
+    @property
+    def varied(self) -> bool:
+        if self.kind in ("choice", "grid"):
+            return len(self.args["values"]) > 1
+        return self.kind != "fixed"
+
+    def bounds(self) -> list[Any]:
+        """The values that bound what this can draw (checked against the key's range on load)."""
+        a = self.args
+        if self.kind == "fixed":
+            return [a["value"]]
+        if self.kind in ("choice", "grid"):
+            return list(a["values"])
+        if self.kind == "uniform":
+            return [a["low"], a["high"]]
+        if self.kind == "normal":
+            return [a.get("low", a["mean"] - 4 * a["std"]), a.get("high", a["mean"] + 4 * a["std"])]
+        return [a["median"] * math.exp(-4 * a["sigma"]), a["median"] * math.exp(4 * a["sigma"])]
+
+    def draw(self, rng: np.random.Generator) -> Any:
+        a = self.args
+        if self.kind == "fixed":
+            return a["value"]
+        if self.kind == "uniform":
+            return float(rng.uniform(a["low"], a["high"]))
+        if self.kind == "normal":
+            lo, hi = a.get("low", -math.inf), a.get("high", math.inf)
+            for _ in range(1000):
+                v = float(rng.normal(a["mean"], a["std"]))
+                if lo <= v <= hi:
+                    return v
+            raise CampaignError(f"{self.key}: no draw of normal({a['mean']:g}, {a['std']:g}) in [{lo:g}, {hi:g}]")
+        if self.kind == "lognormal":
+            return float(a["median"] * math.exp(a["sigma"] * rng.standard_normal()))
+        if self.kind == "choice":
+            w = a.get("weights")
+            p = None if w is None else np.asarray(w, float) / float(np.sum(w))
+            return _plain(a["values"][int(rng.choice(len(a["values"]), p=p))])
+        raise AssertionError(self.kind)  # grids are walked, not drawn (variant_values)
+
+
+def _plain(v: Any) -> Any:
+    return v.item() if isinstance(v, np.generic) else v
+
+
+@dataclass(frozen=True)
+class TypeTestSpec:
+    cls: str
+    events: tuple[Any, ...]  # hil.typetest.events.Event
+
+
+@dataclass(frozen=True)
+class Criterion:
+    metric: str
+    max: float | None
+    min: float | None
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A validated campaign file (see the module's docstring)."""
+
+    name: str
+    runs: int
+    seed: int
+    governors: tuple[str, ...]
+    transport: str
+    scenario: str
+    batch_size: int | None
+    keep_traces: bool
+    fail_runs: tuple[int, ...]
+    design_file: str | None
+    dists: dict[str, dict[str, Dist]]  # group ("scenario", "engine", "design", "calibration", "faults", "effects") -> key -> Dist
+    typetest: TypeTestSpec | None
+    criteria: tuple[Criterion, ...]
+    source: str = "<dict>"
+    raw: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def varied(self) -> list[str]:
+        """The columns of the parameters that vary (``group.key``), in file order."""
+        return [f"{g}.{k}" for g, ds in self.dists.items() for k, d in ds.items() if d.varied]
+
+    def run_ids(self) -> list[str]:
+        return [run_id(i, g) for i in range(self.runs) for g in self.governors]
+
+
+def run_id(index: int, governor: str) -> str:
+    """The run of variant ``index`` by ``governor``: ``00017-DOLMMPC`` (stable across resumes)."""
+    return f"{index:05d}-{governor}"
+
+
+def parse_run_id(rid: str) -> tuple[int, str]:
+    head, sep, gov = rid.partition("-")
+    if not sep or not head.isdigit() or not gov:
+        raise CampaignError(f"run id {rid!r}: expected INDEX-GOVERNOR, e.g. 00017-DOLMMPC")
+    return int(head), gov
+
+
+# --------------------------------------------------------------------------- the draws --
+def _key_seed(key: str) -> int:
+    return zlib.crc32(key.encode())
+
+
+def run_seed(master: int, index: int) -> int:
+    """The noise seed of variant ``index`` (the plant's noise and the bus's faults): derived from the
+    master seed and the index alone (:class:`numpy.random.SeedSequence`), 31 bits."""
+    return int(np.random.SeedSequence([master, index, 0]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def variant_values(spec: CampaignSpec, index: int) -> dict[str, dict[str, Any]]:
+    """The drawn value of every key of the spread for variant ``index``: group -> key -> value.
+    Each key draws from its own stream (master seed, index, the key's name); the grids walk their
+    full factorial in file order (the first grid fastest)."""
+    out: dict[str, dict[str, Any]] = {}
+    radix = index
+    for group, ds in spec.dists.items():
+        vals: dict[str, Any] = {}
+        for key, d in ds.items():
+            if d.kind == "grid":
+                n = len(d.args["values"])
+                vals[key] = _plain(d.args["values"][radix % n])
+                radix //= n
+            elif d.kind == "fixed":
+                vals[key] = d.args["value"]
+            else:
+                rng = np.random.default_rng(np.random.SeedSequence([spec.seed, index, _key_seed(f"{group}.{key}")]))
+                vals[key] = d.draw(rng)
+        out[group] = vals
+    return out
+
+
+# --------------------------------------------------------------------------- validation --
+def _fail(source: str, msg: str) -> CampaignError:
+    return CampaignError(f"{source}: {msg}")
+
+
+def _only(source: str, where: str, table: Any, allowed: set[str] | tuple[str, ...]) -> dict:
+    if not isinstance(table, dict):
+        raise _fail(source, f"[{where}] must be a table, got {type(table).__name__}")
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise _fail(source, f"[{where}] has unknown key(s) {', '.join(extra)}; allowed: {', '.join(sorted(allowed))}")
+    return table
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def parse_dist(source: str, key: str, raw: Any) -> Dist:
+    """One value of the spread (a bare value is fixed); validates the distribution's arguments."""
+    if not isinstance(raw, dict):
+        return Dist(key, "fixed", {"value": raw})
+    kind = raw.get("dist")
+    if kind not in DISTRIBUTIONS:
+        raise _fail(source, f"{key}: dist = {kind!r}; allowed: {', '.join(DISTRIBUTIONS)}")
+    args = {k: v for k, v in raw.items() if k != "dist"}
+    extra = sorted(set(args) - DISTRIBUTIONS[kind])
+    missing = sorted(REQUIRED[kind] - set(args))
+    if extra or missing:
+        raise _fail(source, f"{key}: a {kind} distribution takes {', '.join(sorted(DISTRIBUTIONS[kind]))}"
+                    + (f"; unknown: {', '.join(extra)}" if extra else "") + (f"; missing: {', '.join(missing)}" if missing else ""))
+    if kind in ("uniform", "normal", "lognormal"):
+        for k, v in args.items():
+            if not _is_number(v):
+                raise _fail(source, f"{key}: {k} = {v!r} must be a finite number")
+    if kind == "uniform" and not args["low"] < args["high"]:
+        raise _fail(source, f"{key}: uniform low = {args['low']:g} must be below high = {args['high']:g}")
+    if kind == "normal":
+        if not args["std"] > 0:
+            raise _fail(source, f"{key}: normal std = {args['std']:g} must be > 0")
+        if args.get("low", -math.inf) >= args.get("high", math.inf):
+            raise _fail(source, f"{key}: normal low must be below high")
+    if kind == "lognormal" and not (args["median"] > 0 and args["sigma"] > 0):
+        raise _fail(source, f"{key}: lognormal median and sigma must be > 0")
+    if kind in ("choice", "grid"):
+        vals = args["values"]
+        if not isinstance(vals, list) or not vals:
+            raise _fail(source, f"{key}: {kind} values must be a non-empty list")
+        w = args.get("weights")
+        if w is not None and (not isinstance(w, list) or len(w) != len(vals) or not all(_is_number(x) and x >= 0 for x in w)
+                              or sum(w) <= 0):
+            raise _fail(source, f"{key}: weights must be as many non-negative numbers as values, not all 0")
+    return Dist(key, kind, args)
+
+
+def _dists(source: str, group: str, table: Any) -> dict[str, Dist]:
+    if table is None:
+        return {}
+    if not isinstance(table, dict):
+        raise _fail(source, f"[{group}] must be a table")
+    return {k: parse_dist(source, f"{group}.{k}", v) for k, v in table.items()}
+
+
+def _check_engine(source: str, ds: dict[str, Dist]) -> None:
+    """Every engine key exists and every bound of its distribution passes the engine file's check."""
+    from plant.params import ParameterError, load_engine_params, params_from_dict, to_dict
+
+    base = to_dict(load_engine_params())
+    for key, d in ds.items():
+        sec, _, name = key.partition(".")
+        if sec not in base or name not in base[sec]:
+            known = ", ".join(f"{s}.{k}" for s in base for k in base[s]) if sec in base else ", ".join(base)
+            raise _fail(source, f"[engine] key {key!r} is not a key of plant/engine.toml (\"section.key\"); "
+                        f"known: {known}")
+        for v in d.bounds():
+            raw = {s: dict(t) for s, t in base.items()}
+            raw[sec][name] = v
+            try:
+                params_from_dict(raw, source=f"[engine] {key}")
+            except ParameterError as exc:
+                raise _fail(source, f"{exc} (a value its {d.kind} distribution can draw)") from None
+
+
+def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
+    from controllers.config import DesignError, load_design_params
+
+    base = load_design_params().to_dict()
+    for key, d in ds.items():
+        sec, _, name = key.partition(".")
+        if sec not in base or name not in base[sec]:
+            known = ", ".join(f"{s}.{k}" for s in base for k in base[s])
+            raise _fail(source, f"[design] key {key!r} is not a key of controllers/design.toml; known: {known}")
+        if transport == "float":
+            if sec in FLOAT_REFUSED_SECTIONS or key in FLOAT_REFUSED_KEYS:
+                raise _fail(source, f"[design] {key} changes the identification (a new `dieselgov identify`): a "
+                            f"campaign cannot vary it; the float governors take every other key")
+        elif key not in FIRMWARE_DESIGN_KEYS:
+            raise _fail(source, f"[design] {key}: a firmware governor ({transport}) takes only the design keys that are "
+                        f"calibration values of its working page: {', '.join(FIRMWARE_DESIGN_KEYS)} (the others need a "
+                        "new design and build: `dieselgov identify`, `make build`); or vary a calibration value by "
+                        "name in [calibration]")
+        for v in d.bounds():
+            raw = {s: dict(t) for s, t in base.items()}
+            raw[sec][name] = v
+            try:
+                from controllers.config import design_from_dict
+
+                design_from_dict(raw, source=f"[design] {key}")
+            except DesignError as exc:
+                raise _fail(source, f"{exc} (a value its {d.kind} distribution can draw)") from None
+
+
+def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist]) -> None:
+    """Every bound of a firmware governor's design and calibration values inside the write range
+    of its calibration value (the range that keeps the firmware's proofs)."""
+    from hil.campaign.runner import check_calibration_name, design_calibration, to_raw
+
+    for key, d in cal.items():
+        check_calibration_name(key)
+        for v in d.bounds():
+            if not _is_number(v):
+                raise _fail(source, f"[calibration] {key}: {v!r} is not a number")
+            try:
+                to_raw(key, v)
+            except CampaignError as exc:
+                raise _fail(source, f"[calibration] {exc} (a value its {d.kind} distribution can draw)") from None
+    for key, d in design.items():
+        for v in d.bounds():
+            try:
+                for name, x in design_calibration({key: v}).items():
+                    to_raw(name, x)
+            except CampaignError as exc:
+                raise _fail(source, f"[design] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw)") from None
+
+
+def _typetest(source: str, raw: Any) -> TypeTestSpec | None:
+    if raw is None:
+        return None
+    from hil.typetest.events import Event
+    from hil.typetest.limits import TypeTestError, load_classes
+
+    t = _only(source, "typetest", raw, TYPETEST_KEYS)
+    classes = load_classes()
+    cls = t.get("class", "G2")
+    if cls not in classes:
+        raise _fail(source, f"typetest.class = {cls!r}; allowed: {', '.join(classes)}")
+    events = t.get("events")
+    if not isinstance(events, list) or not events:
+        raise _fail(source, "typetest.events must be a non-empty list of tables (name, kind, initial_pct, final_pct, "
+                    "optional t_event_s, duration_s)")
+    out = []
+    for i, e in enumerate(events):
+        e = _only(source, f"typetest.events[{i}]", e, EVENT_KEYS)
+        try:
+            out.append(Event(**e))
+        except (TypeError, TypeTestError) as exc:
+            raise _fail(source, f"typetest.events[{i}]: {exc}") from None
+    names = [e.name for e in out]
+    if len(set(names)) != len(names):
+        raise _fail(source, f"typetest.events: names must differ, got {names}")
+    return TypeTestSpec(cls, tuple(out))
+
+
+def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
+    """A validated :class:`CampaignSpec` from a parsed campaign file."""
+    from controllers.registry import ALL_NAMES, FIRMWARE_NAMES, spec as ctrl_spec
+    from plant.scenarios import ScenarioError, scenario
+
+    if not isinstance(raw, dict):
+        raise _fail(source, "expected a TOML document of tables")
+    _only(source, "the file", raw, TOP_KEYS)
+    c = _only(source, "campaign", raw.get("campaign", {}), CAMPAIGN_KEYS)
+    runs = c.get("runs")
+    if not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= 10_000_000:
+        raise _fail(source, f"campaign.runs = {runs!r}: the number of variants, an integer in [1, 1e7]")
+    seed = c.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise _fail(source, f"campaign.seed = {seed!r}: the master seed, an integer >= 0")
+    transport = c.get("transport", "direct")
+    if transport not in TRANSPORTS:
+        raise _fail(source, f"campaign.transport = {transport!r}; allowed: {', '.join(TRANSPORTS)}")
+    govs = c.get("governors")
+    if not isinstance(govs, list) or not govs or not all(isinstance(g, str) for g in govs) or len(set(govs)) != len(govs):
+        raise _fail(source, "campaign.governors must be a non-empty list of distinct controller names")
+    for g in govs:
+        if g not in ALL_NAMES:
+            raise _fail(source, f"campaign.governors: unknown controller {g!r}; known: {', '.join(ALL_NAMES)}")
+        if transport == "direct" and g not in FIRMWARE_NAMES:
+            raise _fail(source, f"campaign.governors: the firmware has no {g}; it has {', '.join(FIRMWARE_NAMES)}")
+        if transport == "sil" and not (ctrl_spec(g).on_ecu or g == "PID-GS"):
+            raise _fail(source, f"campaign.governors: {g} cannot be selected over the bus")
+    batch = c.get("batch_size")
+    if batch is not None and (not isinstance(batch, int) or isinstance(batch, bool) or not 1 <= batch <= 10_000):
+        raise _fail(source, f"campaign.batch_size = {batch!r}: runs per task, an integer in [1, 10000]")
+    keep = c.get("keep_traces", False)
+    if not isinstance(keep, bool):
+        raise _fail(source, f"campaign.keep_traces = {keep!r} must be true or false")
+    fail_runs = c.get("fail_runs", [])
+    if not isinstance(fail_runs, list) or not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < runs
+                                                   for i in fail_runs):
+        raise _fail(source, f"campaign.fail_runs = {fail_runs!r}: variant indices in [0, {runs - 1}] that fail on "
+                    "purpose (the error path of the campaign)")
+    design_file = c.get("design_file")
+    if design_file is not None and not isinstance(design_file, str):
+        raise _fail(source, "campaign.design_file must be a path (the float governors' design)")
+    name = c.get("name", Path(source).stem if source != "<dict>" else "campaign")
+    if not isinstance(name, str) or not name:
+        raise _fail(source, "campaign.name must be a non-empty string")
+
+    s = _only(source, "scenario", raw.get("scenario", {}), SCENARIO_KEYS)
+    sc_name = s.get("name", "periodic_load")
+    dists = {"scenario": _dists(source, "scenario.params", s.get("params", {}))}
+    try:  # every bound of every parameter makes a scenario
+        scenario(sc_name, **{k: d.bounds()[0] for k, d in dists["scenario"].items()})
+        for k, d in dists["scenario"].items():
+            for v in d.bounds():
+                scenario(sc_name, **{**{k2: d2.bounds()[0] for k2, d2 in dists["scenario"].items()}, k: v})
+    except (ScenarioError, ValueError, TypeError) as exc:
+        raise _fail(source, f"[scenario] {exc}") from None
+    dists["engine"] = _dists(source, "engine", raw.get("engine"))
+    _check_engine(source, dists["engine"])
+    dists["design"] = _dists(source, "design", raw.get("design"))
+    _check_design(source, dists["design"], transport)
+    if "mpc.gamma_u" in dists["design"] or "mpc.gamma_y" in dists["design"]:
+        if transport != "float" and "DOLMMPC" in govs:
+            raise _fail(source, "[design] mpc.gamma_u / gamma_y: in the firmware only DOLMPC computes with the weights "
+                        "(gu2_q20); DOLMMPC's gain rows are made from them by `dieselgov identify` (vary "
+                        "calibration t<speed>.k rows instead, or use the float transport)")
+    dists["calibration"] = _dists(source, "calibration", raw.get("calibration"))
+    if dists["calibration"] and transport == "float":
+        raise _fail(source, "[calibration] is the firmware's working page: the float transport has none (use [design])")
+    for group, keys in (("faults", FAULT_KEYS), ("effects", EFFECT_KEYS)):
+        table = raw.get(group)
+        if table is not None:
+            _only(source, group, table, keys)
+            if transport != "sil":
+                raise _fail(source, f"[{group}] needs the bus: campaign.transport = \"sil\"")
+        dists[group] = _dists(source, group, table)
+    if transport != "float":
+        _check_calibration(source, dists["design"], dists["calibration"])
+    typetest = _typetest(source, raw.get("typetest"))
+    crit = []
+    for metric, lim in _only(source, "criteria", raw.get("criteria", {}), METRICS).items():
+        lim = _only(source, f"criteria.{metric}", lim, CRITERION_KEYS)
+        if not lim or not all(_is_number(v) for v in lim.values()):
+            raise _fail(source, f"criteria.{metric}: give max and/or min, numbers")
+        crit.append(Criterion(metric, lim.get("max"), lim.get("min")))
+    spec = CampaignSpec(name, runs, seed, tuple(govs), transport, sc_name, batch, keep, tuple(sorted(set(fail_runs))),
+                        design_file, dists, typetest, tuple(crit), source, raw)
+    _check_grid(spec)
+    return spec
+
+
+# the metrics of a run (hil.study.metrics.Metrics less its wall-clock compute times, which no
+# replay reproduces)
+METRICS = ("iae_rpm_s", "overshoot_pct", "settling_s", "max_dev_rpm", "recovery_s", "fluct_std_rpm", "fluct_p2p_rpm",
+           "fuel_g", "fuel_activity_mg", "max_transient_pct", "at_limit_pct")
+
+
+def _check_grid(spec: CampaignSpec) -> None:
+    n = math.prod(len(d.args["values"]) for ds in spec.dists.values() for d in ds.values() if d.kind == "grid")
+    if n > 1 and spec.runs % n:
+        raise _fail(spec.source, f"campaign.runs = {spec.runs} is not a multiple of the grids' {n} combinations")
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CampaignError(f"cannot read campaign file {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{path}: not valid TOML: {exc}") from None
+    return spec_from_dict(raw, source=str(path))

@@ -1,0 +1,77 @@
+"""``dieselgov campaign SPEC.toml`` and ``dieselgov replay RUN_ID --campaign DIR``: the command line
+parses and prints; :mod:`hil.campaign` runs, stores and reports."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def cmd_campaign(args) -> int:
+    from hil.campaign.execute import prepare, read_results, run_campaign
+    from hil.campaign.report import write_report
+
+    out = args.out if args.out is not None else Path("build/campaign") / Path(args.spec).stem
+    spec = prepare(args.spec, out, resume=args.resume)
+    print(f"campaign {spec.name}: {spec.runs} variants x {len(spec.governors)} governors = "
+          f"{spec.runs * len(spec.governors)} runs ({spec.transport}, {spec.scenario}) into {out}")
+    o = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    if o.skipped:
+        print(f"resumed: {o.skipped} runs already done, skipped")
+    if o.ran:
+        print(f"ran {o.ran} runs on {o.workers} worker(s), {o.batch_size} per task, in {o.wall_s:.1f} s: "
+              f"{o.runs_per_hour:.0f} runs per hour; {o.failed} failed with an error")
+    table = read_results(out)
+    for p in write_report(spec, out, table):
+        print(f"wrote {p}")
+    missing = o.total - table.num_rows
+    if missing:
+        print(f"dieselgov campaign: {missing} runs not done (--resume continues)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from hil.campaign.replay import replay
+
+    r = replay(args.campaign, args.run_id, args.out)
+    row = r.row
+    if row.get("error") is not None:
+        print(f"{args.run_id}: failed: {row['error']}")
+        print(row.get("traceback", ""))
+    else:
+        print(f"{args.run_id}: seed {row['seed']}, verdict {row['verdict_causes']}, IAE {row['m.iae_rpm_s']:.3f} r/min s, "
+              f"largest deviation {row['m.max_dev_rpm']:.2f} r/min")
+    for p in r.written:
+        print(f"wrote {p}")
+    if r.stored is None:
+        print(f"{args.run_id} is not in the campaign's results yet: nothing to compare")
+        return 0
+    bad = r.mismatches()
+    if bad:
+        print("dieselgov replay: the replay differs from the campaign's row:\n  " + "\n  ".join(bad), file=sys.stderr)
+        return 1
+    print("the replay reproduces the campaign's row exactly (metrics, verdict, criteria)")
+    return 0
+
+
+def add_parsers(sub, t) -> None:
+    """The two commands' parsers (``t``: hil.cli.argtypes)."""
+    from hil.campaign.execute import SCHEDULER_ENV
+
+    c = sub.add_parser("campaign", help="a robustness campaign: the governors over thousands of engine, design, sea "
+                                        "and fault variants on dask.distributed; Parquet results and a report")
+    c.add_argument("spec", type=Path, metavar="SPEC.toml", help="the campaign file (campaigns/*.toml)")
+    c.add_argument("--out", type=Path, default=None, help="the campaign folder (default build/campaign/<spec name>)")
+    c.add_argument("--workers", type=t.positive_int, default=None,
+                   help="worker processes of the local cluster (default one per core)")
+    c.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help=f"an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (default ${SCHEDULER_ENV}, else a "
+                        "local cluster); its workers must see this tree (PYTHONPATH) and build the firmware themselves")
+    c.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the runs done")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    r = sub.add_parser("replay", help="rerun one campaign run exactly: its full trace (CSV, MDF4) and plot, its "
+                                      "metrics checked against the campaign's row")
+    r.add_argument("run_id", metavar="RUN_ID", help="e.g. 00017-DOLMMPC (the report's worst runs name theirs)")
+    r.add_argument("--campaign", type=Path, required=True, metavar="DIR", help="the campaign folder")
+    r.add_argument("--out", type=Path, default=None, help="where the trace goes (default DIR/replay/RUN_ID)")

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp campaign campaign-scaling clean
 
 setup: $(STAMP)
 
@@ -162,6 +162,21 @@ typetest: $(HOST)
 ## test: the test suite (its session runs the same pipeline: tests/conftest.py)
 test: $(HOST)
 	$(PY) -m pytest -q
+
+## campaign: a robustness campaign on dask.distributed into build/campaign/<name>/ (results as Parquet, report.md):
+## SPEC= the campaign file (default campaigns/sea_and_engine.toml: DOLMMPC against PID-GS, the firmware called
+## directly, 10 000 runs of 20 s over engine and sea spreads; not run by make test); RUNS=N variants in place of
+## the file's; WORKERS= local worker processes (default one per core); SCHEDULER=tcp://HOST:8786 an existing
+## scheduler (or DIESELGOV_SCHEDULER); RESUME=1 continues an interrupted one; OUT= another folder
+SPEC ?= campaigns/sea_and_engine.toml
+campaign: $(HOST)
+	$(DG) campaign $(SPEC) $(if $(RUNS),--runs $(RUNS)) $(if $(WORKERS),--workers $(WORKERS)) \
+	  $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(OUT),--out $(OUT)) $(if $(filter 1,$(RESUME)),--resume)
+
+## campaign-scaling: the first RUNS variants of SPEC (default 100: 200 runs) on 1 and on all cores: wall time,
+## runs per hour, efficiency, the whole campaign's wall time projected
+campaign-scaling: $(HOST)
+	$(PY) -m hil.campaign.bench $(SPEC) --runs $(or $(RUNS),100)
 
 ## bench: speed of the engine model and per-step time of the float controllers
 bench: $(DESIGN) $(HOST)

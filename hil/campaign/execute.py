@@ -12,6 +12,7 @@ again on resume: it is a result, and ``dieselgov replay`` reruns it).
 The campaign folder::
 
     DIR/spec.toml          the campaign file, as run (a resume must be given the same one)
+    DIR/campaign.json      the command line's changes to it ({"runs": N} from --runs)
     DIR/results/*.parquet  one file per batch, one row per run
     DIR/traces/            per-run trace CSVs (keep_traces = true only)
     DIR/report.md, *.png   the report (hil.campaign.report)
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import math
 import os
 import time
@@ -28,11 +30,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.campaign.spec import CampaignError, CampaignSpec, load_spec
+from hil.campaign.spec import CampaignError, CampaignSpec, load_spec, with_runs
 from hil.files import write_atomic, write_text
 
 SCHEDULER_ENV = "DIESELGOV_SCHEDULER"
 SPEC_NAME = "spec.toml"
+OVERRIDES_NAME = "campaign.json"  # what the command line changed: {"runs": N}
 TARGET_TASK_RUNS = 50  # runs per task at most (a 20 s firmware run is about 0.3 s: tasks of ~15 s)
 
 
@@ -90,9 +93,9 @@ def batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
     return max(1, min(TARGET_TASK_RUNS, math.ceil(todo / max(1, workers * 6))))
 
 
-def prepare(spec_path: Path, out: Path, *, resume: bool) -> CampaignSpec:
+def prepare(spec_path: Path, out: Path, *, resume: bool, runs: int | None = None) -> CampaignSpec:
     """Validate the spec and the folder: a new campaign needs an empty results folder, a resume
-    the same campaign file as the one it continues."""
+    the same campaign file as the one it continues (``runs`` may grow on a resume: more variants)."""
     spec = load_spec(spec_path)
     out = Path(out)
     text = Path(spec_path).read_text(encoding="utf-8")
@@ -103,7 +106,25 @@ def prepare(spec_path: Path, out: Path, *, resume: bool) -> CampaignSpec:
                             "or another --out")
     if saved.exists() and resume and saved.read_text(encoding="utf-8") != text:
         raise CampaignError(f"{out}/{SPEC_NAME} differs from {spec_path}: a resume continues the same campaign file")
+    if runs is None and resume and (out / OVERRIDES_NAME).exists():
+        runs = json.loads((out / OVERRIDES_NAME).read_text()).get("runs")
+    if runs is not None:
+        spec = with_runs(spec, runs)
     write_text(saved, text)
+    write_text(out / OVERRIDES_NAME, json.dumps({"runs": spec.runs}) + "\n")
+    return spec
+
+
+def load_campaign(out: Path) -> CampaignSpec:
+    """The campaign of the folder ``out``: its kept file with the command line's changes."""
+    out = Path(out)
+    if not (out / SPEC_NAME).exists():
+        raise CampaignError(f"{out}: no {SPEC_NAME}: not a campaign folder (dieselgov campaign SPEC --out {out})")
+    spec = load_spec(out / SPEC_NAME)
+    if (out / OVERRIDES_NAME).exists():
+        runs = json.loads((out / OVERRIDES_NAME).read_text()).get("runs")
+        if runs is not None and runs != spec.runs:
+            spec = with_runs(spec, runs)
     return spec
 
 
@@ -136,6 +157,7 @@ class Outcome:
     wall_s: float
     workers: int
     batch_size: int
+    startup_s: float = 0.0  # starting the local cluster (or reaching the scheduler)
 
     @property
     def runs_per_hour(self) -> float:
@@ -160,14 +182,15 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int | None = None, s
     if spec.keep_traces:
         trace_dir = out / "traces"
         trace_dir.mkdir(exist_ok=True)
-    t0 = time.perf_counter()
+    t_start = time.perf_counter()
     ran = failed = 0
     with client_for(scheduler, workers) as client:
+        t0 = time.perf_counter()  # the cluster is up: the campaign's own wall time from here
         n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"])) if todo else 0
         size = batch_size(spec, len(todo), n_workers)
         batches = [todo[i:i + size] for i in range(0, len(todo), size)]
         if not batches:
-            return Outcome(len(ids), len(done), 0, 0, 0.0, n_workers, size)
+            return Outcome(len(ids), len(done), 0, 0, 0.0, n_workers, size, t0 - t_start)
         spec_f = client.scatter(spec, broadcast=True)
         futures = [client.submit(run_batch, spec_f, b, str(trace_dir) if trace_dir else None, pure=False,
                                  key=f"campaign-{spec.name}-{b[0]}-{time.time_ns()}") for b in batches]
@@ -186,8 +209,9 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int | None = None, s
                 written += 1
                 if max_batches is not None and written >= max_batches:
                     break
+            wall = time.perf_counter() - t0
         finally:
             bar.close()
             for f in futures:
                 f.cancel()
-    return Outcome(len(ids), len(done), ran, failed, time.perf_counter() - t0, n_workers, size)
+    return Outcome(len(ids), len(done), ran, failed, wall, n_workers, size, t0 - t_start)

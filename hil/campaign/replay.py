@@ -9,8 +9,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.campaign.execute import SPEC_NAME, read_results
-from hil.campaign.spec import METRICS, CampaignError, load_spec, parse_run_id
+from hil.campaign.execute import load_campaign, read_results
+from hil.campaign.spec import METRICS, CampaignError, parse_run_id
 
 
 @dataclass
@@ -52,10 +52,7 @@ def replay(out: Path, rid: str, dest: Path | None = None) -> Replay:
     from hil.loop.record import write_csv, write_mdf
 
     out = Path(out)
-    spec_path = out / SPEC_NAME
-    if not spec_path.exists():
-        raise CampaignError(f"{out}: no {SPEC_NAME}: not a campaign folder (dieselgov campaign SPEC --out {out})")
-    spec = load_spec(spec_path)
+    spec = load_campaign(out)
     index, gov = parse_run_id(rid)
     if gov not in spec.governors or not 0 <= index < spec.runs:
         raise CampaignError(f"run {rid}: the campaign has variants 0..{spec.runs - 1} of {', '.join(spec.governors)}")

@@ -202,6 +202,9 @@ def write_report(spec: CampaignSpec, out: Path, table=None) -> list[Path]:
                     lines.append(f"| {m} | {g} | - | - | - | - | |")
                     continue
                 w = int(np.nanargmax(np.where(fin, d, -np.inf)))
+                if np.ptp(d[fin]) == 0:  # the same in every run: no worst one
+                    lines.append(f"| {m} ({UNITS.get(m, '')}) | {g} | {d[w]:.4g} in every run | | | | |")
+                    continue
                 lines.append(f"| {m} ({UNITS.get(m, '')}) | {g} | {np.median(d[fin]):.4g} | {np.percentile(d[fin], 5):.4g} | "
                              f"{np.percentile(d[fin], 95):.4g} | {d[w]:.4g} | {ids[w]} |")
         lines.append("")

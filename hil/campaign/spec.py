@@ -478,6 +478,13 @@ def _check_grid(spec: CampaignSpec) -> None:
         raise _fail(spec.source, f"campaign.runs = {spec.runs} is not a multiple of the grids' {n} combinations")
 
 
+def with_runs(spec: CampaignSpec, runs: int) -> CampaignSpec:
+    """The same campaign with ``runs`` variants (``dieselgov campaign --runs``), validated again.
+    The first variants are the same as the original's: each draw depends on its index only."""
+    raw = {**spec.raw, "campaign": {**spec.raw.get("campaign", {}), "runs": runs}}
+    return spec_from_dict(raw, source=spec.source)
+
+
 def load_spec(path: str | Path) -> CampaignSpec:
     path = Path(path)
     try:

@@ -12,7 +12,7 @@ def cmd_campaign(args) -> int:
     from hil.campaign.report import write_report
 
     out = args.out if args.out is not None else Path("build/campaign") / Path(args.spec).stem
-    spec = prepare(args.spec, out, resume=args.resume)
+    spec = prepare(args.spec, out, resume=args.resume, runs=args.runs)
     print(f"campaign {spec.name}: {spec.runs} variants x {len(spec.governors)} governors = "
           f"{spec.runs * len(spec.governors)} runs ({spec.transport}, {spec.scenario}) into {out}")
     o = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
@@ -69,6 +69,8 @@ def add_parsers(sub, t) -> None:
                    help=f"an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (default ${SCHEDULER_ENV}, else a "
                         "local cluster); its workers must see this tree (PYTHONPATH) and build the firmware themselves")
     c.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the runs done")
+    c.add_argument("--runs", type=t.positive_int, default=None,
+                   help="variants, in place of the file's campaign.runs (the first N of the same draws)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     r = sub.add_parser("replay", help="rerun one campaign run exactly: its full trace (CSV, MDF4) and plot, its "
                                       "metrics checked against the campaign's row")

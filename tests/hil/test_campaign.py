@@ -228,3 +228,61 @@ def test_cli_campaign_and_replay(local_run, tmp_path, capsys):
     bad.write_text(TINY.read_text() + "\n[sea]\nheight_m = 2\n")
     assert main(["campaign", str(bad), "--out", str(tmp_path / "x")]) == 2
     assert "unknown key(s) sea" in capsys.readouterr().err
+
+
+def test_type_test_events_give_each_criterion_and_its_pass_rate(tmp_path):
+    """A campaign with the rejection of rated load: each criterion's value and pass/fail per run,
+    and a pass rate per criterion in the report."""
+    from hil.campaign.execute import write_batch
+    from hil.campaign.report import write_report
+    from hil.campaign.runner import run_row
+
+    raw = raw_tiny()
+    raw["campaign"]["runs"] = 2
+    raw["typetest"] = {"class": "G2", "events": [{"name": "rejection", "kind": "rejection", "initial_pct": 100.0,
+                                                  "final_pct": 0.0, "t_event_s": 1.0, "duration_s": 5.5}]}
+    spec = spec_from_dict(raw, source="tt.toml")
+    got = [run_row(spec, i, g) for i in range(2) for g in spec.governors]
+    for r in got:
+        assert r["error"] is None
+        for c in ("transient", "recovery", "steady", "overspeed"):
+            assert r[f"tt.rejection.{c}"] > 0 and r[f"tt.rejection.{c}.ok"] in (True, False)
+        assert 1.0 < r["tt.rejection.overspeed"] < 1.15
+    write_batch(tmp_path, got)
+    write_report(spec, tmp_path)
+    text = (tmp_path / "report.md").read_text()
+    assert "| rejection.overspeed |" in text and "| rejection.transient |" in text
+    raw["typetest"]["events"][0]["kind"] = "application"
+    with pytest.raises(CampaignError, match="wrong way"):
+        spec_from_dict(raw)
+
+
+def test_calibration_is_written_per_run_and_never_leaks(tmp_path):
+    """A firmware variant over a calibration value needs no rebuild: it is written into the working
+    page after the ECU is made; the next run's ECU starts from the released calibration again."""
+    from hil.campaign.runner import run_row
+
+    raw = raw_tiny()
+    raw["design"] = {}
+    plain = spec_from_dict(raw)
+    raw["calibration"] = {"cal.k_h": 31.5}
+    tuned = spec_from_dict(raw)
+    a = run_row(plain, 0, "DOLMMPC")
+    b = run_row(tuned, 0, "DOLMMPC")
+    c = run_row(plain, 0, "DOLMMPC")
+    assert a["error"] is b["error"] is None
+    assert b["m.iae_rpm_s"] != a["m.iae_rpm_s"]
+    assert c["m.iae_rpm_s"] == a["m.iae_rpm_s"]
+    raw["calibration"] = {"cal.k_x": 1.0}
+    with pytest.raises(CampaignError, match="not a writable scalar"):
+        spec_from_dict(raw)
+
+
+def test_runs_from_the_command_line_keep_the_first_draws(tmp_path):
+    from hil.campaign.execute import load_campaign
+
+    spec_path = write_spec(tmp_path)
+    spec = prepare(spec_path, tmp_path / "c", resume=False, runs=6)
+    assert spec.runs == 6 and load_campaign(tmp_path / "c").runs == 6
+    small = load_spec(spec_path)
+    assert [variant_values(spec, i) for i in range(4)] == [variant_values(small, i) for i in range(4)]

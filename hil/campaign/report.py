@@ -258,8 +258,11 @@ def write_report(spec: CampaignSpec, out: Path, table=None) -> list[Path]:
                 w = s[int(np.nanargmax(np.where(np.isfinite(vals), vals, -np.inf)))]
                 value = df[vcol][w]
             else:  # the verdict: the largest deviation among those that did not pass
-                bad = [i for i in s if df[c][i] is False]
-                w = bad[0] if bad else s[int(np.nanargmax(col("m.max_dev_rpm", g)))] if "m.max_dev_rpm" in df else s[0]
+                bad = np.array([i for i in s if df[c][i] is False], int)
+                pool = bad if bad.size else s
+                dev = np.array([np.nan if df.get("m.max_dev_rpm", [None] * n)[i] is None else df["m.max_dev_rpm"][i]
+                                for i in pool], float)
+                w = pool[int(np.nanargmax(np.where(np.isfinite(dev), dev, -np.inf)))] if np.isfinite(dev).any() else pool[0]
                 value = df.get("verdict_causes", [None] * n)[w]
             lines.append(f"| {_label(c)} | {g} | {rid[w]} | {_fmt(value)} | {_fmt(df[c][w])} | "
                          f"`{replay_command(rid[w], out)}` |")

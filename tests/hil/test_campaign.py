@@ -286,3 +286,14 @@ def test_runs_from_the_command_line_keep_the_first_draws(tmp_path):
     assert spec.runs == 6 and load_campaign(tmp_path / "c").runs == 6
     small = load_spec(spec_path)
     assert [variant_values(spec, i) for i in range(4)] == [variant_values(small, i) for i in range(4)]
+
+
+def test_keep_traces_writes_one_trace_per_run_and_none_by_default(tmp_path):
+    from hil.campaign.runner import run_batch
+
+    raw = raw_tiny()
+    spec = spec_from_dict(raw)
+    assert not spec.keep_traces
+    got = run_batch(spec, ["00000-DOLMMPC"], str(tmp_path))
+    assert got[0]["error"] is None
+    assert [p.name for p in tmp_path.iterdir()] == ["00000-DOLMMPC.csv"]

@@ -271,7 +271,9 @@ def write_report(spec: CampaignSpec, out: Path, table=None) -> list[Path]:
         w = np.array(df["wall_s"], float)
         sim = col("sim_s")
         lines += ["## Cost", "", f"{w.sum():.0f} s of worker time for {n} runs ({w.mean():.3f} s a run"
-                  + (f", {np.nansum(sim) / w.sum():.0f}x real time per worker" if sim.size else "") + ").", ""]
+                  + (f", {np.nansum(sim) / w.sum():.0f}x real time per worker over the campaign's scenario"
+                     + (" (the type-test events' closed loops not counted in the simulated time)" if spec.typetest else "")
+                     if sim.size else "") + ").", ""]
     p = out / "report.md"
     write_text(p, "\n".join(lines))
     return [p, *written]

@@ -38,6 +38,8 @@ class Segment:
     tooth_id: np.ndarray
     cam_rel: np.ndarray
     ends_on_tooth: bool  # a tooth edge lies exactly at the end of the step
+    tooth_at: np.ndarray | None = None  # tooth_rel as grid indices, when every edge is on the grid (else None)
+    cam_at: np.ndarray | None = None  # the same for cam_rel
 
 
 class SegmentCache:
@@ -90,10 +92,20 @@ class SegmentCache:
             tooth_rel=(teeth - a0) / res, tooth_id=ids.astype(np.int64), cam_rel=(cams - a0) / res,
             ends_on_tooth=bool(teeth.size) and abs(teeth[-1] - (a0 + length * res)) < 1e-9,
         )
+        seg.tooth_at, seg.cam_at = _on_grid(seg.tooth_rel, length), _on_grid(seg.cam_rel, length)
         if len(self._segments) >= MAX_CACHED_SEGMENTS:
             self._segments.clear()
         self._segments[key] = seg
         return seg
+
+
+def _on_grid(rel: np.ndarray, length: int) -> np.ndarray | None:
+    """Edge positions (grid steps after a step's start) as indices of the step's time grid, when
+    they all fall on it (there ``np.interp`` gives the grid's own times, exactly); else None."""
+    idx = np.rint(rel)
+    if rel.size and not (np.array_equal(idx, rel) and idx.min() >= 0 and idx.max() <= length):
+        return None
+    return idx.astype(np.intp)
 
 
 class SensorView:
@@ -122,9 +134,19 @@ class SensorView:
             np.ndarray, np.ndarray, float, float]:
         """Tooth and cam edge times of the step (``times`` on its grid), its measured duration and
         measured mean speed: ``(tooth_t, cam_t, measured_h_s, measured_speed_rpm)``."""
-        grid = steps_view(length)
-        tooth_t = np.interp(seg.tooth_rel, grid, times) if seg.tooth_rel.size else seg.tooth_rel
-        cam_t = np.interp(seg.cam_rel, grid, times) if seg.cam_rel.size else seg.cam_rel
+        # np.interp(rel, grid, times): on the grid (as the packaged wheel's edges at 1 deg), a take
+        if not seg.tooth_rel.size:
+            tooth_t = seg.tooth_rel
+        elif seg.tooth_at is not None:
+            tooth_t = times.take(seg.tooth_at)
+        else:
+            tooth_t = np.interp(seg.tooth_rel, steps_view(length), times)
+        if not seg.cam_rel.size:
+            cam_t = seg.cam_rel
+        elif seg.cam_at is not None:
+            cam_t = times.take(seg.cam_at)
+        else:
+            cam_t = np.interp(seg.cam_rel, steps_view(length), times)
         jitter_end = 0.0
         if self.noise is not None and self.jitter_s > 0.0:
             # the step's end is timed by the tooth there if there is one, as a tooth timer does

@@ -161,6 +161,7 @@ class CylinderEngine:
         self.gas_state: GasState = self.gas.steady_state(speed_rpm, fuel_flow)
         self._half_res_rad = 0.5 * t.res_rad
         self._e_stall = self._e_per_rpm2 * STALL_RPM**2
+        self._k_e = 1.0 / self._e_per_rpm2
         self._rpm_s_per_step = 60.0 * self.res / 360.0
         self._sensors = SensorView(self._meas_noise if self.noise else None, p.sensors.tooth_jitter_us * 1e-6,
                                    p.sensors.speed_noise_rpm, self._rpm_s_per_step)
@@ -173,6 +174,7 @@ class CylinderEngine:
         self._segments = SegmentCache(t, self.wheel, self.gas.p0, self._tdc_off, self._ivc_off)
         self._rec = Recorder(self.n_cyl)
         self._init_cylinders(fuel_mg, speed_rpm)
+        self._update_next_event()
         if fuel_mg > 0.0:
             self.last_lambda = self._air_per_pa * self.gas_state.p_im_pa / (fuel_mg * 1e-6 * self._afr)
 
@@ -192,6 +194,17 @@ class CylinderEngine:
                     self._fill_fired(c, self.params.injector.soi_nominal_deg, fuel_mg, speed_rpm, vary=False)
                 self._latched_tdc[c] = tdc
             self._target_tdc[c] = tdc if tdc + self._soi_max_steps > i else tdc + n
+
+    def _update_next_event(self) -> None:
+        """The earliest grid index at which :meth:`_events` has something to do (an IVC, a pending
+        injection, an injection window closing): a step ending before it skips the cylinders."""
+        nxt = min(min(self._next_ivc), min(self._target_tdc) + self._soi_max_steps)
+        for pend in self._pending:
+            if pend is not None:
+                at = pend[0] + pend[1] / self.res
+                if at < nxt:
+                    nxt = at
+        self._next_event = nxt
 
     def _set_row(self, c: int, closed: np.ndarray, p_evo: float) -> None:
         """Cylinder c's closed-cycle pressure (psi < psi_evo) and its blowdown from ``p_evo``."""
@@ -288,7 +301,10 @@ class CylinderEngine:
             status = CommandStatus.REPLACED
             self.counters.replaced += 1
         self.counters.accepted += 1
-        self._pending[c] = (tdc, float(soi_deg), mass)
+        self._pending[c] = pend = (tdc, float(soi_deg), mass)
+        at = pend[0] + pend[1] / self.res
+        if at < self._next_event:
+            self._next_event = at
         return status
 
     # ------------------------------------------------------------------------ stepping --
@@ -345,40 +361,53 @@ class CylinderEngine:
                     if at >= latest:
                         latest, self.last_fuel_mg = at, 0.0
                 self._target_tdc[c] = tdc + n
+        self._update_next_event()
 
     def _run_segment(self, length: int) -> FiringRecord:
+        # The hot path of the model (one call per step, a few per firing): the arrays are short
+        # (a step has at most 121 grid points), so the time goes to the number of numpy calls and
+        # Python operations, not to arithmetic. Every array operation below is the same, in the
+        # same order, as the plain form it replaces (written in the comments): the results are
+        # bit for bit the same (tests/plant/test_hotpath.py).
         i0 = self._i
         i1 = i0 + length
         e0 = self._energy
         n0 = math.sqrt(e0 / self._e_per_rpm2)
-        self._events(i1, n0)
-        seg = self._segment(i0, length)
+        if i1 >= self._next_event:  # nothing happens before it: no cylinder to look at
+            self._events(i1, n0)
+        seg = self._segments.get(i0, length)
         gs = self.gas_state
         p_im, p_em = gs.p_im_pa, gs.p_em_pa
         # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
-        m_ip = self._trace_dv.take(seg.flat).sum(axis=0)
+        m_ip = _add_reduce(self._trace_dv.take(seg.flat), 0)  # .sum(axis=0)
         m_ip += p_im * seg.g_im
         m_ip += p_em * seg.g_em
         m_ip -= seg.dv_sum_p0
         # speed from the kinetic-energy balance in the angle domain: predictor with the losses
         # at the start speed, corrector with the losses along the predicted speed
-        load = self.load(self.time_s)
+        t_start = self.time_s
+        load = self.load(t_start)
         sh = self.shaft
         k_prop = sh.k_prop * load.factor if load.engaged else 0.0
         a2, a1, a0 = sh.f2 + k_prop, sh.f1, sh.f0 + load.extra_nm
-        k_el = self._electrical_k(load)  # the alternator's torque is k_el / speed
+        k_el = self._electrical_k(load) if load.electrical_w else 0.0  # the alternator's torque is k_el / speed
         half = self._half_res_rad
         starter = self.starter_engaged
-        k_e = 1.0 / self._e_per_rpm2
+        k_e = self._k_e
         e_stall = self._e_stall
         loss = (a2 * n0 + a1) * n0 + a0 - (sh.starter(n0) if starter else 0.0)
         if k_el:
             loss += k_el / n0
         energy = np.empty(length + 1)
         energy[0] = e0
+        e1 = energy[1:]
         net = m_ip - loss
-        energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
-        if energy.min() > e_stall:
+        # energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
+        _add(net[1:], net[:-1], out=e1)
+        _acc(e1, out=e1)
+        e1 *= half
+        e1 += e0
+        if _min_reduce(energy) > e_stall:
             speed = np.sqrt(energy * k_e)
             net = m_ip - a0
             net -= (a2 * speed + a1) * speed
@@ -386,16 +415,23 @@ class CylinderEngine:
                 net += sh.starter(speed)
             if k_el:
                 net -= k_el / speed
-            energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
-        if not energy.min() > e_stall:
+            _add(net[1:], net[:-1], out=e1)
+            _acc(e1, out=e1)
+            e1 *= half
+            e1 += e0
+        if not _min_reduce(energy) > e_stall:
             return self._stall()
         speed = np.sqrt(energy * k_e)
         inv_w = RPM_PER_RAD_S / speed
-        t_start = self.time_s
         times = np.empty(length + 1)
         times[0] = t_start
-        times[1:] = _acc(inv_w[1:] + inv_w[:-1]) * half + t_start
-        t_end = float(times[-1])
+        t1 = times[1:]
+        # times[1:] = _acc(inv_w[1:] + inv_w[:-1]) * half + t_start
+        _add(inv_w[1:], inv_w[:-1], out=t1)
+        _acc(t1, out=t1)
+        t1 *= half
+        t1 += t_start
+        t_end = times.item(length)
         h = t_end - t_start
         mean_speed = self._rpm_s_per_step * length / h
         tooth_t, cam_t, measured_h, measured_speed = self._sensors.observe(seg, length, times, h)
@@ -406,8 +442,8 @@ class CylinderEngine:
         # commit the state and advance the gas path over the step
         self._i = i1
         self.time_s = t_end
-        n_end = float(speed[-1])
-        self._energy = float(energy[-1])
+        n_end = speed.item(length)
+        self._energy = energy.item(length)
         per_mg = 1e-6 * mean_speed / 120.0  # kg/s per mg per cylinder per cycle
         self.gas_state = gs = self.gas.step(
             gs, h, mean_speed, sum(self._recent_fuel_mg) * per_mg, sum(self._recent_burned_mg) * per_mg
@@ -472,3 +508,6 @@ class CylinderEngine:
 
 
 _acc = np.add.accumulate
+_add = np.add
+_add_reduce = np.add.reduce
+_min_reduce = np.minimum.reduce

@@ -31,7 +31,7 @@ HEAD_LIN = 0.002  # compressor head (fraction of p_amb) below which its flow is 
 TURBINE_LIN = 0.05  # turbine: sqrt(p_em^2 - p_amb^2) continued linearly below this x p_amb
 
 
-@dataclass
+@dataclass(slots=True)
 class GasState:
     """Gas-path state: manifold pressures (Pa) and turbocharger rotor energy (J)."""
 
@@ -76,6 +76,12 @@ class GasPath:
         self.a_t = t.turbine_area_m2
         self.j_tc = t.inertia_kg_m2
         self.c_b = t.bearing_loss_coeff
+        # constants of the linear continuations (the same expressions as in compressor and turbine)
+        self._comp_slope = 1.0 / math.sqrt(HEAD_LIN * self.comp_denom)
+        self._comp_dslope = -self._comp_slope / self.p0
+        self._turb_d2_lin = (TURBINE_LIN * self.p0) ** 2
+        self._turb_root_lin = math.sqrt(self._turb_d2_lin)
+        self._p0_sq = self.p0 * self.p0
 
     # --- algebraic relations -------------------------------------------------------------
     def cylinder_air_flow(self, p_im_pa: float, speed_rpm: float) -> float:
@@ -144,6 +150,10 @@ class GasPath:
 
         ``burned_kg_s`` is the part of the fuel that released its heat (default: all of it);
         only that heats the exhaust.
+
+        The hot path of the engine model (one call per step): :meth:`compressor`,
+        :meth:`turbine` and the exponential-Euler weight are written out here, operation for
+        operation the same (a test checks the result bit for bit against them).
         """
         n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))
         h = dt_s / n_sub
@@ -151,22 +161,55 @@ class GasPath:
         w_ic_k = self.w_ic_per_pa_rpm * speed_rpm
         burned = fuel_kg_s if burned_kg_s is None else burned_kg_s
         floor = 0.2 * self.p0
-        j_e = -2.0 * self.c_b / self.j_tc
+        j_tc = self.j_tc
+        j_e = -2.0 * self.c_b / j_tc
         phi_e = _phi(j_e * h)
+        sqrt, expm1 = math.sqrt, math.expm1
+        p0, k_im, k_em0, t_im, exh_heat = self.p0, self.k_im, self.k_em, self.t_im, self.exh_heat
+        c_pi, omega_ref, comp_denom, k_loss = self.c_pi, self.omega_ref, self.comp_denom, self.k_loss
+        comp_work, exp_c, exp_t, turb_work = self.comp_work, self.exp_c, self.exp_t, self.turb_work
+        a_t, r_e = self.a_t, self.r_e
+        p0_sq, d2_lin = self._p0_sq, self._turb_d2_lin
         for _ in range(n_sub):
-            omega = math.sqrt(2.0 * e_tc / self.j_tc) if e_tc > 0.0 else 0.0
-            w_c, p_c, dwc = self.compressor(p_im, omega)
+            omega = sqrt(2.0 * e_tc / j_tc) if e_tc > 0.0 else 0.0
+            # the compressor (self.compressor)
+            pi_max = 1.0 + c_pi * (omega / omega_ref) ** 2
+            head = pi_max - p_im / p0
+            if head >= HEAD_LIN:
+                w_c = sqrt(head / comp_denom)
+                dwc = -1.0 / (2.0 * w_c * comp_denom * p0)
+            else:
+                w_c = head * self._comp_slope
+                dwc = self._comp_dslope
+            pi_c = p_im / p0 + k_loss * w_c * w_c
+            p_c = w_c * comp_work * (pi_c**exp_c - 1.0) if (pi_c > 1.0 and w_c > 0.0) else 0.0
             w_ic = w_ic_k * p_im  # eq (5)
             w_ec = w_ic + fuel_kg_s  # eq (6)
-            t_em = self.t_im + (self.exh_heat * burned / w_ec if w_ec > 1e-9 else 0.0)
-            w_t, p_t, dwt = self.turbine(p_em, t_em)
-            k_em = self.k_em * t_em
-            # exponential Euler on the diagonal of the Jacobian
-            j_im = self.k_im * (dwc - w_ic_k)
-            j_em = -k_em * dwt
-            p_im = max(floor, p_im + h * self.k_im * (w_c - w_ic) * _phi(j_im * h))
-            p_em = max(floor, p_em + h * k_em * (w_ec - w_t) * _phi(j_em * h))
-            e_tc = max(0.0, e_tc + h * (p_t - p_c + j_e * e_tc) * phi_e)
+            t_em = t_im + (exh_heat * burned / w_ec if w_ec > 1e-9 else 0.0)
+            # the turbine (self.turbine)
+            d2 = p_em * p_em - p0_sq
+            rt = sqrt(r_e * t_em)
+            if d2 >= d2_lin:
+                root = sqrt(d2)
+                w_t = a_t * root / rt
+                dwt = a_t * p_em / (rt * root)
+            else:
+                slope = a_t / (rt * self._turb_root_lin)
+                w_t = slope * d2
+                dwt = 2.0 * slope * p_em
+            p_t = w_t * turb_work * t_em * (1.0 - (p0 / p_em) ** exp_t) if d2 > 0.0 else 0.0
+            k_em = k_em0 * t_em
+            # exponential Euler on the diagonal of the Jacobian (_phi written out)
+            z = k_im * (dwc - w_ic_k) * h
+            phi = 1.0 + 0.5 * z if abs(z) < 1e-6 else expm1(z) / z
+            x = p_im + h * k_im * (w_c - w_ic) * phi
+            p_im = x if x > floor else floor
+            z = -k_em * dwt * h
+            phi = 1.0 + 0.5 * z if abs(z) < 1e-6 else expm1(z) / z
+            x = p_em + h * k_em * (w_ec - w_t) * phi
+            p_em = x if x > floor else floor
+            x = e_tc + h * (p_t - p_c + j_e * e_tc) * phi_e
+            e_tc = x if x > 0.0 else 0.0
         return GasState(p_im, p_em, e_tc)
 
     def steady_state(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Any
@@ -214,7 +215,9 @@ class BoundLoad:
     """A :class:`LoadSchedule` for one engine and one seed: ``load(t_s) -> LoadState``.
 
     The noise is a deterministic function of time (a seeded sequence on a 10 ms grid), so the
-    same seed gives the same load however often it is sampled.
+    same seed gives the same load however often it is sampled. The engine samples it at every
+    step: the schedule is held as Python lists (``bisect`` in place of ``np.searchsorted``, the
+    same indices and values).
     """
 
     NOISE_STEP_S = 0.01
@@ -224,42 +227,49 @@ class BoundLoad:
         self.rated = rated_torque_nm
         n = int(math.ceil(duration_s / self.NOISE_STEP_S)) + 2
         rng = np.random.default_rng([seed, 0x10AD])
-        self._noise = rng.standard_normal(n) * schedule.noise_fraction * rated_torque_nm
-        self._step_t = np.array([t for t, _ in schedule.steps])
-        self._step_v = np.array([f for _, f in schedule.steps]) * rated_torque_nm
+        self._noise = (rng.standard_normal(n) * schedule.noise_fraction * rated_torque_nm).tolist()
+        self._step_t = [float(t) for t, _ in schedule.steps]
+        self._step_v = (np.array([f for _, f in schedule.steps]) * rated_torque_nm).tolist()
         # the electrical load in W after each switching (cumulative, never below 0)
-        self._el_t = np.array([t for t, _ in schedule.electrical_steps_kw])
-        self._el_v = np.maximum(0.0, schedule.electrical_initial_kw
-                                + np.cumsum([kw for _, kw in schedule.electrical_steps_kw])) * 1e3
+        self._el_t = [float(t) for t, _ in schedule.electrical_steps_kw]
+        self._el_v = (np.maximum(0.0, schedule.electrical_initial_kw
+                                 + np.cumsum([kw for _, kw in schedule.electrical_steps_kw])) * 1e3).tolist()
         self._el_0 = schedule.electrical_initial_kw * 1e3
+        self._engage_s = schedule.engage_s
+        self._periodic_start_s = schedule.periodic_start_s
+        self._periodic_period_s = schedule.periodic_period_s
 
     def extra_nm(self, t_s: float, *, noise: bool = True) -> float:
         """Extra load torque (N m) at ``t_s``: steps, oscillation and (unless ``noise=False``) noise."""
         s = self.schedule
         extra = 0.0
-        if self._step_t.size:
-            k = int(np.searchsorted(self._step_t, t_s, side="right"))
+        if self._step_t:
+            k = bisect_right(self._step_t, t_s)
             if k:
-                extra = float(self._step_v[k - 1])
-        if s.periodic_fraction and t_s >= s.periodic_start_s:
-            phase = 2.0 * math.pi * (t_s - s.periodic_start_s) / s.periodic_period_s
+                extra = self._step_v[k - 1]
+        if s.periodic_fraction and t_s >= self._periodic_start_s:
+            phase = 2.0 * math.pi * (t_s - self._periodic_start_s) / self._periodic_period_s
             extra += s.periodic_fraction * self.rated * math.sin(phase)
         if noise and s.noise_fraction:
-            extra += float(self._noise[min(int(t_s / self.NOISE_STEP_S), self._noise.size - 1)])
+            noise_nm = self._noise
+            extra += noise_nm[min(int(t_s / self.NOISE_STEP_S), len(noise_nm) - 1)]
         return extra
 
     def electrical_w(self, t_s: float) -> float:
         """The electrical load on the alternator at ``t_s`` (W)."""
-        if self._el_t.size:
-            k = int(np.searchsorted(self._el_t, t_s, side="right"))
+        if self._el_t:
+            k = bisect_right(self._el_t, t_s)
             if k:
-                return float(self._el_v[k - 1])
+                return self._el_v[k - 1]
         return self._el_0
 
     def __call__(self, t_s: float) -> LoadState:
-        s = self.schedule
-        engaged = s.engage_s is not None and t_s >= s.engage_s
-        return LoadState(engaged, s.factor, self.extra_nm(t_s), self.electrical_w(t_s))
+        engage = self._engage_s
+        return _new_load_state(LoadState, (engage is not None and t_s >= engage, self.schedule.factor,
+                                           self.extra_nm(t_s), self.electrical_w(t_s)))
+
+
+_new_load_state = tuple.__new__  # LoadState's fields in order, without the NamedTuple's keyword handling
 
 
 @dataclass(frozen=True)

@@ -97,8 +97,18 @@ class Telegraph:
         rs.append(target)
         return np.asarray(ts), np.asarray(rs)
 
+    @cached_property
+    def _constant_rpm(self) -> np.float64 | None:
+        """The reference when it never moves (np.interp of constant values gives that value
+        exactly, at any finite time), else None."""
+        rs = self.breakpoints[1]
+        return rs[0] if bool(np.all(rs == rs[0])) else None
+
     def reference_rpm(self, t_s: float | np.ndarray) -> float | np.ndarray:
         """The ramp-limited reference speed at ``t_s``."""
+        const = self._constant_rpm
+        if const is not None and type(t_s) is float and math.isfinite(t_s):  # the loop asks every firing
+            return const
         ts, rs = self.breakpoints
         return np.interp(t_s, ts, rs)
 

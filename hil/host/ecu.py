@@ -122,6 +122,22 @@ class Ecu:
         return Injection(int(j.cylinder), j.soi_deg10 / 10.0, int(j.pulse_us), j.fuel_q / (1 << self.fu),
                          j.tdc_deg10 / 10.0)
 
+    def teeth(self, times_us: list[int]) -> Injection | None:
+        """Crank edges in order (times already in [0, 2**32)): the last Injection of the control
+        steps they ran, or None (as :meth:`tooth` called for each)."""
+        fn, e, inj = self.lib.dg_ecu_tooth, self.e, self._inj
+        stepped = False
+        for t_us in times_us:
+            if fn(e, t_us, inj):
+                stepped = True
+                last = self._injection()
+        return last if stepped else None
+
+    def _injection(self) -> Injection:
+        j = self._inj
+        return Injection(int(j.cylinder), j.soi_deg10 / 10.0, int(j.pulse_us), j.fuel_q / (1 << self.fu),
+                         j.tdc_deg10 / 10.0)
+
     def cam(self, t_us: int) -> None:
         self.lib.dg_ecu_cam(self.e, int(t_us) & 0xFFFFFFFF)
 

@@ -11,13 +11,19 @@ import math
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from hil.canbus import clip_to_signal, load_database, physical_to_raw
+from hil.canbus import load_database, signal_range
 from hil.host.ecu import Ecu, Injection
 from hil.loop.cyclic import CyclicSchedule, TelegraphSource
 from hil.loop.firing import Command, Status, Timing, segments_in_order
 from hil.loop.verdict import ecu_report
 
 TIMER_WRAP = 2**32
+floor = math.floor
+
+
+def _ascending(times: list[float]) -> bool:
+    """Non-decreasing (a stable sort leaves the list as it is)."""
+    return all(a <= b for a, b in zip(times, times[1:]))
 
 
 class BoostSignal:
@@ -29,14 +35,17 @@ class BoostSignal:
     def __init__(self) -> None:
         sig = load_database().get_message_by_name(self.FRAME).get_signal_by_name(self.SIGNAL)
         self.scale, self.offset = float(sig.scale), float(sig.offset)
+        # what clip_to_signal and physical_to_raw look up at every call, looked up once
+        self._lo, self._hi = signal_range(self.FRAME, self.SIGNAL)
+        self._to_raw = sig.conversion.numeric_scaled_to_raw
 
     def kpa(self, p_pa: float) -> float:
         """The physical value the plant sends (the sensor saturates at the signal's range)."""
-        return clip_to_signal(self.FRAME, self.SIGNAL, p_pa / 1e3)
+        return min(self._hi, max(self._lo, p_pa / 1e3))  # clip_to_signal
 
     def on_bus_pa(self, p_pa: float) -> float:
         """What the ECU gets after the bus's resolution, in pascals."""
-        raw = physical_to_raw(self.FRAME, self.SIGNAL, self.kpa(p_pa))
+        raw = self._to_raw(self.kpa(p_pa))  # physical_to_raw
         return (raw * self.scale + self.offset) * 1e3
 
 
@@ -54,6 +63,8 @@ class DirectFirmware:
         self._pending: Injection | None = None
         self.schedule: CyclicSchedule | None = None
         self.timing = Timing.of_firmware(self.ecu.lib)
+        self._last = self.ecu.e.last  # the firmware's last step (its struct, read in place)
+        self._closed_mode, self._z2_one = self.ecu.lib.DG_MODE_CLOSED, 2**self.ecu.lib.DG_F_D
 
     def begin(self, eng, scenario: Scenario, params: EngineParams, t0_s: float) -> None:
         if not scenario.start_from_rest and t0_s == 0.0:  # a warm start without pre-roll: take over now
@@ -67,7 +78,22 @@ class DirectFirmware:
 
     def feed(self, seg, *, sensors: bool, control: bool) -> None:
         ecu = self.ecu
-        for t, kind, payload in segments_in_order(seg, self.schedule.due(seg.time_s)):
+        cyclic = self.schedule.due(seg.time_s)
+        teeth = seg.tooth_time_s.tolist()
+        if cyclic or len(seg.cam_time_s) or not _ascending(teeth):
+            self._feed_in_order(seg, cyclic)
+        elif teeth:  # crank teeth only, already in time order: segments_in_order's order
+            inj = ecu.teeth([floor(t * 1e6) % TIMER_WRAP for t in teeth])  # the 1 us capture timer
+            if inj is not None:
+                self._pending = inj
+        ecu.check(round(seg.time_s * 1e6) % TIMER_WRAP)
+        if sensors:
+            ecu.set_boost(self.boost.on_bus_pa(seg.p_im_pa))
+
+    def _feed_in_order(self, seg, cyclic) -> None:
+        """Every event of the step in time order: reference frames, teeth and cam edges."""
+        ecu = self.ecu
+        for t, kind, payload in segments_in_order(seg, cyclic):
             if kind == 0:
                 ecu.set_reference(payload["TargetSpeed"], payload["RampRate"])
                 continue
@@ -76,9 +102,6 @@ class DirectFirmware:
                 ecu.cam(t_us)
             else:
                 self._pending = ecu.tooth(t_us) or self._pending
-        ecu.check(int(round(seg.time_s * 1e6)) % TIMER_WRAP)
-        if sensors:
-            ecu.set_boost(self.boost.on_bus_pa(seg.p_im_pa))
 
     def command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None:
         inj, self._pending = self._pending, None
@@ -87,7 +110,8 @@ class DirectFirmware:
         return Command(inj.cylinder, inj.soi_deg, pulse_us=inj.pulse_us, tdc_deg=tdc_deg)
 
     def status(self) -> Status:
-        return Status(self.ecu.mode == self.ecu.lib.DG_MODE_CLOSED, self.ecu.e.last.z2 / 2**self.ecu.lib.DG_F_D)
+        last = self._last
+        return Status(int(last.mode) == self._closed_mode, last.z2 / self._z2_one)
 
     def first_fuel_mg(self, scenario, params) -> float:  # pragma: no cover - decides on edges
         raise NotImplementedError

@@ -43,7 +43,7 @@ from plant.params import EngineParams
 from plant.scenarios import Scenario
 
 from controllers.design import step_speed_rpm, step_time_s
-from hil.loop.record import Recorder, Run
+from hil.loop.record import FIELD_NAMES, Recorder, Run
 from hil.loop.verdict import DecoderTimeline, Expect, Limits, Timeline, judge
 
 PREROLL_CYCLES = 2  # 720-deg cycles of pre-roll: a gap and a cam edge in each, whatever the phase
@@ -382,11 +382,12 @@ def _loop_on_edges(gov: Governor, eng: CylinderEngine, scenario: Scenario, param
         elif not in_business:  # before its first command the ECU is still finding sync and phase
             startup += 1
         st_ecu = gov.status()
-        _emit(rec_out, on_row, dict(
-            t_s=t_ctrl, speed_rpm=timing.speed_rpm(meas_h), true_speed_rpm=timing.speed_rpm(true_h),
-            ref_rpm=float(tg.reference_rpm(t_ctrl)),
-            u_cmd_mg=fuel, u_mg=fuel, u_lmt_mg=math.nan, closed_loop=st_ecu.closed_loop, z2=st_ecu.z2, z1=math.nan,
-            compute_s=0.0, load_nm=load_nm, h_s=meas_h, boost_pa=boost, due=due, applied=applied))
+        row = (t_ctrl, timing.speed_rpm(meas_h), timing.speed_rpm(true_h), float(tg.reference_rpm(t_ctrl)),
+               fuel, fuel, math.nan, st_ecu.closed_loop, st_ecu.z2, math.nan, 0.0, load_nm, meas_h, boost, due, applied)
+        if on_row is None:
+            rec_out.add_values(row)  # the fields of hil.loop.record.FIELDS, in order
+        else:
+            _emit(rec_out, on_row, dict(zip(FIELD_NAMES, row)))
         rec = eng.advance(timing.interval_deg - pitch * len(moved))  # to the next control point
         if rec.stalled:
             stalled_at = rec.time_s

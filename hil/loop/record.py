@@ -73,6 +73,7 @@ class Recorder:
     def __init__(self, *, stream: str | Path | None = None, keep: bool = True):
         self.keep = keep
         self._cols = {f.name: array("d" if f.kind == "f" else "b") for f in FIELDS}
+        self._col_list = [self._cols[name] for name in FIELD_NAMES]
         self.rows = 0
         self._file = None
         self._writer = None
@@ -87,12 +88,18 @@ class Recorder:
             missing = sorted(set(FIELD_NAMES) - row.keys())
             extra = sorted(row.keys() - set(FIELD_NAMES))
             raise KeyError(f"a record row needs exactly the fields {FIELD_NAMES}; missing {missing}, unknown {extra}")
+        self.add_values(tuple(row[name] for name in FIELD_NAMES))
+
+    def add_values(self, values: tuple) -> None:
+        """One firing: the values of :data:`FIELDS` in their order (what :meth:`add` does once it
+        has checked the names; the loop's fast path)."""
+        if len(values) != len(FIELDS):
+            raise ValueError(f"a record row has {len(FIELDS)} values ({', '.join(FIELD_NAMES)}), got {len(values)}")
         if self.keep:
-            for name, col in self._cols.items():
-                col.append(row[name])
+            for col, v in zip(self._col_list, values):
+                col.append(v)
         if self._writer is not None:
-            self._writer.writerow([int(row[f.name]) if f.kind == "b" else format(float(row[f.name]), f.fmt)
-                                   for f in FIELDS])
+            self._writer.writerow([int(v) if f.kind == "b" else format(float(v), f.fmt) for f, v in zip(FIELDS, values)])
         self.rows += 1
 
     def columns(self) -> dict[str, np.ndarray]:

@@ -40,6 +40,13 @@ class Segment:
     ends_on_tooth: bool  # a tooth edge lies exactly at the end of the step
     tooth_at: np.ndarray | None = None  # tooth_rel as grid indices, when every edge is on the grid (else None)
     cam_at: np.ndarray | None = None  # the same for cam_rel
+    _lists: tuple | None = None
+
+    def lists(self) -> tuple[list[float], list[float], list[float]]:
+        """``g_im``, ``g_em`` and ``dv_sum_p0`` as Python lists (a short step's integration)."""
+        if self._lists is None:
+            self._lists = (self.g_im.tolist(), self.g_em.tolist(), self.dv_sum_p0.tolist())
+        return self._lists
 
 
 class SegmentCache:

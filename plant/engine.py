@@ -378,13 +378,7 @@ class CylinderEngine:
         seg = self._segments.get(i0, length)
         gs = self.gas_state
         p_im, p_em = gs.p_im_pa, gs.p_em_pa
-        # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
-        m_ip = _add_reduce(self._trace_dv.take(seg.flat), 0)  # .sum(axis=0)
-        m_ip += p_im * seg.g_im
-        m_ip += p_em * seg.g_em
-        m_ip -= seg.dv_sum_p0
-        # speed from the kinetic-energy balance in the angle domain: predictor with the losses
-        # at the start speed, corrector with the losses along the predicted speed
+        # the load at the start of the step, and the losses at the start speed (the predictor's)
         t_start = self.time_s
         load = self.load(t_start)
         sh = self.shaft
@@ -398,6 +392,19 @@ class CylinderEngine:
         loss = (a2 * n0 + a1) * n0 + a0 - (sh.starter(n0) if starter else 0.0)
         if k_el:
             loss += k_el / n0
+        if length <= SHORT_STEPS and not self.record:
+            short = self._integrate_short(seg, p_im, p_em, e0, loss, a2, a1, a0, k_el, t_start)
+            if short is None:
+                return self._stall()
+            times, t_end, n_end, e_end = short
+            return self._finish(i1, seg, length, times, t_start, t_end, n_end, e_end, k_prop, load, k_el, starter)
+        # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
+        m_ip = _add_reduce(self._trace_dv.take(seg.flat), 0)  # .sum(axis=0)
+        m_ip += p_im * seg.g_im
+        m_ip += p_em * seg.g_em
+        m_ip -= seg.dv_sum_p0
+        # speed from the kinetic-energy balance in the angle domain: predictor with the losses
+        # at the start speed, corrector with the losses along the predicted speed
         energy = np.empty(length + 1)
         energy[0] = e0
         e1 = energy[1:]
@@ -431,19 +438,59 @@ class CylinderEngine:
         _acc(t1, out=t1)
         t1 *= half
         t1 += t_start
-        t_end = times.item(length)
+        return self._finish(i1, seg, length, times, t_start, times.item(length), speed.item(length),
+                            energy.item(length), k_prop, load, k_el, starter,
+                            (i0, speed, m_ip, p_im, p_em) if self.record else None)
+
+    def _integrate_short(self, seg: Segment, p_im: float, p_em: float, e0: float, loss: float, a2: float,
+                         a1: float, a0: float, k_el: float, t_start: float):
+        """:meth:`_run_segment`'s integration for a step of a few grid points (one tooth: 7), where
+        numpy's cost per call outweighs the arithmetic: the same operations in the same order on
+        Python floats (IEEE double, correctly rounded as numpy's), element by element; the sum
+        over cylinders in numpy's order for a reduction over the first axis (cylinder 1 first).
+        Returns (times as an array, t_end, n_end, energy at the end), or None: the engine stalls."""
+        g_im, g_em, dv0 = seg.lists()
+        m_ip = [(((((c0 + c1) + c2) + c3) + c4) + c5 + p_im * gi) + p_em * ge - d
+                for c0, c1, c2, c3, c4, c5, gi, ge, d in zip(*self._trace_dv.take(seg.flat).tolist(), g_im, g_em, dv0)]
+        half = self._half_res_rad
+        e_stall = self._e_stall
+        energy = _cumulate([x - loss for x in m_ip], half, e0)
+        if all(e > e_stall for e in energy):  # _min_reduce(energy) > e_stall (a NaN fails both)
+            k_e = self._k_e
+            speed = [sqrt(e * k_e) for e in energy]
+            net = [(x - a0) - (a2 * v + a1) * v for x, v in zip(m_ip, speed)]
+            if self.starter_engaged:  # ShaftTorques.starter, element by element
+                st, free = self.shaft.starter_torque, self.shaft.starter_free
+                net = [x + st * max(0.0, 1.0 - v / free) for x, v in zip(net, speed)]
+            if k_el:
+                net = [x - k_el / v for x, v in zip(net, speed)]
+            energy = _cumulate(net, half, e0)
+        if not all(e > e_stall for e in energy):
+            return None
+        k_e = self._k_e
+        speed = [sqrt(e * k_e) for e in energy]
+        times = _cumulate([RPM_PER_RAD_S / v for v in speed], half, t_start)
+        return np.array(times), times[-1], speed[-1], energy[-1]
+
+    def _finish(self, i1: int, seg: Segment, length: int, times: np.ndarray, t_start: float, t_end: float,
+                n_end: float, e_end: float, k_prop: float, load, k_el: float, starter: bool,
+                rec: tuple | None = None) -> FiringRecord:
+        """The end of a step: the sensor view, the crank-angle log (``rec``: the step's start index,
+        speed, torque and manifold pressures; None: no log), the state committed, the gas path over
+        the step."""
         h = t_end - t_start
         mean_speed = self._rpm_s_per_step * length / h
         tooth_t, cam_t, measured_h, measured_speed = self._sensors.observe(seg, length, times, h)
-        if self.record:
-            self._rec.add(self, seg, length, times, speed, m_ip, sh.starter(speed[:-1]) if starter else None,
+        gs = self.gas_state
+        if rec is not None:
+            i0, speed, m_ip, p_im, p_em = rec
+            self._rec.add(self, seg, length, times, speed, m_ip, self.shaft.starter(speed[:-1]) if starter else None,
                           (i0, k_prop, load.extra_nm, p_im, p_em, self.last_lambda,
                            self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg, k_el), tooth_t, cam_t)
         # commit the state and advance the gas path over the step
         self._i = i1
         self.time_s = t_end
-        n_end = speed.item(length)
-        self._energy = energy.item(length)
+        self._energy = e_end
         per_mg = 1e-6 * mean_speed / 120.0  # kg/s per mg per cylinder per cycle
         self.gas_state = gs = self.gas.step(
             gs, h, mean_speed, sum(self._recent_fuel_mg) * per_mg, sum(self._recent_burned_mg) * per_mg
@@ -508,6 +555,21 @@ class CylinderEngine:
 
 
 _acc = np.add.accumulate
+sqrt = math.sqrt
+SHORT_STEPS = 12  # a step of at most this many grid points is integrated on Python floats (_integrate_short)
+
+
+def _cumulate(net: list[float], half: float, start: float) -> list[float]:
+    """``[start] + list(np.add.accumulate(net[1:] + net[:-1]) * half + start)`` on Python floats."""
+    out = [start]
+    acc = None
+    prev = net[0]
+    for x in net[1:]:
+        y = x + prev
+        acc = y if acc is None else acc + y
+        out.append(acc * half + start)
+        prev = x
+    return out
 _add = np.add
 _add_reduce = np.add.reduce
 _min_reduce = np.minimum.reduce

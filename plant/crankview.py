@@ -41,6 +41,10 @@ class Segment:
     tooth_at: np.ndarray | None = None  # tooth_rel as grid indices, when every edge is on the grid (else None)
     cam_at: np.ndarray | None = None  # the same for cam_rel
     _lists: tuple | None = None
+    # (9, L+1): the cylinders' p dV/dtheta (rows 0-5, taken at each step), p_im g_im, p_em g_em and
+    # -dv_sum_p0: their sum over the first axis is the compound torque, in the order of
+    # ``trace.take(flat).sum(axis=0) + p_im g_im + p_em g_em - dv_sum_p0``
+    stack: np.ndarray | None = None
 
     def lists(self) -> tuple[list[float], list[float], list[float]]:
         """``g_im``, ``g_em`` and ``dv_sum_p0`` as Python lists (a short step's integration)."""
@@ -100,6 +104,8 @@ class SegmentCache:
             ends_on_tooth=bool(teeth.size) and abs(teeth[-1] - (a0 + length * res)) < 1e-9,
         )
         seg.tooth_at, seg.cam_at = _on_grid(seg.tooth_rel, length), _on_grid(seg.cam_rel, length)
+        seg.stack = np.empty((n_cyl + 3, length + 1))
+        np.negative(seg.dv_sum_p0, out=seg.stack[n_cyl + 2])
         if len(self._segments) >= MAX_CACHED_SEGMENTS:
             self._segments.clear()
         self._segments[key] = seg

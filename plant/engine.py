@@ -399,10 +399,13 @@ class CylinderEngine:
             times, t_end, n_end, e_end = short
             return self._finish(i1, seg, length, times, t_start, t_end, n_end, e_end, k_prop, load, k_el, starter)
         # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
-        m_ip = _add_reduce(self._trace_dv.take(seg.flat), 0)  # .sum(axis=0)
-        m_ip += p_im * seg.g_im
-        m_ip += p_em * seg.g_em
-        m_ip -= seg.dv_sum_p0
+        # m_ip = trace_dv.take(flat).sum(axis=0); m_ip += p_im g_im; m_ip += p_em g_em; m_ip -= dv_sum_p0
+        stack = seg.stack
+        n_cyl = self.n_cyl
+        self._trace_dv.take(seg.flat, out=stack[:n_cyl], mode="clip")  # every index is in range
+        _mul(seg.g_im, p_im, out=stack[n_cyl])
+        _mul(seg.g_em, p_em, out=stack[n_cyl + 1])
+        m_ip = _add_reduce(stack, 0)
         # speed from the kinetic-energy balance in the angle domain: predictor with the losses
         # at the start speed, corrector with the losses along the predicted speed
         energy = np.empty(length + 1)
@@ -571,5 +574,6 @@ def _cumulate(net: list[float], half: float, start: float) -> list[float]:
         prev = x
     return out
 _add = np.add
+_mul = np.multiply
 _add_reduce = np.add.reduce
 _min_reduce = np.minimum.reduce

@@ -82,6 +82,10 @@ class GasPath:
         self._turb_d2_lin = (TURBINE_LIN * self.p0) ** 2
         self._turb_root_lin = math.sqrt(self._turb_d2_lin)
         self._p0_sq = self.p0 * self.p0
+        self._consts = (self.p0, self.k_im, self.k_em, self.t_im, self.exh_heat, self.c_pi, self.omega_ref,
+                        self.comp_denom, self.k_loss, self.comp_work, self.exp_c, self.exp_t, self.turb_work, self.a_t,
+                        self.r_e, self._p0_sq, self._turb_d2_lin, self._comp_slope, self._comp_dslope,
+                        self._turb_root_lin, self.j_tc, self.c_b, self.w_ic_per_pa_rpm)
 
     # --- algebraic relations -------------------------------------------------------------
     def cylinder_air_flow(self, p_im_pa: float, speed_rpm: float) -> float:
@@ -153,23 +157,20 @@ class GasPath:
 
         The hot path of the engine model (one call per step): :meth:`compressor`,
         :meth:`turbine` and the exponential-Euler weight are written out here, operation for
-        operation the same (a test checks the result bit for bit against them).
+        operation the same (a test checks the result bit for bit against them); the constants are
+        read once, at construction (``_consts``).
         """
+        (p0, k_im, k_em0, t_im, exh_heat, c_pi, omega_ref, comp_denom, k_loss, comp_work, exp_c, exp_t, turb_work,
+         a_t, r_e, p0_sq, d2_lin, comp_slope, comp_dslope, root_lin, j_tc, c_b, w_ic_per_pa_rpm) = self._consts
         n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))
         h = dt_s / n_sub
         p_im, p_em, e_tc = s.p_im_pa, s.p_em_pa, s.e_tc_j
-        w_ic_k = self.w_ic_per_pa_rpm * speed_rpm
+        w_ic_k = w_ic_per_pa_rpm * speed_rpm
         burned = fuel_kg_s if burned_kg_s is None else burned_kg_s
-        floor = 0.2 * self.p0
-        j_tc = self.j_tc
-        j_e = -2.0 * self.c_b / j_tc
+        floor = 0.2 * p0
+        j_e = -2.0 * c_b / j_tc
         phi_e = _phi(j_e * h)
         sqrt, expm1 = math.sqrt, math.expm1
-        p0, k_im, k_em0, t_im, exh_heat = self.p0, self.k_im, self.k_em, self.t_im, self.exh_heat
-        c_pi, omega_ref, comp_denom, k_loss = self.c_pi, self.omega_ref, self.comp_denom, self.k_loss
-        comp_work, exp_c, exp_t, turb_work = self.comp_work, self.exp_c, self.exp_t, self.turb_work
-        a_t, r_e = self.a_t, self.r_e
-        p0_sq, d2_lin = self._p0_sq, self._turb_d2_lin
         for _ in range(n_sub):
             omega = sqrt(2.0 * e_tc / j_tc) if e_tc > 0.0 else 0.0
             # the compressor (self.compressor)
@@ -179,8 +180,8 @@ class GasPath:
                 w_c = sqrt(head / comp_denom)
                 dwc = -1.0 / (2.0 * w_c * comp_denom * p0)
             else:
-                w_c = head * self._comp_slope
-                dwc = self._comp_dslope
+                w_c = head * comp_slope
+                dwc = comp_dslope
             pi_c = p_im / p0 + k_loss * w_c * w_c
             p_c = w_c * comp_work * (pi_c**exp_c - 1.0) if (pi_c > 1.0 and w_c > 0.0) else 0.0
             w_ic = w_ic_k * p_im  # eq (5)
@@ -194,7 +195,7 @@ class GasPath:
                 w_t = a_t * root / rt
                 dwt = a_t * p_em / (rt * root)
             else:
-                slope = a_t / (rt * self._turb_root_lin)
+                slope = a_t / (rt * root_lin)
                 w_t = slope * d2
                 dwt = 2.0 * slope * p_em
             p_t = w_t * turb_work * t_em * (1.0 - (p0 / p_em) ** exp_t) if d2 > 0.0 else 0.0

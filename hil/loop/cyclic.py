@@ -73,6 +73,16 @@ class CyclicSchedule:
                                "has no source for its content")
             # the grid of multiples of the period from start_s on (a pre-roll starts before t = 0)
             self._frames.append([name, period, sources[name], math.ceil(start_s / period - 1e-9), 0])
+        self._next_s = self._earliest()
+
+    def _earliest(self) -> float:
+        """The instant of the next frame due (the first ``t`` that :meth:`due` would give)."""
+        out = math.inf
+        for f in self._frames:
+            src = f[2]
+            tc = src.changes[f[4]] if f[4] < len(src.changes) else math.inf
+            out = min(out, f[3] * f[1], tc)
+        return out
 
     @property
     def periods_s(self) -> dict[str, float]:
@@ -81,6 +91,8 @@ class CyclicSchedule:
     def due(self, t_end_s: float) -> list[tuple[float, str, dict[str, Any]]]:
         """The (time, frame name, signals) of every cyclic frame due at or before ``t_end_s`` not
         yet given, in time order."""
+        if t_end_s < self._next_s:  # the loop asks at every step; a frame is due every few
+            return []
         out = []
         for f in self._frames:
             name, period, src = f[0], f[1], f[2]
@@ -96,4 +108,5 @@ class CyclicSchedule:
                     f[4] += 1
                 out.append((t, name, src.signals(t)))
         out.sort(key=lambda e: e[0])
+        self._next_s = self._earliest()
         return out

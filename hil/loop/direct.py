@@ -7,6 +7,7 @@ reference the bus runs are compared with (0.0 r/min apart on the same seed)."""
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 
 from plant.params import EngineParams
 from plant.scenarios import Scenario
@@ -80,15 +81,37 @@ class DirectFirmware:
         ecu = self.ecu
         cyclic = self.schedule.due(seg.time_s)
         teeth = seg.tooth_time_s.tolist()
-        if cyclic or len(seg.cam_time_s) or not _ascending(teeth):
+        if not _ascending(teeth):  # (jitter larger than a tooth's pitch) every event sorted
             self._feed_in_order(seg, cyclic)
-        elif teeth:  # crank teeth only, already in time order: segments_in_order's order
-            inj = ecu.teeth([floor(t * 1e6) % TIMER_WRAP for t in teeth])  # the 1 us capture timer
-            if inj is not None:
-                self._pending = inj
+        else:
+            # the order of segments_in_order: by time, a reference frame before a tooth at the same
+            # instant, a cam edge after it; the teeth between two such events in one call
+            cams = seg.cam_time_s.tolist()
+            if cyclic or cams:
+                others = sorted([(t, 0, sig) for t, _, sig in cyclic] + [(t, 2, None) for t in cams],
+                                key=lambda e: (e[0], e[1]))
+                k = 0
+                for t, kind, sig in others:
+                    j = bisect_left(teeth, t) if kind == 0 else bisect_right(teeth, t)
+                    if j > k:
+                        self._teeth(teeth[k:j])
+                        k = j
+                    if kind == 0:
+                        ecu.set_reference(sig["TargetSpeed"], sig["RampRate"])
+                    else:
+                        ecu.cam(floor(t * 1e6) % TIMER_WRAP)
+                teeth = teeth[k:]
+            if teeth:
+                self._teeth(teeth)
         ecu.check(round(seg.time_s * 1e6) % TIMER_WRAP)
         if sensors:
             ecu.set_boost(self.boost.on_bus_pa(seg.p_im_pa))
+
+    def _teeth(self, times_s: list[float]) -> None:
+        """Crank edges in time order, on the 1 us capture timer (as a bus run's EdgeTime)."""
+        inj = self.ecu.teeth([floor(t * 1e6) % TIMER_WRAP for t in times_s])
+        if inj is not None:
+            self._pending = inj
 
     def _feed_in_order(self, seg, cyclic) -> None:
         """Every event of the step in time order: reference frames, teeth and cam edges."""

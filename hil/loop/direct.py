@@ -23,8 +23,8 @@ floor = math.floor
 
 
 def _ascending(times: list[float]) -> bool:
-    """Non-decreasing (a stable sort leaves the list as it is)."""
-    return all(a <= b for a, b in zip(times, times[1:]))
+    """Non-decreasing: a stable sort leaves the list as it is (timsort sees one run)."""
+    return times == sorted(times)
 
 
 class BoostSignal:

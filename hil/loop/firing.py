@@ -392,8 +392,12 @@ def _loop_on_edges(gov: Governor, eng: CylinderEngine, scenario: Scenario, param
         if rec.stalled:
             stalled_at = rec.time_s
             break
-        meas_h = sum(r.measured_h_s for r in moved) + rec.measured_h_s
-        true_h = sum(r.h_s for r in moved) + rec.h_s
+        if len(moved) == 1:  # sum([x]) is 0.0 + x
+            meas_h = (0.0 + moved[0].measured_h_s) + rec.measured_h_s
+            true_h = (0.0 + moved[0].h_s) + rec.h_s
+        else:
+            meas_h = sum(r.measured_h_s for r in moved) + rec.measured_h_s
+            true_h = sum(r.h_s for r in moved) + rec.h_s
         boost, load_nm = rec.p_im_pa, rec.load_nm
         decoder.observe(rec)
         gov.feed(rec, sensors=True, control=True)

@@ -148,6 +148,10 @@ class CylinderEngine:
         self._trace = np.zeros((self.n_cyl, t.n))
         self._trace_dv = np.zeros((self.n_cyl, t.n))
         self._p_ivc = np.zeros(self.n_cyl)
+        self._views: list[tuple | None] = [None] * self.n_cyl  # _row_views
+        self._motored_closed = t.motored_unit[: t.psi_evo]
+        self._motored_evo = float(t.motored_unit[t.psi_evo])
+        self._dv_bd = t.dvolume[: t.psi_bd_end]
         self._next_ivc = [0] * self.n_cyl
         self._target_tdc = [0] * self.n_cyl
         self._latched_tdc = [None] * self.n_cyl
@@ -206,20 +210,29 @@ class CylinderEngine:
                     nxt = at
         self._next_event = nxt
 
-    def _set_row(self, c: int, closed: np.ndarray, p_evo: float) -> None:
-        """Cylinder c's closed-cycle pressure (psi < psi_evo) and its blowdown from ``p_evo``."""
+    def _row_views(self, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Cylinder c's closed-cycle part, blowdown part and both of its trace, and the same part of
+        its p dV/dtheta (views, made once)."""
+        views = self._views[c]
+        if views is None:
+            t = self.tables
+            k, kb = t.psi_evo, t.psi_bd_end
+            row = self._trace[c]
+            views = self._views[c] = (row[:k], row[k:kb], row[:kb], self._trace_dv[c, :kb])
+        return views
+
+    def _set_row(self, c: int, p_evo: float) -> None:
+        """Cylinder c's blowdown from ``p_evo`` after its closed-cycle pressure (psi < psi_evo,
+        written in place by the caller), and its p dV/dtheta over both."""
         t = self.tables
-        k, kb = t.psi_evo, t.psi_bd_end
-        row = self._trace[c]
-        row[:k] = closed
-        np.multiply(t.blowdown_weight, p_evo, out=row[k:kb])
-        np.multiply(row[:kb], t.dvolume[:kb], out=self._trace_dv[c, :kb])
+        _, blowdown, both, dv_row = self._row_views(c)
+        np.multiply(t.blowdown_weight, p_evo, out=blowdown)
+        np.multiply(both, self._dv_bd, out=dv_row)
 
     def _fill_motored(self, c: int, p_ivc: float) -> None:
-        m = self.tables.motored_unit
-        k = self.tables.psi_evo
         self._p_ivc[c] = p_ivc
-        self._set_row(c, p_ivc * m[:k], p_ivc * float(m[k]))
+        np.multiply(self._motored_closed, p_ivc, out=self._row_views(c)[0])  # p_ivc * m[:k]
+        self._set_row(c, p_ivc * self._motored_evo)
 
     def _fill_fired(self, c: int, soi_deg: float, fuel_mg: float, speed_rpm: float, *, vary: bool) -> float:
         """Combustion of ``fuel_mg`` in cylinder c from ``soi_deg``; returns lambda."""
@@ -236,9 +249,10 @@ class CylinderEngine:
         soc = soi_deg + self._id_deg_per_rpm * speed_rpm
         r_unit, h_unit = self.tables.fired_unit(self.tables.soc_key(soc))
         k = self.tables.psi_evo
-        closed = r_unit[:k] * p_ivc
+        closed = self._row_views(c)[0]
+        np.multiply(r_unit[:k], p_ivc, out=closed)  # closed = r_unit[:k] * p_ivc
         closed += q * h_unit[:k]
-        self._set_row(c, closed, p_ivc * float(r_unit[k]) + q * float(h_unit[k]))
+        self._set_row(c, p_ivc * float(r_unit[k]) + q * float(h_unit[k]))
         return lam
 
     def _segment(self, start: int, length: int) -> Segment:

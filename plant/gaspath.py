@@ -216,10 +216,30 @@ class GasPath:
     def steady_state(
         self, speed_rpm: float, fuel_kg_s: float, *, settle_s: float = 30.0, start: GasState | None = None
     ) -> GasState:
-        """The gas-path equilibrium at constant speed and fuel flow (integrated for ``settle_s``)."""
-        s = start.copy() if start is not None else GasState(self.p0, self.p0, 0.5 * self.j_tc * (0.3 * self.omega_ref) ** 2)
-        t = 0.0
-        while t < settle_s:
-            s = self.step(s, 0.05, speed_rpm, fuel_kg_s)
-            t += 0.05
-        return s
+        """The gas-path equilibrium at constant speed and fuel flow (integrated for ``settle_s``).
+
+        Every engine starts from one (a few ms of stepping): the answers are kept by the engine
+        parameters and the arguments, values and types (``_STEADY``, bounded), and a copy given."""
+        key = (self.params, _typed(speed_rpm), _typed(fuel_kg_s), _typed(settle_s),
+               None if start is None else tuple(_typed(v) for v in (start.p_im_pa, start.p_em_pa, start.e_tc_j)))
+        hit = _STEADY.get(key)
+        if hit is None:
+            s = start.copy() if start is not None else GasState(self.p0, self.p0,
+                                                                0.5 * self.j_tc * (0.3 * self.omega_ref) ** 2)
+            t = 0.0
+            while t < settle_s:
+                s = self.step(s, 0.05, speed_rpm, fuel_kg_s)
+                t += 0.05
+            if len(_STEADY) >= MAX_STEADY:
+                _STEADY.clear()
+            _STEADY[key] = hit = s
+        return hit.copy()
+
+
+MAX_STEADY = 256
+_STEADY: dict[tuple, GasState] = {}
+
+
+def _typed(v) -> tuple:
+    """A cache key part that tells 1200.0 from np.float64(1200.0) (equal, and hashed alike)."""
+    return (type(v), v)

@@ -35,8 +35,9 @@ def _cmd_demo(args) -> int:
 
 def _cmd_bench(args) -> int:
     from controllers.design_file import load_design
-    from hil.study.bench import bench_controllers, bench_plant, bench_sil
-    from hil.study.report import bench_controller_lines, bench_plant_heading, bench_plant_line, bench_sil_line
+    from hil.study.bench import bench_controllers, bench_direct, bench_plant, bench_sil
+    from hil.study.report import (bench_controller_lines, bench_direct_lines, bench_plant_heading, bench_plant_line,
+                                  bench_sil_line)
 
     if not (args.seconds > 0 and math.isfinite(args.seconds)) or args.repeats < 1:
         raise ParameterError("--seconds must be a positive number and --repeats at least 1")
@@ -52,6 +53,7 @@ def _cmd_bench(args) -> int:
     design = load_design(args.design)
     from hil.sil import LOCKSTEP
 
+    print("\n".join(bench_direct_lines(bench_direct(params, repeats=args.repeats))))
     for interface in (LOCKSTEP, "virtual"):
         print(bench_sil_line(params, bench_sil(params, interface=interface)))
     print("\n".join(bench_controller_lines(bench_controllers(design, params))))

@@ -122,6 +122,68 @@ def bench_sil(params: EngineParams, *, simulated_s: float = 10.0, seed: int = 0,
             "bus_load_pct": r.bus_load_pct, "parts": parts}
 
 
+@dataclass(frozen=True)
+class DirectBench:
+    """The closed loop with the firmware called directly (:func:`hil.sil.run_direct`): the unit of
+    a robustness campaign, one run on one core."""
+
+    controller: str
+    scenario: str
+    simulated_s: float
+    wall_s: float  # median of the repeats
+    best_wall_s: float  # fastest repeat: the machine's capability without interference
+    cpu_s: float  # median process CPU time of the repeats
+    firings: int
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.simulated_s / self.wall_s
+
+    @property
+    def best_realtime_factor(self) -> float:
+        return self.simulated_s / self.best_wall_s
+
+    @property
+    def cpu_realtime_factor(self) -> float:
+        return self.simulated_s / self.cpu_s
+
+    @property
+    def us_per_firing(self) -> float:
+        return self.cpu_s / self.firings * 1e6
+
+    def campaign_runs(self, *, cores: int, budget_s: float) -> float:
+        """Runs of this length that ``cores`` processes finish in ``budget_s`` at the CPU figure."""
+        return budget_s * cores / self.cpu_s
+
+
+def bench_direct(params: EngineParams, *, controllers=("DOLMMPC", "PID"), scenarios=("periodic_load", "load_step"),
+                 simulated_s: float = 20.0, repeats: int = 3, seed: int = 0) -> list[DirectBench]:
+    """Simulated seconds per wall (and per CPU) second of the closed loop a campaign runs: the
+    firmware called directly on the cylinder-by-cylinder engine, ``simulated_s`` per run, one
+    process, the firmware loaded and the caches warm (a campaign's worker runs many). Each
+    repeat has its own seed (the runs of a campaign do)."""
+    from plant.scenarios import scenario
+
+    from hil.sil.run import run_direct
+
+    out = []
+    for ctrl in controllers:
+        for name in scenarios:
+            sc = scenario(name).with_(duration_s=simulated_s)
+            run_direct(ctrl, sc.with_(duration_s=min(1.0, simulated_s)), seed, params=params)  # warm
+            walls, cpus, firings = [], [], 0
+            for rep in range(repeats):
+                c0 = time.process_time()
+                t0 = time.perf_counter()
+                run = run_direct(ctrl, sc, seed + rep, params=params)
+                walls.append(time.perf_counter() - t0)
+                cpus.append(time.process_time() - c0)
+                firings = int(run.t_s.size)
+            out.append(DirectBench(ctrl, name, simulated_s, statistics.median(walls), min(walls),
+                                   statistics.median(cpus), firings))
+    return out
+
+
 SOAK_GOAL_MB = 300.0
 
 

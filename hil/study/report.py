@@ -328,6 +328,9 @@ def write_report(runs, out: Path, bounds=None) -> list[Path]:
 
 PLANT_GOAL_X = 200.0  # the engine model's speed goal, x real time
 SIL_GOAL_X = 20.0  # the SIL's speed goal on one core at rated speed, x real time (issue 12)
+# a robustness campaign (issue 16): 10 000 runs of 20 s in 15 min on 2 cores, ~111 x real time a core
+CAMPAIGN_RUNS, CAMPAIGN_RUN_S, CAMPAIGN_BUDGET_S, CAMPAIGN_CORES = 10_000, 20.0, 900.0, 2
+DIRECT_GOAL_X = CAMPAIGN_RUNS * CAMPAIGN_RUN_S / (CAMPAIGN_BUDGET_S * CAMPAIGN_CORES)
 
 
 def bench_plant_heading(params: EngineParams, *, resolution_deg: float) -> str:
@@ -360,6 +363,22 @@ def bench_sil_line(params: EngineParams, sil: dict) -> str:
     parts = sorted(sil.get("parts", {}).items(), key=lambda kv: -kv[1])
     return head + "".join(f"\n    {name:32s} {100.0 * t / wall:5.1f} %  ({1e6 * t / sil['simulated_s']:7.0f} us per "
                           f"simulated s)" for name, t in parts)
+
+
+def bench_direct_lines(benches) -> list[str]:
+    """:func:`hil.study.bench.bench_direct`'s figures against the campaign's goal, a heading first."""
+    lines = [f"closed loop, firmware called directly (run_direct), one core; the campaign's goal: "
+             f"{CAMPAIGN_RUNS} runs of {CAMPAIGN_RUN_S:g} s in {CAMPAIGN_BUDGET_S / 60:g} min on {CAMPAIGN_CORES} cores "
+             f"= {DIRECT_GOAL_X:.0f} x real time a core:"]
+    for b in benches:
+        verdict = "meets" if b.cpu_realtime_factor >= DIRECT_GOAL_X else "MISSES"
+        runs = b.campaign_runs(cores=CAMPAIGN_CORES, budget_s=CAMPAIGN_BUDGET_S) * b.simulated_s / CAMPAIGN_RUN_S
+        lines.append(f"  {b.controller:8s} {b.scenario:14s} {b.realtime_factor:6.1f} x real time median, "
+                     f"{b.best_realtime_factor:6.1f} x best, {b.cpu_realtime_factor:6.1f} x per CPU second "
+                     f"({b.us_per_firing:5.1f} us per firing; {b.simulated_s:g} s per run): {runs:6.0f} runs of "
+                     f"{CAMPAIGN_RUN_S:g} s in {CAMPAIGN_BUDGET_S / 60:g} min on {CAMPAIGN_CORES} cores  {verdict} the "
+                     f"{DIRECT_GOAL_X:.0f}x goal")
+    return lines
 
 
 def bench_controller_lines(benches) -> list[str]:

@@ -217,6 +217,14 @@ class CycleTables:
         return c_im, c_em, c_q
 
 
+@lru_cache(maxsize=16)
+def shared_tables(params: EngineParams, resolution_deg: float) -> CycleTables:
+    """The :class:`CycleTables` of ``params`` at ``resolution_deg``, one instance for every engine
+    made with them (the tables are read only): a campaign's engines share them and their cached
+    fired cycles (:meth:`CycleTables.fired_unit`) instead of each building its own."""
+    return CycleTables(params, float(resolution_deg))
+
+
 @lru_cache(maxsize=4096)
 def _fired_unit_cached(tables: CycleTables, soc_key: int) -> tuple[np.ndarray, np.ndarray]:
     return tables._fired_unit(soc_key)

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from .crankview import MAX_CACHED_SEGMENTS, Segment, SegmentCache, SensorView
-from .cycle import CycleTables, fuel_efficiency, ignition_delay_deg
+from .cycle import CycleTables, fuel_efficiency, ignition_delay_deg, shared_tables
 from .gaspath import GasPath, GasState
 from .injection import CommandStatus, Counters, check_command, is_real
 from .loads import LoadProfile, ShaftTorques, constant_load
@@ -95,7 +95,10 @@ class CylinderEngine:
     ):
         self.params = params if params is not None else load_engine_params()
         p = self.params
-        self.tables = CycleTables(p, resolution_deg)
+        try:
+            self.tables = shared_tables(p, resolution_deg)
+        except TypeError:  # parameters that do not hash (built by hand with lists): tables of its own
+            self.tables = CycleTables(p, resolution_deg)
         self.gas = GasPath(p)
         self.shaft = ShaftTorques(p)
         self.wheel = CrankWheel(p.sensors)

@@ -84,18 +84,19 @@ def _records(eng, steps, fuel_mg):
 STEPS = [6.0, 114.0, 6.0, 6.0, 108.0, 12.0, 3.0, 105.0, 1.0, 119.0] * 40
 
 
-@pytest.mark.parametrize("name", ["periodic_load", "start", "genset_load", "load_step"])
-def test_short_steps_and_skipped_events_give_the_plain_path_numbers(monkeypatch, name):
+@pytest.mark.parametrize("name, res", [("periodic_load", 1.0), ("start", 1.0), ("genset_load", 1.0),
+                                       ("load_step", 1.0), ("periodic_load", 0.5)])
+def test_short_steps_and_skipped_events_give_the_plain_path_numbers(monkeypatch, name, res):
     """The same engine stepped with the fast paths and with them off (every step through numpy,
     the cylinders looked at in every step): the same records, bit for bit. ``start``: the starter
-    on; ``genset_load``: the alternator's torque."""
+    on; ``genset_load``: the alternator's torque; 0.5 deg: a tooth is 12 grid points."""
     sc = scenario(name)
     fuel = sc.initial_fuel_mg(P) or 60.0
-    fast = _records(sc.make_engine(P, seed=2, record=False), STEPS, fuel)
+    fast = _records(sc.make_engine(P, seed=2, record=False, resolution_deg=res), STEPS, fuel)
     monkeypatch.setattr(engine_mod, "SHORT_STEPS", 0)
     monkeypatch.setattr(engine_mod.CylinderEngine, "_update_next_event",
                         lambda self: setattr(self, "_next_event", -math.inf))
-    plain = _records(sc.make_engine(P, seed=2, record=False), STEPS, fuel)
+    plain = _records(sc.make_engine(P, seed=2, record=False, resolution_deg=res), STEPS, fuel)
     assert fast == plain
 
 

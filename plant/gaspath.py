@@ -222,7 +222,10 @@ class GasPath:
         parameters and the arguments, values and types (``_STEADY``, bounded), and a copy given."""
         key = (self.params, _typed(speed_rpm), _typed(fuel_kg_s), _typed(settle_s),
                None if start is None else tuple(_typed(v) for v in (start.p_im_pa, start.p_em_pa, start.e_tc_j)))
-        hit = _STEADY.get(key)
+        try:
+            hit = _STEADY.get(key)
+        except TypeError:  # parameters that do not hash (built by hand with lists): not kept
+            key, hit = None, None
         if hit is None:
             s = start.copy() if start is not None else GasState(self.p0, self.p0,
                                                                 0.5 * self.j_tc * (0.3 * self.omega_ref) ** 2)
@@ -230,9 +233,11 @@ class GasPath:
             while t < settle_s:
                 s = self.step(s, 0.05, speed_rpm, fuel_kg_s)
                 t += 0.05
-            if len(_STEADY) >= MAX_STEADY:
-                _STEADY.clear()
-            _STEADY[key] = hit = s
+            hit = s
+            if key is not None:
+                if len(_STEADY) >= MAX_STEADY:
+                    _STEADY.clear()
+                _STEADY[key] = s
         return hit.copy()
 
 

@@ -142,3 +142,18 @@ def test_the_reference_is_np_interp_of_its_breakpoints(tg):
     ts, rs = tg.breakpoints
     for t in [0.0, 0.1, 2.0, 3.3, 7.0, 100.0]:
         assert tg.reference_rpm(t) == np.interp(t, ts, rs)
+
+
+def test_engines_share_tables_and_equilibria_and_still_build_from_unhashable_parameters():
+    import dataclasses
+
+    from plant.engine import CylinderEngine
+
+    a, b = CylinderEngine(P, seed=1, fuel_mg=100.0), CylinderEngine(P, seed=1, fuel_mg=100.0)
+    assert a.tables is b.tables and a.gas_state == b.gas_state and a.gas_state is not b.gas_state
+    odd = dataclasses.replace(P, geometry=dataclasses.replace(P.geometry, firing_order=list(P.geometry.firing_order)))
+    with pytest.raises(TypeError):
+        hash(odd)
+    c = CylinderEngine(odd, seed=1, fuel_mg=100.0)
+    assert c.tables is not a.tables and c.gas_state == a.gas_state
+    assert _records(c, STEPS[:40], 100.0) == _records(a, STEPS[:40], 100.0)

@@ -258,9 +258,6 @@ class CylinderEngine:
         self._set_row(c, p_ivc * float(r_unit[k]) + q * float(h_unit[k]))
         return lam
 
-    def _segment(self, start: int, length: int) -> Segment:
-        return self._segments.get(start, length)
-
     # ---------------------------------------------------------------------- properties --
     @property
     def angle_deg(self) -> float:
@@ -409,7 +406,7 @@ class CylinderEngine:
         loss = (a2 * n0 + a1) * n0 + a0 - (sh.starter(n0) if starter else 0.0)
         if k_el:
             loss += k_el / n0
-        if length <= SHORT_STEPS and not self.record:
+        if length <= SHORT_STEPS and not self.record and self.n_cyl == 6:  # (the sum below is written for six)
             short = self._integrate_short(seg, p_im, p_em, e0, loss, a2, a1, a0, k_el, t_start)
             if short is None:
                 return self._stall()
@@ -575,6 +572,10 @@ class CylinderEngine:
 
 
 _acc = np.add.accumulate
+_add = np.add
+_mul = np.multiply
+_add_reduce = np.add.reduce
+_min_reduce = np.minimum.reduce
 sqrt = math.sqrt
 SHORT_STEPS = 12  # a step of at most this many grid points is integrated on Python floats (_integrate_short)
 
@@ -590,7 +591,3 @@ def _cumulate(net: list[float], half: float, start: float) -> list[float]:
         out.append(acc * half + start)
         prev = x
     return out
-_add = np.add
-_mul = np.multiply
-_add_reduce = np.add.reduce
-_min_reduce = np.minimum.reduce

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from .crankview import MAX_CACHED_SEGMENTS, Segment, SegmentCache, SensorView
-from .cycle import CycleTables, fuel_efficiency, ignition_delay_deg
+from .cycle import CycleTables, fuel_efficiency, ignition_delay_deg, shared_tables
 from .gaspath import GasPath, GasState
 from .injection import CommandStatus, Counters, check_command, is_real
 from .loads import LoadProfile, ShaftTorques, constant_load
@@ -95,7 +95,10 @@ class CylinderEngine:
     ):
         self.params = params if params is not None else load_engine_params()
         p = self.params
-        self.tables = CycleTables(p, resolution_deg)
+        try:
+            self.tables = shared_tables(p, resolution_deg)
+        except TypeError:  # parameters that do not hash (built by hand with lists): tables of its own
+            self.tables = CycleTables(p, resolution_deg)
         self.gas = GasPath(p)
         self.shaft = ShaftTorques(p)
         self.wheel = CrankWheel(p.sensors)
@@ -148,6 +151,10 @@ class CylinderEngine:
         self._trace = np.zeros((self.n_cyl, t.n))
         self._trace_dv = np.zeros((self.n_cyl, t.n))
         self._p_ivc = np.zeros(self.n_cyl)
+        self._views: list[tuple | None] = [None] * self.n_cyl  # _row_views
+        self._motored_closed = t.motored_unit[: t.psi_evo]
+        self._motored_evo = float(t.motored_unit[t.psi_evo])
+        self._dv_bd = t.dvolume[: t.psi_bd_end]
         self._next_ivc = [0] * self.n_cyl
         self._target_tdc = [0] * self.n_cyl
         self._latched_tdc = [None] * self.n_cyl
@@ -161,6 +168,7 @@ class CylinderEngine:
         self.gas_state: GasState = self.gas.steady_state(speed_rpm, fuel_flow)
         self._half_res_rad = 0.5 * t.res_rad
         self._e_stall = self._e_per_rpm2 * STALL_RPM**2
+        self._k_e = 1.0 / self._e_per_rpm2
         self._rpm_s_per_step = 60.0 * self.res / 360.0
         self._sensors = SensorView(self._meas_noise if self.noise else None, p.sensors.tooth_jitter_us * 1e-6,
                                    p.sensors.speed_noise_rpm, self._rpm_s_per_step)
@@ -173,6 +181,7 @@ class CylinderEngine:
         self._segments = SegmentCache(t, self.wheel, self.gas.p0, self._tdc_off, self._ivc_off)
         self._rec = Recorder(self.n_cyl)
         self._init_cylinders(fuel_mg, speed_rpm)
+        self._update_next_event()
         if fuel_mg > 0.0:
             self.last_lambda = self._air_per_pa * self.gas_state.p_im_pa / (fuel_mg * 1e-6 * self._afr)
 
@@ -193,20 +202,40 @@ class CylinderEngine:
                 self._latched_tdc[c] = tdc
             self._target_tdc[c] = tdc if tdc + self._soi_max_steps > i else tdc + n
 
-    def _set_row(self, c: int, closed: np.ndarray, p_evo: float) -> None:
-        """Cylinder c's closed-cycle pressure (psi < psi_evo) and its blowdown from ``p_evo``."""
+    def _update_next_event(self) -> None:
+        """The earliest grid index at which :meth:`_events` has something to do (an IVC, a pending
+        injection, an injection window closing): a step ending before it skips the cylinders."""
+        nxt = min(min(self._next_ivc), min(self._target_tdc) + self._soi_max_steps)
+        for pend in self._pending:
+            if pend is not None:
+                at = pend[0] + pend[1] / self.res
+                if at < nxt:
+                    nxt = at
+        self._next_event = nxt
+
+    def _row_views(self, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Cylinder c's closed-cycle part, blowdown part and both of its trace, and the same part of
+        its p dV/dtheta (views, made once)."""
+        views = self._views[c]
+        if views is None:
+            t = self.tables
+            k, kb = t.psi_evo, t.psi_bd_end
+            row = self._trace[c]
+            views = self._views[c] = (row[:k], row[k:kb], row[:kb], self._trace_dv[c, :kb])
+        return views
+
+    def _set_row(self, c: int, p_evo: float) -> None:
+        """Cylinder c's blowdown from ``p_evo`` after its closed-cycle pressure (psi < psi_evo,
+        written in place by the caller), and its p dV/dtheta over both."""
         t = self.tables
-        k, kb = t.psi_evo, t.psi_bd_end
-        row = self._trace[c]
-        row[:k] = closed
-        np.multiply(t.blowdown_weight, p_evo, out=row[k:kb])
-        np.multiply(row[:kb], t.dvolume[:kb], out=self._trace_dv[c, :kb])
+        _, blowdown, both, dv_row = self._row_views(c)
+        np.multiply(t.blowdown_weight, p_evo, out=blowdown)
+        np.multiply(both, self._dv_bd, out=dv_row)
 
     def _fill_motored(self, c: int, p_ivc: float) -> None:
-        m = self.tables.motored_unit
-        k = self.tables.psi_evo
         self._p_ivc[c] = p_ivc
-        self._set_row(c, p_ivc * m[:k], p_ivc * float(m[k]))
+        np.multiply(self._motored_closed, p_ivc, out=self._row_views(c)[0])  # p_ivc * m[:k]
+        self._set_row(c, p_ivc * self._motored_evo)
 
     def _fill_fired(self, c: int, soi_deg: float, fuel_mg: float, speed_rpm: float, *, vary: bool) -> float:
         """Combustion of ``fuel_mg`` in cylinder c from ``soi_deg``; returns lambda."""
@@ -223,13 +252,11 @@ class CylinderEngine:
         soc = soi_deg + self._id_deg_per_rpm * speed_rpm
         r_unit, h_unit = self.tables.fired_unit(self.tables.soc_key(soc))
         k = self.tables.psi_evo
-        closed = r_unit[:k] * p_ivc
+        closed = self._row_views(c)[0]
+        np.multiply(r_unit[:k], p_ivc, out=closed)  # closed = r_unit[:k] * p_ivc
         closed += q * h_unit[:k]
-        self._set_row(c, closed, p_ivc * float(r_unit[k]) + q * float(h_unit[k]))
+        self._set_row(c, p_ivc * float(r_unit[k]) + q * float(h_unit[k]))
         return lam
-
-    def _segment(self, start: int, length: int) -> Segment:
-        return self._segments.get(start, length)
 
     # ---------------------------------------------------------------------- properties --
     @property
@@ -288,7 +315,10 @@ class CylinderEngine:
             status = CommandStatus.REPLACED
             self.counters.replaced += 1
         self.counters.accepted += 1
-        self._pending[c] = (tdc, float(soi_deg), mass)
+        self._pending[c] = pend = (tdc, float(soi_deg), mass)
+        at = pend[0] + pend[1] / self.res
+        if at < self._next_event:
+            self._next_event = at
         return status
 
     # ------------------------------------------------------------------------ stepping --
@@ -345,40 +375,63 @@ class CylinderEngine:
                     if at >= latest:
                         latest, self.last_fuel_mg = at, 0.0
                 self._target_tdc[c] = tdc + n
+        self._update_next_event()
 
     def _run_segment(self, length: int) -> FiringRecord:
+        # The hot path of the model (one call per step, a few per firing): the arrays are short
+        # (a step has at most 121 grid points), so the time goes to the number of numpy calls and
+        # Python operations, not to arithmetic. Every array operation below is the same, in the
+        # same order, as the plain form it replaces (written in the comments): the results are
+        # bit for bit the same (tests/plant/test_hotpath.py).
         i0 = self._i
         i1 = i0 + length
         e0 = self._energy
         n0 = math.sqrt(e0 / self._e_per_rpm2)
-        self._events(i1, n0)
-        seg = self._segment(i0, length)
+        if i1 >= self._next_event:  # nothing happens before it: no cylinder to look at
+            self._events(i1, n0)
+        seg = self._segments.get(i0, length)
         gs = self.gas_state
         p_im, p_em = gs.p_im_pa, gs.p_em_pa
-        # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
-        m_ip = self._trace_dv.take(seg.flat).sum(axis=0)
-        m_ip += p_im * seg.g_im
-        m_ip += p_em * seg.g_em
-        m_ip -= seg.dv_sum_p0
-        # speed from the kinetic-energy balance in the angle domain: predictor with the losses
-        # at the start speed, corrector with the losses along the predicted speed
-        load = self.load(self.time_s)
+        # the load at the start of the step, and the losses at the start speed (the predictor's)
+        t_start = self.time_s
+        load = self.load(t_start)
         sh = self.shaft
         k_prop = sh.k_prop * load.factor if load.engaged else 0.0
         a2, a1, a0 = sh.f2 + k_prop, sh.f1, sh.f0 + load.extra_nm
-        k_el = self._electrical_k(load)  # the alternator's torque is k_el / speed
+        k_el = self._electrical_k(load) if load.electrical_w else 0.0  # the alternator's torque is k_el / speed
         half = self._half_res_rad
         starter = self.starter_engaged
-        k_e = 1.0 / self._e_per_rpm2
+        k_e = self._k_e
         e_stall = self._e_stall
         loss = (a2 * n0 + a1) * n0 + a0 - (sh.starter(n0) if starter else 0.0)
         if k_el:
             loss += k_el / n0
+        if length <= SHORT_STEPS and not self.record and self.n_cyl == 6:  # (the sum below is written for six)
+            short = self._integrate_short(seg, p_im, p_em, e0, loss, a2, a1, a0, k_el, t_start)
+            if short is None:
+                return self._stall()
+            times, t_end, n_end, e_end = short
+            return self._finish(i1, seg, length, times, t_start, t_end, n_end, e_end, k_prop, load, k_el, starter)
+        # compound torque of eq (2) over the step, sum over cylinders of (p - p_amb) dV/dtheta
+        # m_ip = trace_dv.take(flat).sum(axis=0); m_ip += p_im g_im; m_ip += p_em g_em; m_ip -= dv_sum_p0
+        stack = seg.stack
+        n_cyl = self.n_cyl
+        self._trace_dv.take(seg.flat, out=stack[:n_cyl], mode="clip")  # every index is in range
+        _mul(seg.g_im, p_im, out=stack[n_cyl])
+        _mul(seg.g_em, p_em, out=stack[n_cyl + 1])
+        m_ip = _add_reduce(stack, 0)
+        # speed from the kinetic-energy balance in the angle domain: predictor with the losses
+        # at the start speed, corrector with the losses along the predicted speed
         energy = np.empty(length + 1)
         energy[0] = e0
+        e1 = energy[1:]
         net = m_ip - loss
-        energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
-        if energy.min() > e_stall:
+        # energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
+        _add(net[1:], net[:-1], out=e1)
+        _acc(e1, out=e1)
+        e1 *= half
+        e1 += e0
+        if _min_reduce(energy) > e_stall:
             speed = np.sqrt(energy * k_e)
             net = m_ip - a0
             net -= (a2 * speed + a1) * speed
@@ -386,28 +439,75 @@ class CylinderEngine:
                 net += sh.starter(speed)
             if k_el:
                 net -= k_el / speed
-            energy[1:] = _acc(net[1:] + net[:-1]) * half + e0
-        if not energy.min() > e_stall:
+            _add(net[1:], net[:-1], out=e1)
+            _acc(e1, out=e1)
+            e1 *= half
+            e1 += e0
+        if not _min_reduce(energy) > e_stall:
             return self._stall()
         speed = np.sqrt(energy * k_e)
         inv_w = RPM_PER_RAD_S / speed
-        t_start = self.time_s
         times = np.empty(length + 1)
         times[0] = t_start
-        times[1:] = _acc(inv_w[1:] + inv_w[:-1]) * half + t_start
-        t_end = float(times[-1])
+        t1 = times[1:]
+        # times[1:] = _acc(inv_w[1:] + inv_w[:-1]) * half + t_start
+        _add(inv_w[1:], inv_w[:-1], out=t1)
+        _acc(t1, out=t1)
+        t1 *= half
+        t1 += t_start
+        return self._finish(i1, seg, length, times, t_start, times.item(length), speed.item(length),
+                            energy.item(length), k_prop, load, k_el, starter,
+                            (i0, speed, m_ip, p_im, p_em) if self.record else None)
+
+    def _integrate_short(self, seg: Segment, p_im: float, p_em: float, e0: float, loss: float, a2: float,
+                         a1: float, a0: float, k_el: float, t_start: float):
+        """:meth:`_run_segment`'s integration for a step of a few grid points (one tooth: 7), where
+        numpy's cost per call outweighs the arithmetic: the same operations in the same order on
+        Python floats (IEEE double, correctly rounded as numpy's), element by element; the sum
+        over cylinders in numpy's order for a reduction over the first axis (cylinder 1 first).
+        Returns (times as an array, t_end, n_end, energy at the end), or None: the engine stalls."""
+        g_im, g_em, dv0 = seg.lists()
+        m_ip = [(((((c0 + c1) + c2) + c3) + c4) + c5 + p_im * gi) + p_em * ge - d
+                for c0, c1, c2, c3, c4, c5, gi, ge, d in zip(*self._trace_dv.take(seg.flat).tolist(), g_im, g_em, dv0)]
+        half = self._half_res_rad
+        e_stall = self._e_stall
+        energy = _cumulate([x - loss for x in m_ip], half, e0)
+        if all(e > e_stall for e in energy):  # _min_reduce(energy) > e_stall (a NaN fails both)
+            k_e = self._k_e
+            speed = [sqrt(e * k_e) for e in energy]
+            net = [(x - a0) - (a2 * v + a1) * v for x, v in zip(m_ip, speed)]
+            if self.starter_engaged:  # ShaftTorques.starter, element by element
+                st, free = self.shaft.starter_torque, self.shaft.starter_free
+                net = [x + st * max(0.0, 1.0 - v / free) for x, v in zip(net, speed)]
+            if k_el:
+                net = [x - k_el / v for x, v in zip(net, speed)]
+            energy = _cumulate(net, half, e0)
+        if not all(e > e_stall for e in energy):
+            return None
+        k_e = self._k_e
+        speed = [sqrt(e * k_e) for e in energy]
+        times = _cumulate([RPM_PER_RAD_S / v for v in speed], half, t_start)
+        return np.array(times), times[-1], speed[-1], energy[-1]
+
+    def _finish(self, i1: int, seg: Segment, length: int, times: np.ndarray, t_start: float, t_end: float,
+                n_end: float, e_end: float, k_prop: float, load, k_el: float, starter: bool,
+                rec: tuple | None = None) -> FiringRecord:
+        """The end of a step: the sensor view, the crank-angle log (``rec``: the step's start index,
+        speed, torque and manifold pressures; None: no log), the state committed, the gas path over
+        the step."""
         h = t_end - t_start
         mean_speed = self._rpm_s_per_step * length / h
         tooth_t, cam_t, measured_h, measured_speed = self._sensors.observe(seg, length, times, h)
-        if self.record:
-            self._rec.add(self, seg, length, times, speed, m_ip, sh.starter(speed[:-1]) if starter else None,
+        gs = self.gas_state
+        if rec is not None:
+            i0, speed, m_ip, p_im, p_em = rec
+            self._rec.add(self, seg, length, times, speed, m_ip, self.shaft.starter(speed[:-1]) if starter else None,
                           (i0, k_prop, load.extra_nm, p_im, p_em, self.last_lambda,
                            self.gas.turbo_speed_rpm(gs.e_tc_j), self.last_fuel_mg, k_el), tooth_t, cam_t)
         # commit the state and advance the gas path over the step
         self._i = i1
         self.time_s = t_end
-        n_end = float(speed[-1])
-        self._energy = float(energy[-1])
+        self._energy = e_end
         per_mg = 1e-6 * mean_speed / 120.0  # kg/s per mg per cylinder per cycle
         self.gas_state = gs = self.gas.step(
             gs, h, mean_speed, sum(self._recent_fuel_mg) * per_mg, sum(self._recent_burned_mg) * per_mg
@@ -472,3 +572,22 @@ class CylinderEngine:
 
 
 _acc = np.add.accumulate
+_add = np.add
+_mul = np.multiply
+_add_reduce = np.add.reduce
+_min_reduce = np.minimum.reduce
+sqrt = math.sqrt
+SHORT_STEPS = 12  # a step of at most this many grid points is integrated on Python floats (_integrate_short)
+
+
+def _cumulate(net: list[float], half: float, start: float) -> list[float]:
+    """``[start] + list(np.add.accumulate(net[1:] + net[:-1]) * half + start)`` on Python floats."""
+    out = [start]
+    acc = None
+    prev = net[0]
+    for x in net[1:]:
+        y = x + prev
+        acc = y if acc is None else acc + y
+        out.append(acc * half + start)
+        prev = x
+    return out

@@ -140,7 +140,8 @@ def compute(run: Run) -> Metrics:
             recs.append(_time_to_band(t, xm, ref, tc, t_next))
     if sc.load.periodic_fraction:
         sel = t >= sc.load.periodic_start_s
-        devs.append(float(np.max(np.abs(xm[sel] - ref[sel]))))
+        if sel.any():  # a run that ends before the sea starts has no deviation from it
+            devs.append(float(np.max(np.abs(xm[sel] - ref[sel]))))
     # steady-state fluctuation: the last 3 s before the end or the next event
     t_quiet_end = sc.duration_s
     t_quiet_start = max(t_quiet_end - 3.0, float(t[cl][0]) if cl.any() else 0.0)

@@ -21,3 +21,13 @@ def test_the_largest_transient_counts_from_the_first_firing_in_the_band():
     cl = np.ones(8, bool)
     assert max_transient_pct(xm, ref, cl, 1500.0) == 60.0 / 1500.0 * 100.0
     assert math.isnan(max_transient_pct(np.full(8, 1000.0), ref, cl, 1500.0))  # never within 1 %
+
+
+def test_a_run_that_ends_before_the_sea_starts_has_metrics():
+    """periodic_load shorter than its start (2 s): no deviation from the sea, not a crash."""
+    from hil.sil.run import run_direct
+    from hil.study.metrics import compute
+    from plant.scenarios import scenario
+
+    m = compute(run_direct("DOLMMPC", scenario("periodic_load", duration_s=1.5), 0))
+    assert m.max_dev_rpm == 0.0 and np.isfinite(m.iae_rpm_s)

@@ -107,7 +107,8 @@ class CalMap:
         RAT_FUNC conversions and limits (a writable one's limits are its write range), and the
         MEASUREMENTs (the status word's bit views left out). Raises ValueError on an A2L pya2ldb
         does not read cleanly."""
-        from codegen.a2l import A2lError, _captured, _import_pya2l
+        from codegen.a2l import A2lError
+        from codegen.a2l_check import _captured, _import_pya2l
 
         ctypes = {"SLONG": "int32_t", "ULONG": "uint32_t", "UBYTE": "uint8_t", "A_INT64": "int64_t"}
         pya2l = _import_pya2l()

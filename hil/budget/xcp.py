@@ -20,12 +20,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hil.budget.elf import ELF
+from hil.canbus import frame_id
 from hil.budget.emulator import Emulator, load_timing
 from hil.budget.memory import MemoryModel, load_memory
 from hil.xcp.names import CalMap
 from hil.xcp.seedkey import key_for
 
-XCP_CMD = 0x600  # the DBC's XcpCmd (checked against the ELF's dg_can.h value through CalMap's context)
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,7 @@ def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Pa
     for emu in (cold, flat):
         emu.call_uncounted("dg_b_init", select, 0, 0)
     seed: bytes = b""
+    xcp_cmd = frame_id("XcpCmd")
     for label, data in _session(cm):
         if data is None:  # the key of the last seed
             res = 1 if "CAL_PAG" in label else 4
@@ -86,7 +87,7 @@ def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Pa
             if emu.memory is not None:
                 emu.memory.invalidate()
             emu.reset_counts()
-            n = emu.call("dg_b_rx_frame", XCP_CMD)
+            n = emu.call("dg_b_rx_frame", xcp_cmd)
             ans = bytes(emu.uc.mem_read(emu.symbols["dg_b_out"] + 5, 8)) if n else b""  # dg_frame_t: id (4), len (1), data
             results.append((emu.total_cycles, ans))
         if label.startswith("GET_SEED"):

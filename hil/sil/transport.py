@@ -31,7 +31,7 @@ import can
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from hil.canbus import BusLoad, FrameCodec, FrameLog, choice_value
+from hil.canbus import BusLoad, FrameLog, choice_value, frame_id
 from hil.loop.cyclic import CyclicSchedule, TelegraphSource
 from hil.loop.firing import Command, Status, Timing
 from hil.loop.verdict import ecu_report
@@ -81,7 +81,7 @@ class BusGovernor:
         # (simulated time s, action): run between frames once the plant's time reaches it (an XCP
         # master's commands during the run: hil.xcp.session)
         self.actions: list[tuple[float, Callable[[], None]]] = []
-        self._xcp_ids = frozenset(FrameCodec().message(n).frame_id for n in ("XcpCmd", "XcpRes"))
+        self._xcp_ids = frozenset(frame_id(n) for n in ("XcpCmd", "XcpRes"))
         # the firmware's own timing when it runs here; an ECU elsewhere: design.toml's
         self.timing = Timing.of_firmware(ecu.lib) if ecu is not None else None
 

@@ -26,7 +26,7 @@ from typing import Any, Callable
 import can
 
 _hook = sys.excepthook
-import pyxcp  # noqa: E402  (installs rich's excepthook; restored below)
+import pyxcp  # noqa: E402,F401  (installs rich's excepthook; restored below)
 
 sys.excepthook = _hook
 from pyxcp.config import General, Transport  # noqa: E402
@@ -35,7 +35,7 @@ from pyxcp.transport.base import FrameAcquisitionPolicy, FrameCategory  # noqa: 
 from pyxcp.types import XcpResponseError, XcpTimeoutError  # noqa: E402
 from traitlets.config import Config  # noqa: E402
 
-from hil.canbus import FrameCodec  # noqa: E402
+from hil.canbus import frame_id  # noqa: E402
 from hil.xcp.seedkey import key_for  # noqa: E402
 
 DOWNLOAD_CHUNK = 6  # MAX_CTO - 2
@@ -53,10 +53,9 @@ class XcpError(RuntimeError):
         self.code = code
 
 
-def frame_ids(codec: FrameCodec | None = None) -> tuple[int, int]:
+def frame_ids() -> tuple[int, int]:
     """(master to slave, slave to master) CAN IDs: XcpCmd and XcpRes of the DBC."""
-    codec = codec or FrameCodec()
-    return codec.message("XcpCmd").frame_id, codec.message("XcpRes").frame_id
+    return frame_id("XcpCmd"), frame_id("XcpRes")
 
 
 class DaqPolicy(FrameAcquisitionPolicy):
@@ -81,9 +80,10 @@ class DaqPolicy(FrameAcquisitionPolicy):
 
 
 def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisitionPolicy | None = None,
-                key: Callable[[int, bytes], bytes] = key_for, listener: bool = True) -> Master:
+                key: Callable[[int, bytes], bytes] = key_for, listener: bool = True, pad: bool = True) -> Master:
     """A pyxcp ``Master`` on ``bus`` (which it then owns: it sets the bus's filters). ``listener``
-    False: no receive thread of pyxcp's; the caller feeds it (:func:`feed_from`)."""
+    False: no receive thread of pyxcp's; the caller feeds it (:func:`feed_from`). ``pad`` False:
+    commands go with their exact length rather than padded to the DBC's 8 bytes."""
     master_id, slave_id = frame_ids()
     c = Config()
     c.Transport.layer = "CAN"
@@ -92,7 +92,7 @@ def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisi
     c.Transport.Can.interface = "virtual"  # a known name; unused with a bus given
     c.Transport.Can.can_id_master = master_id
     c.Transport.Can.can_id_slave = slave_id
-    c.Transport.Can.max_dlc_required = True  # commands padded to the DBC's 8 bytes
+    c.Transport.Can.max_dlc_required = pad  # commands padded to the DBC's 8 bytes
     c.Transport.Can.padding_value = 0
     c.Transport.Can.use_default_listener = listener
     c.General.disable_error_handling = True  # a refusal raises XcpResponseError at once

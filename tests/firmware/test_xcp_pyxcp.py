@@ -10,30 +10,20 @@ from __future__ import annotations
 import logging
 import queue
 import struct
-import sys
 import threading
 import time
 import uuid
-from types import SimpleNamespace
 
 import can
 import pytest
 
-from hil.xcp.seedkey import key_for
+from hil.xcp.master import DaqPolicy, frame_ids, open_master  # first: it imports pyxcp, keeping the excepthook
 from tests.firmware.test_xcp import BIG, I16, I32, MEAS, Slave
 
-_hook = sys.excepthook
-import pyxcp  # noqa: E402,F401  (installs rich's excepthook: put back below)
-
-sys.excepthook = _hook
-from pyxcp.config import General, Transport  # noqa: E402
 from pyxcp.daq_stim import DaqList, DaqOnlinePolicy  # noqa: E402
-from pyxcp.master import Master  # noqa: E402
-from pyxcp.transport.base import FrameAcquisitionPolicy, FrameCategory  # noqa: E402
 from pyxcp.types import XcpResponseError  # noqa: E402
-from traitlets.config import Config  # noqa: E402
 
-CMD_ID, RES_ID = 0x7E0, 0x7E1
+CMD_ID, RES_ID = frame_ids()
 
 
 class Bridge:
@@ -75,35 +65,10 @@ class Bridge:
         self.thread.join(1.0)
 
 
-class DtoQueue(FrameAcquisitionPolicy):
-    """Every DAQ packet pyxcp receives: (timestamp, PID + data)."""
-
-    def __init__(self):
-        super().__init__()
-        self.dtos = queue.SimpleQueue()
-
-    def feed(self, frame_category, counter, timestamp, payload):
-        if frame_category == FrameCategory.DAQ:
-            self.dtos.put(bytes(payload))
-
-    def finalize(self):
-        pass
-
-
 def make_master(bus, policy=None):
-    c = Config()
-    c.Transport.layer = "CAN"
-    c.Transport.timeout = 2.0
-    c.Transport.Can.interface = "virtual"  # a known name; the bus is ours
-    c.Transport.Can.channel = None
-    c.Transport.Can.can_id_master = CMD_ID
-    c.Transport.Can.can_id_slave = RES_ID
-    c.Transport.Can.max_dlc_required = False
-    c.General.disable_error_handling = True  # a refusal raises XcpResponseError at once
-    c.General.connect_retries = 0
-    c.General.seed_n_key_function = key_for
-    cfg = SimpleNamespace(general=General(config=c), transport=Transport(config=c))
-    return Master("can", config=cfg, policy=policy, transport_layer_interface=bus)
+    """hil.xcp.master's master (configured in code, no TOML, no argv), commands at their exact
+    length: the slave must take short frames too."""
+    return open_master(bus, timeout_s=2.0, policy=policy, pad=False)
 
 
 @pytest.fixture
@@ -166,7 +131,7 @@ def test_pyxcp_connects_unlocks_reads_and_writes(link):
 
 def test_pyxcp_daq_list_by_raw_commands(link):
     slave, bridge, bus = link
-    pol = DtoQueue()
+    pol = DaqPolicy()
     with make_master(bus, policy=pol) as x:
         x.connect()
         x.getCommModeInfo()
@@ -195,7 +160,7 @@ def test_pyxcp_daq_list_by_raw_commands(link):
         deadline = time.monotonic() + 5.0
         while len(got) < 40 and time.monotonic() < deadline:
             try:
-                got.append(pol.dtos.get(timeout=0.1))
+                got.append(pol.packets.get(timeout=0.1)[1])
             except queue.Empty:
                 pass
         x.startStopSynch(0x00)

@@ -12,15 +12,9 @@ from plant.mvem import equilibrium_fuel_mg
 from plant.params import EngineParams
 
 
-@dataclass(frozen=True)
-class PlantBench:
-    resolution_deg: float
-    record: bool
-    simulated_s: float
-    wall_s: float  # median of the repeats
-    best_wall_s: float  # fastest repeat: the machine's capability without interference
-    cpu_s: float  # median process CPU time of the repeats (time stolen by the host excluded)
-    firings: int
+class _RealTime:
+    """x real time of a timed run: median wall, fastest wall, median CPU (``simulated_s``,
+    ``wall_s``, ``best_wall_s``, ``cpu_s`` of the dataclass it is mixed into)."""
 
     @property
     def realtime_factor(self) -> float:
@@ -33,6 +27,17 @@ class PlantBench:
     @property
     def cpu_realtime_factor(self) -> float:
         return self.simulated_s / self.cpu_s
+
+
+@dataclass(frozen=True)
+class PlantBench(_RealTime):
+    resolution_deg: float
+    record: bool
+    simulated_s: float
+    wall_s: float  # median of the repeats
+    best_wall_s: float  # fastest repeat: the machine's capability without interference
+    cpu_s: float  # median process CPU time of the repeats (time stolen by the host excluded)
+    firings: int
 
     @property
     def us_per_firing(self) -> float:
@@ -123,7 +128,7 @@ def bench_sil(params: EngineParams, *, simulated_s: float = 10.0, seed: int = 0,
 
 
 @dataclass(frozen=True)
-class DirectBench:
+class DirectBench(_RealTime):
     """The closed loop with the firmware called directly (:func:`hil.sil.run_direct`): the unit of
     a robustness campaign, one run on one core."""
 
@@ -134,18 +139,6 @@ class DirectBench:
     best_wall_s: float  # fastest repeat: the machine's capability without interference
     cpu_s: float  # median process CPU time of the repeats
     firings: int
-
-    @property
-    def realtime_factor(self) -> float:
-        return self.simulated_s / self.wall_s
-
-    @property
-    def best_realtime_factor(self) -> float:
-        return self.simulated_s / self.best_wall_s
-
-    @property
-    def cpu_realtime_factor(self) -> float:
-        return self.simulated_s / self.cpu_s
 
     @property
     def us_per_firing(self) -> float:

@@ -121,6 +121,16 @@ def _on_grid(rel: np.ndarray, length: int) -> np.ndarray | None:
     return idx.astype(np.intp)
 
 
+def _edge_times(rel: np.ndarray, at: np.ndarray | None, length: int, times: np.ndarray) -> np.ndarray:
+    """The times of edges at grid-relative positions ``rel`` of a step (``times`` on its grid):
+    none, a take where they lie on the grid (``at``, from :func:`_on_grid`), else interpolated."""
+    if not rel.size:
+        return rel
+    if at is not None:
+        return times.take(at)
+    return np.interp(rel, steps_view(length), times)
+
+
 class SensorView:
     """The crank-wheel and cam edges of each step in time, and the step as a tooth timer sees it.
 
@@ -148,18 +158,8 @@ class SensorView:
         """Tooth and cam edge times of the step (``times`` on its grid), its measured duration and
         measured mean speed: ``(tooth_t, cam_t, measured_h_s, measured_speed_rpm)``."""
         # np.interp(rel, grid, times): on the grid (as the packaged wheel's edges at 1 deg), a take
-        if not seg.tooth_rel.size:
-            tooth_t = seg.tooth_rel
-        elif seg.tooth_at is not None:
-            tooth_t = times.take(seg.tooth_at)
-        else:
-            tooth_t = np.interp(seg.tooth_rel, steps_view(length), times)
-        if not seg.cam_rel.size:
-            cam_t = seg.cam_rel
-        elif seg.cam_at is not None:
-            cam_t = times.take(seg.cam_at)
-        else:
-            cam_t = np.interp(seg.cam_rel, steps_view(length), times)
+        tooth_t = _edge_times(seg.tooth_rel, seg.tooth_at, length, times)
+        cam_t = _edge_times(seg.cam_rel, seg.cam_at, length, times)
         jitter_end = 0.0
         if self.noise is not None and self.jitter_s > 0.0:
             # the step's end is timed by the tooth there if there is one, as a tooth timer does

@@ -276,6 +276,19 @@ def _dists(source: str, group: str, table: Any) -> dict[str, Dist]:
     return {k: parse_dist(source, f"{group}.{k}", v) for k, v in table.items()}
 
 
+def _check_bounds(source: str, table: str, key: str, d: Dist, base: dict, load, error: type) -> None:
+    """Every value ``d`` can draw at its ends, put into ``base`` (a parameter file as a dict) at
+    ``key``, passes the file's own check (``load(raw, source=...)`` raising ``error``)."""
+    sec, _, name = key.partition(".")
+    for v in d.bounds():
+        raw = {s: dict(t) for s, t in base.items()}
+        raw[sec][name] = v
+        try:
+            load(raw, source=f"[{table}] {key}")
+        except error as exc:
+            raise _fail(source, f"{exc} (a value its {d.kind} distribution can draw)") from None
+
+
 def _check_engine(source: str, ds: dict[str, Dist]) -> None:
     """Every engine key exists and every bound of its distribution passes the engine file's check."""
     from plant.params import ParameterError, load_engine_params, params_from_dict, to_dict
@@ -287,17 +300,11 @@ def _check_engine(source: str, ds: dict[str, Dist]) -> None:
             known = ", ".join(f"{s}.{k}" for s in base for k in base[s]) if sec in base else ", ".join(base)
             raise _fail(source, f"[engine] key {key!r} is not a key of plant/engine.toml (\"section.key\"); "
                         f"known: {known}")
-        for v in d.bounds():
-            raw = {s: dict(t) for s, t in base.items()}
-            raw[sec][name] = v
-            try:
-                params_from_dict(raw, source=f"[engine] {key}")
-            except ParameterError as exc:
-                raise _fail(source, f"{exc} (a value its {d.kind} distribution can draw)") from None
+        _check_bounds(source, "engine", key, d, base, params_from_dict, ParameterError)
 
 
 def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
-    from controllers.config import DesignError, load_design_params
+    from controllers.config import DesignError, design_from_dict, load_design_params
 
     base = load_design_params().to_dict()
     for key, d in ds.items():
@@ -314,15 +321,7 @@ def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
                         f"calibration values of its working page: {', '.join(FIRMWARE_DESIGN_KEYS)} (the others need a "
                         "new design and build: `dieselgov identify`, `make build`); or vary a calibration value by "
                         "name in [calibration]")
-        for v in d.bounds():
-            raw = {s: dict(t) for s, t in base.items()}
-            raw[sec][name] = v
-            try:
-                from controllers.config import design_from_dict
-
-                design_from_dict(raw, source=f"[design] {key}")
-            except DesignError as exc:
-                raise _fail(source, f"{exc} (a value its {d.kind} distribution can draw)") from None
+        _check_bounds(source, "design", key, d, base, design_from_dict, DesignError)
 
 
 def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist]) -> None:

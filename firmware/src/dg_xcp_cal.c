@@ -244,21 +244,34 @@ static uint8_t stage_frame(dg_xcp_t *x, const uint8_t *data, uint32_t nb, uint32
     return 0U;
 }
 
+/* The frame of a DOWNLOAD or DOWNLOAD_NEXT: *n its count byte, *nb the data bytes it carries. Returns
+ * 0, or the length of the refusal written to resp: the frame shorter than the bytes it announces
+ * (ERR_CMD_SYNTAX), calibration locked (ERR_ACCESS_LOCKED). */
+static uint32_t data_frame(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp, uint32_t *n, uint32_t *nb)
+{
+    *n = (len < 2U) ? 0U : d[1];
+    *nb = (*n < DG_XCP_DOWNLOAD_MAX) ? *n : DG_XCP_DOWNLOAD_MAX;
+    if (len < (2U + *nb)) {
+        return dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNTAX, resp); /* the length byte and the bytes it announces */
+    }
+    if ((x->locked & DG_XCP_RES_CAL_PAG) != 0U) {
+        return dg_xcp_refuse(x, DG_XCP_ERR_ACCESS_LOCKED, resp);
+    }
+    return 0U;
+}
+
 /* DOWNLOAD n data: n <= 6 bytes in this frame; n > 6 opens a block (this frame's 6 bytes, the rest by
  * DOWNLOAD_NEXT, no response until its last frame). */
 uint32_t dg_xcp_download(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp)
 {
     uint32_t n;
     uint32_t nb;
+    uint32_t refused;
     uint16_t hold;
     uint8_t code;
-    n = (len < 2U) ? 0U : d[1];
-    nb = (n < DG_XCP_DOWNLOAD_MAX) ? n : DG_XCP_DOWNLOAD_MAX;
-    if (len < (2U + nb)) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNTAX, resp); /* the length byte and the bytes it announces */
-    }
-    if ((x->locked & DG_XCP_RES_CAL_PAG) != 0U) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_ACCESS_LOCKED, resp);
+    refused = data_frame(x, d, len, resp, &n, &nb);
+    if (refused != 0U) {
+        return refused;
     }
     if ((n == 0U) || (n > DG_XCP_BLOCK_MAX)) {
         return dg_xcp_refuse(x, DG_XCP_ERR_OUT_OF_RANGE, resp);
@@ -282,14 +295,11 @@ uint32_t dg_xcp_download_next(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8
 {
     uint32_t n;
     uint32_t nb;
+    uint32_t refused;
     uint8_t code;
-    n = (len < 2U) ? 0U : d[1];
-    nb = (n < DG_XCP_DOWNLOAD_MAX) ? n : DG_XCP_DOWNLOAD_MAX;
-    if (len < (2U + nb)) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNTAX, resp); /* the length byte and the bytes it announces */
-    }
-    if ((x->locked & DG_XCP_RES_CAL_PAG) != 0U) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_ACCESS_LOCKED, resp);
+    refused = data_frame(x, d, len, resp, &n, &nb);
+    if (refused != 0U) {
+        return refused;
     }
     if ((x->blk_left == 0U) || (n != x->blk_left)) {
         const uint32_t expected = x->blk_left;

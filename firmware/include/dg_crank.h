@@ -21,6 +21,8 @@
  * them every period product in the decoder fits 32 bits (see firmware/README.md, Proofs, P1). */
 #define DG_CRANK_MAX_TEETH 360U              /* teeth of the full wheel, at most */
 #define DG_CRANK_MAX_PERIOD_US 0x100000UL    /* max_period_us at most 2^20 us (1.05 s per tooth) */
+#define DG_CRANK_MAX_LOST 255U               /* edges told lost before one edge, at most (a frame count
+                                                modulo 256 tells no more) */
 
 typedef struct {
     uint32_t teeth;              /* teeth of the full wheel (60) */
@@ -43,7 +45,8 @@ typedef struct {
 typedef struct {
     dg_crank_cal_t cal;
     uint32_t last_t_us;       /* time of the last accepted edge */
-    uint32_t last_period_us;  /* period of the last normal tooth */
+    uint32_t last_period_us;  /* period of the last normal tooth (the period reference) */
+    uint32_t prev_period_us;  /* the reference before the last accepted edge set it (dg_crank_track.c, T6) */
     uint32_t tooth;           /* index of the last accepted tooth, 0..teeth-missing-1 (while not synced:
                                  0 = period reference provisional, 1 = confirmed, see dg_crank.c); settled */
     uint32_t edges;           /* accepted edges since init; settled */
@@ -54,10 +57,33 @@ typedef struct {
     uint32_t last_ctrl_t_us;  /* time of the last control point */
     uint8_t have_ctrl;        /* at least one control point seen since sync */
     uint8_t pending_ctrl;     /* a skipped control point is reported on the next edge */
-    uint8_t odd_edge;         /* while synced: 1 the last edge was odd (rejected, or one tooth missing),
-                                 2 the last accepted tooth came right after an odd edge, else 0 (while
-                                 not 0 the next edge is classified in full; see dg_crank.c) */
-    uint32_t lost_edges;      /* edges known to be lost before the next one (dg_crank_lost) */
+    uint8_t odd_edge;         /* while synced: odd edges (rejected, or a tooth missing that no frame count
+                                 told) in the present cluster, 0 when none; the third drops the sync
+                                 (while not 0 every edge is classified in full; see dg_crank.c) */
+    uint8_t odd_quiet;        /* while synced: clean teeth accepted since the last odd edge (two end the
+                                 cluster) */
+    uint8_t hint_on;          /* while searching: where the gap should come, from the count before the sync
+                                 was lost (the expected gap missing, or frames told lost across a gap in
+                                 the edges): the gap found within DG_CRANK_HINT_TEETH edges of the hint's
+                                 restores the phase (rev = hint_rev; dg_crank_track.c, T7, T8) */
+    uint8_t hint_rev;         /* the revolution after that gap */
+    uint16_t hint_due;        /* the search's edge that should be the gap (1 = the next edge) */
+    uint16_t hint_seen;       /* search edges since the hint was given */
+    uint8_t gap_hold;         /* while synced: an edge that fits no position but the gap's is held
+                                 (hold_t_us; 1 where the gap was due, 2 like the gap elsewhere) for the
+                                 next edge to tell noise from the wheel (dg_crank_track.c, T9) */
+    uint8_t hold_n;           /* edges held (at most DG_CRANK_HINT_TEETH), the last at hold_t_us */
+    uint32_t hold_t_us;
+    uint32_t doubt_p;         /* while synced: the period of the last tooth when it did not renew the
+                                 reference (doubtful, dg_crank_track.c, T6), else 0 */
+    uint32_t multi_at_us;     /* while synced: the last edge accepted across several pitches (the gap, */
+    uint32_t multi_from_us;   /* skipped teeth): its time, the time of the edge before it and the */
+    uint32_t multi_pitches;   /* pitches between and the edge count after it (the last accepted edge was */
+    uint32_t multi_edges;     /* one pitch unless it is that edge) */
+    uint32_t lost_taken;      /* while synced: the edges told lost that the edge accepted at lost_at_us */
+    uint32_t lost_at_us;      /* accounted for (dg_crank_track.c, T6) */
+    uint32_t lost_edges;      /* edges told lost since the last accepted one (dg_crank_lost, added up
+                                 across rejected edges), before the next one */
     uint32_t search_left;     /* while not synced: edges the search may still take before it times out
                                  (DG_FAULT_SYNC_LOSS, see dg_crank.c); sync_limit when a search starts */
     uint32_t odd_at;          /* search_left at the last edge that did not fit the confirmed reference
@@ -98,18 +124,19 @@ void dg_crank_init(dg_crank_t *c, const dg_crank_cal_t *cal);
 /* A crank tooth edge at t_us. Returns DG_CRANK_EV_* bits. */
 uint32_t dg_crank_tooth(dg_crank_t *c, uint32_t t_us);
 
-/* True when the period p since the last edge makes this edge a normal tooth for the full
- * classification: 0.75 <= p / last_period < 1.5 and min_period_us <= p <= max_period_us.
- * Scaling and overflow: p <= max_period_us <= 2^20 before 4 p is formed; 3 last_period < 2^23. */
-static inline int dg_crank_period_normal(const dg_crank_t *c, uint32_t p)
+/* True when the period p since the last edge makes this edge a plain tooth: 15/17 <= p / last_period <=
+ * 17/15 and min_period_us <= p <= max_period_us. The short paths take only these (the full
+ * classification takes them the same way, its reference renewed by p; dg_crank_track.c, T3, T6).
+ * Scaling and overflow: p <= max_period_us <= 2^20 before 17 p is formed; 17 last_period < 2^26. */
+static inline int dg_crank_period_plain(const dg_crank_t *c, uint32_t p)
 {
-    const uint32_t lp3 = 3U * c->last_period_us;
-    return ((p >= c->cal.min_period_us) && (p <= c->cal.max_period_us) && ((4U * p) >= lp3) && ((2U * p) < lp3))
-           ? 1 : 0;
+    const uint32_t lp = c->last_period_us;
+    return ((p >= c->cal.min_period_us) && (p <= c->cal.max_period_us) && ((17U * p) >= (15U * lp)) &&
+            ((15U * p) <= (17U * lp))) ? 1 : 0;
 }
 
 /* The short path of dg_crank_tooth, inline for the tooth interrupt: a normal tooth (see
- * dg_crank_period_normal) while synced that is not a control point, or while searching for the
+ * dg_crank_period_plain) while synced that is not a control point, or while searching for the
  * gap with a confirmed period reference, whose period lies in the window [win_lo, win_lo + win_n).
  * Returns DG_CRANK_EV_TOOTH, or 0, changing nothing, for any other edge (then call
  * dg_crank_tooth, which takes a normal tooth outside the window the same way). It takes the
@@ -120,8 +147,8 @@ static inline int dg_crank_period_normal(const dg_crank_t *c, uint32_t p)
  * first) or searching with a confirmed reference and no edge known lost (then the edge counter's
  * room or the search's time left but one, whichever is less: the edge that uses the last of it is
  * classified in full, it may time the search out; see dg_crank.c).
- * A period in the decoder's window (set_window, dg_crank_fast.c) is normal against last_period_us
- * and stays so once stored, without the products of dg_crank_period_normal: firmware/README.md,
+ * A period in the decoder's window (set_window, dg_crank_fast.c) is plain against last_period_us
+ * and stays so once stored, without the products of dg_crank_period_plain: firmware/README.md,
  * Proofs, P2. */
 static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
 {
@@ -129,6 +156,7 @@ static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
     if ((c->fast_left == 0U) || ((p - c->win_lo) >= c->win_n)) {
         return 0U;
     }
+    c->prev_period_us = c->last_period_us;
     c->last_period_us = p;
     c->last_t_us = t_us;
     c->fast_left -= 1U;
@@ -140,7 +168,7 @@ static inline uint32_t dg_crank_tooth_fast(dg_crank_t *c, uint32_t t_us)
 uint32_t dg_crank_tooth_full(dg_crank_t *c, uint32_t t_us);
 
 /* The next edge comes after n lost edges (e.g. frames lost, told by the frames' tooth count);
- * n <= teeth - missing, a larger n is ignored. While synced the count goes on across them (when
+ * n <= DG_CRANK_MAX_LOST, a larger n is ignored; counts told before the next accepted edge add up. While synced the count goes on across them (when
  * the next edge's time fits n + 1 pitches); while searching, the next edge's period is taken as
  * n + 1 pitches, only a provisional reference (see dg_crank.c). */
 void dg_crank_lost(dg_crank_t *c, uint32_t n);

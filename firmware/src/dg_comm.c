@@ -238,8 +238,8 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         count(&c->accepted);
         if (c->have_tooth_count != 0U) {
             uint32_t gap = ((uint32_t)f.tooth_count + 256U - (uint32_t)c->tooth_count) % 256U;
-            if ((gap > 1U) && (gap < 64U)) {
-                dg_crank_lost(&e->crank, gap - 1U); /* teeth lost on the bus */
+            if (gap > 1U) {
+                dg_crank_lost(&e->crank, gap - 1U); /* edges lost on the bus (modulo 256: dg_crank_track.c, T8) */
             }
         }
         c->tooth_count = f.tooth_count;

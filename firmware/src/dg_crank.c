@@ -55,8 +55,8 @@
  *                    tooth period every k-th tooth only is normal (k = 2: every other one is noise);
  *                    at half of it every tooth is one missing; a real wheel with one noise edge or
  *                    one lost tooth at a time does neither. (A third of the period reads every tooth
- *                    as the gap: a sync at a wrong tooth, resynced at each tooth with SYNC_LOSS
- *                    until the real gap, implausible then, drops it with SYNC_LOSS.)
+ *                    as the gap: a sync at a wrong tooth, dropped with SYNC_LOSS two edges later,
+ *                    T9 in dg_crank_track.c.)
  *   S4 timeout       the search's time, search_left, is sync_limit = 2 (teeth - missing) + 4 edges
  *                    (120 for 60-2): every edge it classifies counts (accepted, rejected, or one
  *                    that restarts the reference), including the plain teeth of the short path. A
@@ -70,19 +70,19 @@
  *                    measures the reference anew, S1, S3), so that no pattern of faults keeps the
  *                    decoder searching without SYNC_LOSS, other than the engine stopping.
  *
- * A first sync is checked at the next gap: while synced, the gap where the count is not the last
- * tooth resynchronises on it with SYNC_LOSS, and a normal tooth after the last one (the gap missing)
- * drops sync with SYNC_LOSS, the search going on with the confirmed reference; edges known to be
- * lost are counted across (the lost path below). Two edges lost in a row (silently) while searching
- * are a period of m + 1 pitches, as the gap is: a sync at a wrong tooth that only the next gap can
- * show (SYNC_LOSS there); told ones (dg_crank_lost) are accounted, S1. While synced, S3's rule holds
- * too: a second odd edge (rejected, or one tooth missing) with at most one tooth between the two
- * (odd_edge) drops sync with SYNC_LOSS, the search going on with the confirmed reference (S3 then
- * drops that too if it is not the wheel's). A reference of twice the period rejects every other
- * tooth, one of half the period reads every tooth as one missing; extra edges can walk the
- * reference there (an extra edge taken as a tooth, the real one rejected: the reference is the
- * extra's period), and an extra edge taken as a tooth followed by a missing tooth counts one tooth
- * twice. One noise edge, or one lost tooth, at a time costs no sync.
+ * S5 hint         a search that starts where the synced count lost its place (the expected gap
+ *                    missing, or a long loss told by the frame count) may know where the gap must
+ *                    come and which revolution follows it (hint_on): a gap found there, within
+ *                    DG_CRANK_HINT_TEETH edges, restores the phase with the sync (search_sync; the
+ *                    rules that give hints are T7, T8 in dg_crank_track.c).
+ *
+ * A first sync is checked at the next gap. While synced, the decoder knows the wheel: every edge
+ * takes the position its time fits, counting across edges told lost and teeth missing, or none
+ * (noise); a gap at a wrong count, a tooth where the gap is due and clusters of odd edges are the
+ * checks that drop or restore the sync. Those rules (T1..T9) are in dg_crank_track.c. Two edges lost
+ * in a row (silently) while searching are a period of m + 1 pitches, as the gap is: a sync at a
+ * wrong tooth that only the next gap can show (SYNC_LOSS there); told ones (dg_crank_lost) are
+ * accounted, S1.
  *
  * Faults and reactions (status bits, dg_status.h; every reaction recovers by itself on clean edges):
  * the decoder's rows of the table in firmware/README.md, "Fault reactions".
@@ -90,7 +90,10 @@
  * Events: every accepted edge returns DG_CRANK_EV_TOOTH, including the very first edge and an
  * edge that restarts the search after a stop (its index is unknown). DG_CRANK_EV_SYNC comes with
  * the gap tooth (tooth 0) whenever the index is (re)established by a gap: the first sync and a
- * resync after a gap at the wrong tooth count. A rejected edge returns DG_CRANK_EV_REJECTED only.
+ * resync after a gap at the wrong tooth count (with tooth 1 when the edge after the gap confirmed
+ * it, dg_crank_track.c T9). A rejected edge (or one held, T9) returns DG_CRANK_EV_REJECTED only;
+ * an edge that shows the last accepted one was noise returns the events of the position it takes
+ * (T6).
  *
  * A control point inside a skipped position (a missing tooth, or the gap) cannot be timed, so
  * have_ctrl is cleared: the next control point only re-arms, h_us always spans one interval.
@@ -110,41 +113,8 @@
 #include "dg_crank_int.h"
 #include "dg_status.h"
 
-/* Add one to a counter, saturating at UINT32_MAX. */
-static uint32_t sat_inc(uint32_t v)
-{
-    return (v == UINT32_MAX) ? v : (v + 1U);
-}
-
-/* The n wheel positions after `from` were skipped (a lost tooth or the gap) between the last
- * edge and the edge at t_us, p after it. A control point among them is timed by linear
- * interpolation across the skip (the speed hardly changes within a few degrees) and reported on
- * the edge at t_us (pending_ctrl), so one lost tooth does not cost a control step.
- * Scaling and overflow: p * i / (n + 1) in 64 bits, p < 2^30, i <= n < 2 teeth. */
-static void skip_positions(dg_crank_t *c, uint32_t from, uint32_t n, uint32_t p)
-{
-    uint32_t i;
-    for (i = 1U; i <= n; i++) {
-        uint32_t pos = from + i;
-        uint32_t bit = c->ctrl_bit;
-        if (pos >= c->cal.teeth) {
-            pos -= c->cal.teeth; /* past the gap: the other revolution (from + n < 2 teeth) */
-            bit ^= 3U;
-        }
-        if (is_ctrl_pos(c, pos, bit) != 0) {
-            uint32_t t_i = c->last_t_us + (uint32_t)(((uint64_t)p * (uint64_t)i) / ((uint64_t)n + 1U));
-            if (c->have_ctrl != 0U) {
-                c->h_us = t_i - c->last_ctrl_t_us;
-                c->pending_ctrl = 1U;
-            }
-            c->last_ctrl_t_us = t_i;
-            c->have_ctrl = 1U;
-        }
-    }
-}
-
 /* Forget the tooth index (and with it phase and control timing); when synced, a search starts. */
-static void drop_sync(dg_crank_t *c)
+void dg_crank_drop_sync(dg_crank_t *c)
 {
     if (c->synced != 0U) {
         search_start(c);
@@ -155,39 +125,45 @@ static void drop_sync(dg_crank_t *c)
     c->have_ctrl = 0U;
     c->pending_ctrl = 0U;
     c->odd_edge = 0U;
+    c->odd_quiet = 0U;
     c->lost_edges = 0U;
+    c->doubt_p = 0U;
+    c->gap_hold = 0U;
+    c->hold_n = 0U;
 }
 
 /* Drop sync and restart the search at the edge t as if it were the first edge ever. */
-static uint32_t restart_at(dg_crank_t *c, uint32_t t_us)
+uint32_t dg_crank_restart_at(dg_crank_t *c, uint32_t t_us)
 {
-    drop_sync(c);
+    dg_crank_drop_sync(c);
+    c->hint_on = 0U;
     c->tooth = 0U;
     c->last_period_us = 0U;
+    c->prev_period_us = 0U;
     c->last_t_us = t_us;
     c->have_edge = 1U;
-    c->edges = sat_inc(c->edges);
+    c->edges = dg_sat_inc(c->edges);
     return DG_CRANK_EV_TOOTH;
 }
 
 /* The engine turns too slowly for the edge's class (or stopped): TOOTH_TIME, and a new search, with
  * its own time, starts at the edge. */
-static uint32_t too_slow(dg_crank_t *c, uint32_t t_us)
+uint32_t dg_crank_too_slow(dg_crank_t *c, uint32_t t_us)
 {
     c->status |= DG_FAULT_TOOTH_TIME;
     search_start(c);
-    return restart_at(c, t_us);
+    return dg_crank_restart_at(c, t_us);
 }
 
 /* While searching: accept the edge at t_us and make lp the provisional period reference (see the
  * file comment). lp <= 2 max_period_us at every call. */
 static uint32_t provisional(dg_crank_t *c, uint32_t t_us, uint32_t lp)
 {
-    c->last_period_us = lp;
+    set_ref(c, lp);
     c->tooth = 0U;
     c->odd_at = UINT32_MAX;
     c->last_t_us = t_us;
-    c->edges = sat_inc(c->edges);
+    c->edges = dg_sat_inc(c->edges);
     return DG_CRANK_EV_TOOTH;
 }
 
@@ -207,11 +183,11 @@ static uint32_t search_odd(dg_crank_t *c, uint32_t t_us, uint32_t p, int noise)
     }
     c->odd_at = c->search_left;
     if (noise != 0) {
-        c->rejected = sat_inc(c->rejected);
+        c->rejected = dg_sat_inc(c->rejected);
         return DG_CRANK_EV_REJECTED;
     }
     c->last_t_us = t_us;
-    c->edges = sat_inc(c->edges);
+    c->edges = dg_sat_inc(c->edges);
     return DG_CRANK_EV_TOOTH;
 }
 
@@ -220,68 +196,42 @@ static uint32_t search_odd(dg_crank_t *c, uint32_t t_us, uint32_t p, int noise)
 static void search_timeout(dg_crank_t *c)
 {
     c->status |= DG_FAULT_SYNC_LOSS;
-    c->sync_losses = sat_inc(c->sync_losses);
+    c->sync_losses = dg_sat_inc(c->sync_losses);
     c->last_period_us = 0U;
+    c->prev_period_us = 0U;
     c->tooth = 0U;
+    c->hint_on = 0U;
     search_start(c);
 }
 
-/* Reject the edge as noise: no timing update, counted, TOOTH_TIME. While synced it is an odd edge:
- * the second one with at most one tooth between the two drops sync with SYNC_LOSS (the search goes
- * on with the confirmed reference, as after lose_sync; see the file comment). */
+/* Reject the edge as noise while searching: no timing update, counted, TOOTH_TIME. */
 static uint32_t reject(dg_crank_t *c)
 {
-    c->rejected = sat_inc(c->rejected);
+    c->rejected = dg_sat_inc(c->rejected);
     c->status |= DG_FAULT_TOOTH_TIME;
-    if (c->synced != 0U) {
-        if (c->odd_edge != 0U) {
-            drop_sync(c);
-            c->status |= DG_FAULT_SYNC_LOSS;
-            c->sync_losses = sat_inc(c->sync_losses);
-            c->tooth = 1U;
-        } else {
-            c->odd_edge = 1U;
-        }
-    }
     return DG_CRANK_EV_REJECTED;
 }
 
-/* Sync lost with a usable edge at t: counted, SYNC_LOSS; the search goes on with a confirmed
- * period reference (tooth = 1, see the file comment). */
-static uint32_t lose_sync(dg_crank_t *c, uint32_t t_us)
+/* The search finds the gap on a confirmed reference at t_us, p after the last edge: synced on tooth
+ * 0 (S2). The phase is unknown, unless the gap comes within the hint's edges after an expected gap
+ * that was missing (the count was a tooth or two ahead: the revolution after the gap is the one the
+ * count expected, S7). */
+static uint32_t search_sync(dg_crank_t *c, uint32_t t_us, uint32_t p)
 {
-    drop_sync(c);
-    c->status |= DG_FAULT_SYNC_LOSS;
-    c->sync_losses = sat_inc(c->sync_losses);
-    c->tooth = 1U;
-    c->last_t_us = t_us;
-    c->edges = sat_inc(c->edges);
-    return DG_CRANK_EV_TOOTH;
-}
-
-/* Book-keeping for an accepted tooth with a known index (c->tooth already set): angle, cam
- * watchdog and control point. Returns the events of this tooth. */
-static uint32_t synced_tooth(dg_crank_t *c, uint32_t t_us)
-{
-    uint32_t ev = DG_CRANK_EV_TOOTH;
-
-    c->odd_edge = (c->odd_edge == 1U) ? 2U : 0U; /* 2: the tooth right after an odd edge */
-    if (c->pending_ctrl != 0U) { /* a control point skipped just before this edge */
-        c->pending_ctrl = 0U;
-        ev |= DG_CRANK_EV_CONTROL;
+    c->synced = 1U;
+    c->have_ctrl = 0U;
+    c->phase_known = 0U;
+    c->rev = 0U;
+    if ((c->hint_on != 0U) && (((uint32_t)c->hint_seen + DG_CRANK_HINT_TEETH) >= (uint32_t)c->hint_due)) {
+        c->phase_known = 1U; /* (hint_seen <= hint_due + DG_CRANK_HINT_TEETH: classify drops a later hint) */
+        c->rev = c->hint_rev;
     }
-    c->last_t_us = t_us;
-    c->edges = sat_inc(c->edges);
-    c->angle_deg10 = tooth_angle(c, c->tooth);
-    c->teeth_since_cam = sat_inc(c->teeth_since_cam);
-    if ((c->phase_known != 0U) && (c->teeth_since_cam > c->cam_limit)) {
-        c->status |= DG_FAULT_CAM; /* cam edge missing: the phase is kept by counting */
-    }
-    /* Control points are found from the angle as if rev 0 while the phase is unknown. */
-    if (is_ctrl_pos(c, c->tooth, c->ctrl_bit) != 0) {
-        ev |= time_ctrl(c, t_us);
-    }
-    return ev;
+    c->hint_on = 0U;
+    set_ctrl_bit(c);
+    note_multi(c, t_us, c->cal.missing + 1U);
+    set_ref(c, p / (c->cal.missing + 1U));
+    c->tooth = 0U;
+    return DG_CRANK_EV_SYNC | dg_crank_synced_tooth(c, t_us);
 }
 
 /* Every edge the short path does not take: the full classification (see the file comment).
@@ -292,35 +242,43 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     uint32_t lp;   /* last normal period, <= 2 max_period_us */
     uint32_t maxp; /* max_period_us */
     uint32_t m;    /* missing teeth */
-    uint32_t last;
 
     if (c->ok == 0U) {
         c->status |= DG_FAULT_BAD_INPUT;
         return 0U;
     }
     if (c->have_edge == 0U) {
-        return restart_at(c, t_us); /* first edge ever: only its time is recorded */
+        return dg_crank_restart_at(c, t_us); /* first edge ever: only its time is recorded */
     }
-    if ((c->synced == 0U) && (c->search_left != 0U)) {
+    p = t_us - c->last_t_us;
+    if (c->synced != 0U) {
+        return dg_crank_classify_synced(c, t_us, p); /* dg_crank_track.c */
+    }
+    if (c->search_left != 0U) {
         c->search_left -= 1U; /* the search's clock: every edge it sees (tooth_slow times it out) */
     }
-
-    p = t_us - c->last_t_us;
+    if (c->hint_on != 0U) {
+        /* the edges within which a gap may restore the phase (dg_crank_track.c, T7, T8) */
+        const uint32_t seen = (uint32_t)c->hint_seen + 1U + c->lost_edges; /* the edges told lost count too */
+        c->hint_seen = (uint16_t)((seen > 0xFFFFU) ? 0xFFFFU : seen);
+        if ((uint32_t)c->hint_seen > ((uint32_t)c->hint_due + DG_CRANK_HINT_TEETH)) {
+            c->hint_on = 0U;
+        }
+    }
     if ((p == 0U) || (p < c->cal.min_period_us)) {
         return reject(c);
     }
     maxp = c->cal.max_period_us;
     m = c->cal.missing;
-    last = c->last_tooth;
     lp = c->last_period_us;
 
-    if ((c->synced == 0U) && (c->lost_edges != 0U)) {
+    if (c->lost_edges != 0U) {
         /* Searching, after n edges known to be lost: p spans at least n + 1 pitches (more if the
          * gap was among them), so p / (n + 1) is only a provisional reference. n + 1 <= teeth. */
         const uint32_t q = p / (c->lost_edges + 1U);
         c->lost_edges = 0U;
         if (q > maxp) {
-            return too_slow(c, t_us);
+            return dg_crank_too_slow(c, t_us);
         }
         c->status |= DG_FAULT_TOOTH_TIME;
         return provisional(c, t_us, q);
@@ -329,169 +287,63 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     if (lp == 0U) {
         /* Second edge of a search: a first, provisional period. */
         if (p > maxp) {
-            return too_slow(c, t_us);
+            return dg_crank_too_slow(c, t_us);
         }
         return provisional(c, t_us, p);
-    }
-
-    /* Edges known to be lost (dg_crank_lost): the edge is the (lost + 1)-th after the last one. */
-    if ((c->lost_edges != 0U) && (c->synced != 0U)) {
-        uint32_t k = c->lost_edges;
-        uint32_t pitches = 0U; /* <= k + 1 + 2 missing <= teeth + missing + 1 < 720 */
-        uint32_t tooth = c->tooth;
-        uint32_t crossed = 0U;
-        uint32_t i;
-        c->lost_edges = 0U;
-        for (i = 0U; i <= k; i++) {
-            if (tooth == last) {
-                pitches += m + 1U;
-                tooth = 0U;
-                crossed = 1U;
-            } else {
-                pitches += 1U;
-                tooth += 1U;
-            }
-        }
-        /* p is bounded by the first test before it is doubled */
-        if ((p <= (pitches * maxp)) && ((2U * p) >= ((2U * pitches - 1U) * lp)) &&
-            ((2U * p) <= ((2U * pitches + 1U) * lp))) {
-            uint32_t from = c->tooth;
-            c->status |= DG_FAULT_TOOTH_TIME;
-            skip_positions(c, from, pitches - 1U, p);
-            if ((crossed != 0U) && (c->phase_known != 0U)) {
-                c->rev = (uint8_t)(c->rev ^ 1U);
-                set_ctrl_bit(c);
-            }
-            c->tooth = tooth;
-            c->last_period_us = p / pitches;
-            return synced_tooth(c, t_us);
-        }
-        /* the time does not fit the count: classify the edge as usual */
     }
 
     /* Longer than any class allows (the gap with a lost tooth, m + 2 pitches, is the longest):
      * the engine stopped; every class below would restart the search on it the same way. */
     if (p > c->stop_us) {
-        return too_slow(c, t_us);
+        return dg_crank_too_slow(c, t_us);
     }
 
     /* The gap: m + 1 pitches. */
     if (((2U * p) >= ((2U * m + 1U) * lp)) && ((2U * p) <= ((2U * m + 3U) * lp))) {
-        uint32_t ev = DG_CRANK_EV_TOOTH;
         if (p > ((m + 1U) * maxp)) {
-            return too_slow(c, t_us);
+            return dg_crank_too_slow(c, t_us);
         }
-        if ((c->synced == 0U) && (c->tooth == 0U)) {
+        if (c->tooth == 0U) {
             /* a provisional reference is not trusted with a sync: p is the next provisional one (or
              * p / (m + 1) when p itself is too long for a reference: the gap at a low speed) */
             return provisional(c, t_us, (p <= maxp) ? p : (p / (m + 1U)));
         }
-        if (c->synced == 0U) {
-            ev |= DG_CRANK_EV_SYNC;
-            c->synced = 1U;
-            c->have_ctrl = 0U;
-            c->phase_known = 0U;
-            c->rev = 0U;
-        } else if (c->tooth != last) {
-            /* A gap at the wrong tooth count: resynchronise on it, the phase is lost. */
-            ev |= DG_CRANK_EV_SYNC;
-            c->status |= DG_FAULT_SYNC_LOSS;
-            c->sync_losses = sat_inc(c->sync_losses);
-            c->have_ctrl = 0U;
-            c->phase_known = 0U;
-            c->rev = 0U;
-        } else {
-            skip_positions(c, last, m, p);
-            if (c->phase_known != 0U) {
-                c->rev = (uint8_t)(c->rev ^ 1U);
-            }
-        }
-        set_ctrl_bit(c);
-        c->last_period_us = p / (m + 1U);
-        c->tooth = 0U;
-        return ev | synced_tooth(c, t_us);
+        return search_sync(c, t_us, p);
     }
 
-    /* Noise: much shorter than the last normal period. */
+    /* Noise: much shorter than the last normal period. A provisional reference: accept and
+     * re-measure; a confirmed one: see search_odd. */
     if ((4U * p) < (3U * lp)) {
-        if (c->synced == 0U) {
-            /* provisional reference: accept and re-measure; a confirmed one: see search_odd */
-            return (c->tooth == 0U) ? provisional(c, t_us, p) : search_odd(c, t_us, p, 1);
-        }
-        return reject(c);
+        return (c->tooth == 0U) ? provisional(c, t_us, p) : search_odd(c, t_us, p, 1);
     }
 
-    /* A normal tooth. */
+    /* A normal tooth: the reference is confirmed. */
     if ((2U * p) < (3U * lp)) {
         if (p > maxp) {
-            return too_slow(c, t_us);
+            return dg_crank_too_slow(c, t_us);
         }
-        c->last_period_us = p;
-        if (c->synced == 0U) {
-            c->tooth = 1U; /* the reference is confirmed */
-            c->last_t_us = t_us;
-            c->edges = sat_inc(c->edges);
-            return DG_CRANK_EV_TOOTH;
-        }
-        if (c->tooth >= last) {
-            return lose_sync(c, t_us); /* the expected gap is missing */
-        }
-        c->tooth += 1U;
-        return synced_tooth(c, t_us);
+        set_ref(c, p);
+        c->tooth = 1U;
+        c->last_t_us = t_us;
+        c->edges = dg_sat_inc(c->edges);
+        return DG_CRANK_EV_TOOTH;
     }
 
     /* One tooth missing (two pitches). */
     if ((2U * p) < (5U * lp)) {
-        uint32_t ev;
         if (p > (2U * maxp)) {
-            return too_slow(c, t_us);
+            return dg_crank_too_slow(c, t_us);
         }
-        if (c->synced == 0U) {
-            /* provisional reference: accept and re-measure; a confirmed one: see search_odd */
-            return (c->tooth == 0U) ? provisional(c, t_us, p) : search_odd(c, t_us, p, 0);
-        }
-        c->status |= DG_FAULT_TOOTH_TIME;
-        if (((c->tooth + 2U) > last) || (c->odd_edge != 0U)) {
-            /* the count does not fit the wheel, or a second odd edge with at most one tooth
-             * between (see the file comment) */
-            return lose_sync(c, t_us);
-        }
-        skip_positions(c, c->tooth, 1U, p);
-        c->tooth += 2U;
-        ev = synced_tooth(c, t_us);
-        c->odd_edge = 1U;
-        return ev;
+        return (c->tooth == 0U) ? provisional(c, t_us, p) : search_odd(c, t_us, p, 0);
     }
 
-    /* The gap with one tooth lost next to it (m + 2 pitches): tooth `last` lost before it (this
-     * edge is tooth 0) or tooth 0 lost after it (this edge is tooth 1). Sync and phase are kept. */
-    if ((c->synced != 0U) && ((2U * p) >= ((2U * m + 3U) * lp)) && ((2U * p) <= ((2U * m + 5U) * lp)) &&
-        ((c->tooth == last) || ((c->tooth + 1U) == last))) {
-        uint32_t from = c->tooth;
-        c->status |= DG_FAULT_TOOTH_TIME;
-        skip_positions(c, from, m + 1U, p);
-        if (c->phase_known != 0U) {
-            c->rev = (uint8_t)(c->rev ^ 1U);
-            set_ctrl_bit(c);
-        }
-        c->tooth = 0U;
-        if (from == last) {
-            c->tooth = 1U;
-        }
-        c->last_period_us = p / (m + 2U);
-        return synced_tooth(c, t_us);
-    }
-
-    /* Implausible (several teeth missing, or the engine stopped): the count is lost. */
-    if ((c->synced == 0U) && (c->tooth == 0U) && (p <= maxp)) {
-        return provisional(c, t_us, p); /* provisional reference: accept and re-measure */
+    /* Implausible (several teeth missing, or the engine stopped): with a provisional reference,
+     * accept and re-measure; else the reference is measured anew, the search's time runs on. */
+    if ((c->tooth == 0U) && (p <= maxp)) {
+        return provisional(c, t_us, p);
     }
     c->status |= DG_FAULT_TOOTH_TIME;
-    if (c->synced != 0U) {
-        c->status |= DG_FAULT_SYNC_LOSS;
-        c->sync_losses = sat_inc(c->sync_losses);
-    }
-    return restart_at(c, t_us); /* while searching: the reference is measured anew, the time runs on */
+    return dg_crank_restart_at(c, t_us);
 }
 
 /* Every edge the short path does not take: the full classification, then the derived state. */
@@ -508,8 +360,9 @@ uint32_t dg_crank_classify(dg_crank_t *c, uint32_t t_us)
 /* The next edge comes after n lost edges (a frame counter or a capture count says so). */
 void dg_crank_lost(dg_crank_t *c, uint32_t n)
 {
-    if ((c != NULL) && (n <= (c->cal.teeth - c->cal.missing))) {
-        c->lost_edges = n;
+    if ((c != NULL) && (n <= DG_CRANK_MAX_LOST)) {
+        /* added to those told before, across rejected edges (their frames were counted) */
+        c->lost_edges = ((DG_CRANK_MAX_LOST - c->lost_edges) < n) ? DG_CRANK_MAX_LOST : (c->lost_edges + n);
         dg_crank_refresh(c);
     }
 }

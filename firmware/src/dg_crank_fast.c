@@ -30,10 +30,10 @@ void dg_crank_settle(dg_crank_t *c)
     }
 }
 
-/* The short path's period window around c = last_period_us (see dg_crank_tooth_fast): [c - c/8,
- * c + c/8 + c/32] within [min_period_us, max_period_us]; empty when c is outside those limits.
- * Any two periods in it are normal against each other: firmware/README.md, Proofs, P2.
- * Scaling and overflow: c <= max_period_us <= 2^20, so c + c/8 + c/32 < 2^21. */
+/* The short path's period window around c = last_period_us (see dg_crank_tooth_fast): [c - c/16,
+ * c + c/16] within [min_period_us, max_period_us]; empty when c is outside those limits.
+ * Any two periods in it are plain against each other: firmware/README.md, Proofs, P2.
+ * Scaling and overflow: c <= max_period_us <= 2^20, so c + c/16 < 2^21. */
 static inline void set_window(dg_crank_t *c)
 {
     const uint32_t lp = c->last_period_us;
@@ -42,8 +42,8 @@ static inline void set_window(dg_crank_t *c)
     c->win_in_lo = 0U;
     c->win_in_n = 0U;
     if ((lp != 0U) && (lp >= c->cal.min_period_us) && (lp <= c->cal.max_period_us)) {
-        uint32_t lo = lp - (lp >> 3);
-        uint32_t hi = lp + (lp >> 3) + (lp >> 5);
+        uint32_t lo = lp - (lp >> 4);
+        uint32_t hi = lp + (lp >> 4);
         uint32_t n;
         lo = (lo < c->cal.min_period_us) ? c->cal.min_period_us : lo;
         hi = (hi > c->cal.max_period_us) ? c->cal.max_period_us : hi;
@@ -126,10 +126,11 @@ void dg_crank_refresh(dg_crank_t *c)
     c->ctrl_next = 0U;
     c->gap_next = 0U;
     if ((DG_CRANK_SHORT_PATHS != 0) && (c->ok != 0U)) {
-        if ((c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) && (c->odd_edge == 0U)) {
+        if ((c->synced != 0U) && (c->lost_edges == 0U) && (c->pending_ctrl == 0U) && (c->odd_edge == 0U) &&
+            (c->doubt_p == 0U) && (c->gap_hold == 0U)) {
             next_run(c);
         } else if ((c->synced == 0U) && (c->have_edge != 0U) && (c->tooth == 1U) && (c->last_period_us != 0U) &&
-                   (c->lost_edges == 0U)) {
+                   (c->lost_edges == 0U) && (c->hint_on == 0U)) {
             /* the edge that uses the last of the search's time is classified in full (its timeout) */
             const uint32_t to_sat = UINT32_MAX - c->edges;
             const uint32_t to_timeout = (c->search_left != 0U) ? (c->search_left - 1U) : 0U;
@@ -152,7 +153,7 @@ static uint32_t ctrl_point(dg_crank_t *c, uint32_t t_us)
 }
 
 /* The control point that ends a run of the short path (fast_left == 0 with ctrl_next): a normal
- * tooth (dg_crank_period_normal) is taken as settle() and the full classification take it, the
+ * tooth (dg_crank_period_plain) is taken as settle() and the full classification take it, the
  * run's teeth and this one added to the settled fields at once, and timed (returns its events,
  * never 0); any other edge changes nothing (returns 0). ctrl_next is set only while synced, for a
  * run that ends below the tooth before the gap with the counters below their limits (next_run):
@@ -162,11 +163,11 @@ static inline uint32_t ctrl_lane(dg_crank_t *c, uint32_t t_us)
     const uint32_t p = t_us - c->last_t_us;
     const uint32_t n = c->run_base + 1U; /* run_base - fast_left teeth unsettled, and this one */
     uint32_t a;
-    if (dg_crank_period_normal(c, p) == 0) {
+    if (dg_crank_period_plain(c, p) == 0) {
         return 0U;
     }
     a = c->angle_deg10 + (n * c->pitch_deg10); /* < 7200 + 3600 */
-    c->last_period_us = p;
+    set_ref(c, p);
     c->last_t_us = t_us;
     c->tooth += n;
     c->edges += n;
@@ -187,14 +188,15 @@ static uint32_t gap_expected(dg_crank_t *c, uint32_t t_us)
     const uint32_t m = c->cal.missing;
     uint32_t ev;
     if ((lp == 0U) || (p == 0U) || (p < c->cal.min_period_us) || (p > c->gap_max_us) ||
-        ((2U * p) < ((2U * m + 1U) * lp)) || ((2U * p) > ((2U * m + 3U) * lp))) {
+        ((2U * p) < ((2U * m + 1U) * lp)) || ((2U * p) > ((2U * m + 3U) * lp)) || (dg_crank_gap_snug(c, p) == 0)) {
         return 0U;
     }
     if (c->phase_known != 0U) {
         c->rev = (uint8_t)(c->rev ^ 1U);
         set_ctrl_bit(c);
     }
-    c->last_period_us = p / (m + 1U);
+    note_multi(c, t_us, m + 1U);
+    set_ref(c, dg_crank_gap_ref(c, p));
     c->tooth = 0U;
     /* synced_tooth without its limits: no control point is pending and the counters are below
      * theirs when the gap is next (next_run) */
@@ -235,10 +237,10 @@ uint32_t dg_crank_tooth_full(dg_crank_t *c, uint32_t t_us)
         return 0U;
     }
     if (c->fast_left != 0U) {
-        if (dg_crank_period_normal(c, t_us - c->last_t_us) != 0) {
+        if (dg_crank_period_plain(c, t_us - c->last_t_us) != 0) {
             /* a normal tooth the short path may take, outside its window: taken as it would, and
              * the window moved to it */
-            c->last_period_us = t_us - c->last_t_us;
+            set_ref(c, t_us - c->last_t_us);
             c->last_t_us = t_us;
             c->fast_left -= 1U;
             set_window(c);

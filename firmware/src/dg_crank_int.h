@@ -9,6 +9,35 @@
 
 #define DG_CRANK_REV_DEG10   3600U  /* one revolution in tenths of a degree */
 #define DG_CRANK_CYCLE_DEG10 7200U  /* one four-stroke cycle */
+/* A count this many teeth off the wheel's (the gap that many teeth early, or late) missed no gap:
+ * the phase is kept across the resync (dg_crank_track.c, T7). */
+#define DG_CRANK_HINT_TEETH 2U
+/* The most aliases of a frame count (n + 256 k edges) a count's hint checks (dg_crank_track.c, T8). */
+#define DG_CRANK_ALIAS_MAX 64U
+
+/* Add one to a counter, saturating at UINT32_MAX. */
+static inline uint32_t dg_sat_inc(uint32_t v)
+{
+    return (v == UINT32_MAX) ? v : (v + 1U);
+}
+
+/* The period reference becomes ref; the one before is kept for T6 (dg_crank_track.c). */
+static inline void set_ref(dg_crank_t *c, uint32_t ref)
+{
+    c->prev_period_us = c->last_period_us;
+    c->last_period_us = ref;
+}
+
+/* The edge at t_us was accepted `pitches` pitches after the last accepted one (the gap, skipped
+ * teeth): recorded for T6 (dg_crank_track.c). Call before last_t_us moves to t_us. */
+static inline void note_multi(dg_crank_t *c, uint32_t t_us, uint32_t pitches)
+{
+    c->multi_at_us = t_us;
+    c->multi_from_us = c->last_t_us;
+    c->multi_pitches = pitches;
+    c->multi_edges = dg_sat_inc(c->edges); /* the count once the edge is booked */
+}
+
 
 /* The revolution used for angles: the counted one when the phase is known, else 0. */
 static inline uint32_t angle_rev(const dg_crank_t *c)
@@ -79,6 +108,21 @@ static inline void search_start(dg_crank_t *c)
     c->search_left = c->sync_limit;
     c->odd_at = UINT32_MAX;
 }
+
+/* Forget the tooth index (and with it phase and control timing); when synced, a search starts. */
+void dg_crank_drop_sync(dg_crank_t *c);
+/* Drop sync and restart the search at the edge t_us as if it were the first edge ever. */
+uint32_t dg_crank_restart_at(dg_crank_t *c, uint32_t t_us);
+/* TOOTH_TIME and a new search, with its own time, at the edge t_us (too slow, or a stop). */
+uint32_t dg_crank_too_slow(dg_crank_t *c, uint32_t t_us);
+/* An accepted tooth with a known index (c->tooth set): angle, cam watchdog, control point. */
+uint32_t dg_crank_synced_tooth(dg_crank_t *c, uint32_t t_us);
+/* True when the gap's period p is within 3/8 of a pitch of its time (dg_crank_track.c, T2, T9). */
+int dg_crank_gap_snug(const dg_crank_t *c, uint32_t p);
+/* The reference after the gap of period p (dg_crank_track.c, T6). */
+uint32_t dg_crank_gap_ref(const dg_crank_t *c, uint32_t p);
+/* The full classification of an edge while synced, p after the last accepted one (dg_crank_track.c). */
+uint32_t dg_crank_classify_synced(dg_crank_t *c, uint32_t t_us, uint32_t p);
 
 /* Re-derive the short path's run from the state, the settled fields brought up to date first
  * (dg_crank_fast.c): called after every change of those states outside the short path and its lanes. */

@@ -253,7 +253,10 @@ def test_timer_wrap(firmware):
 def test_gap_at_wrong_place(firmware, jump):
     """The wheel jumps by `jump` teeth after tooth 30 of rev 0 in cycle 1 (teeth skipped, or seen
     again), at an even pitch: the gap then comes at the wrong count (jump > 0) or is missing
-    (jump < 0). One sync loss, then the decoder resynchronises on the next gap."""
+    (jump < 0). One sync loss, then the decoder resynchronises on the next gap. The edge that fits no
+    position is held for the next one to tell noise from the wheel (dg_crank_track.c, T9): the gap at
+    count 47 is confirmed by tooth 1 after it (the resync is declared there); teeth where the gap is
+    due are held up to two, the third drops the sync."""
     ffi, lib = firmware
     clean = wheel_angles(5)
     j = next(n for n, p in enumerate(clean) if p[1] == "tooth" and p[2] == 30 and p[3] == 0 and p[0] > 7200)
@@ -269,12 +272,14 @@ def test_gap_at_wrong_place(firmware, jump):
     assert c.status & lib.DG_FAULT_CAM == 0
     i_loss = next(i for i, (_, _, s) in enumerate(log) if s["sync_losses"] == 1)
     e_loss, ev_loss, s_loss = log[i_loss]
-    if jump > 0:  # the gap came at count 57 - 10 = 47: resync on it
-        assert e_loss.tooth == 0 and ev_loss & lib.DG_CRANK_EV_SYNC
-        assert s_loss["synced"] == 1 and s_loss["tooth"] == 0 and s_loss["phase_known"] == 0
+    if jump > 0:  # the gap came at count 57 - 10 = 47: held, tooth 1 confirms it, resync on it
+        assert e_loss.tooth == 1 and ev_loss & lib.DG_CRANK_EV_SYNC
+        assert log[i_loss - 1][0].tooth == 0 and log[i_loss - 1][1] == lib.DG_CRANK_EV_REJECTED
+        assert s_loss["synced"] == 1 and s_loss["tooth"] == 1 and s_loss["phase_known"] == 0
         i_resync = i_loss
-    else:  # count 57 came 10 teeth early and no gap followed: sync dropped, resync at the gap
-        assert e_loss.tooth == 48 and s_loss["synced"] == 0 and s_loss["phase_known"] == 0
+    else:  # count 57 came 10 teeth early: 48 and 49 held where the gap was due, 50 drops the sync
+        assert e_loss.tooth == 50 and s_loss["synced"] == 0 and s_loss["phase_known"] == 0
+        assert [log[i_loss - k][1] for k in (1, 2)] == [lib.DG_CRANK_EV_REJECTED] * 2
         i_resync = next(i for i, (_, ev, _) in enumerate(log) if i > i_loss and ev & lib.DG_CRANK_EV_SYNC)
         assert log[i_resync][0].tooth == 0
     assert s_loss["have_ctrl"] == 0

@@ -174,11 +174,14 @@ def check_sync_properties(lib, fed, log, i_end, *, jitter_us):
         f"right from {(fed[i_ok].edge.abs_deg10 - a_end) / 10:.0f} deg after the faults stopped")
     assert fed[teeth[-1]].edge.abs_deg10 - a_end >= 3 * REV10  # and it stayed right for a revolution
 
-    # 2. a wrong tooth count (synced at a wrong tooth, or a sync declared at one) is followed by a
-    #    SYNC_LOSS: within a revolution after the faults stop, before the end of the run during them
+    # 2. a wrong tooth count (synced at a wrong tooth, or a sync declared with a count that is wrong) is
+    #    followed by a SYNC_LOSS: within a revolution after the faults stop, before the end of the run
+    #    during them. (A gap at a wrong count that the edge after it confirms is a resync declared on
+    #    that edge, tooth 1, with the count right: dg_crank_track.c, T9.)
     for i in teeth:
         ev, s = log[i]
-        wrong = (s["synced"] == 1 and not right[i]) or (ev & lib.DG_CRANK_EV_SYNC and fed[i].edge.tooth != 0)
+        declared = ev & lib.DG_CRANK_EV_SYNC and (fed[i].edge.tooth != 0 or s["tooth"] != 0)
+        wrong = (s["synced"] == 1 and not right[i]) or (declared and s["tooth"] != fed[i].edge.tooth)
         if wrong:
             later = [j for j in range(i + 1, len(log)) if log[j][1]["sync_losses"] > s["sync_losses"]]
             assert later, f"synced at a wrong tooth at edge {i} and never a SYNC_LOSS after it"
@@ -400,24 +403,27 @@ def test_a_reference_of_half_the_period_is_dropped(build):
 def test_two_lost_teeth_that_look_like_the_gap_give_a_sync_that_the_next_gap_drops(build):
     """The limit of any decoder that counts teeth: two teeth lost in a row (silently) during the
     search are a period of three pitches, as the gap is, so the decoder syncs at a wrong tooth. The
-    next gap then comes at the wrong count: SYNC_LOSS, and the decoder resyncs on it at the right
-    tooth. (Told losses do not do this: see test_edges_told_lost_while_searching_are_accounted.)"""
+    next gap then comes at the wrong count: held, confirmed by tooth 1 after it (dg_crank_track.c,
+    T9), SYNC_LOSS, and the decoder resyncs on it at the right tooth, declared with tooth 1. (Told
+    losses do not do this: see test_edges_told_lost_while_searching_are_accounted.)"""
     ffi, lib = build
     seq = teeth_of(edges(rpm=1000.0, cycles=3, start_deg=100.0))  # tooth 4 first
     fed = [e for e in seq if not (e.rev == 0 and e.tooth in (20, 21) and e.abs_deg10 < 7200)]
     c, out = run_teeth(ffi, lib, [e.t_us for e in fed])
     syncs = [i for i, o in enumerate(out) if o[0] & lib.DG_CRANK_EV_SYNC]
     assert fed[syncs[0]].tooth == 22  # the wrong tooth: indistinguishable from the gap
-    assert fed[syncs[1]].tooth == 0 and out[syncs[1]][3] == 1 and out[syncs[1]][4] & lib.DG_FAULT_SYNC_LOSS
+    assert fed[syncs[1]].tooth == 1 and out[syncs[1]][3] == 1 and out[syncs[1]][4] & lib.DG_FAULT_SYNC_LOSS
+    assert fed[syncs[1] - 1].tooth == 0 and out[syncs[1] - 1][0] == lib.DG_CRANK_EV_REJECTED  # held
     assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[syncs[1]:], fed[syncs[1]:]))
     assert c.sync_losses == 1
 
 
 def test_a_reference_of_a_third_of_the_period_syncs_wrong_and_is_dropped_with_sync_loss(build):
     """Two extra edges at a third and two thirds of the first interval confirm a reference of a third
-    of the tooth period; every real tooth then reads as the gap: a sync at a wrong tooth, and a resync
-    with SYNC_LOSS at each tooth (no control event: tooth 0 is none here, and each resync re-arms),
-    until the real gap, implausible against it, drops it with SYNC_LOSS; the next gap syncs right."""
+    of the tooth period; every real tooth then reads as the gap: a sync at a wrong tooth. The next
+    tooth, a gap at a wrong count, is held (dg_crank_track.c, T9); the one after it fits no position
+    from the held edge or the count: SYNC_LOSS, the search starts over and syncs at the real gap
+    (no control event before it: tooth 0 is none here, and the wrong sync only arms)."""
     ffi, lib = build
     seq = teeth_of(edges(rpm=800.0, cycles=2, start_deg=90.0))  # tooth 2 first
     third = (seq[1].t_us - seq[0].t_us) // 3
@@ -425,14 +431,13 @@ def test_a_reference_of_a_third_of_the_period_syncs_wrong_and_is_dropped_with_sy
     truth = [seq[0], None, None] + seq[1:]
     c, out = run_teeth(ffi, lib, times)
     assert out[2][2] == 1 and out[4][0] & lib.DG_CRANK_EV_SYNC and truth[4].tooth != 0  # synced wrong
-    i_gap = next(i for i in range(5, len(out)) if truth[i].tooth == 0)
-    assert all(out[i][3] == out[i - 1][3] + 1 for i in range(5, i_gap + 1))  # a SYNC_LOSS at each tooth
-    assert out[i_gap][1] == 0  # the real gap drops it
-    i_sync = next(i for i in range(i_gap + 1, len(out)) if out[i][0] & lib.DG_CRANK_EV_SYNC)
-    assert truth[i_sync].tooth == 0
+    assert out[5][0] == lib.DG_CRANK_EV_REJECTED and out[5][1] == 1 and out[5][3] == 0  # held
+    assert out[6][1] == 0 and out[6][3] == 1 and out[6][4] & lib.DG_FAULT_SYNC_LOSS  # dropped
+    i_sync = next(i for i in range(7, len(out)) if out[i][0] & lib.DG_CRANK_EV_SYNC)
+    assert truth[i_sync].tooth == 0 and i_sync < 7 + EDGES_PER_REV
     assert not any(o[0] & lib.DG_CRANK_EV_CONTROL for o in out[:i_sync])  # never governed on it
     assert all(o[1] == 1 and o[2] == e.tooth for o, e in zip(out[i_sync:], truth[i_sync:]))
-    assert c.sync_losses == out[i_gap][3]
+    assert c.sync_losses == 1
 
 
 def test_sanitize_build_search_rules_and_faulty_streams():

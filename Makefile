@@ -36,6 +36,10 @@ DESIGN_INPUTS := plant/engine.toml controllers/design.toml controllers/pid_gains
 # codegen/can_c.py renders dg_can.[ch] from the DBC with cantools
 CODEGEN_INPUTS := $(wildcard codegen/*.py codegen/templates/*.j2) hil/engine.dbc plant/engine.toml
 FIRMWARE_INPUTS := $(wildcard firmware/src/*.c firmware/src/*.h firmware/include/*.h)
+# the XCP device secret (a build input: DIESELGOV_XCP_SECRET names its file, else a random development
+# default drawn once into build/xcp/): its header is rewritten only when the secret changes, so that a
+# new secret rebuilds the firmware and the seed&key library (hil/xcp/secret.py)
+XCP_SECRET := build/xcp/dg_xcp_secret.h
 
 $(DESIGN): $(DESIGN_INPUTS) | $(STAMP)
 	$(DG) identify --out $@
@@ -44,11 +48,17 @@ $(GEN_STAMP): $(DESIGN) $(CODEGEN_INPUTS) | $(STAMP)
 	$(DG) generate --design $(DESIGN) --out $(GENERATED)
 	touch $@
 
-$(HOST): $(GEN_STAMP) $(FIRMWARE_INPUTS) hil/host/build.py | $(STAMP)
+$(XCP_SECRET): FORCE | $(STAMP)
+	@$(PY) -m hil.xcp.secret >/dev/null
+
+.PHONY: FORCE
+FORCE:
+
+$(HOST): $(GEN_STAMP) $(FIRMWARE_INPUTS) $(XCP_SECRET) hil/host/build.py | $(STAMP)
 	$(PY) -m hil.host.build --generated $(GENERATED)
 	touch $@
 
-$(ELF): $(GEN_STAMP) $(FIRMWARE_INPUTS) $(wildcard firmware/port/*) hil/budget/elf.py | $(STAMP)
+$(ELF): $(GEN_STAMP) $(FIRMWARE_INPUTS) $(XCP_SECRET) $(wildcard firmware/port/*) hil/budget/elf.py | $(STAMP)
 	@command -v powerpc-linux-gnu-gcc >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc-powerpc-linux-gnu; }
 	$(PY) -c "from hil.budget import build_elf; print(build_elf())"
 	touch $@
@@ -88,8 +98,8 @@ a2l: build/a2l/dg_ecu_host.a2l build/a2l/dg_ecu_ppc.a2l
 ## the check (the kept Advisory deviations are listed in firmware/README.md).
 ## dg_comm.c includes the cantools-generated dg_can.h, which generate writes.
 MISRA_STRICT ?= 1
-CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated firmware/src build/generated/dg_tables.c
-check: $(GEN_STAMP)
+CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated -I build/xcp firmware/src build/generated/dg_tables.c
+check: $(GEN_STAMP) $(XCP_SECRET)
 	@command -v cppcheck >/dev/null || { echo "cppcheck not found: apt-get install cppcheck"; exit 1; }
 	cppcheck --enable=warning,style,performance,portability --error-exitcode=1 --inline-suppr $(CPPCHECK_ARGS)
 	@cppcheck --addon=misra $(CPPCHECK_ARGS) 2> build/misra.txt || true
@@ -132,7 +142,7 @@ budget: $(ELF) $(HOST) $(DESIGN)
 ## fuzzed input. Installs Debian's clang, llvm and libclang-rt-dev when missing.
 FUZZ_SECONDS ?= 600
 FUZZ_RECOVERY ?= 1
-fuzz: $(GEN_STAMP)
+fuzz: $(GEN_STAMP) $(XCP_SECRET)
 	@{ command -v clang && command -v llvm-profdata && command -v llvm-cov && \
 	   test -e "$$(clang -print-resource-dir)/lib/linux/libclang_rt.fuzzer-$$(uname -m).a"; } >/dev/null 2>&1 || \
 	   { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq clang llvm libclang-rt-dev; }

@@ -158,20 +158,20 @@ static void fx_check_state(void)
 {
     const unsigned long long refused = fx.cmd_unknown + fx.cmd_syntax + fx.out_of_range + fx.write_protected +
                                        fx.access_denied + fx.access_locked + fx.sequence + fx.daq_config +
-                                       fx.daq_active + fx.memory_overflow + fx.synch;
+                                       fx.daq_active + fx.memory_overflow + fx.synch + fx.key_delayed;
     unsigned long long seen = 0U;
     uint32_t c;
     for (c = 0U; c < 256U; c++) {
         seen += fx_err[c];
     }
-    if ((fx.st_chk > fx.st_len) || (fx.st_len > DG_XCP_STAGE_MAX) || (fx.n_runs > DG_XCP_STAGE_RUNS) ||
-        ((fx.blk_left != 0U) && (fx.blk_hold > fx.st_chk))) {
+    if ((fx.st_chk > fx.st_len) || (fx.st_len > DG_XCP_STAGE_MAX) || (fx.n_runs > DG_XCP_STAGE_RUNS)) {
         fz_fail("XCP: stage indices", fx.st_len, fx.st_chk);
     }
     if ((fx.positive != fx_ok) || (refused != seen) || (fx.access_locked != fx_err[DG_XCP_ERR_ACCESS_LOCKED]) ||
         (fx.out_of_range != fx_err[DG_XCP_ERR_OUT_OF_RANGE]) || (fx.access_denied != fx_err[DG_XCP_ERR_ACCESS_DENIED]) ||
         (fx.sequence != fx_err[DG_XCP_ERR_SEQUENCE]) || (fx.write_protected != fx_err[DG_XCP_ERR_WRITE_PROTECTED]) ||
-        (fx.synch != fx_err[DG_XCP_ERR_CMD_SYNCH])) {
+        (fx.synch != fx_err[DG_XCP_ERR_CMD_SYNCH]) ||
+        (fx.key_delayed != fx_err[DG_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE])) {
         fz_fail("XCP: a response not counted once under its code", fx.positive, (unsigned long)fx_ok);
     }
     if ((fx.n_daq > DG_XCP_DAQ_LISTS) || (fx.n_odt > DG_XCP_ODTS) || (fx.n_entry > DG_XCP_ENTRIES)) {

@@ -226,7 +226,8 @@ def xcp_session() -> bytes:
     s = bytearray(header(t0_us=5000, start=0))
     s += reference(1200, 100) + sensors(150) + burst(116, 833, position=0)  # the ECU governs meanwhile
     s += xcp(XCP_CONNECT) + xcp(XCP_UNLOCK, 0) + xcp(XCP_UNLOCK, 1)
-    s += xcp(XCP_MTA, XCP_AT_CAL, 0) + xcp(XCP_DOWNLOAD, 3, *struct.pack("<hh", -700, 900)) + xcp(XCP_COMMIT)
+    s += xcp(XCP_MTA, XCP_AT_CAL, 0) + xcp(XCP_DOWNLOAD, 5, *struct.pack("<hhh", -700, 900, 1))  # int16[4] whole
+    s += xcp(XCP_DOWNLOAD, 1, *struct.pack("<h", -1)) + xcp(XCP_COMMIT)
     s += xcp(XCP_MTA, XCP_AT_U32, 0) + xcp(XCP_BLOCK, 1, *struct.pack("<II", 100000, 42)) + xcp(XCP_COMMIT)
     s += xcp(XCP_MTA, XCP_AT_I32, 0) + xcp(XCP_BLOCK, 9, *struct.pack("<iiii", 1, -1, 6, 2)) + xcp(XCP_COMMIT)
     s += xcp(XCP_MTA, XCP_AT_U8, 0) + xcp(XCP_BLOCK, 60 + 13, *range(20)) + xcp(XCP_COMMIT)  # one frame lost

@@ -69,9 +69,13 @@ def harness() -> list[Path]:
 
 
 def compile_target(out: Path, flags: list[str], extra: list[Path]) -> Path:
-    from hil.host.build import GENERATED
+    from hil.host.build import GENERATED, BuildError, secret_header
 
-    cmd = [tool("clang"), *FLAGS, *flags, f"-I{ROOT / 'firmware' / 'include'}", f"-I{GENERATED}",
+    try:
+        secret = secret_header()  # the XCP device secret's header (build/xcp/), as every firmware build gets it
+    except BuildError as exc:
+        raise FuzzError(str(exc)) from None
+    cmd = [tool("clang"), *FLAGS, *flags, f"-I{ROOT / 'firmware' / 'include'}", f"-I{GENERATED}", f"-I{secret.parent}",
            *map(str, harness()), *map(str, extra), *map(str, sources()), "-o", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:

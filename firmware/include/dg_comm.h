@@ -70,9 +70,10 @@ uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame
 void dg_comm_xcp_init(dg_xcp_t *x);
 uint32_t dg_comm_xcp_rx(dg_xcp_t *x, uint32_t now_us, const uint8_t *data, uint32_t len, dg_frame_t *out);
 uint32_t dg_comm_xcp_step(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *out, uint32_t room);
-/* The background's part: with no step since its last call (engine stopped, no sync) it switches the
- * staged calibration itself, so that a stopped engine can be calibrated too. */
-void dg_comm_xcp_background(dg_comm_t *c, const dg_ecu_t *e);
+/* The background's part at now_us (its own timer): the XCP slave's clock (the delay after wrong keys,
+ * the transfer timeout), and with no step since its last call (engine stopped, no sync) the switch
+ * of the staged calibration, so that a stopped engine can be calibrated too. */
+void dg_comm_xcp_background(dg_comm_t *c, const dg_ecu_t *e, uint32_t now_us);
 /* Fill CRC and counter of an outgoing E2E frame (data[0] CRC, low nibble of data[1] counter). */
 void dg_comm_protect(uint32_t id, uint8_t counter, uint8_t *data);
 

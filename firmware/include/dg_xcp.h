@@ -9,23 +9,35 @@
  * (ERR_ACCESS_DENIED) without a byte read or written.
  *
  * Calibration writes never write memory directly: DOWNLOAD and DOWNLOAD_NEXT stage their bytes
- * (DG_XCP_STAGE_MAX bytes, DG_XCP_STAGE_RUNS contiguous runs), each byte inside a writable object
- * (dg_xcp_obj_t), each element checked against the object's [min, max] once all its bytes are
- * staged; dg_xcp_commit, called at the control step boundary, copies every complete element into
- * memory at once. A table written between two steps (one block transfer, or several frames)
- * therefore switches at one step boundary; a block transfer is held back until complete.
+ * (DG_XCP_STAGE_MAX bytes in at most DG_XCP_STAGE_RUNS runs, each run inside one object), each byte
+ * inside a writable object (dg_xcp_obj_t), each element checked against the object's [min, max]
+ * once all its bytes are staged; dg_xcp_commit, called at the control step boundary, copies into
+ * memory every object that is staged whole (a value, or a table row), or that the master has
+ * released by moving on (see dg_xcp_cal.c for the exact rules): a row commits whole or not at all.
+ * What is left half written when the session ends (DISCONNECT, CONNECT, a wrong key) or when the
+ * master falls silent for DG_XCP_TRANSFER_TIMEOUT_US (dg_xcp_tick's clock) is dropped. An error
+ * inside a block is answered once and the block's remaining frames are dropped unanswered.
  *
  * Seed and key: CAL_PAG (calibration writes) and DAQ (DAQ list set-up and start) are protected
- * after every CONNECT; GET_SEED returns 4 bytes, UNLOCK takes the 4-byte key of dg_xcp_key (the
- * master's mirror: hil/xcp/seedkey.py). UPLOAD and SHORT_UPLOAD need no unlock (the XCP resource
- * table protects writes and DAQ, not reads). Every refusal is counted in dg_xcp_t by its error code.
+ * after every CONNECT; GET_SEED returns 4 bytes from a keyed generator (Speck32/64 over a hidden
+ * counter moved by a pool stirred with the ECU's own timings, keyed from the device secret: see
+ * dg_xcp_seed.c), UNLOCK takes the 4-byte key of dg_xcp_key (XTEA under the device secret, a build
+ * input: dg_xcp_key.c; the master computes it with the seed&key library built from the same
+ * secret, hil/xcp/seedkey.py). After a wrong key, GET_SEED and UNLOCK are refused
+ * (ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE) for a delay that doubles with each wrong key in a row,
+ * from DG_XCP_KEY_DELAY_US up to DG_XCP_KEY_DELAY_MAX_US, counted on dg_xcp_tick's clock, kept
+ * across DISCONNECT and CONNECT, ended by its expiry; the doubling restarts after a correct key
+ * or a power-up (dg_xcp_init). UPLOAD and SHORT_UPLOAD need no unlock (the XCP resource table
+ * protects writes and DAQ, not reads). Every refusal is counted in dg_xcp_t by its error code.
  *
  * Multi-byte fields of commands, responses and DAQ packets are in the CPU's byte order, reported in
  * CONNECT (DG_XCP_BIG_ENDIAN: from the compiler's __BYTE_ORDER__, big-endian on the PowerPC build).
  *
- * Bounded time: a command costs O(its 8 bytes), O(the segments, objects and DAQ pools) or, for a
- * block transfer's first frame, O(the block's bytes); dg_xcp_commit O(DG_XCP_STAGE_MAX);
- * dg_xcp_event O(ODT entries). No heap, no recursion, no floating point.
+ * Bounded time: a command costs O(its 8 bytes), O(the segments, objects and DAQ pools), O(the
+ * stage: DG_XCP_STAGE_MAX bytes, DG_XCP_STAGE_RUNS^2 run comparisons) or, for a block transfer's
+ * first frame, O(the block's bytes); UNLOCK one XTEA (32 cycles), GET_SEED one Speck32/64
+ * (22 rounds); dg_xcp_commit and dg_xcp_tick O(the stage) (O(1) when it is empty); dg_xcp_event
+ * O(ODT entries). No heap, no recursion, no floating point.
  */
 #ifndef DG_XCP_H
 #define DG_XCP_H
@@ -97,6 +109,7 @@
 #define DG_XCP_ERR_SEQUENCE        0x29U
 #define DG_XCP_ERR_DAQ_CONFIG      0x2AU
 #define DG_XCP_ERR_MEMORY_OVERFLOW 0x30U
+#define DG_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE 0x33U  /* GET_SEED, UNLOCK during the delay after a wrong key */
 
 /* Calibration staging: bytes and runs (contiguous address ranges) held until dg_xcp_commit. A block
  * transfer (DOWNLOAD of more bytes than its frame carries, then DOWNLOAD_NEXT) is at most
@@ -105,7 +118,7 @@
 #ifndef DG_XCP_STAGE_MAX
 #define DG_XCP_STAGE_MAX 256U
 #endif
-#define DG_XCP_STAGE_RUNS 8U
+#define DG_XCP_STAGE_RUNS 16U
 #define DG_XCP_DOWNLOAD_MAX 6U  /* data bytes in a DOWNLOAD / DOWNLOAD_NEXT frame: MAX_CTO - 2 */
 #define DG_XCP_MAX_BS (((DG_XCP_STAGE_MAX / DG_XCP_DOWNLOAD_MAX) > 255U) ? 255U : \
                        (DG_XCP_STAGE_MAX / DG_XCP_DOWNLOAD_MAX))
@@ -123,6 +136,15 @@
 
 #define DG_XCP_SEED_BYTES 4U
 #define DG_XCP_KEY_BYTES  4U
+#define DG_XCP_SPECK_ROUNDS 22U  /* Speck32/64 */
+
+/* the delay after wrong keys: DG_XCP_KEY_DELAY_US after the first, doubled after each further one
+ * in a row, at most DG_XCP_KEY_DELAY_MAX_US (1 s, 2 s, 4 s, ... 64 s: at most one guess a minute) */
+#define DG_XCP_KEY_DELAY_US     1000000UL
+#define DG_XCP_KEY_DELAY_MAX_US 64000000UL
+/* a transfer left pending (an object partly written and not released, an incomplete element, an
+ * open block) is dropped after this long without a command from the master */
+#define DG_XCP_TRANSFER_TIMEOUT_US 1000000UL
 
 /* memory the master may address: one entry per A2L MEMORY_SEGMENT (addr: the ELF link address) */
 typedef struct {
@@ -153,13 +175,18 @@ typedef struct {
     const char *id;  /* GET_ID type 1 (the A2L name), NUL-terminated, at most 255 characters used */
 } dg_xcp_cfg_t;
 
-/* a run of the stage: len bytes for addr.. at stage[off..], inside segment seg */
+/* a run of the stage: len bytes for addr.. at stage[off..], inside object obj of segment seg */
 typedef struct {
     uint32_t addr;
     uint16_t off;
     uint16_t len;
+    uint16_t obj;
     uint8_t seg;
+    uint8_t flags;   /* DG_XCP_RUN_* */
 } dg_xcp_run_t;
+#define DG_XCP_RUN_XFER  0x01U  /* written by the current transfer */
+#define DG_XCP_RUN_BLOCK 0x02U  /* written by the open block: held until its last frame */
+#define DG_XCP_RUN_REL   0x04U  /* released: the master moved on, its object commits as it is */
 
 /* an ODT entry: size bytes sampled from ptr (NULL: not written yet) */
 typedef struct {
@@ -191,8 +218,16 @@ typedef struct {
     uint8_t locked;          /* resources still protected: DG_XCP_RES_* */
     uint8_t seed_res;        /* the resource of the last GET_SEED, awaiting UNLOCK (0: none) */
     uint8_t seed[DG_XCP_SEED_BYTES];
-    uint32_t rng;            /* xorshift32 state, stirred by now_us at each GET_SEED */
+    uint16_t seed_rk[DG_XCP_SPECK_ROUNDS];  /* the seed cipher's round keys (from the device secret) */
+    uint32_t seed_ctr;       /* the hidden counter a seed enciphers (never on the bus) */
+    uint32_t pool;           /* stirred with the ECU's timings (dg_xcp_stir): moves the counter */
     uint32_t seeds;          /* GET_SEEDs answered with a seed */
+    uint32_t key_fails;      /* wrong keys in a row (since power-up or the last correct key) */
+    uint32_t key_wait_us;    /* what remains of the delay after the last wrong key */
+    /* the slave's clock: dg_xcp_tick (the ECU's background timer, which the master cannot set) */
+    uint32_t tick_us;
+    uint8_t have_tick;
+    uint32_t idle_us;        /* since the master's last command */
     uint16_t id_len;
     /* the memory transfer address; txt != NULL: it points into a text (GET_ID, GET_DAQ_EVENT_INFO) */
     uint32_t mta;
@@ -203,11 +238,14 @@ typedef struct {
     uint8_t stage[DG_XCP_STAGE_MAX];
     dg_xcp_run_t run[DG_XCP_STAGE_RUNS];
     uint8_t n_runs;
-    uint8_t run_open;        /* the last run takes a contiguous DOWNLOAD (SET_MTA and SHORT_UPLOAD close it) */
+    uint8_t xfer_open;       /* a DOWNLOAD at xfer_end continues the current transfer */
+    uint8_t xfer_seg;        /* the current transfer's segment */
+    uint32_t xfer_end;       /* the address after the current transfer's last byte */
     uint16_t st_len;         /* bytes staged */
-    uint16_t st_chk;         /* stage[0 .. st_chk): complete elements, each within its range */
-    uint16_t blk_hold;       /* open block: its bytes from here on are held back */
+    uint16_t st_chk;         /* stage[0 .. st_chk): complete elements, each within its range; the
+                                rest, an element still incomplete, ends the last run */
     uint16_t blk_left;       /* open block: bytes DOWNLOAD_NEXT still owes (0: no block open) */
+    uint16_t blk_skip;       /* a refused block: bytes of its frames still to drop unanswered */
     /* dynamic DAQ */
     dg_xcp_daq_t daq[DG_XCP_DAQ_LISTS];
     dg_xcp_odt_t odt[DG_XCP_ODTS];
@@ -235,28 +273,45 @@ typedef struct {
     uint32_t daq_config;
     uint32_t daq_active;
     uint32_t memory_overflow;
+    uint32_t key_delayed;    /* GET_SEED, UNLOCK refused during the delay (ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE) */
     uint32_t bad_key;        /* UNLOCKs with a wrong key (also counted in access_locked) */
-    uint32_t stage_dropped;  /* staged bytes discarded (a refused transfer, an abandoned element or block) */
+    uint32_t stage_dropped;  /* staged bytes discarded (a refused transfer, an abandoned element, block or row) */
+    uint32_t blk_skipped;    /* frames of a refused block dropped without an answer */
+    uint32_t timeouts;       /* pending transfers dropped by DG_XCP_TRANSFER_TIMEOUT_US */
     uint32_t commits;        /* dg_xcp_commit calls that changed memory */
     uint32_t committed;      /* bytes written by them */
     uint32_t daq_sent;       /* DAQ packets written by dg_xcp_event */
     uint32_t daq_overruns;   /* ODTs that did not fit */
 } dg_xcp_t;
 
+/* Power-up: every resource locked, no delay, the seed cipher keyed from the device secret. */
 void dg_xcp_init(dg_xcp_t *x, const dg_xcp_cfg_t *cfg);
 /* One received command packet (data[0 .. len)). Writes the response (0 or 1 packet, at most
- * DG_XCP_MAX_CTO bytes) into resp and returns its length (0: no response). */
+ * DG_XCP_MAX_CTO bytes) into resp and returns its length (0: no response). now_us: the caller's
+ * time of the frame, only stirred into the seed pool (it may be public: nothing relies on it). */
 uint32_t dg_xcp_rx(dg_xcp_t *x, const uint8_t *data, uint32_t len, uint32_t now_us, uint8_t *resp);
-/* The control step boundary (call before the step computes): copies every complete staged element
- * into memory; returns 1 when calibration memory changed (the caller re-derives what depends on it). */
+/* The slave's clock: the ECU's own timer at its background task (now_us, modulo 2^32; a step back
+ * counts as none). Runs the delay after wrong keys and the transfer timeout, and stirs the pool. */
+void dg_xcp_tick(dg_xcp_t *x, uint32_t now_us);
+/* A value only the ECU sees (its free-running timer at an interrupt, say) into the seed pool. */
+void dg_xcp_stir(dg_xcp_t *x, uint32_t v);
+/* The control step boundary (call before the step computes): copies every object staged whole or
+ * released into memory; returns 1 when calibration memory changed (the caller re-derives what
+ * depends on it). */
 uint32_t dg_xcp_commit(dg_xcp_t *x);
 /* Event channel ch (0: the control step) at now_us: samples every running DAQ list on it into at most
  * max_dto packets dto[i][0 .. dto_len[i]); returns their count. A list whose ODTs do not all fit is
  * not sent and its ODTs are counted in daq_overruns. */
 uint32_t dg_xcp_event(dg_xcp_t *x, uint8_t ch, uint32_t now_us, uint8_t dto[][DG_XCP_MAX_DTO], uint8_t *dto_len,
                       uint32_t max_dto);
-/* The key of a seed for a resource (the master's mirror: hil/xcp/seedkey.py). Writes DG_XCP_KEY_BYTES
- * into key and returns that count; 0 (nothing written) for a seed of another length. */
+/* The key of a seed for a resource: the first word of XTEA under the device secret of (the seed's
+ * word, "KEY" and the resource), big-endian (dg_xcp_key.c; the master's seed&key library is built
+ * from the same source and secret: firmware/seednkey/). Writes DG_XCP_KEY_BYTES into key and
+ * returns that count; 0 (nothing written) for a seed of another length. */
 uint32_t dg_xcp_key(const uint8_t *seed, uint32_t seed_len, uint8_t resource, uint8_t *key);
+/* The seed cipher, Speck32/64 (dg_xcp_seed.c; public for its test vectors): the round keys of key =
+ * (k0, l0, l1, l2), and the encryption of a block (high half x, low half y). */
+void dg_xcp_speck32_schedule(const uint16_t key[4], uint16_t rk[DG_XCP_SPECK_ROUNDS]);
+uint32_t dg_xcp_speck32(const uint16_t rk[DG_XCP_SPECK_ROUNDS], uint32_t block);
 
 #endif /* DG_XCP_H */

@@ -302,7 +302,7 @@ uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame
 {
     const uint32_t age = now_us - c->mode_t_us;
     (void)dg_ecu_check(e, now_us);
-    dg_comm_xcp_background(c, e);
+    dg_comm_xcp_background(c, e, now_us);
     if ((c->have_mode == 0U) || (e->steps != c->mode_steps) || (age >= 0x80000000UL)) {
         c->have_mode = 1U; /* (re)start the count: a step's EcuMode, or the first call */
         c->mode_steps = e->steps;

@@ -120,8 +120,9 @@ static void commit(dg_comm_t *c)
     }
 }
 
-void dg_comm_xcp_background(dg_comm_t *c, const dg_ecu_t *e)
+void dg_comm_xcp_background(dg_comm_t *c, const dg_ecu_t *e, uint32_t now_us)
 {
+    dg_xcp_tick(&c->xcp, now_us); /* the slave's clock: the ECU's own timer, not a frame's time */
     if (e->steps == c->cal_steps) {
         commit(c); /* no step ran since the last background: nothing is computing, nor will be mid-write */
     }

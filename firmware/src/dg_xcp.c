@@ -1,5 +1,6 @@
-/* dieselgov firmware: the XCP slave's session, configuration, seed and key, memory reads and the
- * command dispatcher (see dg_xcp.h); the calibration staging is in dg_xcp_cal.c, the DAQ lists in
+/* dieselgov firmware: the XCP slave's session, configuration, clock, memory reads and the command
+ * dispatcher (see dg_xcp.h); seeds, keys and the delay after wrong keys are in dg_xcp_seed.c (the
+ * key itself in dg_xcp_key.c), the calibration staging in dg_xcp_cal.c, the DAQ lists in
  * dg_xcp_daq.c.
  */
 #include <stddef.h>
@@ -7,11 +8,6 @@
 
 #include "dg_xcp.h"
 #include "dg_xcp_int.h"
-
-/* The key's secret constant (the master's mirror, hil/xcp/seedkey.py, holds the same). */
-#define DG_XCP_KEY_SECRET 0x5EED4D67U
-#define DG_XCP_RNG_INIT   0x2F6B1D53U  /* any non-zero xorshift32 state */
-#define DG_XCP_GOLDEN     0x9E3779B9U  /* 2^32 / golden ratio: spreads small counts over 32 bits */
 
 #define DG_XCP_RESOURCES (DG_XCP_RES_CAL_PAG | DG_XCP_RES_DAQ)
 /* COMM_MODE_BASIC: OPTIONAL (GET_COMM_MODE_INFO answers), the byte order in bit 0, granularity BYTE,
@@ -60,6 +56,9 @@ uint32_t dg_xcp_refuse(dg_xcp_t *x, uint8_t code, uint8_t *resp)
         break;
     case DG_XCP_ERR_MEMORY_OVERFLOW:
         xcp_count(&x->memory_overflow);
+        break;
+    case DG_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE:
+        xcp_count(&x->key_delayed);
         break;
     default:
         xcp_count(&x->synch); /* ERR_CMD_SYNCH, the answer to SYNCH */
@@ -118,6 +117,9 @@ static uint32_t obj_ok(const dg_xcp_t *x, const dg_xcp_obj_t *o)
     if ((ok != 0U) && (o->is_signed == 0U) && (o->min < 0)) {
         ok = 0U; /* an unsigned element's bound below 0 */
     }
+    if ((ok != 0U) && (o->writable != 0U) && (xcp_obj_span(o) > DG_XCP_STAGE_MAX)) {
+        ok = 0U; /* a writable object larger than the stage could not commit whole */
+    }
     if ((ok != 0U) && (o->writable != 0U)) {
         uint32_t i;
         uint32_t in_seg = 0U;
@@ -133,7 +135,8 @@ static uint32_t obj_ok(const dg_xcp_t *x, const dg_xcp_obj_t *o)
 }
 
 /* The configuration's checks: segments that do not wrap, objects of 1, 2, 4 or 8-byte elements,
- * sorted and apart, each writable one inside a writable segment. O(n_objs n_segs), at init. */
+ * sorted and apart, each writable one inside a writable segment and no larger than the stage.
+ * O(n_objs n_segs), at init. */
 static uint32_t cfg_check(const dg_xcp_t *x)
 {
     const dg_xcp_cfg_t *c = x->cfg;
@@ -164,7 +167,7 @@ void dg_xcp_init(dg_xcp_t *x, const dg_xcp_cfg_t *cfg)
     x->cfg = cfg;
     x->cfg_ok = (uint8_t)cfg_check(x);
     x->locked = (uint8_t)DG_XCP_RESOURCES;
-    x->rng = DG_XCP_RNG_INIT;
+    dg_xcp_seed_init(x);
     if ((cfg != NULL) && (cfg->id != NULL)) {
         const uint8_t *id = (const uint8_t *)cfg->id; /* the text's bytes */
         uint32_t n = 0U;
@@ -175,95 +178,42 @@ void dg_xcp_init(dg_xcp_t *x, const dg_xcp_cfg_t *cfg)
     }
 }
 
-/* --- seed and key ------------------------------------------------------------------------------------- */
-
-/* One xorshift32 step (13, 17, 5): a bijection of the non-zero words, period 2^32 - 1. */
-static uint32_t xorshift32(uint32_t s)
-{
-    uint32_t v = s;
-    v ^= v << 13;
-    v ^= v >> 17;
-    v ^= v << 5;
-    return v;
-}
-
-/* The key: the seed's bytes as a big-endian word s; k = s ^ SECRET ^ (resource * GOLDEN), then
- * three rounds of an xorshift32 step and a multiplication by an odd constant (both bijections mod
- * 2^32: every seed has its own key); the key's bytes big-endian. Scaling and overflow: unsigned
- * 32-bit arithmetic modulo 2^32 throughout (intended). */
-uint32_t dg_xcp_key(const uint8_t *seed, uint32_t seed_len, uint8_t resource, uint8_t *key)
-{
-    uint32_t k;
-    uint32_t i;
-    if ((seed == NULL) || (key == NULL) || (seed_len != DG_XCP_SEED_BYTES)) {
-        return 0U;
-    }
-    k = ((uint32_t)seed[0] << 24) | ((uint32_t)seed[1] << 16) | ((uint32_t)seed[2] << 8) | (uint32_t)seed[3];
-    k ^= DG_XCP_KEY_SECRET ^ ((uint32_t)resource * DG_XCP_GOLDEN);
-    for (i = 0U; i < 3U; i++) {
-        k = xorshift32(k) * 0x2545F491U;
-    }
-    key[0] = (uint8_t)((k >> 24) & 0xFFU);
-    key[1] = (uint8_t)((k >> 16) & 0xFFU);
-    key[2] = (uint8_t)((k >> 8) & 0xFFU);
-    key[3] = (uint8_t)(k & 0xFFU);
-    return DG_XCP_KEY_BYTES;
-}
-
-/* GET_SEED mode resource: mode 0 a seed for one protected resource (4 bytes: the generator stirred by
- * now_us and the count, never the seed before), or length 0 when it is unlocked; mode 1 (the rest of
- * a seed) has nothing left: length 0 after a seed, ERR_SEQUENCE otherwise. */
-static uint32_t cmd_get_seed(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint32_t now_us, uint8_t *resp)
-{
-    const uint8_t mode = (len >= 3U) ? d[1] : 0U;
-    const uint8_t res = (len >= 3U) ? d[2] : 0U;
-    uint32_t s;
-    uint32_t i;
-    if (len < 3U) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNTAX, resp);
-    }
-    if (mode == 1U) {
-        if (x->seed_res == 0U) {
-            return dg_xcp_refuse(x, DG_XCP_ERR_SEQUENCE, resp);
-        }
-        resp[1] = 0U;
-        return xcp_positive(x, resp, 2U);
-    }
-    if ((mode != 0U) || ((res != DG_XCP_RES_CAL_PAG) && (res != DG_XCP_RES_DAQ))) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_OUT_OF_RANGE, resp);
-    }
-    if ((x->locked & res) == 0U) {
-        x->seed_res = 0U;
-        resp[1] = 0U; /* not protected: no seed, no UNLOCK */
-        return xcp_positive(x, resp, 2U);
-    }
-    s = x->rng ^ now_us ^ (x->seeds * DG_XCP_GOLDEN);
-    s = xorshift32((s == 0U) ? DG_XCP_RNG_INIT : s);
-    if (s == xcp_get32(x->seed)) {
-        s = xorshift32(s); /* a bijection without fixed points but 0: differs from the last seed */
-    }
-    x->rng = s;
-    xcp_count(&x->seeds);
-    xcp_put32(x->seed, s);
-    x->seed_res = res;
-    resp[1] = (uint8_t)DG_XCP_SEED_BYTES;
-    for (i = 0U; i < DG_XCP_SEED_BYTES; i++) {
-        resp[2U + i] = x->seed[i];
-    }
-    return xcp_positive(x, resp, 2U + DG_XCP_SEED_BYTES);
-}
-
 /* --- the session ---------------------------------------------------------------------------------------- */
 
-/* The session ends (DISCONNECT, a wrong key): DAQ stopped, resources locked, the pending part of the
- * stage dropped (its complete, acknowledged elements stay for the next commit). */
-static void session_end(dg_xcp_t *x)
+/* The session ends (DISCONNECT, CONNECT, a wrong key): DAQ stopped, resources locked, what the stage
+ * holds half written dropped (objects staged whole, and released ones, stay for the next commit). */
+void dg_xcp_session_end(dg_xcp_t *x)
 {
     x->connected = 0U;
     x->locked = (uint8_t)DG_XCP_RESOURCES;
     x->seed_res = 0U;
+    x->idle_us = 0U;
     dg_xcp_daq_stop(x);
-    dg_xcp_stage_drop_pending(x);
+    dg_xcp_stage_abandon(x);
+}
+
+/* The clock (dg_xcp.h). Scaling and overflow: differences modulo 2^32; one above 2^31 (a step back)
+ * counts as 0; the idle time saturates. */
+void dg_xcp_tick(dg_xcp_t *x, uint32_t now_us)
+{
+    uint32_t dt = 0U;
+    if (x->have_tick != 0U) {
+        dt = now_us - x->tick_us;
+        if (dt >= 0x80000000UL) {
+            dt = 0U;
+        }
+    }
+    x->have_tick = 1U;
+    x->tick_us = now_us;
+    dg_xcp_stir(x, now_us);
+    x->key_wait_us = (dt >= x->key_wait_us) ? 0U : (x->key_wait_us - dt);
+    if ((x->connected != 0U) && (dg_xcp_stage_pending(x) != 0U)) {
+        xcp_add(&x->idle_us, dt);
+        if (x->idle_us >= DG_XCP_TRANSFER_TIMEOUT_US) {
+            xcp_count(&x->timeouts);
+            dg_xcp_stage_abandon(x);
+        }
+    }
 }
 
 static uint32_t cmd_connect(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp)
@@ -274,12 +224,11 @@ static uint32_t cmd_connect(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t
     if (d[1] != 0U) {
         return dg_xcp_refuse(x, DG_XCP_ERR_OUT_OF_RANGE, resp); /* only the normal mode */
     }
-    session_end(x);
+    dg_xcp_session_end(x);
     dg_xcp_daq_free(x);
     x->connected = 1U;
     x->mta = 0U;
     x->txt = NULL;
-    x->run_open = 0U;
     resp[1] = (uint8_t)DG_XCP_RESOURCES;
     resp[2] = (uint8_t)DG_XCP_COMM_BASIC;
     resp[3] = (uint8_t)DG_XCP_MAX_CTO;
@@ -323,49 +272,12 @@ static uint32_t cmd_get_id(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t 
         x->txt = (const uint8_t *)x->cfg->id;
         x->txt_len = x->id_len;
         x->txt_pos = 0U;
-        x->run_open = 0U;
     }
     resp[1] = 0U;
     resp[2] = 0U;
     resp[3] = 0U;
     xcp_put32(&resp[4], n);
     return xcp_positive(x, resp, 8U);
-}
-
-/* UNLOCK length key: after GET_SEED, the whole 4-byte key in one frame. A wrong key: ERR_ACCESS_LOCKED
- * and the session ends (the XCP rule: the master connects again). */
-static uint32_t cmd_unlock(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp)
-{
-    uint8_t key[DG_XCP_KEY_BYTES];
-    uint32_t n;
-    uint32_t good;
-    uint32_t i;
-    n = (len < 2U) ? 0U : (((uint32_t)d[1] < DG_XCP_DOWNLOAD_MAX) ? (uint32_t)d[1] : DG_XCP_DOWNLOAD_MAX);
-    if (len < (2U + n)) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNTAX, resp); /* the length byte and the key bytes it announces */
-    }
-    if (x->seed_res == 0U) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_SEQUENCE, resp);
-    }
-    (void)dg_xcp_key(x->seed, DG_XCP_SEED_BYTES, x->seed_res, key);
-    good = 0U;
-    if (d[1] == DG_XCP_KEY_BYTES) {
-        good = 1U;
-    }
-    for (i = 0U; (good != 0U) && (i < DG_XCP_KEY_BYTES); i++) {
-        if (d[2U + i] != key[i]) {
-            good = 0U;
-        }
-    }
-    if (good == 0U) {
-        xcp_count(&x->bad_key);
-        session_end(x);
-        return dg_xcp_refuse(x, DG_XCP_ERR_ACCESS_LOCKED, resp);
-    }
-    x->locked = (uint8_t)(x->locked & (uint8_t)~x->seed_res);
-    x->seed_res = 0U;
-    resp[1] = x->locked;
-    return xcp_positive(x, resp, 2U);
 }
 
 /* --- memory: SET_MTA, UPLOAD, SHORT_UPLOAD ------------------------------------------------------------ */
@@ -380,7 +292,7 @@ static uint32_t cmd_set_mta(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t
     }
     x->mta = xcp_get32(&d[4]);
     x->txt = NULL;
-    x->run_open = 0U; /* a new transfer */
+    dg_xcp_stage_set_mta(x, x->mta);
     return xcp_positive(x, resp, 1U);
 }
 
@@ -440,7 +352,6 @@ static uint32_t cmd_short_upload(dg_xcp_t *x, const uint8_t *d, uint32_t len, ui
     if (resp[0] == DG_XCP_PID_RES) {
         x->mta = addr + n;
         x->txt = NULL;
-        x->run_open = 0U;
     }
     return r;
 }
@@ -463,19 +374,21 @@ uint32_t dg_xcp_rx(dg_xcp_t *x, const uint8_t *data, uint32_t len, uint32_t now_
         xcp_count(&x->ignored); /* no answer before CONNECT */
         return 0U;
     }
+    dg_xcp_stir(x, now_us ^ ((uint32_t)data[0] << 24));
+    x->idle_us = 0U;
     switch (data[0]) {
     case DG_XCP_CMD_CONNECT:
         n = cmd_connect(x, data, len, resp);
         break;
     case DG_XCP_CMD_DISCONNECT:
-        session_end(x);
+        dg_xcp_session_end(x);
         n = xcp_positive(x, resp, 1U);
         break;
     case DG_XCP_CMD_GET_STATUS:
         n = cmd_get_status(x, resp);
         break;
     case DG_XCP_CMD_SYNCH:
-        dg_xcp_stage_drop_pending(x);
+        dg_xcp_stage_synch(x);
         n = dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNCH, resp);
         break;
     case DG_XCP_CMD_GET_COMM_MODE_INFO:
@@ -485,10 +398,10 @@ uint32_t dg_xcp_rx(dg_xcp_t *x, const uint8_t *data, uint32_t len, uint32_t now_
         n = cmd_get_id(x, data, len, resp);
         break;
     case DG_XCP_CMD_GET_SEED:
-        n = cmd_get_seed(x, data, len, now_us, resp);
+        n = dg_xcp_get_seed(x, data, len, resp);
         break;
     case DG_XCP_CMD_UNLOCK:
-        n = cmd_unlock(x, data, len, resp);
+        n = dg_xcp_unlock(x, data, len, resp);
         break;
     case DG_XCP_CMD_SET_MTA:
         n = cmd_set_mta(x, data, len, resp);
@@ -508,6 +421,10 @@ uint32_t dg_xcp_rx(dg_xcp_t *x, const uint8_t *data, uint32_t len, uint32_t now_
     default:
         n = dg_xcp_daq_cmd(x, data, len, resp); /* the DAQ commands, ERR_CMD_UNKNOWN for the rest */
         break;
+    }
+    if ((x->connected != 0U) && (data[0] != DG_XCP_CMD_SET_MTA) && (data[0] != DG_XCP_CMD_DOWNLOAD) &&
+        (data[0] != DG_XCP_CMD_DOWNLOAD_NEXT) && (data[0] != DG_XCP_CMD_SYNCH) && (data[0] != DG_XCP_CMD_CONNECT)) {
+        dg_xcp_stage_release(x); /* no calibration write, and the session goes on: the master moved on */
     }
     return n;
 }

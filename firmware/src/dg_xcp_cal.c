@@ -1,21 +1,37 @@
 /* dieselgov firmware: the XCP slave's calibration staging (see dg_xcp.h): DOWNLOAD, DOWNLOAD_NEXT
  * and the commit at the control step boundary.
  *
- * The stage: DOWNLOADs append their bytes to stage[] in runs, one run per contiguous transfer
- * (a DOWNLOAD at the end of the last run extends it while no SET_MTA came between; otherwise it
- * starts a run, at the first byte of an element). Within the last run, stage[0 .. st_chk) is made
- * of complete elements that passed their range check; stage[st_chk .. st_len) is an element still
- * incomplete (elements may straddle frames). An open block (blk_left != 0) holds back its bytes from
- * blk_hold on until its last DOWNLOAD_NEXT. Earlier runs are complete. dg_xcp_commit copies
- * stage[0 .. limit) (limit = blk_hold with a block open, st_chk otherwise) into memory and keeps
- * the rest as the only run.
+ * The unit of a commit is the object (dg_xcp_obj_t: a value, or an array such as a table's gain row):
+ * nothing of an object reaches memory until it is staged whole, or until the master has clearly
+ * moved on from it; what is half written when the master goes away is dropped. In detail:
  *
- * A refused DOWNLOAD or DOWNLOAD_NEXT discards the transfer it continues (the last run, when the
- * frame would extend it), nothing of it is written. A DOWNLOAD elsewhere while the last run has an
- * incomplete element or an open block: ERR_SEQUENCE, that element (or block) is discarded and the
- * DOWNLOAD is not executed (the master repeats it). A contiguous DOWNLOAD while a block is open
- * closes the block with what it received and continues the transfer (pyxcp sends the tail of a
- * 7..11-byte block as a DOWNLOAD rather than a DOWNLOAD_NEXT).
+ * - A transfer is a DOWNLOAD at an element's first byte and the DOWNLOADs and DOWNLOAD_NEXTs that
+ *   continue it, each at the address where the one before ended (xfer_end), with no SET_MTA between,
+ *   or with a SET_MTA to that very address while it lies inside an object (an object written
+ *   element by element, in order, is one transfer). Its bytes are staged in runs, one per object it
+ *   crosses (DG_XCP_RUN_XFER), each element checked against [min, max] once complete.
+ * - Whole elements only: a DOWNLOAD of fewer than 6 bytes, and a block (DOWNLOAD n > 6) of fewer
+ *   than DG_XCP_BLOCK_MAX bytes, must end at an element's end (ERR_OUT_OF_RANGE otherwise: the
+ *   master's data ends there). Only a frame or block of full length may end inside an element,
+ *   which the next DOWNLOAD of the transfer completes.
+ * - A block's bytes (DG_XCP_RUN_BLOCK) are held until its last frame. An error inside a block is
+ *   answered once; the block's remaining frames (DOWNLOAD_NEXT with the count still owed, or
+ *   pyxcp's DOWNLOAD of the tail of a 7..11-byte block) are dropped unanswered (blk_skip), so that
+ *   a master that sent the whole block before reading the answer stays in step.
+ * - The commit copies, run by run in the order they were staged, every object that is staged whole
+ *   (the union of its runs covers it) or released, and that neither an open block nor the transfer
+ *   still in progress inside it holds. What remains stays staged.
+ * - The master moved on from what it staged (released: DG_XCP_RUN_REL) when it sends a command
+ *   that is no calibration write (anything but SET_MTA, DOWNLOAD, DOWNLOAD_NEXT, SYNCH, CONNECT,
+ *   DISCONNECT), or starts a transfer in another object: its objects then commit as they are, whole
+ *   elements only. An incomplete element and an open block are dropped then (never half written).
+ * - Dropped, with what is half written of each object they touched (an object not staged whole
+ *   loses its runs not yet released): the transfer a refused frame continued (the frame's own
+ *   block whole); on DISCONNECT, CONNECT and a wrong key, and after DG_XCP_TRANSFER_TIMEOUT_US
+ *   without a command (dg_xcp_tick), everything half written and not released. SYNCH drops an
+ *   incomplete element and an open block only (the master repeats the command it lost).
+ * - A DOWNLOAD elsewhere while an element is incomplete or a block open: ERR_SEQUENCE, the transfer
+ *   dropped as above, the DOWNLOAD not executed (the master repeats it).
  */
 #include <stddef.h>
 #include <string.h>
@@ -23,64 +39,11 @@
 #include "dg_xcp.h"
 #include "dg_xcp_int.h"
 
-#if (DG_XCP_STAGE_MAX < DG_XCP_DOWNLOAD_MAX) || (DG_XCP_STAGE_MAX > 65535U)
-#error "dg_xcp_cal.c needs DG_XCP_DOWNLOAD_MAX <= DG_XCP_STAGE_MAX <= 65535"
+#if (DG_XCP_STAGE_MAX < DG_XCP_DOWNLOAD_MAX) || (DG_XCP_STAGE_MAX > 65535U) || (DG_XCP_STAGE_RUNS > 255U)
+#error "dg_xcp_cal.c needs DG_XCP_DOWNLOAD_MAX <= DG_XCP_STAGE_MAX <= 65535 and at most 255 runs"
 #endif
 
-/* The object holding addr (binary search over the sorted objects: at most 17 halvings), or -1. */
-int32_t dg_xcp_obj_find(const dg_xcp_t *x, uint32_t addr)
-{
-    const dg_xcp_obj_t *o = x->cfg->objs;
-    uint32_t lo = 0U;
-    uint32_t hi = x->cfg->n_objs;
-    while (lo < hi) {
-        const uint32_t mid = lo + ((hi - lo) / 2U);
-        if (addr < o[mid].addr) {
-            hi = mid;
-        } else if ((addr - o[mid].addr) >= xcp_obj_span(&o[mid])) {
-            lo = mid + 1U;
-        } else {
-            return (int32_t)mid;
-        }
-    }
-    return -1;
-}
-
-/* The stage cut back to cut bytes: cut lies within the last run (the earlier runs are complete and
- * stay); the open block is closed. */
-static void stage_cut(dg_xcp_t *x, uint32_t cut)
-{
-    if ((cut < x->st_len) && (x->n_runs != 0U)) {
-        dg_xcp_run_t *r = &x->run[x->n_runs - 1U];
-        xcp_add(&x->stage_dropped, (uint32_t)x->st_len - cut);
-        if (cut <= r->off) {
-            x->n_runs--;
-        } else {
-            r->len = (uint16_t)(cut - r->off);
-        }
-        x->st_len = (uint16_t)cut;
-    }
-    if (x->st_chk > x->st_len) {
-        x->st_chk = x->st_len;
-    }
-    x->blk_left = 0U;
-    x->blk_hold = 0U;
-}
-
-/* The pending part of the last run (an incomplete element, an open block's bytes) dropped. */
-void dg_xcp_stage_drop_pending(dg_xcp_t *x)
-{
-    stage_cut(x, (x->blk_left != 0U) ? x->blk_hold : x->st_chk);
-}
-
-/* The transfer the last run holds dropped whole (a refused frame that continued it). */
-static void stage_drop_run(dg_xcp_t *x)
-{
-    if (x->n_runs != 0U) {
-        stage_cut(x, x->run[x->n_runs - 1U].off);
-    }
-    x->run_open = 0U;
-}
+/* --- checks of a frame ------------------------------------------------------------------------------- */
 
 /* 1 when the element at stage[pos ..] of object o is within [min, max]: decoded in the CPU's byte
  * order, compared as unsigned words (signed values offset by 2^63 to keep their order: no
@@ -110,21 +73,22 @@ static uint32_t value_ok(const dg_xcp_t *x, const dg_xcp_obj_t *o, uint32_t pos)
     return ((u >= (uint64_t)o->min) && (u <= (uint64_t)o->max)) ? 1U : 0U;
 }
 
-/* The elements of the last run completed by the bytes staged since st_chk, checked; st_chk moves past
- * each one in range. Returns 0 or ERR_OUT_OF_RANGE. At most DG_XCP_DOWNLOAD_MAX elements per frame. */
+/* The elements completed by the bytes staged since st_chk, checked; st_chk moves past each one in
+ * range. Returns 0 or ERR_OUT_OF_RANGE. The unchecked bytes lie in the last runs (one per object a
+ * frame crossed); an element never crosses an object's end. */
 static uint8_t stage_check(dg_xcp_t *x)
 {
-    const dg_xcp_run_t *r = &x->run[x->n_runs - 1U];
     while (x->st_chk < x->st_len) {
         const uint32_t pos = x->st_chk;
-        const uint32_t addr = r->addr + (pos - r->off);
-        const int32_t k = dg_xcp_obj_find(x, addr); /* found: every staged byte is inside an object */
+        uint32_t i = x->n_runs;
+        const dg_xcp_run_t *r;
         const dg_xcp_obj_t *o;
-        if (k < 0) {
-            return DG_XCP_ERR_WRITE_PROTECTED;
-        }
-        o = &x->cfg->objs[k];
-        if ((pos + o->elem_size) > x->st_len) {
+        do {
+            i--;
+        } while ((i > 0U) && (x->run[i].off > pos));
+        r = &x->run[i];
+        o = &x->cfg->objs[r->obj];
+        if ((pos + o->elem_size) > ((uint32_t)r->off + r->len)) {
             break; /* incomplete: the next frame completes it */
         }
         if (value_ok(x, o, pos) == 0U) {
@@ -136,10 +100,11 @@ static uint8_t stage_check(dg_xcp_t *x)
 }
 
 /* 0 when every byte of [addr, addr + n) is inside a writable object, else ERR_WRITE_PROTECTED (a
- * read-only object or padding). O(n) lookups. */
-static uint8_t writable(const dg_xcp_t *x, uint32_t addr, uint32_t n)
+ * read-only object or padding); *objs: the objects it crosses. O(objects crossed) lookups. */
+static uint8_t writable(const dg_xcp_t *x, uint32_t addr, uint32_t n, uint32_t *objs)
 {
     uint32_t done = 0U;
+    *objs = 0U;
     while (done < n) {
         const uint32_t a = addr + done;
         const int32_t k = dg_xcp_obj_find(x, a);
@@ -152,11 +117,13 @@ static uint8_t writable(const dg_xcp_t *x, uint32_t addr, uint32_t n)
             return DG_XCP_ERR_WRITE_PROTECTED;
         }
         done += xcp_obj_span(o) - (a - o->addr); /* to the object's end (>= 1 byte) */
+        (*objs)++;
     }
     return 0U;
 }
 
-/* 1 when addr is the first byte of an element of a (writable) object. */
+/* 1 when addr is the first byte of an element of a (writable) object; end: the byte after the last
+ * of one (the range before it is writable, checked). */
 static uint32_t elem_start(const dg_xcp_t *x, uint32_t addr)
 {
     const int32_t k = dg_xcp_obj_find(x, addr);
@@ -170,94 +137,166 @@ static uint32_t elem_start(const dg_xcp_t *x, uint32_t addr)
     return ok;
 }
 
-/* Stage a DOWNLOAD (next = 0) or DOWNLOAD_NEXT (next = 1) frame: nb bytes from data at the MTA, of
- * total bytes announced (DOWNLOAD: the whole block, checked at once; DOWNLOAD_NEXT: the frame).
- * Returns 0 or the error code; on an error nothing of the frame stays staged and the transfer it
- * continued is dropped. */
-static uint8_t stage_frame(dg_xcp_t *x, const uint8_t *data, uint32_t nb, uint32_t total, uint32_t next)
+static uint32_t elem_end(const dg_xcp_t *x, uint32_t end)
 {
-    uint32_t pend = 0U;
+    const int32_t k = dg_xcp_obj_find(x, end - 1U);
+    uint32_t ok = 0U;
+    if (k >= 0) {
+        const dg_xcp_obj_t *o = &x->cfg->objs[k];
+        if (((end - o->addr) % (uint32_t)o->elem_size) == 0U) {
+            ok = 1U;
+        }
+    }
+    return ok;
+}
+
+/* nb bytes from data into the stage at the MTA, a run per object crossed (flags for new runs). */
+static void stage_bytes(dg_xcp_t *x, const uint8_t *data, uint32_t nb, uint8_t seg, uint8_t flags)
+{
+    uint32_t i = 0U;
+    while (i < nb) {
+        const uint32_t a = x->mta + i;
+        const uint32_t k = (uint32_t)dg_xcp_obj_find(x, a); /* found: the range is writable */
+        const dg_xcp_obj_t *o = &x->cfg->objs[k];
+        const uint32_t room = xcp_obj_span(o) - (a - o->addr);
+        const uint32_t m = ((nb - i) < room) ? (nb - i) : room;
+        dg_xcp_run_t *r = (x->n_runs != 0U) ? &x->run[x->n_runs - 1U] : NULL;
+        uint32_t j;
+        if ((r == NULL) || ((r->flags & DG_XCP_RUN_XFER) == 0U) || (r->obj != k) || ((r->addr + r->len) != a)) {
+            r = &x->run[x->n_runs]; /* room checked by the caller */
+            r->addr = a;
+            r->off = x->st_len;
+            r->len = 0U;
+            r->obj = (uint16_t)k;
+            r->seg = seg;
+            r->flags = DG_XCP_RUN_XFER;
+            x->n_runs++;
+        }
+        r->flags = (uint8_t)(r->flags | flags);
+        for (j = 0U; j < m; j++) {
+            x->stage[x->st_len + j] = data[i + j];
+        }
+        x->st_len = (uint16_t)(x->st_len + m);
+        r->len = (uint16_t)(r->len + m);
+        i += m;
+    }
+}
+
+/* Stage a DOWNLOAD (next = 0) or DOWNLOAD_NEXT (next = 1) frame: nb bytes from data at the MTA, of
+ * total bytes announced (DOWNLOAD: the whole block, checked at once; DOWNLOAD_NEXT: the frame);
+ * must_end: the data must end at an element's end; block: the frame belongs to a block. Returns 0
+ * or the error code; on an error nothing of the frame stays staged, and when the frame continued the
+ * transfer, the transfer is dropped (dg_xcp_xfer_refused). */
+static uint8_t stage_frame(dg_xcp_t *x, const uint8_t *data, uint32_t nb, uint32_t total, uint32_t must_end,
+                           uint8_t block)
+{
     const int32_t seg = dg_xcp_seg_find(x, x->mta, total, (uint8_t)DG_XCP_SEG_WRITE);
+    uint32_t pend = 0U;
     uint32_t cont = 0U;
+    uint32_t objs = 0U;
+    uint32_t before;
     uint8_t code;
-    uint32_t i;
     if ((x->st_chk < x->st_len) || (x->blk_left != 0U)) {
         pend = 1U;
     }
-    if ((x->n_runs != 0U) && (x->txt == NULL) && ((x->run_open != 0U) || (pend != 0U))) {
-        const dg_xcp_run_t *r = &x->run[x->n_runs - 1U];
-        /* at the run's end and not in another segment (one that starts there: a new transfer); a
-         * range past every segment continues the transfer, to be refused with it */
-        if ((x->mta == (r->addr + r->len)) && ((seg < 0) || (seg == (int32_t)r->seg))) {
-            cont = 1U;
-        }
+    if (((x->xfer_open != 0U) || (pend != 0U)) && (x->txt == NULL) && (x->mta == x->xfer_end) &&
+        ((seg < 0) || (seg == (int32_t)x->xfer_seg))) {
+        cont = 1U; /* a range past every segment continues the transfer, to be refused with it */
     }
     if ((pend != 0U) && (cont == 0U)) {
-        dg_xcp_stage_drop_pending(x);
+        dg_xcp_xfer_refused(x);
         return DG_XCP_ERR_SEQUENCE;
-    }
-    if ((next == 0U) && (cont != 0U)) {
-        x->blk_left = 0U; /* a contiguous DOWNLOAD closes an open block (pyxcp, see above) */
     }
     if ((seg < 0) || (x->txt != NULL)) {
         code = DG_XCP_ERR_ACCESS_DENIED;
     } else {
-        code = writable(x, x->mta, total);
+        code = writable(x, x->mta, total, &objs);
     }
-    if ((code == 0U) && (cont == 0U)) {
-        if (x->n_runs >= DG_XCP_STAGE_RUNS) {
-            code = DG_XCP_ERR_MEMORY_OVERFLOW;
-        } else if (elem_start(x, x->mta) == 0U) {
-            code = DG_XCP_ERR_OUT_OF_RANGE; /* a transfer starts at an element's first byte */
-        } else {
-            dg_xcp_run_t *r = &x->run[x->n_runs];
-            r->addr = x->mta;
-            r->off = x->st_len;
-            r->len = 0U;
-            r->seg = (uint8_t)seg;
+    if ((code == 0U) && (cont == 0U) && (elem_start(x, x->mta) == 0U)) {
+        code = DG_XCP_ERR_OUT_OF_RANGE; /* a transfer starts at an element's first byte */
+    }
+    if ((code == 0U) && (must_end != 0U) && (elem_end(x, x->mta + total) == 0U)) {
+        code = DG_XCP_ERR_OUT_OF_RANGE; /* the data ends inside an element */
+    }
+    if (code == 0U) {
+        uint32_t append = 0U; /* the frame's first bytes extend the last run */
+        if ((cont != 0U) && (x->n_runs != 0U) && ((x->run[x->n_runs - 1U].flags & DG_XCP_RUN_XFER) != 0U) &&
+            ((x->run[x->n_runs - 1U].addr + x->run[x->n_runs - 1U].len) == x->mta)) {
+            append = 1U;
         }
-    }
-    if ((code == 0U) && (((uint32_t)x->st_len + total) > DG_XCP_STAGE_MAX)) {
-        code = DG_XCP_ERR_MEMORY_OVERFLOW;
+        if ((((uint32_t)x->st_len + total) > DG_XCP_STAGE_MAX) ||
+            (((uint32_t)x->n_runs + objs - append) > DG_XCP_STAGE_RUNS)) {
+            code = DG_XCP_ERR_MEMORY_OVERFLOW;
+        }
     }
     if (code != 0U) {
         if (cont != 0U) {
-            stage_drop_run(x);
+            dg_xcp_xfer_refused(x);
         }
         return code;
     }
     if (cont == 0U) {
-        x->n_runs++; /* the run set up above */
+        /* a new transfer: the one before ends, and the master moved on from the objects it staged
+         * but the one this transfer starts in */
+        const uint32_t k = (uint32_t)dg_xcp_obj_find(x, x->mta);
+        uint32_t i;
+        dg_xcp_xfer_close(x);
+        for (i = 0U; i < x->n_runs; i++) {
+            if (x->run[i].obj != k) {
+                x->run[i].flags = (uint8_t)(x->run[i].flags | DG_XCP_RUN_REL);
+            }
+        }
+        x->xfer_seg = (uint8_t)seg;
     }
-    for (i = 0U; i < nb; i++) {
-        x->stage[x->st_len + i] = data[i];
-    }
-    x->st_len = (uint16_t)(x->st_len + nb);
-    x->run[x->n_runs - 1U].len = (uint16_t)(x->run[x->n_runs - 1U].len + nb);
-    x->run_open = 1U;
+    before = x->st_len;
+    stage_bytes(x, data, nb, (uint8_t)seg, block);
+    x->xfer_open = 1U;
+    x->xfer_end = x->mta + nb;
     code = stage_check(x);
     if (code != 0U) {
-        stage_drop_run(x); /* the transfer, this frame included */
+        dg_xcp_stage_truncate(x, before); /* nothing of the frame stays */
+        dg_xcp_xfer_refused(x);           /* and the transfer it continued goes with it */
         return code;
     }
     x->mta += nb;
     return 0U;
 }
 
+/* --- DOWNLOAD and DOWNLOAD_NEXT ------------------------------------------------------------------------- */
+
 /* The frame of a DOWNLOAD or DOWNLOAD_NEXT: *n its count byte, *nb the data bytes it carries. Returns
- * 0, or the length of the refusal written to resp: the frame shorter than the bytes it announces
- * (ERR_CMD_SYNTAX), calibration locked (ERR_ACCESS_LOCKED). */
+ * 0 to go on; DG_XCP_MAX_CTO + 1 for a frame of a refused block, dropped unanswered; or the length
+ * of the refusal written to resp: the frame shorter than the bytes it announces (ERR_CMD_SYNTAX),
+ * calibration locked (ERR_ACCESS_LOCKED). */
 static uint32_t data_frame(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp, uint32_t *n, uint32_t *nb)
 {
     *n = (len < 2U) ? 0U : d[1];
     *nb = (*n < DG_XCP_DOWNLOAD_MAX) ? *n : DG_XCP_DOWNLOAD_MAX;
     if (len < (2U + *nb)) {
+        x->blk_skip = 0U;
         return dg_xcp_refuse(x, DG_XCP_ERR_CMD_SYNTAX, resp); /* the length byte and the bytes it announces */
     }
+    if (x->blk_skip != 0U) {
+        if ((*n == x->blk_skip) && ((d[0] == DG_XCP_CMD_DOWNLOAD_NEXT) || (*n <= *nb))) {
+            x->blk_skip = (uint16_t)(x->blk_skip - *nb);
+            xcp_count(&x->blk_skipped);
+            return DG_XCP_MAX_CTO + 1U;
+        }
+        x->blk_skip = 0U;
+    }
     if ((x->locked & DG_XCP_RES_CAL_PAG) != 0U) {
+        x->blk_skip = (uint16_t)((*n > *nb) ? (*n - *nb) : 0U); /* a locked block: its frames go unanswered */
         return dg_xcp_refuse(x, DG_XCP_ERR_ACCESS_LOCKED, resp);
     }
     return 0U;
+}
+
+/* A refusal inside a block: the frames that still follow it (the master's count after this one)
+ * are dropped unanswered. */
+static uint32_t block_refused(dg_xcp_t *x, uint32_t n, uint32_t nb, uint32_t r)
+{
+    x->blk_skip = (uint16_t)((n > nb) ? (n - nb) : 0U);
+    return r;
 }
 
 /* DOWNLOAD n data: n <= 6 bytes in this frame; n > 6 opens a block (this frame's 6 bytes, the rest by
@@ -266,25 +305,41 @@ uint32_t dg_xcp_download(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *r
 {
     uint32_t n;
     uint32_t nb;
-    uint32_t refused;
-    uint16_t hold;
+    uint32_t r;
+    uint32_t must_end;
+    uint32_t closing;
     uint8_t code;
-    refused = data_frame(x, d, len, resp, &n, &nb);
-    if (refused != 0U) {
-        return refused;
+    r = data_frame(x, d, len, resp, &n, &nb);
+    if (r > DG_XCP_MAX_CTO) {
+        return 0U;
+    }
+    if (r != 0U) {
+        return r;
     }
     if ((n == 0U) || (n > DG_XCP_BLOCK_MAX)) {
-        return dg_xcp_refuse(x, DG_XCP_ERR_OUT_OF_RANGE, resp);
+        return block_refused(x, n, nb, dg_xcp_refuse(x, DG_XCP_ERR_OUT_OF_RANGE, resp));
     }
-    hold = x->st_chk;
-    code = stage_frame(x, &d[2], nb, n, 0U);
+    /* a contiguous DOWNLOAD closes an open block and continues the transfer (pyxcp sends the tail of
+     * a 7..11-byte block so): its bytes belong to the block */
+    must_end = 0U;
+    if (((n > nb) && (n < DG_XCP_BLOCK_MAX)) || ((n <= nb) && (n < DG_XCP_DOWNLOAD_MAX))) {
+        must_end = 1U; /* not of full length: the master's data ends here */
+    }
+    closing = 0U;
+    if ((x->blk_left != 0U) && (x->mta == x->xfer_end) && (x->txt == NULL)) {
+        closing = 1U;
+        x->blk_left = 0U;
+    }
+    code = stage_frame(x, &d[2], nb, n, must_end, ((n > nb) || (closing != 0U)) ? DG_XCP_RUN_BLOCK : 0U);
     if (code != 0U) {
-        return dg_xcp_refuse(x, code, resp);
+        return block_refused(x, n, nb, dg_xcp_refuse(x, code, resp));
     }
     if (n > nb) {
-        x->blk_hold = (hold < x->st_chk) ? hold : x->st_chk; /* the last element boundary before the block */
         x->blk_left = (uint16_t)(n - nb);
         return 0U;
+    }
+    if (closing != 0U) {
+        dg_xcp_block_done(x);
     }
     return xcp_positive(x, resp, 1U);
 }
@@ -295,70 +350,33 @@ uint32_t dg_xcp_download_next(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8
 {
     uint32_t n;
     uint32_t nb;
-    uint32_t refused;
+    uint32_t r;
     uint8_t code;
-    refused = data_frame(x, d, len, resp, &n, &nb);
-    if (refused != 0U) {
-        return refused;
+    r = data_frame(x, d, len, resp, &n, &nb);
+    if (r > DG_XCP_MAX_CTO) {
+        return 0U;
+    }
+    if (r != 0U) {
+        return r;
     }
     if ((x->blk_left == 0U) || (n != x->blk_left)) {
         const uint32_t expected = x->blk_left;
-        uint32_t r;
         if (expected != 0U) {
-            dg_xcp_stage_drop_pending(x); /* the block is broken (a frame lost) */
+            dg_xcp_xfer_refused(x); /* the block is broken (a frame lost) */
         }
         r = dg_xcp_refuse(x, DG_XCP_ERR_SEQUENCE, resp);
         resp[2] = (uint8_t)expected; /* the count the slave expected (0: no block open) */
-        return r + 1U;
+        return block_refused(x, n, nb, r + 1U);
     }
-    code = stage_frame(x, &d[2], nb, nb, 1U);
+    code = stage_frame(x, &d[2], nb, nb, 0U, DG_XCP_RUN_BLOCK);
     if (code != 0U) {
-        return dg_xcp_refuse(x, code, resp);
+        return block_refused(x, n, nb, dg_xcp_refuse(x, code, resp));
     }
     x->blk_left = (uint16_t)(x->blk_left - nb);
     if (x->blk_left != 0U) {
         return 0U;
     }
-    x->blk_hold = 0U;
+    dg_xcp_block_done(x);
     return xcp_positive(x, resp, 1U);
-}
-
-uint32_t dg_xcp_commit(dg_xcp_t *x)
-{
-    const uint32_t limit = (x->blk_left != 0U) ? x->blk_hold : x->st_chk;
-    uint32_t rem;
-    uint32_t i;
-    if ((limit == 0U) || (x->cfg_ok == 0U)) {
-        return 0U;
-    }
-    for (i = 0U; i < x->n_runs; i++) {
-        const dg_xcp_run_t *r = &x->run[i];
-        if (r->off < limit) {
-            const uint32_t end = (((uint32_t)r->off + r->len) < limit) ? ((uint32_t)r->off + r->len) : limit;
-            const dg_xcp_seg_t *s = &x->cfg->segs[r->seg];
-            (void)memcpy(&s->ptr[r->addr - s->addr], &x->stage[r->off], end - r->off);
-        }
-    }
-    /* what stays: stage[limit .. st_len), the tail of the last run (an incomplete element, an open
-     * block), moved to the front */
-    rem = (uint32_t)x->st_len - limit;
-    if (rem != 0U) {
-        dg_xcp_run_t *r = &x->run[x->n_runs - 1U];
-        const dg_xcp_run_t tail = { r->addr + (limit - r->off), 0U, (uint16_t)rem, r->seg };
-        for (i = 0U; i < rem; i++) {
-            x->stage[i] = x->stage[limit + i];
-        }
-        x->run[0] = tail;
-        x->n_runs = 1U;
-    } else {
-        x->n_runs = 0U;
-        x->run_open = 0U;
-    }
-    x->st_len = (uint16_t)rem;
-    x->st_chk = (uint16_t)(x->st_chk - limit);
-    x->blk_hold = 0U; /* an open block's bytes start the stage now */
-    xcp_count(&x->commits);
-    xcp_add(&x->committed, limit);
-    return 1U;
 }
 

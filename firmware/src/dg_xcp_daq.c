@@ -165,7 +165,6 @@ static uint32_t cmd_event_info(dg_xcp_t *x, const uint8_t *d, uint8_t *resp)
     x->txt = event_name;
     x->txt_len = (uint16_t)sizeof(event_name);
     x->txt_pos = 0U;
-    x->run_open = 0U;
     resp[1] = (uint8_t)DG_XCP_EVENT_PROPERTIES;
     resp[2] = (uint8_t)DG_XCP_DAQ_LISTS;      /* MAX_DAQ_LIST on this event */
     resp[3] = (uint8_t)sizeof(event_name);

@@ -1,6 +1,8 @@
 /* dieselgov firmware: what the XCP slave's parts share (dg_xcp.c: the session and the dispatcher,
- * dg_xcp_cal.c: the calibration staging, dg_xcp_daq.c: the DAQ lists). Internal: included by those
- * files only. */
+ * dg_xcp_seed.c: seeds, keys and the delay, dg_xcp_key.c: the key and the seed cipher's key from the
+ * device secret, dg_xcp_cal.c: DOWNLOAD and DOWNLOAD_NEXT, dg_xcp_stage.c: the calibration stage and
+ * its commit, dg_xcp_daq.c: the DAQ lists). Internal:
+ * included by those files only (and by the seed&key library's build of dg_xcp_key.c). */
 #ifndef DG_XCP_INT_H
 #define DG_XCP_INT_H
 
@@ -86,13 +88,40 @@ uint32_t dg_xcp_refuse(dg_xcp_t *x, uint8_t code, uint8_t *resp);
 /* The segment holding all of [addr, addr + len) with the flag, or -1 (len >= 1; none when the
  * configuration was refused). */
 int32_t dg_xcp_seg_find(const dg_xcp_t *x, uint32_t addr, uint32_t len, uint8_t flag);
-/* The object holding addr, or -1 (dg_xcp_cal.c). */
+/* The object holding addr, or -1 (dg_xcp_stage.c). */
 int32_t dg_xcp_obj_find(const dg_xcp_t *x, uint32_t addr);
-/* DOWNLOAD and DOWNLOAD_NEXT (dg_xcp_cal.c): the response's length (0 within a block). */
+/* The session ends (DISCONNECT, CONNECT, a wrong key): DAQ stopped, resources locked, what the
+ * stage holds half written dropped (dg_xcp.c). */
+void dg_xcp_session_end(dg_xcp_t *x);
+/* GET_SEED and UNLOCK (dg_xcp_seed.c): the response's length. */
+uint32_t dg_xcp_get_seed(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp);
+uint32_t dg_xcp_unlock(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp);
+/* The seed cipher keyed from the device secret (dg_xcp_seed.c, at init). */
+void dg_xcp_seed_init(dg_xcp_t *x);
+/* The seed cipher's key from the device secret (dg_xcp_key.c). */
+void dg_xcp_seed_cipher_key(uint16_t key[4]);
+/* DOWNLOAD and DOWNLOAD_NEXT (dg_xcp_cal.c): the response's length (0 within a block, and for the
+ * frames of a refused block). */
 uint32_t dg_xcp_download(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp);
 uint32_t dg_xcp_download_next(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp);
-/* The pending part of the stage (an incomplete element, an open block) dropped (dg_xcp_cal.c). */
-void dg_xcp_stage_drop_pending(dg_xcp_t *x);
+/* The stage and what the master does (dg_xcp_cal.c, see there): SET_MTA to addr; a command that is
+ * no calibration write (the master moved on: what it staged is released); SYNCH (an incomplete
+ * element and an open block dropped); the session's end or the transfer timeout (what is half
+ * written dropped). dg_xcp_stage_pending: 1 while something would be dropped by the timeout. */
+/* What DOWNLOAD and DOWNLOAD_NEXT (dg_xcp_cal.c) do to the stage (dg_xcp_stage.c): the stage cut
+ * back to len bytes; the current transfer ends (its runs stay) or is refused (dropped with what is
+ * half written of the objects it wrote); an open block's last frame came (its hold lifted); 1 when
+ * addr lies inside an object, not at its first byte. */
+void dg_xcp_stage_truncate(dg_xcp_t *x, uint32_t len);
+void dg_xcp_xfer_close(dg_xcp_t *x);
+void dg_xcp_xfer_refused(dg_xcp_t *x);
+void dg_xcp_block_done(dg_xcp_t *x);
+uint32_t dg_xcp_mid_object(const dg_xcp_t *x, uint32_t addr);
+void dg_xcp_stage_set_mta(dg_xcp_t *x, uint32_t addr);
+void dg_xcp_stage_release(dg_xcp_t *x);
+void dg_xcp_stage_synch(dg_xcp_t *x);
+void dg_xcp_stage_abandon(dg_xcp_t *x);
+uint32_t dg_xcp_stage_pending(const dg_xcp_t *x);
 /* The DAQ commands (dg_xcp_daq.c): the response's length; ERR_CMD_UNKNOWN for any other code. */
 uint32_t dg_xcp_daq_cmd(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp);
 /* No DAQ list: pools empty, the allocation sequence restarts (FREE_DAQ, CONNECT). */

@@ -8,7 +8,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from hil.host.build import FIRMWARE, ROOT, STRICT, VARIANTS, generated_folder
+from hil.host.build import FIRMWARE, ROOT, STRICT, VARIANTS, BuildError, generated_folder, secret_header
 
 CROSS = os.environ.get("DG_PPC_CC", "powerpc-linux-gnu-gcc")
 ELF = ROOT / "build" / "ppc" / "dg_ecu.elf"
@@ -37,17 +37,22 @@ def build_elf(*, generated: Path | None = None, design: Path | None | str = "def
     if shutil.which(CROSS) is None:
         raise BudgetError(f"{CROSS} not found: apt-get install gcc-powerpc-linux-gnu (or set DG_PPC_CC)")
     folder = generated_folder(generated, design)
+    try:
+        secret = secret_header()  # the XCP device secret (build/xcp/): the same the host build and the master get
+    except BuildError as exc:
+        raise BudgetError(str(exc)) from None
     src = sorted((FIRMWARE / "src").glob("*.c")) + [folder / name for name in C_SOURCES] + \
         sorted((FIRMWARE / "port").glob("*.c")) + sorted((FIRMWARE / "port").glob("*.S"))
     ELF.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [CROSS, *FLAGS, f"-I{FIRMWARE / 'include'}", f"-I{FIRMWARE / 'port'}", f"-I{folder}", "-nostdlib", "-static",
+    cmd = [CROSS, *FLAGS, f"-I{FIRMWARE / 'include'}", f"-I{FIRMWARE / 'port'}", f"-I{folder}", f"-I{secret.parent}",
+           "-nostdlib", "-static",
            f"-Wl,-T,{FIRMWARE / 'port' / 'dg_ppc.ld'}", "-Wl,--build-id=none", "-Wl,-e,dg_b_init",
            "-o", str(ELF), *map(str, src), "-lgcc"]
     # rebuilt only when a source, a header, the command or the compiler changed (a hash in a stamp)
     h = hashlib.sha256(" ".join(cmd).encode())
     h.update(subprocess.run([CROSS, "--version"], capture_output=True, text=True).stdout.encode())
     for path in [*src, *sorted((FIRMWARE / "include").glob("*.h")), *sorted((FIRMWARE / "src").glob("*.h")),
-                 *sorted(folder.glob("*.h")),
+                 *sorted(folder.glob("*.h")), secret,
                  *sorted((FIRMWARE / "port").glob("*.h")), FIRMWARE / "port" / "dg_ppc.ld"]:
         h.update(path.name.encode() + path.read_bytes())
     stamp = ELF.with_suffix(".stamp")

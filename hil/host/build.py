@@ -79,10 +79,21 @@ def _sources(generated: Path) -> list[Path]:
     return sorted((FIRMWARE / "src").glob("*.c")) + [generated / name for name in C_SOURCES]
 
 
-def _inputs_digest(variant: str, cdef: str, headers: list[str], generated: Path) -> str:
+def secret_header() -> Path:
+    """The XCP device secret's header (build/xcp/dg_xcp_secret.h, written by hil.xcp.secret from its
+    build input): the firmware's key source includes it; every build of the firmware adds its folder."""
+    from hil.xcp.secret import SecretError, header
+
+    try:
+        return header()
+    except SecretError as exc:
+        raise BuildError(str(exc)) from None
+
+
+def _inputs_digest(variant: str, cdef: str, headers: list[str], generated: Path, secret: Path) -> str:
     h = hashlib.sha256()
     for path in _sources(generated) + sorted((FIRMWARE / "include").glob("*.h")) + \
-            sorted((FIRMWARE / "src").glob("*.h")) + sorted(generated.glob("*.h")):
+            sorted((FIRMWARE / "src").glob("*.h")) + sorted(generated.glob("*.h")) + [secret]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(" ".join(STRICT + VARIANTS[variant]).encode())
@@ -134,7 +145,8 @@ def _build_locked(variant: str, force: bool, generated: Path) -> Path:
     headers = HEADERS
     out = BUILD / variant
     stamp = out / "stamp"
-    digest = _inputs_digest(variant, cdef, headers, generated)
+    secret = secret_header()
+    digest = _inputs_digest(variant, cdef, headers, generated, secret)
     if not force and stamp.exists() and stamp.read_text() == digest and list(out.glob(module_name(variant) + "*.so")):
         return out
     cc = os.environ.get("CC", "gcc")
@@ -144,7 +156,8 @@ def _build_locked(variant: str, force: bool, generated: Path) -> Path:
         shutil.rmtree(out)
     objdir = out / "obj"
     objdir.mkdir(parents=True)
-    flags = STRICT + VARIANTS[variant] + ["-fPIC", "-DDG_XCP_LINK_OFFSET", f"-I{FIRMWARE / 'include'}", f"-I{generated}"]
+    flags = STRICT + VARIANTS[variant] + ["-fPIC", "-DDG_XCP_LINK_OFFSET", f"-I{FIRMWARE / 'include'}", f"-I{generated}",
+                                          f"-I{secret.parent}"]
     objects = []
     for src in _sources(generated):
         obj = objdir / (src.stem + ".o")

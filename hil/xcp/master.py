@@ -4,8 +4,9 @@ pyxcp 0.29's own configuration (its TOML, its command line) is not used: its leg
 master and slave IDs, and its application object parses ``sys.argv``. :func:`open_master` builds
 pyxcp's ``General`` and ``Transport`` objects from a traitlets ``Config`` directly, with the IDs of
 ``hil/engine.dbc`` (XcpCmd: master to slave, XcpRes: slave to master), frames padded to 8 bytes,
-pyxcp's error handler off (a refusal raises at once, no retries) and the key function of
-:mod:`hil.xcp.seedkey`.
+pyxcp's error handler off (a refusal raises at once, no retries) and, as a CANape user's master
+would have it, the seed&key library (``seed_n_key_dll``, :mod:`hil.xcp.seedkey`: built from the
+build's secret, which is in no file of the repository).
 
 pyxcp quirks this module works around (found by reading pyxcp 0.29.20):
 
@@ -36,12 +37,13 @@ from pyxcp.types import XcpResponseError, XcpTimeoutError  # noqa: E402
 from traitlets.config import Config  # noqa: E402
 
 from hil.canbus import frame_id  # noqa: E402
-from hil.xcp.seedkey import key_for  # noqa: E402
+from hil.xcp.seedkey import library  # noqa: E402
 
 DOWNLOAD_CHUNK = 6  # MAX_CTO - 2
 ERROR_NAMES = {0x10: "ERR_CMD_BUSY", 0x11: "ERR_DAQ_ACTIVE", 0x20: "ERR_CMD_UNKNOWN", 0x21: "ERR_CMD_SYNTAX",
                0x22: "ERR_OUT_OF_RANGE", 0x23: "ERR_WRITE_PROTECTED", 0x24: "ERR_ACCESS_DENIED",
-               0x25: "ERR_ACCESS_LOCKED", 0x29: "ERR_SEQUENCE", 0x2A: "ERR_DAQ_CONFIG", 0x30: "ERR_MEMORY_OVERFLOW"}
+               0x25: "ERR_ACCESS_LOCKED", 0x29: "ERR_SEQUENCE", 0x2A: "ERR_DAQ_CONFIG", 0x30: "ERR_MEMORY_OVERFLOW",
+               0x33: "ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE"}
 
 
 class XcpError(RuntimeError):
@@ -80,10 +82,12 @@ class DaqPolicy(FrameAcquisitionPolicy):
 
 
 def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisitionPolicy | None = None,
-                key: Callable[[int, bytes], bytes] = key_for, listener: bool = True, pad: bool = True) -> Master:
-    """A pyxcp ``Master`` on ``bus`` (which it then owns: it sets the bus's filters). ``listener``
-    False: no receive thread of pyxcp's; the caller feeds it (:func:`feed_from`). ``pad`` False:
-    commands go with their exact length rather than padded to the DBC's 8 bytes."""
+                key: Callable[[int, bytes], bytes] | None = None, listener: bool = True, pad: bool = True) -> Master:
+    """A pyxcp ``Master`` on ``bus`` (which it then owns: it sets the bus's filters). ``key`` None: the
+    seed&key library (pyxcp's ``seed_n_key_dll``, loaded in-process); a callable: pyxcp's
+    ``seed_n_key_function`` instead (a test's wrong key). ``listener`` False: no receive thread of
+    pyxcp's; the caller feeds it (:func:`feed_from`). ``pad`` False: commands go with their exact length
+    rather than padded to the DBC's 8 bytes."""
     master_id, slave_id = frame_ids()
     c = Config()
     c.Transport.layer = "CAN"
@@ -97,7 +101,11 @@ def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisi
     c.Transport.Can.use_default_listener = listener
     c.General.disable_error_handling = True  # a refusal raises XcpResponseError at once
     c.General.connect_retries = 0
-    c.General.seed_n_key_function = key
+    if key is None:
+        c.General.seed_n_key_dll = str(library())
+        c.General.seed_n_key_dll_same_bit_width = True  # the library is built for this process's ABI
+    else:
+        c.General.seed_n_key_function = key
     cfg = SimpleNamespace(general=General(config=c), transport=Transport(config=c))
     return Master("can", config=cfg, policy=policy, transport_layer_interface=bus)
 

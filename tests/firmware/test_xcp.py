@@ -38,9 +38,10 @@ I16, U32, RO, I64, I32, U64, BIG = (CAL + o[0] for o in OBJS)
 
 E_SYNCH, E_UNKNOWN, E_SYNTAX = 0x00, 0x20, 0x21
 E_RANGE, E_WPROT, E_DENIED, E_LOCKED, E_SEQ, E_DAQCFG, E_DAQACT, E_MEMOVF = 0x22, 0x23, 0x24, 0x25, 0x29, 0x2A, 0x11, 0x30
+E_TEMP = 0x33  # ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE: the delay after a wrong key
 COUNTER = {E_UNKNOWN: "cmd_unknown", E_SYNTAX: "cmd_syntax", E_RANGE: "out_of_range", E_WPROT: "write_protected",
            E_DENIED: "access_denied", E_LOCKED: "access_locked", E_SEQ: "sequence", E_DAQCFG: "daq_config",
-           E_DAQACT: "daq_active", E_MEMOVF: "memory_overflow", E_SYNCH: "synch"}
+           E_DAQACT: "daq_active", E_MEMOVF: "memory_overflow", E_SYNCH: "synch", E_TEMP: "key_delayed"}
 
 
 def u16(v):
@@ -77,7 +78,20 @@ class Slave:
         lib.dg_xcp_init(self.x, self.cfg)
         self.resp = ffi.new("uint8_t[16]")
         self.now = 1000
+        self.clock_us = 0  # the slave's background clock (dg_xcp_tick)
+        self.tick(0)
         self.tally = {}  # responses by kind: "ok", an error code, None (no response)
+
+    def tick(self, dt_us):
+        """The ECU's background timer moves by dt_us (dg_xcp_tick: the delay after wrong keys, the
+        transfer timeout), in steps of at most 10 ms as the port's PIT ticks."""
+        while True:
+            step = min(dt_us, 10_000)
+            self.clock_us += step
+            self.lib.dg_xcp_tick(self.x, self.clock_us & 0xFFFFFFFF)
+            dt_us -= step
+            if dt_us <= 0:
+                return
 
     # --- packets
     def rx(self, *data, now=None):
@@ -289,10 +303,10 @@ def test_truncated_frames_are_syntax_errors(slave, code):
     # nothing but the counters moved
     x = slave.ffi.new("dg_xcp_t *")
     slave.ffi.memmove(x, after, len(after))
-    x.frames = x.cmd_syntax = 0
+    x.frames = x.cmd_syntax = x.pool = 0  # the pool: every frame stirs it (dg_xcp_seed.c)
     y = slave.ffi.new("dg_xcp_t *")
     slave.ffi.memmove(y, before, len(before))
-    y.frames = y.cmd_syntax = 0
+    y.frames = y.cmd_syntax = y.pool = 0
     assert bytes(slave.ffi.buffer(x)) == bytes(slave.ffi.buffer(y))
 
 
@@ -327,6 +341,7 @@ def test_wrong_key_is_refused_and_ends_the_session(slave):
     assert slave.x.bad_key == 1 and slave.x.connected == 0
     assert slave.rx(0xFD) == b""
     slave.connect(unlock=())
+    slave.tick(1_000_000)  # the delay after the first wrong key
     r = slave.ok(0xF8, 0x00, 0x04)
     slave.refused(E_LOCKED, 0xF7, 3, *key_for(4, r[2:6])[:3])  # a key of another length
     assert slave.x.bad_key == 2
@@ -356,8 +371,10 @@ def test_seeds_never_repeat_even_at_the_same_time(slave):
 
 
 @settings(max_examples=300, deadline=None)
-@given(seed=st.binary(min_size=4, max_size=4), resource=st.integers(0, 255))
-def test_the_python_key_is_the_firmwares(firmware, seed, resource):
+@given(seed=st.binary(min_size=4, max_size=4), resource=st.sampled_from([1, 4]))
+def test_the_seed_and_key_librarys_key_is_the_firmwares(firmware, seed, resource):
+    """hil.xcp.seedkey's key comes from the seed&key library (XCP_ComputeKeyFromSeed), built from the
+    same source and secret as the firmware's dg_xcp_key."""
     ffi, lib = firmware
     key = ffi.new("uint8_t[8]", [0x5A] * 8)
     assert lib.dg_xcp_key(seed, 4, resource, key) == 4
@@ -447,13 +464,13 @@ def test_download_is_staged_until_the_commit(slave):
     assert slave.x.mta == I16 + 4
 
 
-def test_elements_straddle_frames_and_the_commit_keeps_the_incomplete_one(slave):
+def test_elements_straddle_frames_and_an_array_commits_whole(slave):
     slave.connect()
     data = le("III", 100, 99999, 7)
     slave.set_mta(U32)
-    assert slave.ok(0xF0, 6, *data[:6])
-    assert slave.commit() == 1  # the first element only
-    assert slave.mem(U32, 12) == bytes(data[:4]) + bytes(8)
+    assert slave.ok(0xF0, 6, *data[:6])  # a full frame may end inside an element
+    assert slave.commit() == 0           # the array is half written: nothing of it
+    assert slave.mem(U32, 12) == bytes(12)
     assert slave.ok(0xF0, 6, *data[6:])
     assert slave.commit() == 1
     assert slave.mem(U32, 12) == bytes(data)
@@ -488,10 +505,12 @@ def test_block_then_a_commit_keeps_the_earlier_transfer_apart(slave):
     slave.set_mta(I32)
     data = le("iii", 1, 2, 3)
     assert slave.rx(0xF0, 12, *data[:6]) == b""
-    assert slave.commit() == 1  # the earlier transfer, not the open block
+    assert slave.commit() == 1  # the earlier transfer (released: the master moved on), not the open block
     assert slave.mem(I16, 2) == bytes(le("h", 5)) and slave.mem(I32, 12) == bytes(12)
     assert slave.rx(0xEF, 6, *data[6:]) == b"\xff"
-    assert slave.commit() == 1 and slave.mem(I32, 12) == bytes(data)
+    assert slave.commit() == 0  # three of the row's four elements: held
+    slave.ok(0xFD)              # the master moved on: the row commits as it is
+    assert slave.commit() == 1 and slave.mem(I32, 16) == bytes(data) + bytes(4)
 
 
 def test_pyxcp_short_block_tail_as_a_download(slave):
@@ -525,7 +544,8 @@ def test_a_refused_element_discards_the_whole_transfer(slave):
     assert slave.rx(0xF0, 16, *data[:6]) == b""
     slave.refused(E_RANGE, 0xEF, 10, *data[6:12])
     assert slave.x.blk_left == 0
-    slave.refused(E_SEQ, 0xEF, 4, *data[12:])  # the block is gone
+    assert slave.rx(0xEF, 4, *data[12:]) == b""  # the block's last frame: dropped unanswered
+    assert slave.x.blk_skipped == 1 and slave.x.sequence == 0
     assert slave.commit() == 1
     assert slave.mem(I32, 16) == bytes(16) and slave.mem(I16, 2) == bytes(le("h", 9))
     assert slave.x.stage_dropped == 12
@@ -534,6 +554,7 @@ def test_a_refused_element_discards_the_whole_transfer(slave):
     assert slave.ok(0xF0, 6, *le("hhh", 1, 2, 3))
     slave.refused(E_RANGE, 0xF0, 2, *le("h", 1001))
     assert slave.commit() == 0 and slave.mem(I16, 8) == bytes(le("h", 9)) + bytes(6)
+    assert slave.x.sequence == 0
     # signed bounds, both sides
     slave.download(I16, le("h", -1000))
     slave.set_mta(I16)
@@ -542,7 +563,7 @@ def test_a_refused_element_discards_the_whole_transfer(slave):
     slave.refused(E_RANGE, 0xF0, 4, *le("i", -6))
     slave.set_mta(U64)
     assert slave.ok(0xF0, 6, 0, 0, 0, 0, 0, 0x80)      # an incomplete element: not checked yet
-    assert slave.x.out_of_range == 4 and slave.x.sequence == 1
+    assert slave.x.out_of_range == 4 and slave.x.sequence == 0
     assert slave.commit() == 1 and slave.mem(I16, 2) == bytes(le("h", -1000))
 
 
@@ -596,18 +617,19 @@ def test_a_transfer_starts_at_an_element(slave):
 def test_an_abandoned_element_is_dropped_with_err_sequence(slave):
     slave.connect()
     slave.set_mta(U32)
-    assert slave.ok(0xF0, 3, 1, 2, 3)    # an incomplete uint32
+    assert slave.ok(0xF0, 6, *le("I", 7), 1, 2)  # a uint32, and half of the next (a full frame)
     slave.set_mta(I16)
-    slave.refused(E_SEQ, 0xF0, 2, 5, 0)  # elsewhere: the element dropped, this DOWNLOAD not done
-    assert slave.x.stage_dropped == 3 and slave.x.st_len == 0
+    slave.refused(E_SEQ, 0xF0, 2, 5, 0)  # elsewhere: the transfer dropped, this DOWNLOAD not done
+    assert slave.x.stage_dropped == 6 and slave.x.st_len == 0
     assert slave.ok(0xF0, 2, 5, 0)       # repeated: done
-    assert slave.commit() == 1 and slave.mem(U32, 4) == bytes(4) and slave.mem(I16, 2) == b"\x05\x00"
+    slave.ok(0xFD)                       # the master moved on: the half-written I16 commits as it is
+    assert slave.commit() == 1 and slave.mem(U32, 8) == bytes(8) and slave.mem(I16, 2) == b"\x05\x00"
     # continued at its address after a SET_MTA there: still the same transfer
     slave.set_mta(U32)
-    assert slave.ok(0xF0, 3, 1, 2, 0)
-    slave.set_mta(U32 + 3)
-    assert slave.ok(0xF0, 1, 0)
-    assert slave.commit() == 1 and slave.mem(U32, 4) == b"\x01\x02\x00\x00"
+    assert slave.ok(0xF0, 6, *le("I", 7), 1, 2)
+    slave.set_mta(U32 + 6)
+    assert slave.ok(0xF0, 6, 0, 0, *le("I", 9))
+    assert slave.commit() == 1 and slave.mem(U32, 12) == bytes(le("III", 7, 0x201, 9))
 
 
 def test_download_next_out_of_sequence(slave):
@@ -634,9 +656,10 @@ def test_synch_and_disconnect_drop_an_open_block_but_keep_acknowledged_writes(sl
     assert slave.rx(0xFC) == bytes([0xFE, 0])
     assert slave.x.blk_left == 0
     slave.set_mta(I32)
-    assert slave.ok(0xF0, 2, 1, 0)  # half an int32
-    assert slave.ok(0xFE)           # DISCONNECT
-    assert slave.commit() == 1 and slave.mem(I16, 2) == b"\x03\x00" and slave.mem(I32, 4) == bytes(4)
+    assert slave.ok(0xF0, 6, 1, 0, 0, 0, 2, 0)  # one int32 and half of the next
+    assert slave.ok(0xFE)                       # DISCONNECT
+    # the released write stays, the half-written row goes
+    assert slave.commit() == 1 and slave.mem(I16, 2) == b"\x03\x00" and slave.mem(I32, 16) == bytes(16)
 
 
 def test_stage_runs_are_bounded(slave, firmware):
@@ -646,6 +669,8 @@ def test_stage_runs_are_bounded(slave, firmware):
         slave.download(BIG + 2 * i, [1])
     slave.set_mta(BIG + 100)
     slave.refused(E_MEMOVF, 0xF0, 1, 1)
+    assert slave.commit() == 0  # the table is written in part: held
+    slave.ok(0xFD)              # until the master moves on
     assert slave.commit() == 1
     assert slave.download(BIG + 100, [1]) == [b"\xff"]
 
@@ -934,14 +959,15 @@ def big_endian(tmp_path_factory):
     """The slave alone compiled for the host with DG_XCP_BIG_ENDIAN=1 (the PowerPC's byte order)."""
     import cffi
 
-    from hil.host.build import FIRMWARE, STRICT
+    from hil.host.build import FIRMWARE, STRICT, secret_header
     from hil.host.cdef import render_cdef
 
     out = tmp_path_factory.mktemp("xcp_be")
     ffi = cffi.FFI()
     ffi.cdef(render_cdef(["dg_xcp.h"], [FIRMWARE / "include"], extra=["-DDG_XCP_BIG_ENDIAN=1"]))
     srcs = sorted(str(p) for p in (FIRMWARE / "src").glob("dg_xcp*.c"))
-    ffi.set_source("_dg_xcp_be", '#include "dg_xcp.h"\n', sources=srcs, include_dirs=[str(FIRMWARE / "include")],
+    ffi.set_source("_dg_xcp_be", '#include "dg_xcp.h"\n', sources=srcs,
+                   include_dirs=[str(FIRMWARE / "include"), str(secret_header().parent)],
                    define_macros=[("DG_XCP_BIG_ENDIAN", "1")],
                    extra_compile_args=[f for f in STRICT if f != "-pedantic"] + ["-O1"])
     so = ffi.compile(tmpdir=str(out), verbose=False)
@@ -968,8 +994,12 @@ def test_big_endian_build_reports_and_uses_motorola_order(big_endian):
     s.ok(0xF6, 0, 0, 0, *be32(I16))
     s.ok(0xF0, 4, *struct.pack(">hh", -1000, 1000))
     s.ok(0xF6, 0, 0, 0, *be32(I16 + 4))
-    assert s.rx(0xF0, 2, *struct.pack(">h", 1001))[:2] == bytes([0xFE, E_RANGE])
-    assert s.commit() == 1 and s.mem(I16, 4) == struct.pack(">hh", -1000, 1000)
+    assert s.rx(0xF0, 2, *struct.pack(">h", 1001))[:2] == bytes([0xFE, E_RANGE])  # the row's write rolled back
+    assert s.commit() == 0
+    s.ok(0xF6, 0, 0, 0, *be32(I16))
+    s.ok(0xF0, 6, *struct.pack(">hhh", -1000, 1000, 0))
+    s.ok(0xF0, 2, *struct.pack(">h", 0))
+    assert s.commit() == 1 and s.mem(I16, 8) == struct.pack(">hhhh", -1000, 1000, 0, 0)
     assert s.ok(0xF4, 2, 0, 0, *be32(I16 + 2)) == b"\xff" + struct.pack(">h", 1000)
     pi = xt.GetDaqProcessorInfoResponse.parse(s.ok(0xDA)[1:], byteOrder="MOTOROLA")
     assert (pi.maxDaq, pi.maxEventChannel) == (4, 1)
@@ -997,7 +1027,8 @@ def test_connect_while_connected_starts_a_new_session(slave):
     assert slave.ok(0xFF, 0) == bytes([0xFF, 0x05, 0x80, 0x08, 0x08, 0x00, 0x01, 0x01])
     assert slave.x.locked == 0x05 and slave.x.n_daq == 0 and slave.event() == []
     slave.refused(E_LOCKED, 0xF0, 2, 0, 0)
-    assert slave.commit() == 1 and slave.mem(I32, 8) == bytes(le("i", 1)) + bytes(4)  # the acknowledged element
+    assert slave.commit() == 0 and slave.mem(I32, 16) == bytes(16)  # a row half written: dropped
+    assert slave.x.stage_dropped == 6
 
 
 def test_a_new_seed_replaces_the_last(slave):
@@ -1007,6 +1038,7 @@ def test_a_new_seed_replaces_the_last(slave):
     assert new != old
     slave.refused(E_LOCKED, 0xF7, 4, *key_for(1, old))
     slave.connect(unlock=())
+    slave.tick(1_000_000)  # the delay after the first wrong key
     seed = slave.ok(0xF8, 0, 1)[2:6]
     slave.refused(E_LOCKED, 0xF7, 6, *key_for(1, seed), 0, 0)  # the key's length byte says 6
     assert slave.x.bad_key == 2
@@ -1040,6 +1072,6 @@ def test_a_transfer_continued_past_its_segment_is_denied_and_dropped(slave):
     slave.refused(E_DENIED, 0xF0, 1, 7)             # on past it: the transfer dropped
     assert slave.commit() == 0 and slave.x.stage_dropped == 6
     slave.set_mta(U64)
-    assert slave.ok(0xF0, 3, 1, 2, 3)               # an incomplete element
-    slave.refused(E_WPROT, 0xF0, 200, 4, 5, 6, 7, 8, 0)  # a block from it over padding: dropped with it
+    assert slave.ok(0xF0, 6, 1, 2, 3, 4, 5, 6)      # an incomplete element (a full frame)
+    slave.refused(E_WPROT, 0xF0, 200, 7, 8, 0, 0, 0, 0)  # a block from it over padding: dropped with it
     assert slave.x.st_len == 0 and slave.commit() == 0 and slave.mem(U64, 8) == bytes(8)

@@ -110,9 +110,9 @@ def test_pyxcp_connects_unlocks_reads_and_writes(link):
         assert slave.mem(I32, 16) == table and slave.mem(I16, 8) == shorts
         x.setMta(I32)
         assert x.fetch(16) == table
-        big = bytes(i % 200 for i in range(252))
+        big = bytes(i % 200 for i in range(256))  # the whole table: a block of 252 bytes and a DOWNLOAD of 4
         x.push(BIG, 0, big)
-        assert bridge.commit() == 1 and slave.mem(BIG, 252) == big
+        assert bridge.commit() == 1 and slave.mem(BIG, 256) == big
         # a value out of its range
         x.setMta(I16)
         with pytest.raises(XcpResponseError) as e:
@@ -223,3 +223,25 @@ def test_pyxcp_daq_list_by_its_own_set_up(link):
     # into one 5-byte entry with w in the second
     assert [[(e.address, e.length) for e in m.entries] for m in dl.measurements_opt] == \
         [[(MEAS, 2)], [(MEAS + 4, 5), (MEAS + 10, 2)]]
+
+
+def test_pyxcp_stays_in_step_after_a_refused_block(link):
+    """pyxcp pushes a block whose second frame holds a value out of range (DOWNLOAD 16, DOWNLOAD_NEXT 10,
+    DOWNLOAD_NEXT 4: the last one sent before pyxcp reads the refusal): one refusal, then every later
+    request gets its own answer."""
+    slave, bridge, bus = link
+    slave.poke(MEAS, bytes(range(32)))
+    with make_master(bus) as x:
+        x.connect()
+        x.getCommModeInfo()
+        x.cond_unlock("calpag")
+        with pytest.raises(XcpResponseError) as e:
+            x.push(I32, 0, struct.pack("<iiii", 1, 2, 6, 3))  # 6 > 5
+        assert int(e.value.get_error_code()) == 0x22
+        for k in range(5):
+            assert x.shortUpload(4, MEAS + 4 * k) == bytes(range(4 * k, 4 * k + 4))
+        x.push(I32, 0, struct.pack("<iiii", 1, 2, 5, 3))
+        assert bridge.commit() == 1 and slave.mem(I32, 16) == struct.pack("<iiii", 1, 2, 5, 3)
+        x.disconnect()
+    blk = [t[:2] for t in bridge.trace if t[0] in (0xF0, 0xEF)]
+    assert blk[:3] == [b"\xf0\x10", b"\xef\x0a", b"\xef\x04"] and slave.x.blk_skipped == 1

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from controllers.pid import PidController
+from hil.canbus import frame_id
 from hil.host.build import GENERATED
 from hil.sil.run import run_sil
 from hil.study.runs import simulate
@@ -188,3 +190,188 @@ def test_the_daq_record_reads_back_from_mdf4(calmap, tmp_path):
     s = sess.samples()
     assert back["meas.x"].unit == "r/min" and back["meas.u"].unit == "mg"
     assert np.allclose(back["meas.x"].values, s["meas.x"]) and np.allclose(back["meas.x"].timestamps, s["t_s"])
+
+
+# --- protection (issue 22): pyxcp over the real CAN path of a SIL run -------------------------------------
+
+def _probe_run(calmap, probes, *, unlock="CALPAG DAQ", duration_s=2.0, controller="PID", **kwargs):
+    """A SIL run (steady) with an XCP master; probes: [(t_s, fn(session))] run at those instants."""
+    sess = XcpSession(calmap, unlock=unlock, stop_s=duration_s - 0.05)
+    res = run_sil(controller, scenario("steady", duration_s=duration_s), 0,
+                  attach=lambda i, ch: sess.attach(i, ch) + [(t, (lambda f=f: f(sess))) for t, f in probes], **kwargs)
+    sess.close()
+    return sess, res
+
+
+def _read(sess, name):
+    e = sess.calmap[name]
+    return e.to_raw(e.unpack(sess.client.read(e.address, e.size * e.count), little=sess.client.little_endian))
+
+
+def test_a_gain_row_left_half_written_by_a_disconnect_is_unchanged(calmap, firmware):
+    """The row t1500.k written element by element (SET_MTA and DOWNLOAD per element, each answered),
+    then DISCONNECT halfway; reconnected, it reads back unchanged, and stays so over the steps that follow."""
+    row = calmap["t1500.k"]
+    ref = [firmware.lib.dg_tables_ref[3].k[j] for j in range(row.count)]
+    got = {}
+
+    def write_half(sess):
+        c, little = sess.client, sess.client.little_endian
+        for j in range(row.count // 2):
+            c.write(row.address + 4 * j, struct.pack("<i" if little else ">i", (ref[j] * 9) // 10))
+        c.command("disconnect")
+
+    def read_back(sess):
+        sess.client.connect()
+        got["row"] = _read(sess, "t1500.k")
+
+    _sess, res = _probe_run(calmap, [(1.0, write_half), (1.3, read_back)], controller="DOLMMPC")
+    assert res.verdict.passed
+    assert got["row"] == ref
+
+
+def test_a_refused_block_leaves_pyxcp_in_step(calmap, firmware):
+    """pyxcp's push of 16 bytes (DOWNLOAD 16, DOWNLOAD_NEXT 10, DOWNLOAD_NEXT 4) into t1500.k with its
+    third element out of range: one refusal; the next reads get their own answers (u_max, Kp, the row)."""
+    row, lib = calmap["t1500.k"], firmware.lib
+    out = {}
+
+    def probe(sess):
+        little = sess.client.little_endian
+        bad = [0, 0, row.raw_max + 1, 0]
+        try:
+            sess.client.command("push", row.address, 0, struct.pack(("<" if little else ">") + "4i", *bad))
+            out["push"] = None
+        except XcpError as exc:
+            out["push"] = exc.code
+        out["u_max"], out["kp"], out["row"] = _read(sess, "cal.u_max"), _read(sess, "cal.pid_kp"), _read(sess, "t1500.k")
+
+    sess, res = _probe_run(calmap, [(0.5, probe)])
+    assert not sess.errors and res.verdict.passed
+    assert out["push"] == 0x22
+    assert out["u_max"] == [lib.dg_cal_ref.u_max] and out["kp"] == [lib.dg_cal_ref.pid_kp]
+    assert out["row"] == [lib.dg_tables_ref[3].k[j] for j in range(row.count)]
+
+
+def test_a_write_of_part_of_a_value_is_refused(calmap, firmware):
+    """Two of Kp's four bytes: ERR_OUT_OF_RANGE at once, not an OK and a silent drop; Kp unchanged."""
+    kp = calmap["cal.pid_kp"]
+    out = {}
+
+    def probe(sess):
+        try:
+            sess.client.write(kp.address, b"\x00\x10")
+            out["code"] = None
+        except XcpError as exc:
+            out["code"] = exc.code
+
+    sess, _res = _probe_run(calmap, [(0.3, probe), (0.4, lambda s: out.update(kp=_read(s, "cal.pid_kp")))],
+                            duration_s=0.6)
+    assert out["code"] == 0x22 and out["kp"] == [firmware.lib.dg_cal_ref.pid_kp]
+
+
+def test_wrong_keys_delay_the_next_unlock_on_the_ecus_clock(calmap):
+    """A master with a wrong key: refused, disconnected; connecting again at once is allowed, but GET_SEED
+    is refused (ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE) for 1 s, then 2 s after a second wrong key; the
+    right key opens after the delay."""
+    from hil.xcp.seedkey import key_for
+
+    log = []
+
+    def attempt(sess, good):
+        c = sess.client
+        c.connect(unlock=None)
+        try:
+            seed = bytes(c.command("getSeed", 0, 1).seed)
+        except XcpError as exc:
+            log.append(("seed", exc.code))
+            return
+        key = key_for(1, seed) if good else bytes(b ^ 0x5A for b in key_for(1, seed))
+        try:
+            c.command("unlock", 4, key)
+            log.append(("unlock", "ok"))
+        except XcpError as exc:
+            log.append(("unlock", exc.code))
+
+    probes = [(0.2, lambda s: attempt(s, False)), (0.25, lambda s: attempt(s, True)),   # at once: delayed
+              (1.25, lambda s: attempt(s, False)),                                        # after 1 s: a guess
+              (2.5, lambda s: attempt(s, True)),                                          # 1.25 s: still 2 s
+              (3.3, lambda s: attempt(s, True))]                                          # after 2 s: opens
+    _probe_run(calmap, probes, unlock=None, duration_s=3.6)
+    assert log == [("unlock", 0x25), ("seed", 0x33), ("unlock", 0x25), ("seed", 0x33), ("unlock", "ok")]
+
+
+def _old_generator_predicts(seed_prev: int, edge_us: int, count: int) -> int:
+    """The seed generator of 4920bc8 (xorshift32 stirred by the last EdgeTime and the count)."""
+    def xs(v):
+        v ^= (v << 13) & 0xFFFFFFFF
+        v ^= v >> 17
+        return v ^ ((v << 5) & 0xFFFFFFFF)
+    s = seed_prev ^ edge_us ^ ((count * 0x9E3779B9) & 0xFFFFFFFF)
+    s = xs(0x2F6B1D53 if s == 0 else s)
+    return xs(s) if s == seed_prev else s
+
+
+def test_seeds_cannot_be_predicted_from_the_bus(calmap, firmware):
+    """1 200 seeds over a SIL run, the observer holding every frame the ECU received (each tooth's
+    EdgeTime among them) and every seed. Its predictors: the generator of 4920bc8 (which predicted all
+    of them), a seed seen before, and the published generator (Speck32/64 of the hidden counter) under
+    wrong secrets even given the true hidden counter: none does better than chance (2^-32 a guess).
+    With the build's secret and the counter from the ECU's RAM the published model predicts every one
+    (so the algorithm is the one described, and the test would see a predictable one)."""
+    from hil.canbus import load_database
+    from hil.host.ecu import Ecu
+    from plant.params import load_engine_params
+
+    inputs: list[tuple[str, int, bytes]] = []
+    seeds: list[bytes] = []
+
+    def burst(sess):
+        c = sess.client
+        for _ in range(12):
+            seeds.append(bytes(c.command("getSeed", 0, 1).seed))
+
+    probes = [(0.3 + 0.015 * i, burst) for i in range(100)]
+    _probe_run(calmap, probes, unlock=None, duration_s=2.0,
+               ecu_input=lambda kind, ident, data: inputs.append((kind, ident, bytes(data))))
+    assert len(seeds) == 1200 and all(len(s) == 4 for s in seeds)
+    tooth = load_database().get_message_by_name("CrankTooth")
+    cmd_id = frame_id("XcpCmd")
+    # the observer: the last EdgeTime before each GET_SEED
+    edges, edge = [], 0
+    for kind, ident, data in inputs:
+        if kind == "rx" and ident == tooth.frame_id:
+            edge = tooth.decode(data, decode_choices=False, scaling=False)["EdgeTime"]
+        elif kind == "rx" and ident == cmd_id and data[:2] == b"\xf8\x00":
+            edges.append(edge)
+    assert len(edges) == len(seeds)
+    words = [int.from_bytes(s, "little") for s in seeds]
+    old = sum(_old_generator_predicts(words[i - 1] if i else 0x2F6B1D53, edges[i], i) == words[i]
+              for i in range(len(words)))
+    seen = sum(s in set(seeds[:i]) for i, s in enumerate(seeds))
+    assert (old, seen) == (0, 0), f"{old} and {seen} of {len(seeds)} seeds predicted"
+    # the hidden counters: the ECU's inputs replayed into the same firmware (deterministic)
+    ecu = Ecu("PID")
+    lib, out = ecu.lib, ecu.ffi.new("dg_frame_t[]", ecu.lib.DG_COMM_TX_FRAMES)
+    ctrs, again = [], []
+    for kind, ident, data in inputs:
+        if kind == "rx":
+            n = lib.dg_comm_rx(ecu.comm, ecu.e, ident, data, len(data), out)
+            if ident == cmd_id and data[:2] == b"\xf8\x00":
+                ctrs.append(int(ecu.comm.xcp.seed_ctr))
+                again.append(bytes(out[0].data[2:6]) if n else b"")
+        elif kind == "tick":
+            lib.dg_comm_background(ecu.comm, ecu.e, ident, out)
+        else:
+            ecu.warm_start(scenario("steady").initial_fuel_mg(load_engine_params()))
+    assert again == seeds
+    from hil.xcp import secret
+    from tests.firmware.test_xcp_protect import model_seed_rk, speck
+
+    true_rk = model_seed_rk(secret.secret_words())
+    assert all(speck(true_rk, c).to_bytes(4, "big") == s for c, s in zip(ctrs, seeds))  # the positive control
+    guesses = [(0x5EED4D67,) * 4, (0, 0, 0, 1), (0x2F6B1D53, 0x9E3779B9, 0x2545F491, 0x5EED4D67)]
+    guesses += [tuple(int.from_bytes(np.random.default_rng(k).bytes(4), "big") for _ in range(4)) for k in range(5)]
+    wrong = max(sum(speck(model_seed_rk(g), c).to_bytes(4, "big") == s for c, s in zip(ctrs, seeds)) for g in guesses)
+    assert wrong == 0
+

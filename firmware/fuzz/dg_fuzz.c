@@ -16,8 +16,11 @@
  *   check    dg_comm_background(now): the background check (stall, reference age) and EcuMode when due
  *   time     the harness clock advanced (by up to 2^32 - 1 us: the timer wraps)
  *   xcp      an XCP command packet (raw, or one of the slave's commands, an unlock, a block transfer,
- *            a DAQ set-up), a commit or a DAQ event, through the XCP slave of dg_fuzz_xcp.c: its own
- *            state over its own guarded memory, reset for every input, with its own invariants
+ *            a DAQ set-up), a commit, a DAQ event or the slave's clock, to one of two slaves
+ *            (dg_fuzz_xcp.c): the ECU's own, as XcpCmd frames through dg_comm_rx mixed with the
+ *            engine's frames above (its commits and DAQ at the control steps, its clock the
+ *            background check's), or the harness's, over its own guarded memory; both reset for
+ *            every input, with their invariants
  *
  * After every event the invariants below are checked; a violation prints what was wrong and
  * aborts (libFuzzer saves the input). Then a clean, E2E-valid stream of an engine turning at a
@@ -27,11 +30,14 @@
  * Invariants (after every event; for every frame the ECU returns):
  *   - dg_comm_rx returns at most DG_COMM_TX_FRAMES frames (out[] is exactly that long: ASan
  *     catches a write past it), each an ECU transmit ID, 8 bytes, with a valid E2E CRC;
- *   - fuel: 0 <= last.u <= last.u_lmt <= dg_cal.u_max; an InjectorCommand names a cylinder 1..6,
+ *   - fuel: 0 <= last.u <= last.u_lmt <= dg_cal.u_max (the u_max the last step ran with: XCP may
+ *     switch it after the step); an InjectorCommand names a cylinder 1..6,
  *     the TDC of that cylinder in the firing order, pulse width 0 exactly when last.u is 0 and at
  *     most dg_cal.pulse_max_us, SOI within the DBC's range;
  *   - the status words (ECU, decoder, governor, the EcuMode frame's FaultWord) hold only
- *     defined DG_FAULT_* bits; the mode (last.mode, EcuMode.Mode) is a defined DG_MODE_*.
+ *     defined DG_FAULT_* bits; the mode (last.mode, EcuMode.Mode) is a defined DG_MODE_*;
+ *   - an XcpRes frame is the one answer to an XcpCmd (FF or FE) or, at a step, a DAQ packet of an
+ *     allocated ODT; the XCP invariants of dg_fuzz_xcp.c.
  *
  * Deterministic: no clock, no random numbers; the state is rebuilt from zero for every input.
  */
@@ -45,6 +51,7 @@
 #include "dg_comm.h"
 #include "dg_ecu.h"
 #include "dg_fuzz.h"
+#include "dg_fuzz_xcp.h"
 #include "dg_status.h"
 
 const uint32_t fz_rx_ids[FZ_RX_IDS] = {
@@ -107,7 +114,7 @@ void fz_check_state(void)
     if (e->last.mode > DG_MODE_STOPPED) {
         fz_fail("undefined mode", e->last.mode, 0U);
     }
-    if ((e->last.u < 0) || (e->last.u > e->last.u_lmt) || (e->last.u_lmt > dg_cal.u_max)) {
+    if ((e->last.u < 0) || (e->last.u > e->last.u_lmt) || (e->last.u_lmt > fz.u_max_step)) {
         fz_fail("fuel outside 0 <= u <= u_lmt <= u_max", (unsigned long)(long)e->last.u,
              (unsigned long)(long)e->last.u_lmt);
     }
@@ -128,9 +135,11 @@ uint32_t fz_check_frames(uint32_t n, uint8_t *cyl, uint32_t *tdc, uint32_t *puls
         if (f.len != 8U) {
             fz_fail("frame length", f.id, f.len);
         }
-        dg_comm_protect(g.id, (uint8_t)(g.data[1] & 0x0FU), g.data);
-        if ((g.data[0] != f.data[0]) || ((f.data[1] & 0x0FU) > 14U)) {
-            fz_fail("frame E2E header", f.id, f.data[0]);
+        if (f.id != DG_CAN_XCP_RES_FRAME_ID) { /* XCP frames carry no E2E header */
+            dg_comm_protect(g.id, (uint8_t)(g.data[1] & 0x0FU), g.data);
+            if ((g.data[0] != f.data[0]) || ((f.data[1] & 0x0FU) > 14U)) {
+                fz_fail("frame E2E header", f.id, f.data[0]);
+            }
         }
         if (f.id == DG_CAN_INJECTOR_COMMAND_FRAME_ID) {
             struct dg_can_injector_command_t cmd;
@@ -161,6 +170,13 @@ uint32_t fz_check_frames(uint32_t n, uint8_t *cyl, uint32_t *tdc, uint32_t *puls
             if (((uint32_t)md.fault_word & ~FZ_FAULT_MASK) != 0U) {
                 fz_fail("EcuMode fault word has undefined bits", md.fault_word, FZ_FAULT_MASK);
             }
+        } else if (f.id == DG_CAN_XCP_RES_FRAME_ID) {
+            /* an XCP answer (one, to an XcpCmd) or a DAQ packet (at a control step, of an allocated ODT) */
+            if ((fz.xcp_cmd != 0U) ? ((n != 1U) || ((f.data[0] != 0xFFU) && (f.data[0] != 0xFEU)))
+                                   : ((f.data[0] >= fz.comm.xcp.n_odt) || (fz.comm.xcp.connected == 0U))) {
+                fz_fail("XcpRes frame neither the one answer to an XcpCmd nor a DAQ packet", f.data[0], n);
+            }
+            continue;
         } else if (f.id != DG_CAN_ECU_STATUS_FRAME_ID) {
             fz_fail("frame with an ID the ECU does not send", f.id, 0U);
         }
@@ -187,11 +203,12 @@ static void write_stats(void)
     (void)fprintf(f, "inputs %llu\nframes_fuzz %llu\nframes_clean %llu\ndecoder_calls %llu\n"
                      "recover_steps_total %llu\nrecover_steps_worst %llu\nnot_recovered %llu\nfindings %llu\n"
                      "clean_steps %u\nchecked_from_step %u\n"
-                     "xcp_frames %llu\nxcp_positive %llu\nxcp_refused %llu\nxcp_commits %llu\nxcp_dtos %llu\n",
+                     "xcp_frames %llu\nxcp_positive %llu\nxcp_refused %llu\nxcp_commits %llu\nxcp_dtos %llu\n"
+                     "xcp_ecu_frames %llu\n",
                   st_inputs, st_frames_fuzz, st_frames_clean, st_decoder_calls, st_recover_steps,
                   st_recover_worst, st_not_recovered, st_findings, (unsigned)(6U * FZ_CLEAN_CYCLES),
                   (unsigned)(6U * (FZ_CLEAN_CYCLES - FZ_CHECK_CYCLES)), st_xcp_frames, st_xcp_positive,
-                  st_xcp_refused, st_xcp_commits, st_xcp_dtos);
+                  st_xcp_refused, st_xcp_commits, st_xcp_dtos, st_xcp_ecu_frames);
     (void)fclose(f);
 }
 
@@ -239,6 +256,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     }
     fz.now = rd32(&r);
     start = rd8(&r);
+    fz.u_max_step = dg_cal.u_max;
     fz_check_state();
     fz_xcp_reset();
     while (r.i < r.n) {

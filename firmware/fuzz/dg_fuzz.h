@@ -1,7 +1,7 @@
 /* dieselgov fuzz target: what its parts share (dg_fuzz.c: the entry points, the state and the
  * invariants; dg_fuzz_frames.c: the CAN frame events; dg_fuzz_decoder.c: the decoder called
- * directly; dg_fuzz_recover.c: the clean stream after the fuzz; dg_fuzz_xcp.c: the XCP slave). See
- * dg_fuzz.c for the input format. */
+ * directly; dg_fuzz_recover.c: the clean stream after the fuzz; dg_fuzz_xcp*.c: the XCP slaves, the
+ * ECU's through dg_comm_rx and the harness's own). See dg_fuzz.c for the input format. */
 #ifndef DG_FUZZ_H
 #define DG_FUZZ_H
 
@@ -76,6 +76,8 @@ typedef struct {
     uint32_t q;                  /* the wheel position of the last tooth sent by a burst */
     uint8_t have_q;
     uint32_t ctrl_frames;        /* dg_comm_rx calls that returned frames (control steps) */
+    int32_t u_max_step;          /* dg_cal.u_max when the last control step ran (XCP may change it since) */
+    uint8_t xcp_cmd;             /* the frame fed is an XcpCmd: its answer is one XcpRes */
 } fz_t;
 
 typedef struct {
@@ -134,7 +136,7 @@ void ev_decoder_lost(fz_reader_t *r);
 /* dg_fuzz_recover.c: the clean stream after the fuzz; governing must resume */
 void fz_recover(uint8_t law, uint8_t start);
 
-/* dg_fuzz_xcp.c: the XCP slave (its own state and memory, reset per input), opcode 15 */
+/* dg_fuzz_xcp*.c: the XCP slaves (the ECU's, and the harness's own over its own memory), opcode 15 */
 extern unsigned long long st_xcp_frames;
 extern unsigned long long st_xcp_positive;
 extern unsigned long long st_xcp_refused;

@@ -10,6 +10,7 @@
 #include "dg_comm.h"
 #include "dg_ecu.h"
 #include "dg_fuzz.h"
+#include "dg_fuzz_xcp.h"
 #include "dg_status.h"
 
 /* --- feeding frames --------------------------------------------------------------------------- */
@@ -17,19 +18,25 @@
 fz_rx_t fz_feed(uint32_t id, const uint8_t *data, uint32_t len, int clean)
 {
     fz_rx_t r;
+    const int32_t u_max = dg_cal.u_max; /* a step uses it; the calibration switch comes after */
+    const uint32_t steps = fz.ecu.steps;
     (void)memset(&r, 0, sizeof(r));
     (void)memset(fz_out, 0xA5, sizeof(fz_out));
     r.n = dg_comm_rx(&fz.comm, &fz.ecu, id, data, len, fz_out);
+    if (fz.ecu.steps != steps) {
+        fz.u_max_step = u_max;
+    }
     if (clean != 0) {
         st_frames_clean++;
     } else {
         st_frames_fuzz++;
     }
     r.inj = fz_check_frames(r.n, &r.cyl, &r.tdc, &r.pulse);
-    if (r.n != 0U) {
+    if ((r.n != 0U) && (fz.xcp_cmd == 0U)) {
         fz.ctrl_frames++;
     }
     fz_check_state();
+    fz_xcp_ecu_after_frame();
     return r;
 }
 
@@ -231,6 +238,7 @@ void ev_check(void)
         fz_fail("dg_comm_background sent a frame other than EcuMode", fz_out[0].id, 0U);
     }
     (void)fz_check_frames(n, &cyl, &tdc, &pulse);
+    fz_xcp_ecu_after_frame();
     if ((fz.ecu.status & ~FZ_FAULT_MASK) != 0U) {
         fz_fail("the background check left undefined bits", fz.ecu.status, FZ_FAULT_MASK);
     }

@@ -1,32 +1,45 @@
-/* dieselgov fuzz target: the XCP slave (dg_xcp.h) under the fuzzer (see dg_fuzz.c, opcode 15).
+/* dieselgov fuzz target: the XCP slaves under the fuzzer (see dg_fuzz.c, opcode 15).
  *
- * A slave of its own, reset (and connected) for every input, over a static buffer: guard bytes, a calibration
- * segment (read and write) holding objects of every element size with padding between them and a
- * read-only object, guard bytes, a measurement segment (read only), guard bytes; and a readable
- * segment ending at 2^32 (an address arithmetic that wraps would show there). The XCP event reads
- * a sub-operation and its arguments from the input:
+ * Two slaves take the fuzzed XCP traffic, the operation's bit 4 choosing which:
+ *
+ *   - the ECU's own (dg_fuzz_xcp_ecu.c): XcpCmd frames through dg_comm_rx, mixed with the engine's
+ *     frames of the other events (teeth, cam, sensors, the telegraph), over the real configuration
+ *     (the working and reference pages, dg_meas), its commits at the control steps and in the
+ *     background, its DAQ at the steps, its clock the background check's;
+ *   - the harness's (here): its own state over its own guarded memory, reset (and connected) for
+ *     every input: guard bytes, a calibration segment (read and write) holding objects of every
+ *     element size with padding between them and a read-only object, guard bytes, a measurement
+ *     segment (read only), guard bytes; and a readable segment ending at 2^32 (an address arithmetic
+ *     that wraps would show there). Its commits are checked against a model of the rule.
+ *
+ * The XCP event reads a sub-operation (bits 0..3) and its arguments from the input:
  *
  *   0..3   a raw command packet: 0..9 bytes as they come (9: longer than MAX_CTO)
  *   4, 5   a packet with one of the slave's command codes, 1..8 bytes, the rest as they come
  *   6      GET_SEED and UNLOCK with the right key (dg_xcp_key) for CAL_PAG or DAQ
  *   7      SET_MTA to an interesting address (a segment's edges, an object's, 2^32 - 1) moved by -128..127
- *   8      dg_xcp_commit
- *   9      dg_xcp_event on channel 0..2 with room for 0..16 packets
+ *   8      a commit (the harness's: dg_xcp_commit; the ECU's: a background check)
+ *   9      a DAQ event (the harness's: dg_xcp_event on channel 0..2 with room for 0..16 packets; the
+ *          ECU's: a background check)
  *   10     CONNECT;  15 DISCONNECT
  *   11     DOWNLOAD of 1..6 bytes at the MTA
  *   12     a block: DOWNLOAD of 7..66 bytes and its DOWNLOAD_NEXTs (one may be dropped)
  *   13     a DAQ set-up: FREE_DAQ, 1..2 lists of 1..3 ODTs of 1..3 entries at interesting addresses,
  *          timestamps or not, started
- *   14     the clock (now_us) moved
+ *   14     the slave's clock moved (the harness's: dg_xcp_tick; the ECU's: the harness clock, which
+ *          the next background check gives it)
  *
- * Every packet goes to dg_xcp_rx in a heap buffer of exactly its length, the response into a buffer
- * of exactly MAX_CTO bytes, the DAQ packets into arrays of exactly the room given (ASan catches any
- * access past them). After every operation: the guard bytes, the read-only object, the padding and
- * the measurement segment are as they were set; every writable element is within its range; the
- * response is at most MAX_CTO bytes, starts with FF or FE, and nothing but CONNECT is answered while
- * disconnected; each response is counted once in the slave's counters (positive responses, and each
- * refusal under its code); the stage's indices are within the stage; a DAQ packet is 1..8 bytes
- * with the PID of an allocated ODT.
+ * Every packet goes in a heap buffer of exactly its length, the response into a buffer of exactly
+ * MAX_CTO bytes, the DAQ packets into arrays of exactly the room given (ASan catches any access past
+ * them). After every operation (dg_fuzz_xcp_check.c): the response is at most MAX_CTO bytes, starts
+ * with FF or FE, and nothing but CONNECT is answered while disconnected; each response is counted
+ * once in the slave's counters (positive responses, and each refusal under its code); the stage is
+ * well formed (runs inside their objects, one after another in the stage, the incomplete element in
+ * the last) and, disconnected, holds nothing half written that is not released; every writable
+ * element is within its range. The harness's slave also: the guard bytes, the read-only object, the
+ * padding and the measurement segment are as they were set; a commit changes exactly the objects the
+ * rule lets commit (staged whole or released, no open block, not the one being written), to exactly
+ * their staged bytes; a DAQ packet is 1..8 bytes with the PID of an allocated ODT.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -35,6 +48,7 @@
 #include <string.h>
 
 #include "dg_fuzz.h"
+#include "dg_fuzz_xcp.h"
 #include "dg_xcp.h"
 
 #define FX_GUARD 16U
@@ -54,13 +68,11 @@
 #define FX_BYTES (FX_OFF_TOP + FX_TOP_SIZE + FX_GUARD)
 
 static uint8_t fx_mem[FX_BYTES];
-static uint8_t fx_image[FX_BYTES];  /* what fx_mem holds outside the writable objects */
+static uint8_t fx_image[FX_BYTES];     /* what fx_mem holds outside the writable objects */
 static uint8_t fx_writable[FX_BYTES];  /* 1: a byte of a writable object */
 static dg_xcp_t fx;
 static uint32_t fx_now;
-static uint8_t fx_resp[DG_XCP_MAX_CTO];
-static unsigned long long fx_ok;     /* responses seen by the harness: positive */
-static unsigned long long fx_err[256];  /* and by error code */
+static fx_tally_t fx_tally;
 
 unsigned long long st_xcp_frames;
 unsigned long long st_xcp_positive;
@@ -103,18 +115,7 @@ static const uint32_t fx_addrs[] = {
     FX_CAL + 0x48U, FX_CAL + 0x50U, FX_CAL + FX_CAL_SIZE, FX_MEAS, FX_MEAS + FX_MEAS_SIZE, FX_TOP, 0xFFFFFFFFUL, 0U,
 };
 
-/* --- the invariants ------------------------------------------------------------------------------- */
-
-static uint32_t fx_get_le(const uint8_t *p, uint32_t n, uint64_t *v)
-{
-    uint64_t u = 0U;
-    uint32_t i;
-    for (i = n; i > 0U; i--) {
-        u = (u << 8) | p[i - 1U];
-    }
-    *v = u;
-    return n;
-}
+/* --- the harness's slave: packets, memory, the commit's model ------------------------------------------ */
 
 static void fx_check_memory(void)
 {
@@ -125,65 +126,18 @@ static void fx_check_memory(void)
                     i, fx_mem[i]);
         }
     }
-    for (i = 0U; i < FX_N_OBJS; i++) {
-        const dg_xcp_obj_t *o = &fx_objs[i];
-        uint32_t k;
-        if (o->writable == 0U) {
-            continue;
-        }
-        for (k = 0U; k < o->count; k++) {
-            uint64_t u;
-            const uint32_t at = FX_OFF_CAL + (o->addr - FX_CAL) + k * o->elem_size;
-            (void)fx_get_le(&fx_mem[at], o->elem_size, &u);
-            if (o->is_signed != 0U) {
-                int64_t v;
-                if (o->elem_size < 8U) {
-                    const uint64_t sign = (uint64_t)1U << (8U * o->elem_size - 1U);
-                    u = (u ^ sign) - sign;
-                }
-                v = (int64_t)u;
-                if ((v < o->min) || (v > o->max)) {
-                    fz_fail("XCP: a signed calibration value outside its range", o->addr + k * o->elem_size,
-                            (unsigned long)u);
-                }
-            } else if ((u < (uint64_t)o->min) || (u > (uint64_t)o->max)) {
-                fz_fail("XCP: an unsigned calibration value outside its range", o->addr + k * o->elem_size,
-                        (unsigned long)u);
-            }
-        }
-    }
+    fx_check_ranges(&fx, "XCP");
 }
 
-static void fx_check_state(void)
+static void fx_check(void)
 {
-    const unsigned long long refused = fx.cmd_unknown + fx.cmd_syntax + fx.out_of_range + fx.write_protected +
-                                       fx.access_denied + fx.access_locked + fx.sequence + fx.daq_config +
-                                       fx.daq_active + fx.memory_overflow + fx.synch + fx.key_delayed;
-    unsigned long long seen = 0U;
-    uint32_t c;
-    for (c = 0U; c < 256U; c++) {
-        seen += fx_err[c];
-    }
-    if ((fx.st_chk > fx.st_len) || (fx.st_len > DG_XCP_STAGE_MAX) || (fx.n_runs > DG_XCP_STAGE_RUNS)) {
-        fz_fail("XCP: stage indices", fx.st_len, fx.st_chk);
-    }
-    if ((fx.positive != fx_ok) || (refused != seen) || (fx.access_locked != fx_err[DG_XCP_ERR_ACCESS_LOCKED]) ||
-        (fx.out_of_range != fx_err[DG_XCP_ERR_OUT_OF_RANGE]) || (fx.access_denied != fx_err[DG_XCP_ERR_ACCESS_DENIED]) ||
-        (fx.sequence != fx_err[DG_XCP_ERR_SEQUENCE]) || (fx.write_protected != fx_err[DG_XCP_ERR_WRITE_PROTECTED]) ||
-        (fx.synch != fx_err[DG_XCP_ERR_CMD_SYNCH]) ||
-        (fx.key_delayed != fx_err[DG_XCP_ERR_RESOURCE_TEMPORARY_NOT_ACCESSIBLE])) {
-        fz_fail("XCP: a response not counted once under its code", fx.positive, (unsigned long)fx_ok);
-    }
-    if ((fx.n_daq > DG_XCP_DAQ_LISTS) || (fx.n_odt > DG_XCP_ODTS) || (fx.n_entry > DG_XCP_ENTRIES)) {
-        fz_fail("XCP: DAQ pools", fx.n_odt, fx.n_entry);
-    }
+    fx_check_counts(&fx, &fx_tally, "XCP");
+    fx_check_stage(&fx, "XCP");
     fx_check_memory();
 }
 
-/* --- packets -------------------------------------------------------------------------------------- */
-
-/* One packet through dg_xcp_rx (in a heap buffer of exactly len bytes); the response's length. */
-static uint32_t fx_rx(const uint8_t *data, uint32_t len)
+/* One packet to the harness's slave (in a heap buffer of exactly len bytes); the response's length. */
+static uint32_t fx_rx_own(const uint8_t *data, uint32_t len)
 {
     uint8_t *buf = (uint8_t *)malloc((len != 0U) ? len : 1U);
     const uint8_t was = fx.connected;
@@ -197,66 +151,43 @@ static uint32_t fx_rx(const uint8_t *data, uint32_t len)
     (void)memset(fx_resp, 0xA5, sizeof(fx_resp));
     n = dg_xcp_rx(&fx, buf, len, fx_now, fx_resp);
     free(buf);
-    st_xcp_frames++;
-    if (n > DG_XCP_MAX_CTO) {
-        fz_fail("XCP: response longer than MAX_CTO", n, len);
-    }
-    if ((n != 0U) && (fx_resp[0] == DG_XCP_PID_RES)) {
-        fx_ok++;
-        st_xcp_positive++;
-    } else if ((n >= 2U) && (fx_resp[0] == DG_XCP_PID_ERR)) {
-        fx_err[fx_resp[1]]++;
-        st_xcp_refused++;
-    } else if (n != 0U) {
-        fz_fail("XCP: response neither FF nor FE", fx_resp[0], n);
-    } else {
-        /* no response: before CONNECT, or within a block */
-    }
-    if ((was == 0U) && (n != 0U) && ((len == 0U) || (data[0] != DG_XCP_CMD_CONNECT))) {
-        fz_fail("XCP: answered while disconnected", (len != 0U) ? data[0] : 0U, n);
-    }
-    fx_check_state();
+    fx_tally_response(&fx_tally, was, data, len, fx_resp, n, "XCP");
+    fx_check();
     return n;
 }
 
-static uint32_t fx_rx2(uint8_t a, uint8_t b)
+/* The commit against the rule: every object the stage may commit changes to its staged bytes (the
+ * runs applied in their order), every other byte stays. */
+static void fx_commit_own(void)
 {
-    const uint8_t d[2] = { a, b };
-    return fx_rx(d, 2U);
-}
-
-static void fx_put32(uint8_t *p, uint32_t v)
-{
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
-    p[2] = (uint8_t)(v >> 16);
-    p[3] = (uint8_t)(v >> 24);
-}
-
-static void fx_unlock(uint8_t res)
-{
-    const uint8_t seed_req[3] = { DG_XCP_CMD_GET_SEED, 0U, res };
-    uint8_t un[6];
-    if ((fx_rx(seed_req, 3U) == 6U) && (fx_resp[0] == DG_XCP_PID_RES) && (fx_resp[1] == 4U)) {
-        uint8_t seed[4];
-        (void)memcpy(seed, &fx_resp[2], 4U);
-        un[0] = DG_XCP_CMD_UNLOCK;
-        un[1] = 4U;
-        if (dg_xcp_key(seed, 4U, res, &un[2]) != 4U) {
-            fz_fail("XCP: dg_xcp_key", 0U, 0U);
-        }
-        (void)fx_rx(un, 6U);
-        if ((fx_resp[0] != DG_XCP_PID_RES) || ((fx.locked & res) != 0U)) {
-            fz_fail("XCP: the right key did not unlock", res, fx.locked);
+    static uint8_t want[FX_BYTES];
+    uint8_t take[FX_N_OBJS];
+    uint32_t i;
+    (void)memcpy(want, fx_mem, sizeof(want));
+    for (i = 0U; i < FX_N_OBJS; i++) {
+        take[i] = (uint8_t)fx_committable(&fx, i);
+#if defined(DG_FUZZ_XCP_MODEL_FIRES)
+        take[i] = 1U; /* the test that the commit's check fires: the model lets every staged object commit */
+#endif
+    }
+    for (i = 0U; i < fx.n_runs; i++) {
+        const dg_xcp_run_t *rn = &fx.run[i];
+        if (take[rn->obj] != 0U) {
+            (void)memcpy(&want[FX_OFF_CAL + (rn->addr - FX_CAL)], &fx.stage[rn->off], rn->len);
         }
     }
-}
-
-static void fx_set_mta(uint32_t addr)
-{
-    uint8_t d[8] = { DG_XCP_CMD_SET_MTA, 0U, 0U, 0U, 0U, 0U, 0U, 0U };
-    fx_put32(&d[4], addr);
-    (void)fx_rx(d, 8U);
+    if (dg_xcp_commit(&fx) != 0U) {
+        st_xcp_commits++;
+    }
+    if (memcmp(want, fx_mem, sizeof(want)) != 0) {
+        fz_fail("XCP: the commit wrote other than the objects staged whole or released", fx.n_runs, fx.st_len);
+    }
+    for (i = 0U; i < fx.n_runs; i++) {
+        if (take[fx.run[i].obj] != 0U) {
+            fz_fail("XCP: the commit kept a run of an object it committed", i, fx.run[i].obj);
+        }
+    }
+    fx_check();
 }
 
 static void fx_event(uint8_t ch, uint32_t room)
@@ -283,11 +214,55 @@ static void fx_event(uint8_t ch, uint32_t room)
     st_xcp_dtos += n;
     free(dto);
     free(len);
-    fx_check_state();
+    fx_check();
+}
+
+/* --- the operations, on either slave --------------------------------------------------------------------- */
+
+uint8_t fx_resp[DG_XCP_MAX_CTO];
+
+static uint32_t fx_rx2(const fx_target_t *t, uint8_t a, uint8_t b)
+{
+    const uint8_t d[2] = { a, b };
+    return t->rx(d, 2U);
+}
+
+static void fx_put32(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
+    p[2] = (uint8_t)(v >> 16);
+    p[3] = (uint8_t)(v >> 24);
+}
+
+static void fx_unlock(const fx_target_t *t, uint8_t res)
+{
+    const uint8_t seed_req[3] = { DG_XCP_CMD_GET_SEED, 0U, res };
+    uint8_t un[6];
+    if ((t->rx(seed_req, 3U) >= 6U) && (fx_resp[0] == DG_XCP_PID_RES) && (fx_resp[1] == 4U)) {
+        uint8_t seed[4];
+        (void)memcpy(seed, &fx_resp[2], 4U);
+        un[0] = DG_XCP_CMD_UNLOCK;
+        un[1] = 4U;
+        if (dg_xcp_key(seed, 4U, res, &un[2]) != 4U) {
+            fz_fail("XCP: dg_xcp_key", 0U, 0U);
+        }
+        (void)t->rx(un, 6U);
+        if ((fx_resp[0] != DG_XCP_PID_RES) || ((t->x->locked & res) != 0U)) {
+            fz_fail("XCP: the right key did not unlock", res, t->x->locked);
+        }
+    }
+}
+
+static void fx_set_mta(const fx_target_t *t, uint32_t addr)
+{
+    uint8_t d[8] = { DG_XCP_CMD_SET_MTA, 0U, 0U, 0U, 0U, 0U, 0U, 0U };
+    fx_put32(&d[4], addr);
+    (void)t->rx(d, 8U);
 }
 
 /* a DOWNLOAD of n (7..66) bytes from the input as a block; one DOWNLOAD_NEXT skipped when skip < frames */
-static void fx_block(fz_reader_t *r, uint32_t n, uint32_t skip)
+static void fx_block(const fx_target_t *t, fz_reader_t *r, uint32_t n, uint32_t skip)
 {
     uint8_t data[66];
     uint8_t d[8];
@@ -299,7 +274,7 @@ static void fx_block(fz_reader_t *r, uint32_t n, uint32_t skip)
     d[0] = DG_XCP_CMD_DOWNLOAD;
     d[1] = (uint8_t)n;
     (void)memcpy(&d[2], data, 6U);
-    (void)fx_rx(d, 8U);
+    (void)t->rx(d, 8U);
     for (i = 6U; i < n; i += 6U) {
         const uint32_t k = ((n - i) < 6U) ? (n - i) : 6U;
         f++;
@@ -309,11 +284,11 @@ static void fx_block(fz_reader_t *r, uint32_t n, uint32_t skip)
         d[0] = DG_XCP_CMD_DOWNLOAD_NEXT;
         d[1] = (uint8_t)(n - i);
         (void)memcpy(&d[2], &data[i], k);
-        (void)fx_rx(d, 2U + k);
+        (void)t->rx(d, 2U + k);
     }
 }
 
-static void fx_daq_setup(fz_reader_t *r)
+static void fx_daq_setup(const fx_target_t *t, fz_reader_t *r)
 {
     const uint32_t lists = 1U + (uint32_t)(rd8(r) % 2U);
     uint8_t odts[2];
@@ -321,18 +296,18 @@ static void fx_daq_setup(fz_reader_t *r)
     uint32_t l;
     uint32_t j;
     uint32_t e;
-    (void)fx_rx2(DG_XCP_CMD_FREE_DAQ, 0U);
+    (void)fx_rx2(t, DG_XCP_CMD_FREE_DAQ, 0U);
     d[0] = DG_XCP_CMD_ALLOC_DAQ;
     d[1] = 0U;
     d[2] = (uint8_t)lists;
     d[3] = 0U;
-    (void)fx_rx(d, 4U);
+    (void)t->rx(d, 4U);
     for (l = 0U; l < lists; l++) {
         odts[l] = (uint8_t)(1U + (rd8(r) % 3U));
         d[0] = DG_XCP_CMD_ALLOC_ODT;
         d[2] = (uint8_t)l;
         d[4] = odts[l];
-        (void)fx_rx(d, 5U);
+        (void)t->rx(d, 5U);
     }
     for (l = 0U; l < lists; l++) {
         for (j = 0U; j < odts[l]; j++) {
@@ -340,18 +315,18 @@ static void fx_daq_setup(fz_reader_t *r)
             d[2] = (uint8_t)l;
             d[4] = (uint8_t)j;
             d[5] = (uint8_t)(1U + (rd8(r) % 3U));
-            (void)fx_rx(d, 6U);
+            (void)t->rx(d, 6U);
             d[0] = DG_XCP_CMD_SET_DAQ_PTR;
             d[5] = 0U;
-            (void)fx_rx(d, 6U);
+            (void)t->rx(d, 6U);
             for (e = 0U; e < 3U; e++) {
                 const uint8_t a = rd8(r);
                 d[0] = DG_XCP_CMD_WRITE_DAQ;
                 d[1] = 0xFFU;
                 d[2] = (uint8_t)(1U + (rd8(r) % 4U));
                 d[3] = 0U;
-                fx_put32(&d[4], fx_addrs[a % (sizeof(fx_addrs) / sizeof(fx_addrs[0]))] + (a >> 4));
-                (void)fx_rx(d, 8U);
+                fx_put32(&d[4], t->addrs[a % t->n_addrs] + (a >> 4));
+                (void)t->rx(d, 8U);
             }
         }
         d[0] = DG_XCP_CMD_SET_DAQ_LIST_MODE;
@@ -362,15 +337,17 @@ static void fx_daq_setup(fz_reader_t *r)
         d[5] = 0U;
         d[6] = 1U;
         d[7] = 0U;
-        (void)fx_rx(d, 8U);
+        (void)t->rx(d, 8U);
         d[0] = DG_XCP_CMD_START_STOP_DAQ_LIST;
         d[1] = 2U;
-        (void)fx_rx(d, 4U);
+        (void)t->rx(d, 4U);
     }
-    (void)fx_rx2(DG_XCP_CMD_START_STOP_SYNCH, 1U);
+    (void)fx_rx2(t, DG_XCP_CMD_START_STOP_SYNCH, 1U);
 }
 
 /* --- the fuzz event and the input's frame ------------------------------------------------------------ */
+
+static const fx_target_t fx_own = { fx_rx_own, &fx, fx_addrs, (uint32_t)(sizeof(fx_addrs) / sizeof(fx_addrs[0])) };
 
 void fz_xcp_reset(void)
 {
@@ -398,19 +375,22 @@ void fz_xcp_reset(void)
         fx_mem[FX_OFF_TOP + i] = (uint8_t)(0xF0U + i);
     }
     (void)memcpy(fx_image, fx_mem, sizeof(fx_mem));
-    (void)memset(fx_err, 0, sizeof(fx_err));
-    fx_ok = 0U;
+    (void)memset(&fx_tally, 0, sizeof(fx_tally));
     fx_now = 0U;
     dg_xcp_init(&fx, &fx_cfg);
+    dg_xcp_tick(&fx, fx_now);
     if (fx.cfg_ok == 0U) {
         fz_fail("XCP: the harness's configuration was refused", 0U, 0U);
     }
-    (void)fx_rx2(DG_XCP_CMD_CONNECT, 0U); /* connected from the start: the fuzz reaches the commands */
+    (void)fx_rx2(&fx_own, DG_XCP_CMD_CONNECT, 0U); /* connected from the start: the fuzz reaches the commands */
+    fz_xcp_ecu_reset();
 }
 
 void ev_xcp(fz_reader_t *r)
 {
     const uint8_t sub = rd8(r);
+    const uint32_t ecu = ((sub & 0x10U) != 0U) ? 1U : 0U;
+    const fx_target_t *t = (ecu != 0U) ? &fx_ecu : &fx_own;
     uint8_t d[9];
     uint32_t n;
     uint32_t i;
@@ -423,7 +403,7 @@ void ev_xcp(fz_reader_t *r)
         for (i = 0U; i < n; i++) {
             d[i] = rd8(r);
         }
-        (void)fx_rx(d, n);
+        (void)t->rx(d, n);
         break;
     case 4U:
     case 5U:
@@ -432,30 +412,36 @@ void ev_xcp(fz_reader_t *r)
         for (i = 1U; i < n; i++) {
             d[i] = rd8(r);
         }
-        (void)fx_rx(d, n);
+        (void)t->rx(d, n);
         break;
     case 6U:
-        fx_unlock(((rd8(r) & 1U) != 0U) ? (uint8_t)DG_XCP_RES_DAQ : (uint8_t)DG_XCP_RES_CAL_PAG);
+        fx_unlock(t, ((rd8(r) & 1U) != 0U) ? (uint8_t)DG_XCP_RES_DAQ : (uint8_t)DG_XCP_RES_CAL_PAG);
         break;
     case 7U: {
         const uint8_t a = rd8(r);
         const int8_t delta = (int8_t)rd8(r);
-        fx_set_mta(fx_addrs[a % (sizeof(fx_addrs) / sizeof(fx_addrs[0]))] + (uint32_t)(int32_t)delta);
+        fx_set_mta(t, t->addrs[a % t->n_addrs] + (uint32_t)(int32_t)delta);
         break;
     }
     case 8U:
-        if (dg_xcp_commit(&fx) != 0U) {
-            st_xcp_commits++;
+        if (ecu != 0U) {
+            ev_check();
+        } else {
+            fx_commit_own();
         }
-        fx_check_state();
         break;
     case 9U: {
         const uint8_t ch = (uint8_t)(rd8(r) % 3U);
-        fx_event(ch, (uint32_t)(rd8(r) % 17U));
+        const uint32_t room = (uint32_t)(rd8(r) % 17U);
+        if (ecu != 0U) {
+            ev_check();
+        } else {
+            fx_event(ch, room);
+        }
         break;
     }
     case 10U:
-        (void)fx_rx2(DG_XCP_CMD_CONNECT, 0U);
+        (void)fx_rx2(t, DG_XCP_CMD_CONNECT, 0U);
         break;
     case 11U:
         n = 1U + (rd8(r) % 6U);
@@ -464,28 +450,36 @@ void ev_xcp(fz_reader_t *r)
         for (i = 0U; i < n; i++) {
             d[2U + i] = rd8(r);
         }
-        (void)fx_rx(d, 2U + n);
+        (void)t->rx(d, 2U + n);
         break;
     case 12U: {
         const uint8_t b = rd8(r);
-        fx_block(r, 7U + (uint32_t)(b % 60U), (uint32_t)(b >> 6) * 3U);
+        fx_block(t, r, 7U + (uint32_t)(b % 60U), (uint32_t)(b >> 6) * 3U);
         break;
     }
     case 13U:
-        fx_daq_setup(r);
+        fx_daq_setup(t, r);
         break;
-    case 14U:
-        fx_now += (uint32_t)rd16(r) << (rd8(r) % 17U);
+    case 14U: {
+        const uint32_t dt = (uint32_t)rd16(r) << (rd8(r) % 17U);
+        if (ecu != 0U) {
+            fz.now += dt;
+        } else {
+            fx_now += dt;
+            dg_xcp_tick(&fx, fx_now);
+            fx_check();
+        }
         break;
+    }
     default:
-        (void)fx_rx2(DG_XCP_CMD_DISCONNECT, 0U);
+        (void)fx_rx2(t, DG_XCP_CMD_DISCONNECT, 0U);
         break;
     }
 }
 
-/* The end of an input: a last commit and the invariants. */
+/* The end of an input: a last commit and the invariants; the ECU's master leaves. */
 void fz_xcp_finish(void)
 {
-    (void)dg_xcp_commit(&fx);
-    fx_check_state();
+    fx_commit_own();
+    fz_xcp_ecu_finish();
 }

@@ -29,6 +29,9 @@ OP_BURST, OP_DEC_TOOTH, OP_DEC_CAM, OP_DEC_LOST, OP_CHECK, OP_TIME, OP_XCP = 8, 
 XCP_RAW, XCP_CMD, XCP_UNLOCK, XCP_MTA, XCP_COMMIT, XCP_EVENT, XCP_CONNECT, XCP_DOWNLOAD, XCP_BLOCK, XCP_DAQ, \
     XCP_TIME, XCP_DISCONNECT = 0, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15
 XCP_AT_CAL, XCP_AT_U32, XCP_AT_RO, XCP_AT_I32, XCP_AT_U8, XCP_AT_MEAS, XCP_AT_TOP = 0, 1, 3, 6, 8, 10, 12
+XCP_ECU = 0x10  # the sub-operation's bit 4: the ECU's own slave, XcpCmd frames through dg_comm_rx
+# the ECU's anchor addresses (fe_addrs in dg_fuzz_xcp_ecu.c): the last table's gain row and k_dx, u_max, Kp, dg_meas
+ECU_AT_ROW, ECU_AT_KDX, ECU_AT_UMAX, ECU_AT_KP, ECU_AT_MEAS = 0, 1, 2, 3, 4
 from hil.canbus import frame_id, load_database  # noqa: E402  (the IDs from the DBC)
 
 # ev_raw's selector: 0..159 a receive ID (sel % 4), 160..239 another (sel % 6 of its table), by frame name
@@ -142,6 +145,7 @@ def hand_seeds() -> dict[str, bytes]:
     seeds["garbage.bin"] = bytes(g)
     seeds["xcp-session.bin"] = xcp_session()
     seeds["xcp-commands.bin"] = xcp_commands()
+    seeds["xcp-ecu-session.bin"] = xcp_ecu_session()
     return seeds
 
 
@@ -240,6 +244,40 @@ def xcp_session() -> bytes:
     s += xcp(XCP_EVENT, 0, 1) + xcp(XCP_EVENT, 1, 16)
     s += xcp(XCP_RAW, 1, 0xF6) + xcp(XCP_RAW, 3, 0xF0, 5, 1) + xcp(XCP_RAW, 2, 0xC0, 0) + xcp(XCP_RAW, 0)
     s += xcp(XCP_DISCONNECT) + xcp(XCP_EVENT, 0, 16) + xcp(XCP_RAW, 1, 0xFD)
+    s += burst(116, 833) + bytes([OP_CHECK])
+    return bytes(s)
+
+
+def ecu(op: int, *args: int) -> bytes:
+    """An XCP operation on the ECU's own slave (through dg_comm_rx)."""
+    return xcp(op | XCP_ECU, *args)
+
+
+def xcp_ecu_session() -> bytes:
+    """The ECU's own slave among the engine's frames: both unlocks, the last table's gain row written
+    in one block and switched at a step, half a row then DISCONNECT (dropped), a refused block and a
+    value written in part (refused), DAQ of dg_meas at the steps, a wrong key and the delay it starts
+    (refused until the background clock passed 1 s); then the clean stream on the released calibration."""
+    le32 = lambda v: tuple(struct.pack("<i", v))  # noqa: E731
+    s = bytearray(header(t0_us=9000, start=3))
+    s += reference(1200, 100) + sensors(150) + burst(116, 833, position=0)
+    s += ecu(XCP_UNLOCK, 0) + ecu(XCP_UNLOCK, 1) + burst(20, 833)
+    row = b"".join(struct.pack("<i", 2000 + 100 * j) for j in range(10))
+    s += ecu(XCP_MTA, ECU_AT_ROW, 0) + ecu(XCP_BLOCK, 33, *row) + burst(40, 833)       # the whole row: switched
+    s += ecu(XCP_MTA, ECU_AT_ROW, 0) + ecu(XCP_DOWNLOAD, 3, *le32(1234))               # half a row, element by
+    s += ecu(XCP_MTA, ECU_AT_ROW, 4) + ecu(XCP_DOWNLOAD, 3, *le32(1234))               # element ...
+    s += burst(20, 833) + ecu(XCP_DISCONNECT) + burst(20, 833)                          # ... then DISCONNECT
+    s += ecu(XCP_CONNECT) + ecu(XCP_UNLOCK, 0) + ecu(XCP_UNLOCK, 1)
+    s += ecu(XCP_MTA, ECU_AT_UMAX, 0) + ecu(XCP_BLOCK, 1, *le32(-5), *le32(1))        # a refused block ...
+    s += ecu(XCP_CMD, 0, XCP_CODES.index(0xFD)) + ecu(XCP_MTA, ECU_AT_KP, 0) + ecu(XCP_DOWNLOAD, 1, 0, 1)  # ... a half value
+    s += ecu(XCP_DAQ, 0, 1, 1, ECU_AT_MEAS, 1, ECU_AT_MEAS, 3, ECU_AT_MEAS, 0, 2, ECU_AT_MEAS, 3,
+             ECU_AT_MEAS, 2, ECU_AT_MEAS, 1, 1)
+    s += burst(60, 833) + bytes([OP_CHECK])                                             # DAQ at the steps
+    s += ecu(XCP_CONNECT) + ecu(XCP_CMD, 2, XCP_CODES.index(0xF8), 0, 1)               # locked again: a seed,
+    s += ecu(XCP_CMD, 5, XCP_CODES.index(0xF7), 4, 1, 2, 3, 4)                          # a wrong key
+    s += ecu(XCP_CONNECT) + ecu(XCP_UNLOCK, 0)                                          # refused: the delay
+    s += ecu(XCP_TIME, 0x40, 0x42, 6) + bytes([OP_CHECK]) + ecu(XCP_UNLOCK, 0)          # 1.09 s on: opens
+    s += ecu(XCP_MTA, ECU_AT_KDX, 0) + ecu(XCP_DOWNLOAD, 3, *le32(7)) + bytes([OP_CHECK])
     s += burst(116, 833) + bytes([OP_CHECK])
     return bytes(s)
 

@@ -1,7 +1,9 @@
 """`make fuzz`: build the fuzz target, run libFuzzer for a while, measure line coverage, report.
 
-The target fuzzes the CAN frame handlers and the crank/cam decoder, and the XCP slave
-(dg_fuzz_xcp.c: its command packets, commits and DAQ events).
+The target fuzzes the CAN frame handlers and the crank/cam decoder, and the XCP slave: the ECU's
+own, as XcpCmd frames through dg_comm_rx mixed with the engine's traffic (teeth, cam, sensors, the
+telegraph), and a second one over the harness's guarded memory whose commits are checked against a
+model of the rule (dg_fuzz_xcp*.c).
 
 Run from the repository root (``python firmware/fuzz/run.py --seconds 600``). Steps:
 
@@ -38,8 +40,10 @@ OUT = ROOT / "build" / "fuzz"
 # whose line coverage is reported: the firmware's sources and its internal headers (the governor's laws)
 FILES = tuple(sorted(p.name for p in (ROOT / "firmware" / "src").glob("dg_*.[ch]")))
 FINDING_PREFIXES = ("crash-", "timeout-", "oom-", "leak-", "slow-unit-")
+# DG_XCP_LINK_OFFSET: XCP addresses are offsets from the ELF header (as in the host module), the same in
+# every process whatever the address-space randomisation: an input means the same XCP traffic every time
 FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-pedantic", "-g",
-         "-fno-omit-frame-pointer"]
+         "-fno-omit-frame-pointer", "-DDG_XCP_LINK_OFFSET"]
 SANITIZE = ["-O1", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all"]
 COVERAGE = ["-O0", "-fprofile-instr-generate", "-fcoverage-mapping", "-DDG_FUZZ_COVERAGE=1"]
 
@@ -233,9 +237,10 @@ def main(argv: list[str] | None = None) -> int:
         if st.get("not_recovered"):
             print(f"fuzz: {st['not_recovered']} inputs after which governing did not resume (not asserted)")
         if st.get("xcp_frames"):
-            print(f"fuzz: XCP: {st['xcp_frames']} command packets through dg_xcp_rx ({st.get('xcp_positive', 0)} "
-                  f"answered positively, {st.get('xcp_refused', 0)} refused), {st.get('xcp_commits', 0)} commits that "
-                  f"wrote memory, {st.get('xcp_dtos', 0)} DAQ packets")
+            print(f"fuzz: XCP: {st['xcp_frames']} command packets ({st.get('xcp_ecu_frames', 0)} of them XcpCmd frames "
+                  f"through dg_comm_rx to the ECU's slave, among the engine's; the rest to the harness's), "
+                  f"{st.get('xcp_positive', 0)} answered positively, {st.get('xcp_refused', 0)} refused; the harness's "
+                  f"slave: {st.get('xcp_commits', 0)} commits that wrote memory, {st.get('xcp_dtos', 0)} DAQ packets")
     print("fuzz: line coverage (replay of the final corpus, llvm-cov; build/fuzz/coverage.txt):")
     for name, n, missed in rows:
         print(f"  {name:<16} {100.0 * (n - missed) / max(n, 1):5.1f} %  ({n - missed} of {n} lines)")

@@ -8,6 +8,7 @@ loop: the same LLVMFuzzerTestOneInput run once per file); skipped where clang is
 from __future__ import annotations
 
 import importlib.util
+import re
 import shutil
 import subprocess
 import sys
@@ -133,6 +134,31 @@ def test_the_xcp_seed_drives_the_slave(replay, tmp_path):
     st = run.read_stats(stats)
     assert st["xcp_frames"] > 40 and st["xcp_positive"] > 20 and st["xcp_refused"] >= 5
     assert st["xcp_commits"] >= 2 and st["xcp_dtos"] == 6
+
+
+@needs_clang
+def test_the_xcp_commit_check_is_a_finding(replay):
+    # pretend every staged object may commit: the seed's half-written objects must make the check abort
+    proc = _replay(replay("-DDG_FUZZ_XCP_MODEL_FIRES=1"), CORPUS / "xcp-session.bin")
+    assert proc.returncode != 0
+    assert "invariant violated: XCP: the commit wrote other than the objects staged whole or released" in proc.stderr
+
+
+@needs_clang
+def test_the_ecu_xcp_seed_drives_the_ecus_slave_among_the_engine_frames(replay):
+    """XcpCmd frames through dg_comm_rx between the teeth: a row switched at a step, a half row
+    dropped at DISCONNECT, a refused block's frame dropped, DAQ at the steps, a wrong key delaying the
+    next unlock; then the clean stream governs on the released calibration."""
+    proc = _replay(replay(), CORPUS / "xcp-ecu-session.bin", trace=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("dg_fuzz: the ECU's XCP slave:"))
+    def number(label: str) -> int:
+        return int(re.search(label + r" (\d+)", line).group(1))
+
+    assert int(re.search(r"slave: (\d+) frames", line).group(1)) >= 50
+    assert number("wrong keys") == 1 and number("delayed") == 1 and number("calibration switches") == 2
+    assert number("DAQ packets") > 0 and number("block frames dropped") == 1
+    assert "clean stream: governed from control step" in proc.stderr
 
 
 @needs_clang

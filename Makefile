@@ -136,10 +136,11 @@ FAULTS ?=
 budget: $(ELF) $(HOST) $(DESIGN)
 	$(DG) budget --scenarios $(SCENARIOS) $(if $(FAULTS),--faults "$(FAULTS)") $(if $(filter 0,$(ENFORCE)),--no-enforce) --out build/budget
 
-## fuzz: libFuzzer over the CAN frame handlers and the crank/cam decoder (firmware/fuzz/), for
-## FUZZ_SECONDS, then the line coverage of the firmware from a replay of the corpus; fails on a
-## finding (in build/fuzz/). FUZZ_RECOVERY=0 drops the assertion that governing resumes after the
-## fuzzed input. Installs Debian's clang, llvm and libclang-rt-dev when missing.
+## fuzz: libFuzzer over the CAN frame handlers, the crank/cam decoder and the XCP slave (XcpCmd frames
+## mixed with the engine's traffic through dg_comm_rx, and a second slave over guarded memory;
+## firmware/fuzz/), for FUZZ_SECONDS, then the line coverage of each firmware file from a replay of the
+## corpus; fails on a finding (in build/fuzz/). FUZZ_RECOVERY=0 drops the assertion that governing
+## resumes after the fuzzed input. Installs Debian's clang, llvm and libclang-rt-dev when missing.
 FUZZ_SECONDS ?= 600
 FUZZ_RECOVERY ?= 1
 fuzz: $(GEN_STAMP) $(XCP_SECRET)

@@ -135,6 +135,7 @@ void dg_isr_can(void)
     }
     (void)DG_CAN_MB(DG_CAN_MB_RX, 0U); /* reading CS then the timer unlocks the buffer */
     DG_CAN_IFRL = 1UL << DG_CAN_MB_RX;
+    dg_xcp_stir(&dg_b_comm.xcp, DG_STM_CNT); /* the free-running timer at the frame: the XCP seeds' pool */
     n = dg_comm_rx(&dg_b_comm, &dg_b_ecu, id, d, 8U, tx);
     can_tx(tx, n);
 }

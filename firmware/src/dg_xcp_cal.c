@@ -1,5 +1,6 @@
-/* dieselgov firmware: the XCP slave's calibration staging (see dg_xcp.h): DOWNLOAD, DOWNLOAD_NEXT
- * and the commit at the control step boundary.
+/* dieselgov firmware: the XCP slave's calibration writes (see dg_xcp.h): DOWNLOAD and DOWNLOAD_NEXT,
+ * the checks of their frames and the bytes they stage; the stage itself, what the master's moves do
+ * to it and the commit at the control step boundary are in dg_xcp_stage.c. The rules of both:
  *
  * The unit of a commit is the object (dg_xcp_obj_t: a value, or an array such as a table's gain row):
  * nothing of an object reaches memory until it is staged whole, or until the master has clearly

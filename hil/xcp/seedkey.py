@@ -39,7 +39,7 @@ _loaded: dict[str, ctypes.CDLL] = {}
 
 
 class SeedKeyError(ValueError):
-    """The library refused the seed (its result code named), or could not be built."""
+    """The library refused the seed (its result code named)."""
 
 
 def _digest(cc: str, header: Path) -> str:
@@ -54,11 +54,23 @@ def library() -> Path:
     """The seed&key library for the secret in force, built if needed: ``build/xcp/libdg_seednkey.so``
     (the name a CANape or pyxcp configuration points to) is a copy of the build returned here,
     ``libdg_seednkey-<digest>.so``, whose name changes with its inputs (a process that loaded one
-    library keeps it: the dynamic loader caches by name)."""
-    header = secret.header()
+    library keeps it: the dynamic loader caches by name).
+
+    Raises
+    ------
+    hil.host.build.BuildError
+        If the secret is malformed (:class:`hil.xcp.secret.SecretError`'s message), no compiler is
+        there or the library does not compile.
+    """
+    from hil.host.build import BuildError
+
+    try:
+        header = secret.header()
+    except secret.SecretError as exc:
+        raise BuildError(str(exc)) from None
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
-        raise SeedKeyError(f"C compiler {cc!r} not found: install gcc (apt-get install gcc) or set CC")
+        raise BuildError(f"C compiler {cc!r} not found: install gcc (apt-get install gcc) or set CC")
     built = LIBRARY.with_name(f"libdg_seednkey-{_digest(cc, header)[:16]}.so")
     with _lock:
         if not built.is_file():
@@ -67,7 +79,7 @@ def library() -> Path:
                    *map(str, SOURCES), "-o", str(tmp)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
-                raise SeedKeyError(f"building the seed&key library failed:\n{proc.stderr}")
+                raise BuildError(f"building the seed&key library failed:\n{proc.stderr}")
             os.replace(tmp, built)
         if not LIBRARY.is_file() or LIBRARY.read_bytes() != built.read_bytes():
             tmp = LIBRARY.with_suffix(f".tmp{os.getpid()}")

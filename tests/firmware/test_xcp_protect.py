@@ -364,3 +364,30 @@ def test_a_full_length_block_may_end_inside_an_element(firmware):
     assert out[-1] == b"\xff" and s.commit() == 0  # 31.5 elements
     assert s.ok(0xF0, 4, *data[252:])
     assert s.commit() == 1 and s.mem(0x40001000, 256) == data
+
+
+def test_an_object_a_block_completed_waits_for_the_blocks_last_frame(slave):
+    slave.connect()
+    data = le("hhhhII", 1, 2, 3, 4, 50, 60)   # I16 whole, then two of U32's three elements
+    slave.set_mta(I16)
+    assert slave.rx(0xF0, 16, *data[:6]) == b""
+    assert slave.rx(0xEF, 10, *data[6:12]) == b""
+    assert slave.commit() == 0                 # I16 is whole, but its block is open
+    assert slave.rx(0xEF, 4, *data[12:]) == b"\xff"
+    assert slave.commit() == 1 and slave.mem(I16, 8) == bytes(data[:8]) and slave.mem(U32, 12) == bytes(12)
+    assert slave.rx(0xFC) == bytes([0xFE, 0])  # SYNCH: nothing incomplete, the row stays in writing
+    slave.set_mta(U32 + 8)
+    slave.ok(0xF0, 4, *le("I", 70))            # the rest of U32
+    assert slave.commit() == 1 and slave.mem(U32, 12) == bytes(le("III", 50, 60, 70))
+
+
+def test_synch_drops_an_incomplete_element_and_the_row_goes_on(slave):
+    slave.connect()
+    slave.set_mta(U32)
+    slave.ok(0xF0, 6, *le("I", 5), 1, 0)       # an element and half of the next
+    assert slave.rx(0xFC) == bytes([0xFE, 0])  # the master lost an answer: SYNCH
+    assert slave.x.st_len == 4 and slave.x.stage_dropped == 2
+    slave.set_mta(U32 + 4)                     # it sets the MTA where the whole elements end, and repeats
+    slave.ok(0xF0, 6, *le("I", 6), 7, 0)
+    slave.ok(0xF0, 2, 0, 0)
+    assert slave.commit() == 1 and slave.mem(U32, 12) == bytes(le("III", 5, 6, 7))

@@ -68,3 +68,34 @@ def test_the_library_refuses_what_it_cannot_unlock():
         key_for(2, b"\x01\x02\x03\x04")
     with pytest.raises(SeedKeyError, match="seed length"):
         key_for(1, b"\x01\x02\x03")
+
+
+def test_a_bad_secret_stops_a_build_with_one_line(tmp_path):
+    """The host build (and so every command that loads the firmware) refuses a missing secret file with
+    one line naming the variable, exit 2, and touches no build output."""
+    env = dict(os.environ, DIESELGOV_XCP_SECRET=str(tmp_path / "missing.hex"))
+    proc = subprocess.run([str(ROOT / ".venv" / "bin" / "python"), "-m", "hil.host.build"], cwd=ROOT, env=env,
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.count("\n") == 1 and "DIESELGOV_XCP_SECRET names" in proc.stderr
+
+
+def test_the_library_has_the_asam_entry_points():
+    import ctypes
+
+    from hil.xcp.seedkey import library
+
+    lib = ctypes.CDLL(str(library()))
+    priv = ctypes.c_uint8(0)
+    assert lib.XCP_GetAvailablePrivileges(ctypes.byref(priv)) == 0 and priv.value == 0x05
+    f = lib.XCP_ComputeKeyFromSeed
+    f.restype = ctypes.c_uint32
+    f.argtypes = [ctypes.c_uint8, ctypes.c_uint8, ctypes.c_char_p, ctypes.POINTER(ctypes.c_uint8), ctypes.c_char_p]
+    key, n = ctypes.create_string_buffer(8), ctypes.c_uint8(3)
+    assert f(1, 4, b"\x01\x02\x03\x04", ctypes.byref(n), key) == 3  # room for 3 bytes: too small
+    n.value = 8
+    assert f(1, 4, b"\x01\x02\x03\x04", ctypes.byref(n), key) == 0 and n.value == 4
+    # only the symbols of the ASAM interface are exported: the key function's internals are hidden
+    out = subprocess.run(["nm", "-D", "--defined-only", str(library())], capture_output=True, text=True).stdout
+    exported = {line.split()[-1] for line in out.splitlines() if " T " in line}
+    assert exported == {"XCP_GetAvailablePrivileges", "XCP_ComputeKeyFromSeed"}

@@ -78,8 +78,11 @@ def _load() -> bytes:
             os.link(tmp, DEV_SECRET)  # the first writer wins: concurrent builds share one secret
         except FileExistsError:
             pass
+        except OSError:  # a file system without hard links: the rename, unless another build was first
+            if not DEV_SECRET.exists():
+                os.replace(tmp, DEV_SECRET)
         finally:
-            tmp.unlink()
+            tmp.unlink(missing_ok=True)
     return _parse(DEV_SECRET.read_text(), str(DEV_SECRET))
 
 

@@ -102,6 +102,8 @@ def test_the_firmwares_key_is_xtea_under_the_build_secret(firmware):
         for res in (1, 4):
             assert lib.dg_xcp_key(seed, 4, res, out) == 4
             assert bytes(out) == model_key(words, seed, res) == key_for(res, seed)
+        res = i % 256  # any resource byte (the library itself unlocks CAL_PAG and DAQ only)
+        assert lib.dg_xcp_key(seed, 4, res, out) == 4 and bytes(out) == model_key(words, seed, res)
 
 
 # --- seeds -------------------------------------------------------------------------------------------------

@@ -99,3 +99,15 @@ def test_the_library_has_the_asam_entry_points():
     out = subprocess.run(["nm", "-D", "--defined-only", str(library())], capture_output=True, text=True).stdout
     exported = {line.split()[-1] for line in out.splitlines() if " T " in line}
     assert exported == {"XCP_GetAvailablePrivileges", "XCP_ComputeKeyFromSeed"}
+
+
+def test_the_development_default_is_drawn_once_and_kept(tmp_path, monkeypatch):
+    from hil.xcp import secret
+
+    monkeypatch.delenv(secret.ENV, raising=False)
+    monkeypatch.setattr(secret, "SECRET_DIR", tmp_path / "xcp")
+    monkeypatch.setattr(secret, "DEV_SECRET", tmp_path / "xcp" / "dev-secret.hex")
+    first = secret.secret_words()
+    assert (tmp_path / "xcp" / "dev-secret.hex").stat().st_mode & 0o077 == 0  # readable by its owner only
+    assert secret.secret_words() == first and any(first)
+    assert sorted(p.name for p in (tmp_path / "xcp").iterdir()) == ["dev-secret.hex"]  # no temporary left

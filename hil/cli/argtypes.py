@@ -123,6 +123,20 @@ def gains_file(text: str) -> Path | None:
     return path
 
 
+def a2l_file(text: str) -> Path:
+    """An existing A2L file (``NAME.a2l``), read and never written."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not an A2L file")
+    if path.suffix.lower() != ".a2l":
+        raise argparse.ArgumentTypeError(f"{text}: an A2L file's name ends in .a2l (`dieselgov a2l --out FILE.a2l` "
+                                         "writes one)")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"A2L file {text} does not exist; write it with `dieselgov a2l --out {text}`, "
+                                         "or leave out --a2l for the host module's (made when missing or stale)")
+    return path
+
+
 def design_path(text: str) -> Path:
     """A design file that may not exist yet (the command identifies one, or says how): not a folder."""
     path = Path(text)

@@ -139,11 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="write NAME (physical units; V,V.. for an array) at T s (repeatable), e.g. cal.pid_kp=0.8@1.0")
     xc.add_argument("--daq", default="", metavar="NAME,..",
                     help="measurements to record at every control step (DAQ, event channel 0), e.g. meas.x,meas.u")
-    xc.add_argument("--a2l", type=Path, default=None, metavar="FILE",
-                    help="the A2L giving the names (default build/a2l/dg_ecu_host.a2l, written when missing or stale)")
+    xc.add_argument("--a2l", type=t.a2l_file, default=None, metavar="FILE",
+                    help="an A2L giving the names, read only (default build/a2l/dg_ecu_host.a2l, written when missing "
+                         "or stale)")
     xc.add_argument("--scenario", default="load_step", help="the SIL run's scenario (default load_step)")
     xc.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC")
-    xc.add_argument("--out", type=Path, default=Path("build/xcp"), help="where the DAQ record goes (default build/xcp)")
+    xc.add_argument("--out", type=t.output_folder, default=Path("build/xcp"),
+                    help="where the DAQ record goes (default build/xcp)")
     seed(xc)
     tu = sub.add_parser("tune", help="tune the PID (PID-T) and the gain-scheduled PID (PID-GS) over closed loops; "
                                      "write a new design file with their gains")

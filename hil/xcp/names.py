@@ -3,13 +3,24 @@
 The names, layouts, conversions and ranges are those of the render context's calibration page
 (``codegen/calpage.py``, the A2L's source); the addresses are the ELF's symbols plus the object's
 offset, as in the A2L. ``raw = round(physical x 2^frac)``.
+
+The limits an engineer is shown (``dieselgov xcp --list``), the ones :meth:`Entry.pack` applies and
+the A2L's LOWER_LIMIT / UPPER_LIMIT are one pair of doubles: the raw write range over 2^frac,
+rounded inward where a double cannot hold it exactly (:func:`physical_limits`, the A2L's own
+rounding), printed as the shortest text that reads back as the same double (:func:`limit_text`,
+the A2L's). Both ends are inclusive: the value printed as the largest is accepted, anything above
+it refused, as the slave accepts exactly the raw range.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import struct
+import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,25 +47,75 @@ class Entry:
     def code(self, little: bool) -> str:
         return ("<" if little else ">") + str(self.count) + FORMATS[self.ctype]
 
+    @property
+    def lower(self) -> float:
+        """The smallest physical value (the A2L's LOWER_LIMIT)."""
+        return physical_limits(self.raw_min, self.raw_max, self.frac)[0]
+
+    @property
+    def upper(self) -> float:
+        """The largest physical value (the A2L's UPPER_LIMIT)."""
+        return physical_limits(self.raw_min, self.raw_max, self.frac)[1]
+
+    def range_text(self) -> str:
+        """``[lower, upper] unit``, each end as the A2L writes it (inclusive)."""
+        return f"[{limit_text(self.lower)}, {limit_text(self.upper)}]" + (f" {self.unit}" if self.unit else "")
+
+    def _finite(self, values) -> list[float]:
+        out = []
+        for v in values:
+            try:
+                x = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{self.name} = {v!r} is not a number") from None
+            if not math.isfinite(x):
+                raise ValueError(f"{self.name} = {v!r} is not a finite number: give one in {self.range_text()}")
+            out.append(x)
+        return out
+
     def to_raw(self, values) -> list[int]:
-        return [int(round(float(v) * 2.0**self.frac)) for v in values]
+        """Physical values as raw integers (``round(v x 2^frac)``); refuses nan, inf and non-numbers."""
+        return [int(round(x * 2.0**self.frac)) for x in self._finite(values)]
 
     def to_physical(self, raws) -> list[float]:
         return [r / 2.0**self.frac for r in raws]
 
     def pack(self, values, *, little: bool) -> bytes:
-        """Physical values to the bytes the slave stores; refuses a value outside the write range."""
-        raws = self.to_raw(values)
-        if len(raws) != self.count:
-            raise ValueError(f"{self.name} holds {self.count} values, {len(raws)} given")
-        for v, r in zip(values, raws):
+        """Physical values to the bytes the slave stores; refuses a value outside [lower, upper]
+        (inclusive, as :meth:`range_text` shows it), a non-finite one and a wrong count."""
+        values = list(values)
+        xs = self._finite(values)
+        if len(xs) != self.count:
+            raise ValueError(f"{self.name} holds {self.count} value{'s' if self.count != 1 else ''}, {len(xs)} given"
+                             + (" (V,V,.. for an array)" if self.count > 1 else ""))
+        lo, hi = self.lower, self.upper
+        for v, x in zip(values, xs):
+            if not lo <= x <= hi:
+                unit = f" {self.unit}" if self.unit else ""
+                raise ValueError(f"{self.name} = {v}{unit} is outside its range {self.range_text()}")
+        raws = self.to_raw(xs)
+        for v, r in zip(values, raws):  # [lower, upper] lies inside the raw range: a guard, not a second rule
             if not self.raw_min <= r <= self.raw_max:
-                raise ValueError(f"{self.name} = {v} {self.unit} is outside its range "
-                                 f"[{self.raw_min / 2**self.frac:.6g}, {self.raw_max / 2**self.frac:.6g}] {self.unit}")
+                raise ValueError(f"{self.name} = {v} rounds to raw {r}, outside [{self.raw_min}, {self.raw_max}]")
         return struct.pack(self.code(little), *raws)
 
     def unpack(self, data: bytes, *, little: bool) -> list[float]:
         return self.to_physical(struct.unpack(self.code(little), data))
+
+
+def physical_limits(raw_min: int, raw_max: int, frac: int) -> tuple[float, float]:
+    """The physical ends of the raw range [raw_min, raw_max] of Q format ``frac``, as doubles
+    inside that range (rounded inward when inexact): the A2L's LOWER_LIMIT and UPPER_LIMIT."""
+    from codegen.a2l import _frac_float
+
+    return _frac_float(int(raw_min), int(frac), +1), _frac_float(int(raw_max), int(frac), -1)
+
+
+def limit_text(x: float) -> str:
+    """A limit as the A2L writes it: the shortest text that reads back as the same double."""
+    from codegen.a2l import _num
+
+    return _num(float(x))
 
 
 def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
@@ -74,6 +135,24 @@ def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
     if missing:
         raise ValueError(f"{elf}: no symbol {', '.join(missing)}: rebuild it (make build)")
     return out
+
+
+@contextlib.contextmanager
+def _stderr_captured():
+    """What pya2ldb's C++ AML parser writes to the process's stderr (its errors on a broken A2L), kept
+    off the terminal: yields the list its lines are put in when the block ends."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    with tempfile.TemporaryFile(mode="w+b") as buf:
+        saved = os.dup(2)
+        os.dup2(buf.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            buf.seek(0)
+            lines.extend(buf.read().decode("utf-8", "replace").splitlines())
 
 
 class CalMap:
@@ -122,9 +201,18 @@ class CalMap:
 
         self = cls.__new__(cls)
         self.entries = {}
-        with _captured() as problems:
-            session = pya2l.import_a2l(str(path), in_memory=True, encoding="latin-1", loglevel="WARN",
-                                       progress_bar=False)
+        if Path(path).suffix.lower() != ".a2l":  # pya2ldb would read NAME.a2l instead of a NAME without one
+            raise A2lError(f"{path}: an A2L file's name ends in .a2l")
+        head = Path(path).read_bytes()[:1 << 20]
+        if b"\0" in head or b"/begin PROJECT" not in head:  # before pya2ldb, which logs to stderr on such a file
+            raise A2lError(f"{path}: not an A2L file (no /begin PROJECT in its text); `dieselgov a2l` writes one")
+        with _captured() as problems, _stderr_captured() as said:
+            try:
+                session = pya2l.import_a2l(str(path), in_memory=True, encoding="latin-1", loglevel="WARN",
+                                           progress_bar=False)
+            except Exception as exc:  # pya2ldb's parser raises RuntimeError and others on a file it cannot read
+                why = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__)
+                raise A2lError(f"{path}: not an A2L file pya2ldb reads ({why}); `dieselgov a2l` writes one") from None
             try:
                 for c in session.query(model.Characteristic).all():
                     ch = inspect.Characteristic(session, c.name)
@@ -144,8 +232,12 @@ class CalMap:
                     self.entries[m.name] = Entry(m.name, int(mm.ecuAddress), ctype, FORMAT_SIZES[ctype], 1, f,
                                                  mm.physUnit or "", int(round(mm.lowerLimit * 2**f)),
                                                  int(round(mm.upperLimit * 2**f)), False, mm.longIdentifier or "")
+            except (KeyError, AttributeError, TypeError, ValueError) as exc:
+                raise A2lError(f"{path}: does not describe this firmware's calibration ({type(exc).__name__}: {exc}); "
+                               "`dieselgov a2l` writes the A2L of the build") from None
             finally:
                 session.close()
+        problems = problems + [ln.strip() for ln in said if ln.strip()]
         if problems:
             raise A2lError(f"{path}: pya2ldb: " + "; ".join(dict.fromkeys(problems)))
         return self

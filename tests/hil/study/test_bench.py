@@ -95,24 +95,32 @@ def test_an_interrupted_run_leaves_the_old_folder_intact(tmp_path, monkeypatch, 
 
 
 def test_an_interrupted_sil_command_leaves_the_old_results_intact(tmp_path, monkeypatch):
-    """The reported case: interrupted while writing metrics.md, after the new traces were written."""
+    """The reported case: interrupted while writing metrics.md, after the new traces were written.
+
+    What was written before the interrupt is read from the new folder at that moment: a list of the
+    writes that went through a patched ``hil.files.write_atomic`` depended on whether the module
+    writing the MDF4 trace had bound it before the patch (imported by an earlier test) or after
+    (this test alone), so the test passed in the suite and failed on its own."""
     out = tmp_path / "sil"
     out.mkdir()
     (out / "metrics.md").write_text("old metrics")
     (out / "DOLMMPC_first_loading_trace.csv").write_text("old trace")
     before = tree(out)
     real = hil.files.write_atomic
-    written = []
+    seen = {}
 
     def interrupted(path, write):
         if path.name == "metrics.md":
+            seen["folder"] = path.parent
+            seen["names"] = sorted(p.name for p in path.parent.iterdir())
             raise KeyboardInterrupt
-        written.append(path.name)
         return real(path, write)
 
     monkeypatch.setattr(hil.files, "write_atomic", interrupted)
     assert main(SIL + ["--out", str(out)]) == 130
-    assert written == ["DOLMMPC_steady_trace.csv"]  # the new trace was written (into the new folder) ...
+    # the new traces were written, into the new folder beside --out ...
+    assert seen["folder"].parent == out.parent and seen["folder"] != out
+    assert seen["names"] == ["DOLMMPC_steady_trace.csv", "DOLMMPC_steady_trace.mf4"]
     assert tree(out) == before and beside(out) == []  # ... and the old results are as they were
 
 

@@ -79,16 +79,18 @@ def _exchange(a: Path, b: Path) -> bool:
 
 @contextlib.contextmanager
 def _interrupts_deferred() -> Iterator[None]:
-    """Hold Ctrl-C (SIGINT) for the few system calls of a swap (main thread only)."""
+    """Hold Ctrl-C (SIGINT) and SIGTERM for the few system calls of a swap (main thread only); one
+    that came meanwhile is raised as KeyboardInterrupt after it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     caught: list = []
-    old = signal.signal(signal.SIGINT, lambda *a: caught.append(a))
+    old = {s: signal.signal(s, lambda *a: caught.append(a)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
         if caught:
             raise KeyboardInterrupt
 

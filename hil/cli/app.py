@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import sys
+import threading
 
 from controllers.config import DesignError
 from controllers.registry import ALL_NAMES, ECU_GOVERNORS
@@ -414,6 +417,29 @@ def main(argv: list[str] | None = None) -> int:
     reaches the user unless DIESELGOV_TRACEBACK=1."""
     args = build_parser().parse_args(argv)
     prog = f"dieselgov {args.command}"
+    with _sigterm_as_interrupt():
+        return _run(prog, args)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (``kill``, a cancelled CI job) raises KeyboardInterrupt as Ctrl-C does, so that every
+    command cleans up the same way (a temporary output folder removed, the old results kept)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(prog: str, args) -> int:
     try:
         return COMMANDS[args.command](args)
     except KeyboardInterrupt:

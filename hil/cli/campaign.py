@@ -3,13 +3,8 @@ parses and prints; :mod:`hil.campaign` runs, stores and reports."""
 
 from __future__ import annotations
 
-import signal
 import sys
 from pathlib import Path
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def cmd_campaign(args) -> int:
@@ -20,8 +15,7 @@ def cmd_campaign(args) -> int:
     spec = prepare(args.spec, out, resume=args.resume, runs=args.runs)
     print(f"campaign {spec.name}: {spec.runs} variants x {len(spec.governors)} governors = "
           f"{spec.runs * len(spec.governors)} runs ({spec.transport}, {spec.scenario}) into {out}")
-    previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops it as Ctrl-C does: cleanly
-    try:
+    try:  # SIGTERM (`kill`) stops it as Ctrl-C does (hil.cli.app): cleanly
         o = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
     except KeyboardInterrupt:
         from hil.campaign.execute import done_ids
@@ -29,8 +23,6 @@ def cmd_campaign(args) -> int:
         print(f"dieselgov campaign: interrupted with {len(done_ids(out))} of {spec.runs * len(spec.governors)} runs "
               f"in {out}; `dieselgov campaign {args.spec} --out {out} --resume` continues", file=sys.stderr)
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     if o.skipped:
         print(f"resumed: {o.skipped} runs already done, skipped")
     if o.ran:

@@ -135,8 +135,12 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     buses: list[can.BusABC] = [plant_bus]
     notifier = None
     frame_log = None
+    closed = []
 
-    def close() -> None:
+    def close() -> None:  # once: the loop closes the governor, an interrupt before the loop began closes here
+        if closed:
+            return
+        closed.append(True)
         try:
             if notifier is not None:
                 notifier.stop()
@@ -170,8 +174,12 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             raise
     if profile is not None:
         gov.profile = profile
-    res = run_loop(gov, controller, scenario, seed, params=params, expect=exp, limits=limits, preroll=preroll,
-                   recorder=recorder, profile=profile)
+    try:  # an interrupt (Ctrl-C, SIGTERM) before the loop's own clean-up began: the buses shut down all the same
+        res = run_loop(gov, controller, scenario, seed, params=params, expect=exp, limits=limits, preroll=preroll,
+                       recorder=recorder, profile=profile)
+    except BaseException:
+        close()
+        raise
     if profile is not None:  # the frames' encoding is inside the governor's inputs
         profile["governor: sensor view in"] -= profile.get("plant node: frames encoded", 0.0)
     e = node.ecu

@@ -9,11 +9,12 @@ bounded and an interrupt loses at most the batches in flight. A resume reads the
 files there and submits only the others; a run that failed is a row with its error (it is not run
 again on resume: it is a result, and ``dieselgov replay`` reruns it).
 
-The campaign folder::
+The campaign folder (written once the cluster is reached: a campaign file, a folder or a scheduler
+refused leaves nothing behind)::
 
     DIR/spec.toml          the campaign file, as run (a resume must be given the same one)
     DIR/campaign.json      the command line's changes to it ({"runs": N} from --runs)
-    DIR/results/*.parquet  one file per batch, one row per run
+    DIR/results/*.parquet  one file per batch, one row per run, one schema (hil.campaign.results)
     DIR/traces/            per-run trace CSVs (keep_traces = true only)
     DIR/report.md, *.png   the report (hil.campaign.report)
 """
@@ -21,7 +22,7 @@ The campaign folder::
 from __future__ import annotations
 
 import contextlib
-import hashlib
+import dataclasses
 import json
 import math
 import os
@@ -30,59 +31,15 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from hil.campaign.results import done_ids, read_results, results_dir, write_batch  # noqa: F401 (re-exported)
 from hil.campaign.spec import CampaignError, CampaignSpec, load_spec, with_runs
-from hil.files import write_atomic, write_text
+from hil.files import write_text
 
 SCHEDULER_ENV = "DIESELGOV_SCHEDULER"
+CONNECT_TIMEOUT_S = 30.0  # to reach an existing scheduler
 SPEC_NAME = "spec.toml"
 OVERRIDES_NAME = "campaign.json"  # what the command line changed: {"runs": N}
 TARGET_TASK_RUNS = 50  # runs per task at most (a 20 s firmware run is about 0.3 s: tasks of ~15 s)
-
-
-def results_dir(out: Path) -> Path:
-    return Path(out) / "results"
-
-
-def done_ids(out: Path) -> set[str]:
-    """The run ids already in the results (a file being written is under a temporary name)."""
-    import pyarrow.parquet as pq
-
-    ids: set[str] = set()
-    for f in sorted(results_dir(out).glob("*.parquet")):
-        ids.update(pq.read_table(f, columns=["run_id"]).column("run_id").to_pylist())
-    return ids
-
-
-def read_results(out: Path):
-    """Every result row of the campaign in ``out`` as one pyarrow Table, sorted by run id (a run
-    found twice is an error: resumes never write one twice)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    files = sorted(results_dir(out).glob("*.parquet"))
-    if not files:
-        raise CampaignError(f"{out}: no results (run `dieselgov campaign SPEC --out {out}` first)")
-    table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="permissive")
-    ids = table.column("run_id").to_pylist()
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})[:5]
-        raise CampaignError(f"{out}: run ids found twice in the results: {', '.join(dup)}")
-    return table.take(pa.compute.sort_indices(table, [("run_id", "ascending")]))
-
-
-def write_batch(out: Path, rows: list[dict]) -> Path:
-    """One batch's rows as a Parquet file, written whole or not at all."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    keys: dict[str, None] = {}
-    for r in rows:
-        keys.update(dict.fromkeys(r))
-    cols = {k: [r.get(k) for r in rows] for k in keys}
-    table = pa.table(cols)
-    name = hashlib.sha1(",".join(r["run_id"] for r in rows).encode()).hexdigest()[:12]
-    path = results_dir(out) / f"batch-{rows[0]['run_id']}-{name}.parquet"
-    return write_atomic(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
@@ -94,25 +51,56 @@ def batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
 
 
 def prepare(spec_path: Path, out: Path, *, resume: bool, runs: int | None = None) -> CampaignSpec:
-    """Validate the spec and the folder: a new campaign needs an empty results folder, a resume
-    the same campaign file as the one it continues (``runs`` may grow on a resume: more variants)."""
+    """Validate the spec and the folder, writing nothing: a new campaign needs an empty results
+    folder, a resume the same campaign file as the one it continues (``runs`` may grow on a resume:
+    more variants). :func:`run_campaign` writes the folder once the cluster is reached."""
     spec = load_spec(spec_path)
     out = Path(out)
-    text = Path(spec_path).read_text(encoding="utf-8")
+    text = Path(spec_path).read_text(encoding="utf-8")  # load_spec read it: UTF-8
     saved = out / SPEC_NAME
     have = list(results_dir(out).glob("*.parquet"))
     if have and not resume:
         raise CampaignError(f"{out} already holds {len(have)} result file(s): --resume to continue that campaign, "
                             "or another --out")
-    if saved.exists() and resume and saved.read_text(encoding="utf-8") != text:
+    if saved.exists() and resume and _read_text(saved) != text:
         raise CampaignError(f"{out}/{SPEC_NAME} differs from {spec_path}: a resume continues the same campaign file")
-    if runs is None and resume and (out / OVERRIDES_NAME).exists():
-        runs = json.loads((out / OVERRIDES_NAME).read_text()).get("runs")
+    if runs is None and resume:
+        runs = _saved_runs(out)
     if runs is not None:
         spec = with_runs(spec, runs)
-    write_text(saved, text)
+    if resume and have:
+        done_ids(out)  # every result file readable before anything runs
+    return dataclasses.replace(spec, text=text)
+
+
+def write_folder(spec: CampaignSpec, out: Path) -> None:
+    """The campaign folder's own files: the campaign file as run and the command line's changes."""
+    out = Path(out)
+    write_text(out / SPEC_NAME, spec.text)
     write_text(out / OVERRIDES_NAME, json.dumps({"runs": spec.runs}) + "\n")
-    return spec
+    results_dir(out).mkdir(parents=True, exist_ok=True)
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise CampaignError(f"{path}: not a UTF-8 text file: not a campaign folder's") from None
+
+
+def _saved_runs(out: Path) -> int | None:
+    """The runs the command line gave the campaign in ``out`` (its campaign.json), if any."""
+    path = Path(out) / OVERRIDES_NAME
+    if not path.exists():
+        return None
+    try:
+        runs = json.loads(_read_text(path)).get("runs")
+    except (json.JSONDecodeError, AttributeError):
+        runs = "?"
+    if runs is not None and (not isinstance(runs, int) or isinstance(runs, bool) or runs < 1):
+        raise CampaignError(f"{path} is not what `dieselgov campaign` writes ({{\"runs\": N}}): write it so, or remove it "
+                            "(the campaign file's runs then)")
+    return runs
 
 
 def load_campaign(out: Path) -> CampaignSpec:
@@ -121,10 +109,9 @@ def load_campaign(out: Path) -> CampaignSpec:
     if not (out / SPEC_NAME).exists():
         raise CampaignError(f"{out}: no {SPEC_NAME}: not a campaign folder (dieselgov campaign SPEC --out {out})")
     spec = load_spec(out / SPEC_NAME)
-    if (out / OVERRIDES_NAME).exists():
-        runs = json.loads((out / OVERRIDES_NAME).read_text()).get("runs")
-        if runs is not None and runs != spec.runs:
-            spec = with_runs(spec, runs)
+    runs = _saved_runs(out)
+    if runs is not None and runs != spec.runs:
+        spec = with_runs(spec, runs)
     return spec
 
 
@@ -138,7 +125,15 @@ def client_for(scheduler: str | None, workers: int | None) -> Iterator:
 
     address = scheduler or os.environ.get(SCHEDULER_ENV) or None
     if address:
-        with Client(address, timeout="30s") as client:
+        try:
+            client = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except Exception as exc:  # OSError (refused, timed out), ValueError (a malformed address) and others
+            why = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__)
+            given = "--scheduler" if scheduler else f"${SCHEDULER_ENV}"
+            raise CampaignError(f"cannot reach the Dask scheduler at {address} ({given}): {why}; start it (`dask "
+                                f"scheduler`) or leave out --scheduler (and ${SCHEDULER_ENV}) for a local "
+                                "cluster") from None
+        with client:
             yield client
         return
     n = workers or os.cpu_count() or 1
@@ -174,18 +169,19 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int | None = None, s
     from hil.campaign.runner import run_batch
 
     out = Path(out)
-    results_dir(out).mkdir(parents=True, exist_ok=True)
     done = done_ids(out)
     ids = spec.run_ids()
     todo = [r for r in ids if r not in done]
-    trace_dir = None
-    if spec.keep_traces:
-        trace_dir = out / "traces"
-        trace_dir.mkdir(exist_ok=True)
+    trace_dir = out / "traces" if spec.keep_traces else None
     t_start = time.perf_counter()
     ran = failed = 0
     with client_for(scheduler, workers) as client:
         t0 = time.perf_counter()  # the cluster is up: the campaign's own wall time from here
+        if spec.text:  # made by prepare: the folder is written now that the cluster is reached
+            write_folder(spec, out)
+        results_dir(out).mkdir(parents=True, exist_ok=True)
+        if trace_dir is not None:
+            trace_dir.mkdir(exist_ok=True)
         n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"])) if todo else 0
         size = batch_size(spec, len(todo), n_workers)
         batches = [todo[i:i + size] for i in range(0, len(todo), size)]
@@ -201,7 +197,7 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int | None = None, s
             for fut in ac:
                 rows = fut.result()
                 fut.release()
-                write_batch(out, rows)
+                write_batch(out, spec, rows)
                 ran += len(rows)
                 failed += sum(r.get("error") is not None for r in rows)
                 bar.update(len(rows))

@@ -49,6 +49,7 @@ def replay(out: Path, rid: str, dest: Path | None = None) -> Replay:
     """Rerun ``rid`` of the campaign in ``out``; its trace and plot go to ``dest`` (default
     ``DIR/replay/RUN_ID/``)."""
     from hil.campaign.runner import run_row
+    from hil.files import output_folder
     from hil.loop.record import write_csv, write_mdf
 
     out = Path(out)
@@ -56,19 +57,19 @@ def replay(out: Path, rid: str, dest: Path | None = None) -> Replay:
     index, gov = parse_run_id(rid)
     if gov not in spec.governors or not 0 <= index < spec.runs:
         raise CampaignError(f"run {rid}: the campaign has variants 0..{spec.runs - 1} of {', '.join(spec.governors)}")
-    stored = stored_row(out, rid)
+    stored = stored_row(out, rid)  # every result file readable before the run
     dest = Path(dest) if dest is not None else out / "replay" / rid
-    dest.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
     runs: list = []
     row = run_row(spec, index, gov, runs=runs)
-    if runs:
-        run = runs[0]
-        write_csv(dest / f"{rid}_trace.csv", run)
-        written.append(dest / f"{rid}_trace.csv")
-        written.append(write_mdf(dest / f"{rid}_trace.mf4", run))
-        written.append(plot(run, dest / f"{rid}.png", title=f"{spec.name} {rid}: {run.verdict.summary()}"))
-    return Replay(rid, row, stored, written)
+    if not runs:  # the run failed with an error: its row says why, there is no trace
+        return Replay(rid, row, stored, [])
+    run = runs[0]
+    names = [f"{rid}_trace.csv", f"{rid}_trace.mf4", f"{rid}.png"]
+    with output_folder(dest, owns=names) as tmp:  # the three files, whole, replacing an earlier replay's
+        write_csv(tmp / names[0], run)
+        write_mdf(tmp / names[1], run)
+        plot(run, tmp / names[2], title=f"{spec.name} {rid}: {run.verdict.summary()}")
+    return Replay(rid, row, stored, [dest / n for n in names])
 
 
 def plot(run, path: Path, *, title: str) -> Path:

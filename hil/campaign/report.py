@@ -184,7 +184,8 @@ def write_report(spec: CampaignSpec, out: Path, table=None) -> list[Path]:
                     ax.hist(d, bins=min(40, max(5, d.size // 5)), alpha=0.55, label=g)
             ax.set_xlabel(f"{m} ({UNITS.get(m, '')})")
             ax.set_ylabel("runs")
-            ax.legend(fontsize=8)
+            if ax.get_legend_handles_labels()[0]:  # no finite value of any governor (every run failed): no legend
+                ax.legend(fontsize=8)
         fig.tight_layout()
         p = out / "metrics_hist.png"
         fig.savefig(p, dpi=90)

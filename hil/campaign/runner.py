@@ -60,13 +60,17 @@ def check_calibration_name(name: str) -> dict:
 
 
 def to_raw(name: str, value: float) -> int:
-    """A physical calibration value as its raw integer, refused outside its write range."""
+    """A physical calibration value as its raw integer, refused outside its write range: the same
+    inclusive limits as the A2L's and ``dieselgov xcp --list``'s (:func:`hil.xcp.names.physical_limits`)."""
+    from hil.xcp.names import limit_text, physical_limits
+
     o = check_calibration_name(name)
-    raw = int(round(float(value) * 2.0 ** o["frac"]))
-    if not o["raw_min"] <= raw <= o["raw_max"]:
-        lo, hi = o["raw_min"] / 2.0 ** o["frac"], o["raw_max"] / 2.0 ** o["frac"]
-        raise CampaignError(f"{name} = {value:g} {o['unit']} is outside its write range [{lo:.6g}, {hi:.6g}]")
-    return raw
+    lo, hi = physical_limits(o["raw_min"], o["raw_max"], o["frac"])
+    x = float(value)
+    if not lo <= x <= hi:  # nan too
+        raise CampaignError(f"{name} = {value!r} {o['unit']} is outside its write range "
+                            f"[{limit_text(lo)}, {limit_text(hi)}]")
+    return int(round(x * 2.0 ** o["frac"]))
 
 
 def design_calibration(values: dict[str, Any]) -> dict[str, float]:

@@ -8,7 +8,7 @@ sea and noise seed). Every value of the spread is a distribution or a grid over 
 parameter of the scenario (``[scenario.params]``), a bus fault or effect (``[faults]``,
 ``[effects]``, SIL transport). A value is one of::
 
-    1.5                                          # fixed (any TOML value)
+    1.5                                          # fixed (a number, a boolean or a string)
     {dist = "fixed", value = 1.5}
     {dist = "uniform", low = 5.0, high = 7.0}
     {dist = "normal", mean = 6.0, std = 0.3}     # optional low/high: truncated by redrawing
@@ -16,35 +16,25 @@ parameter of the scenario (``[scenario.params]``), a bus fault or effect (``[fau
     {dist = "choice", values = [0.1, 0.2], weights = [3, 1]}
     {dist = "grid", values = [1, 2, 3]}          # variant i walks the grids' full factorial
 
-Every key is validated on load (:func:`load_spec`): an unknown key, a malformed distribution or an
-engine value its range refuses (:func:`plant.params.params_from_dict` on the low and high ends)
-is a :class:`CampaignError` naming it. The draw of a value depends only on the master seed, the
-variant index and the key's name (:func:`variant_values`), so adding a key or resuming leaves the
-other draws as they were.
+Every key is validated on load (:func:`load_spec`): an unknown key, a malformed distribution, an
+engine value its range refuses (:func:`plant.params.params_from_dict` on the low and high ends), a
+fault or effect its bench check refuses (:class:`hil.sil.effects.Faults`, ``Effects``), a design
+file that is missing or broken is a :class:`CampaignError` naming it. The distributions and their
+draws are :mod:`hil.campaign.draws` (re-exported here).
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from hil.campaign.draws import (DISTRIBUTIONS, CampaignError, Dist, _fail, _is_number, parse_dist,  # noqa: F401
+                                parse_run_id, run_id, run_seed, variant_values)
 
 TRANSPORTS = ("direct", "sil", "float")
-DISTRIBUTIONS = {
-    "fixed": {"value"},
-    "uniform": {"low", "high"},
-    "normal": {"mean", "std", "low", "high"},
-    "lognormal": {"median", "sigma"},
-    "choice": {"values", "weights"},
-    "grid": {"values"},
-}
-REQUIRED = {"fixed": {"value"}, "uniform": {"low", "high"}, "normal": {"mean", "std"},
-            "lognormal": {"median", "sigma"}, "choice": {"values"}, "grid": {"values"}}
 CAMPAIGN_KEYS = {"name", "runs", "seed", "governors", "transport", "batch_size", "keep_traces", "fail_runs",
                  "design_file"}
 TOP_KEYS = {"campaign", "scenario", "engine", "design", "calibration", "faults", "effects", "typetest", "criteria"}
@@ -55,6 +45,8 @@ CRITERION_KEYS = {"max", "min"}
 FAULT_KEYS = ("frame_loss", "corrupt", "command_delay_s", "missing_tooth_every", "extra_tooth_every", "cam_loss",
               "cam_fails_at_s")
 EFFECT_KEYS = ("latency_s", "jitter_s", "timer_quantum_us", "tooth_noise_us")
+# what a fault or effect key takes besides numbers (hil.sil.effects.Faults, Effects)
+BENCH_TYPES = {"cam_loss": "bool", "missing_tooth_every": "int", "extra_tooth_every": "int", "timer_quantum_us": "int"}
 
 # design keys that a firmware governor takes as calibration values of its working page (the rest
 # change the identification or the generated tables: a new design, `dieselgov identify`, and a build)
@@ -67,63 +59,6 @@ FIRMWARE_DESIGN_KEYS = ("observer_linear.lambda_", "observer_linear.r0", "observ
 # the models and these when it is made)
 FLOAT_REFUSED_SECTIONS = ("identification", "timing")
 FLOAT_REFUSED_KEYS = ("reference.speeds_rpm", "mpc.input_delay_steps", "pid.tau_c_factor", "pid.tf_s")
-
-
-class CampaignError(ValueError):
-    """A campaign file, or a request on a campaign, that is malformed (the message names the key)."""
-
-
-@dataclass(frozen=True)
-class Dist:
-    """One value of the spread: a distribution (or a grid, or a fixed value) over one key."""
-
-    key: str
-    kind: str
-    args: dict[str, Any]
-
-    @property
-    def varied(self) -> bool:
-        if self.kind in ("choice", "grid"):
-            return len(self.args["values"]) > 1
-        return self.kind != "fixed"
-
-    def bounds(self) -> list[Any]:
-        """The values that bound what this can draw (checked against the key's range on load)."""
-        a = self.args
-        if self.kind == "fixed":
-            return [a["value"]]
-        if self.kind in ("choice", "grid"):
-            return list(a["values"])
-        if self.kind == "uniform":
-            return [a["low"], a["high"]]
-        if self.kind == "normal":
-            return [a.get("low", a["mean"] - 4 * a["std"]), a.get("high", a["mean"] + 4 * a["std"])]
-        return [a["median"] * math.exp(-4 * a["sigma"]), a["median"] * math.exp(4 * a["sigma"])]
-
-    def draw(self, rng: np.random.Generator) -> Any:
-        a = self.args
-        if self.kind == "fixed":
-            return a["value"]
-        if self.kind == "uniform":
-            return float(rng.uniform(a["low"], a["high"]))
-        if self.kind == "normal":
-            lo, hi = a.get("low", -math.inf), a.get("high", math.inf)
-            for _ in range(1000):
-                v = float(rng.normal(a["mean"], a["std"]))
-                if lo <= v <= hi:
-                    return v
-            raise CampaignError(f"{self.key}: no draw of normal({a['mean']:g}, {a['std']:g}) in [{lo:g}, {hi:g}]")
-        if self.kind == "lognormal":
-            return float(a["median"] * math.exp(a["sigma"] * rng.standard_normal()))
-        if self.kind == "choice":
-            w = a.get("weights")
-            p = None if w is None else np.asarray(w, float) / float(np.sum(w))
-            return _plain(a["values"][int(rng.choice(len(a["values"]), p=p))])
-        raise AssertionError(self.kind)  # grids are walked, not drawn (variant_values)
-
-
-def _plain(v: Any) -> Any:
-    return v.item() if isinstance(v, np.generic) else v
 
 
 @dataclass(frozen=True)
@@ -158,6 +93,7 @@ class CampaignSpec:
     criteria: tuple[Criterion, ...]
     source: str = "<dict>"
     raw: dict[str, Any] = field(default_factory=dict, compare=False)
+    text: str = field(default="", compare=False)  # the campaign file as read (hil.campaign.execute.prepare)
 
     @property
     def varied(self) -> list[str]:
@@ -168,56 +104,7 @@ class CampaignSpec:
         return [run_id(i, g) for i in range(self.runs) for g in self.governors]
 
 
-def run_id(index: int, governor: str) -> str:
-    """The run of variant ``index`` by ``governor``: ``00017-DOLMMPC`` (stable across resumes)."""
-    return f"{index:05d}-{governor}"
-
-
-def parse_run_id(rid: str) -> tuple[int, str]:
-    head, sep, gov = rid.partition("-")
-    if not sep or not head.isdigit() or not gov:
-        raise CampaignError(f"run id {rid!r}: expected INDEX-GOVERNOR, e.g. 00017-DOLMMPC")
-    return int(head), gov
-
-
-# --------------------------------------------------------------------------- the draws --
-def _key_seed(key: str) -> int:
-    return zlib.crc32(key.encode())
-
-
-def run_seed(master: int, index: int) -> int:
-    """The noise seed of variant ``index`` (the plant's noise and the bus's faults): derived from the
-    master seed and the index alone (:class:`numpy.random.SeedSequence`), 31 bits."""
-    return int(np.random.SeedSequence([master, index, 0]).generate_state(1)[0] & 0x7FFFFFFF)
-
-
-def variant_values(spec: CampaignSpec, index: int) -> dict[str, dict[str, Any]]:
-    """The drawn value of every key of the spread for variant ``index``: group -> key -> value.
-    Each key draws from its own stream (master seed, index, the key's name); the grids walk their
-    full factorial in file order (the first grid fastest)."""
-    out: dict[str, dict[str, Any]] = {}
-    radix = index
-    for group, ds in spec.dists.items():
-        vals: dict[str, Any] = {}
-        for key, d in ds.items():
-            if d.kind == "grid":
-                n = len(d.args["values"])
-                vals[key] = _plain(d.args["values"][radix % n])
-                radix //= n
-            elif d.kind == "fixed":
-                vals[key] = d.args["value"]
-            else:
-                rng = np.random.default_rng(np.random.SeedSequence([spec.seed, index, _key_seed(f"{group}.{key}")]))
-                vals[key] = d.draw(rng)
-        out[group] = vals
-    return out
-
-
 # --------------------------------------------------------------------------- validation --
-def _fail(source: str, msg: str) -> CampaignError:
-    return CampaignError(f"{source}: {msg}")
-
-
 def _only(source: str, where: str, table: Any, allowed: set[str] | tuple[str, ...]) -> dict:
     if not isinstance(table, dict):
         raise _fail(source, f"[{where}] must be a table, got {type(table).__name__}")
@@ -225,47 +112,6 @@ def _only(source: str, where: str, table: Any, allowed: set[str] | tuple[str, ..
     if extra:
         raise _fail(source, f"[{where}] has unknown key(s) {', '.join(extra)}; allowed: {', '.join(sorted(allowed))}")
     return table
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def parse_dist(source: str, key: str, raw: Any) -> Dist:
-    """One value of the spread (a bare value is fixed); validates the distribution's arguments."""
-    if not isinstance(raw, dict):
-        return Dist(key, "fixed", {"value": raw})
-    kind = raw.get("dist")
-    if kind not in DISTRIBUTIONS:
-        raise _fail(source, f"{key}: dist = {kind!r}; allowed: {', '.join(DISTRIBUTIONS)}")
-    args = {k: v for k, v in raw.items() if k != "dist"}
-    extra = sorted(set(args) - DISTRIBUTIONS[kind])
-    missing = sorted(REQUIRED[kind] - set(args))
-    if extra or missing:
-        raise _fail(source, f"{key}: a {kind} distribution takes {', '.join(sorted(DISTRIBUTIONS[kind]))}"
-                    + (f"; unknown: {', '.join(extra)}" if extra else "") + (f"; missing: {', '.join(missing)}" if missing else ""))
-    if kind in ("uniform", "normal", "lognormal"):
-        for k, v in args.items():
-            if not _is_number(v):
-                raise _fail(source, f"{key}: {k} = {v!r} must be a finite number")
-    if kind == "uniform" and not args["low"] < args["high"]:
-        raise _fail(source, f"{key}: uniform low = {args['low']:g} must be below high = {args['high']:g}")
-    if kind == "normal":
-        if not args["std"] > 0:
-            raise _fail(source, f"{key}: normal std = {args['std']:g} must be > 0")
-        if args.get("low", -math.inf) >= args.get("high", math.inf):
-            raise _fail(source, f"{key}: normal low must be below high")
-    if kind == "lognormal" and not (args["median"] > 0 and args["sigma"] > 0):
-        raise _fail(source, f"{key}: lognormal median and sigma must be > 0")
-    if kind in ("choice", "grid"):
-        vals = args["values"]
-        if not isinstance(vals, list) or not vals:
-            raise _fail(source, f"{key}: {kind} values must be a non-empty list")
-        w = args.get("weights")
-        if w is not None and (not isinstance(w, list) or len(w) != len(vals) or not all(_is_number(x) and x >= 0 for x in w)
-                              or sum(w) <= 0):
-            raise _fail(source, f"{key}: weights must be as many non-negative numbers as values, not all 0")
-    return Dist(key, kind, args)
 
 
 def _dists(source: str, group: str, table: Any) -> dict[str, Dist]:
@@ -347,6 +193,51 @@ def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist
                 raise _fail(source, f"[design] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw)") from None
 
 
+def _check_bench(source: str, group: str, ds: dict[str, Dist]) -> None:
+    """Every value a fault or effect can draw is of its key's type and passes the bench's own check
+    (:class:`hil.sil.effects.Faults`, ``Effects``) at the ends of its distribution."""
+    from hil.sil.effects import BenchConfigError, Effects, Faults
+
+    make = Faults if group == "faults" else Effects
+    for key, d in ds.items():
+        want, got = BENCH_TYPES.get(key, "float"), d.value_type
+        if want == "bool" and got != "bool":
+            raise _fail(source, f"[{group}] {group}.{key} = {d.bounds()!r}: true or false")
+        if want == "int" and got != "int":
+            raise _fail(source, f"[{group}] {group}.{key} takes whole numbers: a fixed value, or a choice or grid of "
+                        f"them (a {d.kind} distribution draws {got} values)")
+        if want == "float" and got not in ("int", "float"):
+            raise _fail(source, f"[{group}] {group}.{key} = {d.bounds()!r}: a number")
+        for v in d.bounds():
+            try:
+                make(**{key: v})
+            except BenchConfigError as exc:
+                raise _fail(source, f"[{group}] {group}.{exc} (a value its {d.kind} distribution can draw)") from None
+
+
+def _check_design_file(source: str, path: Any, transport: str) -> None:
+    """The float governors' design file exists and loads; the firmware governors run the design the
+    firmware was built from, so another transport refuses the key (it was ignored)."""
+    if path is None:
+        return
+    if not isinstance(path, str) or not path:
+        raise _fail(source, "campaign.design_file must be a path (the float governors' design)")
+    if transport != "float":
+        raise _fail(source, f"campaign.design_file is read by the float transport only; the {transport} transport runs "
+                    "the firmware built from build/design/design.json (drop the key, or transport = \"float\")")
+    if not Path(path).is_file():
+        raise _fail(source, f"campaign.design_file = {path!r}: no such file (relative paths are from the folder the "
+                    "campaign runs in); make one with `dieselgov identify --out FILE`")
+    from controllers.config import DesignError
+
+    from hil.campaign.runner import _design
+
+    try:
+        _design(path)
+    except (DesignError, OSError, ValueError) as exc:
+        raise _fail(source, f"campaign.design_file = {path!r}: {exc}") from None
+
+
 def _typetest(source: str, raw: Any) -> TypeTestSpec | None:
     if raw is None:
         return None
@@ -415,8 +306,7 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
         raise _fail(source, f"campaign.fail_runs = {fail_runs!r}: variant indices in [0, {runs - 1}] that fail on "
                     "purpose (the error path of the campaign)")
     design_file = c.get("design_file")
-    if design_file is not None and not isinstance(design_file, str):
-        raise _fail(source, "campaign.design_file must be a path (the float governors' design)")
+    _check_design_file(source, design_file, transport)
     name = c.get("name", Path(source).stem if source != "<dict>" else "campaign")
     if not isinstance(name, str) or not name:
         raise _fail(source, "campaign.name must be a non-empty string")
@@ -450,6 +340,7 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
             if transport != "sil":
                 raise _fail(source, f"[{group}] needs the bus: campaign.transport = \"sil\"")
         dists[group] = _dists(source, group, table)
+        _check_bench(source, group, dists[group])
     if transport != "float":
         _check_calibration(source, dists["design"], dists["calibration"])
     typetest = _typetest(source, raw.get("typetest"))
@@ -490,6 +381,8 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise CampaignError(f"cannot read campaign file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise CampaignError(f"{path}: not a UTF-8 text file; a campaign file is TOML (campaigns/*.toml)") from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{path}: not valid TOML: {exc}") from None
     return spec_from_dict(raw, source=str(path))

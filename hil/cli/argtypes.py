@@ -123,6 +123,28 @@ def gains_file(text: str) -> Path | None:
     return path
 
 
+def input_file(what: str) -> Callable[[str], Path]:
+    """An existing file to read (not a folder), e.g. ``input_file("campaign file")``."""
+    def parse(text: str) -> Path:
+        path = Path(text)
+        if path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text} is a folder, not a {what}")
+        if not path.exists():
+            raise argparse.ArgumentTypeError(f"{what} {text} does not exist")
+        return path
+    return parse
+
+
+def input_folder(what: str) -> Callable[[str], Path]:
+    """An existing folder to read, e.g. ``input_folder("campaign folder")``."""
+    def parse(text: str) -> Path:
+        path = Path(text)
+        if not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{what} {text} {'is a file' if path.exists() else 'does not exist'}")
+        return path
+    return parse
+
+
 def a2l_file(text: str) -> Path:
     """An existing A2L file (``NAME.a2l``), read and never written."""
     path = Path(text)

@@ -3,8 +3,11 @@ parses and prints; :mod:`hil.campaign` runs, stores and reports."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
+
+MAX_WORKERS = 4 * (os.cpu_count() or 1)  # local worker processes: past a few per core they only contend
 
 
 def cmd_campaign(args) -> int:
@@ -34,6 +37,11 @@ def cmd_campaign(args) -> int:
     missing = o.total - table.num_rows
     if missing:
         print(f"dieselgov campaign: {missing} runs not done (--resume continues)", file=sys.stderr)
+        return 1
+    errors = [e for e in table.column("error").to_pylist() if e is not None]
+    if errors and len(errors) == table.num_rows:  # no result at all: the campaign itself failed
+        print(f"dieselgov campaign: all {len(errors)} runs failed with an error (the first: {errors[0]}); "
+              f"{out / 'report.md'} lists them, `dieselgov replay RUN_ID --campaign {out}` reruns one", file=sys.stderr)
         return 1
     return 0
 
@@ -68,10 +76,13 @@ def add_parsers(sub, t) -> None:
 
     c = sub.add_parser("campaign", help="a robustness campaign: the governors over thousands of engine, design, sea "
                                         "and fault variants on dask.distributed; Parquet results and a report")
-    c.add_argument("spec", type=Path, metavar="SPEC.toml", help="the campaign file (campaigns/*.toml)")
-    c.add_argument("--out", type=Path, default=None, help="the campaign folder (default build/campaign/<spec name>)")
-    c.add_argument("--workers", type=t.positive_int, default=None,
-                   help="worker processes of the local cluster (default one per core)")
+    c.add_argument("spec", type=t.input_file("campaign file"), metavar="SPEC.toml",
+                   help="the campaign file (campaigns/*.toml)")
+    c.add_argument("--out", type=t.output_folder, default=None,
+                   help="the campaign folder (default build/campaign/<spec name>)")
+    c.add_argument("--workers", type=t.int_in(1, MAX_WORKERS, what="a number of worker processes"), default=None,
+                   help=f"worker processes of the local cluster, at most {MAX_WORKERS} (4 per core; more machines: "
+                        "--scheduler) (default one per core)")
     c.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help=f"an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (default ${SCHEDULER_ENV}, else a "
                         "local cluster); its workers must see this tree (PYTHONPATH) and build the firmware themselves")
@@ -82,5 +93,6 @@ def add_parsers(sub, t) -> None:
     r = sub.add_parser("replay", help="rerun one campaign run exactly: its full trace (CSV, MDF4) and plot, its "
                                       "metrics checked against the campaign's row")
     r.add_argument("run_id", metavar="RUN_ID", help="e.g. 00017-DOLMMPC (the report's worst runs name theirs)")
-    r.add_argument("--campaign", type=Path, required=True, metavar="DIR", help="the campaign folder")
-    r.add_argument("--out", type=Path, default=None, help="where the trace goes (default DIR/replay/RUN_ID)")
+    r.add_argument("--campaign", type=t.input_folder("campaign folder"), required=True, metavar="DIR",
+                   help="the campaign folder")
+    r.add_argument("--out", type=t.output_folder, default=None, help="where the trace goes (default DIR/replay/RUN_ID)")

@@ -248,7 +248,7 @@ def test_type_test_events_give_each_criterion_and_its_pass_rate(tmp_path):
         for c in ("transient", "recovery", "steady", "overspeed"):
             assert r[f"tt.rejection.{c}"] > 0 and r[f"tt.rejection.{c}.ok"] in (True, False)
         assert 1.0 < r["tt.rejection.overspeed"] < 1.15
-    write_batch(tmp_path, got)
+    write_batch(tmp_path, spec, got)
     write_report(spec, tmp_path)
     text = (tmp_path / "report.md").read_text()
     assert "| rejection.overspeed |" in text and "| rejection.transient |" in text
@@ -279,10 +279,12 @@ def test_calibration_is_written_per_run_and_never_leaks(tmp_path):
 
 
 def test_runs_from_the_command_line_keep_the_first_draws(tmp_path):
-    from hil.campaign.execute import load_campaign
+    from hil.campaign.execute import load_campaign, write_folder
 
     spec_path = write_spec(tmp_path)
     spec = prepare(spec_path, tmp_path / "c", resume=False, runs=6)
+    assert not (tmp_path / "c").exists()  # prepare only checks; run_campaign writes the folder
+    write_folder(spec, tmp_path / "c")
     assert spec.runs == 6 and load_campaign(tmp_path / "c").runs == 6
     small = load_spec(spec_path)
     assert [variant_values(spec, i) for i in range(4)] == [variant_values(small, i) for i in range(4)]
@@ -297,3 +299,170 @@ def test_keep_traces_writes_one_trace_per_run_and_none_by_default(tmp_path):
     got = run_batch(spec, ["00000-DOLMMPC"], str(tmp_path))
     assert got[0]["error"] is None
     assert [p.name for p in tmp_path.iterdir()] == ["00000-DOLMMPC.csv"]
+
+
+# ------------------------------------------------- issue 22: bad input, and one dataset --
+@pytest.mark.parametrize("change, message", [
+    (lambda r: r.update(faults={"frame_loss": 1.5}), "faults.frame_loss = 1.5"),
+    (lambda r: r.update(faults={"frame_loss": {"dist": "uniform", "low": 0.0, "high": 1.5}}), "[0, 1)"),
+    (lambda r: r.update(faults={"corrupt": -0.1}), "faults.corrupt"),
+    (lambda r: r.update(faults={"missing_tooth_every": {"dist": "uniform", "low": 10, "high": 40}}),
+     "whole numbers"),
+    (lambda r: r.update(faults={"cam_loss": 1}), "true or false"),
+    (lambda r: r.update(faults={"command_delay_s": "soon"}), "faults.command_delay_s"),
+    (lambda r: r.update(effects={"jitter_s": -1e-3}), "effects.jitter_s"),
+    (lambda r: r.update(effects={"timer_quantum_us": 0}), "effects.timer_quantum_us"),
+    (lambda r: r["campaign"].update(design_file="no/such/design.json"), "design_file"),
+    (lambda r: r["scenario"]["params"].update(period_s={"dist": "choice", "values": [1.0, "two"]}), "one type"),
+])
+def test_spec_refuses_faults_effects_and_files_naming_the_key(change, message):
+    raw = raw_tiny()
+    raw["campaign"]["transport"] = "sil"
+    raw["campaign"]["governors"] = ["DOLMMPC", "PID"]
+    change(raw)
+    with pytest.raises(CampaignError) as err:
+        spec_from_dict(raw, source="t.toml")
+    assert message in str(err.value)
+
+
+def test_a_design_file_is_read_by_the_float_transport_only(tmp_path):
+    from hil.host.build import DESIGN
+
+    raw = raw_tiny()
+    raw["design"] = {}
+    raw["campaign"].update(governors=["DOLMMPC", "PID"], transport="float", design_file=str(DESIGN))
+    assert spec_from_dict(raw).design_file == str(DESIGN)
+    (tmp_path / "bad.json").write_text("{not json")
+    raw["campaign"]["design_file"] = str(tmp_path / "bad.json")
+    with pytest.raises(CampaignError, match="design_file"):
+        spec_from_dict(raw)
+    raw["campaign"].update(transport="direct", governors=["DOLMMPC", "PID-GS"], design_file=str(DESIGN))
+    with pytest.raises(CampaignError, match="design_file.*float"):
+        spec_from_dict(raw)
+
+
+def cli(argv, capsys) -> tuple[int, str, str]:
+    from hil.cli.app import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def one_line(rc: int, err: str, *names: str, code: int = 2) -> None:
+    assert rc == code, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err and "internal error" not in err, err
+    for n in names:
+        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
+
+
+@pytest.mark.parametrize("content, says", [
+    (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "not a UTF-8 text file"),
+    (b"", "campaign.runs"),
+    (b"[campaign\nruns = 2\n", "not valid TOML"),
+])
+def test_an_unreadable_campaign_file_is_one_line_and_makes_no_folder(content, says, tmp_path, capsys):
+    spec = tmp_path / "c.toml"
+    spec.write_bytes(content)
+    rc, _, err = cli(["campaign", str(spec), "--out", str(tmp_path / "out")], capsys)
+    one_line(rc, err, "dieselgov campaign: error:", str(spec), says)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
+
+
+def test_frame_loss_out_of_range_is_refused_on_load_by_the_command(tmp_path, capsys):
+    spec = tmp_path / "c.toml"
+    spec.write_text(TINY.read_text().replace('transport = "direct"', 'transport = "sil"')
+                    .replace('"PID-GS"', '"PID"') + "\n[faults]\nframe_loss = 1.5\n")
+    rc, _, err = cli(["campaign", str(spec), "--out", str(tmp_path / "out")], capsys)
+    one_line(rc, err, "faults.frame_loss = 1.5", "[0, 1)")
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unreachable_scheduler_is_one_line_and_makes_no_folder(tmp_path, capsys, monkeypatch):
+    import socket
+
+    import hil.campaign.execute as ex
+
+    monkeypatch.setattr(ex, "CONNECT_TIMEOUT_S", 3.0)
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "out"
+    rc, _, err = cli(["campaign", str(write_spec(tmp_path)), "--out", str(out), "--scheduler",
+                      f"tcp://127.0.0.1:{port}", "--quiet"], capsys)
+    one_line(rc, err, f"tcp://127.0.0.1:{port}", "--scheduler")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("bad", [b"", b"PAR1 this is not parquet", b"\x00" * 64])
+def test_a_corrupt_result_file_is_one_line_on_resume_and_on_replay(bad, local_run, tmp_path, capsys):
+    import shutil
+
+    _, out, _ = local_run
+    copy = tmp_path / "c"
+    shutil.copytree(out, copy)
+    broken = copy / "results" / "batch-zzz.parquet"
+    broken.write_bytes(bad)
+    rc, _, err = cli(["campaign", str(copy / "spec.toml"), "--out", str(copy), "--resume", "--quiet"], capsys)
+    one_line(rc, err, str(broken), "--resume")
+    rc, _, err = cli(["replay", "00002-PID-GS", "--campaign", str(copy), "--out", str(tmp_path / "r")], capsys)
+    one_line(rc, err, str(broken))
+    assert not (tmp_path / "r").exists() and broken.read_bytes() == bad
+
+
+def test_a_campaign_whose_runs_all_fail_exits_nonzero_and_says_so(tmp_path, capsys):
+    spec = tmp_path / "failing.toml"
+    spec.write_text(tiny_text(fail_runs="[0, 1]").replace("runs = 4\n", "runs = 2\n"))
+    rc, out, err = cli(["campaign", str(spec), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"], capsys)
+    assert rc == 1
+    assert "all 4 runs failed with an error" in err and "DeliberateFailure" in err, err
+    assert (tmp_path / "out" / "report.md").is_file()  # the report says which and why
+
+
+def test_a_folder_with_a_failed_batch_is_one_dataset(local_run):
+    """Every batch has the one schema of the campaign: pandas, pyarrow.dataset and duckdb read the
+    results folder whole, a failed batch's rows beside the others (issue 22)."""
+    import duckdb
+    import pandas as pd
+    import pyarrow.dataset as ds
+    import pyarrow.parquet as pq
+
+    from hil.campaign.results import result_schema
+
+    _, out, _ = local_run
+    folder = out / "results"
+    files = sorted(folder.glob("*.parquet"))
+    schemas = {str(pq.read_schema(f)) for f in files}
+    assert len(files) == 4 and len(schemas) == 1  # the failed batch (variant 1) included
+    assert pq.read_schema(files[0]).equals(result_schema(load_spec(out / "spec.toml")))
+    frame = pd.read_parquet(folder)
+    assert len(frame) == 8 and frame["error"].notna().sum() == 2 and frame["m.iae_rpm_s"].notna().sum() == 6
+    table = ds.dataset(folder, format="parquet").to_table()
+    assert table.num_rows == 8 and table.schema.field("error").type == "string"
+    con = duckdb.connect()
+    n, failed, governed = con.execute(
+        f"select count(*), count(error), count(*) filter (where verdict = 'governed') "
+        f"from read_parquet('{folder}/*.parquet')").fetchone()
+    assert (n, failed, governed) == (8, 2, 6)
+
+
+def test_a_campaign_applies_every_calibration_write_range_exactly_as_the_a2l_states_it():
+    """[calibration] values are refused by the same inclusive limits as xcp --list and the A2L show:
+    each end accepted (its raw end), anything beyond refused, nan too."""
+    import math
+
+    from hil.campaign.runner import calibration_objects, to_raw
+    from hil.xcp.names import physical_limits
+
+    scalars = [o for o in calibration_objects().values() if o["writable"] and o["count"] == 1]
+    assert len(scalars) > 15
+    for o in scalars:
+        lo, hi = physical_limits(o["raw_min"], o["raw_max"], o["frac"])
+        assert (to_raw(o["name"], lo), to_raw(o["name"], hi)) == (o["raw_min"], o["raw_max"]), o["name"]
+        for v in (math.nextafter(hi, math.inf), math.nextafter(lo, -math.inf), math.nan):
+            with pytest.raises(CampaignError, match="outside its write range"):
+                to_raw(o["name"], v)

@@ -38,7 +38,7 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from controllers.design_file import load_design
+    from hil.cli.inputs import read_design
     from hil.study.bench import bench_controllers, bench_direct, bench_plant, bench_sil
     from hil.study.report import (bench_controller_lines, bench_direct_lines, bench_plant_heading, bench_plant_line,
                                   bench_sil_line)
@@ -54,7 +54,7 @@ def _cmd_bench(args) -> int:
     if not args.design.exists():
         raise DesignError(f"{args.design} not found: make it with `make identify` (or dieselgov identify --out "
                           f"{args.design})")
-    design = load_design(args.design)
+    design = read_design(args.design)
     from hil.sil import LOCKSTEP
 
     print("\n".join(bench_direct_lines(bench_direct(params, repeats=args.repeats))))
@@ -70,6 +70,10 @@ def _cmd_identify(args) -> int:
 
     params = load_engine_params(args.params)
     dp = load_design_params(args.design_params)
+    if args.gains is not None:
+        from hil.cli.inputs import check_gains_file
+
+        check_gains_file(args.gains)  # a file that cannot be read: refused before the identification, not after
     design = identify(params, dp, seed=args.seed, progress=True)
     if args.gains is not None:
         from controllers.design_file import attach_gains
@@ -120,7 +124,7 @@ def _cmd_generate(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from controllers.design_file import load_design
+    from hil.cli.inputs import read_design
     from hil.files import output_folder
     from hil.study.report import REPORT_FILES, run_all, verdict_status, write_report, write_traces
 
@@ -138,7 +142,7 @@ def _cmd_report(args) -> int:
     if not args.design.exists():
         raise DesignError(f"{args.design} not found: make it with `make identify` (or dieselgov identify --out "
                           f"{args.design})")
-    design = load_design(args.design)
+    design = read_design(args.design)
     if controllers is None:  # the default set, and the tuned PIDs when the design has them
         controllers = list(study_controllers(design))
     from controllers.registry import make_controller
@@ -261,6 +265,9 @@ def _cmd_budget(args) -> int:
               "(or pass --design) so the host float times come from the design the firmware was generated from",
               file=sys.stderr)
         return 2
+    from hil.cli.inputs import read_design
+
+    read_design(args.design)  # the design the host float times come from: readable before minutes of runs
     try:
         from hil.budget.memory import load_memory
 
@@ -341,7 +348,12 @@ def _cmd_typetest(args) -> int:
     from hil.typetest import TYPETEST_FILES, load_classes, run_typetest, sequence_for, write_report
     from hil.typetest.limits import TypeTestError
 
+    from hil.cli.inputs import read_text_file
+
     params = load_engine_params(args.params)
+    for path, what in ((args.classes, "class-limits file"), (args.steps, "load-step file")):
+        if path is not None:
+            read_text_file(path, what, TypeTestError)
     classes = load_classes(args.classes)
     if args.klass not in classes:
         raise TypeTestError(f"--class {args.klass}: unknown; the classes are {', '.join(classes)}")
@@ -354,12 +366,12 @@ def _cmd_typetest(args) -> int:
                             + (" (PID-GS is in the firmware: --transport direct)" if args.governor == "PID-GS" else ""))
     design = None
     if args.transport == "float":
-        from controllers.design_file import load_design
+        from hil.cli.inputs import read_design
 
         if not args.design.exists():
             raise DesignError(f"{args.design} not found: make it with `make identify` (or dieselgov identify --out "
                               f"{args.design})")
-        design = load_design(args.design)
+        design = read_design(args.design)
         from controllers.registry import make_controller
 
         make_controller(args.governor, design)  # a tuned PID on an untuned design: refused before any run

@@ -9,7 +9,7 @@ from plant.params import load_engine_params
 
 
 def cmd_tune(args) -> int:
-    from controllers.design_file import load_design
+    from hil.cli.inputs import read_design
     from hil.files import write_text
     from hil.study.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, tune_design
 
@@ -17,7 +17,7 @@ def cmd_tune(args) -> int:
         return _cmd_tune_mpc(args)
     params = load_engine_params(args.params)
     weight = FUEL_WEIGHT if args.fuel_weight is None else args.fuel_weight
-    design = load_design(args.design)
+    design = read_design(args.design)
     r = tune_design(design, scenarios=args.scenarios or DEFAULT_SCENARIOS, params=params,
                     seed=args.seed, weight=weight, tune_td=args.derivative, max_evals=args.max_evals,
                     schedule_evals=args.schedule_evals, progress=True)
@@ -62,13 +62,13 @@ def cmd_tune(args) -> int:
 
 def _tuned_mpc_of_out(args, design):
     """The tuned MPC params of an existing ``--out`` made from ``design``'s models (None if none)."""
-    from controllers.design_file import load_design
+    from hil.cli.inputs import read_design
     from hil.study.tune_mpc import tuned_mpc_of
 
     if not args.out.exists() or args.out.resolve() == args.design.resolve():
         return None
     try:
-        return tuned_mpc_of(load_design(args.out), design)
+        return tuned_mpc_of(read_design(args.out), design)
     except (DesignError, OSError):
         return None
 
@@ -76,7 +76,7 @@ def _tuned_mpc_of_out(args, design):
 def _cmd_tune_mpc(args) -> int:
     from dataclasses import replace
 
-    from controllers.design_file import load_design
+    from hil.cli.inputs import read_design
     from hil.files import output_folder, write_text
     from hil.study.pareto import PARETO_FILES, write_pareto
     from hil.study.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT
@@ -85,11 +85,11 @@ def _cmd_tune_mpc(args) -> int:
     params = load_engine_params(args.params)
     weight = FUEL_WEIGHT if args.fuel_weight is None else args.fuel_weight
     variants = load_variants(args.variants, params) if args.variants is not None else {"nominal": params}
-    design = load_design(args.design)
+    design = read_design(args.design)
     # both tuned parts in one file: the PID gains of an existing --out made from the same models are kept
     if args.out.exists() and args.out.resolve() != args.design.resolve():
         try:
-            old = load_design(args.out)
+            old = read_design(args.out)
         except (DesignError, OSError):
             old = None
         if old is not None and old.linear == design.linear and old.nonlinear == design.nonlinear and old.pid_tuned:

@@ -265,9 +265,10 @@ def _cmd_budget(args) -> int:
               "(or pass --design) so the host float times come from the design the firmware was generated from",
               file=sys.stderr)
         return 2
-    from hil.cli.inputs import read_design
+    from hil.cli.inputs import read_text_file
 
-    read_design(args.design)  # the design the host float times come from: readable before minutes of runs
+    # the design the host float times come from, readable before minutes of runs (collect checks its content)
+    read_text_file(args.design, "design file", DesignError, "the JSON `dieselgov identify` writes")
     try:
         from hil.budget.memory import load_memory
 

@@ -45,11 +45,12 @@ def check_gains_file(path: Path) -> None:
                           "with `dieselgov tune --gains-out`)")
 
 
-def read_text_file(path: Path, what: str, error: type[Exception]) -> None:
-    """Refuse (``error``) a ``what`` file at ``path`` that exists but is not UTF-8 text."""
+def read_text_file(path: Path, what: str, error: type[Exception], kind: str = "TOML") -> None:
+    """Refuse (``error``) a ``what`` at ``path`` that exists but is not UTF-8 text (``kind``: what
+    it should be, for the message); its content is its loader's to check."""
     path = Path(path)
     if path.is_file():
         try:
             path.read_text(encoding="utf-8")
         except UnicodeDecodeError:
-            raise error(f"{path}: not a UTF-8 text file (a {what} is TOML)") from None
+            raise error(f"{path}: not a UTF-8 text file (a {what} is {kind})") from None

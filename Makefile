@@ -110,10 +110,13 @@ sil: $(HOST)
 	$(DG) sil --out build/sil
 
 ## faults: the fault matrix: every fault (frame loss, jitter, missing and extra teeth, cam, bus silence,
-## corruption, lost reference) on every scenario with the DOLMMPC and PID firmware over the SIL bus,
-## each run checked (verdict, overspeed, status bits), into build/faults/ (about 2 min on 2 cores)
+## corruption, lost reference, command delay) on every scenario with the DOLMMPC and PID firmware over the
+## SIL bus, each run checked (verdict, overspeed, status bits), into build/faults/ (about 2 min on 2 cores);
+## PAIRS=1: every two faults of different kinds at once (build/faults/pairs.md, about 25 min on 2 cores),
+## PAIRS=ci: one fault per kind, in pairs, on start, load_step and steady (the form make test runs)
+PAIRS ?=
 faults: $(HOST)
-	$(DG) faults --out build/faults
+	$(DG) faults $(if $(filter 1 all,$(PAIRS)),--pairs all)$(if $(filter ci,$(PAIRS)),--pairs ci) --out build/faults
 
 ## soak: one long SIL run on the lockstep bus (3 600 s simulated), peak memory against 300 MB
 soak: $(HOST)

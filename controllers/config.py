@@ -46,6 +46,8 @@ _SCHEMA: dict[str, dict[str, tuple[str, float, float]]] = {
                "overspeed_factor": ("float", 1.01, 1.5), "overspeed_resume_factor": ("float", 1.0, 1.5),
                "stall_time_s": ("float", 0.01, 10.0), "boost_min_kpa": ("float", 1.0, 500.0),
                "boost_max_kpa": ("float", 100.0, 4000.0)},
+    "verdict": {"band_pct": ("float", 0.1, 100.0), "allowance_s": ("float", 0.0, 60.0),
+                "lost_share": ("float", 0.0, 1.0), "lost_excursion_s": ("float", 0.0, 3600.0)},
     "timing": {"control_phase_deg": ("float", 0.1, 360.0), "control_interval_deg": ("float", 10.0, 720.0)},
     "start": {"closed_loop_rpm": ("float", 10.0, 2000.0), "cranking_fuel_mg": ("float", 0.0, 1e4)},
     "identification": {"excitation_fraction": ("float", 1e-3, 0.5), "hold_firings": ("int", 1, 1000),
@@ -89,6 +91,10 @@ class DesignParams:
     stall_time_s: float
     boost_min_kpa: float
     boost_max_kpa: float
+    band_pct: float
+    allowance_s: float
+    lost_share: float
+    lost_excursion_s: float
     control_phase_deg: float
     control_interval_deg: float
     closed_loop_rpm: float
@@ -114,6 +120,8 @@ class DesignParams:
                        "overspeed_factor": self.overspeed_factor,
                        "overspeed_resume_factor": self.overspeed_resume_factor, "stall_time_s": self.stall_time_s,
                        "boost_min_kpa": self.boost_min_kpa, "boost_max_kpa": self.boost_max_kpa},
+            "verdict": {"band_pct": self.band_pct, "allowance_s": self.allowance_s, "lost_share": self.lost_share,
+                        "lost_excursion_s": self.lost_excursion_s},
             "timing": {"control_phase_deg": self.control_phase_deg, "control_interval_deg": self.control_interval_deg},
             "start": {"closed_loop_rpm": self.closed_loop_rpm, "cranking_fuel_mg": self.cranking_fuel_mg},
             "identification": {"excitation_fraction": self.excitation_fraction,
@@ -210,7 +218,7 @@ def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
         observer_linear=ObserverGains(**vals["observer_linear"]),
         observer_nonlinear=ObserverGains(**vals["observer_nonlinear"]),
         pid_tau_c_factor=vals["pid"]["tau_c_factor"], pid_tf_s=vals["pid"]["tf_s"],
-        **vals["limits"], **vals["timing"], **vals["start"],
+        **vals["limits"], **vals["verdict"], **vals["timing"], **vals["start"],
         excitation_fraction=vals["identification"]["excitation_fraction"],
         hold_firings=vals["identification"]["hold_firings"],
         identification_duration_s=vals["identification"]["duration_s"],

@@ -329,6 +329,17 @@ class Scenario:
     def reference_rpm(self, t_s: float | np.ndarray) -> float | np.ndarray:
         return self.telegraph.reference_rpm(t_s)
 
+    @property
+    def event_times_s(self) -> tuple[float, ...]:
+        """When the operating condition changes in a step (ascending, without repeats): telegraph moves,
+        load changes (torque and electrical steps, the gearbox engaging after t = 0) and the onset of a
+        sea that starts after t = 0. A governor is allowed to leave its band for a while after each
+        (the verdict's allowance, hil/loop/verdict.py)."""
+        times = {float(t) for t, _ in self.telegraph.commands} | set(self.load.change_times_s)
+        if self.load.periodic_fraction and self.load.periodic_start_s > 0:
+            times.add(float(self.load.periodic_start_s))
+        return tuple(sorted(t for t in times if t <= self.duration_s))
+
     def load_profile(self, params: EngineParams, seed: int) -> BoundLoad:
         return self.load.bind(params.rated_torque_nm, seed, self.duration_s)
 

@@ -5,7 +5,8 @@ runs all failed included: its metric and verdict columns are there, null.
 
 The columns, in order: ``run_id``, ``index``, ``governor``, ``seed``; ``p.<group>.<key>`` for every
 key of the spread (the type its values have); ``m.<metric>`` (:data:`hil.campaign.spec.METRICS`);
-``verdict``, ``verdict_causes``, ``verdict_pass``, ``sim_s``; with a type test, ``tt.<event>.<criterion>``
+``verdict``, ``verdict_causes``, ``verdict_pass``, the verdict's figures ``verdict_off_share``,
+``verdict_off_time_share``, ``verdict_longest_excursion_s`` (:class:`hil.loop.verdict.Verdict`), ``sim_s``; with a type test, ``tt.<event>.<criterion>``
 and its ``.ok`` (:data:`TYPETEST_CRITERIA`); ``c.<metric>.ok`` for each of the campaign's criteria;
 ``error``, ``traceback``, ``wall_s``.
 
@@ -41,7 +42,8 @@ def result_schema(spec: CampaignSpec):
         cols += [f(f"p.{group}.{k}", getattr(pa, _ARROW[d.value_type])()) for k, d in ds.items()]
     cols += [f(f"m.{m}", pa.float64()) for m in METRICS]
     cols += [f("verdict", pa.string()), f("verdict_causes", pa.string()), f("verdict_pass", pa.bool_()),
-             f("sim_s", pa.float64())]
+             f("verdict_off_share", pa.float64()), f("verdict_off_time_share", pa.float64()),
+             f("verdict_longest_excursion_s", pa.float64()), f("sim_s", pa.float64())]
     if spec.typetest is not None:
         for e in spec.typetest.events:
             for c in TYPETEST_CRITERIA[e.kind]:

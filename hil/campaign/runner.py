@@ -236,6 +236,8 @@ def run_one(spec: CampaignSpec, index: int, governor: str, *, trace_dir: Path | 
     v = run.verdict
     row: dict[str, Any] = {f"m.{k}": float(m[k]) for k in METRICS}
     row.update({"verdict": v.outcome, "verdict_causes": v.summary(), "verdict_pass": bool(v.passed),
+                "verdict_off_share": float(v.off_share), "verdict_off_time_share": float(v.off_time_share),
+                "verdict_longest_excursion_s": float(v.longest_excursion_s),
                 "sim_s": float(run.t_s[-1]) if run.t_s.size else 0.0})
     if spec.typetest is not None:
         row.update(typetest_row(spec, governor, seed, params, values))

@@ -158,6 +158,10 @@ def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
         if sec not in base or name not in base[sec]:
             known = ", ".join(f"{s}.{k}" for s in base for k in base[s])
             raise _fail(source, f"[design] key {key!r} is not a key of controllers/design.toml; known: {known}")
+        if sec == "verdict":
+            raise _fail(source, f"[design] {key} is a limit of the verdict, not of the governor: every run of a campaign "
+                        "is judged by controllers/design.toml's [verdict] (a campaign compares governors by one "
+                        "yardstick); vary the governor's keys, or compare a criterion in [criteria]")
         if transport == "float":
             if sec in FLOAT_REFUSED_SECTIONS or key in FLOAT_REFUSED_KEYS:
                 raise _fail(source, f"[design] {key} changes the identification (a new `dieselgov identify`): a "

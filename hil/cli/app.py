@@ -326,15 +326,22 @@ def _cmd_scenarios(args) -> int:
 
 def _cmd_faults(args) -> int:
     from hil.sil.matrix import CASE_NAMES, FIRMWARE_GOVERNORS, describe, run_matrix, table, write_report
+    from hil.sil.pairs import CI_CASES, CI_SCENARIOS, describe_pair_losses, pair_cases, pair_table, write_pairs_report
 
     if args.list:
-        print(describe())
+        print(describe() + ("\n" + describe_pair_losses() if args.pairs else ""))
         return 0
-    rows = run_matrix(args.cases or CASE_NAMES, args.scenarios or SCENARIO_NAMES,
-                      args.controllers or FIRMWARE_GOVERNORS, seed=args.seed, jobs=args.jobs, progress=True)
-    for path in write_report(rows, args.out):
+    if args.pairs:
+        ci = args.pairs == "ci"
+        cases = pair_cases(args.cases or (CI_CASES if ci else None))
+        scenarios = args.scenarios or (CI_SCENARIOS if ci else SCENARIO_NAMES)
+    else:
+        cases, scenarios = args.cases or CASE_NAMES, args.scenarios or SCENARIO_NAMES
+    rows = run_matrix(cases, scenarios, args.controllers or FIRMWARE_GOVERNORS, seed=args.seed, jobs=args.jobs,
+                      progress=True)
+    for path in (write_pairs_report if args.pairs else write_report)(rows, args.out):
         print(f"wrote {path}")
-    print(table(rows))
+    print((pair_table if args.pairs else table)(rows))
     failed = [r for r in rows if not r.ok]
     if failed:
         print(f"dieselgov faults: {len(failed)} of {len(rows)} runs failed a check (see {args.out / 'faults.md'})",

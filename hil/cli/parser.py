@@ -298,6 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated subset of DOLMMPC,PID (default both)")
     fm.add_argument("--jobs", type=t.positive_int, default=None, help="worker processes (default: one per core)")
     fm.add_argument("--list", action="store_true", help="print the cases with their expectations and stop")
+    fm.add_argument("--pairs", choices=("all", "ci"), default=None,
+                    help="every two cases of different kinds at once (all: the matrix's cases, or the --cases given; "
+                         "ci: one case per kind on start, load_step and steady); report in OUT/pairs.md")
     out(fm, "build/faults")
     seed(fm, "of the plant and the bench faults")
 

@@ -249,7 +249,7 @@ def run_loop(gov: Governor, controller: str, scenario: Scenario, seed: int, *, p
         profile["loop and record"] = profile.get("loop and record", 0.0) + wall - sum(
             v for k, v in profile.items() if k in _LOOP_PARTS)
     timeline = Timeline(scenario.duration_s, params.rated.speed_rpm, first_tooth, first_due, stalled_at, gov.error,
-                        expect, limits if limits is not None else Limits(), gov.ecu_report())
+                        expect, limits if limits is not None else Limits(), gov.ecu_report(), scenario.event_times_s)
     c = eng.counters
     name = f"{controller}-{gov.label}" if gov.label else controller
     run = Run(name, scenario, seed, rec_out.columns(),

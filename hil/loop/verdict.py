@@ -17,9 +17,17 @@ Causes, checked in this order (:data:`CAUSE_KINDS`); each makes the run *lost* o
 ``overspeed`` (lost)
     the true speed went above ``Limits.overspeed_factor`` × rated (1.15: the firmware's cut).
 ``off band`` (lost or degraded)
-    the cycle-mean speed left ±``Limits.band_pct`` % of the reference after the first due
-    injection. Lost if it never came into the band, or is outside it at the end of the run;
-    degraded if it left the band and came back.
+    the cycle-mean speed off ±``Limits.band_pct`` % of the reference, judged over the whole run from
+    its first due firing in the band (a start is allowed to reach it), each scenario event
+    (``Timeline.events_s``: a load step, a telegraph move, the gearbox, an electrical step, the sea's
+    onset) allowed ``Limits.allowance_s`` off the band uncounted. Lost if it never came into the band;
+    if more than ``Limits.lost_share`` of the counted due firings, or of their time, are off it; if
+    one excursion off it (consecutive due firings, its counted time) lasts longer than
+    ``Limits.lost_excursion_s``; or if one still open at the end of the run has lasted longer than
+    ``Limits.allowance_s`` and its deviation did not come down over its last half allowance.
+    Degraded if any counted due firing is off the band. The figures are the verdict's
+    (``off_share``, ``off_time_share``, ``longest_excursion_s``); the limits are ``[verdict]`` of
+    ``controllers/design.toml``.
 ``deadline misses`` (degraded)
     due injections that got no command in time (missing, refused, for another cycle, late).
 
@@ -83,22 +91,34 @@ def _design_limit(name: str) -> float:
 
 @dataclass(frozen=True)
 class Limits:
-    """What a run allows.
+    """What a run allows (the defaults: ``[verdict]`` and ``limits.overspeed_factor`` of
+    ``controllers/design.toml``; see the module docstring).
 
     band_pct : the cycle-mean speed's allowed deviation from the reference, % of the reference
-        (10 %: the largest transient deviation of the study's runs is 6.5 %, PID on a 30 % load step)
+    allowance_s : after each scenario event the speed may be off the band this long uncounted
+    lost_share : lost above this share of the counted due firings, or of their time, off the band
+    lost_excursion_s : lost when one excursion off the band lasts longer (its counted time)
     overspeed_factor : true speed limit as a multiple of the rated speed (the firmware's cut)
     """
 
-    band_pct: float = 10.0
+    band_pct: float = field(default_factory=lambda: _design_limit("band_pct"))
     # the firmware's cut: limits.overspeed_factor of controllers/design.toml
     overspeed_factor: float = field(default_factory=lambda: _design_limit("overspeed_factor"))
+    allowance_s: float = field(default_factory=lambda: _design_limit("allowance_s"))
+    lost_share: float = field(default_factory=lambda: _design_limit("lost_share"))
+    lost_excursion_s: float = field(default_factory=lambda: _design_limit("lost_excursion_s"))
 
     def __post_init__(self) -> None:
         if not (self.band_pct > 0 and math.isfinite(self.band_pct)):
             raise ValueError(f"band_pct = {self.band_pct} must be a positive number")
         if not (self.overspeed_factor > 1 and math.isfinite(self.overspeed_factor)):
             raise ValueError(f"overspeed_factor = {self.overspeed_factor} must be above 1")
+        for name in ("allowance_s", "lost_excursion_s"):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f"{name} = {v} must be a number >= 0")
+        if not 0.0 <= self.lost_share <= 1.0:
+            raise ValueError(f"lost_share = {self.lost_share} must be in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -154,6 +174,8 @@ class Timeline:
     limits : the band and the overspeed limit
     ecu_report : what the ECU last reported (its mode and fault word, :func:`ecu_report`), shown with
         a lost run's causes ("the engine is never left without fuel silently"); None: no ECU
+    events_s : the scenario's events (:attr:`plant.scenarios.Scenario.event_times_s`), each followed
+        by ``Limits.allowance_s`` off the band uncounted
     """
 
     duration_s: float
@@ -165,6 +187,7 @@ class Timeline:
     expect: Expect | None = None
     limits: Limits = field(default_factory=Limits)
     ecu_report: str | None = None
+    events_s: tuple[float, ...] = ()
 
 
 def mode_names() -> dict[int, str]:
@@ -204,6 +227,9 @@ class Verdict:
     max_dev_pct : largest deviation of the cycle-mean speed from the reference after the first
         due injection, % of the reference (NaN: no firing due)
     max_speed_rpm : largest true speed
+    off_share, off_time_share : the share of the counted due firings, and of their time, off the band
+        (counted: from the first in the band on, outside the events' allowances; NaN: none counted)
+    longest_excursion_s : the longest excursion off the band, its counted time
     """
 
     outcome: str
@@ -216,6 +242,9 @@ class Verdict:
     stalled_at_s: float | None = None
     max_dev_pct: float = math.nan
     max_speed_rpm: float = math.nan
+    off_share: float = math.nan
+    off_time_share: float = math.nan
+    longest_excursion_s: float = 0.0
 
     @property
     def passed(self) -> bool:
@@ -281,28 +310,9 @@ def judge(run) -> Verdict:
     if n and vmax > limit:
         k = int(np.argmax(np.asarray(run.true_speed_rpm) > limit))
         causes.append(Cause("overspeed", f"{vmax:.0f} r/min, limit {limit:.0f}, from {t[k]:.2f} s", float(t[k])))
-    max_dev = math.nan
-    sel = np.flatnonzero(due)
-    if sel.size:
-        ref = np.asarray(run.ref_rpm, dtype=float)[sel]
-        dev = np.abs(cycle_mean(np.asarray(run.speed_rpm, dtype=float))[sel] - ref) / np.maximum(ref, 1e-9) * 100.0
-        dev = np.where(np.isfinite(dev), dev, np.inf)
-        inside = dev <= lim.band_pct
-        if not inside.any():
-            max_dev = float(np.max(dev))
-            causes.append(Cause("off band", f"never within {lim.band_pct:g} % of the reference"))
-        else:
-            k0 = int(np.argmax(inside))
-            after = dev[k0:]
-            max_dev = float(np.max(after))
-            out = np.flatnonzero(~inside[k0:])
-            if out.size:
-                t_out = float(t[sel][k0 + out[0]])
-                if not inside[-1]:
-                    causes.append(Cause("off band", f"{dev[-1]:.1f} % off at the end, out from {t_out:.2f} s", t_out))
-                else:
-                    causes.append(Cause("off band", f"{max_dev:.1f} % off at worst, first at {t_out:.2f} s", t_out,
-                                        lost=False))
+    band = _band(t, due, np.asarray(run.speed_rpm, dtype=float), np.asarray(run.ref_rpm, dtype=float), tl.events_s,
+                 lim)
+    causes.extend(band.causes)
     misses = int((due & ~applied).sum())
     if misses:
         k = int(np.argmax(due & ~applied))
@@ -310,7 +320,77 @@ def judge(run) -> Verdict:
                             lost=False))
     outcome = "lost" if any(c.lost for c in causes) else ("degraded" if causes else "governed")
     return Verdict(outcome, tuple(causes), expect, n_due, n_fuelled, misses, tl.first_due_s, tl.stalled_at_s,
-                   max_dev, vmax)
+                   band.max_dev_pct, vmax, band.off_share, band.off_time_share, band.longest_excursion_s)
+
+
+@dataclass(frozen=True)
+class Band:
+    """The band part of a verdict: its figures and its cause (none, or one ``off band``)."""
+
+    causes: tuple[Cause, ...] = ()
+    max_dev_pct: float = math.nan
+    off_share: float = math.nan
+    off_time_share: float = math.nan
+    longest_excursion_s: float = 0.0
+
+
+def _band(t: np.ndarray, due: np.ndarray, speed: np.ndarray, ref: np.ndarray, events_s, lim: Limits) -> Band:
+    """The band over the whole run (see the module docstring): the due firings from the first in the
+    band on, each event's allowance uncounted; the shares, the excursions, and the cause."""
+    sel = np.flatnonzero(due)
+    if not sel.size:
+        return Band()
+    dev_all = np.abs(cycle_mean(speed) - ref) / np.maximum(ref, 1e-9) * 100.0
+    dev = np.where(np.isfinite(dev_all[sel]), dev_all[sel], np.inf)
+    inside = dev <= lim.band_pct
+    if not inside.any():
+        return Band((Cause("off band", f"never within {lim.band_pct:g} % of the reference"),), float(np.max(dev)))
+    k0 = int(np.argmax(inside))
+    ts, dev, inside = t[sel][k0:], dev[k0:], inside[k0:]
+    # each firing's time: to the next due one (the last: the one before it)
+    dt = np.diff(ts, append=ts[-1] + (ts[-1] - ts[-2] if ts.size > 1 else 0.0))
+    excused = np.zeros(ts.size, bool)
+    for e in events_s:
+        excused |= (ts >= e) & (ts < e + lim.allowance_s)
+    counted, off = ~excused, ~inside
+    off_counted = off & counted
+    n_counted, time_counted = int(counted.sum()), float(dt[counted].sum())
+    share = off_counted.sum() / n_counted if n_counted else math.nan
+    time_share = float(dt[off_counted].sum()) / time_counted if time_counted > 0 else math.nan
+    max_dev = float(np.max(dev))
+    # excursions: runs of consecutive due firings off the band
+    edges = np.flatnonzero(np.diff(np.r_[0, off.astype(np.int8), 0]))
+    runs = list(zip(edges[::2], edges[1::2]))  # [start, end) in the firings counted from k0
+    lengths = [float(dt[a:b][counted[a:b]].sum()) for a, b in runs]
+    longest = max(lengths, default=0.0)
+    if not off_counted.any():
+        return Band((), max_dev, share, time_share, longest)
+    worst = int(np.argmax(lengths))
+    t_first = float(ts[np.argmax(off_counted)])
+    figures = (f"{100 * share:.0f} % of the due firings and {100 * time_share:.0f} % of their time off "
+               f"{lim.band_pct:g} %, the longest excursion {longest:.2f} s from {ts[runs[worst][0]]:.2f} s, "
+               f"{max_dev:.1f} % off at worst")
+    lost = []
+    if share > lim.lost_share or time_share > lim.lost_share:
+        lost.append(f"more than {100 * lim.lost_share:g} % off")
+    if longest > lim.lost_excursion_s:
+        lost.append(f"an excursion longer than {lim.lost_excursion_s:g} s")
+    a, b = runs[-1]
+    if b == ts.size:  # an excursion open at the end of the run
+        open_s = float(ts[-1] - ts[a]) + float(dt[-1])
+        if open_s > lim.allowance_s and not _coming_back(ts[a:], dev[a:], lim.allowance_s / 2.0):
+            lost.append(f"off at the end for {open_s:.2f} s, not coming back")
+    detail = figures + (f" ({'; '.join(lost)})" if lost else "")
+    return Band((Cause("off band", detail, t_first, lost=bool(lost)),), max_dev, share, time_share, longest)
+
+
+def _coming_back(ts: np.ndarray, dev: np.ndarray, span_s: float) -> bool:
+    """Did the deviation come down over the last ``span_s`` of an excursion (its mean over the last
+    half of that span below its mean over the first half)?"""
+    end = ts[-1]
+    last = dev[ts > end - span_s / 2.0]
+    before = dev[(ts > end - span_s) & (ts <= end - span_s / 2.0)]
+    return bool(last.size and before.size and np.mean(last) < np.mean(before))
 
 
 class DecoderTimeline:

@@ -105,6 +105,10 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("reference never heard", Faults(reference_loss=(0.0, 1e9)), bits=("REF_TIMEOUT",),
               default_reference=True,
               why="the ECU governs to its default reference, never 0 r/min (REF_TIMEOUT)"),
+    FaultCase("command delay 2 ms", Faults(command_delay_s=2e-3),
+              why="the injector commands late on the bus: applied before their start of injection while the delay is "
+                  "below the control point's lead (60 deg before TDC: 6.7 ms at rated speed); the ECU cannot see "
+                  "it, later ones are deadline misses"),
 )
 CASE_NAMES = tuple(c.name for c in CASES)
 
@@ -128,6 +132,8 @@ class FaultRun:
     misses: int
     due: int
     error: str | None = None  # the run could not be made (a bench failure)
+    off_share: float = float("nan")  # the verdict's share of the counted due firings off the band
+    longest_excursion_s: float = 0.0  # the verdict's longest excursion off the band
 
     @property
     def ok(self) -> bool:
@@ -179,45 +185,47 @@ def run_case(case: FaultCase, scenario_name: str, governor: str, seed: int = 0) 
     max_pct = 100.0 * v.max_speed_rpm / params.rated.speed_rpm if math.isfinite(v.max_speed_rpm) else math.nan
     return FaultRun(case.name, scenario_name, governor, v.summary(), str(v.expect), v.passed, max_pct,
                     "overspeed" not in v.kinds and math.isfinite(max_pct), want, got, (got & want) == want,
-                    v.max_dev_pct, v.misses, v.due)
+                    v.max_dev_pct, v.misses, v.due, None, v.off_share, v.longest_excursion_s)
 
 
-def _job(args: tuple[str, str, str, int]) -> FaultRun:
-    name, sc, gov, seed = args
+def _job(args: tuple[FaultCase, str, str, int]) -> FaultRun:
+    case, sc, gov, seed = args
     try:
-        return run_case(case_by_name(name), sc, gov, seed)
+        return run_case(case, sc, gov, seed)
     except Exception as exc:  # a bench failure is a row of its own, never a lost result
-        return FaultRun(name, sc, gov, "", "", False, math.nan, False, 0, 0, False, math.nan, 0, 0,
+        return FaultRun(case.name, sc, gov, "", "", False, math.nan, False, 0, 0, False, math.nan, 0, 0,
                         error=f"{type(exc).__name__}: {exc}")
 
 
 def run_matrix(cases=CASE_NAMES, scenarios=SCENARIO_NAMES, governors=FIRMWARE_GOVERNORS, *, seed: int = 0,
                jobs: int | None = None, progress: bool = False) -> list[FaultRun]:
-    """Every case x scenario x governor, on ``jobs`` worker processes (default: one per core);
+    """Every case (a name of :data:`CASES`, or a :class:`FaultCase`: the pairs of
+    :mod:`hil.sil.pairs`) x scenario x governor, on ``jobs`` worker processes (default: one per core);
     results in the matrix's order."""
     from tqdm import tqdm
 
     from hil.host.build import build
 
     build("release")  # once, before the workers load it
+    cases = [c if isinstance(c, FaultCase) else case_by_name(c) for c in cases]
     work = [(c, s, g, seed) for c in cases for s in scenarios for g in governors]
     jobs = jobs or os.cpu_count() or 1
-    out: dict[tuple, FaultRun] = {}
+    out: dict[int, FaultRun] = {}
     bar = tqdm(total=len(work), desc="faults", unit="run", disable=not progress or None)
     try:
         if jobs == 1:
-            for w in work:
-                out[w] = _job(w)
+            for i, w in enumerate(work):
+                out[i] = _job(w)
                 bar.update()
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = {pool.submit(_job, w): w for w in work}
+                futures = {pool.submit(_job, w): i for i, w in enumerate(work)}
                 for f in as_completed(futures):
                     out[futures[f]] = f.result()
                     bar.update()
     finally:
         bar.close()
-    return [out[w] for w in work]
+    return [out[i] for i in range(len(work))]
 
 
 def table(rows: list[FaultRun]) -> str:

@@ -78,14 +78,83 @@ def test_overspeed_is_lost():
     assert judge(record(speed, limits=Limits(band_pct=50.0))).outcome == "governed"
 
 
-def test_an_excursion_off_the_band_degrades_and_one_at_the_end_loses():
+def test_an_excursion_off_the_band_degrades_and_one_that_stays_at_the_end_loses():
     speed = np.full(300, 1500.0)
     speed[100:130] = 1300.0  # 13 % low for a while, then back
     v = judge(record(speed))
     assert v.outcome == "degraded" and v.kinds == ("off band",) and v.max_dev_pct > 10.0
-    speed[250:] = 1300.0  # ... and low at the end
-    assert judge(record(speed)).outcome == "lost"
+    # (the band is judged on the cycle mean: an edge of the excursion moves by up to half a cycle)
+    assert v.longest_excursion_s == pytest.approx(30 * 0.0133, abs=6 * 0.0133)
+    assert v.off_share == pytest.approx(30 / 300, abs=6 / 300)
+    speed = np.full(1500, 1500.0)
+    speed[1300:] = 1300.0  # low for the last 2.7 s, flat: not coming back
+    v = judge(record(speed))
+    assert v.outcome == "lost" and "not coming back" in v.summary()
+    speed[:1460] = 1500.0  # low only for the last 0.5 s: the run ended within its allowance
+    assert judge(record(speed)).outcome == "degraded"
     assert judge(record(np.full(300, 1200.0))).summary().startswith("lost: off band (never within")
+
+
+def test_a_run_mostly_off_the_band_is_lost_whatever_its_end():
+    """Issue 22: with --missing-tooth-every 37 --extra-tooth-every 41 --seed 3 on steady, 64-69 % of the
+    due firings were more than 10 % off the reference, yet the run was degraded, because the last
+    sample was 8.4 % off. The verdict is over the whole run: the share off the band loses it."""
+    rng = np.random.default_rng(3)
+    n = 750  # 10 s
+    speed = np.where(rng.random(n) < 0.66, rng.uniform(1090.0, 1340.0, n), 1500.0)
+    speed = np.repeat(speed[::6], 6)[:n]  # a cycle at a time, as the cycle mean sees it
+    speed[-12:] = 1500.0 * (1 - 0.084)  # 8.4 % off at the end: inside the band
+    v = judge(record(speed))
+    assert v.outcome == "lost" and v.kinds == ("off band",)
+    assert v.off_share > 0.5 and v.off_time_share > 0.5 and "more than 50 % off" in v.summary()
+
+
+def test_an_events_allowance_forgives_its_recovery_and_nothing_more():
+    speed = np.full(1500, 1500.0)
+    speed[600:690] = 1320.0  # 1.2 s low, from 8 s (firing 600 is at 8.0 s)
+    no_event = judge(record(speed))
+    assert no_event.outcome == "degraded"
+    assert no_event.longest_excursion_s == pytest.approx(90 * 0.0133, abs=6 * 0.0133)
+    step = judge(record(speed, events_s=(7.99,)))  # a load step just before it: within its 2 s allowance
+    assert step.outcome == "governed" and step.longest_excursion_s == 0.0 and step.off_share == 0.0
+    speed[600:1050] = 1320.0  # 6 s low: 4 s past the allowance, longer than 5 s in all
+    late = judge(record(speed, events_s=(7.99,)))
+    assert late.outcome == "degraded" and late.longest_excursion_s == pytest.approx(4.0, abs=6 * 0.0133)
+    assert judge(record(speed)).outcome == "lost"  # without the event: 6 s > lost_excursion_s
+
+
+def test_a_long_excursion_loses_below_the_share():
+    speed = np.full(4500, 1500.0)  # 60 s
+    speed[1000:1450] = 1300.0  # 6 s: 10 % of the run, longer than lost_excursion_s
+    v = judge(record(speed))
+    assert v.off_share == pytest.approx(0.1, abs=6 / 4500) and v.outcome == "lost"
+    assert "an excursion longer than 5 s" in v.summary()
+
+
+def test_an_excursion_open_at_the_end_that_comes_back_is_not_lost():
+    speed = np.full(1500, 1500.0)
+    speed[1320:] = np.linspace(1100.0, 1330.0, 180)  # 2.4 s low at the end (12 % of the run), climbing back
+    assert judge(record(speed)).outcome == "degraded"
+    speed[1320:] = 1200.0  # ... flat: not coming back
+    assert judge(record(speed)).outcome == "lost"
+
+
+def test_the_limits_are_the_design_files():
+    from controllers.config import load_design_params
+
+    d, lim = load_design_params(), Limits()
+    assert (lim.band_pct, lim.allowance_s, lim.lost_share, lim.lost_excursion_s, lim.overspeed_factor) == (
+        d.band_pct, d.allowance_s, d.lost_share, d.lost_excursion_s, d.overspeed_factor)
+    for bad in ({"lost_share": 1.5}, {"allowance_s": -1.0}, {"lost_excursion_s": math.inf}):
+        with pytest.raises(ValueError):
+            Limits(**bad)
+
+
+def test_scenario_events_are_the_steps_of_its_condition():
+    assert scenario("load_step").event_times_s == tuple(t for t, _ in scenario("load_step").load.steps)
+    assert scenario("steady").event_times_s == ()
+    accel = scenario("accel_decel")
+    assert set(t for t, _ in accel.telegraph.commands) <= set(accel.event_times_s)
 
 
 def test_the_band_is_judged_from_the_first_due_injection():

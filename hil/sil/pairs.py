@@ -1,0 +1,177 @@
+"""The fault matrix in pairs (``dieselgov faults --pairs``, ``make faults PAIRS=1``): every two faults of
+the matrix (:data:`hil.sil.matrix.CASES`) of different kinds at once, on every scenario with both firmware
+governors, each run checked as the single cases are (verdict, overspeed, status bits).
+
+A pair is documented the way a single case is: both faults' bits must be reported, and its expectation
+is what the firmware documents for the two together -- governed or degraded unless one of them is an
+expected loss on its own (a cam dead from power-up: never fuelled; a long silence on the load step:
+stalled), or the two together are one (:data:`PAIR_LOSSES`, each with its reason).
+
+``--pairs ci`` (:data:`CI_CASES`): one case per kind, the form CI runs on three scenarios.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from dataclasses import fields
+
+from plant.scenarios import scenario as make_scenario
+
+from hil.loop.verdict import parse_expect
+from hil.sil.effects import Effects, Faults
+from hil.sil.matrix import CASES, FaultCase, case_by_name
+
+# which fields of Faults / Effects make each kind of fault
+KIND_FIELDS = {
+    "loss": ("frame_loss",), "jitter": ("jitter_s",), "missing teeth": ("missing_tooth_every",),
+    "extra teeth": ("extra_tooth_every",), "cam": ("cam_loss", "cam_fails_at_s"), "silence": ("silence",),
+    "corruption": ("corrupt",), "reference": ("reference_loss",), "command delay": ("command_delay_s",),
+}
+# one case of each kind: the pairs CI runs (make test: tests/hil/sil/test_pairs.py)
+CI_CASES = ("loss 5 %", "jitter 2 ms", "missing tooth every 37", "extra tooth every 41", "cam dies at 2 s",
+            "bus silence 0.3 s", "corruption 5 %", "reference lost 3-4.5 s", "command delay 2 ms")
+CI_SCENARIOS = ("start", "load_step", "steady")
+EDGES_PER_REV = 58  # the crank wheel's edges (60-2, plant/engine.toml)
+COUNT_MODULO = 256  # CrankTooth's ToothCount
+
+
+def kinds_of(case: FaultCase) -> frozenset[str]:
+    """The kinds of fault a case injects (one for every case of the matrix but its ready-made pair)."""
+    changed = {f.name for f in fields(Faults) if f.name != "expect" and getattr(case.faults, f.name) != f.default}
+    changed |= {f.name for f in fields(Effects) if getattr(case.effects, f.name) != f.default}
+    return frozenset(k for k, names in KIND_FIELDS.items() if changed & set(names))
+
+
+def _silence_outlasts_the_count(case: FaultCase, scenario_name: str) -> bool:
+    """Does the case's bus silence carry more crank edges than the frame count tells (256), at the
+    scenario's reference speed when it starts, or last past the stall time (a stall)?"""
+    span = case.faults.silence
+    if span is None:
+        return False
+    start, end = span
+    rpm = float(make_scenario(scenario_name).reference_rpm(start))
+    return rpm / 60.0 * EDGES_PER_REV * (end - start) > COUNT_MODULO or end - start > 0.5
+
+
+# Pairs of kinds that lose the engine together, though neither does alone: (kinds, when (case, scenario)
+# -> bool, when in words, why). The expectation is "lost"; the run must also report both faults' bits.
+PAIR_LOSSES = (
+    (frozenset({"cam", "silence"}), _silence_outlasts_the_count,
+     "the silence carries more than 256 crank edges at the scenario's speed, or lasts past the stall time",
+     "the silence drops the sync; after it the frame count (modulo 256) cannot tell where the gap comes when more "
+     "than 256 edges went by (or the engine stalled), so the phase is not restored with the sync, and the dead cam "
+     "cannot give it back: no fuel, a deliberate stop (CAM, SYNC_LOSS; Mode STOPPED). With fewer edges the count's "
+     "hint restores the phase at the first gap (firmware/src/dg_crank_track.c, T8): degraded"),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class PairCase(FaultCase):
+    """Two cases of the matrix at once; its expectation per scenario is :func:`pair_expect`'s."""
+
+    a: FaultCase | None = None
+    b: FaultCase | None = None
+
+    def expect_for(self, scenario_name: str) -> str | None:
+        return pair_expect(self.a, self.b, scenario_name)
+
+
+def _expect_alone(case: FaultCase, scenario_name: str) -> str | None:
+    return case.expect_for(scenario_name)
+
+
+def pair_expect(a: FaultCase, b: FaultCase, scenario_name: str) -> str | None:
+    """The documented outcome of the pair on a scenario (see the module docstring)."""
+    alone = [e for e in (_expect_alone(a, scenario_name), _expect_alone(b, scenario_name)) if e is not None]
+    lost = [parse_expect(e) for e in alone if parse_expect(e).outcome == "lost"]
+    if lost:
+        # a fault that loses the engine alone still does: its cause (never fuelled dominates a stall: an engine
+        # that was never fuelled stalls too)
+        causes = [c for e in lost for c in e.causes]
+        return "lost:never fuelled" if "never fuelled" in causes else str(lost[0])
+    kinds = kinds_of(a) | kinds_of(b)
+    for pair_kinds, when, _, _ in PAIR_LOSSES:
+        if pair_kinds <= kinds and (when(a, scenario_name) or when(b, scenario_name)):
+            return "lost"
+    return alone[0] if alone else None
+
+
+def combine(a: FaultCase, b: FaultCase) -> PairCase:
+    """The two cases injected at once, with the pair's documented expectation (:func:`pair_expect`)."""
+    f = {x.name: getattr(a.faults, x.name) if getattr(a.faults, x.name) != x.default else getattr(b.faults, x.name)
+         for x in fields(Faults) if x.name != "expect"}
+    e = {x.name: getattr(a.effects, x.name) if getattr(a.effects, x.name) != x.default else getattr(b.effects, x.name)
+         for x in fields(Effects)}
+    kinds = kinds_of(a) | kinds_of(b)
+    why = [f"{a.name}: {a.why}", f"{b.name}: {b.why}"] + [f"together: {w}" for k, _, _, w in PAIR_LOSSES if k <= kinds]
+    return PairCase(f"{a.name} + {b.name}", Faults(**f), Effects(**e), bits=tuple(dict.fromkeys(a.bits + b.bits)),
+                    default_reference=a.default_reference or b.default_reference, why=" | ".join(why), a=a, b=b)
+
+
+def pair_cases(names: tuple[str, ...] | None = None) -> list[PairCase]:
+    """Every pair of the named cases (default: the whole matrix) whose kinds differ and that are single
+    faults each."""
+    cases = [case_by_name(n) for n in names] if names is not None else list(CASES)
+    single = [c for c in cases if len(kinds_of(c)) == 1]
+    return [combine(a, b) for a, b in itertools.combinations(single, 2) if kinds_of(a) != kinds_of(b)]
+
+
+def pair_table(rows) -> str:
+    """The pairs as Markdown, one row per pair and governor: runs, outcomes, expected losses with their
+    reasons, max speed, the longest excursion and worst share off the band, the bits reported."""
+    from hil.sil.matrix import _finite_max, _why_failed, bit_names
+
+    lines = ["| pair | governor | runs ok | governed / degraded / lost | expected | max speed (% rated) | "
+             "longest excursion (s) | worst share off band (%) | bits reported (all runs) | failures |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    keys = list(dict.fromkeys((r.case, r.governor) for r in rows))
+    for case, gov in keys:
+        sel = [r for r in rows if r.case == case and r.governor == gov]
+        count = {o: sum(1 for r in sel if r.error is None and r.verdict.split(":")[0] == o)
+                 for o in ("governed", "degraded", "lost")}
+        reported = 0
+        for r in sel:
+            reported |= r.bits_reported
+        lost_exp = sorted({r.scenario for r in sel if r.expected.startswith("lost")})
+        exp = "lost on " + ", ".join(lost_exp) if lost_exp else "governed or degraded"
+        bad = [f"{r.scenario}: {_why_failed(r)}" for r in sel if not r.ok]
+        lines.append(f"| {case} | {gov} | {sum(r.ok for r in sel)}/{len(sel)} | {count['governed']} / "
+                     f"{count['degraded']} / {count['lost']} | {exp} | {_finite_max(r.max_speed_pct for r in sel):.1f} | "
+                     f"{_finite_max(r.longest_excursion_s for r in sel):.2f} | "
+                     f"{100 * _finite_max(r.off_share for r in sel):.0f} | {bit_names(reported)} | "
+                     f"{'; '.join(bad) or '-'} |")
+    return "\n".join(lines) + "\n"
+
+
+def describe_pair_losses() -> str:
+    """The pairs documented to lose the engine together, with their reasons, as Markdown."""
+    lines = ["| faults together | lost when | why |", "| --- | --- | --- |"]
+    for kinds, _, when, why in PAIR_LOSSES:
+        lines.append(f"| {' + '.join(sorted(kinds))} | {when} | {why} |")
+    lines.append("| a cam dead from power-up + any | always | never fuelled, as alone (the phase never known) |")
+    return "\n".join(lines) + "\n"
+
+
+def write_pairs_report(rows, out) -> list:
+    """``pairs.md`` (the table, the documented losses, the cases' reasoning) and ``pairs.csv`` (every run)
+    into ``out`` (beside ``faults.md``: the single cases' report is kept)."""
+    from pathlib import Path
+
+    from hil.files import output_folder, write_text
+    from hil.loop.verdict import Limits
+    from hil.sil.matrix import describe, detail_csv
+
+    out = Path(out)
+    failed = [r for r in rows if not r.ok]
+    lost = [r for r in rows if r.error is None and r.verdict.startswith("lost")]
+    text = ("# Fault matrix in pairs (SIL over the python-can virtual bus)\n\n"
+            f"{len(rows)} runs of {len({r.case for r in rows})} pairs, {len(rows) - len(failed)} pass every check (verdict "
+            f"against its expectation, speed below {Limits().overspeed_factor:.2f} x rated, both faults' status bits "
+            f"reported on the bus); {len(lost)} lost, each an expected loss where it passes.\n\n"
+            + pair_table(rows) + "\n## Pairs documented to lose the engine\n\n" + describe_pair_losses()
+            + "\n## The single cases\n\n" + describe())
+    with output_folder(out, owns=("pairs.md", "pairs.csv")) as tmp:
+        write_text(tmp / "pairs.md", text)
+        write_text(tmp / "pairs.csv", detail_csv(rows))
+    return [out / "pairs.md", out / "pairs.csv"]

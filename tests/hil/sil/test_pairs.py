@@ -1,0 +1,89 @@
+"""Faults in combination over the SIL bus (issue 22): the findings that lost the engine with two
+faults that each pass alone, and the fault matrix in pairs in the reduced form CI runs (one case per
+kind on three scenarios, both firmware governors); `make faults PAIRS=1` runs every pair of the
+matrix on every scenario (hil/sil/pairs.py)."""
+
+from __future__ import annotations
+
+import pickle
+
+import pytest
+
+from hil.sil import Faults, run_sil
+from hil.sil.matrix import CASES, FIRMWARE_GOVERNORS, _why_failed, case_by_name, run_matrix
+from hil.sil.pairs import CI_CASES, CI_SCENARIOS, PairCase, combine, kinds_of, pair_cases, pair_expect
+from plant.scenarios import SCENARIO_NAMES, scenario
+
+
+def _sil(faults: Faults, scenario_name: str, governor: str, seed: int):
+    return run_sil(governor, scenario(scenario_name), seed, faults=faults)
+
+
+@pytest.mark.parametrize("governor", FIRMWARE_GOVERNORS)
+def test_a_lost_frame_next_to_a_missing_tooth_keeps_the_engine(governor):
+    """`sil --controllers DOLMMPC,PID --scenarios steady --seed 3 --loss 0.05 --missing-tooth-every 37`
+    lost both runs (sync lost 55 times in 10 s, 26 % of the due firings unfuelled): a frame lost next to
+    a missing tooth spans three pitches, which the decoder read as the gap at a wrong count."""
+    res = _sil(Faults(frame_loss=0.05, missing_tooth_every=37), "steady", governor, 3)
+    v = res.verdict
+    assert v.outcome != "lost", v.summary()
+    assert v.misses <= 0.02 * v.due, v.summary()  # the due firings get their fuel
+    assert v.off_share == 0.0
+
+
+@pytest.mark.parametrize("seed", [3, 7, 13])
+def test_missing_and_extra_teeth_together_lose_no_run(seed):
+    """`--missing-tooth-every 37 --extra-tooth-every 41` lost 11 of 36 runs over seeds 3/7/13 and six
+    scenarios (an extra edge halfway after a missing tooth taken as a tooth); and the verdict was
+    degraded with 64-69 % of the due firings more than 10 % off (tests/hil/loop/test_verdict.py)."""
+    for name in SCENARIO_NAMES:
+        for governor in FIRMWARE_GOVERNORS:
+            v = _sil(Faults(missing_tooth_every=37, extra_tooth_every=41), name, governor, seed).verdict
+            assert v.outcome != "lost", f"{name} {governor}: {v.summary()}"
+            assert v.off_share < 0.01, f"{name} {governor}: {v.summary()}"
+
+
+def test_heavy_loss_with_extra_teeth_loses_no_run():
+    """`--loss 0.15 --extra-tooth-every 29` lost 10 of 12 runs (a lost frame of an extra edge, or of the
+    tooth before one, put the extra in the tooth's place)."""
+    for name in SCENARIO_NAMES:
+        for governor in FIRMWARE_GOVERNORS:
+            v = _sil(Faults(frame_loss=0.15, extra_tooth_every=29), name, governor, 0).verdict
+            assert v.outcome != "lost", f"{name} {governor}: {v.summary()}"
+
+
+def test_the_reduced_pair_matrix_governs_or_loses_the_documented_way():
+    rows = run_matrix(pair_cases(CI_CASES), CI_SCENARIOS, FIRMWARE_GOVERNORS)
+    assert len(rows) == 36 * len(CI_SCENARIOS) * len(FIRMWARE_GOVERNORS)
+    failures = [f"{r.case} / {r.scenario} / {r.governor}: {_why_failed(r)}" for r in rows if not r.ok]
+    assert not failures, "\n".join(failures)
+    assert all(r.max_speed_pct < 115.0 for r in rows)
+    lost = {(r.case, r.scenario) for r in rows if r.verdict.startswith("lost")}
+    # the one pair of the reduced form documented to lose: a dead cam and a silence of more crank edges
+    # than the frame count tells (the phase cannot come back), at the speeds where that is so
+    assert lost == {("cam dies at 2 s + bus silence 0.3 s", s) for s in ("load_step", "steady")}
+
+
+def test_pairs_are_every_two_single_faults_of_different_kinds():
+    pairs = pair_cases()
+    single = [c for c in CASES if len(kinds_of(c)) == 1]
+    assert all(len(kinds_of(p)) == 2 for p in pairs)
+    assert len(pairs) == sum(1 for i, a in enumerate(single) for b in single[i + 1:] if kinds_of(a) != kinds_of(b))
+    assert "loss 5 % + jitter 2 ms" not in {c.name for c in single}  # a ready-made pair is not paired again
+    assert {k for c in CI_CASES for k in kinds_of(case_by_name(c))} == {k for c in single for k in kinds_of(c)}
+    p = pair_cases(("loss 5 %", "cam dead from power-up"))[0]
+    assert p.faults.frame_loss == 0.05 and p.faults.cam_loss and set(p.bits) == {"TOOTH_TIME", "CAM"}
+    assert pickle.loads(pickle.dumps(p)) == p  # the matrix's workers take it
+
+
+def test_a_pairs_expectation_is_its_faults_or_the_documented_loss():
+    cam_dead, loss = case_by_name("cam dead from power-up"), case_by_name("loss 5 %")
+    assert pair_expect(cam_dead, loss, "steady") == "lost:never fuelled"
+    assert pair_expect(cam_dead, case_by_name("bus silence 1 s"), "load_step") == "lost:never fuelled"
+    assert pair_expect(loss, case_by_name("bus silence 1 s"), "load_step") == "lost:stalled"
+    cam_dies, short = case_by_name("cam dies at 2 s"), case_by_name("bus silence 0.3 s")
+    # 0.3 s at 600 r/min is 174 edges (the count tells), at 1200 r/min 348 (it cannot)
+    assert pair_expect(cam_dies, short, "first_loading") is None
+    assert pair_expect(cam_dies, short, "load_step") == "lost"
+    assert isinstance(combine(cam_dies, short), PairCase) and combine(cam_dies, short).expect_for("steady") == "lost"
+    assert pair_expect(loss, case_by_name("missing tooth every 37"), "steady") is None

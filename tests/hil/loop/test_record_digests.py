@@ -29,3 +29,28 @@ def test_a_run_gives_the_pinned_record(case):
 
 def test_the_crank_angle_trace_is_the_pinned_one():
     assert plant_trace_digest() == GOLDEN["plant:trace"]
+
+
+def _numpy_simd():
+    try:
+        from numpy._core import _multiarray_umath as m
+    except ImportError:  # numpy 1.x
+        from numpy.core import _multiarray_umath as m
+    return [f for f in m.__cpu_dispatch__ if m.__cpu_features__.get(f)]
+
+
+def test_the_records_hold_with_numpy_simd_switched_off():
+    """The same check in a subprocess with every SIMD path numpy dispatches to on this CPU
+    switched off (NPY_DISABLE_CPU_FEATURES): another CPU takes other paths."""
+    import os
+    import subprocess
+    import sys
+
+    found = _numpy_simd()
+    if not found:
+        pytest.skip("numpy runs its baseline only on this CPU: no SIMD path to switch off")
+    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(found))
+    ref = Path(__file__).with_name("record_digests.json")
+    p = subprocess.run([sys.executable, "-m", "hil.study.fingerprint", "--short", "--check", str(ref)],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]

@@ -62,3 +62,13 @@ def pytest_collect_file(file_path: Path, parent):
 def pipeline() -> dict[str, Path]:
     """The pipeline's artifacts (run before collection for every test outside tests/plant)."""
     return run_pipeline()
+
+
+def pytest_unconfigure(config):
+    # after pytest's own last line: the groups that skipped and what they need (tests/support/tools.py)
+    tr = config.pluginmanager.get_plugin("terminalreporter")
+    if tr is None or config.option.collectonly or not hasattr(tr, "stats"):
+        return
+    from tests.support.tools import _skip_of, summary_line
+
+    tr.write_line(summary_line(_skip_of(r) for r in tr.stats.get("skipped", [])))

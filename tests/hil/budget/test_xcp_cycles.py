@@ -1,10 +1,17 @@
 """The XCP slave's cycles per frame on the emulated e200z4 (hil/budget/xcp.py)."""
 
+import shutil
+
 import pytest
 
-from hil.budget import build_elf
-from hil.budget.xcp import measure_xcp, xcp_section
-from hil.host.build import GENERATED
+pytest.importorskip("unicorn")
+if shutil.which("powerpc-linux-gnu-gcc") is None:
+    pytest.skip("powerpc-linux-gnu-gcc not installed (apt-get install gcc-powerpc-linux-gnu; .ci/run does)",
+                allow_module_level=True)
+
+from hil.budget import build_elf  # noqa: E402
+from hil.budget.xcp import measure_xcp, xcp_section  # noqa: E402
+from hil.host.build import GENERATED  # noqa: E402
 
 
 @pytest.fixture(scope="module")

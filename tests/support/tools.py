@@ -91,7 +91,7 @@ GROUPS: tuple[Group, ...] = (
           present=_vcan),
 )
 # skips that need nothing installed: the test has nothing to do here
-NEED_NOTHING = ("got empty parameter set", "is available here")
+NEED_NOTHING = ("got empty parameter set", "is available here", "no SIMD path to switch off")
 # (package, a program it installs): what `install` installs when missing beside the groups'
 # packages, the rest of the PowerPC and static-analysis tool set (make check's cppcheck; qemu-user,
 # which no test uses today)

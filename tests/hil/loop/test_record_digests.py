@@ -58,11 +58,16 @@ def test_the_records_hold_with_numpy_simd_switched_off(pipeline, tmp_path):
     (NPY_DISABLE_CPU_FEATURES; on an AVX-512 CPU: AVX-512 and AVX2 off, the baseline left), as
     another CPU would run it: the design identified there differs in its last bits but generates
     the same C (so the firmware built here is the one it would build), and every record holds
-    against the same reference with the same tolerance."""
+    against the same reference with the same tolerance. In a session that has them off already,
+    the subprocess has them on: the other side of the same claim."""
     found = numpy_simd()["found"]
-    if not found:
+    env = dict(os.environ)
+    if found:
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(found)
+    elif env.pop("NPY_DISABLE_CPU_FEATURES", ""):
+        pass  # the child takes the paths this session's NPY_DISABLE_CPU_FEATURES switched off
+    else:
         pytest.skip("numpy runs its baseline only on this CPU: no SIMD path to switch off")
-    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(found))
 
     def run(*argv):
         p = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env, timeout=600)
@@ -78,7 +83,10 @@ def test_the_records_hold_with_numpy_simd_switched_off(pipeline, tmp_path):
     assert [name for name in sorted(made) if made[name] != here[name]] == []
 
     out = run("-m", "hil.study.fingerprint", "--check", str(REFERENCE_FILE), "--design", str(design))
-    in_use = re.search(r"numpy SIMD in use: ([^;]*);", out).group(1)
-    assert not set(in_use.split()) & set(found), f"NPY_DISABLE_CPU_FEATURES={' '.join(found)} left {in_use} on"
+    in_use = re.search(r"numpy SIMD in use: ([^;]*);", out).group(1).split()
+    if found:
+        assert not set(in_use) & set(found), f"NPY_DISABLE_CPU_FEATURES={' '.join(found)} left {in_use} on"
+    elif in_use[:1] == ["none"]:
+        pytest.skip("numpy runs its baseline only on this CPU: no SIMD path to switch off")
     last = out.splitlines()[-1]
     assert last == "bit-identical" or last.startswith(f"within tolerance ({RTOL:g} of each column's magnitude"), out

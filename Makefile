@@ -159,9 +159,16 @@ CLASS ?= G2
 typetest: $(HOST)
 	$(DG) typetest --governor $(GOVERNOR) --transport $(TRANSPORT) --class $(CLASS) --design $(DESIGN) --out build/typetest
 
-## test: the test suite (its session runs the same pipeline: tests/conftest.py)
+## test: the test suite (its session runs the same pipeline: tests/conftest.py) in random order (pytest-randomly:
+## the seed is printed; SEED=N repeats that order). It first installs what the budget, fuzz and PowerPC tests
+## need when missing, where it can (as root or with passwordless sudo: tests/support/tools.py), and ends with
+## one line naming the groups that skipped and the command that installs what they need (or "skipped: nothing")
+SEED ?=
 test: $(HOST)
-	$(PY) -m pytest -q
+	@$(PY) -m tests.support.tools install
+	@seed=$(or $(SEED),$$(od -An -N4 -tu4 /dev/urandom | tr -d ' ')); \
+	  echo "make test: random order, seed $$seed (make test SEED=$$seed repeats it)"; \
+	  $(PY) -m pytest -q -p randomly --randomly-seed=$$seed
 
 ## campaign: a robustness campaign on dask.distributed into build/campaign/<name>/ (results as Parquet, report.md):
 ## SPEC= the campaign file (default campaigns/sea_and_engine.toml: DOLMMPC against PID-GS, the firmware called

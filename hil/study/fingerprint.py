@@ -436,6 +436,18 @@ def _main(argv=None) -> int:
     except FingerprintError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except _pipeline_errors() as exc:  # the records run the built tree: nothing written
+        print(f"error: {str(exc).splitlines()[0]} (the fingerprint runs the built tree: make build)", file=sys.stderr)
+        return 2
+
+
+def _pipeline_errors() -> tuple[type[Exception], ...]:
+    """A missing or stale design, generated folder or host build: the user's to remake."""
+    from codegen.artifacts import GeneratedError
+    from controllers.config import DesignError
+    from hil.host.build import BuildError
+
+    return GeneratedError, DesignError, BuildError
 
 
 if __name__ == "__main__":

@@ -97,3 +97,16 @@ def test_bitwise_goes_with_check(capsys):
     with pytest.raises(SystemExit) as exc:
         _main(["--bitwise"])
     assert exc.value.code == 2 and "--bitwise goes with --check" in capsys.readouterr().err
+
+
+def test_an_unbuilt_tree_is_one_line_naming_make_build(tmp_path, capsys, monkeypatch):
+    from hil.host import build
+
+    # the design and generated folder as a fresh clone has them: none (the stage checks, never regenerates)
+    monkeypatch.setattr(build, "GENERATED", tmp_path / "generated")
+    monkeypatch.setattr(build, "DESIGN", tmp_path / "design.json")
+    monkeypatch.delitem(__import__("sys").modules, build.module_name("release"), raising=False)
+    assert _main(["--short", "--write", str(tmp_path / "ref.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and "is missing" in err and "make build" in err, err
+    assert not (tmp_path / "ref.json").exists()

@@ -5,6 +5,11 @@ rule), generate → ``build/generated/``, build → the host module (``build/ecu
 library call regenerates anything behind a test's back (issue 12: one writer per artifact). It
 runs when the first test module outside ``tests/plant`` is collected (some load the firmware at
 import); the session fixture :func:`pipeline` returns the paths it made.
+
+No test depends on another's state (``make test`` runs them in random order, pytest-randomly):
+every module starts and ends on the firmware's released calibration (:func:`released_calibration`).
+The session ends with one line naming the groups of tests that skipped and the command that
+installs what they need, after pytest's own last line (``tests/support/tools.py``).
 """
 
 from __future__ import annotations
@@ -62,6 +67,30 @@ def pytest_collect_file(file_path: Path, parent):
 def pipeline() -> dict[str, Path]:
     """The pipeline's artifacts (run before collection for every test outside tests/plant)."""
     return run_pipeline()
+
+
+def _reset_calibration() -> None:
+    """The released calibration into the working page of every firmware module this process
+    loaded (what the ECU's power-up does: dg_cal_reset)."""
+    import sys
+
+    build = sys.modules.get("hil.host.build")
+    if build is None:
+        return
+    for variant in build.VARIANTS:
+        mod = sys.modules.get(build.module_name(variant))
+        if mod is not None:
+            mod.lib.dg_cal_reset()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def released_calibration():
+    """Every test module starts and ends on the firmware's released calibration, as after a power
+    cycle: a module that writes the working page in this process (a campaign's direct runs, a
+    calibration test) leaves nothing to the next one, whatever the order (pytest-randomly)."""
+    _reset_calibration()
+    yield
+    _reset_calibration()
 
 
 def pytest_unconfigure(config):

@@ -106,27 +106,24 @@ class Record:
 
 
 # ------------------------------------------------------------------------------ digests --
-def digest_columns(columns: dict[str, np.ndarray], extra: object = None, skip: tuple[str, ...] = ()) -> str:
-    """SHA-256 over the columns (sorted by name: name, dtype, shape and bytes) and ``repr(extra)``."""
+def _sha(columns: dict[str, np.ndarray], names: list[str], text: str = "") -> str:
+    """SHA-256 over the columns ``names`` (sorted: name, dtype, shape and bytes each), then ``text``."""
     h = hashlib.sha256()
-    for name in sorted(columns):
-        if name in skip:
-            continue
+    for name in sorted(names):
         a = np.ascontiguousarray(columns[name])
         h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
         h.update(a.tobytes())
-    if extra is not None:
-        h.update(repr(extra).encode())
+    h.update(text.encode())
     return h.hexdigest()
+
+
+def record_digest(rec: Record) -> str:
+    """A record's digest, bit for bit: every column but the skipped ones, its counters and verdict."""
+    return _sha(rec.columns, [n for n in rec.columns if n not in rec.skip], rec.extra)
 
 
 def _run_extra(run) -> str:
     return repr((sorted(run.counters.items()), str(run.verdict)))
-
-
-def digest_run(run, *, skip: tuple[str, ...] = ()) -> str:
-    """A :class:`hil.loop.record.Run`'s digest: its columns, counters and verdict."""
-    return digest_columns(run.columns, (sorted(run.counters.items()), str(run.verdict)), skip)
 
 
 # ------------------------------------------------------------------------------ records --
@@ -159,12 +156,6 @@ def case_record(kind: str, controller: str, name: str, changes: dict, seed: int 
                   SKIP.get(kind, ()))
 
 
-def run_case(kind: str, controller: str, name: str, changes: dict, seed: int = 0, *,
-             short: bool = False, design: str | Path | None = None) -> str:
-    """One case's digest (bit for bit)."""
-    return record_digest(case_record(kind, controller, name, changes, seed, short=short, design=design))
-
-
 def plant_trace_record(seconds: float = 2.0, seed: int = 0) -> Record:
     """The crank-angle trace of the engine open loop at rated fuel with noise (one command per firing)."""
     from plant.engine import CylinderEngine
@@ -183,25 +174,6 @@ def plant_trace_record(seconds: float = 2.0, seed: int = 0) -> Record:
     return Record(dict(eng.trace()), repr((eng.counters,)))
 
 
-def plant_trace_digest(seconds: float = 2.0, seed: int = 0) -> str:
-    return record_digest(plant_trace_record(seconds, seed))
-
-
-def record_digest(rec: Record) -> str:
-    """A record's digest: every column but the skipped ones, and its counters and verdict."""
-    return _sha(rec.columns, [n for n in rec.columns if n not in rec.skip], rec.extra)
-
-
-def _sha(columns: dict[str, np.ndarray], names: list[str], text: str = "") -> str:
-    h = hashlib.sha256()
-    for name in sorted(names):
-        a = np.ascontiguousarray(columns[name])
-        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
-        h.update(a.tobytes())
-    h.update(text.encode())
-    return h.hexdigest()
-
-
 def case_key(kind: str, controller: str, name: str, changes: dict) -> str:
     return f"{kind}:{controller}:{name}" + "".join(f":{k}={v}" for k, v in sorted(changes.items()))
 
@@ -211,16 +183,6 @@ def records(*, short: bool = False, design: str | Path | None = None) -> Iterato
     for case in CASES:
         yield case_key(*case), case_record(*case, short=short, design=design)
     yield TRACE_KEY, plant_trace_record()
-
-
-def digests(*, short: bool = False, progress: Callable[[str, str], None] | None = None) -> dict[str, str]:
-    """Every case's digest (bit for bit)."""
-    out = {}
-    for key, rec in records(short=short):
-        out[key] = record_digest(rec)
-        if progress is not None:
-            progress(key, out[key])
-    return out
 
 
 # ---------------------------------------------------------------------------- reference --

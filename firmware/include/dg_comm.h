@@ -22,6 +22,8 @@
 #define DG_COMM_TX_FRAMES (DG_COMM_STEP_FRAMES + DG_COMM_DAQ_FRAMES)
 #define DG_COMM_MAX_DELTA 2U  /* a counter jump of 2 is accepted (one frame lost), more is refused */
 #define DG_COMM_MAX_DELTA_TOOTH 6U  /* CrankTooth: up to five lost, bridged by the tooth count */
+#define DG_COMM_MAX_DELTA_CAM 14U   /* CamEdge: any step (one edge per 720 deg: frames lost in a row are a rare
+                                       edge each, and the decoder takes one only at the cam tooth) */
 
 typedef struct {
     uint32_t id;

@@ -62,13 +62,23 @@ typedef struct {
                                  (while not 0 every edge is classified in full; see dg_crank.c) */
     uint8_t odd_quiet;        /* while synced: clean teeth accepted since the last odd edge (two end the
                                  cluster) */
-    uint8_t hint_on;          /* while searching: where the gap should come, from the count before the sync
-                                 was lost (the expected gap missing, or frames told lost across a gap in
-                                 the edges): the gap found within DG_CRANK_HINT_TEETH edges of the hint's
-                                 restores the phase (rev = hint_rev; dg_crank_track.c, T7, T8) */
-    uint8_t hint_rev;         /* the revolution after that gap */
-    uint16_t hint_due;        /* the search's edge that should be the gap (1 = the next edge) */
-    uint16_t hint_seen;       /* search edges since the hint was given */
+    uint8_t hint_on;          /* while searching, what the count before the sync was lost says: 1 where the
+                                 gap should come (the expected gap missing, T7: the gap found within
+                                 DG_CRANK_HINT_TEETH edges of hint_due restores the phase, rev = hint_rev);
+                                 2 the count across a long loss (T8, cnt_*: the gap found restores the phase
+                                 when one count fits it and the time); 0 none (dg_crank_check.c) */
+    uint8_t hint_rev;         /* 1: the revolution after that gap; 2: the revolution of cnt_tooth */
+    uint16_t hint_due;        /* 1: the search's edge that should be the gap (1 = the next edge); 2: the
+                                 edges the record stays (two revolutions) */
+    uint16_t hint_seen;       /* search edges since the hint was given, the edges told lost among them */
+    uint16_t cnt_n;           /* T8: the edges told lost before the edge that lost the count (modulo 256) */
+    uint16_t cnt_tooth;       /* the tooth before them */
+    uint32_t cnt_p_us;        /* the time from that tooth to the edge */
+    uint32_t cnt_lp_us;       /* the period reference then */
+    uint8_t cam_seen;         /* while searching: a cam edge came, after the edge count cam_edges and the */
+    uint32_t cam_edges;       /* losses told cam_lost (dg_crank.c, S7) */
+    uint32_t cam_lost;
+    uint32_t lost_total;      /* edges told lost since init (dg_crank_lost; saturating) */
     uint8_t gap_hold;         /* while synced: an edge that fits no position but the gap's is held
                                  (hold_t_us; 1 where the gap was due, 2 like the gap elsewhere) for the
                                  next edge to tell noise from the wheel (dg_crank_track.c, T9) */

@@ -97,11 +97,16 @@ static int32_t rx_index(uint32_t id)
  * lost frames); refuse a repeat, a bigger jump (and resynchronise on it) or the value 15. */
 static uint32_t counter_ok(dg_comm_t *c, uint32_t k, uint8_t counter)
 {
-    /* the crank teeth tolerate longer gaps: their tooth count says exactly how many were lost */
+    /* the crank teeth tolerate longer gaps: their tooth count says exactly how many were lost; a cam
+     * edge is checked by the decoder's count (it gives the phase only at the cam tooth), so any step */
     uint32_t max_delta = DG_COMM_MAX_DELTA;
     uint32_t delta;
     if (k == 0U) {
         max_delta = DG_COMM_MAX_DELTA_TOOTH;
+    } else if (k == 1U) {
+        max_delta = DG_COMM_MAX_DELTA_CAM;
+    } else {
+        /* the others: one lost frame bridged */
     }
     if (counter > 14U) {
         return 0U;

@@ -70,6 +70,14 @@
  *                    measures the reference anew, S1, S3), so that no pattern of faults keeps the
  *                    decoder searching without SYNC_LOSS, other than the engine stopping.
  *
+ * S7 cam first    a cam edge while searching is kept (its place in the edges, the losses told counted);
+ *                    the gap the search then finds within a revolution of it tells which tooth it
+ *                    followed: at the cam tooth, the phase comes with the sync (search_sync), as the
+ *                    cam would give it a revolution later.
+ * S6 losses told  edges told lost against a confirmed reference whose period over them is a plain one
+ *                    (15/17 .. 17/15 of it) keep it confirmed: they were teeth of that period (a gap
+ *                    among a few of them adds m pitches, far from plain; one among many is missed, as
+ *                    the lost edges are, and the search goes on to the next). Else S1.
  * S5 hint         a search that starts where the synced count lost its place (the expected gap
  *                    missing, or a long loss told by the frame count) may know where the gap must
  *                    come and which revolution follows it (hint_on): a gap found there, within
@@ -137,6 +145,7 @@ uint32_t dg_crank_restart_at(dg_crank_t *c, uint32_t t_us)
 {
     dg_crank_drop_sync(c);
     c->hint_on = 0U;
+    c->cam_seen = 0U;
     c->tooth = 0U;
     c->last_period_us = 0U;
     c->prev_period_us = 0U;
@@ -222,9 +231,33 @@ static uint32_t search_sync(dg_crank_t *c, uint32_t t_us, uint32_t p)
     c->have_ctrl = 0U;
     c->phase_known = 0U;
     c->rev = 0U;
-    if ((c->hint_on != 0U) && (((uint32_t)c->hint_seen + DG_CRANK_HINT_TEETH) >= (uint32_t)c->hint_due)) {
+    if ((c->hint_on == 1U) && (((uint32_t)c->hint_seen + DG_CRANK_HINT_TEETH) >= (uint32_t)c->hint_due)) {
         c->phase_known = 1U; /* (hint_seen <= hint_due + DG_CRANK_HINT_TEETH: classify drops a later hint) */
         c->rev = c->hint_rev;
+    } else if (c->hint_on == 2U) {
+        uint8_t rev = 0U;
+        if (dg_crank_count_phase(c, &rev) != 0) { /* before the reference moves: it needs the search's */
+            c->phase_known = 1U;
+            c->rev = rev;
+        }
+    } else {
+        /* no hint, or the gap elsewhere than it says */
+    }
+    if (c->cam_seen != 0U) {
+        /* S7: a cam edge while searching, a edges before this one (those told lost among them): it came
+         * after tooth last + 1 - a of the revolution this gap ends; at the cam tooth (or one short, as
+         * dg_crank_cam takes it) that was revolution 1. Scaling and overflow: the counts saturate; a is
+         * used only when at most a revolution. */
+        const uint32_t a = (c->edges - c->cam_edges) + (c->lost_total - c->cam_lost) + 1U;
+        const uint32_t e = c->last_tooth + 1U;
+        if ((a <= e) && (((e - a) == c->cal.cam_tooth) || (((e - a) + 1U) == c->cal.cam_tooth))) {
+            if ((c->phase_known != 0U) && (c->rev != 0U)) {
+                c->status |= DG_FAULT_CAM; /* the count's hint disagreed with the cam: the cam's */
+            }
+            c->phase_known = 1U;
+            c->rev = 0U;
+        }
+        c->cam_seen = 0U;
     }
     c->hint_on = 0U;
     set_ctrl_bit(c);
@@ -274,13 +307,21 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
 
     if (c->lost_edges != 0U) {
         /* Searching, after n edges known to be lost: p spans at least n + 1 pitches (more if the
-         * gap was among them), so p / (n + 1) is only a provisional reference. n + 1 <= teeth. */
+         * gap was among them), so p / (n + 1) is only a provisional reference (S1) -- unless it is a
+         * plain period against a confirmed one: the edges told lost were teeth of that period, the
+         * gap not among them, and the reference stays confirmed (S6). n + 1 <= 256. */
         const uint32_t q = p / (c->lost_edges + 1U);
         c->lost_edges = 0U;
         if (q > maxp) {
             return dg_crank_too_slow(c, t_us);
         }
         c->status |= DG_FAULT_TOOTH_TIME;
+        if ((c->tooth == 1U) && (lp != 0U) && (dg_crank_period_plain(c, q) != 0)) {
+            set_ref(c, q);
+            c->last_t_us = t_us;
+            c->edges = dg_sat_inc(c->edges);
+            return DG_CRANK_EV_TOOTH;
+        }
         return provisional(c, t_us, q);
     }
 
@@ -363,6 +404,7 @@ void dg_crank_lost(dg_crank_t *c, uint32_t n)
     if ((c != NULL) && (n <= DG_CRANK_MAX_LOST)) {
         /* added to those told before, across rejected edges (their frames were counted) */
         c->lost_edges = ((DG_CRANK_MAX_LOST - c->lost_edges) < n) ? DG_CRANK_MAX_LOST : (c->lost_edges + n);
+        c->lost_total = ((UINT32_MAX - c->lost_total) < n) ? UINT32_MAX : (c->lost_total + n);
         dg_crank_refresh(c);
     }
 }
@@ -399,6 +441,12 @@ void dg_crank_cam(dg_crank_t *c, uint32_t t_us)
             c->status |= DG_FAULT_CAM;
         }
         c->angle_deg10 = tooth_angle(c, c->tooth);
+    } else {
+        /* searching: kept, so that the gap the search finds can tell where this edge came (S7); not
+         * with edges told lost before the next one: they may be before it or after it */
+        c->cam_seen = (c->lost_edges == 0U) ? 1U : 0U;
+        c->cam_edges = c->edges;
+        c->cam_lost = c->lost_total;
     }
     c->teeth_since_cam = 0U;
     dg_crank_refresh(c);

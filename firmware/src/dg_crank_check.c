@@ -174,48 +174,62 @@ static uint32_t gap_missing(dg_crank_t *c, uint32_t t_us, uint32_t p)
     return ev;
 }
 
-/* T8: the count is lost on an edge that came after n > 0 edges told lost, none of the positions
- * fitting its time (a bus silence: the frames' count tells how many edges went by, the speed changed
- * too much meanwhile for the time to fit). If the count is right, the edge is the position n + 1 on;
- * the gap the search then finds must come where that says, and the revolution after it follows. The
- * frame count is taken modulo 256 (DG_CRANK_MAX_LOST): n + 256 k edges may have gone by, k up to the
- * most that p allows at min_period_us per edge; when one of those would put the gap within
- * DG_CRANK_HINT_TEETH of the same edge, the count cannot tell them apart and gives no hint.
- * Scaling and overflow: k <= DG_CRANK_ALIAS_MAX, 256 k < 2^15; the walk takes n + 1 <= 256 steps. */
-static int count_hint(const dg_crank_t *c, uint32_t p, uint32_t n, uint32_t *due, uint8_t *rev_after)
+/* T8: the count is lost on an edge that came after n edges told lost, none of the positions
+ * fitting its time (a bus silence: the frames' count tells how many edges went by, modulo 256, while the
+ * speed changed too much meanwhile for the time to fit). The search that starts at the edge keeps the
+ * count (cnt_*, hint_on = 2); when it finds the gap, dg_crank_count_phase decides the phase. */
+static void keep_count(dg_crank_t *c, uint32_t p, uint32_t n, uint32_t tooth, uint8_t rev, uint32_t lp)
+{
+    c->hint_on = 2U;
+    c->hint_rev = rev;
+    c->hint_due = (uint16_t)(2U * (c->last_tooth + 1U)); /* <= 720 */
+    c->hint_seen = 0U;
+    c->cnt_n = (uint16_t)n; /* <= DG_CRANK_MAX_LOST */
+    c->cnt_tooth = (uint16_t)tooth;
+    c->cnt_p_us = p;
+    c->cnt_lp_us = lp;
+}
+
+/* T8 at the search's gap: n + 256 k edges went by for some k >= 0 (the count modulo 256). A k fits when
+ * the gap the search found lies where that count puts it (within DG_CRANK_HINT_TEETH edges: a tooth
+ * missing or an extra edge in the silence) and the time over its pitches is a period between the
+ * references before and after the silence (within an eighth: without fuel the engine slows, it does not
+ * race). Exactly one k: the revolution follows from its count (returns 1); none or several: 0. k runs to
+ * the most the time allows at min_period_us per edge, at most DG_CRANK_ALIAS_MAX.
+ * Scaling and overflow: n + 256 k + tooth + 1 + seen < 2^15 + 2^16; pitches x m < 2^31 (pitches < 2^15,
+ * m < 360, per revolution); the mean period <= stop_us < 2^29, so 8 mean < 2^32; 9 x the reference <
+ * 2^25. */
+int dg_crank_count_phase(const dg_crank_t *c, uint8_t *rev)
 {
     const uint32_t e = c->last_tooth + 1U; /* edges per revolution */
     const uint32_t per = (c->cal.min_period_us != 0U) ? c->cal.min_period_us : 1U;
-    const uint32_t kmax = (p / per) / (DG_CRANK_MAX_LOST + 1U);
+    const uint32_t kmax = (c->cnt_p_us / per) / (DG_CRANK_MAX_LOST + 1U);
+    const uint32_t now = c->last_period_us; /* the search's confirmed reference: after the silence */
+    const uint32_t lo = (now < c->cnt_lp_us) ? now : c->cnt_lp_us;
+    const uint32_t hi = (now < c->cnt_lp_us) ? c->cnt_lp_us : now;
     uint32_t k;
-    uint32_t i;
-    uint32_t tooth = c->tooth;
-    uint8_t rev = c->rev;
-    if ((c->phase_known == 0U) || (n == 0U) || (kmax > DG_CRANK_ALIAS_MAX)) {
+    int found = 0;
+    if ((kmax > DG_CRANK_ALIAS_MAX) || (lo == 0U)) {
         return 0;
     }
-    for (k = 1U; k <= kmax; k++) {
-        const uint32_t r = ((DG_CRANK_MAX_LOST + 1U) * k) % e;
-        if ((r <= DG_CRANK_HINT_TEETH) || (r >= (e - DG_CRANK_HINT_TEETH))) {
-            return 0; /* an alias of the count lands on the same gap */
+    for (k = 0U; k <= kmax; k++) {
+        const uint32_t idx = (uint32_t)c->cnt_tooth + (uint32_t)c->cnt_n + ((DG_CRANK_MAX_LOST + 1U) * k) + 1U;
+        const uint32_t pitches = (idx - (uint32_t)c->cnt_tooth) + ((idx / e) * c->cal.missing);
+        const uint32_t mean = c->cnt_p_us / pitches;
+        const uint32_t g = idx + (uint32_t)c->hint_seen; /* the gap edge's index from tooth 0 of hint_rev */
+        const uint32_t r = g % e;
+        if (((8U * mean) >= (7U * lo)) && ((8U * mean) <= (9U * hi)) &&
+            ((r <= DG_CRANK_HINT_TEETH) || (r >= (e - DG_CRANK_HINT_TEETH)))) {
+            if (found != 0) {
+                return 0; /* two counts fit: the count cannot tell */
+            }
+            found = 1;
+            *rev = (uint8_t)(c->hint_rev ^ (((g + DG_CRANK_HINT_TEETH) / e) & 1U));
         }
     }
-    for (i = 0U; i <= n; i++) {
-        if (tooth >= c->last_tooth) {
-            tooth = 0U;
-            rev = (uint8_t)(rev ^ 1U);
-        } else {
-            tooth += 1U;
-        }
-    }
-    /* this edge is tooth `tooth` of revolution rev: the gap is the (last - tooth + 1)-th edge on */
-    *due = (c->last_tooth - tooth) + 1U;
-    *rev_after = (uint8_t)(rev ^ 1U);
-    return 1;
+    return found;
 }
 
-/* The full classification of an edge while synced, p after the last accepted one (see the file
- * comment, T1..T8). */
 /* T9: an edge that fits no position where the gap is due (a tooth's period: a tooth the count did not
  * expect, or noise inside the gap), or that looks like the gap at another tooth (the gap early, or
  * noise after a tooth that went missing or lost): held (provisionally rejected, an odd edge) for the
@@ -366,14 +380,17 @@ static uint32_t classify_fresh(dg_crank_t *c, uint32_t t_us, uint32_t p)
     default: {
         /* FIT_LOST, FIT_NO_REF: the count is lost, the edge starts a new search (with the count's
          * hint, T8) */
-        uint32_t due = 0U;
-        uint8_t rev_after = 0U;
-        const int hint = (f.kind == FIT_LOST) ? count_hint(c, p, c->lost_edges, &due, &rev_after) : 0;
+        const uint32_t n = c->lost_edges;
+        const uint32_t tooth = c->tooth;
+        const uint8_t rev = c->rev;
+        const uint32_t lp = c->last_period_us;
+        const uint8_t known = c->phase_known;
         ev = dg_crank_restart_at(c, t_us);
         c->status |= DG_FAULT_TOOTH_TIME | DG_FAULT_SYNC_LOSS;
         c->sync_losses = dg_sat_inc(c->sync_losses);
-        if (hint != 0) {
-            set_hint(c, due, rev_after);
+        if ((f.kind == FIT_LOST) && (known != 0U)) {
+            /* (n may be 0: 256 edges lost tell a step of 0 modulo 256; the time says they went by) */
+            keep_count(c, p, n, tooth, rev, lp);
         }
         break;
     }

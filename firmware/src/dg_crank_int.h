@@ -14,6 +14,8 @@
 #define DG_CRANK_HINT_TEETH 2U
 /* The most aliases of a frame count (n + 256 k edges) a count's hint checks (dg_crank_track.c, T8). */
 #define DG_CRANK_ALIAS_MAX 64U
+/* Edges told lost from which the count, not the time, places the next edge (dg_crank_track.c, T4). */
+#define DG_CRANK_LONG_LOSS 8U
 
 /* Add one to a counter, saturating at UINT32_MAX. */
 static inline uint32_t dg_sat_inc(uint32_t v)
@@ -121,6 +123,10 @@ uint32_t dg_crank_synced_tooth(dg_crank_t *c, uint32_t t_us);
 int dg_crank_gap_snug(const dg_crank_t *c, uint32_t p);
 /* The reference after the gap of period p (dg_crank_track.c, T6). */
 uint32_t dg_crank_gap_ref(const dg_crank_t *c, uint32_t p);
+/* T8: does exactly one count of the edges lost across the silence before the search (modulo 256) fit
+ * the gap the search has just found and the time it took? Then 1 and *rev the revolution after that
+ * gap (dg_crank_check.c). */
+int dg_crank_count_phase(const dg_crank_t *c, uint8_t *rev);
 /* The full classification of an edge while synced, p after the last accepted one (dg_crank_track.c). */
 uint32_t dg_crank_classify_synced(dg_crank_t *c, uint32_t t_us, uint32_t p);
 

@@ -243,6 +243,24 @@ fit_t dg_crank_fit(const dg_crank_t *c, uint32_t p)
         }
         return dg_crank_position(c->tooth + 1U, 1U, 0U, 0U, 0U, lp, p); /* doubtful: the reference kept */
     }
+    /* T4 for a long loss (DG_CRANK_LONG_LOSS edges told or more): the count places the edge, n + 1 on;
+     * its time only has to be one the engine can take for those pitches (a period of 7/8 .. 2 of the
+     * reference: it slows without fuel, it does not race); else the count is lost (T8) */
+    if (lost >= DG_CRANK_LONG_LOSS) {
+        const uint32_t idx = tooth + lost + 1U;      /* from tooth 0 of this revolution, < 2^10 */
+        const uint32_t e = last + 1U;                /* edges per revolution */
+        const uint32_t crossings = idx / e;
+        const uint32_t span = (lost + 1U) + (crossings * m); /* pitches: < 2^10 + 2^9 x 360 */
+        if (((uint64_t)p * 8U >= (uint64_t)span * 7U * lp) && ((uint64_t)p <= (uint64_t)span * 2U * lp)) {
+            if ((uint64_t)p > ((uint64_t)span * maxp)) {
+                return other(FIT_TOO_SLOW);
+            }
+            /* the reference: the mean period over the loss (the speed changed meanwhile: the next tooth,
+             * doubtful against it, is confirmed by the one after, T6) */
+            return dg_crank_position(idx % e, span, (crossings & 1U), 0U, 1U, p / span, 0U);
+        }
+        return other(FIT_LOST);
+    }
     /* T4: the nearest whole number of pitches, and the position that many pitches on */
     pstar = ((2U * p) + lp) / (2U * lp); /* >= 1: p >= 0.75 lp */
     d = dg_absdiff(p, pstar * lp);
@@ -302,8 +320,15 @@ uint32_t dg_crank_take_position(dg_crank_t *c, uint32_t t_us, uint32_t p, const 
     if (f->told != 0U) {
         c->status |= DG_FAULT_TOOTH_TIME;
     }
-    if (f->pitches > 1U) {
+    if (f->pitches > c->cal.teeth) {
+        /* more than a revolution went by (a long loss, T4): its control points are not timed; the next
+         * one only arms (h spans one interval) */
+        c->have_ctrl = 0U;
+        c->pending_ctrl = 0U;
+    } else if (f->pitches > 1U) {
         skip_positions(c, c->tooth, f->pitches - 1U, p);
+    } else {
+        /* the next tooth */
     }
     if ((f->crossed != 0U) && (c->phase_known != 0U)) {
         c->rev = (uint8_t)(c->rev ^ 1U);

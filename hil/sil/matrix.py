@@ -63,6 +63,10 @@ class FaultCase:
     def expect_for(self, scenario_name: str) -> str | None:
         return dict(self.expect_by_scenario).get(scenario_name, self.expect)
 
+    def bits_for(self, scenario_name: str) -> tuple[str, ...]:
+        """The status bits the ECU must report on a scenario (a case's: :attr:`bits`)."""
+        return self.bits
+
 
 TOOTHS_LOST = "teeth lost on the bus show as ToothCount gaps: the decoder skips their positions (TOOTH_TIME)"
 
@@ -87,9 +91,12 @@ CASES: tuple[FaultCase, ...] = (
               why="no phase, no fuel: a deliberate, reported stop (CAM, Mode STOPPED) after two cycles"),
     FaultCase("cam dies at 2 s", Faults(cam_fails_at_s=2.0), bits=("CAM",),
               why="limp-home: the phase is kept by counting the gaps (CAM)"),
-    FaultCase("bus silence 0.3 s", Faults(silence=(3.0, 3.3)), bits=("TOOTH_TIME", "SYNC_LOSS"),
-              why="no edges for 0.3 s: an implausible period while synced, shorter than a stop: the count is lost "
-                  "(TOOTH_TIME, SYNC_LOSS), the search restarts; below the stall time (no STALL)"),
+    FaultCase("bus silence 0.3 s", Faults(silence=(3.0, 3.3)), bits=("TOOTH_TIME",),
+              why="no edges for 0.3 s, shorter than a stop and the stall time (no STALL): the frames' count tells the "
+                  "edges that went by, modulo 256; where the time fits what the engine can do, the count places the "
+                  "next edge, sync and phase kept (TOOTH_TIME; at 600 and 700 r/min); where more went by (from "
+                  "1200 r/min) the count is lost (SYNC_LOSS), the search restarts and the count and the time give "
+                  "the phase back at its first gap (firmware/src/dg_crank_check.c, T8)"),
     FaultCase("bus silence 1 s", Faults(silence=(3.0, 4.0)), bits=("TOOTH_TIME", "STALL"),
               expect_by_scenario=(("load_step", "lost:stalled"),),
               why="no edges for 1 s: a stall is reported at 0.5 s (STALL), fuel from the start mode after resync; "
@@ -180,7 +187,7 @@ def run_case(case: FaultCase, scenario_name: str, governor: str, seed: int = 0) 
         default = load_design_params().default_rpm
         run = dataclasses.replace(run, columns={**run.columns, "ref_rpm": np.full_like(run.ref_rpm, default)})
     v = judge(run)
-    want = fault_bits(case.bits)
+    want = fault_bits(case.bits_for(scenario_name))
     got = int(res.extra["faults_reported"])
     max_pct = 100.0 * v.max_speed_rpm / params.rated.speed_rpm if math.isfinite(v.max_speed_rpm) else math.nan
     return FaultRun(case.name, scenario_name, governor, v.summary(), str(v.expect), v.passed, max_pct,

@@ -32,8 +32,6 @@ KIND_FIELDS = {
 CI_CASES = ("loss 5 %", "jitter 2 ms", "missing tooth every 37", "extra tooth every 41", "cam dies at 2 s",
             "bus silence 0.3 s", "corruption 5 %", "reference lost 3-4.5 s", "command delay 2 ms")
 CI_SCENARIOS = ("start", "load_step", "steady")
-EDGES_PER_REV = 58  # the crank wheel's edges (60-2, plant/engine.toml)
-COUNT_MODULO = 256  # CrankTooth's ToothCount
 
 
 def kinds_of(case: FaultCase) -> frozenset[str]:
@@ -43,26 +41,27 @@ def kinds_of(case: FaultCase) -> frozenset[str]:
     return frozenset(k for k, names in KIND_FIELDS.items() if changed & set(names))
 
 
-def _silence_outlasts_the_count(case: FaultCase, scenario_name: str) -> bool:
-    """Does the case's bus silence carry more crank edges than the frame count tells (256), at the
-    scenario's reference speed when it starts, or last past the stall time (a stall)?"""
+def _silence_outlasts_a_stop(case: FaultCase, scenario_name: str) -> bool:
+    """Is the case's bus silence longer than the decoder takes for a stop ((missing + 2) x its slowest
+    tooth period: the firmware's calibration), so that it keeps no count across it?"""
     span = case.faults.silence
     if span is None:
         return False
-    start, end = span
-    rpm = float(make_scenario(scenario_name).reference_rpm(start))
-    return rpm / 60.0 * EDGES_PER_REV * (end - start) > COUNT_MODULO or end - start > 0.5
+    from hil.host.build import load
+
+    crank = load("release").lib.dg_cal.crank
+    return (span[1] - span[0]) * 1e6 > (crank.missing + 2) * crank.max_period_us
 
 
 # Pairs of kinds that lose the engine together, though neither does alone: (kinds, when (case, scenario)
 # -> bool, when in words, why). The expectation is "lost"; the run must also report both faults' bits.
 PAIR_LOSSES = (
-    (frozenset({"cam", "silence"}), _silence_outlasts_the_count,
-     "the silence carries more than 256 crank edges at the scenario's speed, or lasts past the stall time",
-     "the silence drops the sync; after it the frame count (modulo 256) cannot tell where the gap comes when more "
-     "than 256 edges went by (or the engine stalled), so the phase is not restored with the sync, and the dead cam "
-     "cannot give it back: no fuel, a deliberate stop (CAM, SYNC_LOSS; Mode STOPPED). With fewer edges the count's "
-     "hint restores the phase at the first gap (firmware/src/dg_crank_track.c, T8): degraded"),
+    (frozenset({"cam", "silence"}), _silence_outlasts_a_stop,
+     "the silence is longer than a stop to the decoder ((missing + 2) x the slowest tooth period: 600 ms)",
+     "the decoder takes the first edge after the silence as a new start and keeps no count across it, so the "
+     "sync comes back without the phase, and the dead cam cannot give it: no fuel, a deliberate stop (CAM, "
+     "SYNC_LOSS; Mode STOPPED). Shorter silences keep the count: the phase comes back with the sync at the "
+     "first gap, whatever the speed (firmware/src/dg_crank_check.c, T8): degraded"),
 )
 
 
@@ -75,6 +74,19 @@ class PairCase(FaultCase):
 
     def expect_for(self, scenario_name: str) -> str | None:
         return pair_expect(self.a, self.b, scenario_name)
+
+    def bits_for(self, scenario_name: str) -> tuple[str, ...]:
+        """Both faults' bits; where one fault loses the engine alone, only the bits of its documented
+        reaction (the other may come after the engine has stopped, or never reach it: a silence or a
+        lost reference after a stall, a dead cam's never fuelled engine). A documented pair loss:
+        both, as PAIR_LOSSES says."""
+        bits = {"never fuelled": ("CAM",), "stalled": ("STALL",)}
+        for case in (self.a, self.b):
+            e = case.expect_for(scenario_name)
+            if e is not None and parse_expect(e).outcome == "lost":
+                causes = parse_expect(e).causes
+                return tuple(dict.fromkeys(b for c in causes for b in bits.get(c, case.bits))) or case.bits
+        return self.bits
 
 
 def _expect_alone(case: FaultCase, scenario_name: str) -> str | None:

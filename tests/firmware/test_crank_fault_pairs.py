@@ -172,3 +172,78 @@ def test_two_faults_together_keep_sync_phase_and_every_control_point(build, pair
         checked += check_kept(lib, frames, run_stream(ffi, lib, frames), f"{'+'.join(pair)} seed {seed}",
                               exact=exact)
     assert checked > 100
+
+
+# --- what the count knows when the sync is lost -----------------------------------------------------
+
+def _teeth_and_cams(seq):
+    return [(e.kind, e.t_us) for e in seq]
+
+
+@pytest.mark.parametrize("start_deg", [100.0, 300.0, 500.0, 650.0])
+def test_a_cam_edge_before_the_first_gap_gives_the_phase_with_the_sync(build, start_deg):
+    """S7 (dg_crank.c): a cam edge while the decoder searches is kept; the gap found within a
+    revolution of it tells which tooth it followed, and at the cam tooth the phase comes with the
+    sync (a start whose cam edge comes first no longer waits a cycle for the next)."""
+    ffi, lib = build
+    seq = edges(rpm=800.0, cycles=3, start_deg=start_deg)
+    c = ffi.new("dg_crank_t *")
+    lib.dg_crank_init(c, ffi.new("dg_crank_cal_t *", CAL))
+    first_cam = next(i for i, e in enumerate(seq) if e.kind == "cam")
+    at_sync = None
+    for i, e in enumerate(seq):
+        ev = lib.dg_crank_tooth(c, e.t_us) if e.kind == "tooth" else lib.dg_crank_cam(c, e.t_us)
+        if e.kind == "tooth" and ev & lib.DG_CRANK_EV_SYNC:
+            at_sync = (i, int(c.phase_known), int(c.rev), e.rev)
+            break
+    i_sync, known, rev, true_rev = at_sync
+    came_first = first_cam < i_sync and seq[i_sync].abs_deg10 - seq[first_cam].abs_deg10 < 3600
+    assert known == (1 if came_first else 0)
+    if known:
+        assert rev == true_rev == 0  # the gap after the cam's revolution starts revolution 0
+    assert c.status & lib.DG_FAULT_CAM == 0
+
+
+@pytest.mark.parametrize("rpm, silence_s, bridged", [(1200.0, 0.3, False), (1500.0, 0.25, False), (600.0, 0.2, True),
+                                                    (900.0, 0.4, False), (900.0, 0.25, True)])
+def test_the_count_across_a_silence_keeps_or_restores_the_phase(build, rpm, silence_s, bridged):
+    """A bus silence, the engine slowing meanwhile, the cam dead from before it. The frames' count tells
+    the edges that went by, modulo 256. Fewer than 256: the count places the next edge (T4, a long loss:
+    its time only has to be one the engine can take), sync and phase kept. More: the edge fits no
+    position, the count is lost and a search starts; at the gap it finds, the one count n + 256 k that
+    puts the gap there within a period between the ones before and after the silence gives the
+    revolution (T8): the phase comes back with the sync, without the cam."""
+    ffi, lib = build
+    seq = edges(rpm=rpm, rpm_end=rpm * 0.7, cycles=8)
+    teeth = [e for e in seq if e.kind == "tooth"]
+    t_cut = teeth[len(teeth) // 3].t_true_us
+    c = ffi.new("dg_crank_t *")
+    # the engine's slowest plausible tooth (150 ms: the ECU's calibration), so that the silence is shorter
+    # than a stop ((missing + 2) x 150 ms), as on the bench
+    lib.dg_crank_init(c, ffi.new("dg_crank_cal_t *", {**CAL, "max_period_us": 150_000}))
+    lost = 0
+    after = []  # (events, state) of the teeth after the silence
+    for e in seq:
+        quiet = t_cut <= e.t_true_us < t_cut + silence_s * 1e6
+        if e.kind == "cam":
+            if e.t_true_us < t_cut - 10_000:  # the cam dies before the silence
+                lib.dg_crank_cam(c, e.t_us)
+            continue
+        if quiet:
+            lost += 1
+            continue
+        if lost:
+            lib.dg_crank_lost(c, lost % 256)  # what ToothCount can tell
+            assert (lost < 256) == bridged
+            lost = 0
+        ev = lib.dg_crank_tooth(c, e.t_us)
+        lib.dg_crank_settle(c)
+        if e.t_true_us > t_cut:
+            after.append((e, int(ev), int(c.synced), int(c.phase_known), int(c.tooth), int(c.rev), int(c.sync_losses)))
+    if bridged:
+        assert all(s[1:5] == [1, 1, e.tooth, e.rev] and s[5] == 0 for e, *s in after), "the count bridges it"
+    else:
+        i = next(i for i, (e, ev, *_) in enumerate(after) if ev & lib.DG_CRANK_EV_SYNC)
+        assert after[0][-1] == 1  # the count was lost: SYNC_LOSS
+        assert all((syn, known, tooth, rev) == (1, 1, e.tooth, e.rev) for e, _, syn, known, tooth, rev, _ in after[i:])
+        assert i <= 60  # the first gap after the silence

@@ -352,12 +352,14 @@ def test_cam_lost_mid_run_keeps_the_engine_running_on_the_counted_phase():
 
 
 def test_the_mode_never_says_closed_loop_without_the_phase():
-    """The first steps of a warm start come before the first cam edge: nothing is injected then."""
+    """A warm start: nothing is injected before the phase is known, and the mode says so. (Here the
+    cam edge comes before the first gap: the search keeps it and the phase comes with the sync,
+    dg_crank.c S7; tests/firmware/test_crank_fault_pairs.py covers the cam after the sync.)"""
     ecu, eng = warm()
     b = Bench(ecu, eng, Telegraph()).run(1.0)
     lib = ecu.lib
     unfuelled = [s for s in b.steps if s["inj"].cylinder == 0]
-    assert 0 < len(unfuelled) <= CONTROL_POINTS_PER_CYCLE + 1
+    assert len(unfuelled) <= CONTROL_POINTS_PER_CYCLE + 1
     assert all(s["mode"] == lib.DG_MODE_STOPPED and s["fuel"] == 0 for s in unfuelled)
     assert all(s["mode"] == lib.DG_MODE_CLOSED for s in b.steps if s["inj"].cylinder)
     assert ecu.status & lib.DG_FAULT_CAM == 0

@@ -58,10 +58,9 @@ def test_the_reduced_pair_matrix_governs_or_loses_the_documented_way():
     failures = [f"{r.case} / {r.scenario} / {r.governor}: {_why_failed(r)}" for r in rows if not r.ok]
     assert not failures, "\n".join(failures)
     assert all(r.max_speed_pct < 115.0 for r in rows)
-    lost = {(r.case, r.scenario) for r in rows if r.verdict.startswith("lost")}
-    # the one pair of the reduced form documented to lose: a dead cam and a silence of more crank edges
-    # than the frame count tells (the phase cannot come back), at the speeds where that is so
-    assert lost == {("cam dies at 2 s + bus silence 0.3 s", s) for s in ("load_step", "steady")}
+    # no pair of the reduced form loses the engine: a dead cam with a 0.3 s silence (348 crank edges on
+    # load_step, more than the frame count tells) keeps the phase through the count and the time (T8)
+    assert not [r for r in rows if r.verdict.startswith("lost")]
 
 
 def test_pairs_are_every_two_single_faults_of_different_kinds():
@@ -81,9 +80,12 @@ def test_a_pairs_expectation_is_its_faults_or_the_documented_loss():
     assert pair_expect(cam_dead, loss, "steady") == "lost:never fuelled"
     assert pair_expect(cam_dead, case_by_name("bus silence 1 s"), "load_step") == "lost:never fuelled"
     assert pair_expect(loss, case_by_name("bus silence 1 s"), "load_step") == "lost:stalled"
-    cam_dies, short = case_by_name("cam dies at 2 s"), case_by_name("bus silence 0.3 s")
-    # 0.3 s at 600 r/min is 174 edges (the count tells), at 1200 r/min 348 (it cannot)
-    assert pair_expect(cam_dies, short, "first_loading") is None
-    assert pair_expect(cam_dies, short, "load_step") == "lost"
-    assert isinstance(combine(cam_dies, short), PairCase) and combine(cam_dies, short).expect_for("steady") == "lost"
+    cam_dies, short, long = (case_by_name(n) for n in ("cam dies at 2 s", "bus silence 0.3 s", "bus silence 1 s"))
+    # a silence shorter than a stop to the decoder (600 ms) keeps the count: the phase comes back
+    assert pair_expect(cam_dies, short, "load_step") is None and pair_expect(cam_dies, short, "steady") is None
+    # a longer one: the sync comes back without it, and the dead cam cannot give it
+    assert pair_expect(cam_dies, long, "steady") == "lost" and combine(cam_dies, long).expect_for("steady") == "lost"
+    assert isinstance(combine(cam_dies, long), PairCase)
+    assert set(combine(cam_dies, long).bits_for("steady")) == {"CAM", "TOOTH_TIME", "STALL"}
+    assert combine(cam_dead, case_by_name("bus silence 0.3 s")).bits_for("load_step") == ("CAM",)
     assert pair_expect(loss, case_by_name("missing tooth every 37"), "steady") is None

@@ -38,6 +38,9 @@ class CGovernor(Controller):
         self.fx, self.fu, self.fd = self.lib.DG_F_X, self.lib.DG_F_U, self.lib.DG_F_D
 
     def start(self, x_rpm: float, u_mg: float) -> None:
+        # the governor's power-up: the released calibration (the working page is the module's, shared with
+        # every ECU and governor of this process: a run that calibrated it live must leave nothing here)
+        self.lib.dg_cal_reset()
         self.lib.dg_gov_init(self.g, self.select, _q(u_mg, self.fu), 1)
 
     def step_raw(self, *, h_us: int, ref_rpm: float, target_rpm: float, ramp_rpm_per_s: float, boost_pa: int):

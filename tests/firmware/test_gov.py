@@ -274,3 +274,16 @@ print("ok")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "ok" in proc.stdout
+
+
+def test_a_c_governor_starts_on_the_released_calibration():
+    """The working page is the module's, shared by every ECU and governor of a process: a run that
+    calibrated it live (an in-process campaign run, an XCP write) must leave nothing to a C governor
+    started after it, as an ECU's power-up (dg_ecu_init) leaves nothing to the next ECU."""
+    from hil.host.ecu import CGovernor
+
+    gov = CGovernor("DOLMMPC")
+    released = int(gov.lib.dg_cal.k_h)
+    gov.lib.dg_cal.k_h = released * 2
+    gov.start(1500.0, 200.0)
+    assert int(gov.lib.dg_cal.k_h) == released

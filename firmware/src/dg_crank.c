@@ -130,6 +130,13 @@ void dg_crank_drop_sync(dg_crank_t *c)
     c->synced = 0U;
     c->phase_known = 0U;
     c->rev = 0U;
+    dg_crank_clear_tracking(c);
+}
+
+/* What the synced tracking keeps between edges (control timing, odd edges, losses told, doubt, holds),
+ * cleared: at a sync loss and at a resync. */
+void dg_crank_clear_tracking(dg_crank_t *c)
+{
     c->have_ctrl = 0U;
     c->pending_ctrl = 0U;
     c->odd_edge = 0U;
@@ -138,6 +145,17 @@ void dg_crank_drop_sync(dg_crank_t *c)
     c->doubt_p = 0U;
     c->gap_hold = 0U;
     c->hold_n = 0U;
+}
+
+/* Synced on the gap at t_us, p after the last accepted edge: tooth 0 (the phase and the revolution as
+ * the caller left them), the reference the gap's per pitch. Returns the events (with DG_CRANK_EV_SYNC). */
+uint32_t dg_crank_on_gap(dg_crank_t *c, uint32_t t_us, uint32_t p)
+{
+    set_ctrl_bit(c);
+    note_multi(c, t_us, c->cal.missing + 1U);
+    set_ref(c, p / (c->cal.missing + 1U));
+    c->tooth = 0U;
+    return DG_CRANK_EV_SYNC | dg_crank_synced_tooth(c, t_us);
 }
 
 /* Drop sync and restart the search at the edge t as if it were the first edge ever. */
@@ -260,11 +278,7 @@ static uint32_t search_sync(dg_crank_t *c, uint32_t t_us, uint32_t p)
         c->cam_seen = 0U;
     }
     c->hint_on = 0U;
-    set_ctrl_bit(c);
-    note_multi(c, t_us, c->cal.missing + 1U);
-    set_ref(c, p / (c->cal.missing + 1U));
-    c->tooth = 0U;
-    return DG_CRANK_EV_SYNC | dg_crank_synced_tooth(c, t_us);
+    return dg_crank_on_gap(c, t_us, p);
 }
 
 /* Every edge the short path does not take: the full classification (see the file comment).

@@ -142,19 +142,8 @@ static uint32_t resync(dg_crank_t *c, uint32_t t_us, uint32_t p, int keep)
         c->phase_known = 0U;
         c->rev = 0U;
     }
-    c->have_ctrl = 0U;
-    c->pending_ctrl = 0U;
-    c->odd_edge = 0U;
-    c->odd_quiet = 0U;
-    c->lost_edges = 0U;
-    c->doubt_p = 0U;
-    c->gap_hold = 0U;
-    c->hold_n = 0U;
-    set_ctrl_bit(c);
-    note_multi(c, t_us, c->cal.missing + 1U);
-    set_ref(c, p / (c->cal.missing + 1U));
-    c->tooth = 0U;
-    return DG_CRANK_EV_SYNC | dg_crank_synced_tooth(c, t_us);
+    dg_crank_clear_tracking(c);
+    return dg_crank_on_gap(c, t_us, p);
 }
 
 /* A tooth where the gap is due (T7): sync dropped with SYNC_LOSS, the search goes on with the

@@ -113,6 +113,10 @@ static inline void search_start(dg_crank_t *c)
 
 /* Forget the tooth index (and with it phase and control timing); when synced, a search starts. */
 void dg_crank_drop_sync(dg_crank_t *c);
+/* What the synced tracking keeps between edges, cleared (a sync loss, a resync). */
+void dg_crank_clear_tracking(dg_crank_t *c);
+/* Synced on the gap at t_us, p after the last accepted edge: tooth 0, the gap's reference; the events. */
+uint32_t dg_crank_on_gap(dg_crank_t *c, uint32_t t_us, uint32_t p);
 /* Drop sync and restart the search at the edge t_us as if it were the first edge ever. */
 uint32_t dg_crank_restart_at(dg_crank_t *c, uint32_t t_us);
 /* TOOTH_TIME and a new search, with its own time, at the edge t_us (too slow, or a stop). */

@@ -100,39 +100,27 @@ def output_file(text: str) -> Path:
     return _no_file_above(text, path)
 
 
-def design_file(text: str) -> Path:
-    """An existing design file (not a folder)."""
-    path = Path(text)
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a folder, not a design file")
-    if not path.exists():
-        raise argparse.ArgumentTypeError(f"design file {text} does not exist; make it with `dieselgov identify`")
-    return path
-
-
-def gains_file(text: str) -> Path | None:
-    """An existing tuned-gains file (TOML), or ``none`` for no tuned PIDs."""
-    if text.strip().lower() == "none":
-        return None
-    path = Path(text)
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a folder, not a tuned-gains file")
-    if not path.exists():
-        raise argparse.ArgumentTypeError(f"tuned-gains file {text} does not exist; write one with "
-                                         "`dieselgov tune --gains-out FILE`, or pass `none`")
-    return path
-
-
-def input_file(what: str) -> Callable[[str], Path]:
-    """An existing file to read (not a folder), e.g. ``input_file("campaign file")``."""
+def input_file(what: str, *, fix: str = "") -> Callable[[str], Path]:
+    """An existing file to read (not a folder), e.g. ``input_file("campaign file")``; ``fix``: how to
+    make one, said when it does not exist."""
     def parse(text: str) -> Path:
         path = Path(text)
         if path.is_dir():
             raise argparse.ArgumentTypeError(f"{text} is a folder, not a {what}")
         if not path.exists():
-            raise argparse.ArgumentTypeError(f"{what} {text} does not exist")
+            raise argparse.ArgumentTypeError(f"{what} {text} does not exist" + (f"; {fix}" if fix else ""))
         return path
     return parse
+
+
+# an existing design file (not a folder)
+design_file = input_file("design file", fix="make it with `dieselgov identify`")
+_gains_file = input_file("tuned-gains file", fix="write one with `dieselgov tune --gains-out FILE`, or pass `none`")
+
+
+def gains_file(text: str) -> Path | None:
+    """An existing tuned-gains file (TOML), or ``none`` for no tuned PIDs."""
+    return None if text.strip().lower() == "none" else _gains_file(text)
 
 
 def input_folder(what: str) -> Callable[[str], Path]:

@@ -128,3 +128,17 @@ def test_the_float_governor_cuts_with_hysteresis(design):
     assert fuel(1660.0) == 0.0 and gov.cut
     assert fuel(1649.0) > 0 and not gov.cut  # below 1.10 x 1500: fuel again
     assert fuel(1700.0) > 0 and not gov.cut  # in the band from below: not cut
+
+
+@pytest.mark.parametrize("governor", ["DOLMMPC", "PID"])
+def test_the_firmware_cuts_on_the_tooth_ahead_of_the_step(forced, governor):
+    """The firmware's cut (issue 22) is tripped by the first tooth faster than the trip speed (the
+    limit less one firing's rise of the fuel already out), not by the step's per-firing speed: it is
+    on at a step whose speed is still below the cut, two steps before the float governor's, which
+    decides on that speed alone."""
+    fw, fl = forced(governor, "direct"), forced(governor, "float")
+    k_fw, k_fl = int(np.flatnonzero(fw.cut_on)[0]), int(np.flatnonzero(fl.cut_on)[0])
+    assert fw.speed_rpm[k_fw] < fw.cut_rpm < fl.speed_rpm[k_fl]
+    assert fw.t_s[k_fw] < fl.t_s[k_fl]
+    assert (fw.u_mg[k_fw:] == 0.0)[:k_fl - k_fw + 1].all()  # no fuel from the trip on
+    assert "OVERSPEED" in fw.faults

@@ -99,7 +99,7 @@ static const dg_xcp_obj_t fx_objs[] = {
 };
 #define FX_N_OBJS (sizeof(fx_objs) / sizeof(fx_objs[0]))
 
-static const dg_xcp_cfg_t fx_cfg = { fx_segs, 3U, fx_objs, (uint16_t)FX_N_OBJS, "dieselgov_fuzz" };
+static const dg_xcp_cfg_t fx_cfg = { fx_segs, 3U, fx_objs, (uint16_t)FX_N_OBJS, "dieselgov_fuzz", NULL, 0U };
 
 static const uint8_t fx_codes[] = {
     DG_XCP_CMD_CONNECT, DG_XCP_CMD_DISCONNECT, DG_XCP_CMD_GET_STATUS, DG_XCP_CMD_SYNCH, DG_XCP_CMD_GET_COMM_MODE_INFO,

@@ -167,12 +167,34 @@ typedef struct {
     int64_t max;
 } dg_xcp_obj_t;
 
+/* A cross-field rule of the calibration page, which no object's [min, max] can state, on signed 32-bit
+ * elements in the CPU's byte order inside a readable segment, read as the page would be after the
+ * write or commit being checked (memory with the staged bytes over it):
+ *   DG_XCP_RULE_LESS     the value at a is below the value at b;
+ *   DG_XCP_RULE_SUM_MIN  the sum of the count values from a is at least min.
+ * Checked when a calibration write is answered, over every complete element staged (what the master
+ * moving on would commit: refused, ERR_OUT_OF_RANGE and the transfer dropped whole), and at the
+ * commit, over what it would copy (refused: nothing copied, that dropped, counted in rule_refused).
+ * Only the rules a staged byte touches are evaluated: memory alone keeps them (it is only ever
+ * changed by a commit that kept them, or reset to a page that does). */
+#define DG_XCP_RULE_LESS    1U
+#define DG_XCP_RULE_SUM_MIN 2U
+#define DG_XCP_RULE_COUNT_MAX 16U  /* elements of a SUM_MIN rule, at most */
+typedef struct {
+    uint8_t kind;    /* DG_XCP_RULE_* */
+    uint16_t count;  /* SUM_MIN: the elements from a (1 .. DG_XCP_RULE_COUNT_MAX); LESS: 1 */
+    uint32_t a;
+    uint32_t b;      /* LESS: the value a must stay below */
+    int64_t min;     /* SUM_MIN: the smallest sum */
+} dg_xcp_rule_t;
 typedef struct {
     const dg_xcp_seg_t *segs;
     uint8_t n_segs;
     const dg_xcp_obj_t *objs;
     uint16_t n_objs;
     const char *id;  /* GET_ID type 1 (the A2L name), NUL-terminated, at most 255 characters used */
+    const dg_xcp_rule_t *rules; /* the page's cross-field rules (NULL and 0: none) */
+    uint8_t n_rules;
 } dg_xcp_cfg_t;
 
 /* a run of the stage: len bytes for addr.. at stage[off..], inside object obj of segment seg */
@@ -278,6 +300,7 @@ typedef struct {
     uint32_t stage_dropped;  /* staged bytes discarded (a refused transfer, an abandoned element, block or row) */
     uint32_t blk_skipped;    /* frames of a refused block dropped without an answer */
     uint32_t timeouts;       /* pending transfers dropped by DG_XCP_TRANSFER_TIMEOUT_US */
+    uint32_t rule_refused;   /* commits refused by the cross-field rules (their objects dropped) */
     uint32_t commits;        /* dg_xcp_commit calls that changed memory */
     uint32_t committed;      /* bytes written by them */
     uint32_t daq_sent;       /* DAQ packets written by dg_xcp_event */
@@ -296,7 +319,8 @@ void dg_xcp_tick(dg_xcp_t *x, uint32_t now_us);
 /* A value only the ECU sees (its free-running timer at an interrupt, say) into the seed pool. */
 void dg_xcp_stir(dg_xcp_t *x, uint32_t v);
 /* The control step boundary (call before the step computes): copies every object staged whole or
- * released into memory; returns 1 when calibration memory changed (the caller re-derives what
+ * released into memory, unless the page that would make breaks a cross-field rule (then nothing, and
+ * those objects are dropped); returns 1 when calibration memory changed (the caller re-derives what
  * depends on it). */
 uint32_t dg_xcp_commit(dg_xcp_t *x);
 /* Event channel ch (0: the control step) at now_us: samples every running DAQ list on it into at most

@@ -135,8 +135,8 @@ static uint32_t obj_ok(const dg_xcp_t *x, const dg_xcp_obj_t *o)
 }
 
 /* The configuration's checks: segments that do not wrap, objects of 1, 2, 4 or 8-byte elements,
- * sorted and apart, each writable one inside a writable segment and no larger than the stage.
- * O(n_objs n_segs), at init. */
+ * sorted and apart, each writable one inside a writable segment and no larger than the stage, the
+ * cross-field rules well formed. O(n_objs n_segs + n_rules n_segs), at init. */
 static uint32_t cfg_check(const dg_xcp_t *x)
 {
     const dg_xcp_cfg_t *c = x->cfg;
@@ -158,7 +158,7 @@ static uint32_t cfg_check(const dg_xcp_t *x)
             return 0U; /* unsorted or overlapping */
         }
     }
-    return 1U;
+    return dg_xcp_rules_ok(x);
 }
 
 void dg_xcp_init(dg_xcp_t *x, const dg_xcp_cfg_t *cfg)

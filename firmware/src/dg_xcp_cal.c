@@ -300,6 +300,18 @@ static uint32_t block_refused(dg_xcp_t *x, uint32_t n, uint32_t nb, uint32_t r)
     return r;
 }
 
+/* The answer to a calibration write once its bytes are staged: positive when the page's cross-field
+ * rules hold for what would commit (dg_xcp_rules_hold), else ERR_OUT_OF_RANGE and the transfer dropped
+ * whole (the objects it staged whole with it; what earlier writes staged stays). */
+static uint32_t answer(dg_xcp_t *x, uint8_t *resp)
+{
+    if (dg_xcp_rules_hold(x) == 0U) {
+        dg_xcp_xfer_drop(x);
+        return dg_xcp_refuse(x, DG_XCP_ERR_OUT_OF_RANGE, resp);
+    }
+    return xcp_positive(x, resp, 1U);
+}
+
 /* DOWNLOAD n data: n <= 6 bytes in this frame; n > 6 opens a block (this frame's 6 bytes, the rest by
  * DOWNLOAD_NEXT, no response until its last frame). */
 uint32_t dg_xcp_download(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp)
@@ -342,7 +354,7 @@ uint32_t dg_xcp_download(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *r
     if (closing != 0U) {
         dg_xcp_block_done(x);
     }
-    return xcp_positive(x, resp, 1U);
+    return answer(x, resp);
 }
 
 /* DOWNLOAD_NEXT n data: the next frame of the open block, n = the bytes it still owes (else
@@ -378,6 +390,6 @@ uint32_t dg_xcp_download_next(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8
         return 0U;
     }
     dg_xcp_block_done(x);
-    return xcp_positive(x, resp, 1U);
+    return answer(x, resp);
 }
 

@@ -121,6 +121,15 @@ void dg_xcp_stage_set_mta(dg_xcp_t *x, uint32_t addr);
 void dg_xcp_stage_release(dg_xcp_t *x);
 void dg_xcp_stage_synch(dg_xcp_t *x);
 void dg_xcp_stage_abandon(dg_xcp_t *x);
+/* The cross-field rules (dg_xcp_stage.c): 1 when the configuration's rules hold for the page as it
+ * would be if every complete element staged were committed (what an answered write may become: the
+ * master moving on commits what it staged as it is), or when there are none; dg_xcp_xfer_drop: the
+ * current transfer dropped whole, the objects it staged whole too (a write the rules refused). */
+uint32_t dg_xcp_rules_hold(const dg_xcp_t *x);
+/* The configuration's rules well formed (dg_xcp_stage.c, at init): kinds known, counts within bounds,
+ * every address range inside a readable segment. */
+uint32_t dg_xcp_rules_ok(const dg_xcp_t *x);
+void dg_xcp_xfer_drop(dg_xcp_t *x);
 uint32_t dg_xcp_stage_pending(const dg_xcp_t *x);
 /* The DAQ commands (dg_xcp_daq.c): the response's length; ERR_CMD_UNKNOWN for any other code. */
 uint32_t dg_xcp_daq_cmd(dg_xcp_t *x, const uint8_t *d, uint32_t len, uint8_t *resp);

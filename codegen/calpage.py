@@ -16,8 +16,8 @@ compile time), element type, count, fixed-point format, unit, and the raw range 
 write. The A2L (its CHARACTERISTICs and COMPU_METHODs) and the firmware's XCP object table are
 rendered from these descriptors.
 
-The ranges are what keeps the firmware's arithmetic proven (no overflow, the formats' guard bit
-kept, the codegen's checks holding), not what makes a good governor:
+The ranges keep the firmware's arithmetic proven (no overflow, the formats' guard bit kept, the
+codegen's checks holding):
 
 - a coefficient in int32 stays below 2^30 in magnitude (the guard bit of its format); its sign is
   the sign the law needs (observer gains positive, PI gains not negative);
@@ -25,7 +25,30 @@ kept, the codegen's checks holding), not what makes a good governor:
   2^32, which the int64 closed-form first move needs (``generate.build_context``);
 - the observer's k_h no smaller than keeps 1/k_h and 1/h0 inside their formats at every speed;
 - fuel values within the injector's largest mass, speeds within twice the rated speed, the
-  observer feedback gain eta within [0, 1].
+  observer feedback gain eta within [0, 1];
+
+and, for the values the engine's safety hangs on, the limits that keep it safe (issue 22: protection
+that calibration cannot switch off):
+
+- ``overspeed_x`` (the speed the overspeed protection holds the engine at or below) in [1.10, 1.15] x
+  rated: at most the class limit (IACS UR M3: the overspeed trip keeps the speed at or below 1.15 x
+  rated), at least the governor's own limit on a full load rejection (UR M3: within +10 %), where a
+  trip would act on a rejection the governor must ride through; ``resume_x`` from the highest
+  reference speed (the engine governs again at every telegraph speed) up to the class limit, and
+  below ``overspeed_x`` (a cross-field rule: a write or a commit that breaks it is refused whole);
+- the PI gains not below half the released ones, and each DOLMMPC gain row's sum (its integral
+  gain K_P = sum k) not below half the released row's (``k_sum_min``, a cross-field rule; an
+  element's floor keeps it so for any one element written alone: :func:`krow_range`): the loop
+  keeps a gain (at half the release both governors stay governed on the load step, the generator
+  set's load steps and the telegraph's ramps: the SIL figures in tests/firmware/test_calsafe_sil.py);
+- ``u_max`` from 1.05 x the rated fuel (the engine reaches its rating with room to recover its
+  speed) to the injector's largest; ``smoke_pa`` from 0.9 x the released smoke limit up to it (the
+  design's lambda_min: richer than that, more fuel makes smoke and, below the torque peak, less
+  torque: a governor asking for more then stalls the engine, 4920bc8's finding at 3 x the release).
+  Both floors are what the engine needs to carry its loads with every gain at its floor
+  (``U_MAX_FLOOR``, ``SMOKE_FLOOR``: measured). Whatever the limits say (a plausible but low boost
+  reading starves the engine as a low smoke limit would), the firmware's closed loop diagnoses an
+  underspeed (DG_FAULT_UNDERSPEED, firmware/README.md).
 """
 
 from __future__ import annotations
@@ -34,6 +57,17 @@ import math
 from dataclasses import asdict, dataclass
 
 GUARD = 2**30  # |raw| below this keeps one guard bit in int32
+# IACS UR M3 (the class of the generator-set type tests, hil/typetest/classes.toml): the overspeed
+# trip keeps the speed at or below 1.15 x rated; the governor keeps a full load rejection within +10 %
+CLASS_OVERSPEED_FACTOR = 1.15
+GOVERNOR_REJECTION_FACTOR = 1.10
+GAIN_FLOOR = 2  # the gains' floors: the released gain / GAIN_FLOOR (rounded up)
+# the fuel limits' floors, measured (SIL, tests/firmware/test_calsafe_sil.py): with every gain at its
+# floor the governors still carry the generator set's rated load and every propulsion scenario with
+# u_max at 1.05 x the rated fuel (at the rated fuel exactly DOLMMPC sags 13 % under it) and the smoke
+# limit at 0.9 x the release (at 0.8 the load step and the sea-state load pull the speed off band)
+U_MAX_FLOOR = 1.05  # x the rated fuel
+SMOKE_FLOOR = 0.9   # x the released smoke limit
 
 # C type -> (size, signed, A2L datatype)
 CTYPES = {"int32_t": (4, True, "SLONG"), "uint32_t": (4, False, "ULONG"), "int64_t": (8, True, "A_INT64"),
@@ -48,13 +82,16 @@ TABLE_FIELDS = (
     ("switch_hi_x", "int32_t", 1, "X", "r/min", "ro", "table in force below this speed"),
     ("b", "int32_t", 1, "B", "1/s", "ro", "B of the identified model"),
     ("c", "int32_t", 1, "C", "r/min/s per mg", "ro", "C of the identified model"),
-    ("k", "int32_t", "P", "K", "mg per r/min", "krow", "DOLMMPC gain row over the horizon"),
+    ("k", "int32_t", "P", "K", "mg per r/min", "krow",
+     "DOLMMPC gain row over the horizon (its sum at least k_sum_min: a write or commit below it is refused)"),
     ("k_x", "int32_t", 1, "KX", "mg per r/min", "ro", "sum of the gain row (not used by the law)"),
     ("k_dx", "int32_t", 1, "KX", "mg per r/min", "coef", "k-term: k . S_x"),
     ("k_dd", "int32_t", 1, "KDD", "mg per r/min/s", "coef", "k-term: k . S_d"),
     ("k_du", "int32_t", 1, "KDU", "1", "coef", "k-term: k . s_prev"),
     ("k_cum", "int64_t", "P+1", "K", "mg per r/min", "derived", "cumulative sums of the raw gain row"),
     ("w_cum", "int64_t", "P+1", "K", "mg per r/min", "derived", "weighted cumulative sums of the raw gain row"),
+    ("k_sum_min", "int64_t", 1, "K", "mg per r/min", "ro",
+     "the smallest sum of the gain row a write or commit may leave (half the released row's)"),
 )
 CRANK_FIELDS = tuple((f, "uint32_t", 1, None, u, "ro", c) for f, u, c in (
     ("teeth", "", "teeth of the full wheel"), ("missing", "", "missing teeth at the gap"),
@@ -69,14 +106,25 @@ CAL_FIELDS = (
     ("c", "int32_t", 1, "CD", "1", "pos", "observer fhan damping c"),
     ("k_h", "int32_t", 1, "CD", "1", "k_h", "observer filter factor k_h (h0 = k_h h)"),
     ("inv_k_h", "int32_t", 1, "IKH", "1", "derived", "1 / k_h"),
-    ("pid_kp", "int32_t", 1, "KP", "mg per r/min", "nonneg", "PID proportional gain Kp"),
-    ("pid_ki", "int32_t", 1, "KI", "mg per r/min s", "nonneg", "PID integral gain Kp / Ti"),
-    ("u_max", "int32_t", 1, "U", "mg", "fuel_pos", "largest fuel command"),
-    ("smoke_pa", "int32_t", 1, "SMP", "mg per Pa", "nonneg", "smoke limit: fuel per Pa of boost"),
+    ("pid_kp", "int32_t", 1, "KP", "mg per r/min", "kp", "PID proportional gain Kp (at least half the release's)"),
+    ("pid_ki", "int32_t", 1, "KI", "mg per r/min s", "ki", "PID integral gain Kp / Ti (at least half the release's)"),
+    ("u_max", "int32_t", 1, "U", "mg", "u_max", "largest fuel command (at least 1.05 x the rated fuel)"),
+    ("smoke_pa", "int32_t", 1, "SMP", "mg per Pa", "smoke",
+     "smoke limit: fuel per Pa of boost (at most the release's, at least 0.9 x it)"),
     ("closed_loop_x", "int32_t", 1, "X", "r/min", "speed", "closed loop from this speed"),
     ("cranking_u", "int32_t", 1, "U", "mg", "fuel", "open-loop cranking fuel"),
-    ("overspeed_x", "int32_t", 1, "X", "r/min", "speed_pos", "fuel cut above this speed"),
-    ("resume_x", "int32_t", 1, "X", "r/min", "speed", "fuel back below this speed"),
+    ("overspeed_x", "int32_t", 1, "X", "r/min", "overspeed",
+     "overspeed limit: the fuel cut holds the speed at or below it (the class limit at most)"),
+    ("resume_x", "int32_t", 1, "X", "r/min", "resume",
+     "fuel back below this speed (below overspeed_x: a write or commit that breaks it is refused)"),
+    ("trip_rpm_per_mg", "int32_t", 1, 20, "r/min per mg", "ro",
+     "the overspeed trip's margin: one firing's speed rise per mg of the fuel already commanded"),
+    ("trip_period_us", "uint32_t", 1, None, "us", "derived",
+     "the tooth period of overspeed_x: with no fuel pending, an accepted tooth shorter than this trips the cut"),
+    ("trip_us_per_mg", "int32_t", 1, 20, "us per mg", "derived",
+     "the trip's tooth period grows by this per mg of the fuel already commanded (trip_rpm_per_mg below overspeed_x)"),
+    ("trip_margin_x", "int32_t", 1, "X", "r/min", "derived",
+     "one firing's speed rise at u_max: after a cut the fuel comes back only this far below overspeed_x (and below resume_x)"),
     ("stall_us", "uint32_t", 1, None, "us", "ro", "no tooth this long: stalled"),
     ("h_max_us", "uint32_t", 1, None, "us", "ro", "longest step the closed loop accepts"),
     ("dead_us", "uint32_t", 1, None, "us", "ro", "injector opening delay"),
@@ -192,6 +240,9 @@ def ranges(ctx: dict) -> dict[str, tuple[int, int]]:
     kh_min_ikh = (2**(ikh + cd)) // (GUARD - 1) + 1
     kh_min_ih = math.ceil(kh * float(ih["bound"]) * 2.0**int(ih["frac"]) / (GUARD - 1))
     speed_max = int(round(2.0 * rated * 2**x))
+    cal = ctx["cal"]
+    u_max_min = int(math.ceil(U_MAX_FLOOR * float(ctx["engine"]["rated_fuel_mg"]) * 2**u))
+    smoke_min = int(math.ceil(SMOKE_FLOOR * int(cal["smoke_pa"])))
     return {
         "coef": (-(GUARD - 1), GUARD - 1), "pos": (1, GUARD - 1), "nonneg": (0, GUARD - 1),
         "krow": (-((2**32 - 1) // p), (2**32 - 1) // p),
@@ -199,7 +250,33 @@ def ranges(ctx: dict) -> dict[str, tuple[int, int]]:
         "fuel": (0, min(fuel_max, GUARD - 1)), "fuel_pos": (1, min(fuel_max, GUARD - 1)),
         "speed": (0, speed_max), "speed_pos": (1, speed_max),
         "unit": (0, 1 << int(f["ETA"]["frac"])),
+        "kp": (-(-int(cal["pid_kp"]) // GAIN_FLOOR), GUARD - 1),
+        "ki": (-(-int(cal["pid_ki"]) // GAIN_FLOOR), GUARD - 1),
+        "u_max": (min(u_max_min, int(cal["u_max"])), min(fuel_max, GUARD - 1)),
+        "smoke": (min(smoke_min, int(cal["smoke_pa"])), int(cal["smoke_pa"])),
+        # strictly above the governor's +10 % and strictly below the class limit, so that each end of
+        # one is writable whatever the other holds within its own range but the other's end
+        "overspeed": (int(round(GOVERNOR_REJECTION_FACTOR * rated * 2**x)) + 1,
+                      int(round(CLASS_OVERSPEED_FACTOR * rated * 2**x))),
+        "resume": (int(round(max(ctx["speeds_rpm"]) * 2**x)), int(round(CLASS_OVERSPEED_FACTOR * rated * 2**x)) - 1),
     }
+
+
+def krow_range(k_raw: list[int], p: int) -> tuple[int, int]:
+    """A gain row's element range: the arithmetic's (|k| <= (2^32 - 1) / p) with a floor that keeps
+    the row's sum at or above k_sum_min whichever one element of the released row is written to it
+    (the largest released element lowered to the floor leaves exactly k_sum_min); a row changed in
+    more elements is held to k_sum_min by the cross-field rule."""
+    lim = (2**32 - 1) // p
+    lo = max(int(v) for v in k_raw) - (sum(int(v) for v in k_raw) - k_sum_min(k_raw))
+    return max(-lim, min(lo, lim)), lim
+
+
+def k_sum_min(k_raw: list[int]) -> int:
+    """The smallest sum a table's gain row may be written to: the released row's sum / GAIN_FLOOR,
+    rounded up (raw, Q F_K). The released sum must be positive (the loop's integral gain)."""
+    s = sum(int(v) for v in k_raw)
+    return -(-s // GAIN_FLOOR)
 
 
 def _meas_range(ctype: str, frac: int, lo: float, hi: float) -> dict:
@@ -224,9 +301,9 @@ def calibration(ctx: dict) -> dict:
     nested = {"dg_crank_cal_t": (crank, crank_size, crank_align)}
     objects: list[CalObject] = []
 
-    def add(name, symbol, member, off, fld):
+    def add(name, symbol, member, off, fld, k_raw=None):
         field, ctype, count, key, unit, rule, comment = fld
-        lo, hi = rng.get(rule, (0, 0))
+        lo, hi = krow_range(k_raw, p) if rule == "krow" else rng.get(rule, (0, 0))
         writable = rule in rng
         if not writable:  # read-only: its range is its type's (the A2L's limits)
             size, signed, _ = CTYPES[ctype]
@@ -238,7 +315,7 @@ def calibration(ctx: dict) -> dict:
     for i, t in enumerate(ctx["tables"]):
         rpm = f"{t['speed_rpm']:g}".replace(".", "_")
         for fld, off in t_layout:
-            add(f"t{rpm}.{fld[0]}", "dg_tables", f"[{i}].{fld[0]}", i * t_size + off, fld)
+            add(f"t{rpm}.{fld[0]}", "dg_tables", f"[{i}].{fld[0]}", i * t_size + off, fld, k_raw=t["k"])
     c_layout, c_size, _ = _layout(cal_fields, p, nested)
     for fld, off in c_layout:
         if fld[0] == "crank":

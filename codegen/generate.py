@@ -19,6 +19,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
 from controllers.design import ENGINE_KEYS, Design, step_time_s
 
+from .calpage import CLASS_OVERSPEED_FACTOR, GOVERNOR_REJECTION_FACTOR, k_sum_min
 from .fixedpoint import FormatError, QFormat, choose, quantisation_error
 
 TEMPLATES = Path(__file__).with_name("templates")
@@ -100,6 +101,44 @@ def inv_k_h(k_h_q: int, f_cd: int, f_ikh: int) -> int:
     if k_h_q <= 0:
         raise FormatError(f"observer k_h quantises to {k_h_q}: it must be positive")
     return (2**(f_ikh + f_cd) + k_h_q // 2) // k_h_q
+
+
+def trip_period_us(overspeed_q: int, teeth: int, f_x: int) -> int:
+    """The tooth period of the overspeed trip in us, from overspeed_x quantised in Q ``f_x``, as the
+    firmware derives it after a calibration change (``dg_cal_derive``): the period of one tooth at
+    that speed, 60e6 / (teeth x rpm), rounded up (an integer period below it is a tooth faster than
+    the trip speed), exact in integers as floor(floor((60e6 2^f_x - 1) / teeth) / x) + 1."""
+    if overspeed_q <= 0 or teeth <= 0:
+        raise FormatError(f"overspeed_x quantises to {overspeed_q} on a wheel of {teeth} teeth: both must be positive")
+    return ((60_000_000 << f_x) - 1) // teeth // overspeed_q + 1
+
+
+def trip_rpm_per_mg(c_per_mg: list[float], h_s: float) -> int:
+    """The overspeed trip's margin per mg of fuel already commanded, r/min per mg in Q20, rounded up:
+    the speed one firing of that fuel adds, from the identified models' largest C (r/min/s per mg,
+    the acceleration per mg of fuel) over one firing's time ``h_s`` at the lowest overspeed limit
+    the range allows (the longest such firing). Raises FormatError when it does not fit the firmware's
+    derivation (below 2^23 in Q20)."""
+    a = max(float(c) for c in c_per_mg) * h_s
+    q = math.ceil(a * 2**20)
+    if not 0 <= q < 2**23:
+        raise FormatError(f"the overspeed trip's margin {a:.4g} r/min per mg of fuel does not fit Q20 below 2^23")
+    return q
+
+
+def trip_us_per_mg(trip_period: int, trip_rpm_q20: int, overspeed_q: int, f_x: int) -> int:
+    """How much the trip's tooth period grows per mg of fuel already commanded, us per mg in Q20, as
+    the firmware derives it (``dg_cal_derive``): the period of overspeed_x times the margin per mg over
+    that speed (the first-order change of 60e6 / (teeth n) at n = overspeed_x, floored),
+    floor(trip_period x trip_rpm_per_mg x 2^f_x / overspeed_x)."""
+    return (trip_period * trip_rpm_q20 << f_x) // overspeed_q
+
+
+def trip_margin_x(trip_rpm_q20: int, u_max_q: int, f_u: int, f_x: int) -> int:
+    """One firing's speed rise at u_max in Q ``f_x`` r/min, rounded up, as the firmware derives it
+    (``dg_cal_derive``): ceil(trip_rpm_per_mg x u_max / 2^(20 + f_u - f_x))."""
+    s = 20 + f_u - f_x
+    return -((-trip_rpm_q20 * u_max_q) >> s) if s >= 0 else trip_rpm_q20 * u_max_q << -s
 
 
 def _coef(name: str, values, unit: str) -> tuple[QFormat, list[int]]:
@@ -302,6 +341,23 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     # the last tooth before the cam edge, counted in revolution 1 (first_tooth + 360 .. + 720 deg,
     # mod 720): a cam edge below first_tooth_deg lies in that revolution's wrapped end
     cam_tooth = ((cam10 - first10 - 3600) % 7200) // pitch10
+    if p.overspeed_factor > CLASS_OVERSPEED_FACTOR:
+        raise GenerationError(f"limits.overspeed_factor = {p.overspeed_factor:g} is above the class limit "
+                              f"{CLASS_OVERSPEED_FACTOR:g} (IACS UR M3: the overspeed trip holds the speed at or below "
+                              f"{CLASS_OVERSPEED_FACTOR:g} x rated); allowed [{GOVERNOR_REJECTION_FACTOR:g}, "
+                              f"{CLASS_OVERSPEED_FACTOR:g}]")
+    if p.overspeed_factor < GOVERNOR_REJECTION_FACTOR:
+        raise GenerationError(f"limits.overspeed_factor = {p.overspeed_factor:g} is below {GOVERNOR_REJECTION_FACTOR:g}: "
+                              "the trip would act on a full load rejection the governor must ride through (IACS UR M3, "
+                              f"+10 %); allowed [{GOVERNOR_REJECTION_FACTOR:g}, {CLASS_OVERSPEED_FACTOR:g}]")
+    for t in table_ctx:
+        t["k_sum_min"] = k_sum_min(t["k"])  # (a row that does not sum above 0: check_loop_gain refuses it)
+    try:
+        trip_rpm = trip_rpm_per_mg([t.c for t in tables],
+                                   step_time_s(GOVERNOR_REJECTION_FACTOR * rated, p.control_interval_deg))
+        trip_period = trip_period_us(x.quantise(p.overspeed_factor * rated), n_teeth, x.frac)
+    except FormatError as exc:
+        raise GenerationError(str(exc)) from None
     cal = {
         "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": _requant_int(gain_fmt.quantise(lo.r0), gain_fmt.frac, sig["V"]), "c": cd_fmt.quantise(lo.c),
         "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": inv_k_h(cd_fmt.quantise(lo.k_h), cd_fmt.frac, ikh_fmt.frac),
@@ -310,6 +366,9 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": cranking_q,
         # the overspeed cut and its hysteresis, the stall time: limits of design.toml
         "overspeed_x": x.quantise(p.overspeed_factor * rated), "resume_x": x.quantise(p.overspeed_resume_factor * rated),
+        "trip_period_us": trip_period, "trip_rpm_per_mg": trip_rpm,
+        "trip_us_per_mg": trip_us_per_mg(trip_period, trip_rpm, x.quantise(p.overspeed_factor * rated), x.frac),
+        "trip_margin_x": trip_margin_x(trip_rpm, u.quantise(p.u_max_mg), u.frac, x.frac),
         "stall_us": int(round(p.stall_time_s * 1e6)),
         "h_max_us": int(round(1e6 * step_time_s(0.5 * p.closed_loop_rpm, p.control_interval_deg))),
         "dead_us": int(round(float(eng["injector_dead_time_us"]))), "us_per_mg": inj_fmt.quantise(1000.0 / eng["injector_flow_mg_per_ms"]),
@@ -356,7 +415,8 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         "limits": input_limits(p, dbc_path),
         "droop_shift": DROOP_SHIFT,
         # what the calibration ranges (calpage.py) need of the engine
-        "engine": {"rated_speed_rpm": rated, "fuel_max_mg": float(eng["fuel_max_mg"])},
+        "engine": {"rated_speed_rpm": rated, "fuel_max_mg": float(eng["fuel_max_mg"]),
+                   "rated_fuel_mg": float(eng["rated_fuel_mg"])},
         **extra,
         "timing": {"cylinders": int(eng["cylinders"]), "interval_deg10": ctrl_interval10(p),
                    "tdc_ahead_deg10": int(round(p.control_phase_deg * 10)),
@@ -364,6 +424,16 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
                    "speed_num_us": ctrl_interval10(p) * 1_000_000 // 60},
     }
     return with_calibration(ctx)
+
+
+def check_loop_gain(ctx: dict) -> None:
+    """Refuse a render context with a DOLMMPC gain row that does not sum above 0: its integral gain
+    (sum k), which the calibration's floor (half of it, ``k_sum_min``) keeps, must be positive."""
+    for t in ctx["tables"]:
+        if sum(t["k"]) <= 0:
+            raise GenerationError(f"the gain row of the {t['speed_rpm']:g} r/min table sums to {sum(t['k'])} (raw, "
+                                  f"Q{ctx['formats']['K']['frac']}): DOLMMPC needs a positive integral gain (sum k) at "
+                                  "every reference speed")
 
 
 def with_calibration(ctx: dict) -> dict:
@@ -399,6 +469,7 @@ def generate(design: Design, *, design_text: str | None = None, engine=None, sou
     check_design(design, design_text=design_text, engine=engine, source=source)
     ctx = build_context(design, design_text=design_text)
     check_context(ctx, design)
+    check_loop_gain(ctx)
     files = render(ctx)
     files["dg_context.json"] = context_json(ctx)
     return files

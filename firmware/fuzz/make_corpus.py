@@ -262,7 +262,9 @@ def xcp_ecu_session() -> bytes:
     s = bytearray(header(t0_us=9000, start=3))
     s += reference(1200, 100) + sensors(150) + burst(116, 833, position=0)
     s += ecu(XCP_UNLOCK, 0) + ecu(XCP_UNLOCK, 1) + burst(20, 833)
-    row = b"".join(struct.pack("<i", 2000 + 100 * j) for j in range(10))
+    # (each gain about 0.05 mg per r/min, the row's sum 0.51: above every table's k_sum_min, half the
+    # released row's sum, so that the slave's cross-field rule lets it switch)
+    row = b"".join(struct.pack("<i", 50_000_000 + 1_000_000 * j) for j in range(10))
     s += ecu(XCP_MTA, ECU_AT_ROW, 0) + ecu(XCP_BLOCK, 33, *row) + burst(40, 833)       # the whole row: switched
     s += ecu(XCP_MTA, ECU_AT_ROW, 0) + ecu(XCP_DOWNLOAD, 3, *le32(1234))               # half a row, element by
     s += ecu(XCP_MTA, ECU_AT_ROW, 4) + ecu(XCP_DOWNLOAD, 3, *le32(1234))               # element ...

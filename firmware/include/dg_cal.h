@@ -16,10 +16,11 @@
 /* The working page := the reference page. */
 void dg_cal_reset(void);
 /* Recompute the derived values of the working page from the ones an engineer may write: each
- * table's exact sums of its gain row (k_cum, w_cum), r0 in the format of fhan's result (r0_v) and
- * 1/k_h (inv_k_h). On the reference page it reproduces codegen's values bit for bit (a test holds
- * this). Returns 0, or DG_FAULT_ARITH when k_h is outside the range dg_cal_objs allows (then
- * inv_k_h is left unchanged). */
+ * table's exact sums of its gain row (k_cum, w_cum), r0 in the format of fhan's result (r0_v), 1/k_h
+ * (inv_k_h) and the overspeed trip's tooth period and its growth per mg of fuel (trip_period_us,
+ * trip_us_per_mg, from overspeed_x). On the reference page it reproduces codegen's values bit for bit
+ * (a test holds this). Returns 0, or DG_FAULT_ARITH when k_h or overspeed_x is outside what its
+ * derivation holds (then that value's derived ones are left unchanged). */
 uint32_t dg_cal_derive(void);
 /* The working-page object sym (DG_CAL_SYM_*) and its size in bytes; NULL and 0 for none. */
 uint8_t *dg_cal_sym(uint32_t sym, uint32_t *size);

@@ -51,7 +51,23 @@ typedef struct {
     uint8_t have_ref;      /* a valid reference has come since init */
     uint8_t ramp_started;  /* the target moved since the last step: its first ramp step is from move_t_us */
     uint32_t move_t_us;    /* the last edge before the target moved (the frame's instant, to one tooth) */
+    uint32_t trip_us;      /* the overspeed trip's tooth period in force: dg_cal.trip_period_us (the
+                              period of overspeed_x) grown by the speed one firing of the fuel last
+                              commanded adds (trip_us_per_mg); set at every control point */
+    uint32_t trips;        /* overspeed trips by the tooth check (episodes, saturating) */
+    int32_t under_x_prev;  /* the speed at the last closed-loop control point, Q DG_F_X */
+    uint32_t under_n;      /* closed-loop control points below the underspeed limit, not gaining, up to
+                              DG_UNDERSPEED_STEPS (the diagnosis) */
+    uint8_t under_armed;   /* the speed has been at or above the underspeed limit since closed loop
+                              began (the start's run-up from closed_loop_x is no underspeed) */
+    uint32_t underspeeds;  /* underspeed episodes diagnosed (saturating) */
 } dg_ecu_t;
+
+/* The closed loop's underspeed (stall) diagnosis: the measured speed below the reference by a
+ * quarter (x < ref - ref / 4) and not gaining, DG_UNDERSPEED_STEPS closed-loop control points
+ * (one engine cycle); see dg_ecu.c. */
+#define DG_UNDERSPEED_STEPS 6U
+#define DG_UNDERSPEED_DIV 4  /* the quarter below the reference */
 
 void dg_ecu_init(dg_ecu_t *e, uint8_t select);
 /* Right after dg_ecu_init: the ECU takes over an engine already running on u_q (Q DG_F_U) of fuel,
@@ -68,12 +84,21 @@ void dg_ecu_set_boost(dg_ecu_t *e, uint32_t boost_pa);
  * the governor step (see dg_ecu_tooth). */
 uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
 
+/* The overspeed trip (dg_ecu_tooth's tooth check): the fuel cut latched at once (the governor's cut,
+ * released by its hysteresis below resume_x), DG_FAULT_OVERSPEED, Mode OVERSPEED. */
+void dg_ecu_trip(dg_ecu_t *e);
+
 /* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point); *out is
  * written only then. Inline, so that a plain tooth (the decoder's short path) costs the interrupt
- * only its own few instructions. */
+ * only its own few instructions: the short path's store, and the overspeed trip's one comparison of
+ * the tooth's period against trip_us (synced or not: the short path takes only teeth that fit the
+ * decoder's period reference; dg_ecu_tooth_full checks every other accepted tooth). */
 static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
     if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
+        if (DG_LIKELY(e->crank.last_period_us >= e->trip_us) == 0L) {
+            dg_ecu_trip(e);
+        }
         return 0U;
     }
     return dg_ecu_tooth_full(e, t_us, out);

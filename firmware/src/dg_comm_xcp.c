@@ -35,6 +35,33 @@ static dg_xcp_seg_t segs[N_SEGS];
 static dg_xcp_obj_t objs[DG_CAL_N_OBJS];
 static dg_xcp_cfg_t cfg;
 
+/* The page's cross-field rules (dg_xcp_rule_t), which no value's range can state: resume_x below
+ * overspeed_x (the fuel comes back below the cut), and each DOLMMPC table's gain row summing to at
+ * least its k_sum_min (half the released row's: the loop keeps its integral gain). */
+#define N_RULES (1U + DG_N_TABLES)
+#if (DG_P > DG_XCP_RULE_COUNT_MAX)
+#error "a gain row is longer than the XCP slave's rule holds"
+#endif
+static dg_xcp_rule_t rules[N_RULES];
+
+static void make_rules(void)
+{
+    uint32_t i;
+    rules[0].kind = (uint8_t)DG_XCP_RULE_LESS;
+    rules[0].count = 1U;
+    rules[0].a = link_addr((const uint8_t *)&dg_cal.resume_x);
+    rules[0].b = link_addr((const uint8_t *)&dg_cal.overspeed_x);
+    rules[0].min = 0;
+    for (i = 0U; i < DG_N_TABLES; i++) {
+        dg_xcp_rule_t *r = &rules[1U + i];
+        r->kind = (uint8_t)DG_XCP_RULE_SUM_MIN;
+        r->count = (uint16_t)DG_P;
+        r->a = link_addr((const uint8_t *)dg_tables[i].k);
+        r->b = 0U;
+        r->min = dg_tables_ref[i].k_sum_min;
+    }
+}
+
 /* The tables are the same for every instance (built again at each init: idempotent). */
 void dg_comm_xcp_init(dg_xcp_t *x)
 {
@@ -92,6 +119,9 @@ void dg_comm_xcp_init(dg_xcp_t *x)
     cfg.objs = objs;
     cfg.n_objs = (uint16_t)DG_CAL_N_OBJS;
     cfg.id = "dg_ecu";
+    make_rules();
+    cfg.rules = rules;
+    cfg.n_rules = (uint8_t)N_RULES;
     dg_xcp_init(x, &cfg);
 }
 

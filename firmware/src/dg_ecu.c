@@ -10,12 +10,79 @@
 #define DG_AMBIENT_PA 101325U    /* the smoke limit's fallback when boost is stale */
 /* plausible absolute boost readings: DG_BOOST_MIN_PA .. DG_BOOST_MAX_PA (dg_formats.h, from codegen) */
 
+/* The overspeed trip's tooth period for the interval after a control point that commanded u_q (Q
+ * DG_F_U): the period of overspeed_x grown by the speed one firing of u_q adds (the fuel already out
+ * burns whatever the trip does), so that the speed the firing leaves stays at or below overspeed_x.
+ * trip_us_per_mg is the first-order growth; the + 1 us covers its rounding and the second order
+ * (below 0.3 us at a 40 r/min margin at 1650 r/min).
+ * Scaling and overflow: 0 <= trip_us_per_mg < 2^31 (Q20) and 0 < u_q < 2^31: the product is below
+ * 2^62; shifted by 20 + F_U it is below 2^22 us. */
+static void arm_trip(dg_ecu_t *e, int32_t u_q)
+{
+    uint32_t t = dg_cal.trip_period_us;
+    if ((u_q > 0) && (dg_cal.trip_us_per_mg > 0)) {
+        const uint64_t m = (uint64_t)dg_mul32(dg_cal.trip_us_per_mg, u_q) >> (20U + DG_F_U);
+        t += (uint32_t)m + 1U;
+    }
+    e->trip_us = t;
+}
+
+void dg_ecu_trip(dg_ecu_t *e)
+{
+    if ((e->gov.cut == 0U) && (e->trips < UINT32_MAX)) {
+        e->trips++;
+    }
+    e->gov.cut = 1U;
+    e->gov.status |= DG_FAULT_OVERSPEED;
+    e->status |= DG_FAULT_OVERSPEED;
+    e->last.mode = DG_MODE_OVERSPEED;
+}
+
+/* The underspeed (stall) diagnosis at a control point, in closed loop only: the speed x below the
+ * reference by a quarter (x < ref - ref / 4, ref the telegraph's ramped reference before droop, at
+ * most resume_x: the speed the overspeed protection lets the engine hold) and not
+ * gaining (x no higher than at the last control point) for DG_UNDERSPEED_STEPS control points: the
+ * engine is losing its speed whatever the fuel limits say. Armed once the speed has been at or above
+ * that limit since closed loop began (the start's run-up is none); a control point at or above it
+ * ends the episode; gaining holds the count (an engine recovering, e.g. after a sync loss, is none).
+ * Reaction: DG_FAULT_UNDERSPEED (sticky), counted in underspeeds, and the released calibration in
+ * force again (dg_cal_reset: a live calibration that starves, over-fuels or detunes the engine is
+ * undone; with the release already in force nothing changes: an overload is reported). The loop goes
+ * on (Mode CLOSED). Scaling: ref >= 0 (dg_ecu_set_reference refuses less; resume_x >= 0, its range),
+ * so 0 <= ref - ref / 4 <= ref. */
+static void watch_underspeed(dg_ecu_t *e)
+{
+    const int32_t x = e->last.x;
+    const int32_t ref = (e->in.ref_x < dg_cal.resume_x) ? e->in.ref_x : dg_cal.resume_x;
+    const int32_t lim = ref - (ref / DG_UNDERSPEED_DIV);
+    if (e->gov.loop != DG_GOV_CLOSED_LOOP) {
+        e->under_armed = 0U;
+        e->under_n = 0U;
+    } else if (x >= lim) {
+        e->under_armed = 1U;
+        e->under_n = 0U;
+    } else if ((e->under_armed != 0U) && (x <= e->under_x_prev) && (e->under_n < DG_UNDERSPEED_STEPS)) {
+        e->under_n++;
+        if (e->under_n == DG_UNDERSPEED_STEPS) {
+            e->status |= DG_FAULT_UNDERSPEED;
+            if (e->underspeeds < UINT32_MAX) {
+                e->underspeeds++;
+            }
+            dg_cal_reset();
+        }
+    } else {
+        /* below the limit but gaining, not armed, or already diagnosed: the count holds */
+    }
+    e->under_x_prev = x;
+}
+
 void dg_ecu_init(dg_ecu_t *e, uint8_t select)
 {
     (void)memset(e, 0, sizeof(*e));
     dg_cal_reset(); /* power-up: the released calibration */
     dg_crank_init(&e->crank, &dg_cal.crank);
     dg_gov_init(&e->gov, select, 0, 0U);
+    arm_trip(e, 0);
     e->boost_age = DG_BOOST_MAX_AGE; /* no reading yet: the fallback applies until one arrives */
     /* no reference yet: the default governs (target = reference, so no ramp is needed); one that
      * is not a plausible running speed is refused for the lowest table's speed */
@@ -31,6 +98,7 @@ void dg_ecu_init(dg_ecu_t *e, uint8_t select)
 void dg_ecu_warm_start(dg_ecu_t *e, int32_t u_q)
 {
     dg_gov_init(&e->gov, e->gov.select, u_q, 1U);
+    arm_trip(e, u_q);
 }
 
 void dg_ecu_set_reference(dg_ecu_t *e, int32_t target_x, int32_t ramp_x)
@@ -128,6 +196,7 @@ static uint32_t no_fuel(dg_ecu_t *e, dg_injection_t *out)
     }
     e->last.u = 0;
     e->last.mode = DG_MODE_STOPPED;
+    arm_trip(e, 0);
     out->cylinder = 0U;
     out->soi_deg10 = 0;
     out->pulse_us = 0U;
@@ -153,12 +222,21 @@ static void droop_step(dg_ecu_t *e)
     dg_gov_step(&e->gov, &in, &e->last);
 }
 
-/* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path and, at a
- * control point, the governor step. */
+/* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path, the overspeed
+ * trip's check and, at a control point, the governor step, the underspeed diagnosis and the trip's
+ * period for the interval that follows. */
 uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
     uint32_t pos;
-    if ((dg_crank_tooth_full(&e->crank, t_us) & DG_CRANK_EV_CONTROL) == 0U) {
+    const uint32_t ev = dg_crank_tooth_full(&e->crank, t_us);
+    /* the overspeed trip on every accepted tooth, synced or searching: the decoder's period reference
+     * once it is one (synced, or confirmed by two periods in a row while searching: not the first
+     * edge's 0, nor a provisional reference of one period or of edges told lost) */
+    if (((ev & DG_CRANK_EV_TOOTH) != 0U) && ((e->crank.synced != 0U) || (e->crank.tooth != 0U)) &&
+        ((e->crank.last_period_us - 1U) < (e->trip_us - 1U))) {
+        dg_ecu_trip(e);
+    }
+    if ((ev & DG_CRANK_EV_CONTROL) == 0U) {
         return 0U;
     }
     ramp_reference(e, e->crank.h_us, t_us);
@@ -176,8 +254,19 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
     } else {
         droop_step(e);
     }
+    /* the command about to go out: the trip with its own fuel's margin, checked at this control
+     * tooth (after a cut released by the hysteresis, the fuel comes back only where it leaves the
+     * speed at or below overspeed_x) */
+    arm_trip(e, e->last.u);
+    if ((e->last.u > 0) && ((e->crank.last_period_us - 1U) < (e->trip_us - 1U))) {
+        dg_ecu_trip(e);
+        e->last.u = 0;
+        e->gov.u_prev = 0; /* the fuel applied: none */
+        arm_trip(e, 0);
+    }
     e->steps++;
     e->status |= e->gov.status | e->crank.status;
+    watch_underspeed(e);
     /* (two tests, each with the fuelled case as the fall-through path) */
     if (DG_LIKELY(e->crank.phase_known != 0U) == 0L) {
         return no_fuel(e, out);

@@ -233,11 +233,15 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in_raw, dg_gov_out_t *out)
         }
         out->mode = DG_MODE_CLOSED;
     }
-    /* overspeed protection with hysteresis */
+    /* overspeed protection with hysteresis (the ECU's tooth trip latches the cut between steps, its
+     * margin for the fuel already out, dg_ecu.c): released below resume_x, and no nearer overspeed_x
+     * than one firing's rise at u_max (trip_margin_x), so that the fuel that comes back cannot carry
+     * the speed past the limit whatever resume_x is calibrated to. Scaling: overspeed_x and
+     * trip_margin_x are both in 0 .. 2^31 (their ranges, dg_cal_derive): the difference fits int32. */
     if (x > dg_cal.overspeed_x) {
         g->cut = 1U;
         g->status |= DG_FAULT_OVERSPEED;
-    } else if (x < dg_cal.resume_x) {
+    } else if ((x < dg_cal.resume_x) && (x < (dg_cal.overspeed_x - dg_cal.trip_margin_x))) {
         g->cut = 0U;
     } else {
         /* in the hysteresis band: keep the state */

@@ -69,7 +69,7 @@ class CGovernor(Controller):
 
 # The status word's bits (dg_status.h), in bit order: Ecu.faults names the ones set.
 FAULT_NAMES = ("SYNC_LOSS", "TOOTH_TIME", "CAM", "OVERSPEED", "STALL", "STALE_INPUT", "ARITH", "BAD_INPUT",
-               "REF_TIMEOUT")
+               "REF_TIMEOUT", "UNDERSPEED")
 
 
 @dataclass(frozen=True)

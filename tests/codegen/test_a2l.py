@@ -96,7 +96,7 @@ def test_renders_and_reimports_without_a_warning(built, ctx):
     kind, elf, a2l, path, report = built
     cal = ctx["calibration"]
     n_bits = sum(1 for m in a2l["measurements"] if m["bit_mask"])
-    assert n_bits == 9  # every DG_FAULT_* of dg_status.h
+    assert n_bits == 10  # every DG_FAULT_* of dg_status.h
     assert (report.characteristics, report.axis_pts, report.measurements) == \
         (len(cal["objects"]), 1, len(cal["measurements"]) + n_bits)
     assert report.segments == 2 * len(cal["symbols"]) + 2  # working and reference pages, the axis, dg_meas
@@ -199,7 +199,7 @@ def test_a_stale_or_missing_elf_is_refused_by_name(ctx, elves, tmp_path):
         a2l_context(ctx, tmp_path / "none.so")
     stale = copy.deepcopy(ctx)
     stale["calibration"]["symbols"][1]["size"] += 8  # dg_cal laid out otherwise: another generation
-    with pytest.raises(A2lError, match=r"dg_cal is 144 bytes, the render context lays it out in 152.*`make build`"):
+    with pytest.raises(A2lError, match=r"dg_cal is 160 bytes, the render context lays it out in 168.*`make build`"):
         a2l_context(stale, elf)
     other = copy.deepcopy(ctx)
     other["cal"]["pid_kp"] += 1  # same layout, another value: built from another generation

@@ -170,9 +170,16 @@ def test_the_overspeed_cut_and_stall_time_come_from_the_design_limits(design_tex
     assert (d.params.overspeed_factor, d.params.overspeed_resume_factor, d.params.stall_time_s) == (1.15, 1.10, 0.5)
     assert (cal["overspeed_x"], cal["resume_x"], cal["stall_us"]) == (
         round(1.15 * rated * 2**fx), round(1.10 * rated * 2**fx), 500_000)
-    other = dataclasses.replace(d, params=d.params.replace(limits={"overspeed_factor": 1.2, "stall_time_s": 0.25}))
+    other = dataclasses.replace(d, params=d.params.replace(limits={"overspeed_factor": 1.12, "stall_time_s": 0.25}))
     cal2 = build_context(other)["cal"]
-    assert cal2["overspeed_x"] > cal["overspeed_x"] and cal2["stall_us"] == 250_000
+    assert cal2["overspeed_x"] == round(1.12 * rated * 2**fx) and cal2["stall_us"] == 250_000
+    assert cal2["trip_period_us"] > cal["trip_period_us"]  # the trip's tooth period follows the limit
+    # a limit above the class's (IACS UR M3: 1.15 x rated), or below the governor's own on a rejection
+    for factor in (1.2, 1.05):
+        bad = dataclasses.replace(d, params=d.params.replace(limits={"overspeed_factor": factor,
+                                                                     "overspeed_resume_factor": 1.01}))
+        with pytest.raises(GenerationError, match=rf"limits.overspeed_factor = {factor:g} is .*allowed \[1.1, 1.15\]"):
+            build_context(bad)
     # the boost plausibility limits come from the same table
     lim = build_context(d, design_text=design_text)["limits"]
     assert (lim["boost_min_pa"], lim["boost_max_pa"]) == (20_000, 1_000_000)

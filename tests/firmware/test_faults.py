@@ -146,9 +146,10 @@ def test_the_status_word_names_every_bit_once():
 
     lib = Ecu().lib
     bits = [getattr(lib, n) for n in dir(lib) if n.startswith("DG_FAULT_") and n != "DG_FAULT_ALL"]
-    assert len(bits) == 9 and all(b & (b - 1) == 0 for b in bits)
+    assert len(bits) == 10 and all(b & (b - 1) == 0 for b in bits)
     assert [getattr(lib, "DG_FAULT_" + n) for n in FAULT_NAMES] == [1 << i for i in range(len(FAULT_NAMES))]
-    assert sum(bits) == lib.DG_FAULT_ALL == 0x1FF and lib.DG_FAULT_REF_TIMEOUT == 1 << 8
+    assert sum(bits) == lib.DG_FAULT_ALL == 0x3FF and lib.DG_FAULT_REF_TIMEOUT == 1 << 8
+    assert lib.DG_FAULT_UNDERSPEED == 1 << 9
     assert lib.DG_FAULT_ALL <= 0xFFFF  # all of them in the EcuMode frame's FaultWord
 
 

@@ -155,7 +155,7 @@ BAD_REQUESTS = [
     (["--set", "cal.pid_kp=abc@1"], ["'abc'", "not a number"]),
     (["--set", "cal.pid_kp=@1"], ["NAME=VALUE@SECONDS"]),
     (["--set", "cal.pid_kp=1,2@1"], ["holds 1 value, 2 given"]),
-    (["--set", "cal.pid_kp=4@1"], ["cal.pid_kp = 4.0", "outside its range [0, 3.99999999"]),
+    (["--set", "cal.pid_kp=4@1"], ["cal.pid_kp = 4.0", "outside its range [0.64230223372578", ", 3.99999999"]),
     (["--set", "cal.pid_kp=-1@1"], ["outside its range"]),
     (["--set", "cal.droop_k=256@1"], ["cal.droop_k", "outside its range"]),
     (["--set", "cal.crank.teeth=36@1"], ["read-only"]),

@@ -24,6 +24,16 @@ P = load_engine_params()
 LIMIT_RPM = 1.15 * P.rated.speed_rpm  # the class limit, IACS UR M3
 
 
+@pytest.fixture(autouse=True)
+def released_page_after():
+    """The host module is one per process: the working page these tests write (directly, or over XCP
+    in a run) is put back to the release after each, so that no later test governs with it."""
+    yield
+    from hil.host.build import load
+
+    load("release").lib.dg_cal_reset()
+
+
 # --- the derived values ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("rpm", [1650.5, 1690.0, 1712.25, 1725.0])

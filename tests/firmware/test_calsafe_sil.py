@@ -38,6 +38,16 @@ E_RANGE = 0x22
 TABLE: dict[tuple[str, str, str], dict] = {}  # (case, governor, scenario) -> figures, for the table
 
 
+@pytest.fixture(autouse=True)
+def released_page_after():
+    """The host module is one per process: the working page these tests write (directly, or over XCP
+    in a run) is put back to the release after each, so that no later test governs with it."""
+    yield
+    from hil.host.build import load
+
+    load("release").lib.dg_cal_reset()
+
+
 @pytest.fixture(scope="module")
 def calmap(tmp_path_factory):
     from hil.cli.calibration import host_a2l

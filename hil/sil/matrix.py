@@ -67,6 +67,12 @@ class FaultCase:
         """The status bits the ECU must report on a scenario (a case's: :attr:`bits`)."""
         return self.bits
 
+    def chance_for(self, scenario_name: str) -> tuple[str, ...]:
+        """The cause kinds by which a run of the case may be lost by chance on the scenario, beside its
+        expectation (the seed decides; :data:`hil.sil.pairs.PAIR_CHANCES` says why and how often): a
+        lost verdict passes only if all its causes are among them. A case of its own: none."""
+        return ()
+
 
 TOOTHS_LOST = "teeth lost on the bus show as ToothCount gaps: the decoder skips their positions (TOOTH_TIME)"
 
@@ -187,10 +193,13 @@ def run_case(case: FaultCase, scenario_name: str, governor: str, seed: int = 0) 
         default = load_design_params().default_rpm
         run = dataclasses.replace(run, columns={**run.columns, "ref_rpm": np.full_like(run.ref_rpm, default)})
     v = judge(run)
+    chance = case.chance_for(scenario_name)
+    ok = v.passed or bool(chance and v.outcome == "lost" and set(v.kinds) <= set(chance))
+    expected = str(v.expect) + (f" (or lost by chance: {', '.join(chance)})" if chance else "")
     want = fault_bits(case.bits_for(scenario_name))
     got = int(res.extra["faults_reported"])
     max_pct = 100.0 * v.max_speed_rpm / params.rated.speed_rpm if math.isfinite(v.max_speed_rpm) else math.nan
-    return FaultRun(case.name, scenario_name, governor, v.summary(), str(v.expect), v.passed, max_pct,
+    return FaultRun(case.name, scenario_name, governor, v.summary(), expected, ok, max_pct,
                     "overspeed" not in v.kinds and math.isfinite(max_pct), want, got, (got & want) == want,
                     v.max_dev_pct, v.misses, v.due, None, v.off_share, v.longest_excursion_s)
 

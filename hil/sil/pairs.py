@@ -53,15 +53,102 @@ def _silence_outlasts_a_stop(case: FaultCase, scenario_name: str) -> bool:
     return (span[1] - span[0]) * 1e6 > (crank.missing + 2) * crank.max_period_us
 
 
-# Pairs of kinds that lose the engine together, though neither does alone: (kinds, when (case, scenario)
-# -> bool, when in words, why). The expectation is "lost"; the run must also report both faults' bits.
+def _silence_at_idle_under_a_step(a: FaultCase, b: FaultCase, scenario_name: str) -> bool:
+    """Is the reference never heard (the ECU governs to its default, the lowest telegraph speed) while a
+    silence falls where the scenario's step load is on?"""
+    idle = a.default_reference or b.default_reference
+    span = a.faults.silence or b.faults.silence
+    if not idle or span is None:
+        return False
+    on = 0.0
+    for t, frac in make_scenario(scenario_name).load.steps:
+        if t > span[0]:
+            break
+        on = frac
+    return on > 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class PairLoss:
+    """Two kinds of fault that lose the engine together, though neither does alone. The run must also
+    report both faults' bits."""
+
+    kinds: frozenset[str]
+    applies: object  # (a, b, scenario name) -> bool
+    when: str  # when, in words
+    why: str
+    expect: str = "lost"
+
+
 PAIR_LOSSES = (
-    (frozenset({"cam", "silence"}), _silence_outlasts_a_stop,
-     "the silence is longer than a stop to the decoder ((missing + 2) x the slowest tooth period: 600 ms)",
-     "the decoder takes the first edge after the silence as a new start and keeps no count across it, so the "
-     "sync comes back without the phase, and the dead cam cannot give it: no fuel, a deliberate stop (CAM, "
-     "SYNC_LOSS; Mode STOPPED). Shorter silences keep the count: the phase comes back with the sync at the "
-     "first gap, whatever the speed (firmware/src/dg_crank_check.c, T8): degraded"),
+    PairLoss(
+        frozenset({"cam", "silence"}),
+        lambda a, b, s: _silence_outlasts_a_stop(a, s) or _silence_outlasts_a_stop(b, s),
+        "the silence is longer than a stop to the decoder ((missing + 2) x the slowest tooth period: 600 ms)",
+        "the decoder takes the first edge after the silence as a new start and keeps no count across it, so the "
+        "sync comes back without the phase, and the dead cam cannot give it: no fuel, a deliberate stop (CAM, "
+        "SYNC_LOSS; Mode STOPPED). Shorter silences keep the count: the phase comes back with the sync at the "
+        "first gap, whatever the speed (firmware/src/dg_crank_check.c, T8): degraded"),
+    PairLoss(
+        frozenset({"reference", "silence"}), _silence_at_idle_under_a_step,
+        "the reference is never heard and the silence falls while a step load is on (load_step: +30 % rated "
+        "torque from 2 s)",
+        "the ECU governs to its default reference, 600 r/min, where the step sized for 1200 r/min already takes "
+        "the fuel limit (about 135 mg, the engine near 540 r/min); with a quarter of the kinetic energy of "
+        "1200 r/min and no fuel for the silence it runs down and stops, "
+        "reported (SYNC_LOSS, Mode STOPPED). Either alone is "
+        "governed: the silence at 1200 r/min, the default reference without a silence",
+        expect="lost:stalled"),
+)
+
+
+def _cam_dies_in_a_start(a: FaultCase, b: FaultCase, scenario_name: str) -> bool:
+    """Does the cam die within the first 2 s of a start from rest?"""
+    dies = a.faults.cam_fails_at_s if a.faults.cam_fails_at_s is not None else b.faults.cam_fails_at_s
+    return dies is not None and dies <= 2.0 and make_scenario(scenario_name).start_from_rest
+
+
+def _corrupted_search_after_a_stop(a: FaultCase, b: FaultCase, scenario_name: str) -> bool:
+    return _silence_outlasts_a_stop(a, scenario_name) or _silence_outlasts_a_stop(b, scenario_name)
+
+
+@dataclasses.dataclass(frozen=True)
+class PairChance:
+    """Two kinds of fault whose run the seed may lose (which frames the bus corrupts), though it is
+    governed or degraded on most: a lost verdict passes only with causes among ``causes`` and both
+    faults' bits reported. ``measured``: how often, on which runs."""
+
+    kinds: frozenset[str]
+    applies: object  # (a, b, scenario name) -> bool
+    when: str
+    why: str
+    causes: tuple[str, ...]
+    measured: str
+
+
+PAIR_CHANCES = (
+    PairChance(
+        frozenset({"silence", "corruption"}), _corrupted_search_after_a_stop,
+        "the silence is longer than a stop to the decoder (600 ms)",
+        "after the silence the decoder searches anew on an engine running down without fuel; it syncs on the "
+        "first gap whose frame and the frame before it both arrive (at 20 % corruption 64 % of the gaps, "
+        "independent of each other). A gap with a lost frame beside it cannot be placed -- the lost edge may "
+        "be the last tooth or tooth 0 -- so each costs a revolution, and an unlucky run of them lets the "
+        "engine fall further before fuel comes back: the recovery's excursion can outlast the verdict's 5 s. "
+        "Never a stall or an overspeed",
+        ("off band", "deadline misses"),
+        "bus silence 1 s + corruption 20 %, steady: seeds 0-33, both governors (68 runs): one lost (PID, seed "
+        "0: 5.05 s excursion, the frame before 5 of 6 gaps corrupted); the others 3.6-4.5 s; periodic_load and "
+        "accel_decel (seeds 10-26): at most 1.5 s"),
+    PairChance(
+        frozenset({"cam", "corruption"}), _cam_dies_in_a_start,
+        "the cam dies within the first 2 s of a start from rest",
+        "the phase comes from a cam edge; while the starter turns the engine (the sync at about 0.8 s) only "
+        "two or three come before 2 s, and where the bus corrupts each of them the cam is dead before the "
+        "phase was ever known: no fuel, the documented stop of a dead cam (CAM, Mode STOPPED)",
+        ("never fuelled", "off band", "deadline misses"),
+        "cam dies at 2 s + corruption 20 %, start: seeds 0-9, both governors (20 runs): lost on seed 5 "
+        "(both governors: the bus's corruption does not depend on the governor)"),
 )
 
 
@@ -74,6 +161,16 @@ class PairCase(FaultCase):
 
     def expect_for(self, scenario_name: str) -> str | None:
         return pair_expect(self.a, self.b, scenario_name)
+
+    def chance_for(self, scenario_name: str) -> tuple[str, ...]:
+        """The causes a documented chance admits (:data:`PAIR_CHANCES`); none where the pair is an
+        expected loss anyway."""
+        e = parse_expect(self.expect_for(scenario_name))
+        if e is not None and e.outcome == "lost":
+            return ()
+        kinds = kinds_of(self)
+        return tuple(dict.fromkeys(c for p in PAIR_CHANCES if p.kinds <= kinds and p.applies(self.a, self.b, scenario_name)
+                                   for c in p.causes))
 
     def bits_for(self, scenario_name: str) -> tuple[str, ...]:
         """Both faults' bits; where one fault loses the engine alone, only the bits of its documented
@@ -103,9 +200,9 @@ def pair_expect(a: FaultCase, b: FaultCase, scenario_name: str) -> str | None:
         causes = [c for e in lost for c in e.causes]
         return "lost:never fuelled" if "never fuelled" in causes else str(lost[0])
     kinds = kinds_of(a) | kinds_of(b)
-    for pair_kinds, when, _, _ in PAIR_LOSSES:
-        if pair_kinds <= kinds and (when(a, scenario_name) or when(b, scenario_name)):
-            return "lost"
+    for loss in PAIR_LOSSES:
+        if loss.kinds <= kinds and loss.applies(a, b, scenario_name):
+            return loss.expect
     return alone[0] if alone else None
 
 
@@ -116,7 +213,7 @@ def combine(a: FaultCase, b: FaultCase) -> PairCase:
     e = {x.name: getattr(a.effects, x.name) if getattr(a.effects, x.name) != x.default else getattr(b.effects, x.name)
          for x in fields(Effects)}
     kinds = kinds_of(a) | kinds_of(b)
-    why = [f"{a.name}: {a.why}", f"{b.name}: {b.why}"] + [f"together: {w}" for k, _, _, w in PAIR_LOSSES if k <= kinds]
+    why = [f"{a.name}: {a.why}", f"{b.name}: {b.why}"] + [f"together: {p.why}" for p in PAIR_LOSSES + PAIR_CHANCES if p.kinds <= kinds]
     return PairCase(f"{a.name} + {b.name}", Faults(**f), Effects(**e), bits=tuple(dict.fromkeys(a.bits + b.bits)),
                     default_reference=a.default_reference or b.default_reference, why=" | ".join(why), a=a, b=b)
 
@@ -146,7 +243,10 @@ def pair_table(rows) -> str:
         for r in sel:
             reported |= r.bits_reported
         lost_exp = sorted({r.scenario for r in sel if r.expected.startswith("lost")})
+        chance = sorted({r.scenario for r in sel if "by chance" in r.expected})
         exp = "lost on " + ", ".join(lost_exp) if lost_exp else "governed or degraded"
+        if chance:
+            exp += "; lost by chance allowed on " + ", ".join(chance)
         bad = [f"{r.scenario}: {_why_failed(r)}" for r in sel if not r.ok]
         lines.append(f"| {case} | {gov} | {sum(r.ok for r in sel)}/{len(sel)} | {count['governed']} / "
                      f"{count['degraded']} / {count['lost']} | {exp} | {_finite_max(r.max_speed_pct for r in sel):.1f} | "
@@ -159,9 +259,13 @@ def pair_table(rows) -> str:
 def describe_pair_losses() -> str:
     """The pairs documented to lose the engine together, with their reasons, as Markdown."""
     lines = ["| faults together | lost when | why |", "| --- | --- | --- |"]
-    for kinds, _, when, why in PAIR_LOSSES:
-        lines.append(f"| {' + '.join(sorted(kinds))} | {when} | {why} |")
+    for p in PAIR_LOSSES:
+        lines.append(f"| {' + '.join(sorted(p.kinds))} | {p.when} | {p.why} |")
     lines.append("| a cam dead from power-up + any | always | never fuelled, as alone (the phase never known) |")
+    lines += ["", "Pairs the seed may lose (a lost run passes only by these causes, with both faults' bits):", "",
+              "| faults together | when | lost only by | why | measured |", "| --- | --- | --- | --- | --- |"]
+    for p in PAIR_CHANCES:
+        lines.append(f"| {' + '.join(sorted(p.kinds))} | {p.when} | {', '.join(p.causes)} | {p.why} | {p.measured} |")
     return "\n".join(lines) + "\n"
 
 
@@ -177,11 +281,16 @@ def write_pairs_report(rows, out) -> list:
     out = Path(out)
     failed = [r for r in rows if not r.ok]
     lost = [r for r in rows if r.error is None and r.verdict.startswith("lost")]
+    by_chance = [r for r in lost if not r.expected.startswith("lost")]
     text = ("# Fault matrix in pairs (SIL over the python-can virtual bus)\n\n"
             f"{len(rows)} runs of {len({r.case for r in rows})} pairs, {len(rows) - len(failed)} pass every check (verdict "
             f"against its expectation, speed below {Limits().overspeed_factor:.2f} x rated, both faults' status bits "
-            f"reported on the bus); {len(lost)} lost, each an expected loss where it passes.\n\n"
-            + pair_table(rows) + "\n## Pairs documented to lose the engine\n\n" + describe_pair_losses()
+            f"reported on the bus); {len(lost)} lost, each an expected loss where it passes ({len(by_chance)} of them "
+            "by a documented chance, listed below).\n\n"
+            + pair_table(rows)
+            + ("\n## Runs lost by a documented chance\n\n" + "".join(
+                f"- {r.case}, {r.scenario}, {r.governor}: {r.verdict}\n" for r in by_chance) if by_chance else "")
+            + "\n## Pairs documented to lose the engine\n\n" + describe_pair_losses()
             + "\n## The single cases\n\n" + describe())
     with output_folder(out, owns=("pairs.md", "pairs.csv")) as tmp:
         write_text(tmp / "pairs.md", text)

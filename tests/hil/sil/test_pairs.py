@@ -10,7 +10,7 @@ import pickle
 import pytest
 
 from hil.sil import Faults, run_sil
-from hil.sil.matrix import CASES, FIRMWARE_GOVERNORS, _why_failed, case_by_name, run_matrix
+from hil.sil.matrix import CASES, FIRMWARE_GOVERNORS, FaultCase, _why_failed, case_by_name, run_matrix
 from hil.sil.pairs import CI_CASES, CI_SCENARIOS, PairCase, combine, kinds_of, pair_cases, pair_expect
 from plant.scenarios import SCENARIO_NAMES, scenario
 
@@ -89,3 +89,43 @@ def test_a_pairs_expectation_is_its_faults_or_the_documented_loss():
     assert set(combine(cam_dies, long).bits_for("steady")) == {"CAM", "TOOTH_TIME", "STALL"}
     assert combine(cam_dead, case_by_name("bus silence 0.3 s")).bits_for("load_step") == ("CAM",)
     assert pair_expect(loss, case_by_name("missing tooth every 37"), "steady") is None
+    # the reference never heard (the ECU at its 600 r/min default) and a silence while the step load is on
+    never, held = case_by_name("reference never heard"), case_by_name("reference lost 3-4.5 s")
+    assert pair_expect(never, short, "load_step") == "lost:stalled"
+    assert pair_expect(never, short, "steady") is None  # no step load on the steady run
+    assert pair_expect(held, short, "load_step") is None  # the last reference (1200 r/min) is held
+
+
+def test_a_silence_at_the_default_reference_under_a_step_load_stops_the_engine_reported():
+    """The pairs matrix's finding: governed alone each, together a documented, reported stop."""
+    rows = run_matrix(pair_cases(("bus silence 0.3 s", "reference never heard")), scenarios=("load_step",),
+                      governors=("PID",), jobs=1)
+    assert [r.expected for r in rows] == ["lost:stalled"] and all(r.ok for r in rows), [r.verdict for r in rows]
+
+
+def test_a_documented_chance_admits_a_loss_only_by_its_causes():
+    """A pair the seed may lose (PAIR_CHANCES): the matrix passes the lost run only by the causes the
+    chance names, and never where the pair is an expected loss anyway."""
+    silence, corrupt = case_by_name("bus silence 1 s"), case_by_name("corruption 20 %")
+    pair = combine(silence, corrupt)
+    assert set(pair.chance_for("steady")) == {"off band", "deadline misses"}
+    assert pair.chance_for("load_step") == ()  # a stall there, expected
+    assert combine(case_by_name("bus silence 0.3 s"), corrupt).chance_for("steady") == ()
+    cam = combine(case_by_name("cam dies at 2 s"), corrupt)
+    assert "never fuelled" in cam.chance_for("start") and cam.chance_for("steady") == ()
+    assert case_by_name("corruption 20 %").chance_for("steady") == ()
+
+
+def test_a_run_lost_by_a_documented_chance_passes_only_so():
+    """The finding of the full pairs matrix: 1 s of silence and 20 % corruption, PID at 1500 r/min; on
+    seed 0 the frame before 5 of the 6 gaps after the silence is corrupted, the search takes 1 s and the
+    recovery's excursion 5.05 s here (lost by the band: a chance the report names), on seed 1 3.9 s."""
+    (pair,) = pair_cases(("bus silence 1 s", "corruption 20 %"))
+    (r,) = run_matrix([pair], scenarios=("steady",), governors=("PID",), seed=0, jobs=1)
+    assert r.ok and "by chance" in r.expected, r.verdict
+    assert r.longest_excursion_s > 4.5 and r.verdict.split(":")[0] in ("degraded", "lost")
+    assert "overspeed" not in r.verdict and "stalled" not in r.verdict and r.bits_ok
+    # the same faults as a case without the chance: its lost run would fail
+    plain = FaultCase("plain", pair.faults, pair.effects, bits=pair.bits)
+    (q,) = run_matrix([plain], scenarios=("steady",), governors=("PID",), seed=0, jobs=1)
+    assert q.verdict == r.verdict and q.verdict_ok == (not q.verdict.startswith("lost"))

@@ -53,6 +53,27 @@ class _Collect(logging.Handler):
 
 
 @contextlib.contextmanager
+def fd_captured(fd: int):
+    """What the process writes to the file descriptor ``fd`` while the block runs (C code's output
+    too), kept off the terminal: yields the list its lines are put in when the block ends."""
+    lines: list[str] = []
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile(mode="w+b") as buf:
+        saved = os.dup(fd)
+        os.dup2(buf.fileno(), fd)
+        try:
+            yield lines
+        finally:
+            with contextlib.suppress(Exception):
+                ctypes.CDLL(None).fflush(None)  # the C library's buffers (spdlog writes through them)
+            os.dup2(saved, fd)
+            os.close(saved)
+            buf.seek(0)
+            lines.extend(buf.read().decode("utf-8", "replace").splitlines())
+
+
+@contextlib.contextmanager
 def _captured():
     """pya2ldb's diagnostics: its C++ parser logs through spdlog to the process's stdout, its Python
     parts through the ``logging`` module (``pya2l.*``). Both are collected (WARNING and above) and
@@ -66,31 +87,23 @@ def _captured():
             saved[name] = lg.handlers[:]  # pya2ldb gives its loggers a console handler of their own
             lg.handlers.clear()
     root.addHandler(handler)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    with tempfile.TemporaryFile(mode="w+b") as out:
-        fd_saved = os.dup(1)
-        os.dup2(out.fileno(), 1)
-        try:
+    printed: list[str] = []
+    try:
+        with fd_captured(1) as printed:
             yield found
-        finally:
-            with contextlib.suppress(Exception):
-                ctypes.CDLL(None).fflush(None)  # the C library's stdout buffer, where spdlog writes
-            os.dup2(fd_saved, 1)
-            os.close(fd_saved)
-            root.removeHandler(handler)
-            for name, handlers in saved.items():
-                logging.getLogger(name).handlers[:] = handlers
-            out.seek(0)
-            for line in out.read().decode("utf-8", "replace").splitlines():
-                line = _ANSI.sub("", line).strip()
-                m = _SPDLOG.match(line)
-                if m is None:
-                    if line:
-                        found.append(f"pya2ldb printed: {line}")
-                elif m["level"] not in ("trace", "debug", "info"):
-                    found.append(f"{m['logger']}: {m['level']}: {m['msg']}")
-            found.extend(handler.records)
+    finally:
+        root.removeHandler(handler)
+        for name, handlers in saved.items():
+            logging.getLogger(name).handlers[:] = handlers
+        for line in printed:
+            line = _ANSI.sub("", line).strip()
+            m = _SPDLOG.match(line)
+            if m is None:
+                if line:
+                    found.append(f"pya2ldb printed: {line}")
+            elif m["level"] not in ("trace", "debug", "info"):
+                found.append(f"{m['logger']}: {m['level']}: {m['msg']}")
+        found.extend(handler.records)
 
 
 def _import_pya2l():

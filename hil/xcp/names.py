@@ -14,13 +14,9 @@ it refused, as the slave accepts exactly the raw range.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import struct
-import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -137,24 +133,6 @@ def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
     return out
 
 
-@contextlib.contextmanager
-def _stderr_captured():
-    """What pya2ldb's C++ AML parser writes to the process's stderr (its errors on a broken A2L), kept
-    off the terminal: yields the list its lines are put in when the block ends."""
-    lines: list[str] = []
-    sys.stderr.flush()
-    with tempfile.TemporaryFile(mode="w+b") as buf:
-        saved = os.dup(2)
-        os.dup2(buf.fileno(), 2)
-        try:
-            yield lines
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            buf.seek(0)
-            lines.extend(buf.read().decode("utf-8", "replace").splitlines())
-
-
 class CalMap:
     """Every calibration object (working page) and measurement of the firmware built as ``elf``."""
 
@@ -187,7 +165,7 @@ class CalMap:
         MEASUREMENTs (the status word's bit views left out). Raises ValueError on an A2L pya2ldb
         does not read cleanly."""
         from codegen.a2l import A2lError
-        from codegen.a2l_check import _captured, _import_pya2l
+        from codegen.a2l_check import _captured, _import_pya2l, fd_captured
 
         ctypes = {"SLONG": "int32_t", "ULONG": "uint32_t", "UBYTE": "uint8_t", "A_INT64": "int64_t"}
         pya2l = _import_pya2l()
@@ -206,7 +184,7 @@ class CalMap:
         head = Path(path).read_bytes()[:1 << 20]
         if b"\0" in head or b"/begin PROJECT" not in head:  # before pya2ldb, which logs to stderr on such a file
             raise A2lError(f"{path}: not an A2L file (no /begin PROJECT in its text); `dieselgov a2l` writes one")
-        with _captured() as problems, _stderr_captured() as said:
+        with _captured() as problems, fd_captured(2) as said:
             try:
                 session = pya2l.import_a2l(str(path), in_memory=True, encoding="latin-1", loglevel="WARN",
                                            progress_bar=False)

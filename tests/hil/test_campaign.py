@@ -16,6 +16,7 @@ import pytest
 
 from hil.campaign.execute import done_ids, prepare, read_results, run_campaign
 from hil.campaign.spec import CampaignError, load_spec, run_seed, spec_from_dict, variant_values
+from tests.support.cli import one_line, run
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "campaigns" / "tiny.toml"
@@ -341,25 +342,6 @@ def test_a_design_file_is_read_by_the_float_transport_only(tmp_path):
         spec_from_dict(raw)
 
 
-def cli(argv, capsys) -> tuple[int, str, str]:
-    from hil.cli.app import main
-
-    try:
-        rc = main(argv)
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def one_line(rc: int, err: str, *names: str, code: int = 2) -> None:
-    assert rc == code, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err and "internal error" not in err, err
-    for n in names:
-        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
-
-
 @pytest.mark.parametrize("content, says", [
     (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "not a UTF-8 text file"),
     (b"", "campaign.runs"),
@@ -368,7 +350,7 @@ def one_line(rc: int, err: str, *names: str, code: int = 2) -> None:
 def test_an_unreadable_campaign_file_is_one_line_and_makes_no_folder(content, says, tmp_path, capsys):
     spec = tmp_path / "c.toml"
     spec.write_bytes(content)
-    rc, _, err = cli(["campaign", str(spec), "--out", str(tmp_path / "out")], capsys)
+    rc, _, err = run(["campaign", str(spec), "--out", str(tmp_path / "out")], capsys)
     one_line(rc, err, "dieselgov campaign: error:", str(spec), says)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
@@ -377,7 +359,7 @@ def test_frame_loss_out_of_range_is_refused_on_load_by_the_command(tmp_path, cap
     spec = tmp_path / "c.toml"
     spec.write_text(TINY.read_text().replace('transport = "direct"', 'transport = "sil"')
                     .replace('"PID-GS"', '"PID"') + "\n[faults]\nframe_loss = 1.5\n")
-    rc, _, err = cli(["campaign", str(spec), "--out", str(tmp_path / "out")], capsys)
+    rc, _, err = run(["campaign", str(spec), "--out", str(tmp_path / "out")], capsys)
     one_line(rc, err, "faults.frame_loss = 1.5", "[0, 1)")
     assert not (tmp_path / "out").exists()
 
@@ -392,7 +374,7 @@ def test_an_unreachable_scheduler_is_one_line_and_makes_no_folder(tmp_path, caps
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "out"
-    rc, _, err = cli(["campaign", str(write_spec(tmp_path)), "--out", str(out), "--scheduler",
+    rc, _, err = run(["campaign", str(write_spec(tmp_path)), "--out", str(out), "--scheduler",
                       f"tcp://127.0.0.1:{port}", "--quiet"], capsys)
     one_line(rc, err, f"tcp://127.0.0.1:{port}", "--scheduler")
     assert not out.exists()
@@ -407,9 +389,9 @@ def test_a_corrupt_result_file_is_one_line_on_resume_and_on_replay(bad, local_ru
     shutil.copytree(out, copy)
     broken = copy / "results" / "batch-zzz.parquet"
     broken.write_bytes(bad)
-    rc, _, err = cli(["campaign", str(copy / "spec.toml"), "--out", str(copy), "--resume", "--quiet"], capsys)
+    rc, _, err = run(["campaign", str(copy / "spec.toml"), "--out", str(copy), "--resume", "--quiet"], capsys)
     one_line(rc, err, str(broken), "--resume")
-    rc, _, err = cli(["replay", "00002-PID-GS", "--campaign", str(copy), "--out", str(tmp_path / "r")], capsys)
+    rc, _, err = run(["replay", "00002-PID-GS", "--campaign", str(copy), "--out", str(tmp_path / "r")], capsys)
     one_line(rc, err, str(broken))
     assert not (tmp_path / "r").exists() and broken.read_bytes() == bad
 
@@ -417,7 +399,7 @@ def test_a_corrupt_result_file_is_one_line_on_resume_and_on_replay(bad, local_ru
 def test_a_campaign_whose_runs_all_fail_exits_nonzero_and_says_so(tmp_path, capsys):
     spec = tmp_path / "failing.toml"
     spec.write_text(tiny_text(fail_runs="[0, 1]").replace("runs = 4\n", "runs = 2\n"))
-    rc, out, err = cli(["campaign", str(spec), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"], capsys)
+    rc, out, err = run(["campaign", str(spec), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"], capsys)
     assert rc == 1
     assert "all 4 runs failed with an error" in err and "DeliberateFailure" in err, err
     assert (tmp_path / "out" / "report.md").is_file()  # the report says which and why

@@ -7,26 +7,9 @@ from __future__ import annotations
 
 import pytest
 
-from hil.cli.app import main
+from tests.support.cli import one_line, run
 
 BINARY = b"\x7fELF\x02\x01\x01\x00" + bytes(range(256)) * 4
-
-
-def run(argv, capsys) -> tuple[int, str, str]:
-    try:
-        rc = main(argv)
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def one_line(rc: int, err: str, *names: str) -> None:
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err and "internal error" not in err, err
-    for n in names:
-        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
 
 
 @pytest.mark.parametrize("verb", ["report", "bench", "tune", "typetest", "budget"])

@@ -24,6 +24,7 @@ from controllers.design import LinearModel, PidGains
 from controllers.design_file import design_from_json
 from hil.cli.app import main
 from hil.host.build import DESIGN, GENERATED, ROOT
+from tests.support.cli import run
 
 ENGINE_TOML = ROOT / "plant" / "engine.toml"
 
@@ -41,16 +42,6 @@ def snapshot(*roots: Path) -> dict[str, tuple | None]:
             digest = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
             out[str(p)] = (p.is_dir(), st.st_size, st.st_mtime_ns, digest)
     return out
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    """Exit code, stdout and stderr of ``dieselgov argv`` run in this process."""
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse's errors
-        rc = exc.code if isinstance(exc.code, int) else 1
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
 
 
 def assert_one_line_error(rc: int, err: str, *names: str) -> None:

@@ -9,29 +9,13 @@ import re
 
 import pytest
 
-from hil.cli.app import main
 from hil.xcp.master import XcpError
 from hil.xcp.names import CalMap
 from hil.xcp.session import XcpSession
 from plant.scenarios import scenario
+from tests.support.cli import one_line, run
 
-
-def run(argv, capsys) -> tuple[int, str, str]:
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse's errors
-        rc = exc.code if isinstance(exc.code, int) else 1
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def one_line_error(rc: int, err: str, *names: str, code: int = 2) -> None:
-    assert rc == code, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err and "internal error" not in err, err
-    assert lines[0].startswith("dieselgov xcp: error:"), err
-    for n in names:
-        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
+XCP_ERROR = "dieselgov xcp: error:"
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +161,7 @@ def test_a_bad_request_is_one_line_before_any_run_and_writes_nothing(argv, names
     monkeypatch.setattr(hil.sil.run, "run_sil", no_run)
     out = tmp_path / "xcp"
     rc, stdout, err = run(["xcp", "--governor", "PID", *argv, "--out", str(out)], capsys)
-    one_line_error(rc, err, *names)
+    one_line(rc, err, *names, prefix=XCP_ERROR)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -193,7 +177,7 @@ def test_a_bad_a2l_file_is_one_line_and_is_never_written(make, says, tmp_path, c
     make(path)
     before = path.read_bytes() if path.is_file() else None
     rc, _, err = run(["xcp", "--list", "--a2l", str(path)], capsys)
-    one_line_error(rc, err, str(path), says)
+    one_line(rc, err, str(path), says, prefix=XCP_ERROR)
     assert (path.read_bytes() if path.is_file() else None) == before
 
 
@@ -201,7 +185,7 @@ def test_a_truncated_a2l_is_one_line(a2l, tmp_path, capsys):
     path = tmp_path / "cut.a2l"
     path.write_bytes(a2l.read_bytes()[:5000])
     rc, _, err = run(["xcp", "--list", "--a2l", str(path)], capsys)
-    one_line_error(rc, err, str(path), "pya2ldb")
+    one_line(rc, err, str(path), "pya2ldb", prefix=XCP_ERROR)
 
 
 def test_an_a2l_path_without_the_suffix_is_refused_and_left_alone(tmp_path, capsys):
@@ -210,7 +194,7 @@ def test_an_a2l_path_without_the_suffix_is_refused_and_left_alone(tmp_path, caps
     path = tmp_path / "hostname"
     path.write_text("vm\n")
     rc, _, err = run(["xcp", "--list", "--a2l", str(path)], capsys)
-    one_line_error(rc, err, str(path), ".a2l")
+    one_line(rc, err, str(path), ".a2l", prefix=XCP_ERROR)
     assert path.read_text() == "vm\n"
 
 

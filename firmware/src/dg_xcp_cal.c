@@ -123,32 +123,30 @@ static uint8_t writable(const dg_xcp_t *x, uint32_t addr, uint32_t n, uint32_t *
     return 0U;
 }
 
-/* 1 when addr is the first byte of an element of a (writable) object; end: the byte after the last
- * of one (the range before it is writable, checked). */
-static uint32_t elem_start(const dg_xcp_t *x, uint32_t addr)
+/* 1 when at is on an element boundary of the (writable) object that holds the byte in_obj. */
+static uint32_t elem_boundary(const dg_xcp_t *x, uint32_t in_obj, uint32_t at)
 {
-    const int32_t k = dg_xcp_obj_find(x, addr);
+    const int32_t k = dg_xcp_obj_find(x, in_obj);
     uint32_t ok = 0U;
     if (k >= 0) {
         const dg_xcp_obj_t *o = &x->cfg->objs[k];
-        if (((addr - o->addr) % (uint32_t)o->elem_size) == 0U) {
+        if (((at - o->addr) % (uint32_t)o->elem_size) == 0U) {
             ok = 1U;
         }
     }
     return ok;
 }
 
+/* 1 when addr is the first byte of an element of a (writable) object; elem_end: end is the byte after
+ * the last of one (the range before it is writable, checked). */
+static uint32_t elem_start(const dg_xcp_t *x, uint32_t addr)
+{
+    return elem_boundary(x, addr, addr);
+}
+
 static uint32_t elem_end(const dg_xcp_t *x, uint32_t end)
 {
-    const int32_t k = dg_xcp_obj_find(x, end - 1U);
-    uint32_t ok = 0U;
-    if (k >= 0) {
-        const dg_xcp_obj_t *o = &x->cfg->objs[k];
-        if (((end - o->addr) % (uint32_t)o->elem_size) == 0U) {
-            ok = 1U;
-        }
-    }
-    return ok;
+    return elem_boundary(x, end - 1U, end);
 }
 
 /* nb bytes from data into the stage at the MTA, a run per object crossed (flags for new runs). */

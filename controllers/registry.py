@@ -22,13 +22,16 @@ class ControllerSpec:
         for the paper's computation comparison
     study : in the study's default set (the paper's four); the tuned PIDs join it when the design has
         their gains (``dieselgov identify`` attaches ``controllers/pid_gains.toml`` by default;
-        ``dieselgov tune`` makes new ones): :func:`hil.study.runs.study_controllers`"""
+        ``dieselgov tune`` makes new ones): :func:`hil.study.runs.study_controllers`
+    code : the law's number in the firmware (``DG_GOV_<NAME>``) and, for an ``on_ecu`` law, its
+        ``SpeedReference.Governor`` choice on the bus; None for a float-only law"""
 
     name: str
     factory: Callable
     in_firmware: bool
     on_ecu: bool
     study: bool = True
+    code: int | None = None
 
 
 def _pid(design):
@@ -73,12 +76,12 @@ def _mpc(kind: str):
 # PID-GS is in the firmware too (DG_GOV_PID_GS: the schedule of a firmware generated from a tuned
 # design, else the PID's gains); PID-T runs in float only for now.
 CONTROLLERS: tuple[ControllerSpec, ...] = (
-    ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True),
+    ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True, code=1),
     ControllerSpec("DONMPC", _mpc("DONMPC"), in_firmware=False, on_ecu=False),
-    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False),
-    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True),
+    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False, code=2),
+    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True, code=0),
     ControllerSpec("PID-T", _pid_tuned, in_firmware=False, on_ecu=False, study=False),
-    ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=False, study=False),
+    ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=False, study=False, code=3),
 )
 # the study's default set (reports, figures); every registered law by name in ALL_NAMES
 CONTROLLER_NAMES = tuple(c.name for c in CONTROLLERS if c.study)

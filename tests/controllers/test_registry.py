@@ -28,6 +28,10 @@ def test_firmware_codes_are_the_headers_and_choices_the_dbcs():
     # runs the SIMC gains (test_pid_schedule.py)
     assert registry.firmware_code("PID-GS", lib) == lib.DG_GOV_PID_GS
     assert registry.firmware_has_schedule(lib)
+    # the registry's codes are the firmware's
+    assert {c.name: c.code for c in registry.CONTROLLERS if c.in_firmware} == {
+        n: registry.firmware_code(n, lib) for n in registry.FIRMWARE_NAMES}
+    assert all(c.code is None for c in registry.CONTROLLERS if not c.in_firmware)
     governor = load_database().get_message_by_name("SpeedReference").get_signal_by_name("Governor")
     assert sorted(str(v) for v in governor.choices.values()) == sorted(registry.ECU_GOVERNORS)
     assert choice_value("SpeedReference", "Governor", "PID") == 1

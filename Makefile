@@ -33,8 +33,10 @@ GEN_STAMP := $(GENERATED)/.stamp
 HOST      := build/ecu/release/stamp
 ELF       := build/ppc/dg_ecu.elf
 DESIGN_INPUTS := plant/engine.toml controllers/design.toml controllers/pid_gains.toml $(wildcard plant/*.py controllers/*.py)
-# codegen/can_c.py renders dg_can.[ch] from the DBC with cantools
-CODEGEN_INPUTS := $(wildcard codegen/*.py codegen/templates/*.j2) hil/engine.dbc plant/engine.toml
+# codegen/can_c.py renders dg_can.[ch] from the DBC with cantools and dg_can_map.h (the C's scales and the
+# Governor choice -> law table); `python -m candb --write` first writes the DBC's Governor choices from
+# controllers/registry.py (the shipped DBC names the ECU's laws for any outside tool)
+CODEGEN_INPUTS := $(wildcard codegen/*.py codegen/templates/*.j2) $(wildcard candb/*.py) candb/engine.dbc controllers/registry.py plant/engine.toml
 FIRMWARE_INPUTS := $(wildcard firmware/src/*.c firmware/src/*.h firmware/include/*.h)
 # the XCP device secret (a build input: DIESELGOV_XCP_SECRET names its file, else a random development
 # default drawn once into build/xcp/): its header is rewritten only when the secret changes, so that a
@@ -45,6 +47,7 @@ $(DESIGN): $(DESIGN_INPUTS) | $(STAMP)
 	$(DG) identify --out $@
 
 $(GEN_STAMP): $(DESIGN) $(CODEGEN_INPUTS) | $(STAMP)
+	$(PY) -m candb --write
 	$(DG) generate --design $(DESIGN) --out $(GENERATED)
 	touch $@
 
@@ -83,7 +86,7 @@ build: $(HOST)
 ## a2l: the ECU's A2L (ASAM MCD-2 MC 1.7, XCP on CAN: calibration, measurements, DAQ at the control step)
 ## for the host module and for the PowerPC ELF, from the generated calibration and each build's symbols;
 ## each is re-imported with pya2ldb and read back, and the target fails on any warning or error
-A2L_INPUTS := codegen/a2l.py codegen/templates/dg_ecu.a2l.j2 codegen/templates/dg_xcp.aml hil/engine.dbc \
+A2L_INPUTS := codegen/a2l.py codegen/templates/dg_ecu.a2l.j2 codegen/templates/dg_xcp.aml candb/engine.dbc \
               firmware/include/dg_gov.h firmware/include/dg_status.h hil/cli/calibration.py
 build/a2l/dg_ecu_host.a2l: $(HOST) $(A2L_INPUTS) | $(STAMP)
 	$(DG) a2l --elf host --out $@

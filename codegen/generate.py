@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
+from candb import DBC_PATH  # the frames' one definition
 from controllers.design import ENGINE_KEYS, Design, step_time_s
 
 from .calpage import CLASS_OVERSPEED_FACTOR, GOVERNOR_REJECTION_FACTOR, k_sum_min
@@ -33,7 +34,6 @@ REF_TIMEOUT_CYCLES = 3
 # no cam edge at the right tooth for 2 engine cycles' worth of control points after crank sync:
 # DG_FAULT_CAM and a stop (a healthy cam shows within one cycle; the second is the margin)
 CAM_WAIT_CYCLES = 2
-DBC_PATH = Path(__file__).resolve().parent.parent / "hil" / "engine.dbc"  # the frames' one definition
 
 
 class GenerationError(ValueError):

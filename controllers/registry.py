@@ -3,7 +3,7 @@ and whether the ECU runs it (a law the telegraph's SpeedReference can select).
 
 The firmware's code of a law is its ``DG_GOV_<NAME>`` constant (``firmware/include/dg_gov.h``,
 read through the host build, :func:`firmware_code`) and the telegraph's its choice of
-``SpeedReference.Governor`` in ``hil/engine.dbc`` (cantools encodes the name, the firmware reads
+``SpeedReference.Governor`` in ``candb/engine.dbc`` (cantools encodes the name, the firmware reads
 the cantools-generated ``..._CHOICE`` macros): neither is restated here.
 """
 

@@ -1,8 +1,9 @@
-"""The bench's CAN layer: ``hil/engine.dbc`` through cantools, with E2E protection.
+"""The bench's CAN layer: the DBC (``candb/engine.dbc``) through cantools, with E2E protection.
 
-* :mod:`hil.canbus.dbc` loads and checks the DBC once (:func:`load_database`) and answers the
-  facts other stages need from it: :func:`frame_id`, :func:`signal_range`, :func:`clip_to_signal`,
-  :func:`physical_to_raw`, :func:`choice_value`, :func:`cycle_times_s` (the DBC's ``GenMsgCycleTime``);
+* the DBC and the facts other stages need from it are the package :mod:`candb` (below both
+  ``codegen`` and ``hil``): :func:`load_database`, :func:`frame_id`, :func:`signal_range`,
+  :func:`clip_to_signal`, :func:`physical_to_raw`, :func:`choice_value`, :func:`cycle_times_s`
+  (the DBC's ``GenMsgCycleTime``) are re-exported here for the bench's users;
 * :mod:`hil.canbus.e2e`: the CRC-8 SAE J1850 and the reasons a frame is accepted or refused;
 * :mod:`hil.canbus.codec` encodes and decodes frames, filling and checking the E2E header
   (:class:`FrameCodec`);
@@ -21,8 +22,8 @@ The firmware's pack/unpack C is rendered from the same DBC by :mod:`codegen.can_
 
 from hil.canbus.busload import BusLoad, bus_load_percent, frame_bits
 from hil.canbus.codec import Decoded, FrameCodec, FrameEncodeError
-from hil.canbus.dbc import (DBC_PATH, DbcError, choice_value, clip_to_signal, cycle_times_s, frame_id, load_database,
-                            physical_to_raw, signal_range)
+from candb import (DBC_PATH, DbcError, choice_value, clip_to_signal, cycle_times_s, frame_id, load_database,
+                   physical_to_raw, signal_range)
 from hil.canbus.e2e import FrameError, Reason, crc8_sae_j1850, e2e_crc
 from hil.canbus.logs import FrameLog, read_log, write_log
 from hil.canbus.receiver import E2EReceiver, FrameVerdict

@@ -10,7 +10,7 @@ from typing import Literal
 
 import can
 
-from hil.canbus.dbc import load_database
+from candb import load_database
 
 __all__ = ["BusLoad", "bus_load_percent", "frame_bits"]
 

@@ -14,9 +14,8 @@ import cantools
 import numpy as np
 from cantools.database.can import Database, Message, Signal
 
-from hil.canbus.dbc import (COUNTER_MODULO, COUNTER_SIGNAL, CRC_SIGNAL, E2E_SIGNALS, FRAME_LENGTH, load_database,
-                            raw_limits)
-from hil.canbus.dbc import is_protected as _is_protected
+from candb import COUNTER_MODULO, COUNTER_SIGNAL, CRC_SIGNAL, E2E_SIGNALS, FRAME_LENGTH, load_database, raw_limits
+from candb import is_protected as _is_protected
 from hil.canbus.e2e import FrameError, Reason, e2e_crc
 
 __all__ = ["Decoded", "FrameCodec", "FrameEncodeError"]
@@ -71,7 +70,7 @@ class FrameCodec:
     Parameters
     ----------
     db : cantools.database.can.Database, optional
-        The database; default the bench's ``engine.dbc`` (:func:`load_database`).
+        The database; default the bench's ``candb/engine.dbc`` (:func:`load_database`).
     """
 
     def __init__(self, db: Database | None = None) -> None:

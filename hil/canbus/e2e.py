@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Iterable
 
-from hil.canbus.dbc import FRAME_LENGTH
+from candb import FRAME_LENGTH
 
 __all__ = ["FrameError", "Reason", "crc8_sae_j1850", "e2e_crc"]
 

@@ -13,7 +13,7 @@ import numpy as np
 from asammdf import MDF
 from can.io.mf4 import MF4Writer
 
-from hil.canbus.dbc import DBC_PATH
+from candb import DBC_PATH
 from hil.files import _temp_name
 from hil.mdf import SIMULATED_START, Measured, check_target, measured
 
@@ -79,7 +79,7 @@ class BusLogWriter(MF4Writer):
     path : str or Path
         ``*.mf4``, in an existing folder.
     database : str or Path, optional
-        Attached to the file; default ``hil/engine.dbc``.
+        Attached to the file; default ``candb/engine.dbc``.
     batch : int
         Frames per hand-over to asammdf.
     """
@@ -129,7 +129,7 @@ def decode_bus_log(path: str | Path, dbc: str | Path = DBC_PATH) -> dict[str, Me
     path : str or Path
         An ASAM bus-logging MDF4 file (e.g. written by :class:`BusLogWriter`).
     dbc : str or Path
-        The CAN database; default ``hil/engine.dbc`` (applied to every bus channel).
+        The CAN database; default ``candb/engine.dbc`` (applied to every bus channel).
 
     Returns
     -------

@@ -77,7 +77,7 @@ class FastEncoder:
     (the plant's crank teeth and cam edges)."""
 
     def __init__(self, message: Message, signals: Sequence[str]):
-        from hil.canbus.dbc import COUNTER_MODULO, COUNTER_SIGNAL, CRC_SIGNAL
+        from candb import COUNTER_MODULO, COUNTER_SIGNAL, CRC_SIGNAL
         from hil.canbus.e2e import _J1850_TABLE
 
         self.frame_id = message.frame_id

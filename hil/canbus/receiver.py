@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from hil.canbus.codec import Decoded, FrameCodec
-from hil.canbus.dbc import COUNTER_MODULO, is_protected
+from candb import COUNTER_MODULO, is_protected
 from hil.canbus.e2e import Reason
 
 __all__ = ["E2EReceiver", "FrameVerdict"]

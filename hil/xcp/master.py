@@ -3,7 +3,7 @@
 pyxcp 0.29's own configuration (its TOML, its command line) is not used: its legacy TOML swaps the
 master and slave IDs, and its application object parses ``sys.argv``. :func:`open_master` builds
 pyxcp's ``General`` and ``Transport`` objects from a traitlets ``Config`` directly, with the IDs of
-``hil/engine.dbc`` (XcpCmd: master to slave, XcpRes: slave to master), frames padded to 8 bytes,
+``candb/engine.dbc`` (XcpCmd: master to slave, XcpRes: slave to master), frames padded to 8 bytes,
 pyxcp's error handler off (a refusal raises at once, no retries) and, as a CANape user's master
 would have it, the seed&key library (``seed_n_key_dll``, :mod:`hil.xcp.seedkey`: built from the
 build's secret, which is in no file of the repository).

@@ -3,7 +3,7 @@ engine model closed loop with the firmware called directly: the speed reference'
 default reference and the stop request, the cam dead from power-up and the cam lost mid-run.
 
 The speed reference goes through the firmware's CAN layer (``dg_comm_rx``) as frames the codec
-packs from ``hil/engine.dbc``; crank and cam edges go straight to the ECU's handlers."""
+packs from ``candb/engine.dbc``; crank and cam edges go straight to the ECU's handlers."""
 
 from dataclasses import dataclass, field
 

@@ -1,5 +1,5 @@
 """hil/mdf.py and hil/canbus/mf4.py: MDF4 traces (units, comments, conversions) and the MF4 bus log
-of a real SIL run, read back with asammdf and decoded with hil/engine.dbc."""
+of a real SIL run, read back with asammdf and decoded with candb/engine.dbc."""
 
 from __future__ import annotations
 

@@ -6,9 +6,9 @@ import math
 
 import can
 
+from candb import E2E_SIGNALS, raw_limits
 from hil.canbus import FrameCodec, e2e_crc, load_database
 from hil.canbus.codec import _raw_to_physical
-from hil.canbus.dbc import E2E_SIGNALS, raw_limits
 
 DB = load_database()
 CODEC = FrameCodec()

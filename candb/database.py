@@ -1,9 +1,8 @@
-"""The bench's CAN database: ``hil/engine.dbc`` loaded with cantools and checked against the
+"""The bench's CAN database: ``candb/engine.dbc`` loaded with cantools and checked against the
 bench's rules, and the facts other stages read from it (frame IDs, signal ranges, choices,
 cycle times) so that none of them is written twice.
 
-Every frame is defined once, in ``hil/engine.dbc`` (DESIGN.md: "CAN frames in
-``hil/engine.dbc`` only").
+Every frame is defined once, in ``candb/engine.dbc`` (DESIGN.md: "CAN frames in the DBC only").
 """
 
 from __future__ import annotations
@@ -33,7 +32,7 @@ __all__ = [
     "signal_range",
 ]
 
-DBC_PATH = Path(__file__).resolve().parents[1] / "engine.dbc"
+DBC_PATH = Path(__file__).resolve().with_name("engine.dbc")
 
 FRAME_LENGTH = 8  # classic CAN, every bench frame carries 8 bytes
 CRC_SIGNAL = "E2E_CRC"
@@ -48,7 +47,9 @@ class DbcError(ValueError):
 
 @functools.cache
 def load_database(path: str | Path = DBC_PATH) -> Database:
-    """Load the bench's DBC with cantools (strict) and check the bench's rules; cached per path.
+    """Load the bench's DBC with cantools (strict) and check the bench's rules.
+
+    Cached per path.
 
     Besides cantools' strict checks (no overlapping signals, all inside the frame) every
     frame must be an 8-byte classic frame with a standard ID and a comment, every signal
@@ -59,7 +60,7 @@ def load_database(path: str | Path = DBC_PATH) -> Database:
     Parameters
     ----------
     path : str or Path
-        The DBC file; default ``hil/engine.dbc``.
+        The DBC file; default ``candb/engine.dbc``.
 
     Returns
     -------
@@ -118,7 +119,20 @@ def _bench_rule_problems(db: Database) -> list[str]:
 
 
 def raw_limits(sig: Signal) -> tuple[int, int]:
-    """The DBC's [min, max] as raw integers (exact, where float scaling is not: 7199 * 0.1 > 719.9)."""
+    """The DBC's [min, max] of a signal as raw integers.
+
+    Exact where float scaling is not (7199 * 0.1 > 719.9).
+
+    Parameters
+    ----------
+    sig : cantools.database.can.Signal
+        A signal of a loaded database (its [min|max] checked on load).
+
+    Returns
+    -------
+    (int, int)
+        The raw low and high limit, low first.
+    """
     assert sig.minimum is not None and sig.maximum is not None  # checked on load
     lo = round((sig.minimum - sig.offset) / sig.scale)
     hi = round((sig.maximum - sig.offset) / sig.scale)
@@ -126,19 +140,61 @@ def raw_limits(sig: Signal) -> tuple[int, int]:
 
 
 def is_protected(message: Message) -> bool:
-    """True if the frame carries the E2E header (an ``E2E_CRC`` signal)."""
+    """Whether a frame carries the E2E header.
+
+    Parameters
+    ----------
+    message : cantools.database.can.Message
+        A frame of a loaded database.
+
+    Returns
+    -------
+    bool
+        True if it has an ``E2E_CRC`` signal.
+    """
     return any(s.name == CRC_SIGNAL for s in message.signals)
 
 
 def cycle_times_s(db: Database | None = None) -> dict[str, float]:
-    """The cycle time of every frame the DBC gives one (``GenMsgCycleTime`` > 0, read by
-    cantools as ``Message.cycle_time`` in ms), in seconds, by frame name."""
+    """The cycle time of every frame the DBC gives one, in seconds.
+
+    ``GenMsgCycleTime`` > 0, read by cantools as ``Message.cycle_time`` in ms.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+
+    Returns
+    -------
+    dict of str to float
+        Seconds by frame name.
+    """
     db = load_database() if db is None else db
     return {m.name: m.cycle_time / 1000.0 for m in db.messages if m.cycle_time}
 
 
 def choice_value(frame: str, signal: str, label: str, db: Database | None = None) -> int:
-    """The raw value of a signal's named choice in the DBC (e.g. SpeedReference.Governor "PID")."""
+    """The raw value of a signal's named choice in the DBC (e.g. SpeedReference.Governor "PID").
+
+    Parameters
+    ----------
+    frame, signal, label : str
+        Frame and signal names and the choice's name in the DBC.
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ValueError
+        If the signal has no such choice.
+    KeyError
+        For an unknown frame or signal.
+    """
     db = load_database() if db is None else db
     sig = db.get_message_by_name(frame).get_signal_by_name(signal)
     for value, name in (sig.choices or {}).items():
@@ -147,15 +203,32 @@ def choice_value(frame: str, signal: str, label: str, db: Database | None = None
     raise ValueError(f"{frame}.{signal} has no choice {label!r} in the CAN database")
 
 
-
 def frame_id(frame: str, db: Database | None = None) -> int:
-    """The CAN ID of a frame in the DBC (e.g. ``frame_id("InjectorCommand") == 0x90``)."""
+    """The CAN ID of a frame in the DBC (e.g. ``frame_id("InjectorCommand") == 0x90``).
+
+    Parameters
+    ----------
+    frame : str
+        Frame name in the DBC.
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    KeyError
+        For an unknown frame (the message names it).
+    """
     return _message(frame, db).frame_id
 
 
 def signal_range(frame: str, signal: str, db: Database | None = None) -> tuple[float, float]:
-    """A signal's physical [min, max] in the DBC, in the DBC's unit (e.g.
-    ``signal_range("EngineSensors", "BoostPressure") == (0.0, 600.0)`` kPa).
+    """A signal's physical [min, max] in the DBC, in the DBC's unit.
+
+    E.g. ``signal_range("EngineSensors", "BoostPressure") == (0.0, 600.0)`` kPa.
 
     Parameters
     ----------
@@ -179,18 +252,48 @@ def signal_range(frame: str, signal: str, db: Database | None = None) -> tuple[f
 
 
 def clip_to_signal(frame: str, signal: str, value: float, db: Database | None = None) -> float:
-    """``value`` clipped into the signal's DBC range: what a sender puts on the bus for a
-    measurement beyond what the frame can carry (e.g. a boost pressure above 600 kPa)."""
+    """``value`` clipped into the signal's DBC range.
+
+    What a sender puts on the bus for a measurement beyond what the frame can carry (e.g. a
+    boost pressure above 600 kPa).
+
+    Parameters
+    ----------
+    frame, signal : str
+        Frame and signal names in the DBC.
+    value : float
+        Physical value, in the DBC's unit.
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+
+    Returns
+    -------
+    float
+    """
     lo, hi = signal_range(frame, signal, db)
     return min(hi, max(lo, value))
 
 
 def physical_to_raw(frame: str, signal: str, value: float, db: Database | None = None) -> int | float:
-    """The raw value cantools puts on the bus for a physical ``value`` of a signal (its own
-    rounding: ``round((value - offset) / scale)``), with no range check: for a sender that
-    bypasses the codec, e.g. the direct-firmware loop handing the ECU what the bus would carry.
+    """The raw value cantools puts on the bus for a physical ``value`` of a signal.
 
-    Combine with :func:`clip_to_signal` for a value that may lie outside the DBC's range.
+    cantools' own rounding, ``round((value - offset) / scale)``, with no range check: for a
+    sender that bypasses the codec, e.g. the direct-firmware loop handing the ECU what the bus
+    would carry. Combine with :func:`clip_to_signal` for a value that may lie outside the
+    DBC's range.
+
+    Parameters
+    ----------
+    frame, signal : str
+        Frame and signal names in the DBC.
+    value : float
+        Physical value, in the DBC's unit.
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+
+    Returns
+    -------
+    int or float
     """
     return _message(frame, db).get_signal_by_name(signal).conversion.numeric_scaled_to_raw(value)
 

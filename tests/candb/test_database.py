@@ -1,22 +1,26 @@
-"""hil/canbus/dbc.py: the DBC's layout and the bench's rules, and the facts read from it."""
+"""candb/database.py: the DBC's layout and the bench's rules, and the facts read from it."""
 
 from __future__ import annotations
 
 import pytest
 
-from hil.canbus import (DBC_PATH, DbcError, FrameCodec, choice_value, clip_to_signal, cycle_times_s, frame_id,
-                        load_database, physical_to_raw, signal_range)
-from tests.hil.canbus.support import DB, E2E_NAMES, SAMPLES
+from candb import (DBC_PATH, DbcError, choice_value, clip_to_signal, cycle_times_s, frame_id, is_protected,
+                   load_database, physical_to_raw, signal_range)
+
+DB = load_database()
+E2E_NAMES = [m.name for m in DB.messages if is_protected(m)]
+FRAMES = {"CrankTooth", "CamEdge", "InjectorCommand", "EngineSensors", "SpeedReference", "EcuStatus", "EcuMode",
+          "XcpCmd", "XcpRes", "PlantTruth"}
 
 
 def test_dbc_layout_and_rules():
     ids = {m.name: m.frame_id for m in DB.messages}
-    assert set(ids) == set(SAMPLES)
+    assert set(ids) == FRAMES
     assert len(set(ids.values())) == len(ids)
     assert min(ids, key=ids.get) == "CrankTooth"  # highest priority
     assert max(ids, key=ids.get) == "PlantTruth"  # bench only, lowest priority
     assert DB.buses[0].baudrate == 500_000
-    assert set(E2E_NAMES) == set(SAMPLES) - {"PlantTruth", "XcpCmd", "XcpRes"}  # XCP has its own checks
+    assert set(E2E_NAMES) == FRAMES - {"PlantTruth", "XcpCmd", "XcpRes"}  # XCP has its own checks
     for m in DB.messages:
         assert m.length == 8 and not m.is_extended_frame and m.comment
         for s in m.signals:
@@ -79,9 +83,12 @@ def test_choice_value_reads_the_dbc():
         choice_value("SpeedReference", "Governor", "Bogus")
 
 
-def test_physical_to_raw_is_what_the_codec_puts_on_the_bus():
-    codec = FrameCodec()
+def test_physical_to_raw_is_what_cantools_puts_on_the_bus():
+    msg = DB.get_message_by_name("EngineSensors")
     for kpa in (0.0, 123.4, 287.455, 599.996, 600.0):
-        msg = codec.encode("EngineSensors", BoostPressure=kpa, SampleTime=0)
-        raw = DB.get_message_by_name("EngineSensors").decode(msg.data, scaling=False)["BoostPressure"]
-        assert physical_to_raw("EngineSensors", "BoostPressure", kpa) == raw
+        data = msg.encode({"E2E_CRC": 0, "E2E_Counter": 0, "BoostPressure": kpa, "SampleTime": 0})
+        assert physical_to_raw("EngineSensors", "BoostPressure", kpa) == msg.decode(data, scaling=False)["BoostPressure"]
+
+
+def test_the_dbc_ships_with_the_package():
+    assert DBC_PATH.parent.name == "candb" and DBC_PATH.name == "engine.dbc" and DBC_PATH.is_file()

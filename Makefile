@@ -99,7 +99,7 @@ a2l: build/a2l/dg_ecu_host.a2l build/a2l/dg_ecu_ppc.a2l
 ## firmware and the generated code apart (hil/host/misra.py; the report in build/misra.txt); with
 ## MISRA_STRICT=1 (the default) a Mandatory or Required finding in the hand-written firmware fails
 ## the check (the kept Advisory deviations are listed in firmware/README.md).
-## dg_comm.c includes the cantools-generated dg_can.h, which generate writes.
+## dg_comm.c includes the cantools-generated dg_can.h and dg_can_map.h, which generate writes.
 MISRA_STRICT ?= 1
 CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated -I build/xcp firmware/src build/generated/dg_tables.c
 check: $(GEN_STAMP) $(XCP_SECRET)

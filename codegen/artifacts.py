@@ -15,10 +15,9 @@ import hashlib
 import json
 from pathlib import Path
 
+from .can_c import CAN_FILES, CAN_PREFIX, can_files  # dg_can.h, dg_can.c, dg_can_map.h
 from .generate import DBC_PATH, OUTPUTS, GenerationError, generate
 
-CAN_PREFIX = "dg_can"
-CAN_FILES = (f"{CAN_PREFIX}.h", f"{CAN_PREFIX}.c")
 CONTEXT = "dg_context.json"
 FILES = (*OUTPUTS, CONTEXT, *CAN_FILES)  # everything `dieselgov generate` writes
 C_SOURCES = tuple(name for name in FILES if name.endswith(".c"))  # what a build compiles
@@ -28,11 +27,11 @@ class GeneratedError(GenerationError):
     """A generated folder is missing a file or is stale; the message names the file and the command."""
 
 
-def can_sources(prefix: str = CAN_PREFIX) -> tuple[str, str]:
-    """The cantools pack/unpack C (header, source) from the DBC (hil/engine.dbc)."""
-    from codegen.can_c import generate_c_sources
-
-    return generate_c_sources(prefix)
+def can_sources(prefix: str = CAN_PREFIX) -> tuple[str, ...]:
+    """The CAN files' texts in :data:`CAN_FILES` order, from the DBC (candb/engine.dbc): the
+    cantools pack/unpack C and ``dg_can_map.h`` (codegen/can_c.py)."""
+    files = can_files(prefix)
+    return tuple(files[name] for name in CAN_FILES)
 
 
 def generated_files(design, *, design_text: str | None = None, engine=None, source: str = "<design>") -> dict[str, str]:
@@ -40,7 +39,7 @@ def generated_files(design, *, design_text: str | None = None, engine=None, sour
     from ``design`` (:func:`codegen.generate.generate`, same arguments) and the CAN code from the
     DBC. Raises DesignError or GenerationError before anything is returned."""
     files = generate(design, design_text=design_text, engine=engine, source=source)
-    files[CAN_FILES[0]], files[CAN_FILES[1]] = can_sources()
+    files.update(zip(CAN_FILES, can_sources()))
     assert tuple(sorted(files)) == tuple(sorted(FILES))
     return files
 
@@ -79,4 +78,4 @@ def check_generated(folder: Path, *, design: Path | None = None) -> None:
                                  f"{design} is now {now[:12]}: {how}")
     for name, text in zip(CAN_FILES, can_sources()):  # cantools' banner has no hash: compare the text
         if (folder / name).read_text(encoding="utf-8") != text:
-            raise GeneratedError(f"{folder / name} is stale: not what cantools generates from {DBC_PATH}: {how}")
+            raise GeneratedError(f"{folder / name} is stale: not what codegen generates from {DBC_PATH}: {how}")

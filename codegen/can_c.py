@@ -1,17 +1,33 @@
-"""The firmware's CAN pack/unpack C, rendered by cantools from ``hil/engine.dbc``, and the check
-that generated C holds no floating point.
+"""The firmware's CAN C from ``candb/engine.dbc``: the pack/unpack code rendered by cantools, the
+check that generated C holds no floating point, and ``dg_can_map.h`` (:func:`generate_map_header`):
+the C's conversions of the raw signal values (shifts and integer factors from cantools' scales)
+and the table from the ``SpeedReference.Governor`` choice to the firmware's law (``DG_GOV_<NAME>``).
 """
 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
+from pathlib import Path
 
 from cantools.database.can import Database
+from cantools.database.can.c_source import camel_to_snake_case
 from cantools.database.can.c_source import generate as _cantools_generate
+from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
-from hil.canbus import load_database
+from candb import (GOVERNOR_FRAME, GOVERNOR_SIGNAL, GovernorChoiceError, ScaleError, check_governor_signal,
+                   governor_choices, law_macro, load_database, raw_limits, raw_per_unit, scale_frac, units_per_raw)
 
-__all__ = ["find_floating_point", "generate_c_sources"]
+from .generate import GenerationError
+
+__all__ = ["CAN_FILES", "CAN_PREFIX", "FIRMWARE_SIGNALS", "MAP_HEADER", "CanMapError", "SignalUse", "can_files",
+           "find_floating_point", "generate_c_sources", "generate_map_header", "map_context"]
+
+CAN_PREFIX = "dg_can"
+MAP_HEADER = f"{CAN_PREFIX}_map.h"
+CAN_FILES = (f"{CAN_PREFIX}.h", f"{CAN_PREFIX}.c", MAP_HEADER)  # what this module renders into a generated folder
+TEMPLATES = Path(__file__).with_name("templates")
+NO_LAW = 0xFF  # a Governor value in the signal's range that names no law: refused as BAD_INPUT
 
 # cantools stamps the generation time into both files; the bench's generated files must be
 # byte-identical for identical input (STYLE.md), so the date is removed.
@@ -91,3 +107,184 @@ def generate_c_sources(prefix: str = "dg_can", *, db: Database | None = None) ->
         if hit:
             raise RuntimeError(f"cantools' {name} still contains floating point: {hit}")
     return header, source
+
+
+# --- dg_can_map.h: the C's conversions of raw signal values and the Governor choice -> law table ---
+
+class CanMapError(GenerationError):
+    """The DBC's scales or Governor choices are not what the firmware's CAN layer can use (one line)."""
+
+
+@dataclass(frozen=True)
+class SignalUse:
+    """How the firmware holds one signal it reads or writes (``dg_comm.c``).
+
+    Exactly one of ``q``, ``unit``, ``exact`` is given: ``q`` names the Q format ``DG_F_<q>`` the
+    value is shifted into (received) or out of (sent), so the DBC scale must be ``2**-n``;
+    ``unit`` the firmware's integer unit (a macro suffix, e.g. ``"PA"``), ``per_dbc_unit`` of them
+    in one of the DBC's, converted by an integer factor; ``exact`` a signal the firmware takes raw
+    (times, counts: its scale must be one of the firmware's units, ``modulo`` renders its wrap).
+    ``bound`` is the largest magnitude the firmware converts into a sent unit (the overflow proof).
+    """
+
+    frame: str
+    signal: str
+    q: str | None = None
+    unit: str | None = None
+    per_dbc_unit: float = 1.0
+    bound: int | None = None
+    exact: bool = False
+    modulo: bool = False
+
+
+# every signal dg_comm.c converts, with the firmware's own unit (bounds: codegen/validate.py's ranges
+# of soi_nominal_deg, pulse_max_us; the cycle angle is below 7200 tenths of a degree)
+FIRMWARE_SIGNALS: tuple[SignalUse, ...] = (
+    SignalUse("SpeedReference", "TargetSpeed", q="X"),
+    SignalUse("SpeedReference", "RampRate", q="X"),
+    SignalUse("EcuStatus", "MeasuredSpeed", q="X"),
+    SignalUse("EcuStatus", "ObservedDisturbance", q="D"),
+    SignalUse("EcuStatus", "FuelMass", unit="MG"),
+    SignalUse("EngineSensors", "BoostPressure", unit="PA", per_dbc_unit=1000.0),
+    SignalUse("InjectorCommand", "SOI", unit="DEG10", per_dbc_unit=10.0, bound=600),
+    SignalUse("InjectorCommand", "TdcAngle", unit="DEG10", per_dbc_unit=10.0, bound=7200),
+    SignalUse("InjectorCommand", "PulseWidth", unit="US", bound=20000),
+    SignalUse("CrankTooth", "EdgeTime", exact=True),
+    SignalUse("CrankTooth", "ToothCount", exact=True, modulo=True),
+    SignalUse("CamEdge", "EdgeTime", exact=True),
+    SignalUse("InjectorCommand", "Cylinder", exact=True),
+)
+INT32_MAX = 2**31 - 1
+UINT32_MAX = 2**32 - 1
+
+
+def _macro(frame: str, signal: str) -> str:
+    return f"DG_CAN_{camel_to_snake_case(frame)}_{camel_to_snake_case(signal)}".upper()
+
+
+def _max_shift(raw_hi: int) -> int:
+    """The largest s with raw_hi << s <= INT32_MAX."""
+    s = 0
+    while (max(raw_hi, 1) << (s + 1)) <= INT32_MAX:
+        s += 1
+    return s
+
+
+def _signal_context(use: SignalUse, db: Database) -> dict:
+    msg = db.get_message_by_name(use.frame)
+    sig = msg.get_signal_by_name(use.signal)
+    sent = "Ecu" in msg.senders
+    where = f"{use.frame}.{use.signal}"
+    row = {"macro": _macro(use.frame, use.signal), "where": where, "scale": f"{sig.scale:g}", "unit": sig.unit or "(a count)",
+           "sent": sent, "q": use.q, "exact": use.exact}
+    _lo, hi = raw_limits(sig)
+    if use.q is not None:
+        row["frac"] = scale_frac(use.frame, use.signal, db)
+        row["shift_max"] = None if sent else _max_shift(hi)
+    elif use.exact:
+        if units_per_raw(use.frame, use.signal, use.per_dbc_unit, db) != 1:
+            raise ScaleError(f"{where} has scale {sig.scale:g} {sig.unit}: the firmware takes it raw (a time or a count), "
+                             "so its scale must be 1")
+        row["modulo"] = 2**sig.length if use.modulo else None
+    elif sent:
+        n = raw_per_unit(use.frame, use.signal, use.per_dbc_unit, db)
+        # the firmware forms value x n in int32 for a bounded value, else in int64 from an int32
+        limit = INT32_MAX // use.bound if use.bound is not None else INT32_MAX
+        if n > limit:
+            raise ScaleError(f"{where} has scale {sig.scale:g}: {n} raw steps per firmware unit overflow the "
+                             f"conversion (at most {limit}); choose a coarser scale")
+        row.update(name=f"RAW_PER_{use.unit}", factor=n)
+    else:
+        n = units_per_raw(use.frame, use.signal, use.per_dbc_unit, db)
+        if (2**sig.length - 1) * n > UINT32_MAX:
+            raise ScaleError(f"{where}: {n} firmware units per raw step overflow uint32 over the signal's "
+                             f"{sig.length} bits; choose a finer unit or a shorter signal")
+        row.update(name=f"{use.unit}_PER_RAW", factor=n)
+    return row
+
+
+def map_context(db: Database | None = None, choices: dict[int, str] | None = None) -> dict:
+    """What ``dg_can_map.h`` renders: the firmware's conversion of each signal and the Governor table.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+    choices : dict of int to str, optional
+        ``{code: name}`` of the ECU's laws; default the registry's (:func:`candb.governor_choices`).
+
+    Returns
+    -------
+    dict
+        ``{"signals": [...], "governor": {"macro", "no_law", "laws"}}``; ``laws[v]`` is the
+        ``DG_GOV_<NAME>`` of choice value ``v`` or the no-law macro.
+
+    Raises
+    ------
+    CanMapError
+        If a scale cannot be converted exactly (not a power of two where the firmware shifts, not
+        an integer factor where it multiplies) or the DBC's Governor choices, range or bit length
+        do not match the registry's on_ecu laws; the message names the signal and the fix.
+    """
+    db = load_database() if db is None else db
+    try:
+        choices = governor_choices() if choices is None else choices
+        check_governor_signal(db, choices)
+        signals = [_signal_context(use, db) for use in FIRMWARE_SIGNALS]
+    except (ScaleError, GovernorChoiceError, KeyError) as exc:
+        raise CanMapError(str(exc).strip("'\"")) from None
+    if max(choices) >= NO_LAW:
+        raise CanMapError(f"law code {max(choices)} does not fit the firmware's uint8_t table below {NO_LAW} (no law)")
+    gov = _macro(GOVERNOR_FRAME, GOVERNOR_SIGNAL)
+    laws = [law_macro(choices[v]) if v in choices else f"{gov}_NO_LAW" for v in range(max(choices) + 1)]
+    names = {law_macro(n): n for n in choices.values()}
+    return {"signals": signals, "governor": {"macro": gov, "no_law": NO_LAW, "laws": laws, "names": names}}
+
+
+def generate_map_header(db: Database | None = None, choices: dict[int, str] | None = None) -> str:
+    """``dg_can_map.h``: the C's scale macros and Governor choice-to-law table, rendered from the DBC.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+    choices : dict of int to str, optional
+        Default the registry's on_ecu laws.
+
+    Returns
+    -------
+    str
+        The header text (byte-identical for the same DBC and registry).
+
+    Raises
+    ------
+    CanMapError
+        As :func:`map_context`.
+    """
+    env = Environment(loader=FileSystemLoader(str(TEMPLATES)), undefined=StrictUndefined, keep_trailing_newline=True,
+                      trim_blocks=True, lstrip_blocks=True, autoescape=False)
+    return env.get_template(MAP_HEADER + ".j2").render(**map_context(db, choices))
+
+
+def can_files(prefix: str = CAN_PREFIX, *, db: Database | None = None) -> dict[str, str]:
+    """Every CAN file of a generated folder: cantools' pack/unpack C and ``dg_can_map.h``.
+
+    Parameters
+    ----------
+    prefix : str
+        C prefix of cantools' files (:func:`generate_c_sources`); the map header is ``dg_can_map.h``.
+    db : cantools.database.can.Database, optional
+        Default the bench's DBC.
+
+    Returns
+    -------
+    dict of str to str
+        ``{file name: text}``.
+
+    Raises
+    ------
+    CanMapError, ValueError, RuntimeError
+        As :func:`generate_map_header` and :func:`generate_c_sources`.
+    """
+    header, source = generate_c_sources(prefix, db=db)
+    return {f"{prefix}.h": header, f"{prefix}.c": source, MAP_HEADER: generate_map_header(db)}

@@ -1,6 +1,6 @@
 /* dieselgov firmware: the CAN side of the ECU application.
  *
- * Frames are packed and unpacked by the code cantools generates from hil/engine.dbc
+ * Frames are packed and unpacked by the code cantools generates from candb/engine.dbc
  * (build/generated/dg_can.[ch]); this module adds the end-to-end protection in the manner of
  * AUTOSAR E2E profile 1 (CRC-8 SAE J1850 over the data ID and bytes 1..7, a 4-bit alive
  * counter 0..14) and dispatches what it accepts to the ECU. A frame with an unknown ID, a wrong
@@ -35,7 +35,7 @@ typedef struct {
     uint8_t have[DG_COMM_RX_FRAMES];     /* a counter has been seen */
     uint8_t counter[DG_COMM_RX_FRAMES];  /* last accepted counter */
     uint8_t tx_counter[DG_COMM_TX_FRAMES];
-    uint8_t governor;                    /* selected by SpeedReference (0 DOLMMPC, 1 PID) */
+    uint8_t governor;                    /* SpeedReference.Governor as received (dg_can_map.h: its law) */
     uint8_t tooth_count;                 /* ToothCount of the last accepted CrankTooth */
     uint8_t have_tooth_count;
     uint32_t accepted;

@@ -2,13 +2,22 @@
 #include <string.h>
 
 #include "dg_can.h"
+#include "dg_can_map.h"
 #include "dg_comm.h"
 #include "dg_fixed.h"
 #include "dg_status.h"
 
-/* SpeedReference in 0.125 r/min (at most 16000) to Q DG_F_X by a shift that stays below 2^31 */
-#if (DG_F_X < 3) || (DG_F_X > 20)
-#error "dg_comm.c needs 3 <= DG_F_X <= 20"
+/* Scaling and overflow: every conversion of a raw signal value is a generated macro of dg_can_map.h
+ * (codegen/can_c.py, from the DBC's scales; its comment holds the proof). SpeedReference's target
+ * and ramp rate (raw at most their DBC [maximum], checked first) go to Q DG_F_X by a left shift that
+ * stays below 2^31: the shift must lie in [0, its generated _SHIFT_MAX]. */
+#if (DG_F_X < DG_CAN_SPEED_REFERENCE_TARGET_SPEED_FRAC) || \
+    (DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT > DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT_MAX)
+#error "dg_comm.c: SpeedReference.TargetSpeed does not fit Q DG_F_X by a shift below 2^31"
+#endif
+#if (DG_F_X < DG_CAN_SPEED_REFERENCE_RAMP_RATE_FRAC) || \
+    (DG_CAN_SPEED_REFERENCE_RAMP_RATE_TO_X_SHIFT > DG_CAN_SPEED_REFERENCE_RAMP_RATE_TO_X_SHIFT_MAX)
+#error "dg_comm.c: SpeedReference.RampRate does not fit Q DG_F_X by a shift below 2^31"
 #endif
 
 /* EcuMode at least every its DBC cycle time (GenMsgCycleTime, the cantools-generated macro) */
@@ -165,14 +174,18 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     int32_t dist;
     if (inj->cylinder != 0U) {
         struct dg_can_injector_command_t cmd;
+        /* in the DBC's raw units (dg_can_map.h: the firmware's 0.1 deg and us times their generated
+         * factors, each product proved to fit by codegen), saturated to the DBC's ranges (dg_formats.h) */
+        const int32_t soi = inj->soi_deg10 * (int32_t)DG_CAN_INJECTOR_COMMAND_SOI_RAW_PER_DEG10;
+        const uint32_t pulse = inj->pulse_us * DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_RAW_PER_US;
+        const uint32_t tdc = inj->tdc_deg10 * DG_CAN_INJECTOR_COMMAND_TDC_ANGLE_RAW_PER_DEG10;
         (void)memset(&cmd, 0, sizeof(cmd));
         cmd.cylinder = inj->cylinder;
-        /* saturated to the DBC's ranges (dg_formats.h; SOI and TdcAngle in 0.1 deg, PulseWidth in us) */
-        cmd.soi = (int16_t)dg_clamp32(inj->soi_deg10, DG_CAN_INJECTOR_COMMAND_SOI_MIN, DG_CAN_INJECTOR_COMMAND_SOI_MAX);
-        cmd.pulse_width = (uint16_t)((inj->pulse_us > DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_MAX) ?
-                                     DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_MAX : inj->pulse_us);
-        cmd.tdc_angle = (uint16_t)((inj->tdc_deg10 > DG_CAN_INJECTOR_COMMAND_TDC_ANGLE_MAX) ?
-                                   DG_CAN_INJECTOR_COMMAND_TDC_ANGLE_MAX : inj->tdc_deg10);
+        cmd.soi = (int16_t)dg_clamp32(soi, DG_CAN_INJECTOR_COMMAND_SOI_MIN, DG_CAN_INJECTOR_COMMAND_SOI_MAX);
+        cmd.pulse_width = (uint16_t)((pulse > DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_MAX) ?
+                                     DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_MAX : pulse);
+        cmd.tdc_angle = (uint16_t)((tdc > DG_CAN_INJECTOR_COMMAND_TDC_ANGLE_MAX) ?
+                                   DG_CAN_INJECTOR_COMMAND_TDC_ANGLE_MAX : tdc);
         out[n].id = DG_CAN_INJECTOR_COMMAND_FRAME_ID;
         out[n].len = 8U;
         (void)dg_can_injector_command_pack(out[n].data, &cmd, 8U);
@@ -184,10 +197,11 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
         seal(c, 0U, &out[n]);
         n++;
     }
-    /* status: speed in 0.125 r/min, disturbance in r/min/s, fuel in 0.01 mg, saturated to the DBC */
-    speed8 = dg_sat32(dg_requant((int64_t)e->last.x, DG_F_X, 3U));
-    fuel100 = dg_sat32(dg_requant((int64_t)e->last.u * 100LL, DG_F_U, 0U));
-    dist = dg_sat32(dg_requant((int64_t)e->last.z2, DG_F_D, 0U));
+    /* status in the DBC's raw units (dg_can_map.h: speed and disturbance by their fractional bits, fuel
+     * by its raw steps per mg, in int64 from int32), saturated to the DBC */
+    speed8 = dg_sat32(dg_requant((int64_t)e->last.x, DG_F_X, DG_CAN_ECU_STATUS_MEASURED_SPEED_FRAC));
+    fuel100 = dg_sat32(dg_requant((int64_t)e->last.u * (int64_t)DG_CAN_ECU_STATUS_FUEL_MASS_RAW_PER_MG, DG_F_U, 0U));
+    dist = dg_sat32(dg_requant((int64_t)e->last.z2, DG_F_D, DG_CAN_ECU_STATUS_OBSERVED_DISTURBANCE_FRAC));
     (void)memset(&st, 0, sizeof(st));
     st.measured_speed = (uint16_t)dg_clamp32(speed8, (int32_t)DG_CAN_ECU_STATUS_MEASURED_SPEED_MIN,
                                              (int32_t)DG_CAN_ECU_STATUS_MEASURED_SPEED_MAX);
@@ -242,7 +256,8 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         (void)dg_can_crank_tooth_unpack(&f, data, 8U);
         count(&c->accepted);
         if (c->have_tooth_count != 0U) {
-            uint32_t gap = ((uint32_t)f.tooth_count + 256U - (uint32_t)c->tooth_count) % 256U;
+            uint32_t gap = ((uint32_t)f.tooth_count + DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO - (uint32_t)c->tooth_count) %
+                           DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO;
             if (gap > 1U) {
                 dg_crank_lost(&e->crank, gap - 1U); /* edges lost on the bus (modulo 256: dg_crank_track.c, T8) */
             }
@@ -265,31 +280,36 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         struct dg_can_engine_sensors_t f;
         (void)dg_can_engine_sensors_unpack(&f, data, 8U);
         count(&c->accepted);
-        dg_ecu_set_boost(e, (uint32_t)f.boost_pressure * 10U); /* 0.01 kPa -> Pa */
+        dg_ecu_set_boost(e, (uint32_t)f.boost_pressure * DG_CAN_ENGINE_SENSORS_BOOST_PRESSURE_PA_PER_RAW); /* -> Pa */
         break;
     }
     default: {
+        /* SpeedReference.Governor's value to the firmware's law (generated from the registry's on_ecu laws) */
+        static const uint8_t governor_law[DG_CAN_SPEED_REFERENCE_GOVERNOR_N_VALUES] =
+            DG_CAN_SPEED_REFERENCE_GOVERNOR_LAWS;
         struct dg_can_speed_reference_t f;
         uint32_t target_q;
         uint32_t ramp_q;
         (void)dg_can_speed_reference_unpack(&f, data, 8U);
-        /* the DBC's ranges, through the cantools-generated checks */
+        /* the DBC's ranges, through the cantools-generated checks, and a Governor value that names a law */
         if ((!dg_can_speed_reference_target_speed_is_in_range(f.target_speed)) ||
             (!dg_can_speed_reference_ramp_rate_is_in_range(f.ramp_rate)) ||
-            (!dg_can_speed_reference_governor_is_in_range(f.governor))) {
+            (!dg_can_speed_reference_governor_is_in_range(f.governor)) ||
+            (f.governor >= DG_CAN_SPEED_REFERENCE_GOVERNOR_N_VALUES) ||
+            (governor_law[f.governor] == DG_CAN_SPEED_REFERENCE_GOVERNOR_NO_LAW)) {
             count(&c->bad_value);
             e->status |= DG_FAULT_BAD_INPUT; /* refused as dg_ecu_set_reference refuses its values */
             break;
         }
         count(&c->accepted);
-        /* 0.125 r/min -> Q F_X, formed unsigned: at most 16000 * 2^(F_X - 3) < 2^31 */
-        target_q = (uint32_t)f.target_speed << (DG_F_X - 3U);
-        ramp_q = (uint32_t)f.ramp_rate << (DG_F_X - 3U);
+        /* raw -> Q F_X, formed unsigned: the DBC's [maximum] << the shift < 2^31 (checked above the functions) */
+        target_q = (uint32_t)f.target_speed << DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT;
+        ramp_q = (uint32_t)f.ramp_rate << DG_CAN_SPEED_REFERENCE_RAMP_RATE_TO_X_SHIFT;
         dg_ecu_set_reference(e, (int32_t)target_q, (int32_t)ramp_q);
         if (f.governor != c->governor) {
             c->governor = f.governor;
-            /* the DBC's choices (cantools-generated) to the firmware's laws */
-            e->gov.select = (f.governor == DG_CAN_SPEED_REFERENCE_GOVERNOR_PID_CHOICE) ? DG_GOV_PID : DG_GOV_DOLMMPC;
+            /* the DBC's choice to the firmware's law (the generated table, checked above) */
+            e->gov.select = governor_law[f.governor];
         }
         break;
     }

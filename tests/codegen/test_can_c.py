@@ -1,4 +1,4 @@
-"""codegen/can_c.py: the firmware's pack/unpack C rendered by cantools from hil/engine.dbc."""
+"""codegen/can_c.py: the firmware's pack/unpack C rendered by cantools from candb/engine.dbc."""
 
 from __future__ import annotations
 
@@ -93,3 +93,92 @@ def test_generated_c_packs_like_python(tmp_path):
         assert bytes(int(b, 16) for b in got[1:9]) == bytes(msg.data)
         raw = m.decode(bytes(msg.data), decode_choices=False, scaling=False)
         assert [int(x) for x in got[9:]] == [raw[s.name] for s in m.signals]
+
+
+# --- dg_can_map.h: the C's conversions and the Governor table, from the DBC and the registry ---
+
+from codegen.can_c import CAN_FILES, CanMapError, can_files, generate_map_header  # noqa: E402
+from candb import DBC_PATH, governor_choices, governor_dbc_text, load_database  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _dbc(tmp_path: Path, text: str) -> object:
+    path = tmp_path / f"engine{len(list(tmp_path.glob('*.dbc')))}.dbc"  # load_database caches by path
+    path.write_text(text, encoding="utf-8")
+    return load_database(path)
+
+
+def test_the_map_header_carries_the_dbcs_scales_and_the_registrys_laws():
+    text = generate_map_header()
+    assert text == generate_map_header() and find_floating_point(text) is None
+    assert "#define DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT (DG_F_X - 3U)\n" in text  # 0.125 r/min
+    assert "#define DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT_MAX 17U\n" in text  # 16000 << 17 < 2^31
+    assert "#define DG_CAN_ECU_STATUS_MEASURED_SPEED_FRAC 3U\n" in text
+    assert "#define DG_CAN_ECU_STATUS_FUEL_MASS_RAW_PER_MG 100U\n" in text  # 0.01 mg
+    assert "#define DG_CAN_ENGINE_SENSORS_BOOST_PRESSURE_PA_PER_RAW 10U\n" in text  # 0.01 kPa
+    assert "#define DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO 256U\n" in text  # 8 bits
+    assert "#define DG_CAN_SPEED_REFERENCE_GOVERNOR_LAWS { DG_GOV_DOLMMPC, DG_GOV_PID }\n" in text
+    assert set(can_files()) == set(CAN_FILES) == {"dg_can.h", "dg_can.c", "dg_can_map.h"}
+
+
+def test_the_macros_follow_a_changed_dbc(tmp_path):
+    base = DBC_PATH.read_text(encoding="utf-8")
+    db = _dbc(tmp_path, base.replace("SG_ TargetSpeed : 16|16@1+ (0.125,0) [0|2000]",
+                                      "SG_ TargetSpeed : 16|16@1+ (0.0625,0) [0|2000]"))
+    text = generate_map_header(db)
+    assert "#define DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT (DG_F_X - 4U)\n" in text
+    assert "#define DG_CAN_SPEED_REFERENCE_TARGET_SPEED_TO_X_SHIFT_MAX 16U\n" in text  # 32000 << 16 < 2^31
+
+
+def test_a_scale_the_c_cannot_use_is_a_codegen_error(tmp_path):
+    base = DBC_PATH.read_text(encoding="utf-8")
+    db = _dbc(tmp_path, base.replace("(0.125,0) [0|2000] \"r/min\" Ecu", "(0.1,0) [0|2000] \"r/min\" Ecu"))
+    with pytest.raises(CanMapError, match=r"SpeedReference\.TargetSpeed has scale 0\.1: .*power of two"):
+        generate_map_header(db)
+    db = _dbc(tmp_path, base.replace("SG_ BoostPressure : 16|16@1+ (0.01,0)", "SG_ BoostPressure : 16|16@1+ (0.0003,0)"))
+    with pytest.raises(CanMapError, match=r"EngineSensors\.BoostPressure has scale 0\.0003: 0\.3 units per raw"):
+        generate_map_header(db)
+    db = _dbc(tmp_path, base.replace("SG_ EdgeTime : 32|32@1+ (1,0) [0|4294967295] \"us\" Ecu,Bench\n\nBO_ 129",
+                                      "SG_ EdgeTime : 32|32@1+ (2,0) [0|4294967295] \"us\" Ecu,Bench\n\nBO_ 129"))
+    with pytest.raises(CanMapError, match=r"CrankTooth\.EdgeTime has scale 2 us: the firmware takes it raw"):
+        generate_map_header(db)
+
+
+def test_governor_choices_not_the_registrys_are_a_codegen_error(tmp_path):
+    base = DBC_PATH.read_text(encoding="utf-8")
+    db = _dbc(tmp_path, base.replace('VAL_ 256 Governor 0 "DOLMMPC" 1 "PID" ;', 'VAL_ 256 Governor 0 "PID" 1 "DOLMMPC" ;'))
+    with pytest.raises(CanMapError, match=r"not the registry's on_ecu laws .*run `make generate`"):
+        generate_map_header(db)
+
+
+def test_a_law_added_in_the_registry_gets_its_table_entry(tmp_path):
+    """A law with code 3 on the ECU (e.g. PID-GS made selectable): the DBC rewritten from the registry,
+    the table maps 3 to DG_GOV_PID_GS and refuses the unused value 2."""
+    import dataclasses
+
+    from controllers.registry import CONTROLLERS
+
+    laws = tuple(dataclasses.replace(c, on_ecu=True) if c.name == "PID-GS" else c for c in CONTROLLERS)
+    laws = tuple(c for c in laws if c.name != "DOLMPC")
+    choices = governor_choices(laws)
+    assert choices == {0: "DOLMMPC", 1: "PID", 3: "PID-GS"}
+    db = _dbc(tmp_path, governor_dbc_text(DBC_PATH.read_text(encoding="utf-8"), choices))
+    text = generate_map_header(db, choices)
+    assert ("#define DG_CAN_SPEED_REFERENCE_GOVERNOR_LAWS { DG_GOV_DOLMMPC, DG_GOV_PID, "
+            "DG_CAN_SPEED_REFERENCE_GOVERNOR_NO_LAW, DG_GOV_PID_GS }\n") in text
+    assert "#define DG_CAN_SPEED_REFERENCE_GOVERNOR_N_VALUES 4U\n" in text
+
+
+def test_dg_comm_c_reads_the_generated_conversions_not_literal_scales():
+    """No DBC scale is restated in the CAN layer: the old literals are gone, the macros are used and
+    the law mapping is the generated table."""
+    src = (ROOT / "firmware" / "src" / "dg_comm.c").read_text(encoding="utf-8")
+    for old in ("(DG_F_X - 3U)", "DG_F_X, 3U)", "* 100LL", "* 10U", "256U", "_PID_CHOICE", "? DG_GOV_PID"):
+        assert old not in src, old
+    for macro in ("TARGET_SPEED_TO_X_SHIFT", "RAMP_RATE_TO_X_SHIFT", "MEASURED_SPEED_FRAC", "FUEL_MASS_RAW_PER_MG",
+                  "OBSERVED_DISTURBANCE_FRAC", "BOOST_PRESSURE_PA_PER_RAW", "SOI_RAW_PER_DEG10",
+                  "TDC_ANGLE_RAW_PER_DEG10", "PULSE_WIDTH_RAW_PER_US", "TOOTH_COUNT_MODULO", "GOVERNOR_LAWS",
+                  "GOVERNOR_NO_LAW"):
+        assert f"DG_CAN_" in src and macro in src, macro
+    assert "DG_GOV_" not in src  # no law named by hand: the table is generated from the registry

@@ -213,8 +213,8 @@ def test_an_accepted_design_never_replaces_the_design_in_force(design_text, in_f
     rc, stdout, err = run(["generate", "--design", str(other), "--out", str(out)], capsys)
     assert rc == 0, err
     unchanged(in_force)
-    assert sorted(p.name for p in out.iterdir()) == ["dg_can.c", "dg_can.h", "dg_context.json", "dg_formats.h",
-                                                     "dg_tables.c", "dg_tables.h"]  # the CAN code too: all of --out
+    assert sorted(p.name for p in out.iterdir()) == ["dg_can.c", "dg_can.h", "dg_can_map.h", "dg_context.json",
+                                                     "dg_formats.h", "dg_tables.c", "dg_tables.h"]  # the CAN code too: all of --out
     assert "copied" not in stdout
     assert json.loads((out / "dg_context.json").read_text())["cal"]["pid_kp"] != \
         json.loads((GENERATED / "dg_context.json").read_text())["cal"]["pid_kp"]

@@ -100,6 +100,11 @@ class BusLoad:
 
     ``add(msg)`` per frame; :meth:`percent` gives what :func:`bus_load_percent` gives for the
     same frames. Not thread-safe: one counter per sending thread, summed with ``+``.
+
+    Parameters
+    ----------
+    stuffing : {"worst", "none"}
+        Bit stuffing counted at its worst case (default) or not at all (:func:`frame_bits`).
     """
 
     def __init__(self, *, stuffing: Literal["worst", "none"] = "worst") -> None:
@@ -108,6 +113,13 @@ class BusLoad:
         self.bits = 0
 
     def add(self, msg: can.Message) -> None:
+        """Count one frame's bits on the wire.
+
+        Parameters
+        ----------
+        msg : can.Message
+            The frame (its DLC, ID kind, remote/error/FD flags set its length).
+        """
         self.frames += 1
         key = (msg.dlc, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, msg.is_fd)
         bits = _BITS.get((key, self.stuffing))
@@ -121,6 +133,18 @@ class BusLoad:
         return out
 
     def percent(self, span_s: float, *, bitrate_bps: int | None = None) -> float:
-        """Load in % of the bit rate (default the DBC's) over ``span_s``."""
+        """Load in % of the bit rate over ``span_s``.
+
+        Parameters
+        ----------
+        span_s : float
+            The time the counted frames took, s.
+        bitrate_bps : int, optional
+            Default the DBC's ``Baudrate``.
+
+        Returns
+        -------
+        float
+        """
         return _load_percent(self.bits, span_s, load_database().buses[0].baudrate if bitrate_bps is None
                              else bitrate_bps)

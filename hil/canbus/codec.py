@@ -83,11 +83,31 @@ class FrameCodec:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """The frame names, in DBC order."""
+        """The frame names, in DBC order.
+
+        Returns
+        -------
+        tuple of str
+        """
         return tuple(self._by_name)
 
     def message(self, name: str) -> Message:
-        """The cantools message of a frame name; :class:`FrameEncodeError` if unknown."""
+        """The cantools message of a frame name.
+
+        Parameters
+        ----------
+        name : str
+            Frame name in the DBC.
+
+        Returns
+        -------
+        cantools.database.can.Message
+
+        Raises
+        ------
+        FrameEncodeError
+            For an unknown frame (the message lists the frames).
+        """
         try:
             return self._by_name[name]
         except KeyError:
@@ -95,7 +115,17 @@ class FrameCodec:
                 from None
 
     def is_protected(self, name: str) -> bool:
-        """True if the frame carries the E2E header."""
+        """Whether a frame carries the E2E header.
+
+        Parameters
+        ----------
+        name : str
+            Frame name in the DBC.
+
+        Returns
+        -------
+        bool
+        """
         return _is_protected(self.message(name))
 
     def encode(self, name: str, /, *, timestamp: float = 0.0, counter: int | None = None,
@@ -161,10 +191,25 @@ class FrameCodec:
                            dlc=FRAME_LENGTH, data=bytes(data))
 
     def encode_raw(self, name: str, /, *, timestamp: float = 0.0, **raw: int) -> can.Message:
-        """Encode a frame from raw (unscaled integer) signal values with cantools, without the
-        per-signal range checks of :meth:`encode`: the fast path for a sender that keeps its
-        values in range by construction (the plant's tooth edges, a 32-bit timer value). The
-        E2E counter and CRC are filled in as by :meth:`encode`."""
+        """Encode a frame from raw (unscaled integer) signal values with cantools.
+
+        Without the per-signal range checks of :meth:`encode`: the fast path for a sender that
+        keeps its values in range by construction (the plant's tooth edges, a 32-bit timer
+        value). The E2E counter and CRC are filled in as by :meth:`encode`.
+
+        Parameters
+        ----------
+        name : str
+            Frame name in the DBC.
+        timestamp : float
+            The message's timestamp, s.
+        **raw : int
+            Every application signal's raw value, by signal name.
+
+        Returns
+        -------
+        can.Message
+        """
         msg = self.message(name)
         values: dict[str, int] = dict(raw)
         protected = _is_protected(msg)

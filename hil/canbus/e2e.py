@@ -37,7 +37,12 @@ class Reason(enum.Enum):
 
     @property
     def accepted(self) -> bool:
-        """True for the reasons under which a frame is accepted."""
+        """Whether a frame with this reason is accepted.
+
+        Returns
+        -------
+        bool
+        """
         return self in _ACCEPTED
 
 
@@ -97,8 +102,10 @@ def crc8_sae_j1850(data: bytes | bytearray | Iterable[int]) -> int:
 
 
 def e2e_crc(frame_id: int, data: bytes | bytearray) -> int:
-    """The E2E CRC of a frame: CRC-8 SAE J1850 over the data ID (the 11-bit CAN ID, low
-    byte then high byte) followed by ``data[1:8]`` (every byte but the CRC byte 0).
+    """The E2E CRC of a frame.
+
+    CRC-8 SAE J1850 over the data ID (the 11-bit CAN ID, low byte then high byte) followed by
+    ``data[1:8]`` (every byte but the CRC byte 0).
 
     Parameters
     ----------

@@ -27,9 +27,10 @@ def _log_suffix(path: Path) -> str:
 
 
 class FrameLog:
-    """A Vector BLF or ASC log, or an ASAM MDF4 bus log, written frame by frame as a run goes
-    (python-can's ``BLFWriter``/``ASCWriter``, or its ``MF4Writer`` as
-    :class:`hil.canbus.mf4.BusLogWriter`: chosen by suffix): memory stays bounded however long the run.
+    """A Vector BLF or ASC log, or an ASAM MDF4 bus log, written frame by frame as a run goes.
+
+    python-can's ``BLFWriter``/``ASCWriter``, or its ``MF4Writer`` as
+    :class:`hil.canbus.mf4.BusLogWriter`, chosen by suffix: memory stays bounded however long the run.
     More than one path: every frame goes into each (e.g. a BLF and its MF4 twin).
 
     The BLF and ASC writers store times relative to the first event and python-can's readers only
@@ -92,6 +93,7 @@ class FrameLog:
         self.count += 1
 
     def close(self) -> None:
+        """Close every log (each one, even when one fails; the first failure is raised)."""
         writers, self._writers = self._writers, []
         errors = []
         for w in writers:  # every log closed, the first failure raised
@@ -110,8 +112,9 @@ class FrameLog:
 
 
 def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
-    """Write frames to a Vector BLF or ASC log or an MDF4 bus log (see :class:`FrameLog`, which
-    this uses).
+    """Write frames to a Vector BLF or ASC log or an MDF4 bus log.
+
+    See :class:`FrameLog`, which this uses.
 
     Parameters
     ----------
@@ -137,8 +140,9 @@ def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
 
 
 def read_log(path: str | Path, *, codec: FrameCodec | None = None, strict: bool = True) -> list[Decoded]:
-    """Read a BLF, ASC or MF4 log with ``can.LogReader`` and decode every frame with cantools
-    (for an MF4 log's signals with units and conversions, see :func:`hil.canbus.mf4.decode_bus_log`).
+    """Read a BLF, ASC or MF4 log with ``can.LogReader`` and decode every frame with cantools.
+
+    For an MF4 log's signals with units and conversions, see :func:`hil.canbus.mf4.decode_bus_log`.
 
     Each frame goes through :meth:`FrameCodec.decode` (structure, CRC, counter value,
     ranges; not the counter sequence -- feed the frames to an :class:`E2EReceiver` for

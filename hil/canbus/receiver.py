@@ -38,7 +38,12 @@ class FrameVerdict:
 
     @property
     def accepted(self) -> bool:
-        """True if the frame may be used."""
+        """Whether the frame may be used.
+
+        Returns
+        -------
+        bool
+        """
         return self.reason.accepted
 
 

@@ -150,6 +150,9 @@ def test_governor_choices_not_the_registrys_are_a_codegen_error(tmp_path):
     db = _dbc(tmp_path, base.replace('VAL_ 256 Governor 0 "DOLMMPC" 1 "PID" ;', 'VAL_ 256 Governor 0 "PID" 1 "DOLMMPC" ;'))
     with pytest.raises(CanMapError, match=r"not the registry's on_ecu laws .*run `make generate`"):
         generate_map_header(db)
+    # a code the 2-bit signal cannot carry: the DBC must be widened first
+    with pytest.raises(CanMapError, match=r"Governor has 2 bit\(s\), too few for code 4 of LQR; widen"):
+        generate_map_header(load_database(), {0: "DOLMMPC", 1: "PID", 4: "LQR"})
 
 
 def test_a_law_added_in_the_registry_gets_its_table_entry(tmp_path):
@@ -182,3 +185,17 @@ def test_dg_comm_c_reads_the_generated_conversions_not_literal_scales():
                   "GOVERNOR_NO_LAW"):
         assert f"DG_CAN_" in src and macro in src, macro
     assert "DG_GOV_" not in src  # no law named by hand: the table is generated from the registry
+
+
+def test_generate_refuses_a_dbc_behind_the_registry_in_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    """A law put on the ECU in the registry but not yet into the DBC (no `make generate`): `dieselgov
+    generate` stops with one line naming the signal and the fix, and --out stays untouched."""
+    import codegen.can_c as can_c
+    from hil.host.build import DESIGN
+    from tests.support.cli import one_line, run
+
+    monkeypatch.setattr(can_c, "governor_choices", lambda: {0: "DOLMMPC", 1: "PID", 2: "LQR"})
+    out = tmp_path / "generated"
+    rc, _stdout, err = run(["generate", "--design", str(DESIGN), "--out", str(out)], capsys)
+    one_line(rc, err, "SpeedReference.Governor", "make generate")
+    assert not out.exists()

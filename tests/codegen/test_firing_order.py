@@ -50,3 +50,12 @@ def test_the_built_firmware_fires_in_the_engines_order():
     geometry = load_engine_params().geometry
     assert list(lib.dg_cal.firing_order) == list(geometry.firing_order)
     assert lib.DG_CYLINDERS == geometry.cylinders
+
+
+def test_the_calibration_page_describes_as_many_cylinders_as_the_struct_holds(design):
+    """The A2L's cal.firing_order (codegen/calpage.py) spans the struct's DG_CYLINDERS bytes."""
+    from codegen.generate import build_context
+
+    ctx = build_context(design)
+    (obj,) = [o for o in ctx["calibration"]["objects"] if o["name"] == "cal.firing_order"]
+    assert obj["count"] == ctx["timing"]["cylinders"] == len(ctx["cal"]["firing_order"])

@@ -100,3 +100,13 @@ def test_the_command_checks_and_writes_the_file(tmp_path, capsys):
 def test_the_command_runs_as_a_module():
     out = subprocess.run([sys.executable, "-m", "candb", "--check"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
+
+
+def test_make_generate_writes_the_governor_choices_before_it_renders():
+    """The fix every stale-DBC message names: `make generate` rewrites the DBC, then generates from it."""
+    from pathlib import Path
+
+    makefile = (Path(__file__).resolve().parents[2] / "Makefile").read_text(encoding="utf-8")
+    recipe = makefile.split("\n$(GEN_STAMP): ")[1].split("\n\n")[0]
+    assert "controllers/registry.py" in makefile.split("\nCODEGEN_INPUTS := ")[1].split("\n")[0]
+    assert recipe.index("-m candb --write") < recipe.index("generate --design")

@@ -256,8 +256,8 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
         (void)dg_can_crank_tooth_unpack(&f, data, 8U);
         count(&c->accepted);
         if (c->have_tooth_count != 0U) {
-            uint32_t gap = ((uint32_t)f.tooth_count + DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO - (uint32_t)c->tooth_count) %
-                           DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO;
+            uint32_t gap = ((uint32_t)f.tooth_count + DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO -
+                            (uint32_t)c->tooth_count) % DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO;
             if (gap > 1U) {
                 dg_crank_lost(&e->crank, gap - 1U); /* edges lost on the bus (modulo 256: dg_crank_track.c, T8) */
             }

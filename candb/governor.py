@@ -15,7 +15,8 @@ from typing import Iterable
 
 from cantools.database.can import Database
 
-from controllers.registry import CONTROLLERS, ControllerSpec
+import controllers.registry as registry
+from controllers.registry import ControllerSpec
 
 from .database import _message
 
@@ -31,13 +32,14 @@ class GovernorChoiceError(ValueError):
     """The DBC's Governor signal cannot carry, or does not carry, the registry's ECU laws."""
 
 
-def governor_choices(controllers: Iterable[ControllerSpec] = CONTROLLERS) -> dict[int, str]:
+def governor_choices(controllers: Iterable[ControllerSpec] | None = None) -> dict[int, str]:
     """The Governor choices the registry gives: the ``on_ecu`` laws by their codes.
 
     Parameters
     ----------
-    controllers : iterable of ControllerSpec
-        Default the registry's ``CONTROLLERS``.
+    controllers : iterable of ControllerSpec, optional
+        Default the registry's ``CONTROLLERS`` as they are at the call (a law a test adds to the
+        registry is seen).
 
     Returns
     -------
@@ -50,7 +52,7 @@ def governor_choices(controllers: Iterable[ControllerSpec] = CONTROLLERS) -> dic
         If an ``on_ecu`` law has no code (or a negative one) or two share a code.
     """
     choices: dict[int, str] = {}
-    for c in controllers:
+    for c in registry.CONTROLLERS if controllers is None else controllers:
         if not c.on_ecu:
             continue
         if c.code is None or isinstance(c.code, bool) or not isinstance(c.code, int) or c.code < 0:

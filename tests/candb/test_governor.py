@@ -110,3 +110,13 @@ def test_make_generate_writes_the_governor_choices_before_it_renders():
     recipe = makefile.split("\n$(GEN_STAMP): ")[1].split("\n\n")[0]
     assert "controllers/registry.py" in makefile.split("\nCODEGEN_INPUTS := ")[1].split("\n")[0]
     assert recipe.index("-m candb --write") < recipe.index("generate --design")
+
+
+def test_a_law_added_to_the_registry_is_seen_at_the_call(monkeypatch):
+    """The registry alone: a law put into ``controllers.registry.CONTROLLERS`` is a Governor choice."""
+    from controllers import registry
+
+    monkeypatch.setattr(registry, "CONTROLLERS", _with_law("LQR", 2))
+    assert governor_choices() == {0: "DOLMMPC", 1: "PID", 2: "LQR"}
+    with pytest.raises(GovernorChoiceError, match="run `make generate`"):
+        check_governor_signal()  # the shipped DBC does not have it yet

@@ -97,7 +97,7 @@ class Recorder:
         self.m_ip[a:b] = m_ip[:-1]
         if starter is not None:
             self.starter[a:b] = starter
-        engine._trace.take(seg.flat_rec_t, out=self.closed[a:b])
+        engine.cylinders.trace.take(seg.flat_rec_t, out=self.closed[a:b])
         self.pos = b
         self.steps.append((seg, length, scalars))
         if tooth_t.size:

@@ -11,6 +11,7 @@ import pytest
 
 import plant.engine as engine_mod
 from plant.crankview import _on_grid
+from plant.cylinders import Cylinders
 from plant.gaspath import GasPath, GasState, MAX_STEP_S, _phi
 from plant.loads import constant_load
 from plant.params import load_engine_params
@@ -94,8 +95,7 @@ def test_short_steps_and_skipped_events_give_the_plain_path_numbers(monkeypatch,
     fuel = sc.initial_fuel_mg(P) or 60.0
     fast = _records(sc.make_engine(P, seed=2, record=False, resolution_deg=res), STEPS, fuel)
     monkeypatch.setattr(engine_mod, "SHORT_STEPS", 0)
-    monkeypatch.setattr(engine_mod.CylinderEngine, "_update_next_event",
-                        lambda self: setattr(self, "_next_event", -math.inf))
+    monkeypatch.setattr(Cylinders, "update_next_event", lambda self: setattr(self, "next_event", -math.inf))
     plain = _records(sc.make_engine(P, seed=2, record=False, resolution_deg=res), STEPS, fuel)
     assert fast == plain
 

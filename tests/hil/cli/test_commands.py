@@ -40,7 +40,7 @@ def snapshot(e: CylinderEngine) -> tuple:
     c = e.counters
     return (
         e.angle_deg, e.time_s, e._energy, e.last_fuel_mg, e.last_lambda,
-        list(e._pending), list(e._target_tdc), list(e._latched_tdc), list(e._recent_fuel_mg),
+        list(e.cylinders.pending), list(e.cylinders.target_tdc), list(e.cylinders.latched_tdc), list(e.cylinders.recent_fuel_mg),
         c.accepted, c.replaced, c.late, c.fired, c.missed,
         e.next_cylinder, [e.tdc_deg(k) for k in range(1, 7)], e.gas_state,
     )
@@ -102,14 +102,14 @@ def test_bad_commands_do_not_disturb_a_pending_command_or_the_run():
     a, b = make_engine(), make_engine()
     for e in (a, b):
         assert e.inject(1, -8.0, fuel_mg=150.0) is CommandStatus.ACCEPTED
-    pending = list(a._pending)
+    pending = list(a.cylinders.pending)
     expected: dict[str, int] = {}
     for args, kw, status in BAD_COMMANDS:
         assert a.inject(*args, **kw) is status
         expected[status.name] = expected.get(status.name, 0) + 1
     assert a.counters.rejected == expected
     assert a.counters.rejected_total == len(BAD_COMMANDS)
-    assert a._pending == pending
+    assert a.cylinders.pending == pending
     for _ in range(3):
         ra, rb = a.step_firing(), b.step_firing()
         assert ra.speed_rpm == rb.speed_rpm and ra.time_s == rb.time_s
@@ -131,7 +131,7 @@ def test_a_pulse_that_delivers_more_than_fuel_max_is_rejected(engine):
     # 2600 us is within pulse_max_us but would deliver 352.5 mg > fuel_max_mg = 330 mg
     assert INJ.fuel_mg_from_pulse(INJ.pulse_max_us) > INJ.fuel_max_mg
     assert engine.inject(1, -8.0, pulse_us=INJ.pulse_max_us) is CommandStatus.BAD_PULSE
-    assert engine.counters.rejected == {"BAD_PULSE": 1} and engine._pending[0] is None
+    assert engine.counters.rejected == {"BAD_PULSE": 1} and engine.cylinders.pending[0] is None
 
 
 @pytest.mark.parametrize("cyl", [1, 6, np.int64(3), np.int32(2)])
@@ -169,7 +169,7 @@ def test_property_fuel_commands_are_accepted_exactly_or_rejected_never_clamped(s
         pytest.fail(f"inject({cyl}, {soi!r}, fuel_mg={fuel!r}) raised {exc!r}")
     assert status is _expected_status(soi, fuel)
     if status.accepted:
-        assert e._pending[cyl - 1][1:] == (soi, fuel)
+        assert e.cylinders.pending[cyl - 1][1:] == (soi, fuel)
         e.step_firing()  # from 60 deg before its TDC to 60 deg after: past its window
         assert e.last_fuel_mg == fuel  # exactly the commanded value
         assert e.counters.fired == fired0 + (1 if fuel > 0.0 else 0)
@@ -177,7 +177,7 @@ def test_property_fuel_commands_are_accepted_exactly_or_rejected_never_clamped(s
     else:
         assert status in BAD
         assert e.counters.rejected == {status.name: 1}
-        assert e._pending == [None] * 6
+        assert e.cylinders.pending == [None] * 6
 
 
 @settings(max_examples=200, deadline=None, database=None)
@@ -193,7 +193,7 @@ def test_property_pulse_commands_never_raise(pulse, cyl):
         assert status is CommandStatus.BAD_PULSE
     else:
         assert status is CommandStatus.ACCEPTED
-        assert e._pending[cyl - 1][2] == INJ.fuel_mg_from_pulse(pulse)
+        assert e.cylinders.pending[cyl - 1][2] == INJ.fuel_mg_from_pulse(pulse)
 
 
 @pytest.mark.parametrize("fuel", [1e-300, 1e-318, 5e-324])
@@ -216,7 +216,7 @@ def test_command_before_soi_is_applied(engine):
     assert engine.counters.fired == fired0 + 1
     assert engine.last_fuel_mg == 150.0
     assert engine.counters.missed == 0
-    assert engine._pending[cyl - 1] is None
+    assert engine.cylinders.pending[cyl - 1] is None
     assert engine.next_cylinder == 5
     # the next command for the same cylinder goes to its next cycle
     assert engine.tdc_deg(1) == 720.0 + 720.0
@@ -241,10 +241,10 @@ def test_command_well_ahead_is_held_until_its_window(engine):
     assert engine.inject(4, -10.0, fuel_mg=123.0) is CommandStatus.ACCEPTED
     for _ in range(5):
         engine.step_firing()
-        assert engine._pending[3] is not None
+        assert engine.cylinders.pending[3] is not None
     assert engine.counters.missed == 5 and engine.counters.fired == 0
     engine.step_firing()
-    assert engine._pending[3] is None
+    assert engine.cylinders.pending[3] is None
     assert engine.counters.fired == 1 and engine.last_fuel_mg == 123.0
 
 
@@ -253,7 +253,7 @@ def test_second_command_replaces_the_first(engine):
     assert engine.inject(1, -20.0, fuel_mg=180.0) is CommandStatus.REPLACED
     assert CommandStatus.REPLACED.accepted
     assert engine.counters.replaced == 1 and engine.counters.accepted == 2
-    assert engine._pending[0][1:] == (-20.0, 180.0)
+    assert engine.cylinders.pending[0][1:] == (-20.0, 180.0)
     engine.step_firing()
     assert engine.counters.fired == 1
     assert engine.last_fuel_mg == 180.0
@@ -290,7 +290,7 @@ def test_command_after_soi_with_the_window_open_is_late(engine, cyl):
     # a start of injection still ahead of the crank is accepted for this cycle
     assert engine.inject(cyl, 5.0, fuel_mg=100.0) is CommandStatus.ACCEPTED
     fired = engine.counters.fired
-    while engine.angle_deg < engine.tdc_deg(cyl) + INJ.soi_max_deg and engine._pending[cyl - 1] is not None:
+    while engine.angle_deg < engine.tdc_deg(cyl) + INJ.soi_max_deg and engine.cylinders.pending[cyl - 1] is not None:
         engine.advance(1.0)
     assert engine.counters.fired == fired + 1 and engine.last_fuel_mg == 100.0
 
@@ -316,7 +316,7 @@ def test_command_for_a_fired_cylinder_targets_its_next_cycle(engine):
     assert engine.inject(1, -25.0, fuel_mg=200.0) is CommandStatus.ACCEPTED  # not LATE
     engine.advance(40.0)
     assert engine.counters.missed == 0 and engine.counters.fired == 1
-    assert engine._pending[0] == (1440, -25.0, 200.0)
+    assert engine.cylinders.pending[0] == (1440, -25.0, 200.0)
 
 
 # ------------------------------------------------------------------------------ missed --
@@ -330,7 +330,7 @@ def test_missing_commands_are_counted_and_the_engine_slows(engine):
         assert engine.counters.fired == 0
         assert engine.last_fuel_mg == 0.0
         assert fed.counters.missed == 0 and fed.counters.fired == k
-    assert engine._recent_fuel_mg == [0.0] * 6
+    assert engine.cylinders.recent_fuel_mg == [0.0] * 6
     assert fed.speed_rpm - engine.speed_rpm > 20.0
     assert engine.speed_rpm < 1500.0
 
@@ -348,7 +348,7 @@ def test_one_missed_cylinder(engine):
         engine.step_firing()
         if k == 2:
             assert engine.counters.missed == 1 and engine.last_fuel_mg == 0.0
-            assert engine._recent_fuel_mg[skipped - 1] == 0.0
+            assert engine.cylinders.recent_fuel_mg[skipped - 1] == 0.0
     assert engine.counters.missed == 1 and engine.counters.fired == 5
     assert engine.speed_rpm < fed.speed_rpm
 

@@ -35,6 +35,7 @@ class CommandStatus(enum.Enum):
 
     @property
     def accepted(self) -> bool:
+        """The command was taken (accepted, or replacing a pending one)."""
         return self in (CommandStatus.ACCEPTED, CommandStatus.REPLACED)
 
 

@@ -63,15 +63,51 @@ class MeanValueEngine:
         self.gas_state = self.gas.steady_state(self.speed_rpm, self.fuel_flow(fuel_mg, self.speed_rpm))
 
     def fuel_flow(self, fuel_mg: float, speed_rpm: float) -> float:
-        """Mean fuel mass flow (kg/s) of ``fuel_mg`` per injection at ``speed_rpm``."""
+        """Mean fuel mass flow of ``fuel_mg`` per injection at ``speed_rpm``.
+
+        Parameters
+        ----------
+        fuel_mg : float
+            fuel per injection, mg.
+        speed_rpm : float
+            engine speed, r/min.
+
+        Returns
+        -------
+        float
+            the flow of every cylinder together, kg/s.
+        """
         return fuel_mg * 1e-6 * self.params.geometry.cylinders * speed_rpm / 120.0
 
     def compound_torque(self, fuel_mg: float, speed_rpm: float, gas: GasState) -> tuple[float, float]:
-        """Mean compound torque M_ip (N m) and the air-fuel ratio."""
+        """Mean compound torque M_ip and the air-fuel ratio.
+
+        Parameters
+        ----------
+        fuel_mg : float
+            fuel per injection, mg.
+        speed_rpm : float
+            engine speed, r/min.
+        gas : GasState
+            the manifolds and the turbocharger.
+
+        Returns
+        -------
+        tuple of float
+            (M_ip in N m, lambda).
+        """
         return mean_compound_torque(self.params, self.tables, fuel_mg, speed_rpm, gas, self.soi_deg)
 
     def step(self, dt_s: float, fuel_mg: float) -> None:
-        """Advance by ``dt_s`` with ``fuel_mg`` per injection (explicit Euler on speed)."""
+        """Advance by ``dt_s`` with ``fuel_mg`` per injection (explicit Euler on speed).
+
+        Parameters
+        ----------
+        dt_s : float
+            the time step, s.
+        fuel_mg : float
+            fuel per injection, mg.
+        """
         n = self.speed_rpm
         m_ip, _ = self.compound_torque(fuel_mg, n, self.gas_state)
         load = self.load(self.time_s)
@@ -81,7 +117,22 @@ class MeanValueEngine:
         self.time_s += dt_s
 
     def run(self, duration_s: float, fuel_mg: float | Callable[[float], float], *, dt_s: float = 0.002) -> dict:
-        """Simulate ``duration_s`` with a constant fuel or ``fuel_mg(t)``; returns time series."""
+        """Simulate ``duration_s`` with a constant fuel or ``fuel_mg(t)``.
+
+        Parameters
+        ----------
+        duration_s : float
+            simulated time, s.
+        fuel_mg : float or callable
+            fuel per injection (mg), or ``fuel_mg(t_s)``.
+        dt_s : float
+            the time step, s.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``time_s, speed_rpm, p_im_pa, p_em_pa, turbo_rpm, fuel_mg``, one entry per step and the start.
+        """
         steps = int(round(duration_s / dt_s))
         out = {k: np.empty(steps + 1) for k in ("time_s", "speed_rpm", "p_im_pa", "p_em_pa", "turbo_rpm", "fuel_mg")}
         fuel_fn = fuel_mg if callable(fuel_mg) else (lambda t, f=float(fuel_mg): f)
@@ -122,8 +173,32 @@ def tables_air(params: EngineParams) -> float:
 def equilibrium_fuel_mg(
     params: EngineParams, speed_rpm: float, load: LoadState, *, soi_deg: float | None = None
 ) -> tuple[float, GasState]:
-    """Fuel per injection that holds ``speed_rpm`` against ``load`` in steady state, and the
-    gas-path state there (mean-value balance; secant iteration on the fuel)."""
+    """Fuel per injection that holds ``speed_rpm`` against ``load`` in steady state.
+
+    The mean-value balance, a secant iteration on the fuel (kept per arguments: a campaign's two
+    governors on one variant share it).
+
+    Parameters
+    ----------
+    params : EngineParams
+        the engine.
+    speed_rpm : float
+        the speed to hold, r/min.
+    load : LoadState
+        the load on the shaft.
+    soi_deg : float, optional
+        start of injection (default the injector's nominal), deg after TDC.
+
+    Returns
+    -------
+    tuple
+        (fuel per injection in mg, the gas path's state there).
+
+    Raises
+    ------
+    ParameterError
+        no steady state within the injector's fuel range.
+    """
     return _equilibrium(params, float(speed_rpm), load, params.injector.soi_nominal_deg if soi_deg is None else soi_deg)
 
 

@@ -195,7 +195,15 @@ class Sensors:
 
 @dataclass(frozen=True)
 class EngineParams:
-    """All engine parameters, one attribute per section of ``engine.toml``."""
+    """All engine parameters, one attribute per section of ``engine.toml``.
+
+    Attributes
+    ----------
+    rated, geometry, valves, combustion, manifolds, turbo, friction, inertia, propeller, alternator, injector, starter, sensors
+        the sections, each a frozen dataclass of its validated fields.
+    source : str
+        where they were read from (not compared).
+    """
 
     rated: Rated
     geometry: Geometry
@@ -224,8 +232,18 @@ class EngineParams:
         return self.inertia.engine_kg_m2 + self.alternator.inertia_kg_m2
 
     def shaft_inertia_kg_m2(self, *, alternator: bool = False) -> float:
-        """The inertia on the crankshaft: :attr:`genset_inertia_kg_m2` with the alternator on
-        the shaft, else :attr:`total_inertia_kg_m2`."""
+        """The inertia on the crankshaft.
+
+        Parameters
+        ----------
+        alternator : bool
+            the alternator on the shaft (generator-set operation).
+
+        Returns
+        -------
+        float
+            :attr:`genset_inertia_kg_m2` with the alternator, else :attr:`total_inertia_kg_m2`, kg m².
+        """
         return self.genset_inertia_kg_m2 if alternator else self.total_inertia_kg_m2
 
     @property
@@ -236,10 +254,27 @@ class EngineParams:
 
     @property
     def rated_torque_nm(self) -> float:
+        """The torque at rated power and speed, N m."""
         return self.rated.power_w / (self.rated.speed_rpm * math.pi / 30.0)
 
     def replace(self, **sections: dict[str, Any]) -> "EngineParams":
-        """Copy with some values changed, validated like a file: ``replace(rated={"speed_rpm": 1400})``."""
+        """Copy with some values changed, validated like a file: ``replace(rated={"speed_rpm": 1400})``.
+
+        Parameters
+        ----------
+        **sections : dict
+            per section name, the keys to change and their new values.
+
+        Returns
+        -------
+        EngineParams
+            the changed copy.
+
+        Raises
+        ------
+        ParameterError
+            an unknown section or a value out of its range.
+        """
         raw = to_dict(self)
         for name, changes in sections.items():
             if name not in raw:
@@ -356,7 +391,25 @@ def _cross_checks(p: EngineParams) -> None:
 
 
 def params_from_dict(raw: dict[str, Any], *, source: str = "<dict>") -> EngineParams:
-    """Build validated :class:`EngineParams` from a parsed TOML document."""
+    """Build validated :class:`EngineParams` from a parsed TOML document.
+
+    Parameters
+    ----------
+    raw : dict
+        the document: a table per section.
+    source : str
+        what to name in an error (a file's path).
+
+    Returns
+    -------
+    EngineParams
+        the validated parameters.
+
+    Raises
+    ------
+    ParameterError
+        naming the source, the key and the allowed range.
+    """
     if not isinstance(raw, dict):
         raise ParameterError(f"{source}: expected a TOML document of tables")
     unknown = sorted(set(raw) - set(_SECTION_TYPES))
@@ -379,6 +432,16 @@ def params_from_dict(raw: dict[str, Any], *, source: str = "<dict>") -> EnginePa
 def load_engine_params(path: str | Path | None = None) -> EngineParams:
     """Read and validate an engine parameter file (default: the packaged ``engine.toml``).
 
+    Parameters
+    ----------
+    path : str or pathlib.Path, optional
+        the file.
+
+    Returns
+    -------
+    EngineParams
+        the validated parameters (the same object while the file's text is the same).
+
     Raises
     ------
     ParameterError
@@ -391,15 +454,40 @@ def load_engine_params(path: str | Path | None = None) -> EngineParams:
         raise ParameterError(f"cannot read engine parameter file {path}: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
         raise ParameterError(f"{path}: not a UTF-8 text file (byte {exc.start}); TOML files are UTF-8") from None
+    key = (str(path), text)
+    hit = _LOADED.get(key)
+    if hit is not None:  # the same file with the same text: the same (frozen) parameters
+        return hit
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
-    return params_from_dict(raw, source=str(path))
+    params = params_from_dict(raw, source=str(path))
+    if len(_LOADED) >= MAX_LOADED:
+        _LOADED.clear()
+    _LOADED[key] = params
+    return params
+
+
+# load_engine_params's answers by (path, text): a campaign's every run reads the engine file (about
+# 1 ms of parsing and validation each); a file whose text changed is read again
+MAX_LOADED = 16
+_LOADED: dict[tuple[str, str], EngineParams] = {}
 
 
 def to_dict(params: EngineParams) -> dict[str, dict[str, Any]]:
-    """The parameters as a plain dict of sections (the shape of the TOML file)."""
+    """The parameters as a plain dict of sections (the shape of the TOML file).
+
+    Parameters
+    ----------
+    params : EngineParams
+        the parameters.
+
+    Returns
+    -------
+    dict of str to dict
+        a table per section, tuples as lists.
+    """
     out = {}
     for name in _SECTION_TYPES:
         sec = dataclasses.asdict(getattr(params, name))
@@ -408,7 +496,18 @@ def to_dict(params: EngineParams) -> dict[str, dict[str, Any]]:
 
 
 def describe(p: EngineParams) -> str:
-    """The engine a parameter file describes, in four lines (``dieselgov params``)."""
+    """The engine a parameter file describes, in four lines (``dieselgov params``).
+
+    Parameters
+    ----------
+    p : EngineParams
+        the parameters.
+
+    Returns
+    -------
+    str
+        the description.
+    """
     g = p.geometry
     return "\n".join((
         f"{p.source}: valid",

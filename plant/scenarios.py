@@ -68,6 +68,18 @@ class Scenario:
         _require(self.closed_loop_rpm > 0.0, f"{self.name}: closed_loop_rpm must be > 0")
 
     def reference_rpm(self, t_s: float | np.ndarray) -> float | np.ndarray:
+        """The telegraph's ramp-limited reference speed (:meth:`Telegraph.reference_rpm`).
+
+        Parameters
+        ----------
+        t_s : float or numpy.ndarray
+            time, s.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            the reference, r/min.
+        """
         return self.telegraph.reference_rpm(t_s)
 
     @property
@@ -82,10 +94,35 @@ class Scenario:
         return tuple(sorted(t for t in times if t <= self.duration_s))
 
     def load_profile(self, params: EngineParams, seed: int) -> BoundLoad:
+        """The load schedule bound to an engine and a seed (its noise).
+
+        Parameters
+        ----------
+        params : EngineParams
+            the engine (its rated torque).
+        seed : int
+            the load noise's seed.
+
+        Returns
+        -------
+        BoundLoad
+            ``load(t_s) -> LoadState`` over the scenario's duration.
+        """
         return self.load.bind(params.rated_torque_nm, seed, self.duration_s)
 
     def initial_fuel_mg(self, params: EngineParams) -> float:
-        """Fuel per injection of the initial steady state (0 when starting from rest)."""
+        """Fuel per injection of the initial steady state (0 when starting from rest).
+
+        Parameters
+        ----------
+        params : EngineParams
+            the engine.
+
+        Returns
+        -------
+        float
+            fuel per injection, mg.
+        """
         if self.start_from_rest:
             return 0.0
         return equilibrium_fuel_mg(params, self.telegraph.initial_rpm, self._initial_load(params))[0]
@@ -99,7 +136,24 @@ class Scenario:
     def make_engine(
         self, params: EngineParams | None = None, *, seed: int, resolution_deg: float = 1.0, record: bool = True
     ) -> CylinderEngine:
-        """The cylinder-by-cylinder engine at this scenario's initial condition."""
+        """The cylinder-by-cylinder engine at this scenario's initial condition.
+
+        Parameters
+        ----------
+        params : EngineParams, optional
+            the engine (default the packaged ``engine.toml``).
+        seed : int
+            its noise's and its load noise's seed.
+        resolution_deg : float
+            the crank-angle grid.
+        record : bool
+            keep the crank-angle trace.
+
+        Returns
+        -------
+        CylinderEngine
+            the engine, at the initial speed in steady state (or at rest with the starter engaged).
+        """
         params = params if params is not None else load_engine_params()
         if self.start_from_rest:
             speed, fuel = params.starter.initial_speed_rpm, 0.0
@@ -114,6 +168,18 @@ class Scenario:
         )
 
     def with_(self, **changes: Any) -> "Scenario":
+        """A copy with some fields changed (validated again).
+
+        Parameters
+        ----------
+        **changes
+            fields of :class:`Scenario` and their new values.
+
+        Returns
+        -------
+        Scenario
+            the copy.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -252,6 +318,25 @@ _FACTORIES.update(_GENSET_FACTORIES)
 def scenario(name: str, **params: Any) -> Scenario:
     """The catalog scenario ``name``, with its parameters optionally changed.
 
+    Parameters
+    ----------
+    name : str
+        a name of :data:`ALL_SCENARIO_NAMES`.
+    **params
+        the scenario's parameters to change (its factory's keywords).
+
+    Returns
+    -------
+    Scenario
+        the scenario.
+
+    Raises
+    ------
+    ScenarioError
+        an unknown name or parameter, or a value out of its range.
+
+    Examples
+    --------
     >>> scenario("load_step", step_fraction=0.2).duration_s
     22.0
     """
@@ -269,5 +354,11 @@ def scenario(name: str, **params: Any) -> Scenario:
 
 
 def catalog() -> dict[str, Scenario]:
-    """Every scenario of the catalog (propulsion, then generator set) with its default parameters."""
+    """Every scenario of the catalog (propulsion, then generator set) with its default parameters.
+
+    Returns
+    -------
+    dict of str to Scenario
+        by name.
+    """
     return {name: scenario(name) for name in ALL_SCENARIO_NAMES}

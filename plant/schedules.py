@@ -102,7 +102,18 @@ class Telegraph:
         return rs[0] if bool(np.all(rs == rs[0])) else None
 
     def reference_rpm(self, t_s: float | np.ndarray) -> float | np.ndarray:
-        """The ramp-limited reference speed at ``t_s``."""
+        """The ramp-limited reference speed at ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float or numpy.ndarray
+            time, s.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            the reference, r/min (np.interp of :attr:`breakpoints`).
+        """
         const = self._constant_rpm
         if const is not None and type(t_s) is float and math.isfinite(t_s):  # the loop asks every firing
             return const
@@ -110,7 +121,18 @@ class Telegraph:
         return np.interp(t_s, ts, rs)
 
     def target_rpm(self, t_s: float) -> float:
-        """The telegraph position in force at ``t_s`` (where the ramp is heading)."""
+        """The telegraph position in force at ``t_s`` (where the ramp is heading).
+
+        Parameters
+        ----------
+        t_s : float
+            time, s.
+
+        Returns
+        -------
+        float
+            the position, r/min.
+        """
         target = self.initial_rpm
         for t_cmd, speed in self.commands:
             if t_cmd > t_s:
@@ -119,8 +141,22 @@ class Telegraph:
         return target
 
     def projected_rpm(self, t_s: float, ahead_s: np.ndarray) -> np.ndarray:
-        """The reference ``ahead_s`` seconds on as an ECU can know it at ``t_s``: the ramp
-        from the present reference toward the present target, no future telegraph moves."""
+        """The reference ``ahead_s`` seconds on as an ECU can know it at ``t_s``.
+
+        The ramp from the present reference toward the present target, no future telegraph moves.
+
+        Parameters
+        ----------
+        t_s : float
+            the present, s.
+        ahead_s : numpy.ndarray
+            how far ahead, s.
+
+        Returns
+        -------
+        numpy.ndarray
+            the projected reference, r/min, the shape of ``ahead_s``.
+        """
         r, target = float(self.reference_rpm(t_s)), self.target_rpm(t_s)
         step = np.minimum(self.ramp_rpm_per_s * np.asarray(ahead_s), abs(target - r))
         return r + math.copysign(1.0, target - r) * step
@@ -206,7 +242,18 @@ class LoadSchedule:
         return tuple(sorted(times))
 
     def electrical_kw(self, t_s: float) -> float:
-        """The electrical load on at ``t_s`` (kW)."""
+        """The electrical load on at ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float
+            time, s.
+
+        Returns
+        -------
+        float
+            the load, kW (never below 0).
+        """
         on = self.electrical_initial_kw
         for t, kw in self.electrical_steps_kw:
             if t > t_s:
@@ -215,6 +262,22 @@ class LoadSchedule:
         return max(0.0, on)
 
     def bind(self, rated_torque_nm: float, seed: int, duration_s: float) -> "BoundLoad":
+        """The schedule for one engine and one seed.
+
+        Parameters
+        ----------
+        rated_torque_nm : float
+            the engine's rated torque (the fractions' unit), N m.
+        seed : int
+            the load noise's seed.
+        duration_s : float
+            how long the noise sequence runs, s.
+
+        Returns
+        -------
+        BoundLoad
+            ``load(t_s) -> LoadState``.
+        """
         return BoundLoad(self, rated_torque_nm, seed, duration_s)
 
 

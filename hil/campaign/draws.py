@@ -94,11 +94,41 @@ def _plain(v: Any) -> Any:
 
 
 def run_id(index: int, governor: str) -> str:
-    """The run of variant ``index`` by ``governor``: ``00017-DOLMMPC`` (stable across resumes)."""
+    """The run of variant ``index`` by ``governor``: ``00017-DOLMMPC`` (stable across resumes).
+
+    Parameters
+    ----------
+    index : int
+        the variant.
+    governor : str
+        the governor's name.
+
+    Returns
+    -------
+    str
+        the run id.
+    """
     return f"{index:05d}-{governor}"
 
 
 def parse_run_id(rid: str) -> tuple[int, str]:
+    """The variant and governor of a run id (:func:`run_id`'s inverse).
+
+    Parameters
+    ----------
+    rid : str
+        ``INDEX-GOVERNOR``.
+
+    Returns
+    -------
+    tuple
+        (variant index, governor).
+
+    Raises
+    ------
+    CampaignError
+        not a run id.
+    """
     head, sep, gov = rid.partition("-")
     if not sep or not head.isdigit() or not gov:
         raise CampaignError(f"run id {rid!r}: expected INDEX-GOVERNOR, e.g. 00017-DOLMMPC")
@@ -111,15 +141,43 @@ def _key_seed(key: str) -> int:
 
 
 def run_seed(master: int, index: int) -> int:
-    """The noise seed of variant ``index`` (the plant's noise and the bus's faults): derived from the
-    master seed and the index alone (:class:`numpy.random.SeedSequence`), 31 bits."""
+    """The noise seed of variant ``index`` (the plant's noise and the bus's faults).
+
+    Derived from the master seed and the index alone (:class:`numpy.random.SeedSequence`), 31 bits.
+
+    Parameters
+    ----------
+    master : int
+        the campaign's seed.
+    index : int
+        the variant.
+
+    Returns
+    -------
+    int
+        the seed.
+    """
     return int(np.random.SeedSequence([master, index, 0]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
 def variant_values(spec: CampaignSpec, index: int) -> dict[str, dict[str, Any]]:
-    """The drawn value of every key of the spread for variant ``index``: group -> key -> value.
+    """The drawn value of every key of the spread for variant ``index``.
+
     Each key draws from its own stream (master seed, index, the key's name); the grids walk their
-    full factorial in file order (the first grid fastest)."""
+    full factorial in file order (the first grid fastest).
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        the campaign.
+    index : int
+        the variant.
+
+    Returns
+    -------
+    dict
+        group -> key -> value.
+    """
     out: dict[str, dict[str, Any]] = {}
     radix = index
     for group, ds in spec.dists.items():

@@ -51,9 +51,33 @@ def batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
 
 
 def prepare(spec_path: Path, out: Path, *, resume: bool, runs: int | None = None) -> CampaignSpec:
-    """Validate the spec and the folder, writing nothing: a new campaign needs an empty results
-    folder, a resume the same campaign file as the one it continues (``runs`` may grow on a resume:
-    more variants). :func:`run_campaign` writes the folder once the cluster is reached."""
+    """Validate the spec and the folder, writing nothing.
+
+    A new campaign needs an empty results folder, a resume the same campaign file as the one it
+    continues (``runs`` may grow on a resume: more variants). :func:`run_campaign` writes the
+    folder once the cluster is reached.
+
+    Parameters
+    ----------
+    spec_path : pathlib.Path
+        the campaign file.
+    out : pathlib.Path
+        the campaign folder.
+    resume : bool
+        continue the campaign in ``out``.
+    runs : int, optional
+        variants, in place of the file's ``campaign.runs``.
+
+    Returns
+    -------
+    CampaignSpec
+        the campaign to run, with its file's text.
+
+    Raises
+    ------
+    CampaignError
+        a malformed file, a folder that holds another campaign's results, a resume of another file.
+    """
     spec = load_spec(spec_path)
     out = Path(out)
     text = Path(spec_path).read_text(encoding="utf-8")  # load_spec read it: UTF-8
@@ -104,7 +128,23 @@ def _saved_runs(out: Path) -> int | None:
 
 
 def load_campaign(out: Path) -> CampaignSpec:
-    """The campaign of the folder ``out``: its kept file with the command line's changes."""
+    """The campaign of the folder ``out``: its kept file with the command line's changes.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        the campaign folder.
+
+    Returns
+    -------
+    CampaignSpec
+        the campaign.
+
+    Raises
+    ------
+    CampaignError
+        not a campaign folder.
+    """
     out = Path(out)
     if not (out / SPEC_NAME).exists():
         raise CampaignError(f"{out}: no {SPEC_NAME}: not a campaign folder (dieselgov campaign SPEC --out {out})")
@@ -145,6 +185,20 @@ def client_for(scheduler: str | None, workers: int | None) -> Iterator:
 
 @dataclass
 class Outcome:
+    """How a campaign went.
+
+    Attributes
+    ----------
+    total, skipped, ran, failed : int
+        the campaign's runs, those already in the results, those run now, those that failed with an error.
+    wall_s : float
+        the wall time from the cluster being up to the last batch written, s.
+    workers, batch_size : int
+        the cluster's workers, runs per task.
+    startup_s : float
+        starting the local cluster (or reaching the scheduler), s.
+    """
+
     total: int
     skipped: int
     ran: int
@@ -156,13 +210,39 @@ class Outcome:
 
     @property
     def runs_per_hour(self) -> float:
+        """Runs per hour of wall time (nan when nothing ran)."""
         return self.ran / self.wall_s * 3600.0 if self.wall_s > 0 else math.nan
 
 
 def run_campaign(spec: CampaignSpec, out: Path, *, workers: int | None = None, scheduler: str | None = None,
                  progress: bool = True, max_batches: int | None = None) -> Outcome:
-    """Run every run of ``spec`` not yet in ``out``'s results; returns the counts and the wall time.
-    ``max_batches``: stop after that many batches are written (an interrupt, for the tests)."""
+    """Run every run of ``spec`` not yet in ``out``'s results.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        the campaign (:func:`prepare`'s).
+    out : pathlib.Path
+        the campaign folder.
+    workers : int, optional
+        worker processes of the local cluster (default one per core).
+    scheduler : str, optional
+        an existing Dask scheduler's address (default ``$DIESELGOV_SCHEDULER``, else a local cluster).
+    progress : bool
+        a progress bar.
+    max_batches : int, optional
+        stop after that many batches are written (an interrupt, for the tests).
+
+    Returns
+    -------
+    Outcome
+        the counts and the wall time.
+
+    Raises
+    ------
+    CampaignError
+        the scheduler cannot be reached, or a result file cannot be read.
+    """
     from distributed import as_completed
     from tqdm import tqdm
 

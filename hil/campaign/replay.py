@@ -15,13 +15,33 @@ from hil.campaign.spec import METRICS, CampaignError, parse_run_id
 
 @dataclass
 class Replay:
+    """A run rerun from its campaign.
+
+    Attributes
+    ----------
+    run_id : str
+        the run.
+    row : dict
+        the replayed row.
+    stored : dict or None
+        the campaign's row (None: the run is not in the results yet).
+    written : list of pathlib.Path
+        the trace and plot files.
+    """
+
     run_id: str
     row: dict  # the replayed row
     stored: dict | None  # the campaign's row (None: the run is not in the results yet)
     written: list[Path]
 
     def mismatches(self) -> list[str]:
-        """The metrics, verdict and criteria where the replay differs from the stored row."""
+        """The metrics, verdict and criteria where the replay differs from the stored row.
+
+        Returns
+        -------
+        list of str
+            one line per column that differs (none without a stored row).
+        """
         if self.stored is None:
             return []
         out = []
@@ -46,8 +66,27 @@ def stored_row(out: Path, rid: str) -> dict | None:
 
 
 def replay(out: Path, rid: str, dest: Path | None = None) -> Replay:
-    """Rerun ``rid`` of the campaign in ``out``; its trace and plot go to ``dest`` (default
-    ``DIR/replay/RUN_ID/``)."""
+    """Rerun ``rid`` of the campaign in ``out``.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        the campaign folder.
+    rid : str
+        the run id.
+    dest : pathlib.Path, optional
+        where its trace and plot go (default ``DIR/replay/RUN_ID/``).
+
+    Returns
+    -------
+    Replay
+        the replayed row beside the stored one, and the files written.
+
+    Raises
+    ------
+    CampaignError
+        not a run of the campaign, or result files that cannot be read.
+    """
     from hil.campaign.runner import run_row
     from hil.files import output_folder
     from hil.loop.record import write_csv, write_mdf

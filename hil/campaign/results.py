@@ -33,7 +33,18 @@ def results_dir(out: Path) -> Path:
 
 
 def result_schema(spec: CampaignSpec):
-    """The one pyarrow schema of every result file of ``spec`` (see the module docstring)."""
+    """The one pyarrow schema of every result file of ``spec`` (see the module docstring).
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        the campaign.
+
+    Returns
+    -------
+    pyarrow.Schema
+        the columns in order.
+    """
     import pyarrow as pa
 
     f = pa.field
@@ -54,7 +65,27 @@ def result_schema(spec: CampaignSpec):
 
 
 def write_batch(out: Path, spec: CampaignSpec, rows: list[dict]) -> Path:
-    """One batch's rows as a Parquet file of the campaign's schema, written whole or not at all."""
+    """One batch's rows as a Parquet file of the campaign's schema, written whole or not at all.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        the campaign folder.
+    spec : CampaignSpec
+        the campaign.
+    rows : list of dict
+        the rows (:func:`hil.campaign.runner.run_row`'s).
+
+    Returns
+    -------
+    pathlib.Path
+        the file written.
+
+    Raises
+    ------
+    CampaignError
+        a row with a column the schema does not have.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -85,7 +116,23 @@ def _read(path: Path, columns: list[str] | None = None):
 
 
 def done_ids(out: Path) -> set[str]:
-    """The run ids already in the results (a file being written is under a temporary name)."""
+    """The run ids already in the results (a file being written is under a temporary name).
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        the campaign folder.
+
+    Returns
+    -------
+    set of str
+        the run ids.
+
+    Raises
+    ------
+    CampaignError
+        a result file that cannot be read.
+    """
     ids: set[str] = set()
     for f in sorted(results_dir(out).glob("*.parquet")):
         ids.update(_read(f).column("run_id").to_pylist())
@@ -93,9 +140,26 @@ def done_ids(out: Path) -> set[str]:
 
 
 def read_results(out: Path):
-    """Every result row of the campaign in ``out`` as one pyarrow Table, sorted by run id (a run
-    found twice is an error: resumes never write one twice). Files of an older version's schema (a
-    failed batch without the metric columns) are read too."""
+    """Every result row of the campaign in ``out`` as one pyarrow Table, sorted by run id.
+
+    A run found twice is an error (resumes never write one twice). Files of an older version's
+    schema (a failed batch without the metric columns) are read too.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        the campaign folder.
+
+    Returns
+    -------
+    pyarrow.Table
+        the rows.
+
+    Raises
+    ------
+    CampaignError
+        no results, a file that cannot be read, files that do not make one table, a run twice.
+    """
     import pyarrow as pa
 
     files = sorted(results_dir(out).glob("*.parquet"))

@@ -162,6 +162,22 @@ def test_round_trip_through_a_written_file(write):
     assert p.source == str(path)
 
 
+def test_a_file_read_again_is_the_same_parameters_until_its_text_changes(write):
+    """load_engine_params keeps its answer per (path, text): a campaign reads the file every run."""
+    doc = to_dict(DEFAULT)
+    path = write(doc)
+    a = load_engine_params(path)
+    assert load_engine_params(path) is a
+    doc["rated"]["speed_rpm"] = 1400.0
+    write(doc)  # the same path, another text: read again, validated again
+    b = load_engine_params(path)
+    assert b is not a and b.rated.speed_rpm == 1400.0 and a.rated.speed_rpm == DEFAULT.rated.speed_rpm
+    doc["rated"]["speed_rpm"] = -1.0
+    write(doc)
+    with pytest.raises(ParameterError, match="speed_rpm"):
+        load_engine_params(path)
+
+
 def test_integer_values_of_float_keys_become_floats(write):
     p = load_engine_params(write(modified({"rated": {"speed_rpm": 1400}})))
     assert p.rated.speed_rpm == 1400.0 and type(p.rated.speed_rpm) is float

@@ -39,6 +39,16 @@ SCHEDULER_ENV = "DIESELGOV_SCHEDULER"
 CONNECT_TIMEOUT_S = 30.0  # to reach an existing scheduler
 SPEC_NAME = "spec.toml"
 OVERRIDES_NAME = "campaign.json"  # what the command line changed: {"runs": N}
+# The local cluster without what only a dashboard shows (there is none): the workers' sampling
+# profiler (their task thread's stack every 10 ms) off, the system monitor, the event loops' tick
+# and the memory monitor slower. On this 2-core machine they took about a quarter of a campaign's
+# CPU (the scheduler's process 74 % less, the worker's 15 % less for the same runs; hil/README.md).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "2s",
+}
 TARGET_TASK_RUNS = 50  # runs per task at most (a 20 s firmware run is about 0.3 s: tasks of ~15 s)
 
 
@@ -176,10 +186,13 @@ def client_for(scheduler: str | None, workers: int | None) -> Iterator:
         with client:
             yield client
         return
+    import dask
+
     n = workers or os.cpu_count() or 1
     logging.getLogger("distributed").setLevel(logging.WARNING)
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.WARNING) as cluster, Client(cluster) as client:
+    with dask.config.set(LOCAL_CLUSTER_CONFIG), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.WARNING) as cluster, Client(cluster) as client:
         yield client
 
 

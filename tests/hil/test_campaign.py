@@ -448,3 +448,17 @@ def test_a_campaign_applies_every_calibration_write_range_exactly_as_the_a2l_sta
         for v in (math.nextafter(hi, math.inf), math.nextafter(lo, -math.inf), math.nan):
             with pytest.raises(CampaignError, match="outside its write range"):
                 to_raw(o["name"], v)
+
+
+def test_the_local_clusters_workers_run_without_the_dashboards_monitors():
+    """The workers of the local cluster get LOCAL_CLUSTER_CONFIG (the sampling profiler off, the
+    monitors slower): about a quarter of a campaign's CPU on a 2-core machine went to them."""
+    import dask
+
+    from hil.campaign.execute import LOCAL_CLUSTER_CONFIG, client_for
+
+    keys = sorted(LOCAL_CLUSTER_CONFIG)
+    with client_for(None, 1) as client:
+        seen = list(client.run(lambda: [dask.config.get(k) for k in keys]).values())
+    assert seen == [[LOCAL_CLUSTER_CONFIG[k] for k in keys]]
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # this process's config left as it was

@@ -137,8 +137,31 @@ def write_trace_mdf(path: str | Path, columns: Mapping[str, np.ndarray], *, time
     """
     path = Path(path)
     check_target(path)
-    comments, conversions = dict(comments or {}), dict(conversions or {})
-    t = np.asarray(time_s, dtype=np.float64)
+    signals = _signals(path, columns, np.asarray(time_s, dtype=np.float64), units, dict(comments or {}),
+                       dict(conversions or {}))
+    mdf = MDF(version=MDF_VERSION)
+    try:
+        mdf.header.start_time = start_time if start_time is not None else SIMULATED_START
+        mdf.header.comment = comment
+        mdf.append(signals, comment=comment, common_timebase=True)
+        mdf.groups[0].channels[0].comment = time_comment  # the master channel ("time", s)
+
+        def save(tmp: str) -> None:
+            with open(tmp, "wb") as f:  # a file object: asammdf would change a path's suffix to .mf4
+                mdf.save(f, overwrite=True, compression=2)
+
+        try:
+            return write_atomic(path, save)
+        except OSError as exc:
+            raise type(exc)(exc.errno, f"cannot write the MDF4 file: {exc.strerror}", str(path)) from exc
+    finally:
+        mdf.close()
+
+
+def _signals(path: Path, columns: Mapping[str, np.ndarray], t: np.ndarray, units: Mapping[str, str],
+             comments: Mapping[str, str], conversions: Mapping[str, dict]) -> list[Signal]:
+    """The columns as asammdf signals on the time base ``t``, every argument of
+    :func:`write_trace_mdf` checked first (ValueError naming the file and what is wrong)."""
     if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
         raise ValueError(f"MDF4 file {path}: time_s must be 1-D, finite and non-decreasing")
     if not columns:
@@ -162,23 +185,7 @@ def write_trace_mdf(path: str | Path, columns: Mapping[str, np.ndarray], *, time
         signals.append(Signal(a.astype(np.uint8) if a.dtype.kind == "b" else a, t, name=name,
                               unit=str(units[name]), comment=str(comments.get(name, "")),
                               conversion=dict(conv) if conv else None))  # a copy: asammdf adds keys
-    mdf = MDF(version=MDF_VERSION)
-    try:
-        mdf.header.start_time = start_time if start_time is not None else SIMULATED_START
-        mdf.header.comment = comment
-        mdf.append(signals, comment=comment, common_timebase=True)
-        mdf.groups[0].channels[0].comment = time_comment  # the master channel ("time", s)
-
-        def save(tmp: str) -> None:
-            with open(tmp, "wb") as f:  # a file object: asammdf would change a path's suffix to .mf4
-                mdf.save(f, overwrite=True, compression=2)
-
-        try:
-            return write_atomic(path, save)
-        except OSError as exc:
-            raise type(exc)(exc.errno, f"cannot write the MDF4 file: {exc.strerror}", str(path)) from exc
-    finally:
-        mdf.close()
+    return signals
 
 
 def measured(sig: Signal) -> Measured:

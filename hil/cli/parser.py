@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from controllers.design_file import GAINS_PATH
+from hil.cli import argtypes as t
 from hil.study.tune import DEFAULT_SCENARIOS as DEFAULT_TUNING
 from controllers.registry import ALL_NAMES, CONTROLLER_NAMES, ECU_GOVERNORS
 from plant.scenarios import ALL_SCENARIO_NAMES, SCENARIO_NAMES
@@ -82,33 +83,32 @@ def _choices(what: str, kind: str):
     return parse
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``dieselgov`` parser with one sub-command per verb (``args.command`` names it)."""
-    from hil.cli import argtypes as t
+def _engine_file(sp: argparse.ArgumentParser) -> None:
+    """``--params`` (alias ``--file``): the engine parameter file."""
+    sp.add_argument("--params", "--file", dest="params", type=Path, default=None, metavar="TOML",
+                    help="engine parameter file (default: the packaged plant/engine.toml)")
 
-    p = _Parser(
-        prog="dieselgov",
-        description="Toolchain and test bench for the model-predictive speed governor of a marine diesel.",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    def engine_file(sp):
-        sp.add_argument("--params", "--file", dest="params", type=Path, default=None, metavar="TOML",
-                        help="engine parameter file (default: the packaged plant/engine.toml)")
+def _seed(sp: argparse.ArgumentParser, what: str = "of noise and combustion variation") -> None:
+    """``--seed``, described as the seed ``what``."""
+    sp.add_argument("--seed", type=t.seed, default=0, help=f"seed {what}, 0 .. 2^32-1 (default 0)")
 
-    def seed(sp, what: str = "of noise and combustion variation"):
-        sp.add_argument("--seed", type=t.seed, default=0, help=f"seed {what}, 0 .. 2^32-1 (default 0)")
 
-    def out(sp, default: str, what: str = "output folder"):
-        sp.add_argument("--out", type=t.output_folder, default=Path(default), help=f"{what} (default {default})")
+def _out(sp: argparse.ArgumentParser, default: str, what: str = "output folder") -> None:
+    """``--out``: an output folder, ``default`` unless given."""
+    sp.add_argument("--out", type=t.output_folder, default=Path(default), help=f"{what} (default {default})")
 
+
+def _add_demo(sub) -> None:
+    """``dieselgov demo``: engine-model figures."""
     d = sub.add_parser("demo", help="write the engine-model figures (paper Figs. 3 and 4) as PNG")
-    out(d, "build/report")
-    seed(d)
-    engine_file(d)
+    _out(d, "build/report")
+    _seed(d)
+    _engine_file(d)
 
+
+def _add_bench(sub) -> None:
+    """``dieselgov bench``: the engine model's speed."""
     b = sub.add_parser("bench", help="print the speed of the engine model")
     b.add_argument("--seconds", type=t.positive_float, default=20.0, help="simulated seconds per run (default 20)")
     b.add_argument("--resolution", type=t.positive_float, default=1.0,
@@ -117,8 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timed runs; median and best are reported (default 5)")
     b.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                    help="design file for the controller figures (identified on the fly if missing)")
-    engine_file(b)
+    _engine_file(b)
 
+
+def _add_identify(sub) -> None:
+    """``dieselgov identify``: identification to a design file."""
     i = sub.add_parser("identify", help="identify the control models and write the design file")
     i.add_argument("--design-params", type=Path, default=None, metavar="TOML",
                    help="controller design parameters (default: the packaged controllers/design.toml, the tuned "
@@ -127,9 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tuned PID gains (PID-T, PID-GS) to attach to the design (default: the packaged "
                         "controllers/pid_gains.toml, written by `dieselgov tune --gains-out`); none: the SIMC PID only")
     i.add_argument("--out", type=t.output_file, default=Path("build/design/design.json"), help="design file to write")
-    seed(i, "of the identification runs")
-    engine_file(i)
+    _seed(i, "of the identification runs")
+    _engine_file(i)
 
+
+def _add_xcp(sub) -> None:
+    """``dieselgov xcp``: pyxcp as the XCP master of a SIL run."""
     xc = sub.add_parser("xcp", help="pyxcp as the XCP master of the firmware during a SIL run: read and write calibration "
                                      "values by their A2L names, record DAQ at the control step (MDF4, CSV)")
     xc.add_argument("--list", action="store_true", help="list the calibration values and measurements, with ranges")
@@ -146,7 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
     xc.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC")
     xc.add_argument("--out", type=t.output_folder, default=Path("build/xcp"),
                     help="where the DAQ record goes (default build/xcp)")
-    seed(xc)
+    _seed(xc)
+
+
+def _add_tune(sub) -> None:
+    """``dieselgov tune``: PID, PID-GS (or DOLMMPC) tuning."""
     tu = sub.add_parser("tune", help="tune the PID (PID-T) and the gain-scheduled PID (PID-GS) over closed loops; "
                                      "write a new design file with their gains")
     tu.add_argument("--design", type=t.design_file, default=Path("build/design/design.json"),
@@ -178,15 +188,21 @@ def build_parser() -> argparse.ArgumentParser:
                          "J is the mean over them (default: the engine file alone)")
     tu.add_argument("--plots", type=t.output_folder, default=Path("build/tune"),
                     help="with --mpc: folder for pareto.png and pareto.csv (default build/tune)")
-    seed(tu, "of the plant noise in the tuning runs")
-    engine_file(tu)
+    _seed(tu, "of the plant noise in the tuning runs")
+    _engine_file(tu)
 
+
+def _add_generate(sub) -> None:
+    """``dieselgov generate``: the fixed-point C from a design."""
     g = sub.add_parser("generate", help="generate the fixed-point ECU tables and calibration (C) from the design")
     g.add_argument("--design", type=t.design_file, default=Path("build/design/design.json"),
                    help="design file, made with `dieselgov identify` (default build/design/design.json)")
-    out(g, "build/generated", "output folder, the only place written (the host and PowerPC builds read build/generated)")
-    engine_file(g)
+    _out(g, "build/generated", "output folder, the only place written (the host and PowerPC builds read build/generated)")
+    _engine_file(g)
 
+
+def _add_a2l(sub) -> None:
+    """``dieselgov a2l``: the A2L of a build."""
     a2 = sub.add_parser("a2l", help="the ECU's A2L (ASAM MCD-2 MC 1.7, XCP on CAN) for a build, from the generated "
                                     "calibration and the build's symbols; written once pya2ldb re-imports it cleanly")
     a2.add_argument("--elf", default="host", metavar="host|ppc|PATH",
@@ -199,11 +215,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="generated folder whose render context (dg_context.json) the build was compiled from "
                          "(default build/generated)")
 
+
+def _add_report(sub) -> None:
+    """``dieselgov report``: the software study."""
     r = sub.add_parser("report", help="run the software study and write its metrics and figures")
     r.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                    help="design file (made with `dieselgov identify` if missing; default build/design/design.json)")
-    out(r, "build/report")
-    seed(r, "of the plant noise")
+    _out(r, "build/report")
+    _seed(r, "of the plant noise")
     r.add_argument("--controllers", default=None,
                    help=f"comma-separated subset of {','.join(ALL_NAMES)} (default {','.join(CONTROLLER_NAMES)}, and "
                         "PID-T and PID-GS when the design has them: by default `dieselgov identify` attaches the packaged "
@@ -211,8 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scenarios", default=",".join(SCENARIO_NAMES),
                    help="comma-separated scenarios of the catalog (default the six propulsion ones; `dieselgov scenarios` "
                         "lists all)")
-    engine_file(r)
+    _engine_file(r)
 
+
+def _add_sil(sub) -> None:
+    """``dieselgov sil``: software in the loop over CAN."""
     s = sub.add_parser("sil", help="software in the loop over CAN: the firmware governs the engine model")
     s.add_argument("--interface", default="dieselgov-lockstep",
                    help="python-can interface: dieselgov-lockstep (default: both nodes in this process, each frame "
@@ -220,8 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--channel", default=None, help="bus channel (default: a private virtual channel, or vcan0)")
     s.add_argument("--controllers", default="DOLMMPC,PID", help="firmware governors to run (default DOLMMPC,PID)")
     s.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated scenarios of the catalog (default the six propulsion ones; `dieselgov scenarios` lists all)")
-    out(s, "build/sil")
-    seed(s)
+    _out(s, "build/sil")
+    _seed(s)
     s.add_argument("--log", choices=("blf", "asc", "none"), default="blf",
                    help="frame log format (default blf); an ASAM MDF4 bus log (.mf4) is written beside it (none: no log)")
     s.add_argument("--latency-ms", type=t.non_negative_float, default=0.0, help="transport latency of ECU frames")
@@ -244,18 +266,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--expect", type=t.expectation, default=None, metavar="OUTCOME[:CAUSES]",
                    help="documented outcome of the runs, e.g. 'lost:never fuelled' (default: governed; with faults, at worst degraded)")
 
+
+def _add_plant(sub) -> None:
+    """``dieselgov plant``: the engine model as a CAN node."""
     pl = sub.add_parser("plant", help="run the engine model as a CAN node alone, against `dieselgov ecu` or a real ECU")
     pl.add_argument("--interface", default="socketcan")
     pl.add_argument("--channel", default="vcan0")
     pl.add_argument("--scenario", default="start", choices=ALL_SCENARIO_NAMES)
     pl.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC", help="asked for in SpeedReference")
-    seed(pl)
+    _seed(pl)
     pl.add_argument("--wait-ms", type=t.positive_float, default=200.0,
                     help="how long to wait for the ECU's answer per firing")
-    out(pl, "build/sil", "where the log and the trace go")
+    _out(pl, "build/sil", "where the log and the trace go")
     pl.add_argument("--expect", type=t.expectation, default=None, metavar="OUTCOME[:CAUSES]",
                     help="documented outcome of the run, e.g. 'lost:never fuelled' (default: governed)")
 
+
+def _add_budget(sub) -> None:
+    """``dieselgov budget``: the PowerPC cycle budget."""
     bu = sub.add_parser("budget", help="cycles per control interval of the firmware, cross-compiled for PowerPC and emulated")
     bu.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated scenarios of the catalog (default the six propulsion ones; `dieselgov scenarios` lists all)")
     bu.add_argument("--controller", choices=ECU_GOVERNORS, default="DOLMMPC")
@@ -275,19 +303,28 @@ def build_parser() -> argparse.ArgumentParser:
                          "frames and random tooth patterns); none: no fault run")
     bu.add_argument("--timing", type=Path, default=None,
                     help="cycle table to cost the instructions with (default hil/e200z4_timing.toml; same keys)")
-    out(bu, "build/budget", "where the report goes")
+    _out(bu, "build/budget", "where the report goes")
     bu.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                     help="design file the firmware was generated from (for the host float times)")
 
+
+def _add_ecu(sub) -> None:
+    """``dieselgov ecu``: the firmware as a CAN node."""
     e = sub.add_parser("ecu", help="run the firmware as a CAN node alone (the two-process bench on vcan0)")
     e.add_argument("--interface", default="socketcan")
     e.add_argument("--channel", default="vcan0")
     e.add_argument("--governor", choices=ECU_GOVERNORS, default="DOLMMPC")
     e.add_argument("--seconds", type=t.positive_float, default=None, help="stop after this long (default: until Ctrl-C)")
 
-    pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
-    engine_file(pa)
 
+def _add_params(sub) -> None:
+    """``dieselgov params``: a parameter file's check."""
+    pa = sub.add_parser("params", help="validate a parameter file and summarise the engine")
+    _engine_file(pa)
+
+
+def _add_faults(sub) -> None:
+    """``dieselgov faults``: the fault matrix."""
     fm = sub.add_parser("faults", help="the fault matrix: every fault on every scenario, DOLMMPC and PID firmware over "
                                        "the SIL bus, each run checked (verdict, overspeed, status bits)")
     fm.add_argument("--cases", type=_choices("fault case", "faults"), default=None,
@@ -301,9 +338,12 @@ def build_parser() -> argparse.ArgumentParser:
     fm.add_argument("--pairs", choices=("all", "ci"), default=None,
                     help="every two cases of different kinds at once (all: the matrix's cases, or the --cases given; "
                          "ci: one case per kind on start, load_step and steady); report in OUT/pairs.md")
-    out(fm, "build/faults")
-    seed(fm, "of the plant and the bench faults")
+    _out(fm, "build/faults")
+    _seed(fm, "of the plant and the bench faults")
 
+
+def _add_typetest(sub) -> None:
+    """``dieselgov typetest``: the generator-set type test."""
     tt = sub.add_parser("typetest", help="the generator-set type test (ISO 8528-5 G1-G3, IACS UR M3): load steps for "
                                          "the engine's bmep, rejection of rated load, largest step per class")
     tt.add_argument("--governor", choices=ALL_NAMES, default="DOLMMPC",
@@ -319,12 +359,39 @@ def build_parser() -> argparse.ArgumentParser:
     tt.add_argument("--max-runs", type=t.positive_int, default=7, help="closed loops per class for the bisection (default 7)")
     tt.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                     help="design file for the float transport (default build/design/design.json)")
-    out(tt, "build/typetest")
-    seed(tt)
-    engine_file(tt)
+    _out(tt, "build/typetest")
+    _seed(tt)
+    _engine_file(tt)
 
+
+def _add_scenarios(sub) -> None:
+    """``dieselgov scenarios``: the scenario catalog."""
     sub.add_parser("scenarios", help="list the scenario catalog")
+
+
+# the verbs in the order `dieselgov --help` lists them; hil.cli.campaign adds campaign and replay after
+VERBS = (_add_demo, _add_bench, _add_identify, _add_xcp, _add_tune, _add_generate, _add_a2l, _add_report, _add_sil,
+         _add_plant, _add_budget, _add_ecu, _add_params, _add_faults, _add_typetest, _add_scenarios)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``dieselgov`` parser with one sub-command per verb.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; ``args.command`` names the verb parsed. Its errors are one line, exit code 2.
+    """
     from hil.cli.campaign import add_parsers as campaign_parsers
 
+    p = _Parser(
+        prog="dieselgov",
+        description="Toolchain and test bench for the model-predictive speed governor of a marine diesel.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in VERBS:
+        add(sub)
     campaign_parsers(sub, t)
     return p

@@ -18,7 +18,7 @@ from hil.campaign.execute import done_ids, prepare, read_results, run_campaign
 from hil.campaign.spec import CampaignError, load_spec, run_seed, spec_from_dict, variant_values
 from tests.support.cli import one_line, run
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 TINY = ROOT / "campaigns" / "tiny.toml"
 # a run's wall time and traceback are the only fields that may differ between two executions
 VOLATILE = ("wall_s", "traceback")

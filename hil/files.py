@@ -30,8 +30,27 @@ def _temp_name(path: Path, tag: str) -> Path:
 
 
 def write_atomic(path: Path, write: Callable[[str], None]) -> Path:
-    """Create ``path`` by calling ``write(tmp_name)`` on a temporary file in the same folder
-    (created empty, with the umask's permissions), then renaming it into place."""
+    """Create ``path`` whole or not at all: written under a temporary name, then renamed into place.
+
+    Parameters
+    ----------
+    path : Path
+        The file to create or replace; its folder is made when missing.
+    write : callable of (str) to None
+        Writes the content into the temporary file whose name it is given (created empty beside
+        ``path``, with the umask's permissions).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    OSError
+        The folder or file cannot be written; the temporary file is removed and an existing
+        ``path`` is unchanged (so is it on any exception ``write`` raises).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _temp_name(path, "tmp")
@@ -46,6 +65,20 @@ def write_atomic(path: Path, write: Callable[[str], None]) -> Path:
 
 
 def write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`write_atomic`).
+
+    Parameters
+    ----------
+    path : Path
+        The file to create or replace.
+    text : str
+        Its content.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     return write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
@@ -116,8 +149,9 @@ def _link_or_copy(src, dst) -> None:
 
 @contextlib.contextmanager
 def output_folder(out: Path, *, owns: Iterable[str] = ("*",)) -> Iterator[Path]:
-    """Write a run's results as a whole: yields a new temporary folder beside ``out`` to write
-    into; on success, the entries of an existing ``out`` that the run does not own (``owns``:
+    """Write a run's results as a whole, swapped in for ``out`` at the end or not at all.
+
+    Yields a new temporary folder beside ``out`` to write into; on success, the entries of an existing ``out`` that the run does not own (``owns``:
     glob patterns of the names it writes; by default everything) are carried into it and it
     replaces ``out`` in one step (``renameat2(RENAME_EXCHANGE)`` where the system has it, else
     two renames with Ctrl-C held). On an exception (an interrupt) the temporary folder is
@@ -131,6 +165,11 @@ def output_folder(out: Path, *, owns: Iterable[str] = ("*",)) -> Iterator[Path]:
         ``fnmatch`` patterns of the entries the run produces: an old entry matching one is
         dropped with the old results (e.g. a trace of a scenario not run this time), any other
         is kept (e.g. ``dieselgov demo``'s figures beside the study's).
+
+    Yields
+    ------
+    Path
+        The temporary folder to write the results into (it becomes ``out``).
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -29,9 +29,26 @@ def _make_folders(folder: Path) -> list[Path]:
 
 
 def write_all_or_none(folder: Path, files: dict[str, str]) -> list[Path]:
-    """Write ``files`` ({name: text}, UTF-8) into ``folder``; returns the paths whose content
-    changed (the others are left alone, so that builds stay incremental). Raises OSError with
-    nothing changed."""
+    """Write a set of files into ``folder`` all or none, touching only those whose content changes.
+
+    Parameters
+    ----------
+    folder : Path
+        Where they go (made, with its parents, when missing).
+    files : dict of str to str
+        File name -> text (written UTF-8).
+
+    Returns
+    -------
+    list of Path
+        The files whose content changed (the others are left alone, so that builds stay
+        incremental).
+
+    Raises
+    ------
+    OSError
+        A file could not be written; nothing on disk has changed.
+    """
     folder = Path(folder)
     data = {name: text.encode("utf-8") for name, text in files.items()}
     before: dict[str, bytes | None] = {}

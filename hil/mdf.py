@@ -36,14 +36,50 @@ _SUFFIX = ".mf4"
 
 
 def linear(a: float, b: float = 0.0) -> dict:
-    """A linear conversion, physical = ``a`` * raw + ``b`` (e.g. a Q15 value: ``linear(2**-15)``)."""
+    """A linear conversion, physical = ``a`` * raw + ``b`` (e.g. a Q15 value: ``linear(2**-15)``).
+
+    Parameters
+    ----------
+    a : float
+        The factor; finite and non-zero.
+    b : float
+        The offset; finite.
+
+    Returns
+    -------
+    dict
+        asammdf's conversion dictionary, for ``conversions`` of :func:`write_trace_mdf`.
+
+    Raises
+    ------
+    ValueError
+        ``a`` is zero or not finite, or ``b`` is not finite.
+    """
     if not (np.isfinite(a) and np.isfinite(b)) or a == 0.0:
         raise ValueError(f"linear conversion a = {a}, b = {b}: a must be finite and non-zero, b finite")
     return {"a": float(a), "b": float(b)}
 
 
 def value_to_text(names: Mapping[int, str], default: str = "") -> dict:
-    """A value-to-text conversion: integer raw value -> name (``default`` for any other value)."""
+    """A value-to-text conversion: integer raw value -> name (``default`` for any other value).
+
+    Parameters
+    ----------
+    names : mapping of int to str
+        The named raw values (at least one).
+    default : str
+        The text of any other value.
+
+    Returns
+    -------
+    dict
+        asammdf's conversion dictionary, for ``conversions`` of :func:`write_trace_mdf`.
+
+    Raises
+    ------
+    ValueError
+        ``names`` is empty.
+    """
     if not names:
         raise ValueError("a value-to-text conversion needs at least one value")
     conv: dict = {}
@@ -77,7 +113,20 @@ class Measured:
 
 
 def check_target(path: Path) -> None:
-    """Refuse a path that is not ``*.mf4`` in an existing folder (ValueError, OSError)."""
+    """Refuse a path that is not ``*.mf4`` in an existing folder.
+
+    Parameters
+    ----------
+    path : Path
+        The MDF4 file to be written.
+
+    Raises
+    ------
+    ValueError
+        The suffix is not ``.mf4``.
+    OSError
+        Its folder is missing (FileNotFoundError) or not a folder (NotADirectoryError).
+    """
     if path.suffix.lower() != _SUFFIX:
         raise ValueError(f"MDF4 file {path}: suffix {path.suffix!r} is not {_SUFFIX}")
     folder = path.parent
@@ -189,7 +238,18 @@ def _signals(path: Path, columns: Mapping[str, np.ndarray], t: np.ndarray, units
 
 
 def measured(sig: Signal) -> Measured:
-    """An asammdf signal (read raw) as :class:`Measured`."""
+    """An asammdf signal (read raw) as :class:`Measured`.
+
+    Parameters
+    ----------
+    sig : asammdf.Signal
+        A signal read with ``raw=True``.
+
+    Returns
+    -------
+    Measured
+        Its physical and raw values, time stamps, unit and comment.
+    """
     phys = sig.physical()
     values = phys.samples
     if values.dtype.kind == "S":  # value-to-text
@@ -199,6 +259,16 @@ def measured(sig: Signal) -> Measured:
 
 def read_trace_mdf(path: str | Path) -> dict[str, Measured]:
     """Every channel of an MDF4 file but the time channels, by name (see :class:`Measured`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The MDF4 file.
+
+    Returns
+    -------
+    dict of str to Measured
+        Channel name -> its values, raw values, time stamps, unit and comment.
 
     Raises
     ------

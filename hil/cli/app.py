@@ -432,9 +432,24 @@ def _os_error(exc: OSError) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command. Exit codes: 0 done; 1 a run failed its verdict or an internal error;
-    2 bad input (argparse's one-line error, or the command's); 130 interrupted. No traceback
-    reaches the user unless DIESELGOV_TRACEBACK=1."""
+    """Run one ``dieselgov`` command; no traceback reaches the user unless DIESELGOV_TRACEBACK=1.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``dieselgov`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 done; 1 a run failed its verdict or an internal error; 2 bad input
+        (argparse's one-line error, or the command's); 130 interrupted.
+
+    Raises
+    ------
+    SystemExit
+        From argparse, on a refused argument (code 2) or ``--help`` (code 0).
+    """
     args = build_parser().parse_args(argv)
     prog = f"dieselgov {args.command}"
     with _sigterm_as_interrupt():

@@ -47,7 +47,15 @@ ERROR_NAMES = {0x10: "ERR_CMD_BUSY", 0x11: "ERR_DAQ_ACTIVE", 0x20: "ERR_CMD_UNKN
 
 
 class XcpError(RuntimeError):
-    """The slave refused a command (``code``: its XCP error code) or did not answer (``code`` None)."""
+    """The slave refused a command (``code``: its XCP error code) or did not answer (``code`` None).
+
+    Parameters
+    ----------
+    what : str
+        The command, for the message (e.g. ``"SET_MTA 0x40000000"``).
+    code : int or None
+        The slave's XCP error code (named in the message, e.g. ERR_OUT_OF_RANGE); None: no answer.
+    """
 
     def __init__(self, what: str, code: int | None):
         name = ERROR_NAMES.get(code, f"0x{code:02X}") if code is not None else "no answer"
@@ -56,7 +64,13 @@ class XcpError(RuntimeError):
 
 
 def frame_ids() -> tuple[int, int]:
-    """(master to slave, slave to master) CAN IDs: XcpCmd and XcpRes of the DBC."""
+    """The CAN IDs of XCP on CAN: XcpCmd and XcpRes of the DBC.
+
+    Returns
+    -------
+    tuple of (int, int)
+        (master to slave, slave to master).
+    """
     return frame_id("XcpCmd"), frame_id("XcpRes")
 
 
@@ -68,13 +82,33 @@ class DaqPolicy(FrameAcquisitionPolicy):
         self.packets: queue.SimpleQueue = queue.SimpleQueue()
 
     def feed(self, frame_category, counter, timestamp, payload):  # noqa: D401 (pyxcp's hook)
+        """pyxcp's hook for every frame it receives: a DAQ packet is kept, anything else dropped.
+
+        Parameters
+        ----------
+        frame_category : pyxcp.types.FrameCategory
+            What the frame is (only DAQ is kept).
+        counter : int
+            pyxcp's frame counter (unused).
+        timestamp : int
+            The frame's time stamp, ns.
+        payload : bytes
+            PID and data.
+        """
         if frame_category == FrameCategory.DAQ:
             self.packets.put((int(timestamp), bytes(payload)))
 
     def finalize(self):
-        pass
+        """pyxcp's hook at the end of an acquisition: nothing to do (the packets stay queued)."""
 
     def drain(self) -> list[tuple[int, bytes]]:
+        """The DAQ packets received since the last call, oldest first.
+
+        Returns
+        -------
+        list of tuple of (int, bytes)
+            ``(t_ns, PID + data)`` per packet.
+        """
         out = []
         while not self.packets.empty():
             out.append(self.packets.get())
@@ -83,11 +117,29 @@ class DaqPolicy(FrameAcquisitionPolicy):
 
 def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisitionPolicy | None = None,
                 key: Callable[[int, bytes], bytes] | None = None, listener: bool = True, pad: bool = True) -> Master:
-    """A pyxcp ``Master`` on ``bus`` (which it then owns: it sets the bus's filters). ``key`` None: the
-    seed&key library (pyxcp's ``seed_n_key_dll``, loaded in-process); a callable: pyxcp's
-    ``seed_n_key_function`` instead (a test's wrong key). ``listener`` False: no receive thread of
-    pyxcp's; the caller feeds it (:func:`feed_from`). ``pad`` False: commands go with their exact length
-    rather than padded to the DBC's 8 bytes."""
+    """A pyxcp ``Master`` on ``bus``, configured from the DBC's XCP frames.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The bus; the master then owns it (it sets the bus's filters).
+    timeout_s : float
+        How long a command waits for its answer, s.
+    policy : pyxcp.transport.FrameAcquisitionPolicy, optional
+        Where received frames go (e.g. :class:`DaqPolicy`).
+    key : callable of (int, bytes) to bytes, optional
+        None: the seed&key library (pyxcp's ``seed_n_key_dll``, loaded in-process); a callable:
+        pyxcp's ``seed_n_key_function`` instead (a test's wrong key).
+    listener : bool
+        False: no receive thread of pyxcp's; the caller feeds it (:func:`feed_from`).
+    pad : bool
+        False: commands go with their exact length rather than padded to the DBC's 8 bytes.
+
+    Returns
+    -------
+    pyxcp.master.Master
+        The master, not yet connected.
+    """
     master_id, slave_id = frame_ids()
     c = Config()
     c.Transport.layer = "CAN"
@@ -111,7 +163,18 @@ def open_master(bus: can.BusABC, *, timeout_s: float = 1.0, policy: FrameAcquisi
 
 
 def feed_from(master: Master) -> Callable[[can.Message], None]:
-    """A bus listener handing the slave's frames to ``master`` (the threadless form, for the lockstep bus)."""
+    """A bus listener handing the slave's frames to ``master`` (the threadless form, for the lockstep bus).
+
+    Parameters
+    ----------
+    master : pyxcp.master.Master
+        A master opened with ``listener=False`` (:func:`open_master`).
+
+    Returns
+    -------
+    callable of (can.Message) to None
+        The listener to attach to the bus.
+    """
     slave_id = frame_ids()[1]
 
     def on_frame(msg: can.Message) -> None:
@@ -122,7 +185,19 @@ def feed_from(master: Master) -> Callable[[can.Message], None]:
 
 @dataclass
 class XcpClient:
-    """An open XCP session: what ``dieselgov xcp`` and the tests do with the slave."""
+    """An open XCP session: what ``dieselgov xcp`` and the tests do with the slave.
+
+    Parameters
+    ----------
+    master : pyxcp.master.Master
+        The master (:func:`open_master`).
+    policy : DaqPolicy, optional
+        The master's acquisition policy, when DAQ is recorded.
+    sent : int
+        Command frames sent by this client so far.
+    info : dict
+        What CONNECT answered (``max_cto``, ``max_dto``, ``byte_order``).
+    """
 
     master: Master
     policy: DaqPolicy | None = None
@@ -139,6 +214,18 @@ class XcpClient:
             raise XcpError(what, None) from None
 
     def connect(self, *, unlock: str | None = "CALPAG DAQ") -> None:
+        """CONNECT and GET_COMM_MODE_INFO, then unlock the resources ``unlock`` names.
+
+        Parameters
+        ----------
+        unlock : str or None
+            pyxcp's resource names to unlock with seed and key (None: none).
+
+        Raises
+        ------
+        XcpError
+            The slave refused a command or did not answer.
+        """
         self.master.transport.connect()
         r = self._do("CONNECT", self.master.connect)
         self.info = {"max_cto": r.maxCto, "max_dto": r.maxDto, "byte_order": str(r.commModeBasic.byteOrder)}
@@ -147,6 +234,7 @@ class XcpClient:
             self._do("UNLOCK", self.master.cond_unlock, unlock)
 
     def close(self) -> None:
+        """DISCONNECT, then close the master (also when the slave refuses or does not answer)."""
         try:
             self._do("DISCONNECT", self.master.disconnect)
         finally:
@@ -154,19 +242,69 @@ class XcpClient:
 
     @property
     def little_endian(self) -> bool:
+        """Whether the slave is little-endian (CONNECT's byte order; Intel until connected)."""
         return "INTEL" in self.info.get("byte_order", "INTEL").upper()
 
     def read(self, address: int, n: int) -> bytes:
-        """n bytes from ``address`` (SET_MTA, then UPLOADs)."""
+        """Read ``n`` bytes from ``address`` (SET_MTA, then UPLOADs).
+
+        Parameters
+        ----------
+        address : int
+            The slave's address.
+        n : int
+            How many bytes.
+
+        Returns
+        -------
+        bytes
+            What the slave holds there.
+
+        Raises
+        ------
+        XcpError
+            The slave refused (e.g. an address outside its segments) or did not answer.
+        """
         self._do(f"SET_MTA 0x{address:08X}", self.master.setMta, address, 0)
         return bytes(self._do(f"UPLOAD {n} bytes at 0x{address:08X}", self.master.fetch, n))
 
     def write(self, address: int, data: bytes) -> None:
-        """``data`` to ``address``: SET_MTA, then one DOWNLOAD per 6 bytes, each answered."""
+        """Write ``data`` to ``address``: SET_MTA, then one DOWNLOAD per 6 bytes, each answered.
+
+        Parameters
+        ----------
+        address : int
+            The slave's address.
+        data : bytes
+            What to write.
+
+        Raises
+        ------
+        XcpError
+            The slave refused (e.g. ERR_OUT_OF_RANGE, ERR_WRITE_PROTECTED) or did not answer.
+        """
         self._do(f"SET_MTA 0x{address:08X}", self.master.setMta, address, 0)
         for i in range(0, len(data), DOWNLOAD_CHUNK):
             self._do(f"DOWNLOAD at 0x{address + i:08X}", self.master.download, bytes(data[i:i + DOWNLOAD_CHUNK]))
 
     def command(self, name: str, *args):
-        """Any pyxcp Master method by name, errors as :class:`XcpError`."""
+        """Call any pyxcp Master method by name, its errors as :class:`XcpError`.
+
+        Parameters
+        ----------
+        name : str
+            The method (e.g. ``"allocDaq"``).
+        *args
+            Its arguments.
+
+        Returns
+        -------
+        object
+            What the method returns (pyxcp's parsed answer).
+
+        Raises
+        ------
+        XcpError
+            The slave refused or did not answer.
+        """
         return self._do(name, getattr(self.master, name), *args)

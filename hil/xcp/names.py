@@ -28,6 +28,30 @@ FORMAT_SIZES = {"int32_t": 4, "uint32_t": 4, "int64_t": 8, "uint8_t": 1}
 
 @dataclass(frozen=True)
 class Entry:
+    """One calibration object or measurement of the firmware: where it is and how to read it.
+
+    Attributes
+    ----------
+    name : str
+        Its A2L name (e.g. ``cal.pid_kp``, ``meas.x``).
+    address : int
+        Its address in the build.
+    ctype : str
+        Its C type (a key of :data:`FORMATS`).
+    size, count : int
+        Bytes per element, elements.
+    frac : int
+        Fraction bits of its Q format (physical = raw / 2^frac).
+    unit : str
+        Its physical unit ("" for none).
+    raw_min, raw_max : int
+        The raw range (a writable object's: its write range).
+    writable : bool
+        Whether XCP may write it.
+    comment : str
+        What it is.
+    """
+
     name: str
     address: int
     ctype: str
@@ -41,6 +65,18 @@ class Entry:
     comment: str
 
     def code(self, little: bool) -> str:
+        """The :mod:`struct` format of its bytes.
+
+        Parameters
+        ----------
+        little : bool
+            The slave's byte order is little-endian.
+
+        Returns
+        -------
+        str
+            E.g. ``"<1i"``.
+        """
         return ("<" if little else ">") + str(self.count) + FORMATS[self.ctype]
 
     @property
@@ -54,7 +90,13 @@ class Entry:
         return physical_limits(self.raw_min, self.raw_max, self.frac)[1]
 
     def range_text(self) -> str:
-        """``[lower, upper] unit``, each end as the A2L writes it (inclusive)."""
+        """Its physical range as the A2L writes it, both ends inclusive.
+
+        Returns
+        -------
+        str
+            ``[lower, upper] unit``.
+        """
         return f"[{limit_text(self.lower)}, {limit_text(self.upper)}]" + (f" {self.unit}" if self.unit else "")
 
     def _finite(self, values) -> list[float]:
@@ -70,15 +112,61 @@ class Entry:
         return out
 
     def to_raw(self, values) -> list[int]:
-        """Physical values as raw integers (``round(v x 2^frac)``); refuses nan, inf and non-numbers."""
+        """Physical values as raw integers, ``round(v x 2^frac)``.
+
+        Parameters
+        ----------
+        values : iterable of float
+            Physical values.
+
+        Returns
+        -------
+        list of int
+            The raw values (not range-checked: :meth:`pack` checks).
+
+        Raises
+        ------
+        ValueError
+            A value is not a finite number.
+        """
         return [int(round(x * 2.0**self.frac)) for x in self._finite(values)]
 
     def to_physical(self, raws) -> list[float]:
+        """Raw integers as physical values, raw / 2^frac.
+
+        Parameters
+        ----------
+        raws : iterable of int
+            Raw values.
+
+        Returns
+        -------
+        list of float
+            The physical values.
+        """
         return [r / 2.0**self.frac for r in raws]
 
     def pack(self, values, *, little: bool) -> bytes:
-        """Physical values to the bytes the slave stores; refuses a value outside [lower, upper]
-        (inclusive, as :meth:`range_text` shows it), a non-finite one and a wrong count."""
+        """Physical values as the bytes the slave stores.
+
+        Parameters
+        ----------
+        values : iterable of float
+            One physical value per element.
+        little : bool
+            The slave's byte order is little-endian.
+
+        Returns
+        -------
+        bytes
+            The raw values packed.
+
+        Raises
+        ------
+        ValueError
+            A value outside [lower, upper] (inclusive, as :meth:`range_text` shows it), a
+            non-finite one, or a wrong count.
+        """
         values = list(values)
         xs = self._finite(values)
         if len(xs) != self.count:
@@ -96,26 +184,81 @@ class Entry:
         return struct.pack(self.code(little), *raws)
 
     def unpack(self, data: bytes, *, little: bool) -> list[float]:
+        """The slave's bytes as physical values.
+
+        Parameters
+        ----------
+        data : bytes
+            ``size * count`` bytes read from the slave.
+        little : bool
+            The slave's byte order is little-endian.
+
+        Returns
+        -------
+        list of float
+            One physical value per element.
+        """
         return self.to_physical(struct.unpack(self.code(little), data))
 
 
 def physical_limits(raw_min: int, raw_max: int, frac: int) -> tuple[float, float]:
-    """The physical ends of the raw range [raw_min, raw_max] of Q format ``frac``, as doubles
-    inside that range (rounded inward when inexact): the A2L's LOWER_LIMIT and UPPER_LIMIT."""
+    """The physical ends of a raw range: the A2L's LOWER_LIMIT and UPPER_LIMIT.
+
+    Parameters
+    ----------
+    raw_min, raw_max : int
+        The raw range.
+    frac : int
+        Fraction bits of the Q format.
+
+    Returns
+    -------
+    tuple of (float, float)
+        The ends as doubles inside the range (rounded inward when inexact).
+    """
     from codegen.a2l import _frac_float
 
     return _frac_float(int(raw_min), int(frac), +1), _frac_float(int(raw_max), int(frac), -1)
 
 
 def limit_text(x: float) -> str:
-    """A limit as the A2L writes it: the shortest text that reads back as the same double."""
+    """A limit as the A2L writes it.
+
+    Parameters
+    ----------
+    x : float
+        The limit.
+
+    Returns
+    -------
+    str
+        The shortest text that reads back as the same double.
+    """
     from codegen.a2l import _num
 
     return _num(float(x))
 
 
 def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
-    """{symbol: (value, size)} from the ELF's symbol table; refuses a missing one."""
+    """The addresses and sizes of data symbols, from an ELF's symbol table.
+
+    Parameters
+    ----------
+    elf : Path
+        The ELF file (or the host build's shared object).
+    names : iterable of str
+        The symbols wanted.
+
+    Returns
+    -------
+    dict of str to tuple of (int, int)
+        Symbol -> (value, size).
+
+    Raises
+    ------
+    ValueError
+        A symbol is not in the file (the message says to rebuild).
+    """
     from elftools.elf.elffile import ELFFile
 
     want = set(names)
@@ -134,7 +277,21 @@ def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
 
 
 class CalMap:
-    """Every calibration object (working page) and measurement of the firmware built as ``elf``."""
+    """Every calibration object (working page) and measurement of the firmware built as ``elf``.
+
+    Parameters
+    ----------
+    context : dict
+        The generated render context (``dg_context.json``): its ``calibration`` objects,
+        measurements and symbols.
+    elf : Path
+        The build whose symbols give the addresses.
+
+    Raises
+    ------
+    ValueError
+        A symbol is missing, or its size is not the context's (a stale build).
+    """
 
     def __init__(self, context: dict, elf: Path):
         cal = context["calibration"]
@@ -156,14 +313,45 @@ class CalMap:
 
     @classmethod
     def of_build(cls, context_path: Path, elf: Path) -> "CalMap":
+        """The names of a build, from its render context file and its symbols.
+
+        Parameters
+        ----------
+        context_path : Path
+            The generated ``dg_context.json``.
+        elf : Path
+            The build.
+
+        Returns
+        -------
+        CalMap
+            Its calibration objects and measurements.
+        """
         return cls(json.loads(Path(context_path).read_text()), elf)
 
     @classmethod
     def of_a2l(cls, path: Path) -> "CalMap":
-        """The names as the A2L gives them (pya2ldb): CHARACTERISTICs with their addresses, datatypes,
-        RAT_FUNC conversions and limits (a writable one's limits are its write range), and the
-        MEASUREMENTs (the status word's bit views left out). Raises ValueError on an A2L pya2ldb
-        does not read cleanly."""
+        """The names as an A2L gives them (pya2ldb).
+
+        CHARACTERISTICs with their addresses, datatypes, RAT_FUNC conversions and limits (a
+        writable one's limits are its write range), and the MEASUREMENTs (the status word's bit
+        views left out).
+
+        Parameters
+        ----------
+        path : Path
+            The A2L file.
+
+        Returns
+        -------
+        CalMap
+            Its calibration objects and measurements.
+
+        Raises
+        ------
+        ValueError
+            pya2ldb does not read the A2L cleanly.
+        """
         from codegen.a2l import A2lError
         from codegen.a2l_check import _captured, _import_pya2l, fd_captured
 

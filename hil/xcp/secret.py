@@ -56,7 +56,13 @@ def _parse(text: str, where: str) -> bytes:
 
 
 def secret_source() -> str:
-    """Where the secret comes from, for messages (never the secret itself)."""
+    """Where the secret comes from, for messages (never the secret itself).
+
+    Returns
+    -------
+    str
+        ``DIESELGOV_XCP_SECRET=<file>`` or the development default's path.
+    """
     named = os.environ.get(ENV)
     return f"{ENV}={named}" if named else f"the development default {DEV_SECRET.relative_to(ROOT)}"
 
@@ -87,14 +93,35 @@ def _load() -> bytes:
 
 
 def secret_words() -> tuple[int, int, int, int]:
-    """The secret as four 32-bit words, big-endian (as dg_xcp_key.c takes them)."""
+    """The secret as four 32-bit words, big-endian (as dg_xcp_key.c takes them).
+
+    Returns
+    -------
+    tuple of (int, int, int, int)
+        The words.
+
+    Raises
+    ------
+    SecretError
+        The file DIESELGOV_XCP_SECRET names is missing, or the secret is malformed.
+    """
     raw = _load()
     return tuple(int.from_bytes(raw[i:i + 4], "big") for i in range(0, SECRET_BYTES, 4))  # type: ignore[return-value]
 
 
 def header() -> Path:
-    """Write ``build/xcp/dg_xcp_secret.h`` when its content changes; returns its path. Raises
-    :class:`SecretError` for a malformed secret."""
+    """Write ``build/xcp/dg_xcp_secret.h`` when its content changes.
+
+    Returns
+    -------
+    Path
+        The header.
+
+    Raises
+    ------
+    SecretError
+        The secret is malformed.
+    """
     words = secret_words()
     text = ("/* The XCP device secret (hil/xcp/secret.py wrote it; build/ is never committed). Included by\n"
             " * firmware/src/dg_xcp_key.c only: the firmware and the seed&key library are built with it. */\n"
@@ -111,7 +138,13 @@ def header() -> Path:
 
 
 def include_dir() -> Path:
-    """The folder holding the header (written first): for ``-I``."""
+    """The folder holding the header (written first): for ``-I``.
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
     return header().parent
 
 

@@ -51,10 +51,16 @@ def _digest(cc: str, header: Path) -> str:
 
 
 def library() -> Path:
-    """The seed&key library for the secret in force, built if needed: ``build/xcp/libdg_seednkey.so``
-    (the name a CANape or pyxcp configuration points to) is a copy of the build returned here,
-    ``libdg_seednkey-<digest>.so``, whose name changes with its inputs (a process that loaded one
-    library keeps it: the dynamic loader caches by name).
+    """The seed&key library for the secret in force, built if needed.
+
+    ``build/xcp/libdg_seednkey.so`` (the name a CANape or pyxcp configuration points to) is a copy
+    of the build returned here, ``libdg_seednkey-<digest>.so``, whose name changes with its inputs
+    (a process that loaded one library keeps it: the dynamic loader caches by name).
+
+    Returns
+    -------
+    Path
+        ``libdg_seednkey-<digest>.so``.
 
     Raises
     ------
@@ -101,8 +107,19 @@ def _lib() -> ctypes.CDLL:
 
 
 def key_for(resource: int, seed: bytes) -> bytes:
-    """The key that unlocks ``resource`` (1 CAL_PAG, 4 DAQ) for ``seed`` (4 bytes, as GET_SEED gave it),
-    from the seed&key library.
+    """The key that unlocks ``resource`` for ``seed``, from the seed&key library.
+
+    Parameters
+    ----------
+    resource : int
+        The XCP resource (1 CAL_PAG, 4 DAQ).
+    seed : bytes
+        The seed (4 bytes, as GET_SEED gave it).
+
+    Returns
+    -------
+    bytes
+        The key for UNLOCK.
 
     Raises
     ------

@@ -29,7 +29,17 @@ STEPS = "meas.steps"
 
 @dataclass
 class Write:
-    """At ``t_s`` write ``values`` (physical) to the calibration object ``name``."""
+    """At ``t_s`` write ``values`` (physical) to the calibration object ``name``.
+
+    Parameters
+    ----------
+    t_s : float
+        When, s of simulated time.
+    name : str
+        The calibration object (its A2L name).
+    values : list of float
+        Its physical values, one per element.
+    """
 
     t_s: float
     name: str
@@ -38,7 +48,15 @@ class Write:
 
 @dataclass
 class Read:
-    """At ``t_s`` read the object ``name``; the values land in :attr:`XcpSession.reads`."""
+    """At ``t_s`` read the object ``name``; the values land in :attr:`XcpSession.reads`.
+
+    Parameters
+    ----------
+    t_s : float
+        When, s of simulated time.
+    name : str
+        The calibration object or measurement (its A2L name).
+    """
 
     t_s: float
     name: str
@@ -46,15 +64,46 @@ class Read:
 
 @dataclass
 class DaqLayout:
+    """How the DAQ list is laid out on the slave.
+
+    Parameters
+    ----------
+    entries : list of str
+        The recorded names, in the order of the record.
+    odts : list of list of str
+        The names of each ODT (:func:`pack_odts`).
+    first_pid : int
+        The PID of the first ODT (START_STOP_DAQ_LIST's answer).
+    """
+
     entries: list[str]
     odts: list[list[str]]
     first_pid: int = 0
 
 
 def pack_odts(names: list[str], calmap: CalMap) -> list[list[str]]:
-    """The entries in ODTs of at most 7 bytes, each into the first ODT with room for it (first fit:
-    a small entry fills a gap a 4-byte one left). On CAN a DTO carries one 4-byte value and up to
-    3 bytes beside it."""
+    """The entries in ODTs of at most 7 bytes, each into the first ODT with room for it.
+
+    First fit: a small entry fills a gap a 4-byte one left. On CAN a DTO carries one 4-byte value
+    and up to 3 bytes beside it.
+
+    Parameters
+    ----------
+    names : list of str
+        The measurements to record.
+    calmap : CalMap
+        Their sizes.
+
+    Returns
+    -------
+    list of list of str
+        The names of each ODT.
+
+    Raises
+    ------
+    ValueError
+        An entry is larger than an ODT holds.
+    """
     odts: list[list[str]] = []
     room: list[int] = []
     for n in names:
@@ -73,7 +122,31 @@ def pack_odts(names: list[str], calmap: CalMap) -> list[list[str]]:
 
 @dataclass
 class XcpSession:
-    """pyxcp on a SIL run's bus. ``daq``: measurement names to record at every control step."""
+    """pyxcp on a SIL run's bus: timed reads and writes, DAQ at every control step.
+
+    Parameters
+    ----------
+    calmap : CalMap
+        The names (addresses, formats, ranges).
+    actions : list of Write or Read
+        What to do when.
+    daq : list of str
+        Measurement names to record at every control step.
+    unlock : str or None
+        The resources to unlock at CONNECT (None: none).
+    start_s : float
+        When to connect, s of simulated time.
+    client : XcpClient, optional
+        Set by :meth:`attach`.
+    reads, writes : list of tuple of (float, str, list of float)
+        The reads and writes done: (t_s, name, values).
+    errors : list of str
+        What the slave refused.
+    layout : DaqLayout, optional
+        Set when DAQ starts.
+    stop_s : float, optional
+        When to stop DAQ and disconnect (the run's end).
+    """
 
     calmap: CalMap
     actions: list[Write | Read] = field(default_factory=list)
@@ -91,7 +164,21 @@ class XcpSession:
     _packets: list = field(default_factory=list)
 
     def attach(self, interface: str, channel: str) -> list[tuple[float, Callable[[], None]]]:
-        """run_sil's ``attach``: open a bus on the run's channel and a master on it."""
+        """run_sil's ``attach``: open a bus on the run's channel and a master on it.
+
+        Parameters
+        ----------
+        interface : str
+            The run's python-can interface.
+        channel : str
+            The run's channel.
+
+        Returns
+        -------
+        list of tuple of (float, callable)
+            The actions to run at their simulated times: connect (and start DAQ), every read and
+            write, and the stop.
+        """
         self._bus = open_bus(interface, channel)
         threadless = interface == LOCKSTEP_INTERFACE
         policy = DaqPolicy()
@@ -152,7 +239,18 @@ class XcpSession:
             self.errors.append(str(exc))
 
     def write_daq_mdf(self, path) -> None:
-        """The DAQ record as MDF4 (hil.mdf): one channel per entry with its unit and comment."""
+        """Write the DAQ record as MDF4 (hil.mdf): one channel per entry with its unit and comment.
+
+        Parameters
+        ----------
+        path : str or Path
+            The ``*.mf4`` file.
+
+        Raises
+        ------
+        ValueError, OSError
+            As :func:`hil.mdf.write_trace_mdf`.
+        """
         from hil.mdf import write_trace_mdf
 
         s = self.samples()
@@ -172,8 +270,14 @@ class XcpSession:
 
     # ---------------------------------------------------------------------- DAQ --
     def samples(self) -> dict[str, np.ndarray]:
-        """The DAQ record: ``t_s`` (the packets' bus time) and one physical array per entry, one row
-        per control step whose ODTs all arrived; ``lost`` counts the steps missing between them."""
+        """The DAQ record, one row per control step whose ODTs all arrived.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``t_s`` (the packets' bus time) and one physical array per entry; ``lost`` counts the
+            steps missing between them. Empty when no DAQ ran.
+        """
         if self.layout is None:
             return {}
         little = self.client.little_endian

@@ -2,9 +2,14 @@
 identify → ``build/design/design.json`` (only when it is missing or older than what it is made
 from: the engine and design files and the Python of plant/ and controllers/, as the Makefile's
 rule), generate → ``build/generated/``, build → the host module (``build/ecu/release``). No
-library call regenerates anything behind a test's back (issue 12: one writer per artifact). It
-runs when the first test module outside ``tests/plant`` is collected (some load the firmware at
-import); the session fixture :func:`pipeline` returns the paths it made.
+library call regenerates anything behind a test's back (issue 12: one writer per artifact).
+
+It is the session fixture :func:`pipeline` (the paths it made), never a side effect of collecting:
+``pytest --collect-only`` builds nothing, and no test module loads the firmware at import (a module
+that wants the build as globals sets them in a module fixture that requests ``pipeline``). A
+session whose tests include one outside :data:`NO_PIPELINE` runs it before its first test
+(:func:`_pipeline_for_the_session`), so that a test calling the bench (which loads the build)
+finds it made; ``pytest tests/plant`` runs none of it.
 
 No test depends on another's state (``make test`` runs them in random order, pytest-randomly):
 every module starts and ends on the firmware's released calibration (:func:`released_calibration`).
@@ -21,7 +26,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # what the design file is made from (the Makefile's rule for it lists the same)
 DESIGN_INPUTS = ("plant/engine.toml", "controllers/design.toml", "controllers/pid_gains.toml", "plant/*.py", "controllers/*.py")
-NO_PIPELINE = ("plant",)  # test folders that need none of it
+# test folders that need none of it (nor do the tests in tests/ itself: the support code's, the docstrings')
+NO_PIPELINE = ("plant", "hil/canbus")
 
 
 def design_is_current(design: Path) -> bool:
@@ -55,18 +61,31 @@ def run_pipeline() -> dict[str, Path]:
     return dict(_made)
 
 
-def pytest_collect_file(file_path: Path, parent):
-    # before the first test module that needs it is imported: some load the firmware at import
-    if file_path.suffix == ".py" and file_path.name.startswith("test_"):
-        rel = file_path.resolve().relative_to(ROOT / "tests")
-        if rel.parts[0] not in NO_PIPELINE:
-            run_pipeline()
+def needs_pipeline(path: Path) -> bool:
+    """Whether the test file ``path`` is in a folder whose tests need the pipeline's artifacts."""
+    rel = Path(path).resolve().relative_to(ROOT / "tests")
+    folder = rel.parent.as_posix()
+    return folder != "." and not any(folder == f or folder.startswith(f + "/") for f in NO_PIPELINE)
 
 
 @pytest.fixture(scope="session")
 def pipeline() -> dict[str, Path]:
-    """The pipeline's artifacts (run before collection for every test outside tests/plant)."""
+    """The pipeline's artifacts: identify (if needed), generate and build, once a session.
+
+    Returns
+    -------
+    dict of str to Path
+        ``design`` (the design file), ``generated`` (the generated folder) and ``module`` (the
+        folder of the host build's module).
+    """
     return run_pipeline()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _pipeline_for_the_session(request):
+    """The pipeline before the first test, when a test of the session is outside NO_PIPELINE."""
+    if any(needs_pipeline(item.path) for item in request.session.items):
+        request.getfixturevalue("pipeline")
 
 
 def _reset_calibration() -> None:

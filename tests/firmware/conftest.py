@@ -5,8 +5,8 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def firmware():
-    """(ffi, lib) of the release build (hil.host.build builds it when a source changed)."""
+def firmware(pipeline):
+    """(ffi, lib) of the release build (the session's pipeline built it)."""
     from hil.host.build import load
 
     mod = load("release")
@@ -14,7 +14,7 @@ def firmware():
 
 
 @pytest.fixture(scope="module")
-def design():
+def design(pipeline):
     """The design the generated tables came from (the session's pipeline, tests/conftest.py)."""
     from controllers.design_file import load_design
     from hil.host.build import DESIGN

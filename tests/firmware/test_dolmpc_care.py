@@ -31,11 +31,21 @@ from plant.params import load_engine_params
 from plant.scenarios import SCENARIO_NAMES, scenario
 from tests.support.replay import replay_errors
 
-LIB = load("release").lib
-FB, FC, FT, FX, FD, FU = LIB.DG_F_B, LIB.DG_F_C, LIB.DG_F_T, LIB.DG_F_X, LIB.DG_F_D, LIB.DG_F_U
-P, M = LIB.DG_P, LIB.DG_M
-W_DESIGN = int(LIB.dg_cal.gu2_q20)  # (gamma_u / gamma_y)^2 in Q20
+# the release build's formats and sizes, set by _formats from the session's pipeline (not at import:
+# collecting the tests builds nothing)
+LIB = None
+FB = FC = FT = FX = FD = FU = P = M = W_DESIGN = 0
 I32_MAX = 2**31 - 1
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _formats(pipeline):
+    """The release build's formats, horizons and design weight as this module's globals."""
+    global LIB, FB, FC, FT, FX, FD, FU, P, M, W_DESIGN
+    LIB = load("release").lib
+    FB, FC, FT, FX, FD, FU = LIB.DG_F_B, LIB.DG_F_C, LIB.DG_F_T, LIB.DG_F_X, LIB.DG_F_D, LIB.DG_F_U
+    P, M = LIB.DG_P, LIB.DG_M
+    W_DESIGN = int(LIB.dg_cal.gu2_q20)  # (gamma_u / gamma_y)^2 in Q20
 
 HARNESS = r"""
 #include "dg_gov.c"
@@ -156,13 +166,14 @@ def _draw(rng, wide: bool):
 
 
 # --------------------------------------------------------------------------- the move --
-@pytest.mark.parametrize("w", [W_DESIGN, 1 << 20, 1 << 10, 1, I32_MAX])
+@pytest.mark.parametrize("w", [pytest.param(None, id="design"), 1 << 20, 1 << 10, 1, I32_MAX])
 @pytest.mark.parametrize("delay", [0, 1])
 def test_the_move_solves_the_normal_equations_over_the_formats_range(harness, delay, w):
     """Within the tolerance its formats allow, in the design's envelope (every other draw) and everywhere
     the formats hold a model with 0 < a <= 1 and an unsaturated E_p, for weights from 2^-20 to 2^11 (the
     old int64 law overflowed outside the design envelope: hundreds of mg off there). The errors seen are
     below a fifth of the tolerance."""
+    w = W_DESIGN if w is None else w  # the design's weight (None: known once the build is loaded)
     move = harness(delay, w)
     rng = np.random.default_rng(1000 * delay + w % 997)
     checked = worst = 0.0

@@ -21,10 +21,20 @@ from plant.scenarios import SCENARIO_NAMES, scenario
 from tests.support.c_helpers import load_test_only
 
 P = load_engine_params()
-MOD = load("release")
-ffi, lib = MOD.ffi, MOD.lib
-TEST_ONLY = load_test_only().lib  # dg_mul_q, dg_div_q, dg_sdiv_sat, dg_fhan_q: not in the firmware
-FX, FU, FD, FT, FV, FR = lib.DG_F_X, lib.DG_F_U, lib.DG_F_D, lib.DG_F_T, lib.DG_F_V, lib.DG_F_R0
+# the release build and the test-only helpers, set by _firmware from the session's pipeline (not at
+# import: collecting the tests builds nothing)
+MOD = ffi = lib = TEST_ONLY = None
+FX = FU = FD = FT = FV = FR = 0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _firmware(pipeline):
+    """The release build, its formats and the test-only helpers as this module's globals."""
+    global MOD, ffi, lib, TEST_ONLY, FX, FU, FD, FT, FV, FR
+    MOD = load("release")
+    ffi, lib = MOD.ffi, MOD.lib
+    TEST_ONLY = load_test_only().lib  # dg_mul_q, dg_div_q, dg_sdiv_sat, dg_fhan_q: not in the firmware
+    FX, FU, FD, FT, FV, FR = lib.DG_F_X, lib.DG_F_U, lib.DG_F_D, lib.DG_F_T, lib.DG_F_V, lib.DG_F_R0
 
 
 # ------------------------------------------------------------------------ fixed point --

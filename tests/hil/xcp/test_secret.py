@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def test_the_secret_is_in_no_file_of_the_repository(firmware):
+def test_the_secret_is_in_no_file_of_the_repository(pipeline):
     """The secret the firmware is built with (its keys are XTEA under it:
     test_xcp_protect.py::test_the_firmwares_key_is_xtea_under_the_build_secret) appears in no file git
     tracks, in any spelling: hex digits, words, bytes; the master's key module holds none."""

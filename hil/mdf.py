@@ -36,14 +36,50 @@ _SUFFIX = ".mf4"
 
 
 def linear(a: float, b: float = 0.0) -> dict:
-    """A linear conversion, physical = ``a`` * raw + ``b`` (e.g. a Q15 value: ``linear(2**-15)``)."""
+    """A linear conversion, physical = ``a`` * raw + ``b`` (e.g. a Q15 value: ``linear(2**-15)``).
+
+    Parameters
+    ----------
+    a : float
+        The factor; finite and non-zero.
+    b : float
+        The offset; finite.
+
+    Returns
+    -------
+    dict
+        asammdf's conversion dictionary, for ``conversions`` of :func:`write_trace_mdf`.
+
+    Raises
+    ------
+    ValueError
+        ``a`` is zero or not finite, or ``b`` is not finite.
+    """
     if not (np.isfinite(a) and np.isfinite(b)) or a == 0.0:
         raise ValueError(f"linear conversion a = {a}, b = {b}: a must be finite and non-zero, b finite")
     return {"a": float(a), "b": float(b)}
 
 
 def value_to_text(names: Mapping[int, str], default: str = "") -> dict:
-    """A value-to-text conversion: integer raw value -> name (``default`` for any other value)."""
+    """A value-to-text conversion: integer raw value -> name (``default`` for any other value).
+
+    Parameters
+    ----------
+    names : mapping of int to str
+        The named raw values (at least one).
+    default : str
+        The text of any other value.
+
+    Returns
+    -------
+    dict
+        asammdf's conversion dictionary, for ``conversions`` of :func:`write_trace_mdf`.
+
+    Raises
+    ------
+    ValueError
+        ``names`` is empty.
+    """
     if not names:
         raise ValueError("a value-to-text conversion needs at least one value")
     conv: dict = {}
@@ -77,7 +113,20 @@ class Measured:
 
 
 def check_target(path: Path) -> None:
-    """Refuse a path that is not ``*.mf4`` in an existing folder (ValueError, OSError)."""
+    """Refuse a path that is not ``*.mf4`` in an existing folder.
+
+    Parameters
+    ----------
+    path : Path
+        The MDF4 file to be written.
+
+    Raises
+    ------
+    ValueError
+        The suffix is not ``.mf4``.
+    OSError
+        Its folder is missing (FileNotFoundError) or not a folder (NotADirectoryError).
+    """
     if path.suffix.lower() != _SUFFIX:
         raise ValueError(f"MDF4 file {path}: suffix {path.suffix!r} is not {_SUFFIX}")
     folder = path.parent
@@ -137,8 +186,31 @@ def write_trace_mdf(path: str | Path, columns: Mapping[str, np.ndarray], *, time
     """
     path = Path(path)
     check_target(path)
-    comments, conversions = dict(comments or {}), dict(conversions or {})
-    t = np.asarray(time_s, dtype=np.float64)
+    signals = _signals(path, columns, np.asarray(time_s, dtype=np.float64), units, dict(comments or {}),
+                       dict(conversions or {}))
+    mdf = MDF(version=MDF_VERSION)
+    try:
+        mdf.header.start_time = start_time if start_time is not None else SIMULATED_START
+        mdf.header.comment = comment
+        mdf.append(signals, comment=comment, common_timebase=True)
+        mdf.groups[0].channels[0].comment = time_comment  # the master channel ("time", s)
+
+        def save(tmp: str) -> None:
+            with open(tmp, "wb") as f:  # a file object: asammdf would change a path's suffix to .mf4
+                mdf.save(f, overwrite=True, compression=2)
+
+        try:
+            return write_atomic(path, save)
+        except OSError as exc:
+            raise type(exc)(exc.errno, f"cannot write the MDF4 file: {exc.strerror}", str(path)) from exc
+    finally:
+        mdf.close()
+
+
+def _signals(path: Path, columns: Mapping[str, np.ndarray], t: np.ndarray, units: Mapping[str, str],
+             comments: Mapping[str, str], conversions: Mapping[str, dict]) -> list[Signal]:
+    """The columns as asammdf signals on the time base ``t``, every argument of
+    :func:`write_trace_mdf` checked first (ValueError naming the file and what is wrong)."""
     if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
         raise ValueError(f"MDF4 file {path}: time_s must be 1-D, finite and non-decreasing")
     if not columns:
@@ -162,27 +234,22 @@ def write_trace_mdf(path: str | Path, columns: Mapping[str, np.ndarray], *, time
         signals.append(Signal(a.astype(np.uint8) if a.dtype.kind == "b" else a, t, name=name,
                               unit=str(units[name]), comment=str(comments.get(name, "")),
                               conversion=dict(conv) if conv else None))  # a copy: asammdf adds keys
-    mdf = MDF(version=MDF_VERSION)
-    try:
-        mdf.header.start_time = start_time if start_time is not None else SIMULATED_START
-        mdf.header.comment = comment
-        mdf.append(signals, comment=comment, common_timebase=True)
-        mdf.groups[0].channels[0].comment = time_comment  # the master channel ("time", s)
-
-        def save(tmp: str) -> None:
-            with open(tmp, "wb") as f:  # a file object: asammdf would change a path's suffix to .mf4
-                mdf.save(f, overwrite=True, compression=2)
-
-        try:
-            return write_atomic(path, save)
-        except OSError as exc:
-            raise type(exc)(exc.errno, f"cannot write the MDF4 file: {exc.strerror}", str(path)) from exc
-    finally:
-        mdf.close()
+    return signals
 
 
 def measured(sig: Signal) -> Measured:
-    """An asammdf signal (read raw) as :class:`Measured`."""
+    """An asammdf signal (read raw) as :class:`Measured`.
+
+    Parameters
+    ----------
+    sig : asammdf.Signal
+        A signal read with ``raw=True``.
+
+    Returns
+    -------
+    Measured
+        Its physical and raw values, time stamps, unit and comment.
+    """
     phys = sig.physical()
     values = phys.samples
     if values.dtype.kind == "S":  # value-to-text
@@ -192,6 +259,16 @@ def measured(sig: Signal) -> Measured:
 
 def read_trace_mdf(path: str | Path) -> dict[str, Measured]:
     """Every channel of an MDF4 file but the time channels, by name (see :class:`Measured`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The MDF4 file.
+
+    Returns
+    -------
+    dict of str to Measured
+        Channel name -> its values, raw values, time stamps, unit and comment.
 
     Raises
     ------

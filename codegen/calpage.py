@@ -56,11 +56,9 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from .calrows import CLASS_OVERSPEED_FACTOR, CRANK_ROWS, GOVERNOR_REJECTION_FACTOR, ROWS  # noqa: F401
+
 GUARD = 2**30  # |raw| below this keeps one guard bit in int32
-# IACS UR M3 (the class of the generator-set type tests, hil/typetest/classes.toml): the overspeed
-# trip keeps the speed at or below 1.15 x rated; the governor keeps a full load rejection within +10 %
-CLASS_OVERSPEED_FACTOR = 1.15
-GOVERNOR_REJECTION_FACTOR = 1.10
 GAIN_FLOOR = 2  # the gains' floors: the released gain / GAIN_FLOOR (rounded up)
 # the fuel limits' floors, measured (SIL, tests/firmware/test_calsafe_sil.py): with every gain at its
 # floor the governors still carry the generator set's rated load and every propulsion scenario with
@@ -93,53 +91,9 @@ TABLE_FIELDS = (
     ("k_sum_min", "int64_t", 1, "K", "mg per r/min", "ro",
      "the smallest sum of the gain row a write or commit may leave (half the released row's)"),
 )
-CRANK_FIELDS = tuple((f, "uint32_t", 1, None, u, "ro", c) for f, u, c in (
-    ("teeth", "", "teeth of the full wheel"), ("missing", "", "missing teeth at the gap"),
-    ("first_tooth_deg10", "0.1 deg", "angle of tooth 0"), ("cam_tooth", "", "last tooth before the cam edge"),
-    ("ctrl_phase_deg10", "0.1 deg", "phase of the control points"),
-    ("ctrl_interval_deg10", "0.1 deg", "control interval"),
-    ("min_period_us", "us", "shortest plausible tooth period"), ("max_period_us", "us", "longest plausible tooth period")))
-CAL_FIELDS = (
-    ("lambda", "int32_t", 1, "LAM", "1/s", "pos", "observer lambda"),
-    ("r0", "int32_t", 1, "R0", "r/min/s^2", "pos", "observer fhan gain r0"),
-    ("r0_v", "int32_t", 1, "V", "r/min/s^2", "derived", "r0 in the format of fhan's result"),
-    ("c", "int32_t", 1, "CD", "1", "pos", "observer fhan damping c"),
-    ("k_h", "int32_t", 1, "CD", "1", "k_h", "observer filter factor k_h (h0 = k_h h)"),
-    ("inv_k_h", "int32_t", 1, "IKH", "1", "derived", "1 / k_h"),
-    ("pid_kp", "int32_t", 1, "KP", "mg per r/min", "kp", "PID proportional gain Kp (at least half the release's)"),
-    ("pid_ki", "int32_t", 1, "KI", "mg per r/min s", "ki", "PID integral gain Kp / Ti (at least half the release's)"),
-    ("u_max", "int32_t", 1, "U", "mg", "u_max", "largest fuel command (at least 1.05 x the rated fuel)"),
-    ("smoke_pa", "int32_t", 1, "SMP", "mg per Pa", "smoke",
-     "smoke limit: fuel per Pa of boost (at most the release's, at least 0.9 x it)"),
-    ("closed_loop_x", "int32_t", 1, "X", "r/min", "speed", "closed loop from this speed"),
-    ("cranking_u", "int32_t", 1, "U", "mg", "fuel", "open-loop cranking fuel"),
-    ("overspeed_x", "int32_t", 1, "X", "r/min", "overspeed",
-     "overspeed limit: the fuel cut holds the speed at or below it (the class limit at most)"),
-    ("resume_x", "int32_t", 1, "X", "r/min", "resume",
-     "fuel back below this speed (below overspeed_x: a write or commit that breaks it is refused)"),
-    ("trip_rpm_per_mg", "int32_t", 1, 20, "r/min per mg", "ro",
-     "the overspeed trip's margin: one firing's speed rise per mg of the fuel already commanded"),
-    ("trip_period_us", "uint32_t", 1, None, "us", "derived",
-     "the tooth period of overspeed_x: with no fuel pending, an accepted tooth shorter than this trips the cut"),
-    ("trip_us_per_mg", "int32_t", 1, 20, "us per mg", "derived",
-     "the trip's tooth period grows by this per mg of the fuel already commanded (trip_rpm_per_mg below overspeed_x)"),
-    ("trip_margin_x", "int32_t", 1, "X", "r/min", "derived",
-     "one firing's speed rise at u_max: after a cut the fuel comes back only this far below overspeed_x (and below resume_x)"),
-    ("stall_us", "uint32_t", 1, None, "us", "ro", "no tooth this long: stalled"),
-    ("h_max_us", "uint32_t", 1, None, "us", "ro", "longest step the closed loop accepts"),
-    ("dead_us", "uint32_t", 1, None, "us", "ro", "injector opening delay"),
-    ("us_per_mg", "int32_t", 1, "INJ", "us per mg", "ro", "injector flow"),
-    ("pulse_max_us", "uint32_t", 1, None, "us", "ro", "longest injector pulse"),
-    ("soi_deg10", "int32_t", 1, None, "0.1 deg", "ro", "start of injection after TDC"),
-    ("firing_order", "uint8_t", 6, None, "", "ro", "firing order"),
-    ("delay", "uint8_t", 1, None, "steps", "ro", "input delay of the models"),
-    ("eta", "int32_t", 1, "ETA", "1", "unit", "observer feedback gain eta"),
-    ("gu2_q20", "int32_t", 1, 20, "1", "pos", "DOLMPC weight (gamma_u / gamma_y)^2"),
-    ("ref_timeout_us", "uint32_t", 1, None, "us", "ro", "SpeedReference timeout"),
-    ("default_ref_x", "int32_t", 1, "X", "r/min", "speed_pos", "reference before any SpeedReference"),
-    ("droop_k", "int32_t", 1, "DROOP", "r/min per mg", "nonneg", "speed droop (0: isochronous)"),
-    ("cam_wait_steps", "uint32_t", 1, None, "steps", "ro", "control points without the phase before the fault"),
-)
+# dg_cal and its crank structure: the rows of codegen/calrows.py, one per value
+CRANK_FIELDS = tuple((r.name, r.ctype, r.count, r.fmt, r.unit, r.rule, r.comment) for r in CRANK_ROWS)
+CAL_FIELDS = tuple((r.name, r.ctype, r.count, r.fmt, r.unit, r.rule, r.comment) for r in ROWS)
 SCHED_FIELDS = (
     ("speed_x", "int32_t", 1, "X", "r/min", "ro", "reference speed of this gain set"),
     ("kp", "int32_t", 1, "KP", "mg per r/min", "ro", "PID-GS Kp"),

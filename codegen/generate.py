@@ -19,7 +19,11 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
 from controllers.design import ENGINE_KEYS, Design, step_time_s
 
-from .calpage import CLASS_OVERSPEED_FACTOR, GOVERNOR_REJECTION_FACTOR, k_sum_min
+from . import calrows
+from .calpage import k_sum_min
+from .calrows import (CAM_WAIT_CYCLES, CLASS_OVERSPEED_FACTOR, DROOP_SHIFT, GOVERNOR_REJECTION_FACTOR,  # noqa: F401
+                      REF_TIMEOUT_CYCLES, ctrl_interval10, ctrl_phase10, inv_k_h, requant_int, trip_margin_x,
+                      trip_period_us, trip_rpm_per_mg, trip_us_per_mg)
 from .fixedpoint import FormatError, QFormat, choose, quantisation_error
 
 TEMPLATES = Path(__file__).with_name("templates")
@@ -27,44 +31,29 @@ OUTPUTS = ("dg_formats.h", "dg_tables.h", "dg_tables.c")
 PREFIX = "dg_"
 ENVELOPE_SPEED = 1.2  # speed 0 .. 1.2 x rated
 TOLERANCE_SHARE = 0.05  # the quantised law may use 5 % of the 0.1 % u_max equivalence tolerance
-# SpeedReference older than 3 of its cycle times (GenMsgCycleTime in the DBC) is timed out: one or
-# two lost frames in a row pass unreported, a third means the telegraph link is gone
-REF_TIMEOUT_CYCLES = 3
-# no cam edge at the right tooth for 2 engine cycles' worth of control points after crank sync:
-# DG_FAULT_CAM and a stop (a healthy cam shows within one cycle; the second is the margin)
-CAM_WAIT_CYCLES = 2
 DBC_PATH = Path(__file__).resolve().parent.parent / "hil" / "engine.dbc"  # the frames' one definition
+_requant_int = requant_int  # the name it had here
 
 
 class GenerationError(ValueError):
     """The design cannot be generated as fixed-point C (a value named in the message)."""
 
 
-DROOP_SHIFT = 24  # the droop gain's scale: offset (Q DG_F_X) = u (Q DG_F_U) x droop_k >> DG_DROOP_SHIFT
-
-
 def droop_k(p, eng, f_x: int, f_u: int) -> int:
-    """The speed droop as a gain on the fuel command: droop_pct % of rated speed per rated fuel, in
-    Q(f_x - f_u + DROOP_SHIFT) r/min per mg (0: isochronous). Raises GenerationError when it does
-    not fit int32 (a droop that large on so little fuel is not a governor)."""
-    k = p.droop_pct / 100.0 * float(eng["rated_speed_rpm"]) / float(eng["rated_fuel_mg"])
-    scale = f_x - f_u + DROOP_SHIFT
-    q = int(round(k * 2.0 ** scale))
-    if not 0 <= q < 2**31:
-        raise GenerationError(f"reference.droop_pct = {p.droop_pct:g}: {k:g} r/min per mg of fuel does not fit the "
-                              f"firmware's droop gain (int32 at scale 2^{scale})")
-    return q
+    """The speed droop as a gain on the fuel command (the row ``droop_k`` of :mod:`codegen.calrows`):
+    droop_pct % of rated speed per rated fuel, in Q(f_x - f_u + DROOP_SHIFT) r/min per mg (0:
+    isochronous).
 
-
-def ctrl_interval10(p) -> int:
-    """The control interval (``timing.control_interval_deg``) in tenths of a degree."""
-    return int(round(p.control_interval_deg * 10))
-
-
-def ctrl_phase10(p) -> int:
-    """The decoder's control-point phase in tenths of a degree: ``timing.control_phase_deg``
-    before the TDCs at k x interval (60 deg before TDC: 600 with the 120 deg interval)."""
-    return (ctrl_interval10(p) - int(round(p.control_phase_deg * 10))) % ctrl_interval10(p)
+    Raises
+    ------
+    GenerationError
+        When it does not fit int32 (a droop that large on so little fuel is not a governor).
+    """
+    fmts = {"X": QFormat("X", f_x, 0.0), "U": QFormat("U", f_u, 0.0)}
+    try:
+        return calrows._droop_raw(calrows.Sources(p=p, eng=eng, formats=fmts), {})
+    except FormatError as exc:
+        raise GenerationError(str(exc)) from None
 
 
 def _signal_formats(design: Design) -> dict[str, QFormat]:
@@ -73,7 +62,7 @@ def _signal_formats(design: Design) -> dict[str, QFormat]:
     x_env = ENVELOPE_SPEED * rated
     u_max = p.u_max_mg
     d_max = 2.0 * max(abs(m.b) * x_env + abs(m.c) * u_max for m in design.linear)
-    h_max = step_time_s(0.5 * p.closed_loop_rpm, p.control_interval_deg)  # the longest step the closed loop takes (s)
+    h_max = calrows.h_max_s(p)  # the longest step the closed loop takes (s)
     kh = max(p.observer_linear.k_h, p.observer_nonlinear.k_h)
     return {
         "X": choose("speed (x, reference, z1, e1, dx)", 2.0 * x_env, unit="r/min"),
@@ -82,63 +71,6 @@ def _signal_formats(design: Design) -> dict[str, QFormat]:
         "V": choose("observer law v", p.observer_linear.r0 + p.observer_linear.lambda_ * d_max, unit="r/min/s^2"),
         "T": choose("time (h, h0)", kh * h_max, unit="s"),
     }
-
-
-def _requant_int(q: int, frac: int, fmt: QFormat) -> int:
-    """A quantised value moved to ``fmt`` as the firmware's dg_requant would (rounding to nearest,
-    ties toward +infinity), so that a constant codegen precomputes equals the one the firmware
-    used to derive. Raises FormatError when it does not fit."""
-    s = frac - fmt.frac
-    v = ((q + (1 << (s - 1))) >> s) if s > 0 else (q << -s)
-    if abs(v) > 2**31 - 1:
-        raise FormatError(f"{fmt.name}: {q} in Q{frac} overflows Q{fmt.frac}")
-    return v
-
-
-def inv_k_h(k_h_q: int, f_cd: int, f_ikh: int) -> int:
-    """1/k_h in Q ``f_ikh`` from k_h quantised in Q ``f_cd``, as the firmware derives it after a
-    calibration change (``dg_cal_derive``): round(2^(f_ikh + f_cd) / k_h), exact in integers."""
-    if k_h_q <= 0:
-        raise FormatError(f"observer k_h quantises to {k_h_q}: it must be positive")
-    return (2**(f_ikh + f_cd) + k_h_q // 2) // k_h_q
-
-
-def trip_period_us(overspeed_q: int, teeth: int, f_x: int) -> int:
-    """The tooth period of the overspeed trip in us, from overspeed_x quantised in Q ``f_x``, as the
-    firmware derives it after a calibration change (``dg_cal_derive``): the period of one tooth at
-    that speed, 60e6 / (teeth x rpm), rounded up (an integer period below it is a tooth faster than
-    the trip speed), exact in integers as floor(floor((60e6 2^f_x - 1) / teeth) / x) + 1."""
-    if overspeed_q <= 0 or teeth <= 0:
-        raise FormatError(f"overspeed_x quantises to {overspeed_q} on a wheel of {teeth} teeth: both must be positive")
-    return ((60_000_000 << f_x) - 1) // teeth // overspeed_q + 1
-
-
-def trip_rpm_per_mg(c_per_mg: list[float], h_s: float) -> int:
-    """The overspeed trip's margin per mg of fuel already commanded, r/min per mg in Q20, rounded up:
-    the speed one firing of that fuel adds, from the identified models' largest C (r/min/s per mg,
-    the acceleration per mg of fuel) over one firing's time ``h_s`` at the lowest overspeed limit
-    the range allows (the longest such firing). Raises FormatError when it does not fit the firmware's
-    derivation (below 2^23 in Q20)."""
-    a = max(float(c) for c in c_per_mg) * h_s
-    q = math.ceil(a * 2**20)
-    if not 0 <= q < 2**23:
-        raise FormatError(f"the overspeed trip's margin {a:.4g} r/min per mg of fuel does not fit Q20 below 2^23")
-    return q
-
-
-def trip_us_per_mg(trip_period: int, trip_rpm_q20: int, overspeed_q: int, f_x: int) -> int:
-    """How much the trip's tooth period grows per mg of fuel already commanded, us per mg in Q20, as
-    the firmware derives it (``dg_cal_derive``): the period of overspeed_x times the margin per mg over
-    that speed (the first-order change of 60e6 / (teeth n) at n = overspeed_x, floored),
-    floor(trip_period x trip_rpm_per_mg x 2^f_x / overspeed_x)."""
-    return (trip_period * trip_rpm_q20 << f_x) // overspeed_q
-
-
-def trip_margin_x(trip_rpm_q20: int, u_max_q: int, f_u: int, f_x: int) -> int:
-    """One firing's speed rise at u_max in Q ``f_x`` r/min, rounded up, as the firmware derives it
-    (``dg_cal_derive``): ceil(trip_rpm_per_mg x u_max / 2^(20 + f_u - f_x))."""
-    s = 20 + f_u - f_x
-    return -((-trip_rpm_q20 * u_max_q) >> s) if s >= 0 else trip_rpm_q20 * u_max_q << -s
 
 
 def _coef(name: str, values, unit: str) -> tuple[QFormat, list[int]]:
@@ -236,60 +168,51 @@ def _pid_schedule(design: Design, x_fmt: QFormat, kp_fmt: QFormat, ki_fmt: QForm
     return {"rows": rows, "formats": {"KPS": asdict(kps_fmt), "KIS": asdict(kis_fmt)}}
 
 
-def build_context(design: Design, *, design_text: str | None = None, dbc_path: Path = DBC_PATH) -> dict:
-    """Everything the templates need, as plain data. Raises GenerationError."""
-    missing = [k for k in ENGINE_KEYS if k not in design.engine]
-    if missing:
-        raise GenerationError(f"the design file has no engine facts {missing}: re-run `dieselgov identify`")
-    text = design_text if design_text is not None else design.to_json()
-    digest = hashlib.sha256(text.encode()).hexdigest()
-    p, eng = design.params, design.engine
-    try:
-        sig = _signal_formats(design)
-        tables = design.gain_tables()
-        k_fmt, _ = _coef("gain row k", np.array([t.k for t in tables]), "mg per r/min")
-        kx_fmt, _ = _coef("k_x, k_dx", [[t.k_x, t.k_dx] for t in tables], "mg per r/min")
-        kdd_fmt, _ = _coef("k_dd", [t.k_dd for t in tables], "mg per r/min/s")
-        kdu_fmt, _ = _coef("k_du", [t.k_du for t in tables] + [1e-6], "1")
-        b_fmt, _ = _coef("B", [t.b for t in tables], "1/s")
-        c_fmt, _ = _coef("C", [t.c for t in tables], "r/min/s per mg")
-        lo = p.observer_linear
-        gain_fmt, _ = _coef("observer r0", [lo.r0], "r/min/s^2")
-        lam_fmt, _ = _coef("observer lambda", [lo.lambda_], "1/s")
-        cd_fmt, _ = _coef("observer c, k_h", [lo.c, lo.k_h], "1")
-        if not lo.k_h > 0.0:
-            raise FormatError(f"observer k_h = {lo.k_h:g}: the filter factor must be positive")
-        # 1/h0 = (1/h) / k_h with 1/h = x / 20 (x in r/min, 20 = h x at any speed for 120 deg): the
-        # firmware multiplies, never divides
-        ikh_fmt, _ = _coef("observer 1/k_h", [1.0 / lo.k_h], "1")
-        ih_fmt = choose("observer 1/h0", 2.0 ** (31 - sig["X"].frac) / step_time_s(1.0, p.control_interval_deg) / lo.k_h,
-                        unit="1/s")
-        pid = design.pid
-        sched = design.pid_schedule or ()
-        # one format for the SIMC gains and the schedule's (pid_move takes either): a design without
-        # pid_schedule gets the formats, and so the C, it always had
-        kp_fmt, _ = _coef("PID kp", [pid.kp] + [g.kp for g in sched], "mg per r/min")
-        ki_fmt, _ = _coef("PID kp/ti", [pid.kp / pid.ti_s] + [g.kp / g.ti_s for g in sched], "mg per r/min s")
-        smoke = p.air_mg_per_bar / (p.lambda_min * p.afr_stoich) / 100.0  # mg per kPa of boost
-        sm_fmt, _ = _coef("smoke limit", [smoke], "mg per kPa")
-        # the firmware takes boost in Pa and keeps only the limit per Pa: 9 more fractional bits
-        # than the per-kPa format (1/1000 < 2^-9 keeps it inside int32 whenever that one is)
-        smp_fmt = QFormat("smoke limit per Pa", sm_fmt.frac + 9, smoke / 1000.0, "mg per Pa")
-        inj_fmt, _ = _coef("injector", [1000.0 / eng["injector_flow_mg_per_ms"]], "us per mg")
-        eta_fmt = choose("observer feedback gain eta", 1.0, unit="1")
-        weight_q20 = int(round((p.gamma_u / p.gamma_y) ** 2 * 2**20))
-        if not 0 < weight_q20 < 2**31:
-            raise FormatError(f"mpc.gamma_u / mpc.gamma_y = {p.gamma_u / p.gamma_y:g}: its square does not fit Q20")
-        cranking_q = sig["U"].quantise(p.cranking_fuel_mg)
-        if len(tables) > 255:
-            raise FormatError(f"{len(tables)} reference speeds: the table index is a uint8_t (at most 255)")
-        pid_sched = _pid_schedule(design, sig["X"], kp_fmt, ki_fmt) if sched else None
-    except FormatError as exc:
-        raise GenerationError(str(exc)) from None
+def _formats(design: Design, tables) -> dict[str, QFormat]:
+    """Every fixed-point format of the context, by key (the signals' first, then the coefficients',
+    in the order dg_formats.h lists them). Raises FormatError."""
+    p = design.params
+    f = _signal_formats(design)
+    f["K"], _ = _coef("gain row k", np.array([t.k for t in tables]), "mg per r/min")
+    f["KX"], _ = _coef("k_x, k_dx", [[t.k_x, t.k_dx] for t in tables], "mg per r/min")
+    f["KDD"], _ = _coef("k_dd", [t.k_dd for t in tables], "mg per r/min/s")
+    f["KDU"], _ = _coef("k_du", [t.k_du for t in tables] + [1e-6], "1")
+    f["B"], _ = _coef("B", [t.b for t in tables], "1/s")
+    f["C"], _ = _coef("C", [t.c for t in tables], "r/min/s per mg")
+    lo = p.observer_linear
+    f["R0"], _ = _coef("observer r0", [lo.r0], "r/min/s^2")
+    f["LAM"], _ = _coef("observer lambda", [lo.lambda_], "1/s")
+    f["CD"], _ = _coef("observer c, k_h", [lo.c, lo.k_h], "1")
+    if not lo.k_h > 0.0:
+        raise FormatError(f"observer k_h = {lo.k_h:g}: the filter factor must be positive")
+    pid, sched = design.pid, design.pid_schedule or ()
+    # one format for the SIMC gains and the schedule's (pid_move takes either): a design without
+    # pid_schedule gets the formats, and so the C, it always had
+    kp_fmt, _ = _coef("PID kp", [pid.kp] + [g.kp for g in sched], "mg per r/min")
+    ki_fmt, _ = _coef("PID kp/ti", [pid.kp / pid.ti_s] + [g.kp / g.ti_s for g in sched], "mg per r/min s")
+    f["KP"], f["KI"] = kp_fmt, ki_fmt
+    smoke = calrows.smoke_mg_per_kpa(p)  # mg per kPa of boost
+    f["SM"], _ = _coef("smoke limit", [smoke], "mg per kPa")
+    f["INJ"], _ = _coef("injector", [1000.0 / design.engine["injector_flow_mg_per_ms"]], "us per mg")
+    f["ETA"] = choose("observer feedback gain eta", 1.0, unit="1")
+    # 1/h0 = (1/h) / k_h with 1/h = x / 20 (x in r/min, 20 = h x at any speed for 120 deg): the
+    # firmware multiplies, never divides
+    f["IKH"], _ = _coef("observer 1/k_h", [1.0 / lo.k_h], "1")
+    f["IH"] = choose("observer 1/h0", 2.0 ** (31 - f["X"].frac) / step_time_s(1.0, p.control_interval_deg) / lo.k_h,
+                     unit="1/s")
+    # the firmware takes boost in Pa and keeps only the limit per Pa: 9 more fractional bits
+    # than the per-kPa format (1/1000 < 2^-9 keeps it inside int32 whenever that one is)
+    f["SMP"] = QFormat("smoke limit per Pa", f["SM"].frac + 9, smoke / 1000.0, "mg per Pa")
+    if len(tables) > 255:
+        raise FormatError(f"{len(tables)} reference speeds: the table index is a uint8_t (at most 255)")
+    return f
 
-    x, u, d = sig["X"], sig["U"], sig["D"]
+
+def _table_rows(design: Design, tables, f: dict[str, QFormat]) -> list[dict]:
+    """The context of every DOLMMPC table: its quantised row, sums and model. Raises GenerationError."""
+    x, k_fmt, kx_fmt = f["X"], f["K"], f["KX"]
     switch = list(design.switch_points_rpm) + [math.inf]
-    table_ctx = []
+    out = []
     for t, hi in zip(tables, switch):
         kq = k_fmt.quantise_all(t.k)
         # the closed-form first move (dg_gov.c) multiplies sums of the raw k by speeds below 2^31
@@ -300,22 +223,31 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
                 f"mg per r/min in magnitude: the firmware's int64 first move needs it below {2**32 / 2**k_fmt.frac:.3g}; "
                 "lower mpc.gamma_y / mpc.gamma_u or the horizon")
         # the bumpless table switch (dg_gov.c) forms B and C differences of two tables in int32
-        for sym, fmt, val in (("B", b_fmt, t.b), ("C", c_fmt, t.c)):
-            if abs(fmt.quantise(val)) >= 2**30:
+        for sym, val in (("B", t.b), ("C", t.c)):
+            if abs(f[sym].quantise(val)) >= 2**30:
                 raise GenerationError(
-                    f"{sym} of the {t.speed_rpm:g} r/min table ({val:.6g}) leaves no guard bit in Q{fmt.frac}: "
+                    f"{sym} of the {t.speed_rpm:g} r/min table ({val:.6g}) leaves no guard bit in Q{f[sym].frac}: "
                     "the firmware's table switch needs |B|, |C| below 2^30 in their formats")
-        table_ctx.append({
+        out.append({
             "k_cum": [sum(kq[:n]) for n in range(len(kq) + 1)],
             "w_cum": [sum((j + 1) * v for j, v in enumerate(kq[:n])) for n in range(len(kq) + 1)],
             "speed_rpm": t.speed_rpm, "speed_x": x.quantise(t.speed_rpm),
             "switch_hi": x.quantise(hi) if math.isfinite(hi) else "INT32_MAX",
-            "b": b_fmt.quantise(t.b), "c": c_fmt.quantise(t.c),
+            "b": f["B"].quantise(t.b), "c": f["C"].quantise(t.c),
             "k": k_fmt.quantise_all(t.k), "k_x": kx_fmt.quantise(t.k_x), "k_dx": kx_fmt.quantise(t.k_dx),
-            "k_dd": kdd_fmt.quantise(t.k_dd), "k_du": kdu_fmt.quantise(t.k_du),
+            "k_dd": f["KDD"].quantise(t.k_dd), "k_du": f["KDU"].quantise(t.k_du),
         })
-    # worst-case error of the quantised first move over the envelope (inputs at their bounds)
-    x_env = ENVELOPE_SPEED * float(eng["rated_speed_rpm"])
+    for t in out:
+        t["k_sum_min"] = k_sum_min(t["k"])  # (a row that does not sum above 0: check_loop_gain refuses it)
+    return out
+
+
+def _error_bound(design: Design, tables, f: dict[str, QFormat]) -> tuple[float, float]:
+    """(bound, tolerance) mg: the worst-case error of the quantised first move over the envelope
+    (inputs at their bounds), and what it may be. Raises GenerationError when it is above."""
+    x, u, d = f["X"], f["U"], f["D"]
+    k_fmt, kx_fmt, kdd_fmt, kdu_fmt = f["K"], f["KX"], f["KDD"], f["KDU"]
+    x_env = ENVELOPE_SPEED * float(design.engine["rated_speed_rpm"])
     bound = 0.0
     for t in tables:
         # the C forms sum_i k_i (x_ref(i) - x) - k_dx dx - k_dd dD - k_du du_prev (no k_x)
@@ -328,77 +260,72 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         inputs = (x.lsb * np.abs(t.k).sum() + ramp_lsb + 2.0 * x.lsb * abs(t.k_dx) + d.lsb * abs(t.k_dd))
         rounding = (len(t.k) + 6) * 0.5 * u.lsb
         bound = max(bound, coef + inputs + rounding)
-    tolerance = TOLERANCE_SHARE * 1e-3 * p.u_max_mg
+    tolerance = TOLERANCE_SHARE * 1e-3 * design.params.u_max_mg
     if bound > tolerance:
         raise GenerationError(
             f"the quantised DOLMMPC law's worst-case error {bound:.3g} mg exceeds the tolerance {tolerance:.3g} mg"
         )
-    rated = float(eng["rated_speed_rpm"])
-    n_teeth = int(eng["teeth"])
-    pitch10 = 3600 // n_teeth
-    first10 = int(round(float(eng["first_tooth_deg"]) * 10))
-    cam10 = int(round(float(eng["cam_edge_deg"]) * 10))
-    # the last tooth before the cam edge, counted in revolution 1 (first_tooth + 360 .. + 720 deg,
-    # mod 720): a cam edge below first_tooth_deg lies in that revolution's wrapped end
-    cam_tooth = ((cam10 - first10 - 3600) % 7200) // pitch10
+    return bound, tolerance
+
+
+def _check_overspeed(p) -> None:
+    """Refuse a ``limits.overspeed_factor`` outside [GOVERNOR_REJECTION_FACTOR, CLASS_OVERSPEED_FACTOR]."""
+    allowed = f"allowed [{GOVERNOR_REJECTION_FACTOR:g}, {CLASS_OVERSPEED_FACTOR:g}]"
     if p.overspeed_factor > CLASS_OVERSPEED_FACTOR:
         raise GenerationError(f"limits.overspeed_factor = {p.overspeed_factor:g} is above the class limit "
                               f"{CLASS_OVERSPEED_FACTOR:g} (IACS UR M3: the overspeed trip holds the speed at or below "
-                              f"{CLASS_OVERSPEED_FACTOR:g} x rated); allowed [{GOVERNOR_REJECTION_FACTOR:g}, "
-                              f"{CLASS_OVERSPEED_FACTOR:g}]")
+                              f"{CLASS_OVERSPEED_FACTOR:g} x rated); {allowed}")
     if p.overspeed_factor < GOVERNOR_REJECTION_FACTOR:
         raise GenerationError(f"limits.overspeed_factor = {p.overspeed_factor:g} is below {GOVERNOR_REJECTION_FACTOR:g}: "
                               "the trip would act on a full load rejection the governor must ride through (IACS UR M3, "
-                              f"+10 %); allowed [{GOVERNOR_REJECTION_FACTOR:g}, {CLASS_OVERSPEED_FACTOR:g}]")
-    for t in table_ctx:
-        t["k_sum_min"] = k_sum_min(t["k"])  # (a row that does not sum above 0: check_loop_gain refuses it)
+                              f"+10 %); {allowed}")
+
+
+def build_context(design: Design, *, design_text: str | None = None, dbc_path: Path = DBC_PATH) -> dict:
+    """Everything the templates need, as plain data.
+
+    Parameters
+    ----------
+    design : controllers.design.Design
+        The design file's content.
+    design_text : str or None, keyword-only
+        The design file as read (its sha256 goes into every banner); None: the design's own JSON.
+    dbc_path : Path, keyword-only
+        The DBC (the cycle time of SpeedReference, the ECU's signal ranges).
+
+    Returns
+    -------
+    dict
+        The render context (``dg_context.json``), with its calibration page.
+
+    Raises
+    ------
+    GenerationError
+        A value that does not fit its format, a gain row or model the firmware's arithmetic cannot
+        take, an overspeed factor outside the class's, or a DBC without what the firmware reads.
+    """
+    missing = [k for k in ENGINE_KEYS if k not in design.engine]
+    if missing:
+        raise GenerationError(f"the design file has no engine facts {missing}: re-run `dieselgov identify`")
+    text = design_text if design_text is not None else design.to_json()
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    p, eng = design.params, design.engine
+    tables = design.gain_tables()
     try:
-        trip_rpm = trip_rpm_per_mg([t.c for t in tables],
-                                   step_time_s(GOVERNOR_REJECTION_FACTOR * rated, p.control_interval_deg))
-        trip_period = trip_period_us(x.quantise(p.overspeed_factor * rated), n_teeth, x.frac)
+        f = _formats(design, tables)
+        pid_sched = _pid_schedule(design, f["X"], f["KP"], f["KI"]) if design.pid_schedule else None
     except FormatError as exc:
         raise GenerationError(str(exc)) from None
-    cal = {
-        "lambda": lam_fmt.quantise(lo.lambda_), "r0": gain_fmt.quantise(lo.r0), "r0_v": _requant_int(gain_fmt.quantise(lo.r0), gain_fmt.frac, sig["V"]), "c": cd_fmt.quantise(lo.c),
-        "k_h": cd_fmt.quantise(lo.k_h), "inv_k_h": inv_k_h(cd_fmt.quantise(lo.k_h), cd_fmt.frac, ikh_fmt.frac),
-        "pid_kp": kp_fmt.quantise(pid.kp), "pid_ki": ki_fmt.quantise(pid.kp / pid.ti_s),
-        "u_max": u.quantise(p.u_max_mg), "smoke_pa": smp_fmt.quantise(smoke / 1000.0),
-        "closed_loop_x": x.quantise(p.closed_loop_rpm), "cranking_u": cranking_q,
-        # the overspeed cut and its hysteresis, the stall time: limits of design.toml
-        "overspeed_x": x.quantise(p.overspeed_factor * rated), "resume_x": x.quantise(p.overspeed_resume_factor * rated),
-        "trip_period_us": trip_period, "trip_rpm_per_mg": trip_rpm,
-        "trip_us_per_mg": trip_us_per_mg(trip_period, trip_rpm, x.quantise(p.overspeed_factor * rated), x.frac),
-        "trip_margin_x": trip_margin_x(trip_rpm, u.quantise(p.u_max_mg), u.frac, x.frac),
-        "stall_us": int(round(p.stall_time_s * 1e6)),
-        "h_max_us": int(round(1e6 * step_time_s(0.5 * p.closed_loop_rpm, p.control_interval_deg))),
-        "dead_us": int(round(float(eng["injector_dead_time_us"]))), "us_per_mg": inj_fmt.quantise(1000.0 / eng["injector_flow_mg_per_ms"]),
-        "pulse_max_us": int(round(float(eng["pulse_max_us"]))),
-        "soi_deg10": int(round(float(eng["soi_nominal_deg"]) * 10)),
-        "firing_order": [int(c) for c in eng["firing_order"]], "delay": p.input_delay_steps,
-        "eta": eta_fmt.quantise(p.feedback_gain),
-        # DOLMPC (online matrices): only the ratio of the weights matters, (gamma_u/gamma_y)^2 in Q20
-        "gu2_q20": weight_q20,
-        # the telegraph: its frame's timeout from the DBC, the reference before any frame
-        "ref_timeout_us": REF_TIMEOUT_CYCLES * _cycle_time_ms(dbc_path, "SpeedReference") * 1000,
-        "default_ref_x": x.quantise(p.default_rpm),
-        "droop_k": droop_k(p, eng, x.frac, u.frac),
-        "cam_wait_steps": CAM_WAIT_CYCLES * int(eng["cylinders"]),  # one control point per firing
-        "m": p.control_horizon,
-        "crank": {"teeth": n_teeth, "missing": int(eng["missing_teeth"]), "first_tooth_deg10": first10,
-                  # control points at ctrl_phase + k x ctrl_interval of the cycle, TDCs at k x ctrl_interval:
-                  # the step control_phase_deg before its TDC (timing of design.toml)
-                  "cam_tooth": int(cam_tooth), "ctrl_phase_deg10": ctrl_phase10(p), "ctrl_interval_deg10": ctrl_interval10(p),
-                  # a tooth at twice rated speed is the shortest plausible period; the gap (three
-                  # pitches) at 20 r/min the longest: slower than that the engine has stopped
-                  "min_period_us": int(60e6 / n_teeth / (2.0 * rated)),
-                  "max_period_us": int(3 * 60e6 / n_teeth / 20.0)},
-    }
-    formats = {**{k: asdict(v) for k, v in sig.items()},
-               "K": asdict(k_fmt), "KX": asdict(kx_fmt), "KDD": asdict(kdd_fmt), "KDU": asdict(kdu_fmt),
-               "B": asdict(b_fmt), "C": asdict(c_fmt), "R0": asdict(gain_fmt), "LAM": asdict(lam_fmt),
-               "CD": asdict(cd_fmt), "KP": asdict(kp_fmt), "KI": asdict(ki_fmt), "SM": asdict(sm_fmt),
-               "INJ": asdict(inj_fmt), "ETA": asdict(eta_fmt), "IKH": asdict(ikh_fmt), "IH": asdict(ih_fmt),
-               "SMP": asdict(smp_fmt)}
+    table_ctx = _table_rows(design, tables, f)
+    bound, tolerance = _error_bound(design, tables, f)
+    _check_overspeed(p)
+    src = calrows.Sources(p=p, eng=eng, pid=design.pid, c_per_mg=[t.c for t in tables], formats=f,
+                          ref_cycle_ms=_cycle_time_ms(dbc_path, "SpeedReference"))
+    try:
+        cal = {**calrows.cal_values(src), "m": p.control_horizon}
+    except FormatError as exc:
+        raise GenerationError(str(exc)) from None
+    formats = {k: asdict(v) for k, v in f.items()}
     extra = {}
     if pid_sched is not None:  # only when present: a design without it renders the C it always did
         formats.update(pid_sched.pop("formats"))
@@ -415,7 +342,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         "limits": input_limits(p, dbc_path),
         "droop_shift": DROOP_SHIFT,
         # what the calibration ranges (calpage.py) need of the engine
-        "engine": {"rated_speed_rpm": rated, "fuel_max_mg": float(eng["fuel_max_mg"]),
+        "engine": {"rated_speed_rpm": float(eng["rated_speed_rpm"]), "fuel_max_mg": float(eng["fuel_max_mg"]),
                    "rated_fuel_mg": float(eng["rated_fuel_mg"])},
         **extra,
         "timing": {"cylinders": int(eng["cylinders"]), "interval_deg10": ctrl_interval10(p),

@@ -33,7 +33,8 @@ from controllers.config import DesignError
 from controllers.design import ENGINE_KEYS, Design
 from controllers.design_file import check_document
 
-from .generate import GenerationError, ctrl_interval10, ctrl_phase10
+from .calrows import ROWS, Sources, ctrl_interval10, ctrl_phase10
+from .generate import GenerationError
 
 # the control point must come this many teeth before the start of injection it commands: the
 # command is computed at one tooth and may arrive at the next (a lost control tooth)
@@ -235,23 +236,13 @@ def check_context(ctx: dict, design: Design) -> None:
                 f"gain_tables[{i}].k, the gain row of the {t['speed_rpm']:g} r/min table, quantises to all zeros in "
                 f"Q{f} (half an LSB is {0.5 * 2.0**-f:.3g} mg per r/min): the governor would never move the fuel "
                 f"there; {model}, has too little fuel gain beside the other tables")
-    p, pid = design.params, design.pid
-    lo = p.observer_linear
-    gains = {  # calibration value -> (what it is in the design file, its value, its format)
-        "pid_kp": ("pid.kp", pid.kp, "KP"),
-        "pid_ki": (f"the integral gain pid.kp / pid.ti_s (pid.ti_s = {pid.ti_s:g} s)", pid.kp / pid.ti_s, "KI"),
-        "lambda": ("params.observer_linear.lambda_", lo.lambda_, "LAM"),
-        "r0": ("params.observer_linear.r0", lo.r0, "R0"),
-        "c": ("params.observer_linear.c", lo.c, "CD"),
-        "k_h": ("params.observer_linear.k_h", lo.k_h, "CD"),
-        "u_max": ("params.limits.u_max_mg", p.u_max_mg, "U"),
-        "closed_loop_x": ("params.start.closed_loop_rpm", p.closed_loop_rpm, "X"),
-    }
-    for key, (what, value, f) in gains.items():
-        if ctx["cal"][key] == 0:
-            frac = fmt[f]["frac"]
-            raise GenerationError(f"{what} = {value:.3g} quantises to 0 in Q{frac}; allowed: at least half an LSB, "
-                                  f"{0.5 * 2.0**-frac:.3g} {fmt[f]['unit']}")
+    src = Sources(p=design.params, eng=design.engine, pid=design.pid)
+    for row in ROWS:  # the calibration values that must not quantise to zero (their rows say so)
+        if row.nonzero is not None and ctx["cal"][row.name] == 0:
+            frac = fmt[row.fmt]["frac"]
+            what = row.nonzero + (f" (pid.ti_s = {design.pid.ti_s:g} s)" if "pid.ti_s" in row.other else "")
+            raise GenerationError(f"{what} = {row.physical(src):.3g} quantises to 0 in Q{frac}; allowed: at least half "
+                                  f"an LSB, {0.5 * 2.0**-frac:.3g} {fmt[row.fmt]['unit']}")
     rows = ctx["pid_schedule"]["rows"] if "pid_schedule" in ctx else []
     for i, (row, g) in enumerate(zip(rows, design.pid_schedule or ())):
         for key, what, value, f in (("kp", "kp", g.kp, "KP"), ("ki", "kp / ti_s", g.kp / g.ti_s, "KI")):

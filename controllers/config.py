@@ -9,6 +9,7 @@ not divide the 720 deg cycle or a control phase beyond it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass
@@ -24,35 +25,95 @@ class DesignError(ValueError):
     """A design parameter is missing, malformed or out of range."""
 
 
-# section -> key -> (kind, low, high); kind "float", "int" or "floats" (a list of floats)
+@dataclass(frozen=True)
+class Field:
+    """One key of ``design.toml``: the one declaration from which the :class:`DesignParams` field,
+    the reader's check, the writer (:meth:`DesignParams.to_dict`) and the key table
+    (:func:`key_table`) follow.
+
+    Parameters
+    ----------
+    section, key : str
+        Where it is in the file (``[limits]``, ``u_max_mg``).
+    kind : {"float", "int", "floats"}
+        A number, an integer, or a non-empty list of numbers.
+    lo, hi : float
+        The allowed range (inclusive).
+    attr : str
+        The :class:`DesignParams` attribute (``section_key`` where the key alone would be ambiguous;
+        the observers' gains are the fields of an :class:`ObserverGains`).
+    doc : str
+        What it is, with its unit.
+    """
+
+    section: str
+    key: str
+    kind: str
+    lo: float
+    hi: float
+    attr: str = ""
+    doc: str = ""
+
+    @property
+    def name(self) -> str:
+        """``section.key``, as error messages and campaigns name it."""
+        return f"{self.section}.{self.key}"
+
+
+_OBSERVERS = ("observer_linear", "observer_nonlinear")
+
+
+def _observer(section: str, what: str) -> tuple[Field, ...]:
+    return (Field(section, "lambda_", "float", 1e-9, 1e4, doc=f"{what}: direct damping lambda, 1/s"),
+            Field(section, "r0", "float", 1e-9, 1e7, doc=f"{what}: fhan gain r0, r/min/s^2"),
+            Field(section, "c", "float", 1e-9, 100.0, doc=f"{what}: fhan damping factor c"),
+            Field(section, "k_h", "float", 1e-9, 1000.0, doc=f"{what}: fhan filter factor k_h (h0 = k_h h)"))
+
+
+FIELDS: tuple[Field, ...] = (
+    Field("reference", "speeds_rpm", "floats", 100.0, 3000.0, doc="telegraph positions, one model each, r/min"),
+    Field("reference", "default_rpm", "float", 100.0, 3000.0, doc="reference before any SpeedReference, r/min"),
+    Field("reference", "droop_pct", "float", 0.0, 10.0, doc="speed droop, % of rated speed per rated fuel"),
+    Field("mpc", "prediction_horizon", "int", 1, 100, doc="p, firings"),
+    Field("mpc", "control_horizon", "int", 1, 50, doc="m, moves"),
+    Field("mpc", "gamma_y", "float", 1e-9, 1e6, doc="weight of the speed error"),
+    Field("mpc", "gamma_u", "float", 1e-9, 1e6, doc="weight of the fuel increment"),
+    Field("mpc", "feedback_gain", "float", 0.0, 1.0, doc="eta on the observed disturbance increment"),
+    Field("mpc", "input_delay_steps", "int", 0, 1, doc="the models' transport delay, firings"),
+    *_observer("observer_linear", "linear observer (eq 42)"),
+    *_observer("observer_nonlinear", "nonlinear observer (eq 25)"),
+    Field("pid", "tau_c_factor", "float", 0.1, 100.0, "pid_tau_c_factor", doc="SIMC closed-loop time / dead time"),
+    Field("pid", "tf_s", "float", 1e-4, 10.0, "pid_tf_s", doc="derivative filter time constant, s"),
+    Field("limits", "u_max_mg", "float", 1e-3, 1e4, doc="largest fuel command, mg"),
+    Field("limits", "lambda_min", "float", 0.5, 5.0, doc="smoke limit's air excess ratio"),
+    Field("limits", "air_mg_per_bar", "float", 1.0, 1e6, doc="trapped air per cylinder per bar of boost, mg"),
+    Field("limits", "afr_stoich", "float", 10.0, 20.0, doc="stoichiometric air/fuel ratio"),
+    Field("limits", "overspeed_factor", "float", 1.01, 1.5, doc="fuel cut above this x rated speed"),
+    Field("limits", "overspeed_resume_factor", "float", 1.0, 1.5, doc="fuel back below this x rated speed"),
+    Field("limits", "stall_time_s", "float", 0.01, 10.0, doc="no tooth this long: stalled, s"),
+    Field("limits", "boost_min_kpa", "float", 1.0, 500.0, doc="lowest plausible boost reading, kPa"),
+    Field("limits", "boost_max_kpa", "float", 100.0, 4000.0, doc="highest plausible boost reading, kPa"),
+    Field("verdict", "band_pct", "float", 0.1, 100.0, doc="the verdict's speed band, %"),
+    Field("verdict", "allowance_s", "float", 0.0, 60.0, doc="time off band allowed after an event, s"),
+    Field("verdict", "lost_share", "float", 0.0, 1.0, doc="share off band that makes a run lost"),
+    Field("verdict", "lost_excursion_s", "float", 0.0, 3600.0, doc="excursion that makes a run lost, s"),
+    Field("timing", "control_phase_deg", "float", 0.1, 360.0, doc="control step before its TDC, deg"),
+    Field("timing", "control_interval_deg", "float", 10.0, 720.0, doc="one firing, deg"),
+    Field("start", "closed_loop_rpm", "float", 10.0, 2000.0, doc="closed loop from this speed, r/min"),
+    Field("start", "cranking_fuel_mg", "float", 0.0, 1e4, doc="open-loop cranking fuel, mg"),
+    Field("identification", "excitation_fraction", "float", 1e-3, 0.5, doc="fuel steps, share of the operating fuel"),
+    Field("identification", "hold_firings", "int", 1, 1000, doc="firings each step is held"),
+    Field("identification", "duration_s", "float", 1.0, 3600.0, "identification_duration_s",
+          doc="simulated time per reference speed, s"),
+)
+FIELDS = tuple(f if f.attr else Field(f.section, f.key, f.kind, f.lo, f.hi,
+                                      f"{f.section}.{f.key}" if f.section in _OBSERVERS else f.key, f.doc)
+               for f in FIELDS)
+BY_NAME: dict[str, Field] = {f.name: f for f in FIELDS}
+SECTIONS: tuple[str, ...] = tuple(dict.fromkeys(f.section for f in FIELDS))
+# section -> key -> (kind, low, high): the table by section, as the reader walks it
 _SCHEMA: dict[str, dict[str, tuple[str, float, float]]] = {
-    "reference": {"speeds_rpm": ("floats", 100.0, 3000.0), "default_rpm": ("float", 100.0, 3000.0),
-                  "droop_pct": ("float", 0.0, 10.0)},
-    "mpc": {
-        "prediction_horizon": ("int", 1, 100),
-        "control_horizon": ("int", 1, 50),
-        "gamma_y": ("float", 1e-9, 1e6),
-        "gamma_u": ("float", 1e-9, 1e6),
-        "feedback_gain": ("float", 0.0, 1.0),
-        "input_delay_steps": ("int", 0, 1),
-    },
-    "observer_linear": {"lambda_": ("float", 1e-9, 1e4), "r0": ("float", 1e-9, 1e7),
-                        "c": ("float", 1e-9, 100.0), "k_h": ("float", 1e-9, 1000.0)},
-    "observer_nonlinear": {"lambda_": ("float", 1e-9, 1e4), "r0": ("float", 1e-9, 1e7),
-                           "c": ("float", 1e-9, 100.0), "k_h": ("float", 1e-9, 1000.0)},
-    "pid": {"tau_c_factor": ("float", 0.1, 100.0), "tf_s": ("float", 1e-4, 10.0)},
-    "limits": {"u_max_mg": ("float", 1e-3, 1e4), "lambda_min": ("float", 0.5, 5.0),
-               "air_mg_per_bar": ("float", 1.0, 1e6), "afr_stoich": ("float", 10.0, 20.0),
-               "overspeed_factor": ("float", 1.01, 1.5), "overspeed_resume_factor": ("float", 1.0, 1.5),
-               "stall_time_s": ("float", 0.01, 10.0), "boost_min_kpa": ("float", 1.0, 500.0),
-               "boost_max_kpa": ("float", 100.0, 4000.0)},
-    "verdict": {"band_pct": ("float", 0.1, 100.0), "allowance_s": ("float", 0.0, 60.0),
-                "lost_share": ("float", 0.0, 1.0), "lost_excursion_s": ("float", 0.0, 3600.0)},
-    "timing": {"control_phase_deg": ("float", 0.1, 360.0), "control_interval_deg": ("float", 10.0, 720.0)},
-    "start": {"closed_loop_rpm": ("float", 10.0, 2000.0), "cranking_fuel_mg": ("float", 0.0, 1e4)},
-    "identification": {"excitation_fraction": ("float", 1e-3, 0.5), "hold_firings": ("int", 1, 1000),
-                       "duration_s": ("float", 1.0, 3600.0)},
-}
+    sec: {f.key: (f.kind, f.lo, f.hi) for f in FIELDS if f.section == sec} for sec in SECTIONS}
 
 
 @dataclass(frozen=True)
@@ -65,77 +126,116 @@ class ObserverGains:
     k_h: float
 
 
-@dataclass(frozen=True)
-class DesignParams:
-    """Every controller design parameter (the sections of ``design.toml``)."""
+_TYPES = {"float": float, "int": int, "floats": tuple[float, ...]}
 
-    speeds_rpm: tuple[float, ...]
-    default_rpm: float
-    droop_pct: float
-    prediction_horizon: int
-    control_horizon: int
-    gamma_y: float
-    gamma_u: float
-    feedback_gain: float
-    input_delay_steps: int
-    observer_linear: ObserverGains
-    observer_nonlinear: ObserverGains
-    pid_tau_c_factor: float
-    pid_tf_s: float
-    u_max_mg: float
-    lambda_min: float
-    air_mg_per_bar: float
-    afr_stoich: float
-    overspeed_factor: float
-    overspeed_resume_factor: float
-    stall_time_s: float
-    boost_min_kpa: float
-    boost_max_kpa: float
-    band_pct: float
-    allowance_s: float
-    lost_share: float
-    lost_excursion_s: float
-    control_phase_deg: float
-    control_interval_deg: float
-    closed_loop_rpm: float
-    cranking_fuel_mg: float
-    excitation_fraction: float
-    hold_firings: int
-    identification_duration_s: float
-    source: str = "<dict>"
 
+class _DesignParamsMethods:
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """The parameters in the shape of the TOML file."""
-        return {
-            "reference": {"speeds_rpm": list(self.speeds_rpm), "default_rpm": self.default_rpm,
-                          "droop_pct": self.droop_pct},
-            "mpc": {"prediction_horizon": self.prediction_horizon, "control_horizon": self.control_horizon,
-                    "gamma_y": self.gamma_y, "gamma_u": self.gamma_u, "feedback_gain": self.feedback_gain,
-                    "input_delay_steps": self.input_delay_steps},
-            "observer_linear": vars(self.observer_linear).copy(),
-            "observer_nonlinear": vars(self.observer_nonlinear).copy(),
-            "pid": {"tau_c_factor": self.pid_tau_c_factor, "tf_s": self.pid_tf_s},
-            "limits": {"u_max_mg": self.u_max_mg, "lambda_min": self.lambda_min,
-                       "air_mg_per_bar": self.air_mg_per_bar, "afr_stoich": self.afr_stoich,
-                       "overspeed_factor": self.overspeed_factor,
-                       "overspeed_resume_factor": self.overspeed_resume_factor, "stall_time_s": self.stall_time_s,
-                       "boost_min_kpa": self.boost_min_kpa, "boost_max_kpa": self.boost_max_kpa},
-            "verdict": {"band_pct": self.band_pct, "allowance_s": self.allowance_s, "lost_share": self.lost_share,
-                        "lost_excursion_s": self.lost_excursion_s},
-            "timing": {"control_phase_deg": self.control_phase_deg, "control_interval_deg": self.control_interval_deg},
-            "start": {"closed_loop_rpm": self.closed_loop_rpm, "cranking_fuel_mg": self.cranking_fuel_mg},
-            "identification": {"excitation_fraction": self.excitation_fraction,
-                               "hold_firings": self.hold_firings, "duration_s": self.identification_duration_s},
-        }
+        """The parameters in the shape of the TOML file.
+
+        Returns
+        -------
+        dict
+            ``{section: {key: value}}`` (lists for the lists of numbers).
+        """
+        out: dict[str, dict[str, Any]] = {sec: {} for sec in SECTIONS}
+        for f in FIELDS:
+            v = _get(self, f.attr)
+            out[f.section][f.key] = list(v) if f.kind == "floats" else v
+        return out
 
     def replace(self, **sections: dict[str, Any]) -> "DesignParams":
-        """Copy with values changed and validated: ``replace(mpc={"gamma_u": 0.5})``."""
+        """Copy with values changed and validated: ``replace(mpc={"gamma_u": 0.5})``.
+
+        Parameters
+        ----------
+        **sections : dict
+            Per section, the keys to change.
+
+        Returns
+        -------
+        DesignParams
+            The validated copy.
+
+        Raises
+        ------
+        DesignError
+            An unknown section, or a value the reader refuses.
+        """
         raw = self.to_dict()
         for name, changes in sections.items():
             if name not in raw or not isinstance(changes, dict):
                 raise DesignError(f"replace({name}=...): unknown section or not a dict; sections: {', '.join(raw)}")
             raw[name] = {**raw[name], **changes}
         return design_from_dict(raw, source=f"{self.source} (modified)")
+
+    def with_keys(self, values: dict[str, Any]) -> "DesignParams":
+        """Copy with keys named ``section.key`` set as given, not validated (a campaign's draw,
+        whose bounds its spec checked): ``with_keys({"limits.u_max_mg": 300.0})``.
+
+        Parameters
+        ----------
+        values : dict
+            ``{"section.key": value}``.
+
+        Returns
+        -------
+        DesignParams
+
+        Raises
+        ------
+        DesignError
+            A key that is not one of ``design.toml``.
+        """
+        changes: dict[str, Any] = {}
+        for name, v in values.items():
+            f = BY_NAME.get(name)
+            if f is None:
+                raise DesignError(f"{name!r} is not a key of controllers/design.toml; known: {', '.join(BY_NAME)}")
+            top, _, sub = f.attr.partition(".")
+            if sub:
+                changes[top] = dataclasses.replace(changes.get(top, getattr(self, top)), **{sub: v})
+            else:
+                changes[top] = v
+        return dataclasses.replace(self, **changes)
+
+
+def _get(obj: Any, attr: str) -> Any:
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _make_params_class() -> type:
+    fields: list[tuple] = []
+    for f in FIELDS:
+        top = f.attr.partition(".")[0]
+        if top in _OBSERVERS:
+            if all(name != top for name, *_ in fields):
+                fields.append((top, ObserverGains))
+        else:
+            fields.append((top, _TYPES[f.kind]))
+    fields.append(("source", str, dataclasses.field(default="<dict>")))
+    cls = dataclasses.make_dataclass("DesignParams", fields, bases=(_DesignParamsMethods,), frozen=True)
+    cls.__module__ = __name__
+    cls.__doc__ = "Every controller design parameter (the sections of ``design.toml``; one field per :data:`FIELDS` row)."
+    return cls
+
+
+DesignParams = _make_params_class()
+
+
+def key_table() -> str:
+    """The keys of ``design.toml`` as a Markdown table (section.key, kind, range, what it is).
+
+    Returns
+    -------
+    str
+        The table, one row per :data:`FIELDS` entry.
+    """
+    lines = ["| key | kind | range | what |", "| --- | --- | --- | --- |"]
+    lines += [f"| `{f.name}` | {f.kind} | [{f.lo:g}, {f.hi:g}] | {f.doc} |" for f in FIELDS]
+    return "\n".join(lines) + "\n"
 
 
 def _value(where: str, kind: str, lo: float, hi: float, v: Any) -> Any:
@@ -211,19 +311,16 @@ def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
         raise DesignError(f"{source}: timing.control_phase_deg = {tm['control_phase_deg']:g} must be at most "
                           f"timing.control_interval_deg ({tm['control_interval_deg']:g}): the step runs within the "
                           "firing interval before its TDC")
-    return DesignParams(
-        speeds_rpm=speeds, default_rpm=default, droop_pct=vals["reference"]["droop_pct"], prediction_horizon=mpc["prediction_horizon"], control_horizon=mpc["control_horizon"],
-        gamma_y=mpc["gamma_y"], gamma_u=mpc["gamma_u"], feedback_gain=mpc["feedback_gain"],
-        input_delay_steps=mpc["input_delay_steps"],
-        observer_linear=ObserverGains(**vals["observer_linear"]),
-        observer_nonlinear=ObserverGains(**vals["observer_nonlinear"]),
-        pid_tau_c_factor=vals["pid"]["tau_c_factor"], pid_tf_s=vals["pid"]["tf_s"],
-        **vals["limits"], **vals["verdict"], **vals["timing"], **vals["start"],
-        excitation_fraction=vals["identification"]["excitation_fraction"],
-        hold_firings=vals["identification"]["hold_firings"],
-        identification_duration_s=vals["identification"]["duration_s"],
-        source=source,
-    )
+    kwargs: dict[str, Any] = {}
+    for f in FIELDS:
+        top, _, sub = f.attr.partition(".")
+        if sub:
+            kwargs.setdefault(top, {})[sub] = vals[f.section][f.key]
+        else:
+            kwargs[top] = vals[f.section][f.key]
+    for name in _OBSERVERS:
+        kwargs[name] = ObserverGains(**kwargs[name])
+    return DesignParams(**kwargs, source=source)
 
 
 def load_design_params(path: str | Path | None = None) -> DesignParams:

@@ -73,46 +73,54 @@ def to_raw(name: str, value: float) -> int:
     return int(round(x * 2.0 ** o["frac"]))
 
 
-def design_calibration(values: dict[str, Any]) -> dict[str, float]:
-    """The firmware calibration values (physical) that a firmware governor takes for the design
-    keys ``values`` (``"observer_linear.k_h": 20.0``), as codegen computes them from the design."""
+@lru_cache(maxsize=1)
+def _base_design_params():
     from controllers.config import load_design_params
-    from plant.params import load_engine_params
 
-    if not values:
-        return {}
-    base = load_design_params().to_dict()
-    d = {f"{s}.{k}": v for s, t in base.items() for k, v in t.items()}
-    d.update(values)
-    eng = load_engine_params()  # the engine the firmware was generated for
-    rated = float(eng.rated.speed_rpm)
-    out: dict[str, float] = {}
+    return load_design_params()
+
+
+def design_calibration(values: dict[str, Any], engine_values: dict[str, Any] | None = None,
+                       engine=None) -> dict[str, float]:
+    """The firmware calibration values (physical) that a firmware governor takes for the drawn
+    design keys ``values`` (``"observer_linear.k_h": 20.0``) and engine keys ``engine_values``
+    (``"rated.speed_rpm": 1400.0``): the writable rows of :mod:`codegen.calrows` that read a drawn
+    key, each by its own formula, with the draw in force (no formula here).
+
+    Parameters
+    ----------
+    values : dict
+        Drawn ``design.toml`` keys.
+    engine_values : dict or None
+        Drawn engine keys (``section.key`` of the engine file).
+    engine : plant.params.EngineParams or None
+        The variant's engine (None: made from ``engine_values``), read only when a drawn engine key
+        is an engine fact a writable row reads.
+
+    Returns
+    -------
+    dict
+        ``{"cal.<name>": physical value}``.
+
+    Raises
+    ------
+    CampaignError
+        A design key no writable row reads (a new design and build would be needed).
+    """
+    from codegen.calrows import firmware_design_keys, rows_reading, varied_values
+    from codegen.validate import ENGINE_FACTS, engine_facts
+
     for key in values:
-        if key.startswith("observer_linear."):
-            out["cal." + {"lambda_": "lambda", "r0": "r0", "c": "c", "k_h": "k_h"}[key.split(".")[1]]] = d[key]
-        elif key == "mpc.feedback_gain":
-            out["cal.eta"] = d[key]
-        elif key in ("mpc.gamma_u", "mpc.gamma_y"):
-            out["cal.gu2_q20"] = (d["mpc.gamma_u"] / d["mpc.gamma_y"]) ** 2
-        elif key == "limits.u_max_mg":
-            out["cal.u_max"] = d[key]
-        elif key in ("limits.lambda_min", "limits.air_mg_per_bar", "limits.afr_stoich"):
-            out["cal.smoke_pa"] = d["limits.air_mg_per_bar"] / (d["limits.lambda_min"] * d["limits.afr_stoich"]) / 1e5
-        elif key == "limits.overspeed_factor":
-            out["cal.overspeed_x"] = d[key] * rated
-        elif key == "limits.overspeed_resume_factor":
-            out["cal.resume_x"] = d[key] * rated
-        elif key == "start.closed_loop_rpm":
-            out["cal.closed_loop_x"] = d[key]
-        elif key == "start.cranking_fuel_mg":
-            out["cal.cranking_u"] = d[key]
-        elif key == "reference.default_rpm":
-            out["cal.default_ref_x"] = d[key]
-        elif key == "reference.droop_pct":
-            out["cal.droop_k"] = d[key] / 100.0 * rated / float(eng.rated.fuel_mg)
-        else:  # spec validation refuses the others
+        if key not in firmware_design_keys():  # spec validation refuses them first
             raise CampaignError(f"[design] {key}: not a calibration value of the firmware")
-    return out
+    drawn = engine_values or {}
+    facts = [k for k, (toml, *_) in ENGINE_FACTS.items() if toml in drawn]
+    if not rows_reading(values, facts):
+        return {}
+    p = _base_design_params().with_keys(values)
+    if engine is None:
+        engine = _engine(drawn) if facts else _engine({})  # the engine the firmware was generated for
+    return varied_values(p, engine_facts(engine), values, facts)
 
 
 def write_calibration(lib, values: dict[str, float]) -> None:
@@ -165,8 +173,8 @@ def _float_design(spec: CampaignSpec, values: dict[str, Any]):
     return dataclasses.replace(design, params=design.params.replace(**changes))
 
 
-def _firmware_cal(spec: CampaignSpec, values: dict[str, dict[str, Any]]) -> dict[str, float]:
-    cal = design_calibration(values.get("design", {}))
+def _firmware_cal(spec: CampaignSpec, values: dict[str, dict[str, Any]], params=None) -> dict[str, float]:
+    cal = design_calibration(values.get("design", {}), values.get("engine", {}), params)
     cal.update(values.get("calibration", {}))
     return cal
 
@@ -185,7 +193,7 @@ def close_loop(spec: CampaignSpec, governor: str, sc, seed: int, params, values:
 
         return simulate(governor, sc, seed, design=_float_design(spec, values.get("design", {})), params=params,
                         limits=limits, expect=expect)
-    cal = _firmware_cal(spec, values)
+    cal = _firmware_cal(spec, values, params)
     if spec.transport == "direct":
         from hil.loop.direct import DirectFirmware
         from hil.loop.firing import run_loop

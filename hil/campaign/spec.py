@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from codegen.calrows import firmware_design_keys
 from hil.campaign.draws import (DISTRIBUTIONS, CampaignError, Dist, _fail, _is_number, parse_dist,  # noqa: F401
                                 parse_run_id, run_id, run_seed, variant_values)
 
@@ -50,11 +51,7 @@ BENCH_TYPES = {"cam_loss": "bool", "missing_tooth_every": "int", "extra_tooth_ev
 
 # design keys that a firmware governor takes as calibration values of its working page (the rest
 # change the identification or the generated tables: a new design, `dieselgov identify`, and a build)
-FIRMWARE_DESIGN_KEYS = ("observer_linear.lambda_", "observer_linear.r0", "observer_linear.c", "observer_linear.k_h",
-                        "mpc.feedback_gain", "mpc.gamma_u", "mpc.gamma_y", "limits.u_max_mg", "limits.lambda_min",
-                        "limits.air_mg_per_bar", "limits.afr_stoich", "limits.overspeed_factor",
-                        "limits.overspeed_resume_factor", "start.closed_loop_rpm", "start.cranking_fuel_mg",
-                        "reference.default_rpm", "reference.droop_pct")
+FIRMWARE_DESIGN_KEYS = firmware_design_keys()  # the design keys its writable rows read (codegen/calrows.py)
 # design keys a float governor takes without a new identification (its gains are computed from
 # the models and these when it is made)
 FLOAT_REFUSED_SECTIONS = ("identification", "timing")

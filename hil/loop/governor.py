@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from codegen.calrows import smoke_limit_mg
 from controllers.base import Controller, Measurement
 from controllers.config import DesignParams
 from controllers.design import step_speed_rpm
@@ -27,7 +28,7 @@ from hil.loop.firing import Decision
 
 def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
     """u_lmt(t): smoke limit from the boost sensor, and u_max."""
-    smoke = dp.air_mg_per_bar * p_im_pa / 1e5 / (dp.lambda_min * dp.afr_stoich)
+    smoke = smoke_limit_mg(dp, p_im_pa)
     return min(dp.u_max_mg, smoke)
 
 

@@ -83,7 +83,7 @@ build: $(HOST)
 ## a2l: the ECU's A2L (ASAM MCD-2 MC 1.7, XCP on CAN: calibration, measurements, DAQ at the control step)
 ## for the host module and for the PowerPC ELF, from the generated calibration and each build's symbols;
 ## each is re-imported with pya2ldb and read back, and the target fails on any warning or error
-A2L_INPUTS := codegen/a2l.py codegen/templates/dg_ecu.a2l.j2 codegen/templates/dg_xcp.aml hil/engine.dbc \
+A2L_INPUTS := codegen/a2l.py codegen/a2l_xcp.py codegen/elf.py codegen/templates/dg_ecu.a2l.j2 codegen/templates/dg_xcp.aml hil/engine.dbc \
               firmware/include/dg_gov.h firmware/include/dg_status.h hil/cli/calibration.py
 build/a2l/dg_ecu_host.a2l: $(HOST) $(A2L_INPUTS) | $(STAMP)
 	$(DG) a2l --elf host --out $@

@@ -29,13 +29,16 @@ import math
 import os
 import re
 import struct
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from fractions import Fraction
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
+from . import elf
+from .a2l_xcp import CONTROL_STEP_EVENT, EVENTS, XCP_FRAMES, XCP_SLAVE, xcp_can, xcp_if_data  # noqa: F401
+from .elf import REMAKE, ElfImage, ElfSymbol  # noqa: F401  (their names here before the one reader)
 from .generate import DBC_PATH, TEMPLATES, context_json
 
 if TYPE_CHECKING:
@@ -49,31 +52,6 @@ TEMPLATE = "dg_ecu.a2l.j2"
 ASAP2_VERSION = (1, 71)
 NAME = "dieselgov"
 
-# The XCP slave's protocol parameters, as the firmware implements them (firmware/include/dg_xcp.h:
-# DG_XCP_MAX_CTO, _MAX_DTO, _MAX_BS, _DAQ_LISTS, _ODT_PAYLOAD, _TS_BYTES, its commands; a change there
-# is a change here): XCP 1.0 on classic CAN, one packet per frame, dynamic DAQ lists sampled at one
-# event, the control step.
-XCP_SLAVE = {
-    "version": 0x0100,
-    "timeouts_ms": (1000, 2000, 0, 0, 0, 0, 0),  # T1 (commands), T2 (DOWNLOAD_NEXT block), T3..T7 unused
-    "max_cto": 8,
-    "max_dto": 8,
-    # DOWNLOAD and DOWNLOAD_NEXT blocks of at most MAX_BS frames (6 data bytes each, the stage's 256
-    # bytes), no minimum separation
-    "max_bs": 42, "min_st": 0,
-    "optional_cmds": ("GET_COMM_MODE_INFO", "GET_ID", "GET_SEED", "UNLOCK", "SET_MTA", "UPLOAD", "SHORT_UPLOAD",
-                      "DOWNLOAD", "DOWNLOAD_NEXT", "SET_DAQ_PTR", "WRITE_DAQ", "SET_DAQ_LIST_MODE",
-                      "START_STOP_DAQ_LIST", "START_STOP_SYNCH", "GET_DAQ_PROCESSOR_INFO", "GET_DAQ_RESOLUTION_INFO",
-                      "GET_DAQ_EVENT_INFO", "FREE_DAQ", "ALLOC_DAQ", "ALLOC_ODT", "ALLOC_ODT_ENTRY"),
-    "daq_lists": 4,            # MAX_DAQ (all dynamic)
-    "max_odt_entry_size": 7,   # MAX_DTO - 1 PID byte
-    "timestamp_bytes": 4,      # 1 us per tick
-}
-# the DAQ event channels: (name, short name, number)
-EVENTS = (("control step", "ctrl", 0),)
-CONTROL_STEP_EVENT = 0
-XCP_FRAMES = ("XcpCmd", "XcpRes")  # the DBC's master -> slave and slave -> master frames
-
 # ASAP2 datatype -> (size, signed, struct format)
 DATATYPES = {"UBYTE": (1, False, "B"), "SBYTE": (1, True, "b"), "UWORD": (2, False, "H"), "SWORD": (2, True, "h"),
              "ULONG": (4, False, "I"), "SLONG": (4, True, "i"), "A_UINT64": (8, False, "Q"), "A_INT64": (8, True, "q")}
@@ -81,8 +59,6 @@ DATATYPES = {"UBYTE": (1, False, "B"), "SBYTE": (1, True, "b"), "UWORD": (2, Fal
 # EABI: int64 on 8 bytes in both); the layouts of codegen/calpage.py assume it
 ALIGNMENTS = (("ALIGNMENT_BYTE", 1), ("ALIGNMENT_WORD", 2), ("ALIGNMENT_LONG", 4), ("ALIGNMENT_INT64", 8),
               ("ALIGNMENT_FLOAT16_IEEE", 2), ("ALIGNMENT_FLOAT32_IEEE", 4), ("ALIGNMENT_FLOAT64_IEEE", 8))
-# the commands that make each kind of ELF, for error messages
-REMAKE = {"host": "`make build`", "ppc": "`make build/ppc/dg_ecu.elf`"}
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_.\[\]]*")
 
 
@@ -92,77 +68,30 @@ class A2lError(ValueError):
 
 
 # ------------------------------------------------------------------------------------- ELF --
-@dataclass(frozen=True)
-class ElfSymbol:
-    value: int  # st_value: the link address
-    size: int
-    section: int  # st_shndx (an int for a defined symbol)
-
-
-@dataclass(frozen=True)
-class ElfImage:
-    """What the A2L takes from an ELF: its byte order, its symbols, and the bytes of its loaded sections."""
-
-    path: Path
-    sha256: str
-    little_endian: bool
-    shared: bool  # ET_DYN (the host's cffi module): XCP addresses relative to the ELF header
-    base: int  # link address of the ELF header (ET_DYN) or 0 (ET_EXEC: absolute addresses)
-    machine: str
-    symbols: dict[str, ElfSymbol]
-    sections: dict[int, tuple[int, bytes | None]]  # index -> (address, data; None for NOBITS)
-
-    @property
-    def kind(self) -> str:
-        return "host" if self.shared else "ppc"
-
-    def xcp_address(self, name: str) -> int:
-        return self.symbols[name].value - self.base
-
-    def read(self, name: str, offset: int, size: int) -> bytes | None:
-        """``size`` bytes at ``offset`` into symbol ``name`` as the image holds them (None: .bss)."""
-        sym = self.symbols[name]
-        addr, data = self.sections.get(sym.section, (0, None))
-        if data is None:
-            return None
-        start = sym.value - addr + offset
-        return data[start:start + size]
-
-
 def read_elf(path: Path) -> ElfImage:
-    """The symbols, byte order and section data of an ELF file. Raises A2lError."""
-    from elftools.common.exceptions import ELFError
-    from elftools.elf.elffile import ELFFile
+    """The symbols, byte order and section data of an ELF file (:func:`codegen.elf.read_elf`), with a
+    symbol table to describe.
 
-    path = Path(path)
-    if not path.is_file():
-        raise A2lError(f"{path} does not exist: build it ({REMAKE['host']} for the host module, "
-                       f"{REMAKE['ppc']} for the PowerPC ELF)")
-    raw = path.read_bytes()
+    Parameters
+    ----------
+    path : Path
+        The build: the host's cffi module or the PowerPC ELF.
+
+    Returns
+    -------
+    ElfImage
+
+    Raises
+    ------
+    A2lError
+        A missing, unreadable or stripped (no ``.symtab``) file.
+    """
     try:
-        with path.open("rb") as f:
-            elf = ELFFile(f)
-            symtab = elf.get_section_by_name(".symtab")
-            if symtab is None:
-                raise A2lError(f"{path} has no symbol table (.symtab): a stripped build cannot be described")
-            symbols = {}
-            for s in symtab.iter_symbols():
-                if s.name and isinstance(s["st_shndx"], int) and s["st_info"]["type"] == "STT_OBJECT":
-                    symbols.setdefault(s.name, ElfSymbol(int(s["st_value"]), int(s["st_size"]), int(s["st_shndx"])))
-            sections = {}
-            for i, sec in enumerate(elf.iter_sections()):
-                if sec["sh_flags"] & 0x2:  # SHF_ALLOC: loaded
-                    sections[i] = (int(sec["sh_addr"]), None if sec["sh_type"] == "SHT_NOBITS" else sec.data())
-            shared = elf["e_type"] == "ET_DYN"
-            # the ELF header's link address: the load segment that maps file offset 0
-            base = next((int(seg["p_vaddr"]) for seg in elf.iter_segments()
-                         if seg["p_type"] == "PT_LOAD" and seg["p_offset"] == 0), 0) if shared else 0
-            image = ElfImage(path, hashlib.sha256(raw).hexdigest(), elf.little_endian, shared, base,
-                             str(elf["e_machine"]), symbols, sections)
-    except (ELFError, OSError, ValueError) as exc:
-        if isinstance(exc, A2lError):
-            raise
-        raise A2lError(f"{path} is not an ELF file pyelftools can read: {exc}") from None
+        image = elf.read_elf(path)
+    except elf.ElfError as exc:
+        raise A2lError(str(exc)) from None
+    if not image.has_symtab:
+        raise A2lError(f"{image.path} has no symbol table (.symtab): a stripped build cannot be described")
     return image
 
 
@@ -228,26 +157,6 @@ def _fault_bits() -> list[tuple[str, int, str]]:
     """(name, bit, comment) of every DG_FAULT_* bit of dg_status.h."""
     return [(n.lower(), int(b), c.strip()) for n, b, c in
             _defines("dg_status.h", r"^#define DG_FAULT_([A-Z_]+)\s+\(1UL << (\d+)\)\s*/\*(.*?)\*/")]
-
-
-def _xcp_can(dbc_path: Path) -> dict:
-    """The XCP on CAN frame IDs (by frame name) and the bit rate, read from the DBC."""
-    import cantools
-
-    try:
-        db = cantools.database.load_file(dbc_path, database_format="dbc", strict=True)
-        master, slave = (db.get_message_by_name(n) for n in XCP_FRAMES)
-    except (OSError, KeyError, ValueError, cantools.database.Error) as exc:
-        raise A2lError(f"{dbc_path}: cannot read the XCP frames {', '.join(XCP_FRAMES)}: {exc}") from None
-    for m in (master, slave):
-        if m.is_extended_frame or m.length != XCP_SLAVE["max_cto"]:
-            raise A2lError(f"{dbc_path}: {m.name} must be a standard-ID frame of {XCP_SLAVE['max_cto']} bytes")
-    baud = db.buses[0].baudrate if db.buses else None
-    if not baud:
-        raise A2lError(f"{dbc_path}: no Baudrate attribute: the A2L's BAUDRATE is read from it")
-    return {"version": f"0x{XCP_SLAVE['version']:04X}", "master": f"0x{master.frame_id:X}",
-            "slave": f"0x{slave.frame_id:X}", "baudrate": int(baud), "master_id": master.frame_id,
-            "slave_id": slave.frame_id}
 
 
 def _check_symbols(ctx: dict, elf: ElfImage) -> dict[str, int]:
@@ -405,7 +314,7 @@ def a2l_context(ctx: dict, elf_path: Path, *, dbc_path: Path = DBC_PATH, byte_or
                  "conversion": conv.fixed(ax_frac, ax["unit"], ax_hi), "count": int(ax["count"]),
                  "lower": _num(ax_lo), "upper": _num(ax_hi), "unit": _text(ax["unit"], "ReferenceSpeed")}]
     measurements, expect_meas = _measurements(cal, elf, conv)
-    can = _xcp_can(Path(dbc_path))
+    can = xcp_can(Path(dbc_path))
     epk = None
     if "dg_epk" in elf.symbols:  # an EPROM identifier in the image: the tool checks it on connect
         text = (elf.read("dg_epk", 0, elf.symbols["dg_epk"].size) or b"").split(b"\0")[0].decode("ascii", "replace")
@@ -428,7 +337,7 @@ def a2l_context(ctx: dict, elf_path: Path, *, dbc_path: Path = DBC_PATH, byte_or
         "byte_order": own, "alignments": ALIGNMENTS,
         "mod_par": {"comment": "", "version": f"design {design[:12]}", "epk": epk, "ecu": NAME,
                     "cpu": f"{'host' if host else 'PowerPC e200z4 (MPC5644A)'} ({elf.machine})"},
-        "segments": segments, "xcp": _xcp(own, can),
+        "segments": segments, "xcp": xcp_if_data(own, can),
         "compu_methods": conv.rendered(), "compu_vtabs": conv.vtabs, "record_layouts": layouts.rendered(),
         "axis_pts": axis_pts, "characteristics": characteristics, "measurements": measurements,
         "expect": {"characteristics": expect_chars, "measurements": expect_meas, "segments": segments,
@@ -530,25 +439,6 @@ def _measurements(cal: dict, elf: ElfImage, conv: _Conversions) -> tuple[list, l
                 add(f"meas.status.{bit_name}", f"status bit {bit}: {comment}", m["a2l_type"], 0, "", 0.0, 1.0,
                     int(m["offset"]), cm=flag, bit_mask=1 << bit)
     return out, expect
-
-
-def _xcp(byte_order: str, can: dict) -> dict:
-    """The module's IF_DATA XCP: the protocol layer, dynamic DAQ at the events, XCP on CAN."""
-    s = XCP_SLAVE
-    return {**{k: s[k] for k in ("max_cto", "max_dto", "optional_cmds", "max_bs", "min_st")},
-            "version": f"0x{s['version']:04X}", "timeouts_ms": list(s["timeouts_ms"]),
-            "byte_order": f"BYTE_ORDER_{byte_order}", "granularity": "ADDRESS_GRANULARITY_BYTE",
-            "daq": {"config": "DYNAMIC", "max_daq": s["daq_lists"], "max_event_channel": len(EVENTS), "min_daq": 0,
-                    "optimisation": "OPTIMISATION_TYPE_DEFAULT", "address_extension": "ADDRESS_EXTENSION_FREE",
-                    "identification": "IDENTIFICATION_FIELD_TYPE_ABSOLUTE",
-                    "granularity": "GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE", "max_odt_entry_size": s["max_odt_entry_size"],
-                    "overload": "NO_OVERLOAD_INDICATION",
-                    "timestamp": {"ticks": 1, "unit": "UNIT_1US",
-                                  "size": {1: "SIZE_BYTE", 2: "SIZE_WORD", 4: "SIZE_DWORD"}[s["timestamp_bytes"]]}},
-            # TIME_CYCLE 0: the control step follows the crank angle, it has no period
-            "events": [{"name": n, "short_name": short, "number": k, "max_daq_list": s["daq_lists"], "time_cycle": 0,
-                        "time_unit": 0, "priority": 0} for n, short, k in EVENTS],
-            "can": can}
 
 
 def render_a2l(ctx: dict, elf_path: Path, *, dbc_path: Path = DBC_PATH, byte_order: str | None = None) -> str:

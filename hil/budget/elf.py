@@ -67,10 +67,9 @@ def build_elf(*, generated: Path | None = None, design: Path | None | str = "def
 
 def section_sizes(elf: Path = ELF) -> dict[str, int]:
     """Bytes of .text, .rodata, .data and .bss (those the ELF has)."""
-    from elftools.elf.elffile import ELFFile
+    from codegen.elf import read_elf
 
-    with open(elf, "rb") as f:
-        return {s.name: s["sh_size"] for s in ELFFile(f).iter_sections() if s.name in SECTIONS}
+    return {name: size for name, size in read_elf(elf).section_sizes.items() if name in SECTIONS}
 
 
 def memory_use(sections: dict[str, int]) -> tuple[int, int]:

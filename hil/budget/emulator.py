@@ -85,7 +85,8 @@ class Emulator:
         """``memory``: a :class:`hil.budget.memory.MemoryModel` (None: no memory system, every
         access at the [cycles] cost); ``breakdown``: the cycles by source part (slower)."""
         from capstone import CS_ARCH_PPC, CS_MODE_32, CS_MODE_BIG_ENDIAN, Cs
-        from elftools.elf.elffile import ELFFile
+
+        from codegen.elf import read_elf
         from unicorn import UC_ARCH_PPC, UC_HOOK_CODE, UC_MODE_32, UC_MODE_BIG_ENDIAN, Uc
         from unicorn import ppc_const as P
 
@@ -99,22 +100,13 @@ class Emulator:
         self.cs = Cs(CS_ARCH_PPC, CS_MODE_32 | CS_MODE_BIG_ENDIAN)
         self.symbols: dict[str, int] = {}
         self.sections: dict[str, int] = {}
-        with open(elf, "rb") as f:
-            e = ELFFile(f)
-            for seg in e.iter_segments():
-                if seg["p_type"] != "PT_LOAD":
-                    continue
-                base = seg["p_vaddr"] & ~0xFFF
-                size = ((seg["p_vaddr"] + seg["p_memsz"] + 0xFFF) & ~0xFFF) - base
-                self._map(base, size)
-                self.uc.mem_write(seg["p_vaddr"], seg.data())
-            for s in e.iter_sections():
-                if s.name in SECTIONS:
-                    self.sections[s.name] = s["sh_size"]
-            symtab = e.get_section_by_name(".symtab")
-            for sym in symtab.iter_symbols():
-                if sym.name:
-                    self.symbols[sym.name] = sym["st_value"]
+        image = read_elf(elf)
+        for vaddr, memsz, data in image.segments:
+            base = vaddr & ~0xFFF
+            self._map(base, ((vaddr + memsz + 0xFFF) & ~0xFFF) - base)
+            self.uc.mem_write(vaddr, data)
+        self.sections = {name: size for name, size in image.section_sizes.items() if name in SECTIONS}
+        self.symbols = dict(image.addresses)
         self._map(RET_ADDR, 0x1000)
         self._map(STACK_BASE, 0x10000)
         for page in PERIPHERAL_PAGES:

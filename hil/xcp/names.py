@@ -116,17 +116,11 @@ def limit_text(x: float) -> str:
 
 def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
     """{symbol: (value, size)} from the ELF's symbol table; refuses a missing one."""
-    from elftools.elf.elffile import ELFFile
+    from codegen.elf import read_elf
 
     want = set(names)
-    out: dict[str, tuple[int, int]] = {}
-    with open(elf, "rb") as f:
-        for sec in ELFFile(f).iter_sections():
-            if sec.header.sh_type not in ("SHT_SYMTAB", "SHT_DYNSYM"):
-                continue
-            for s in sec.iter_symbols():
-                if s.name in want and s["st_info"]["type"] == "STT_OBJECT":
-                    out[s.name] = (int(s["st_value"]), int(s["st_size"]))
+    symbols = read_elf(elf).symbols  # STT_OBJECT of .symtab, then .dynsym
+    out = {n: (s.value, s.size) for n, s in symbols.items() if n in want}
     missing = sorted(want - set(out))
     if missing:
         raise ValueError(f"{elf}: no symbol {', '.join(missing)}: rebuild it (make build)")

@@ -252,12 +252,9 @@ def ppc():
 
 
 def _functions(elf: Path) -> list[tuple[int, int, str]]:
-    from elftools.elf.elffile import ELFFile
+    from codegen.elf import read_elf
 
-    with open(elf, "rb") as f:
-        symtab = ELFFile(f).get_section_by_name(".symtab")
-        return sorted((s["st_value"], s["st_value"] + s["st_size"], s.name) for s in symtab.iter_symbols()
-                      if s["st_info"]["type"] == "STT_FUNC" and s["st_size"] > 0)
+    return list(read_elf(elf).functions)
 
 
 def _function_at(funcs, addr: int) -> str:

@@ -208,24 +208,33 @@ def _first_int(v):
 
 def _compare(session, inspect, expect, chars, axes, meas, segs, byte_order, can_ids, problems) -> int:
     """Every object read back against what was rendered; problems appended. Returns the count compared."""
-    n = 0
     if byte_order != expect["byte_order"]:
         problems.append(f"BYTE_ORDER {byte_order!r}, expected {expect['byte_order']}")
     if can_ids != (expect["can"]["master_id"], expect["can"]["slave_id"]):
         problems.append(f"XCP_ON_CAN CAN IDs {can_ids}, expected the DBC's "
                         f"({expect['can']['master_id']:#x}, {expect['can']['slave_id']:#x})")
     got_segs = {s.name: (s.address, s.size, s.prgType, s.memoryType) for s in segs}
+    n = 0
     for s in expect["segments"]:
         want = (s["address_int"], s["size_int"], s["prg_type"], s["memory_type"])
         if got_segs.get(s["name"]) != want:
             problems.append(f"MEMORY_SEGMENT {s['name']}: {got_segs.get(s['name'])}, expected {want}")
         n += 1
+    n += _compare_characteristics(session, inspect, expect, chars, problems)
+    n += _compare_axis(session, inspect, expect["axis"], axes, problems)
+    return n + _compare_measurements(session, inspect, expect, meas, problems)
 
-    def within_segment(name, address, size, kinds):
-        if not any(s["prg_type"] in kinds and s["address_int"] <= address and address + size <= s["address_int"]
-                   + s["size_int"] for s in expect["segments"]):
-            problems.append(f"{name}: 0x{address:X} + {size} lies in no {'/'.join(kinds)} MEMORY_SEGMENT")
 
+def _within_segment(expect, name, address, size, kinds, problems) -> None:
+    """Problem unless ``address`` + ``size`` lies inside a rendered MEMORY_SEGMENT of ``kinds``."""
+    if not any(s["prg_type"] in kinds and s["address_int"] <= address and address + size <= s["address_int"]
+               + s["size_int"] for s in expect["segments"]):
+        problems.append(f"{name}: 0x{address:X} + {size} lies in no {'/'.join(kinds)} MEMORY_SEGMENT")
+
+
+def _compare_characteristics(session, inspect, expect, chars, problems) -> int:
+    """The CHARACTERISTICs read back: address, type, shape, limits and conversion."""
+    n = 0
     by_name = {c.name: c for c in chars}
     if set(by_name) != {c["name"] for c in expect["characteristics"]}:
         problems.append(f"CHARACTERISTICs {sorted(set(by_name) ^ {c['name'] for c in expect['characteristics']})} "
@@ -237,7 +246,7 @@ def _compare(session, inspect, expect, chars, axes, meas, segs, byte_order, can_
         ch = inspect.Characteristic(session, want["name"])
         where = f"CHARACTERISTIC {want['name']}"
         size = DATATYPES[want["datatype"]][0] * want["count"]
-        within_segment(where, ch.address, size, ("DATA",))
+        _within_segment(expect, where, ch.address, size, ("DATA",), problems)
         got = (ch.address, ch.deposit.fnc_asam_dtype, ch.type, ch.readOnly, ch.physUnit)
         exp = (want["address"], want["datatype"], "VAL_BLK" if want["count"] > 1 else "VALUE", want["read_only"],
                want["unit"] or None)
@@ -251,17 +260,26 @@ def _compare(session, inspect, expect, chars, axes, meas, segs, byte_order, can_
         _check_conversion(where, ch.compuMethod, want["frac"], want["value"], (ch.lowerLimit, ch.upperLimit),
                           (want["raw_min"], want["raw_max"]), problems)
         n += 1
-    ax_want = expect["axis"]
+    return n
+
+
+def _compare_axis(session, inspect, ax_want, axes, problems) -> int:
+    """The one AXIS_PTS (the reference speeds) read back."""
     if [a.name for a in axes] != [ax_want["name"]]:
         problems.append(f"AXIS_PTS {[a.name for a in axes]}, expected [{ax_want['name']}]")
-    else:
-        a = inspect.AxisPts(session, ax_want["name"])
-        if (a.address, a.maxAxisPoints, a.fnc_asam_dtype) != (ax_want["address"], ax_want["count"], "SLONG"):
-            got = (a.address, a.maxAxisPoints, a.fnc_asam_dtype)
-            problems.append(f"AXIS_PTS {a.name}: (address, points, datatype) {got}")
-        _check_conversion(f"AXIS_PTS {a.name}", a.compuMethod, ax_want["frac"], ax_want["values"][0], None, None,
-                          problems)
-        n += 1
+        return 0
+    a = inspect.AxisPts(session, ax_want["name"])
+    if (a.address, a.maxAxisPoints, a.fnc_asam_dtype) != (ax_want["address"], ax_want["count"], "SLONG"):
+        got = (a.address, a.maxAxisPoints, a.fnc_asam_dtype)
+        problems.append(f"AXIS_PTS {a.name}: (address, points, datatype) {got}")
+    _check_conversion(f"AXIS_PTS {a.name}", a.compuMethod, ax_want["frac"], ax_want["values"][0], None, None,
+                      problems)
+    return 1
+
+
+def _compare_measurements(session, inspect, expect, meas, problems) -> int:
+    """The MEASUREMENTs read back: address, type, bit mask, limits, DAQ event, value table or conversion."""
+    n = 0
     by_name = {m.name: m for m in meas}
     if set(by_name) != {m["name"] for m in expect["measurements"]}:
         problems.append(f"MEASUREMENTs {sorted(set(by_name) ^ {m['name'] for m in expect['measurements']})} differ "
@@ -271,7 +289,7 @@ def _compare(session, inspect, expect, chars, axes, meas, segs, byte_order, can_
             continue
         m = inspect.Measurement(session, want["name"])
         where = f"MEASUREMENT {want['name']}"
-        within_segment(where, m.ecuAddress or 0, DATATYPES[want["datatype"]][0], ("VARIABLES",))
+        _within_segment(expect, where, m.ecuAddress or 0, DATATYPES[want["datatype"]][0], ("VARIABLES",), problems)
         # (inspect.Measurement.readWrite is True for every measurement: pya2ldb stores a missing
         # READ_WRITE as False, not None, and the wrapper tests for None; the model is read instead)
         got = (m.ecuAddress, m.datatype, m.bitMask, bool(m.measurement.read_write), m.lowerLimit, m.upperLimit)

@@ -59,18 +59,42 @@ def check_calibration_name(name: str) -> dict:
     return o
 
 
-def to_raw(name: str, value: float) -> int:
-    """A physical calibration value as its raw integer, refused outside its write range: the same
-    inclusive limits as the A2L's and ``dieselgov xcp --list``'s (:func:`hil.xcp.names.physical_limits`)."""
+def to_raw(name: str, value: float, *, quantised: bool = False) -> int:
+    """A physical calibration value as its raw integer, refused outside its write range.
+
+    Parameters
+    ----------
+    name : str
+        The calibration object (``cal.k_h``).
+    value : float
+        The physical value.
+    quantised : bool, keyword-only
+        False (a value stated physically, ``[calibration]``): the same inclusive physical limits as the
+        A2L's and ``dieselgov xcp --list``'s (:func:`hil.xcp.names.physical_limits`). True (a value a row
+        computed from drawn design or engine keys): rounded to its raw value as codegen quantises the
+        design's, and that raw value range-checked (the released design gives the released raw value,
+        though its physical value may lie a fraction of an LSB beyond the limits rounded inward).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    CampaignError
+        Not a writable scalar, or outside its write range (nan too).
+    """
     from hil.xcp.names import limit_text, physical_limits
 
     o = check_calibration_name(name)
     lo, hi = physical_limits(o["raw_min"], o["raw_max"], o["frac"])
     x = float(value)
-    if not lo <= x <= hi:  # nan too
+    raw = int(round(x * 2.0 ** o["frac"])) if math.isfinite(x) else None
+    inside = raw is not None and o["raw_min"] <= raw <= o["raw_max"] if quantised else lo <= x <= hi  # nan too
+    if not inside:
         raise CampaignError(f"{name} = {value!r} {o['unit']} is outside its write range "
                             f"[{limit_text(lo)}, {limit_text(hi)}]")
-    return int(round(x * 2.0 ** o["frac"]))
+    return raw
 
 
 @lru_cache(maxsize=1)
@@ -123,11 +147,16 @@ def design_calibration(values: dict[str, Any], engine_values: dict[str, Any] | N
     return varied_values(p, engine_facts(engine), values, facts)
 
 
-def write_calibration(lib, values: dict[str, float]) -> None:
-    """Write physical calibration values into the firmware's working page, then derive."""
-    for name, value in values.items():
+def write_calibration(lib, raws: dict[str, int]) -> None:
+    """Write raw calibration values (:func:`to_raw`'s) into the firmware's working page, then derive.
+
+    Raises
+    ------
+    CampaignError
+        A name that is not a writable scalar, or a calibration ``dg_cal_derive`` refuses.
+    """
+    for name, raw in raws.items():
         o = check_calibration_name(name)
-        raw = to_raw(name, value)
         target = getattr(lib, o["symbol"])
         path = o["member"]
         if path.startswith("["):
@@ -136,9 +165,9 @@ def write_calibration(lib, values: dict[str, float]) -> None:
         *parents, last = path.lstrip(".").split(".")
         for p in parents:
             target = getattr(target, p)
-        setattr(target, last, raw)
-    if values and lib.dg_cal_derive() != 0:
-        raise CampaignError(f"dg_cal_derive refused the calibration {values}")
+        setattr(target, last, int(raw))
+    if raws and lib.dg_cal_derive() != 0:
+        raise CampaignError(f"dg_cal_derive refused the calibration {raws} (raw)")
 
 
 # -------------------------------------------------------------------------- the run --
@@ -173,9 +202,12 @@ def _float_design(spec: CampaignSpec, values: dict[str, Any]):
     return dataclasses.replace(design, params=design.params.replace(**changes))
 
 
-def _firmware_cal(spec: CampaignSpec, values: dict[str, dict[str, Any]], params=None) -> dict[str, float]:
-    cal = design_calibration(values.get("design", {}), values.get("engine", {}), params)
-    cal.update(values.get("calibration", {}))
+def _firmware_cal(spec: CampaignSpec, values: dict[str, dict[str, Any]], params=None) -> dict[str, int]:
+    """The raw calibration of a variant: the rows its design and engine draws recompute, then its
+    [calibration] values (which take precedence)."""
+    cal = {n: to_raw(n, x, quantised=True)
+           for n, x in design_calibration(values.get("design", {}), values.get("engine", {}), params).items()}
+    cal.update({n: to_raw(n, v) for n, v in values.get("calibration", {}).items()})
     return cal
 
 

@@ -189,7 +189,7 @@ def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist
         for v in d.bounds():
             try:
                 for name, x in design_calibration({key: v}).items():
-                    to_raw(name, x)
+                    to_raw(name, x, quantised=True)
             except CampaignError as exc:
                 raise _fail(source, f"[design] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw)") from None
 

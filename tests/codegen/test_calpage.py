@@ -12,6 +12,15 @@ SYMS = {"dg_tables": 0, "dg_cal": 1, "dg_pid_sched": 2}
 
 
 @pytest.fixture(scope="module")
+def firmware():
+    """(ffi, lib) of the release build (hil.host.build builds it when a source changed)."""
+    from hil.host.build import load
+
+    mod = load("release")
+    return mod.ffi, mod.lib
+
+
+@pytest.fixture(scope="module")
 def ctx():
     return json.loads((GENERATED / "dg_context.json").read_text())
 

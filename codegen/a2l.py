@@ -28,7 +28,6 @@ import hashlib
 import math
 import os
 import re
-import struct
 from dataclasses import replace
 from fractions import Fraction
 from pathlib import Path
@@ -38,6 +37,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
 from . import elf
 from .a2l_xcp import CONTROL_STEP_EVENT, EVENTS, XCP_FRAMES, XCP_SLAVE, xcp_can, xcp_if_data  # noqa: F401
+from .a2l_elf import _check_reference_page, _check_symbols, _context_value, _decode  # noqa: F401
 from .elf import REMAKE, ElfImage, ElfSymbol  # noqa: F401  (their names here before the one reader)
 from .generate import DBC_PATH, TEMPLATES, context_json
 
@@ -63,8 +63,11 @@ _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_.\[\]]*")
 
 
 class A2lError(ValueError):
-    """The A2L cannot be made (a stale or foreign ELF, a missing symbol) or pya2ldb refused it;
-    the message names the file, the object and the command that fixes it."""
+    """The A2L cannot be made, or pya2ldb refused it.
+
+    A stale or foreign ELF, a missing symbol: the message names the file, the object and the command
+    that fixes it.
+    """
 
 
 # ------------------------------------------------------------------------------------- ELF --
@@ -157,69 +160,6 @@ def _fault_bits() -> list[tuple[str, int, str]]:
     """(name, bit, comment) of every DG_FAULT_* bit of dg_status.h."""
     return [(n.lower(), int(b), c.strip()) for n, b, c in
             _defines("dg_status.h", r"^#define DG_FAULT_([A-Z_]+)\s+\(1UL << (\d+)\)\s*/\*(.*?)\*/")]
-
-
-def _check_symbols(ctx: dict, elf: ElfImage) -> dict[str, int]:
-    """Every symbol the A2L names, present in the ELF with the size the context gives it; returns
-    {symbol: size}. Raises A2lError naming the command that rebuilds the ELF."""
-    cal = ctx["calibration"]
-    sizes = {}
-    for s in cal["symbols"]:
-        sizes[s["symbol"]] = sizes[s["symbol"] + "_ref"] = int(s["size"])
-    sizes[cal["axis"]["symbol"]] = 4 * int(cal["axis"]["count"])
-    sizes["dg_meas"] = int(cal["meas_size"])
-    how = f"rebuild it from the generated folder ({REMAKE[elf.kind]}; `make generate` first if the design changed)"
-    for name, size in sizes.items():
-        sym = elf.symbols.get(name)
-        if sym is None:
-            raise A2lError(f"{elf.path} has no symbol {name}: not a build of this firmware, or stripped; {how}")
-        if sym.size != size:
-            raise A2lError(f"{elf.path}: {name} is {sym.size} bytes, the render context lays it out in {size}: "
-                           f"the ELF is stale against the generated folder; {how}")
-        if not 0 <= sym.value - elf.base < 2**32:
-            raise A2lError(f"{elf.path}: {name} at 0x{sym.value:X} is outside XCP's 32-bit address space")
-    return sizes
-
-
-def _context_value(ctx: dict, obj: dict):
-    """The raw value(s) the context gives a calibration object (None where it holds none)."""
-    root = {"dg_tables": ctx["tables"], "dg_cal": ctx["cal"],
-            "dg_pid_sched": (ctx.get("pid_schedule") or {}).get("rows")}[obj["symbol"]]
-    node = root
-    for index, key in re.findall(r"\[(\d+)\]|\.(\w+)", obj["member"]):
-        try:
-            node = node[int(index)] if index else node[key]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return node
-
-
-def _decode(raw: bytes, datatype: str, count: int, little: bool) -> list[int]:
-    fmt = ("<" if little else ">") + DATATYPES[datatype][2] * count
-    return list(struct.unpack(fmt, raw))
-
-
-def _check_reference_page(ctx: dict, elf: ElfImage) -> int:
-    """The reference page (flash) of the ELF holds the context's values: the ELF was built from this
-    generation (the same formats, so the same conversions). Returns how many objects were compared."""
-    compared = 0
-    for o in ctx["calibration"]["objects"]:
-        want = _context_value(ctx, o)
-        raw = elf.read(o["symbol"] + "_ref", int(o["offset"]), int(o["size"]) * int(o["count"]))
-        if want is None or raw is None:
-            continue
-        got = _decode(raw, o["a2l_type"], int(o["count"]), elf.little_endian)
-        if got != (list(want) if isinstance(want, list) else [want]):
-            raise A2lError(f"{elf.path}: {o['name']} on the reference page is {got[:4]}, the render context has "
-                           f"{want if not isinstance(want, list) else want[:4]}: the ELF was built from another "
-                           f"generation; rebuild it ({REMAKE[elf.kind]})")
-        compared += 1
-    axis = ctx["calibration"]["axis"]
-    raw = elf.read(axis["symbol"], 0, 4 * int(axis["count"]))
-    if raw is not None and _decode(raw, "SLONG", int(axis["count"]), elf.little_endian) != list(axis["values"]):
-        raise A2lError(f"{elf.path}: {axis['symbol']} is not the context's reference speeds: rebuild it "
-                       f"({REMAKE[elf.kind]})")
-    return compared
 
 
 class _Conversions:
@@ -442,7 +382,28 @@ def _measurements(cal: dict, elf: ElfImage, conv: _Conversions) -> tuple[list, l
 
 
 def render_a2l(ctx: dict, elf_path: Path, *, dbc_path: Path = DBC_PATH, byte_order: str | None = None) -> str:
-    """The A2L text for one build (arguments and errors as :func:`a2l_context`); the caller writes it."""
+    """The A2L text for one build; the caller writes it.
+
+    Parameters
+    ----------
+    ctx : dict
+        The render context.
+    elf_path : Path
+        The build's ELF.
+    dbc_path : Path, keyword-only
+        The DBC with the XCP frames.
+    byte_order : str or None, keyword-only
+        As :func:`a2l_context`.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    A2lError
+        As :func:`a2l_context`.
+    """
     return render_a2l_context(a2l_context(ctx, elf_path, dbc_path=dbc_path, byte_order=byte_order))
 
 
@@ -454,10 +415,31 @@ def render_a2l_context(a2l: dict) -> str:
 
 
 def write_a2l(path: Path, text: str, *, expect: dict | None = None) -> A2lReport:
-    """Write the A2L only once pya2ldb accepts it (:func:`validate_a2l`, with ``expect``): it is
-    written beside ``path`` and checked there, then renamed into place (a reader never sees half a
-    file, a build never a rejected one). A rejected file is kept as ``<stem>.rejected.a2l`` for
-    reading, and A2lError raised; ``path`` is then left as it was. Returns the report."""
+    """Write the A2L only once pya2ldb accepts it (:func:`validate_a2l`, with ``expect``).
+
+    It is written beside ``path`` and checked there, then renamed into place (a reader never sees half
+    a file, a build never a rejected one). A rejected file is kept as ``<stem>.rejected.a2l`` for
+    reading; ``path`` is then left as it was.
+
+    Parameters
+    ----------
+    path : Path
+        Where the A2L goes.
+    text : str
+        The A2L (:func:`render_a2l_context`).
+    expect : dict or None, keyword-only
+        What the re-import must read back (``a2l_context(...)["expect"]``).
+
+    Returns
+    -------
+    A2lReport
+        What pya2ldb read back.
+
+    Raises
+    ------
+    A2lError
+        pya2ldb refused it (the message names the rejected file).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.a2l")  # pya2ldb wants the .a2l suffix

@@ -36,9 +36,29 @@ def can_sources(prefix: str = CAN_PREFIX) -> tuple[str, str]:
 
 
 def generated_files(design, *, design_text: str | None = None, engine=None, source: str = "<design>") -> dict[str, str]:
-    """Every file of the generated folder, {name: text}: the tables, formats and render context
-    from ``design`` (:func:`codegen.generate.generate`, same arguments) and the CAN code from the
-    DBC. Raises DesignError or GenerationError before anything is returned."""
+    """Every file of the generated folder, rendered as strings (the caller writes them).
+
+    Parameters
+    ----------
+    design : Design
+        The design (:func:`codegen.generate.generate`, same arguments).
+    design_text : str or None, keyword-only
+        The design file as read.
+    engine : plant.params.EngineParams or None, keyword-only
+        The engine file the command was given (its facts must be the design's).
+    source : str, keyword-only
+        The design file's name, for messages.
+
+    Returns
+    -------
+    dict
+        ``{file name: text}``: the tables, formats and render context, and the CAN code from the DBC.
+
+    Raises
+    ------
+    DesignError, GenerationError
+        Before anything is returned.
+    """
     files = generate(design, design_text=design_text, engine=engine, source=source)
     files[CAN_FILES[0]], files[CAN_FILES[1]] = can_sources()
     assert tuple(sorted(files)) == tuple(sorted(FILES))
@@ -52,12 +72,24 @@ def make_command(folder: Path, design: Path | None) -> str:
 
 
 def check_generated(folder: Path, *, design: Path | None = None) -> None:
-    """Refuse a generated folder a build must not compile (GeneratedError, one line).
+    """Refuse a generated folder a build must not compile.
 
     ``folder`` must hold every file of :data:`FILES`; the banners of the tables and formats the
     design hash of its ``dg_context.json``; when ``design`` is given and exists, that hash must be
     the sha256 of the design file as it is now; the CAN code must be what cantools makes of the DBC now.
     Reads only: nothing is regenerated.
+
+    Parameters
+    ----------
+    folder : Path
+        The generated folder.
+    design : Path or None, keyword-only
+        The design file the folder must have been generated from (None: not compared).
+
+    Raises
+    ------
+    GeneratedError
+        One line naming the file and the command that remakes it.
     """
     folder = Path(folder)
     how = make_command(folder, design)

@@ -181,7 +181,18 @@ def _frac(key, formats: dict) -> int:
 
 
 def ranges(ctx: dict) -> dict[str, tuple[int, int]]:
-    """The raw range of each writable rule, from the context's formats and engine facts."""
+    """The raw range of each writable rule, from the context's formats and engine facts.
+
+    Parameters
+    ----------
+    ctx : dict
+        The render context (its ``formats``, ``engine``, ``cal``, ``horizon`` and ``speeds_rpm``).
+
+    Returns
+    -------
+    dict
+        ``{rule: (raw_min, raw_max)}``.
+    """
     f = ctx["formats"]
     p = int(ctx["horizon"])
     x, u = int(f["X"]["frac"]), int(f["U"]["frac"])
@@ -243,8 +254,17 @@ def _meas_range(ctype: str, frac: int, lo: float, hi: float) -> dict:
 def calibration(ctx: dict) -> dict:
     """The calibration page's descriptors from a render context (``generate.build_context``).
 
-    Returns ``{"objects": [CalObject as dict], "symbols": [{"symbol", "ctype", "count", "size"}],
-    "axis": {...}, "n_writable": int}``."""
+    Parameters
+    ----------
+    ctx : dict
+        The render context (without its ``calibration``).
+
+    Returns
+    -------
+    dict
+        ``{"objects": [CalObject as dict], "symbols": [{"symbol", "ctype", "count", "size"}],
+        "measurements": [...], "meas_size": int, "axis": {...}, "n_writable": int}``.
+    """
     p = int(ctx["horizon"])
     n_tables = int(ctx["n_tables"])
     formats = {**ctx["formats"], "DROOP": {"frac": int(ctx["droop_shift"]) + int(ctx["formats"]["X"]["frac"])

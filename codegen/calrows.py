@@ -28,12 +28,12 @@ engine file is :data:`codegen.validate.ENGINE_FACTS`'s).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 from controllers.design import step_time_s
 
+from .derive import inv_k_h, requant_int, trip_margin_x, trip_period_us, trip_rpm_per_mg, trip_us_per_mg  # noqa: F401
 from .fixedpoint import FormatError, QFormat
 
 DROOP_SHIFT = 24  # the droop gain's scale: offset (Q DG_F_X) = u (Q DG_F_U) x droop_k >> DG_DROOP_SHIFT
@@ -81,7 +81,17 @@ class Sources:
         return float(self.eng["rated_speed_rpm"])
 
     def frac(self, key) -> int:
-        """The fraction bits of format ``key`` (a key, an int, or None for 0)."""
+        """The fraction bits of format ``key``.
+
+        Parameters
+        ----------
+        key : str, int or None
+            A format key of the context, fraction bits, or None (0).
+
+        Returns
+        -------
+        int
+        """
         if key is None:
             return 0
         if isinstance(key, int):
@@ -151,7 +161,18 @@ class CalRow:
         return self.rule not in ("ro", "derived")
 
     def value(self, s: Sources, done: dict) -> Any:
-        """The raw value from the sources (an int, or a list for an array).
+        """The raw value from the sources.
+
+        Parameters
+        ----------
+        s : Sources
+            What the formula reads.
+        done : dict
+            The rows computed so far (by name), which a derived row reads.
+
+        Returns
+        -------
+        int or list of int
 
         Raises
         ------
@@ -167,8 +188,23 @@ class CalRow:
 
 
 def smoke_limit_mg(p, boost_pa: float) -> float:
-    """The smoke limit: the largest fuel (mg) that burns at ``limits.lambda_min`` with the air of the
-    boost ``boost_pa`` (Pa, absolute): air_mg_per_bar x boost / 1e5 / (lambda_min x afr_stoich)."""
+    """The smoke limit: the largest fuel that burns at ``limits.lambda_min`` with the boost's air.
+
+    air_mg_per_bar x boost / 1e5 / (lambda_min x afr_stoich): the float loop's limit
+    (:func:`hil.loop.governor.fuel_limit`) and, per pascal, the firmware's ``smoke_pa``.
+
+    Parameters
+    ----------
+    p : controllers.config.DesignParams
+        The design parameters.
+    boost_pa : float
+        The boost pressure (Pa, absolute).
+
+    Returns
+    -------
+    float
+        mg of fuel per injection.
+    """
     return p.air_mg_per_bar * boost_pa / 1e5 / (p.lambda_min * p.afr_stoich)
 
 
@@ -206,64 +242,6 @@ def cam_tooth(eng) -> int:
     first10 = int(round(float(eng["first_tooth_deg"]) * 10))
     cam10 = int(round(float(eng["cam_edge_deg"]) * 10))
     return int(((cam10 - first10 - 3600) % 7200) // pitch10)
-
-
-# ---------------------------------------------------------------- the derived values' integers --
-def requant_int(q: int, frac: int, fmt: QFormat) -> int:
-    """A quantised value moved to ``fmt`` as the firmware's dg_requant would (rounding to nearest,
-    ties toward +infinity), so that a constant codegen precomputes equals the one the firmware
-    used to derive. Raises FormatError when it does not fit."""
-    s = frac - fmt.frac
-    v = ((q + (1 << (s - 1))) >> s) if s > 0 else (q << -s)
-    if abs(v) > 2**31 - 1:
-        raise FormatError(f"{fmt.name}: {q} in Q{frac} overflows Q{fmt.frac}")
-    return v
-
-
-def inv_k_h(k_h_q: int, f_cd: int, f_ikh: int) -> int:
-    """1/k_h in Q ``f_ikh`` from k_h quantised in Q ``f_cd``, as the firmware derives it after a
-    calibration change (``dg_cal_derive``): round(2^(f_ikh + f_cd) / k_h), exact in integers."""
-    if k_h_q <= 0:
-        raise FormatError(f"observer k_h quantises to {k_h_q}: it must be positive")
-    return (2**(f_ikh + f_cd) + k_h_q // 2) // k_h_q
-
-
-def trip_period_us(overspeed_q: int, teeth: int, f_x: int) -> int:
-    """The tooth period of the overspeed trip in us, from overspeed_x quantised in Q ``f_x``, as the
-    firmware derives it after a calibration change (``dg_cal_derive``): the period of one tooth at
-    that speed, 60e6 / (teeth x rpm), rounded up (an integer period below it is a tooth faster than
-    the trip speed), exact in integers as floor(floor((60e6 2^f_x - 1) / teeth) / x) + 1."""
-    if overspeed_q <= 0 or teeth <= 0:
-        raise FormatError(f"overspeed_x quantises to {overspeed_q} on a wheel of {teeth} teeth: both must be positive")
-    return ((60_000_000 << f_x) - 1) // teeth // overspeed_q + 1
-
-
-def trip_rpm_per_mg(c_per_mg: list[float], h_s: float) -> int:
-    """The overspeed trip's margin per mg of fuel already commanded, r/min per mg in Q20, rounded up:
-    the speed one firing of that fuel adds, from the identified models' largest C (r/min/s per mg,
-    the acceleration per mg of fuel) over one firing's time ``h_s`` at the lowest overspeed limit
-    the range allows (the longest such firing). Raises FormatError when it does not fit the firmware's
-    derivation (below 2^23 in Q20)."""
-    a = max(float(c) for c in c_per_mg) * h_s
-    q = math.ceil(a * 2**20)
-    if not 0 <= q < 2**23:
-        raise FormatError(f"the overspeed trip's margin {a:.4g} r/min per mg of fuel does not fit Q20 below 2^23")
-    return q
-
-
-def trip_us_per_mg(trip_period: int, trip_rpm_q20: int, overspeed_q: int, f_x: int) -> int:
-    """How much the trip's tooth period grows per mg of fuel already commanded, us per mg in Q20, as
-    the firmware derives it (``dg_cal_derive``): the period of overspeed_x times the margin per mg over
-    that speed (the first-order change of 60e6 / (teeth n) at n = overspeed_x, floored),
-    floor(trip_period x trip_rpm_per_mg x 2^f_x / overspeed_x)."""
-    return (trip_period * trip_rpm_q20 << f_x) // overspeed_q
-
-
-def trip_margin_x(trip_rpm_q20: int, u_max_q: int, f_u: int, f_x: int) -> int:
-    """One firing's speed rise at u_max in Q ``f_x`` r/min, rounded up, as the firmware derives it
-    (``dg_cal_derive``): ceil(trip_rpm_per_mg x u_max / 2^(20 + f_u - f_x))."""
-    s = 20 + f_u - f_x
-    return -((-trip_rpm_q20 * u_max_q) >> s) if s >= 0 else trip_rpm_q20 * u_max_q << -s
 
 
 def _droop_raw(s: Sources, done: dict) -> int:

@@ -91,11 +91,34 @@ class ElfImage:
         return "host" if self.shared else "ppc"
 
     def xcp_address(self, name: str) -> int:
-        """The XCP address of object symbol ``name`` (its link address less :attr:`base`)."""
+        """The XCP address of an object symbol: its link address less :attr:`base`.
+
+        Parameters
+        ----------
+        name : str
+            The object symbol.
+
+        Returns
+        -------
+        int
+        """
         return self.symbols[name].value - self.base
 
     def read(self, name: str, offset: int, size: int) -> bytes | None:
-        """``size`` bytes at ``offset`` into symbol ``name`` as the image holds them (None: .bss)."""
+        """Bytes of a symbol as the image holds them.
+
+        Parameters
+        ----------
+        name : str
+            The object symbol.
+        offset, size : int
+            Where in it, and how many bytes.
+
+        Returns
+        -------
+        bytes or None
+            None for a symbol in a section without file data (.bss).
+        """
         sym = self.symbols[name]
         addr, data = self.sections.get(sym.section, (0, None))
         if data is None:

@@ -39,17 +39,70 @@ class QFormat:
         return INT32_MAX / 2.0**self.frac
 
     def quantise(self, value: float) -> int:
+        """``value`` in this format: ``round(value x 2^frac)``.
+
+        Parameters
+        ----------
+        value : float
+            The physical value.
+
+        Returns
+        -------
+        int
+
+        Raises
+        ------
+        FormatError
+            When it overflows int32.
+        """
         q = int(round(value * 2.0**self.frac))
         if abs(q) > INT32_MAX:
             raise FormatError(f"{self.name} = {value!r} overflows Q{self.frac} (largest {self.max_value:.6g} {self.unit})")
         return q
 
     def quantise_all(self, values) -> list[int]:
+        """Every value of ``values`` (any shape, flattened) in this format.
+
+        Parameters
+        ----------
+        values : array_like
+            The physical values.
+
+        Returns
+        -------
+        list of int
+
+        Raises
+        ------
+        FormatError
+            When one overflows int32.
+        """
         return [self.quantise(float(v)) for v in np.ravel(values)]
 
 
 def choose(name: str, bound: float, *, unit: str = "", guard_bits: int = 1) -> QFormat:
-    """The format with the most fractional bits that holds ``bound`` with ``guard_bits`` spare."""
+    """The format with the most fractional bits that holds ``bound`` with ``guard_bits`` spare.
+
+    Parameters
+    ----------
+    name : str
+        What the value is, for messages.
+    bound : float
+        The largest magnitude proven for it.
+    unit : str, keyword-only
+        Its unit.
+    guard_bits : int, keyword-only
+        Integer bits kept spare above the bound.
+
+    Returns
+    -------
+    QFormat
+
+    Raises
+    ------
+    FormatError
+        A bound that is not finite, or that leaves fewer than ``MIN_FRACTION_BITS`` fractional bits.
+    """
     if not math.isfinite(bound) or bound < 0:
         raise FormatError(f"{name}: the range bound {bound!r} is not a finite magnitude")
     int_bits = max(0, math.ceil(math.log2(bound))) if bound > 1.0 else 0

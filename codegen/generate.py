@@ -372,11 +372,33 @@ def with_calibration(ctx: dict) -> dict:
 
 
 def context_json(ctx: dict) -> str:
+    """The render context as the JSON ``dg_context.json`` holds (sorted keys: its hash is stable).
+
+    Parameters
+    ----------
+    ctx : dict
+        The render context.
+
+    Returns
+    -------
+    str
+    """
     return json.dumps(ctx, indent=2, sort_keys=True) + "\n"
 
 
 def render(ctx: dict) -> dict[str, str]:
-    """Render every output from the context; returns {file name: text}."""
+    """Render every output from the context.
+
+    Parameters
+    ----------
+    ctx : dict
+        The render context (:func:`build_context`).
+
+    Returns
+    -------
+    dict
+        ``{file name: text}`` of :data:`OUTPUTS`.
+    """
     env = Environment(loader=FileSystemLoader(str(TEMPLATES)), undefined=StrictUndefined, keep_trailing_newline=True,
                       trim_blocks=True, lstrip_blocks=True, autoescape=False)
     ctx_hash = hashlib.sha256(context_json(ctx).encode()).hexdigest()

@@ -62,8 +62,18 @@ assert tuple(ENGINE_FACTS) == ENGINE_KEYS
 
 
 def engine_facts(params: Any) -> dict[str, Any]:
-    """The engine facts of an engine parameter set (``plant.params.EngineParams``, read by
-    attribute), in the form of the design file's ``engine`` object."""
+    """The engine facts of an engine parameter set, in the form of the design file's ``engine`` object.
+
+    Parameters
+    ----------
+    params : plant.params.EngineParams
+        Read by attribute (``params.rated.speed_rpm``).
+
+    Returns
+    -------
+    dict
+        ``{fact: value}`` for every key of :data:`ENGINE_FACTS`.
+    """
     facts = {}
     for key, (toml, *_) in ENGINE_FACTS.items():
         section, name = toml.split(".")
@@ -191,9 +201,21 @@ def check_design(design: Design, *, design_text: str | None = None, engine: Any 
                  source: str = "<design>") -> None:
     """Refuse a design the firmware cannot be generated from (see the module's docstring).
 
-    ``design_text`` is the design file as read (checked value by value; else the design's own
-    JSON), ``engine`` the engine parameters the command was given (``plant.params.EngineParams``;
-    None: no comparison with an engine file).
+    Parameters
+    ----------
+    design : Design
+        The design.
+    design_text : str or None, keyword-only
+        The design file as read (checked value by value; None: the design's own JSON).
+    engine : plant.params.EngineParams or None, keyword-only
+        The engine parameters the command was given (None: no comparison with an engine file).
+    source : str, keyword-only
+        The design file's name, for messages.
+
+    Raises
+    ------
+    DesignError
+        Naming the value (its JSON path), what is wrong and what is allowed.
     """
     if design_text is not None:
         try:
@@ -219,7 +241,20 @@ def check_design(design: Design, *, design_text: str | None = None, engine: Any 
 
 
 def check_context(ctx: dict, design: Design) -> None:
-    """Refuse a render context in which a table or a calibration gain quantised to zero."""
+    """Refuse a render context in which a table or a calibration gain quantised to zero.
+
+    Parameters
+    ----------
+    ctx : dict
+        The render context (:func:`codegen.generate.build_context`).
+    design : Design
+        The design it was built from.
+
+    Raises
+    ------
+    GenerationError
+        Naming the value, its format and half an LSB of it.
+    """
     fmt = ctx["formats"]
     for i, (t, m) in enumerate(zip(ctx["tables"], design.linear)):
         model = f"its model, linear[{i}].B = {m.b:.6g} and linear[{i}].C = {m.c:.6g}"

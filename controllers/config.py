@@ -27,9 +27,10 @@ class DesignError(ValueError):
 
 @dataclass(frozen=True)
 class Field:
-    """One key of ``design.toml``: the one declaration from which the :class:`DesignParams` field,
-    the reader's check, the writer (:meth:`DesignParams.to_dict`) and the key table
-    (:func:`key_table`) follow.
+    """One key of ``design.toml``.
+
+    The one declaration from which the :class:`DesignParams` field, the reader's check, the writer
+    (:meth:`DesignParams.to_dict`) and the key table (:func:`key_table`) follow.
 
     Parameters
     ----------
@@ -260,7 +261,24 @@ def _value(where: str, kind: str, lo: float, hi: float, v: Any) -> Any:
 
 
 def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
-    """Validated :class:`DesignParams` from a parsed TOML document."""
+    """Validated :class:`DesignParams` from a parsed TOML document.
+
+    Parameters
+    ----------
+    raw : Any
+        The parsed document (``{section: {key: value}}``).
+    source : str, keyword-only
+        The file's name, for messages.
+
+    Returns
+    -------
+    DesignParams
+
+    Raises
+    ------
+    DesignError
+        An unknown, missing, mistyped or out-of-range key (named, with its range), or inconsistent values.
+    """
     if not isinstance(raw, dict):
         raise DesignError(f"{source}: expected a TOML document of tables")
     unknown = sorted(set(raw) - set(_SCHEMA))
@@ -324,7 +342,22 @@ def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
 
 
 def load_design_params(path: str | Path | None = None) -> DesignParams:
-    """Read and validate a design parameter file (default: the packaged ``design.toml``)."""
+    """Read and validate a design parameter file.
+
+    Parameters
+    ----------
+    path : str, Path or None
+        The file (None: the packaged ``design.toml``).
+
+    Returns
+    -------
+    DesignParams
+
+    Raises
+    ------
+    DesignError
+        An unreadable file, not TOML, or a value :func:`design_from_dict` refuses.
+    """
     path = Path(path) if path is not None else DEFAULT_PATH
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))

@@ -245,9 +245,25 @@ def _check_document(raw: dict[str, Any]) -> tuple[DesignParams, tuple[GainTable,
 
 
 def check_document(raw: Any, *, source: str = "<json>") -> tuple[GainTable, ...]:
-    """Check every value of a parsed design file; returns its gain tables (checked against the
-    models). Raises :class:`DesignError` naming the file, the value's JSON path (``linear[1].B``),
-    what is wrong and the allowed range."""
+    """Check every value of a parsed design file.
+
+    Parameters
+    ----------
+    raw : Any
+        The parsed JSON document.
+    source : str, keyword-only
+        The file's name, for messages.
+
+    Returns
+    -------
+    tuple of GainTable
+        Its gain tables (checked against the models).
+
+    Raises
+    ------
+    DesignError
+        Naming the file, the value's JSON path (``linear[1].B``), what is wrong and the allowed range.
+    """
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
         raise DesignError(f"{source}: not a {FORMAT} file (run `dieselgov identify` to make one)")
     try:
@@ -282,8 +298,28 @@ GAINS_PATH = Path(__file__).with_name("pid_gains.toml")
 
 
 def attach_gains(design: Design, path: str | Path) -> Design:
-    """``design`` with the tuned PID gains of the gains file ``path`` (checked as a design file's
-    optional keys are: one ``pid_schedule`` entry per reference speed of ``design``, in order)."""
+    """``design`` with the tuned PID gains of a gains file.
+
+    The file is checked as a design file's optional keys are: one ``pid_schedule`` entry per reference
+    speed of ``design``, in order.
+
+    Parameters
+    ----------
+    design : Design
+        The design the gains were tuned for.
+    path : str or Path
+        The tuned-gains file (TOML, ``dieselgov tune --gains-out``).
+
+    Returns
+    -------
+    Design
+        A copy carrying the file's gains.
+
+    Raises
+    ------
+    DesignError
+        An unreadable file, unknown keys, no gains, or gains for other reference speeds.
+    """
     import tomllib
     from dataclasses import replace
 
@@ -308,7 +344,20 @@ def attach_gains(design: Design, path: str | Path) -> Design:
 
 
 def gains_toml(design: Design, *, header: str = "") -> str:
-    """The tuned-gains file of ``design`` (its optional tuned-PID keys), for :func:`attach_gains`."""
+    """The tuned-gains file of ``design`` (its optional tuned-PID keys), for :func:`attach_gains`.
+
+    Parameters
+    ----------
+    design : Design
+        The design whose tuned gains are written.
+    header : str, keyword-only
+        Comment lines for the top of the file.
+
+    Returns
+    -------
+    str
+        The TOML text.
+    """
     doc = design.to_json_dict()
     lines = [f"# {ln}" if ln else "#" for ln in header.splitlines()]
 
@@ -334,8 +383,26 @@ def gains_toml(design: Design, *, header: str = "") -> str:
 
 
 def design_from_json(text: str, *, source: str = "<json>") -> Design:
-    """Read a design file's text; refuses other formats and any value :func:`check_document`
-    refuses. The design hands out the file's gain tables (:meth:`Design.gain_tables`)."""
+    """Read a design file's text.
+
+    The design hands out the file's gain tables (:meth:`Design.gain_tables`).
+
+    Parameters
+    ----------
+    text : str
+        The design file's JSON.
+    source : str, keyword-only
+        The file's name, for messages.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        Not JSON, another format, or any value :func:`check_document` refuses.
+    """
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -364,6 +431,22 @@ def design_from_json(text: str, *, source: str = "<json>") -> Design:
 
 
 def load_design(path: str | Path) -> Design:
+    """Read and check a design file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The design file (``dieselgov identify`` writes it).
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        An unreadable file or any value :func:`check_document` refuses.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

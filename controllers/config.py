@@ -102,7 +102,7 @@ FIELDS: tuple[Field, ...] = (
     Field("timing", "control_interval_deg", "float", 10.0, 720.0, doc="one firing, deg"),
     Field("start", "closed_loop_rpm", "float", 10.0, 2000.0, doc="closed loop from this speed, r/min"),
     Field("start", "cranking_fuel_mg", "float", 0.0, 1e4, doc="open-loop cranking fuel, mg"),
-    Field("identification", "excitation_fraction", "float", 1e-3, 0.5, doc="fuel steps, share of the operating fuel"),
+    Field("identification", "excitation_fraction", "float", 1e-3, 0.5, doc="fuel steps, share of the steady fuel"),
     Field("identification", "hold_firings", "int", 1, 1000, doc="firings each step is held"),
     Field("identification", "duration_s", "float", 1.0, 3600.0, "identification_duration_s",
           doc="simulated time per reference speed, s"),

@@ -51,3 +51,10 @@ def test_with_keys_sets_by_name_without_touching_the_others():
     assert new.observer_nonlinear == dp.observer_nonlinear and new.observer_linear.r0 == dp.observer_linear.r0
     with pytest.raises(DesignError, match="'limits.u_max' is not a key"):
         dp.with_keys({"limits.u_max": 1.0})
+
+
+def test_the_readme_carries_the_key_table():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "controllers" / "README.md").read_text(encoding="utf-8")
+    assert key_table() in readme

@@ -138,6 +138,8 @@ class CalRow:
         :func:`codegen.validate.check_context`).
     why : str
         The reason for the write range.
+    join_next : bool
+        The C initialiser (:func:`codegen.generate.c_initialiser`) continues this row's line with the next row.
     """
 
     name: str
@@ -154,6 +156,7 @@ class CalRow:
     count: int = 1
     nonzero: str | None = None
     why: str = ""
+    join_next: bool = False
 
     @property
     def writable(self) -> bool:
@@ -277,23 +280,23 @@ _OBS = "observer_linear"
 ROWS: tuple[CalRow, ...] = (
     CalRow("lambda", "int32_t", "LAM", "1/s", "pos", "observer lambda", design=(f"{_OBS}.lambda_",),
            physical=lambda s: s.p.observer_linear.lambda_, nonzero="params.observer_linear.lambda_",
-           why="an observer gain is positive, with its format's guard bit"),
+           why="an observer gain is positive, with its format's guard bit", join_next=True),
     CalRow("r0", "int32_t", "R0", "r/min/s^2", "pos", "observer fhan gain r0", design=(f"{_OBS}.r0",),
            physical=lambda s: s.p.observer_linear.r0, nonzero="params.observer_linear.r0",
-           why="an observer gain is positive, with its format's guard bit"),
+           why="an observer gain is positive, with its format's guard bit", join_next=True),
     CalRow("r0_v", "int32_t", "V", "r/min/s^2", "derived", "r0 in the format of fhan's result", other=("r0",),
-           raw=lambda s, d: requant_int(d["r0"], s.frac("R0"), s.formats["V"])),
+           raw=lambda s, d: requant_int(d["r0"], s.frac("R0"), s.formats["V"]), join_next=True),
     CalRow("c", "int32_t", "CD", "1", "pos", "observer fhan damping c", design=(f"{_OBS}.c",),
            physical=lambda s: s.p.observer_linear.c, nonzero="params.observer_linear.c",
-           why="an observer gain is positive, with its format's guard bit"),
+           why="an observer gain is positive, with its format's guard bit", join_next=True),
     CalRow("k_h", "int32_t", "CD", "1", "k_h", "observer filter factor k_h (h0 = k_h h)", design=(f"{_OBS}.k_h",),
            physical=lambda s: s.p.observer_linear.k_h, nonzero="params.observer_linear.k_h",
-           why="no smaller than keeps 1/k_h and 1/h0 inside their formats at every speed"),
+           why="no smaller than keeps 1/k_h and 1/h0 inside their formats at every speed", join_next=True),
     CalRow("inv_k_h", "int32_t", "IKH", "1", "derived", "1 / k_h", other=("k_h",),
            raw=lambda s, d: inv_k_h(d["k_h"], s.frac("CD"), s.frac("IKH"))),
     CalRow("pid_kp", "int32_t", "KP", "mg per r/min", "kp", "PID proportional gain Kp (at least half the release's)",
            other=("pid.kp",), physical=lambda s: s.pid.kp, nonzero="pid.kp",
-           why="the loop keeps a gain: at least half the released one (GAIN_FLOOR)"),
+           why="the loop keeps a gain: at least half the released one (GAIN_FLOOR)", join_next=True),
     CalRow("pid_ki", "int32_t", "KI", "mg per r/min s", "ki",
            "PID integral gain Kp / Ti (at least half the release's)", other=("pid.kp", "pid.ti_s"),
            physical=lambda s: s.pid.kp / s.pid.ti_s, nonzero="the integral gain pid.kp / pid.ti_s",
@@ -301,7 +304,7 @@ ROWS: tuple[CalRow, ...] = (
     CalRow("u_max", "int32_t", "U", "mg", "u_max", "largest fuel command (at least 1.05 x the rated fuel)",
            design=("limits.u_max_mg",), physical=lambda s: s.p.u_max_mg, nonzero="params.limits.u_max_mg",
            why="from 1.05 x the rated fuel (the engine reaches its rating with room to recover) to the injector's "
-               "largest"),
+               "largest", join_next=True),
     CalRow("smoke_pa", "int32_t", "SMP", "mg per Pa", "smoke",
            "smoke limit: fuel per Pa of boost (at most the release's, at least 0.9 x it)",
            design=("limits.air_mg_per_bar", "limits.lambda_min", "limits.afr_stoich"),
@@ -309,7 +312,7 @@ ROWS: tuple[CalRow, ...] = (
            why="from 0.9 x the release (the loads carried with every gain at its floor) up to it (richer smokes)"),
     CalRow("closed_loop_x", "int32_t", "X", "r/min", "speed", "closed loop from this speed",
            design=("start.closed_loop_rpm",), physical=lambda s: s.p.closed_loop_rpm,
-           nonzero="params.start.closed_loop_rpm", why="a speed within twice the rated speed"),
+           nonzero="params.start.closed_loop_rpm", why="a speed within twice the rated speed", join_next=True),
     CalRow("cranking_u", "int32_t", "U", "mg", "fuel", "open-loop cranking fuel", design=("start.cranking_fuel_mg",),
            physical=lambda s: s.p.cranking_fuel_mg, why="fuel within the injector's largest mass"),
     CalRow("overspeed_x", "int32_t", "X", "r/min", "overspeed",
@@ -317,7 +320,7 @@ ROWS: tuple[CalRow, ...] = (
            design=("limits.overspeed_factor",), engine=("rated_speed_rpm",),
            physical=lambda s: s.p.overspeed_factor * s.rated,
            why="(1.10, 1.15] x rated: the class limit at most (IACS UR M3), above the governor's own +10 % on a "
-               "full load rejection"),
+               "full load rejection", join_next=True),
     CalRow("resume_x", "int32_t", "X", "r/min", "resume",
            "fuel back below this speed (below overspeed_x: a write or commit that breaks it is refused)",
            design=("limits.overspeed_resume_factor",), engine=("rated_speed_rpm",),
@@ -326,10 +329,10 @@ ROWS: tuple[CalRow, ...] = (
     CalRow("trip_rpm_per_mg", "int32_t", 20, "r/min per mg", "ro",
            "the overspeed trip's margin: one firing's speed rise per mg of the fuel already commanded",
            design=("timing.control_interval_deg",), engine=("rated_speed_rpm",), other=("gain_tables[].C",),
-           raw=_trip_rpm_raw),
+           raw=_trip_rpm_raw, join_next=True),
     CalRow("trip_period_us", "uint32_t", None, "us", "derived",
            "the tooth period of overspeed_x: with no fuel pending, an accepted tooth shorter than this trips the cut",
-           engine=("teeth",), other=("overspeed_x",), raw=_trip_period_raw),
+           engine=("teeth",), other=("overspeed_x",), raw=_trip_period_raw, join_next=True),
     CalRow("trip_us_per_mg", "int32_t", 20, "us per mg", "derived",
            "the trip's tooth period grows by this per mg of the fuel already commanded (trip_rpm_per_mg below "
            "overspeed_x)", other=("trip_period_us", "trip_rpm_per_mg", "overspeed_x"),
@@ -339,13 +342,13 @@ ROWS: tuple[CalRow, ...] = (
            "below resume_x)", other=("trip_rpm_per_mg", "u_max"),
            raw=lambda s, d: trip_margin_x(d["trip_rpm_per_mg"], d["u_max"], s.frac("U"), s.frac("X"))),
     CalRow("stall_us", "uint32_t", None, "us", "ro", "no tooth this long: stalled", design=("limits.stall_time_s",),
-           physical=lambda s: s.p.stall_time_s * 1e6),
+           physical=lambda s: s.p.stall_time_s * 1e6, join_next=True),
     CalRow("h_max_us", "uint32_t", None, "us", "ro", "longest step the closed loop accepts",
            design=("start.closed_loop_rpm", "timing.control_interval_deg"), physical=lambda s: 1e6 * h_max_s(s.p)),
     CalRow("dead_us", "uint32_t", None, "us", "ro", "injector opening delay", engine=("injector_dead_time_us",),
-           physical=lambda s: float(s.eng["injector_dead_time_us"])),
+           physical=lambda s: float(s.eng["injector_dead_time_us"]), join_next=True),
     CalRow("us_per_mg", "int32_t", "INJ", "us per mg", "ro", "injector flow", engine=("injector_flow_mg_per_ms",),
-           physical=lambda s: 1000.0 / s.eng["injector_flow_mg_per_ms"]),
+           physical=lambda s: 1000.0 / s.eng["injector_flow_mg_per_ms"], join_next=True),
     CalRow("pulse_max_us", "uint32_t", None, "us", "ro", "longest injector pulse", engine=("pulse_max_us",),
            physical=lambda s: float(s.eng["pulse_max_us"])),
     CalRow("soi_deg10", "int32_t", None, "0.1 deg", "ro", "start of injection after TDC", engine=("soi_nominal_deg",),
@@ -361,7 +364,7 @@ ROWS: tuple[CalRow, ...] = (
            why="a weight is positive"),
     CalRow("ref_timeout_us", "uint32_t", None, "us", "ro", "SpeedReference timeout",
            other=("DBC: SpeedReference GenMsgCycleTime",),
-           raw=lambda s, d: REF_TIMEOUT_CYCLES * s.ref_cycle_ms * 1000),
+           raw=lambda s, d: REF_TIMEOUT_CYCLES * s.ref_cycle_ms * 1000, join_next=True),
     CalRow("default_ref_x", "int32_t", "X", "r/min", "speed_pos", "reference before any SpeedReference",
            design=("reference.default_rpm",), physical=lambda s: s.p.default_rpm,
            why="a speed within twice the rated speed, above 0"),
@@ -375,23 +378,23 @@ ROWS: tuple[CalRow, ...] = (
 # dg_cal.crank (dg_crank_cal_t, dg_crank.h): the crank decoder's, all read-only
 CRANK_ROWS: tuple[CalRow, ...] = (
     CalRow("teeth", "uint32_t", None, "", "ro", "teeth of the full wheel", engine=("teeth",),
-           raw=lambda s, d: int(s.eng["teeth"])),
+           raw=lambda s, d: int(s.eng["teeth"]), join_next=True),
     CalRow("missing", "uint32_t", None, "", "ro", "missing teeth at the gap", engine=("missing_teeth",),
            raw=lambda s, d: int(s.eng["missing_teeth"])),
     CalRow("first_tooth_deg10", "uint32_t", None, "0.1 deg", "ro", "angle of tooth 0", engine=("first_tooth_deg",),
-           physical=lambda s: float(s.eng["first_tooth_deg"]) * 10),
+           physical=lambda s: float(s.eng["first_tooth_deg"]) * 10, join_next=True),
     CalRow("cam_tooth", "uint32_t", None, "", "ro", "last tooth before the cam edge",
            engine=("teeth", "first_tooth_deg", "cam_edge_deg"), raw=lambda s, d: cam_tooth(s.eng)),
     # control points at ctrl_phase + k x ctrl_interval of the cycle, TDCs at k x ctrl_interval: the step
     # control_phase_deg before its TDC (timing of design.toml)
     CalRow("ctrl_phase_deg10", "uint32_t", None, "0.1 deg", "ro", "phase of the control points",
-           design=("timing.control_phase_deg", "timing.control_interval_deg"), raw=lambda s, d: ctrl_phase10(s.p)),
+           design=("timing.control_phase_deg", "timing.control_interval_deg"), raw=lambda s, d: ctrl_phase10(s.p), join_next=True),
     CalRow("ctrl_interval_deg10", "uint32_t", None, "0.1 deg", "ro", "control interval",
            design=("timing.control_interval_deg",), raw=lambda s, d: ctrl_interval10(s.p)),
     # a tooth at twice rated speed is the shortest plausible period; the gap (three pitches) at 20 r/min
     # the longest: slower than that the engine has stopped
     CalRow("min_period_us", "uint32_t", None, "us", "ro", "shortest plausible tooth period",
-           engine=("teeth", "rated_speed_rpm"), raw=lambda s, d: int(60e6 / int(s.eng["teeth"]) / (2.0 * s.rated))),
+           engine=("teeth", "rated_speed_rpm"), raw=lambda s, d: int(60e6 / int(s.eng["teeth"]) / (2.0 * s.rated)), join_next=True),
     CalRow("max_period_us", "uint32_t", None, "us", "ro", "longest plausible tooth period", engine=("teeth",),
            raw=lambda s, d: int(3 * 60e6 / int(s.eng["teeth"]) / 20.0)),
 )

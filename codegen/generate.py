@@ -371,6 +371,40 @@ def with_calibration(ctx: dict) -> dict:
     return {**ctx, "calibration": calibration(ctx)}
 
 
+def _c_value(r: calrows.CalRow, v) -> str:
+    if isinstance(v, list):
+        return "{ " + ", ".join(str(x) for x in v) + " }"
+    return f"{v}U" if r.ctype.startswith("uint") else str(v)
+
+
+def c_initialiser(cal: dict) -> str:
+    """The C initialiser of ``dg_cal`` (its members, the crank's nested) from the context's raw values.
+
+    Parameters
+    ----------
+    cal : Mapping
+        The render context's ``cal`` (:func:`codegen.calrows.cal_values`).
+
+    Returns
+    -------
+    str
+        The initialiser's lines (4 spaces in, no final newline), a row's ``join_next`` keeping the next
+        member on its line; unsigned scalars carry the ``U`` suffix.
+    """
+    def lines(rows, values):
+        out, cur = [], []
+        for r in rows:
+            cur.append(f".{r.name} = {_c_value(r, values[r.name])}")
+            if not r.join_next:
+                out.append(", ".join(cur))
+                cur = []
+        return out + ([", ".join(cur)] if cur else [])
+
+    crank = lines(calrows.CRANK_ROWS, cal["crank"])
+    crank = [".crank = { " + crank[0]] + ["           " + ln for ln in crank[1:]]
+    return ",\n".join("    " + ln for ln in lines(calrows.ROWS, cal) + crank) + " }"
+
+
 def context_json(ctx: dict) -> str:
     """The render context as the JSON ``dg_context.json`` holds (sorted keys: its hash is stable).
 
@@ -402,7 +436,10 @@ def render(ctx: dict) -> dict[str, str]:
     env = Environment(loader=FileSystemLoader(str(TEMPLATES)), undefined=StrictUndefined, keep_trailing_newline=True,
                       trim_blocks=True, lstrip_blocks=True, autoescape=False)
     ctx_hash = hashlib.sha256(context_json(ctx).encode()).hexdigest()
-    return {name: env.get_template(name + ".j2").render(**ctx, context_sha256=ctx_hash) for name in OUTPUTS}
+    # the calibration page's initialiser laid out from its rows (codegen/calrows.py), values from the context
+    init = c_initialiser(ctx["cal"])
+    return {name: env.get_template(name + ".j2").render(**ctx, context_sha256=ctx_hash, cal_initialiser=init)
+            for name in OUTPUTS}
 
 
 def generate(design: Design, *, design_text: str | None = None, engine=None, source: str = "<design>") -> dict[str, str]:

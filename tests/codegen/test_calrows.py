@@ -120,3 +120,18 @@ def test_a_campaign_may_draw_a_design_key_up_to_its_released_value(key, low, hig
     raw["design"] = {key: {"dist": "uniform", "low": low, "high": high}}
     spec = spec_from_dict(raw, source="tiny+")
     assert key in spec.dists["design"]
+
+
+def test_the_c_initialiser_of_the_page_is_laid_out_from_the_rows(ctx, pipeline):
+    """Every row's member appears once in the generated dg_cal initialiser, with its context value
+    (and the U suffix of an unsigned scalar)."""
+    import re
+
+    text = (pipeline["generated"] / "dg_tables.c").read_text(encoding="utf-8")
+    for name, r in all_rows():
+        member = name.rsplit(".", 1)[1]
+        v = ctx["cal"]["crank"][member] if name.startswith("cal.crank.") else ctx["cal"][member]
+        want = "{ " + ", ".join(map(str, v)) + " }" if isinstance(v, list) else \
+            f"{v}U" if r.ctype.startswith("uint") else str(v)
+        page = text.split("dg_cal_ref", 1)[1].split("};", 1)[0]
+        assert len(re.findall(rf"\.{member} = {re.escape(want)}(?=[, \n])", page)) == 1, (name, want)

@@ -171,9 +171,10 @@ def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
         _check_bounds(source, "design", key, d, base, design_from_dict, DesignError)
 
 
-def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist]) -> None:
-    """Every bound of a firmware governor's design and calibration values inside the write range
-    of its calibration value (the range that keeps the firmware's proofs)."""
+def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist],
+                       engine: dict[str, Dist] | None = None) -> None:
+    """Every bound of a firmware governor's design, engine and calibration values inside the write
+    range of its calibration value (the range that keeps the firmware's proofs)."""
     from hil.campaign.runner import check_calibration_name, design_calibration, to_raw
 
     for key, d in cal.items():
@@ -192,6 +193,14 @@ def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist
                     to_raw(name, x, quantised=True)
             except CampaignError as exc:
                 raise _fail(source, f"[design] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw)") from None
+    for key, d in (engine or {}).items():  # an engine key a writable row reads (codegen/calrows.py)
+        for v in d.bounds():
+            try:
+                for name, x in design_calibration({}, {key: v}).items():
+                    to_raw(name, x, quantised=True)
+            except CampaignError as exc:
+                raise _fail(source, f"[engine] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw; the "
+                            "firmware's calibration follows it)") from None
 
 
 def _check_bench(source: str, group: str, ds: dict[str, Dist]) -> None:
@@ -343,7 +352,7 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
         dists[group] = _dists(source, group, table)
         _check_bench(source, group, dists[group])
     if transport != "float":
-        _check_calibration(source, dists["design"], dists["calibration"])
+        _check_calibration(source, dists["design"], dists["calibration"], dists["engine"])
     typetest = _typetest(source, raw.get("typetest"))
     crit = []
     for metric, lim in _only(source, "criteria", raw.get("criteria", {}), METRICS).items():

@@ -135,3 +135,19 @@ def test_the_c_initialiser_of_the_page_is_laid_out_from_the_rows(ctx, pipeline):
             f"{v}U" if r.ctype.startswith("uint") else str(v)
         page = text.split("dg_cal_ref", 1)[1].split("};", 1)[0]
         assert len(re.findall(rf"\.{member} = {re.escape(want)}(?=[, \n])", page)) == 1, (name, want)
+
+
+def test_a_firmware_campaign_refuses_an_engine_draw_that_takes_a_row_outside_its_write_range():
+    """rated.speed_rpm drawn down to 1400 r/min takes cal.overspeed_x (1.15 x rated) below its write
+    range (above 1.10 x the generated 1500): refused when the spec is read, naming both; a draw whose
+    rows stay inside is taken."""
+    import tomllib
+
+    from hil.campaign.spec import CampaignError, spec_from_dict
+
+    raw = tomllib.loads((ROOT / "campaigns" / "tiny.toml").read_text(encoding="utf-8"))
+    raw["engine"]["rated.speed_rpm"] = {"dist": "uniform", "low": 1400.0, "high": 1500.0}
+    with pytest.raises(CampaignError, match=r"\[engine\] rated.speed_rpm = 1400: cal.overspeed_x .* outside its write"):
+        spec_from_dict(raw, source="tiny+")
+    raw["engine"]["rated.speed_rpm"] = {"dist": "uniform", "low": 1480.0, "high": 1500.0}
+    assert "rated.speed_rpm" in spec_from_dict(raw, source="tiny+").dists["engine"]

@@ -56,7 +56,7 @@ class ElfImage:
     machine : str
         ``e_machine``.
     symbols : dict of str to ElfSymbol
-        The defined data objects (STT_OBJECT) of ``.symtab`` (the first of a name), then of ``.dynsym``.
+        The defined data objects (STT_OBJECT) of ``.symtab`` (the first of a name): what the A2L describes.
     sections : dict of int to (int, bytes or None)
         The loaded (SHF_ALLOC) sections by index: (address, data; None for NOBITS).
     has_symtab : bool
@@ -69,6 +69,8 @@ class ElfImage:
         ``sh_size`` of every section by name.
     segments : tuple of (int, int, bytes)
         (virtual address, memory size, file data) of every PT_LOAD segment.
+    dynamic : dict of str to ElfSymbol
+        The defined data objects of ``.dynsym`` (a shared object's exports; empty for an executable).
     """
 
     path: Path
@@ -84,6 +86,7 @@ class ElfImage:
     functions: tuple[tuple[int, int, str], ...] = ()
     section_sizes: dict[str, int] | None = None
     segments: tuple[tuple[int, int, bytes], ...] = ()
+    dynamic: dict[str, ElfSymbol] | None = None
 
     @property
     def kind(self) -> str:
@@ -127,8 +130,10 @@ class ElfImage:
         return data[start:start + size]
 
 
-def _symbols(elf) -> tuple[dict[str, ElfSymbol], dict[str, int], list[tuple[int, int, str]], bool]:
+def _symbols(elf) -> tuple[dict[str, ElfSymbol], dict[str, ElfSymbol], dict[str, int], list[tuple[int, int, str]],
+                           bool]:
     objects: dict[str, ElfSymbol] = {}
+    dynamic: dict[str, ElfSymbol] = {}
     addresses: dict[str, int] = {}
     functions: list[tuple[int, int, str]] = []
     symtab = elf.get_section_by_name(".symtab")
@@ -139,12 +144,12 @@ def _symbols(elf) -> tuple[dict[str, ElfSymbol], dict[str, int], list[tuple[int,
         for s in table.iter_symbols():
             kind = s["st_info"]["type"]
             if s.name and isinstance(s["st_shndx"], int) and kind == "STT_OBJECT":
-                objects.setdefault(s.name, ElfSymbol(int(s["st_value"]), int(s["st_size"]), int(s["st_shndx"])))
+                (objects if table is symtab else dynamic).setdefault(s.name, ElfSymbol(int(s["st_value"]), int(s["st_size"]), int(s["st_shndx"])))
             if table is symtab and s.name:
                 addresses[s.name] = int(s["st_value"])
                 if kind == "STT_FUNC" and s["st_size"] > 0:
                     functions.append((int(s["st_value"]), int(s["st_value"]) + int(s["st_size"]), s.name))
-    return objects, addresses, sorted(functions), symtab is not None
+    return objects, dynamic, addresses, sorted(functions), symtab is not None
 
 
 def read_elf(path: Path) -> ElfImage:
@@ -175,7 +180,7 @@ def read_elf(path: Path) -> ElfImage:
     try:
         with path.open("rb") as f:
             elf = ELFFile(f)
-            objects, addresses, functions, has_symtab = _symbols(elf)
+            objects, dynamic, addresses, functions, has_symtab = _symbols(elf)
             sections, sizes = {}, {}
             for i, sec in enumerate(elf.iter_sections()):
                 sizes[sec.name] = int(sec["sh_size"])
@@ -188,6 +193,6 @@ def read_elf(path: Path) -> ElfImage:
             base = next((int(seg["p_vaddr"]) for seg in loads if seg["p_offset"] == 0), 0) if shared else 0
             return ElfImage(path, hashlib.sha256(raw).hexdigest(), elf.little_endian, shared, base,
                             str(elf["e_machine"]), objects, sections, has_symtab, addresses, tuple(functions), sizes,
-                            segments)
+                            segments, dynamic)
     except (ELFError, OSError, ValueError) as exc:
         raise ElfError(f"{path} is not an ELF file pyelftools can read: {exc}") from None

@@ -15,7 +15,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-from jinja2 import Environment, FileSystemLoader, StrictUndefined
+from jinja2 import Environment, FileSystemLoader, StrictUndefined, UndefinedError
 
 from controllers.design import ENGINE_KEYS, Design, step_time_s
 
@@ -394,6 +394,8 @@ def c_initialiser(cal: dict) -> str:
     def lines(rows, values):
         out, cur = [], []
         for r in rows:
+            if r.name not in values:  # as the template's StrictUndefined refuses a missing value
+                raise UndefinedError(f"the render context's cal has no {r.name!r}")
             cur.append(f".{r.name} = {_c_value(r, values[r.name])}")
             if not r.join_next:
                 out.append(", ".join(cur))

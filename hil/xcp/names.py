@@ -119,7 +119,8 @@ def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
     from codegen.elf import read_elf
 
     want = set(names)
-    symbols = read_elf(elf).symbols  # STT_OBJECT of .symtab, then .dynsym
+    img = read_elf(elf)
+    symbols = {**img.dynamic, **img.symbols}  # STT_OBJECT of .dynsym and .symtab
     out = {n: (s.value, s.size) for n, s in symbols.items() if n in want}
     missing = sorted(want - set(out))
     if missing:

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from codegen.calrows import firmware_design_keys
 from hil.campaign.draws import (DISTRIBUTIONS, CampaignError, Dist, _fail, _is_number, parse_dist,  # noqa: F401
                                 parse_run_id, run_id, run_seed, variant_values)
 
@@ -50,11 +51,7 @@ BENCH_TYPES = {"cam_loss": "bool", "missing_tooth_every": "int", "extra_tooth_ev
 
 # design keys that a firmware governor takes as calibration values of its working page (the rest
 # change the identification or the generated tables: a new design, `dieselgov identify`, and a build)
-FIRMWARE_DESIGN_KEYS = ("observer_linear.lambda_", "observer_linear.r0", "observer_linear.c", "observer_linear.k_h",
-                        "mpc.feedback_gain", "mpc.gamma_u", "mpc.gamma_y", "limits.u_max_mg", "limits.lambda_min",
-                        "limits.air_mg_per_bar", "limits.afr_stoich", "limits.overspeed_factor",
-                        "limits.overspeed_resume_factor", "start.closed_loop_rpm", "start.cranking_fuel_mg",
-                        "reference.default_rpm", "reference.droop_pct")
+FIRMWARE_DESIGN_KEYS = firmware_design_keys()  # the design keys its writable rows read (codegen/calrows.py)
 # design keys a float governor takes without a new identification (its gains are computed from
 # the models and these when it is made)
 FLOAT_REFUSED_SECTIONS = ("identification", "timing")
@@ -174,9 +171,10 @@ def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
         _check_bounds(source, "design", key, d, base, design_from_dict, DesignError)
 
 
-def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist]) -> None:
-    """Every bound of a firmware governor's design and calibration values inside the write range
-    of its calibration value (the range that keeps the firmware's proofs)."""
+def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist],
+                       engine: dict[str, Dist] | None = None) -> None:
+    """Every bound of a firmware governor's design, engine and calibration values inside the write
+    range of its calibration value (the range that keeps the firmware's proofs)."""
     from hil.campaign.runner import check_calibration_name, design_calibration, to_raw
 
     for key, d in cal.items():
@@ -192,9 +190,17 @@ def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist
         for v in d.bounds():
             try:
                 for name, x in design_calibration({key: v}).items():
-                    to_raw(name, x)
+                    to_raw(name, x, quantised=True)
             except CampaignError as exc:
                 raise _fail(source, f"[design] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw)") from None
+    for key, d in (engine or {}).items():  # an engine key a writable row reads (codegen/calrows.py)
+        for v in d.bounds():
+            try:
+                for name, x in design_calibration({}, {key: v}).items():
+                    to_raw(name, x, quantised=True)
+            except CampaignError as exc:
+                raise _fail(source, f"[engine] {key} = {v:g}: {exc} (a value its {d.kind} distribution can draw; the "
+                            "firmware's calibration follows it)") from None
 
 
 def _check_bench(source: str, group: str, ds: dict[str, Dist]) -> None:
@@ -346,7 +352,7 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
         dists[group] = _dists(source, group, table)
         _check_bench(source, group, dists[group])
     if transport != "float":
-        _check_calibration(source, dists["design"], dists["calibration"])
+        _check_calibration(source, dists["design"], dists["calibration"], dists["engine"])
     typetest = _typetest(source, raw.get("typetest"))
     crit = []
     for metric, lim in _only(source, "criteria", raw.get("criteria", {}), METRICS).items():

@@ -259,17 +259,12 @@ def elf_symbols(elf: Path, names) -> dict[str, tuple[int, int]]:
     ValueError
         A symbol is not in the file (the message says to rebuild).
     """
-    from elftools.elf.elffile import ELFFile
+    from codegen.elf import read_elf
 
     want = set(names)
-    out: dict[str, tuple[int, int]] = {}
-    with open(elf, "rb") as f:
-        for sec in ELFFile(f).iter_sections():
-            if sec.header.sh_type not in ("SHT_SYMTAB", "SHT_DYNSYM"):
-                continue
-            for s in sec.iter_symbols():
-                if s.name in want and s["st_info"]["type"] == "STT_OBJECT":
-                    out[s.name] = (int(s["st_value"]), int(s["st_size"]))
+    img = read_elf(elf)
+    symbols = {**img.dynamic, **img.symbols}  # STT_OBJECT of .dynsym and .symtab
+    out = {n: (s.value, s.size) for n, s in symbols.items() if n in want}
     missing = sorted(want - set(out))
     if missing:
         raise ValueError(f"{elf}: no symbol {', '.join(missing)}: rebuild it (make build)")

@@ -98,7 +98,8 @@ a2l: build/a2l/dg_ecu_host.a2l build/a2l/dg_ecu_ppc.a2l
 ## the check (the kept Advisory deviations are listed in firmware/README.md).
 ## dg_comm.c includes the cantools-generated dg_can.h, which generate writes.
 MISRA_STRICT ?= 1
-CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I build/generated -I build/xcp firmware/src build/generated/dg_tables.c
+CPPCHECK_ARGS := --std=c99 --quiet -I firmware/include -I firmware/src -I build/generated -I build/xcp firmware/src \
+                 build/generated/dg_tables.c build/generated/dg_laws.c
 check: $(GEN_STAMP) $(XCP_SECRET)
 	@command -v cppcheck >/dev/null || { echo "cppcheck not found: apt-get install cppcheck"; exit 1; }
 	cppcheck --enable=warning,style,performance,portability --error-exitcode=1 --inline-suppr $(CPPCHECK_ARGS)

@@ -18,7 +18,7 @@ shared object, the address relative to the object's ELF header, ``(uintptr_t)&sy
 Conversions: raw = round(physical x 2^frac) for every fixed-point value. ASAP2's RAT_FUNC maps
 physical to internal, int = (a p^2 + b p + c) / (d p^2 + e p + f), so COEFFS 0 2^frac 0 0 0 1; a
 value without a fraction (frac 0) is IDENTICAL. The mode and the governor law read as words
-(COMPU_VTAB of ``DG_MODE_*`` and ``DG_GOV_*``, firmware/include/dg_gov.h), each ``DG_FAULT_*`` bit
+(COMPU_VTAB of ``DG_MODE_*``, firmware/include/dg_gov.h, and ``DG_GOV_*``, codegen/laws.py), each ``DG_FAULT_*`` bit
 of the status word as a measurement of its own (BIT_MASK, firmware/include/dg_status.h).
 """
 
@@ -218,10 +218,12 @@ def _defines(header: str, pattern: str) -> list[tuple]:
 
 
 def _value_tables() -> dict[str, list[tuple[int, str]]]:
-    """The words of the mode and the governor law (dg_gov.h), by measurement."""
+    """The words of the mode (dg_gov.h) and the governor law (the registry's codes, codegen/laws.py), by
+    measurement."""
+    from .laws import law_codes
+
     mode = _defines("dg_gov.h", r"^#define DG_MODE_([A-Z_]+) (\d+)U\b")
-    law = _defines("dg_gov.h", r"^#define DG_GOV_([A-Z_]+) (\d+)U\b")
-    return {"meas.mode": sorted((int(v), n) for n, v in mode), "meas.governor": sorted((int(v), n) for n, v in law)}
+    return {"meas.mode": sorted((int(v), n) for n, v in mode), "meas.governor": law_codes()}
 
 
 def _fault_bits() -> list[tuple[str, int, str]]:

@@ -5,8 +5,9 @@ One writer: only ``dieselgov generate`` (``make generate``) writes a generated f
 build and the PowerPC build read one (``build/generated`` by default, any ``--out`` folder
 otherwise) and refuse, in one line that names the file and the command that makes it, a folder
 with a file missing, a file from another generation than its neighbours, tables generated from
-another design than the one in force (the banners carry the design file's sha256) or CAN code
-that is not what cantools makes of the DBC now.
+another design than the one in force (the banners carry the design file's sha256), CAN code
+that is not what cantools makes of the DBC now, or governor laws (codes, dispatch table) that are
+not what codegen renders from the controller registry now (``codegen/laws.py``).
 """
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ import json
 from pathlib import Path
 
 from .generate import DBC_PATH, OUTPUTS, GenerationError, generate
+from .laws import LAW_FILES, render_laws
 
 CAN_PREFIX = "dg_can"
 CAN_FILES = (f"{CAN_PREFIX}.h", f"{CAN_PREFIX}.c")
 CONTEXT = "dg_context.json"
-FILES = (*OUTPUTS, CONTEXT, *CAN_FILES)  # everything `dieselgov generate` writes
+FILES = (*OUTPUTS, CONTEXT, *CAN_FILES, *LAW_FILES)  # everything `dieselgov generate` writes
 C_SOURCES = tuple(name for name in FILES if name.endswith(".c"))  # what a build compiles
 
 
@@ -41,6 +43,7 @@ def generated_files(design, *, design_text: str | None = None, engine=None, sour
     DBC. Raises DesignError or GenerationError before anything is returned."""
     files = generate(design, design_text=design_text, engine=engine, source=source)
     files[CAN_FILES[0]], files[CAN_FILES[1]] = can_sources()
+    files.update(render_laws())  # the laws' codes and dispatch table, from the controller registry
     assert tuple(sorted(files)) == tuple(sorted(FILES))
     return files
 
@@ -80,3 +83,7 @@ def check_generated(folder: Path, *, design: Path | None = None) -> None:
     for name, text in zip(CAN_FILES, can_sources()):  # cantools' banner has no hash: compare the text
         if (folder / name).read_text(encoding="utf-8") != text:
             raise GeneratedError(f"{folder / name} is stale: not what cantools generates from {DBC_PATH}: {how}")
+    for name, text in render_laws().items():  # from the registry, no banner hash: compare the text
+        if (folder / name).read_text(encoding="utf-8") != text:
+            raise GeneratedError(f"{folder / name} is stale: not what codegen renders from controllers/registry.py: "
+                                 f"{how}")

@@ -1,10 +1,13 @@
 """The controllers, in one place: each one's float factory, whether the fixed-point firmware has it
 and whether the ECU runs it (a law the telegraph's SpeedReference can select).
 
-The firmware's code of a law is its ``DG_GOV_<NAME>`` constant (``firmware/include/dg_gov.h``,
-read through the host build, :func:`firmware_code`) and the telegraph's its choice of
+The firmware side of a law follows from its entry: codegen (``codegen/laws.py``) renders its
+``DG_GOV_<NAME>`` code from ``code``, and the dispatch table entry (its step function
+``dg_law_<name>_step``, whether the disturbance observer runs for it and on which model) from
+``observer``, into the generated ``dg_laws.h`` and ``dg_laws.c``; the host build reads the codes back
+(:func:`firmware_code`). The telegraph's code of an ``on_ecu`` law is its choice of
 ``SpeedReference.Governor`` in ``hil/engine.dbc`` (cantools encodes the name, the firmware reads
-the cantools-generated ``..._CHOICE`` macros): neither is restated here.
+the cantools-generated ``..._CHOICE`` macros).
 """
 
 from __future__ import annotations
@@ -23,8 +26,19 @@ class ControllerSpec:
     study : in the study's default set (the paper's four); the tuned PIDs join it when the design has
         their gains (``dieselgov identify`` attaches ``controllers/pid_gains.toml`` by default;
         ``dieselgov tune`` makes new ones): :func:`hil.study.runs.study_controllers`
-    code : the law's number in the firmware (``DG_GOV_<NAME>``) and, for an ``on_ecu`` law, its
-        ``SpeedReference.Governor`` choice on the bus; None for a float-only law"""
+    code : the law's number in the firmware (``DG_GOV_<NAME>``, rendered by codegen; the firmware
+        laws' codes are 0 .. n - 1, the index of the dispatch table) and, for an ``on_ecu`` law, its
+        ``SpeedReference.Governor`` choice on the bus; None for a float-only law
+    observer : for a firmware law, the model the firmware's disturbance observer runs on before the
+        law's step: ``"table"`` (B, C of the active DOLMMPC table), ``"scheduled"`` (B, C interpolated
+        in speed, kept by the law in ``b_cur``, ``c_cur``), or None (no observer: the PIDs)
+
+    Parameters
+    ----------
+    name, factory, in_firmware, on_ecu, study, code, observer
+        As above; ``in_firmware=True`` needs a ``code`` and a C step function
+        ``dg_law_<name>_step`` (``name`` lower case, ``-`` as ``_``) declared in
+        ``firmware/src/dg_law_<name>.h`` (codegen refuses the entry otherwise)."""
 
     name: str
     factory: Callable
@@ -32,6 +46,7 @@ class ControllerSpec:
     on_ecu: bool
     study: bool = True
     code: int | None = None
+    observer: str | None = None
 
 
 def _pid(design):
@@ -78,8 +93,8 @@ def _mpc(kind: str):
 CONTROLLERS: tuple[ControllerSpec, ...] = (
     ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True, code=1),
     ControllerSpec("DONMPC", _mpc("DONMPC"), in_firmware=False, on_ecu=False),
-    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False, code=2),
-    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True, code=0),
+    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False, code=2, observer="scheduled"),
+    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True, code=0, observer="table"),
     ControllerSpec("PID-T", _pid_tuned, in_firmware=False, on_ecu=False, study=False),
     ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=False, study=False, code=3),
 )

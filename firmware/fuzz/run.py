@@ -64,7 +64,9 @@ def tool(name: str) -> str:
 def sources() -> list[Path]:
     from hil.host.build import GENERATED
 
-    return sorted((ROOT / "firmware" / "src").glob("*.c")) + [GENERATED / "dg_tables.c", GENERATED / "dg_can.c"]
+    from codegen.artifacts import C_SOURCES
+
+    return sorted((ROOT / "firmware" / "src").glob("*.c")) + [GENERATED / name for name in C_SOURCES]
 
 
 def harness() -> list[Path]:
@@ -79,7 +81,8 @@ def compile_target(out: Path, flags: list[str], extra: list[Path]) -> Path:
         secret = secret_header()  # the XCP device secret's header (build/xcp/), as every firmware build gets it
     except BuildError as exc:
         raise FuzzError(str(exc)) from None
-    cmd = [tool("clang"), *FLAGS, *flags, f"-I{ROOT / 'firmware' / 'include'}", f"-I{GENERATED}", f"-I{secret.parent}",
+    cmd = [tool("clang"), *FLAGS, *flags, f"-I{ROOT / 'firmware' / 'include'}", f"-I{ROOT / 'firmware' / 'src'}",
+           f"-I{GENERATED}", f"-I{secret.parent}",
            *map(str, harness()), *map(str, extra), *map(str, sources()), "-o", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:

@@ -13,13 +13,9 @@
 #include "dg_fixed.h"
 #include "dg_tables.h"
 
-#define DG_GOV_DOLMMPC 0U
-#define DG_GOV_PID 1U
-#define DG_GOV_DOLMPC 2U  /* matrices rebuilt every step (the paper's computation comparison) */
-#define DG_GOV_PID_GS 3U  /* the PI with its gains scheduled on the reference (the design's pid_schedule) */
-/* The PIDs have the odd codes: the observer runs for the others (one test, as before PID-GS, on
- * the DOLMMPC path). */
-#define DG_GOV_IS_PID(s) (((s) & 1U) != 0U)
+/* The laws' codes DG_GOV_<NAME> (the registry's, controllers/registry.py), DG_GOV_N_LAWS and
+ * DG_GOV_DEFAULT (the ECU's default law): generated, with the dispatch table (codegen/laws.py). */
+#include "dg_laws.h"
 
 #define DG_MODE_CRANKING 0U   /* open-loop cranking fuel until closed_loop_x */
 #define DG_MODE_CLOSED 1U     /* closed loop */
@@ -53,7 +49,7 @@ typedef struct {
 } dg_gov_out_t;
 
 typedef struct {
-    uint8_t select;      /* DG_GOV_DOLMMPC, DG_GOV_PID, DG_GOV_DOLMPC or DG_GOV_PID_GS */
+    uint8_t select;      /* the law: a DG_GOV_<NAME> code (dg_laws.h), below DG_GOV_N_LAWS */
     dg_gov_loop_t loop;  /* start mode, closed loop, or closed loop at the next step */
     uint8_t first;       /* first closed-loop step: the observer is not advanced */
     uint8_t active;      /* DOLMMPC table in force */
@@ -68,7 +64,7 @@ typedef struct {
     int32_t e1_prev;
     int32_t h_prev;      /* step of the last observer update, Q DG_F_T (0: none yet) */
     int32_t integ;       /* PID integrator, Q DG_F_U */
-    int32_t b_cur;       /* DOLMPC: B, C the observer's model uses now, Q DG_F_B / DG_F_C */
+    int32_t b_cur;       /* DOLMPC: B, C the observer's scheduled model uses now, Q DG_F_B / DG_F_C */
     int32_t c_cur;
     uint32_t status;     /* DG_FAULT_* bits */
 } dg_gov_t;

@@ -1,16 +1,15 @@
 /* dieselgov firmware: the speed governor task (see dg_gov.h): the step time and speed, the start
- * mode, the limiter and the smoke limit, overspeed protection and the DOLMMPC table switching. The
- * laws are apart: the observer (dg_observer.h), DOLMMPC (dg_dolmmpc.h), DOLMPC (dg_dolmpc.h) and
- * PID (dg_pid.h), internal headers of this file (see dg_gov_int.h). */
+ * mode, the limiter and the smoke limit, overspeed protection, and around the law the observer's
+ * correction. The laws are units of their own behind one interface (dg_law.h): the observer
+ * (dg_observer.c), DOLMMPC (dg_law_dolmmpc.c), DOLMPC (dg_law_dolmpc.c), PID and PID-GS (dg_law_pid.c),
+ * called through the generated dispatch table dg_laws[] (dg_laws.c, from controllers/registry.py). */
 #include <string.h>
 
 #include "dg_fixed.h"
 #include "dg_gov.h"
 #include "dg_gov_int.h"
+#include "dg_law.h"
 #include "dg_observer.h"
-#include "dg_dolmmpc.h"
-#include "dg_dolmpc.h"
-#include "dg_pid.h"
 #include "dg_status.h"
 
 /* DG_SPEED_NUM_US (dg_formats.h, from the design's control interval): x = DG_SPEED_NUM_US / h_us
@@ -43,46 +42,12 @@ static int32_t speed_x(uint32_t h_us)
 void dg_gov_init(dg_gov_t *g, uint8_t select, int32_t u_init_q, uint8_t closed)
 {
     (void)memset(g, 0, sizeof(*g));
-    g->select = (select <= DG_GOV_PID_GS) ? select : DG_GOV_DOLMMPC;
+    g->select = (select < DG_GOV_N_LAWS) ? select : DG_GOV_DEFAULT;
     g->u_prev = u_init_q;
     g->u_prev2 = u_init_q;
     g->loop = (closed != 0U) ? DG_GOV_ENTER_CLOSED : DG_GOV_OPEN_LOOP;
     g->first = 1U;
     g->cut = 0U;
-}
-
-/* B and C of eq (36) interpolated linearly in speed between the tables (held outside), Q F_B / F_C. */
-static void interpolated_bc(int32_t x, int32_t *b, int32_t *c)
-{
-    uint32_t i = 0U;
-    const dg_table_t *lo;
-    const dg_table_t *hi;
-    int64_t span;
-    int64_t off;
-    int64_t frac;
-    if (x <= dg_tables[0].speed_x) {
-        *b = dg_tables[0].b;
-        *c = dg_tables[0].c;
-        return;
-    }
-    while (((i + 1U) < DG_N_TABLES) && (x >= dg_tables[i + 1U].speed_x)) {
-        i++;
-    }
-    if ((i + 1U) >= DG_N_TABLES) {
-        *b = dg_tables[DG_N_TABLES - 1U].b;
-        *c = dg_tables[DG_N_TABLES - 1U].c;
-        return;
-    }
-    lo = &dg_tables[i];
-    hi = &dg_tables[i + 1U];
-    span = (int64_t)hi->speed_x - (int64_t)lo->speed_x;
-    /* Q30, 0..1: lo->speed_x <= x < hi->speed_x (the search above), so 0 <= x - lo < span < 2^31
-     * (speed_x are positive, ascending Q F_X speeds) and the quotient is below 2^30: it fits 32 bits,
-     * one dg_udiv64_32 (exact, as the division it replaces for non-negative values) */
-    off = (int64_t)x - (int64_t)lo->speed_x;
-    frac = (span > 0) ? (int64_t)dg_udiv64_32((uint64_t)off << 30U, (uint32_t)span) : 0;
-    *b = dg_sat32((int64_t)lo->b + dg_shr_round(frac * ((int64_t)hi->b - (int64_t)lo->b), 30U));
-    *c = dg_sat32((int64_t)lo->c + dg_shr_round(frac * ((int64_t)hi->c - (int64_t)lo->c), 30U));
 }
 
 /* Enter closed loop at speed x: the observer starts with z1 = x, z2 = 0 (paper IV-A). */
@@ -109,48 +74,127 @@ static void enter_closed_loop(dg_gov_t *g, int32_t x)
     }
 }
 
+/* References outside 0 .. 2 x the overspeed limit, or a negative ramp, are implausible: flagged
+ * (DG_FAULT_BAD_INPUT), and a clamped copy (*inp) is used. Returns the inputs to use. */
+static const dg_gov_in_t *checked_inputs(dg_gov_t *g, const dg_gov_in_t *in, dg_gov_in_t *inp)
+{
+    const int32_t ref_max = dg_sat32(2 * (int64_t)dg_cal.overspeed_x);
+    if ((in->ref_x < 0) || (in->ref_x > ref_max) || (in->target_x < 0) || (in->target_x > ref_max) ||
+        (in->ramp_x < 0) || (in->ramp_x > ref_max)) {
+        g->status |= DG_FAULT_BAD_INPUT;
+        *inp = *in;
+        inp->ref_x = dg_clamp32(inp->ref_x, 0, ref_max);
+        inp->target_x = dg_clamp32(inp->target_x, 0, ref_max);
+        inp->ramp_x = dg_clamp32(inp->ramp_x, 0, ref_max);
+        return inp;
+    }
+    return in;
+}
+
+/* A corrupted state back to a valid one (DG_FAULT_ARITH): the table index, and the law's code (the
+ * dispatch table is indexed by it). */
+static void repair_state(dg_gov_t *g)
+{
+    if (g->active >= DG_N_TABLES) {
+        g->active = 0U;
+        g->status |= DG_FAULT_ARITH;
+    }
+    if (g->select >= DG_GOV_N_LAWS) {
+        g->select = DG_GOV_DEFAULT;
+        g->status |= DG_FAULT_ARITH;
+    }
+}
+
+/* No valid step time: no fuel, the governor stopped (the outputs say so). */
+static void no_fuel_step(dg_gov_t *g, dg_gov_out_t *out)
+{
+    g->status |= DG_FAULT_BAD_INPUT;
+    out->x = 0;
+    out->u_cmd = 0;
+    out->u = 0;
+    out->u_lmt = 0;
+    out->z1 = 0;
+    out->z2 = 0;
+    out->mode = DG_MODE_STOPPED;
+    out->table = g->active;
+    g->u_prev2 = g->u_prev;
+    g->u_prev = 0;
+}
+
+/* The closed-loop step at speed x: the observer advanced to k (for the laws whose dg_laws[] entry runs
+ * it, not at the first closed-loop step), its correction (e1 = z1 - x, the disturbance increment), then
+ * the selected law. Returns the law's fuel command, Q DG_F_U.
+ * Scaling and overflow: the differences of two int32 are formed in int64 and saturated to int32; eta dD
+ * is an int32 product requantised to Q F_D and saturated. */
+static int32_t closed_loop_step(dg_gov_t *g, const dg_gov_in_t *in, int32_t x, int32_t h_q, int32_t u_lmt)
+{
+    const dg_law_t *law = &dg_laws[g->select];
+    dg_law_in_t s;
+    int32_t dd;
+    s.u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
+    if ((g->first == 0U) && (law->observer != DG_LAW_OBSERVER_NONE)) {
+        dg_observer_predict(g, law->observer, s.u_model, h_q, x / 5); /* 1/h(k) = x(k) / 20: in 1/s, Q (F_X + 2) */
+    }
+    g->first = 0U;
+    /* correct: e1 = z1 - x; the disturbance increment since the last step */
+    g->e1_prev = g->e1;
+    g->e1 = dg_sat32((int64_t)g->z1 - (int64_t)x);
+    dd = dg_sat32((int64_t)g->z2 - (int64_t)g->z2_prev);
+    s.dd = dg_sat32(dg_requant(dg_mul32(dg_cal.eta, dd), DG_F_ETA + DG_F_D, DG_F_D));
+    s.dx = dg_sat32((int64_t)x - (int64_t)g->x_prev);
+    s.du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
+    s.in = in;
+    s.x = x;
+    s.h_q = h_q;
+    s.u_lmt = u_lmt;
+    return law->step(g, &s);
+}
+
+/* Overspeed protection with hysteresis (the ECU's tooth trip latches the cut between steps, its
+ * margin for the fuel already out, dg_ecu.c): released below resume_x, and no nearer overspeed_x
+ * than one firing's rise at u_max (trip_margin_x), so that the fuel that comes back cannot carry
+ * the speed past the limit whatever resume_x is calibrated to; then the limiter 0 <= u <= u_lmt and
+ * the outputs. Scaling: overspeed_x and trip_margin_x are both in 0 .. 2^31 (their ranges,
+ * dg_cal_derive): the difference fits int32. */
+static void protect_and_apply(dg_gov_t *g, int32_t x, int32_t u_cmd, int32_t u_lmt, dg_gov_out_t *out)
+{
+    if (x > dg_cal.overspeed_x) {
+        g->cut = 1U;
+        g->status |= DG_FAULT_OVERSPEED;
+    } else if ((x < dg_cal.resume_x) && (x < (dg_cal.overspeed_x - dg_cal.trip_margin_x))) {
+        g->cut = 0U;
+    } else {
+        /* in the hysteresis band: keep the state */
+    }
+    out->u_cmd = u_cmd;
+    out->u = (g->cut != 0U) ? 0 : dg_clamp32(u_cmd, 0, u_lmt);
+    if (g->cut != 0U) {
+        out->mode = DG_MODE_OVERSPEED;
+    }
+    g->x_prev = x;
+    g->u_prev2 = g->u_prev;
+    g->u_prev = out->u;
+    out->z1 = g->z1;
+    out->z2 = g->z2;
+    out->table = g->active;
+}
+
 void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in_raw, dg_gov_out_t *out)
 {
-    const dg_gov_in_t *in = in_raw; /* the inputs used: in_raw, or a clamped copy of it */
+    dg_gov_in_t inp;
+    const dg_gov_in_t *in = checked_inputs(g, in_raw, &inp); /* in_raw, or a clamped copy of it */
     int32_t x;
     int32_t h_q;
     int32_t u_lmt;
     int32_t u_cmd;
     int64_t smoke;
 
-    dg_gov_in_t inp;
-    const int32_t ref_max = dg_sat32(2 * (int64_t)dg_cal.overspeed_x);
-
-    /* references outside 0 .. 2 x the overspeed limit, or a negative ramp, are implausible:
-     * flagged, and a clamped copy is used */
-    if ((in->ref_x < 0) || (in->ref_x > ref_max) || (in->target_x < 0) || (in->target_x > ref_max) ||
-        (in->ramp_x < 0) || (in->ramp_x > ref_max)) {
-        g->status |= DG_FAULT_BAD_INPUT;
-        inp = *in;
-        inp.ref_x = dg_clamp32(inp.ref_x, 0, ref_max);
-        inp.target_x = dg_clamp32(inp.target_x, 0, ref_max);
-        inp.ramp_x = dg_clamp32(inp.ramp_x, 0, ref_max);
-        in = &inp;
-    }
-    if (g->active >= DG_N_TABLES) {
-        g->active = 0U; /* corrupted state: back to a valid table */
-        g->status |= DG_FAULT_ARITH;
-    }
+    repair_state(g);
     if ((in->h_us < DG_H_MIN_US) || ((g->loop != DG_GOV_OPEN_LOOP) && (in->h_us > dg_cal.h_max_us))) {
         /* no valid step time: faster than the speed format holds, or (in closed loop, or about
          * to enter it on a warm start) slower than the slowest step the observer's and the PI
          * integrator's time formats hold: no fuel */
-        g->status |= DG_FAULT_BAD_INPUT;
-        out->x = 0;
-        out->u_cmd = 0;
-        out->u = 0;
-        out->u_lmt = 0;
-        out->z1 = 0;
-        out->z2 = 0;
-        out->mode = DG_MODE_STOPPED;
-        out->table = g->active;
-        g->u_prev2 = g->u_prev;
-        g->u_prev = 0;
+        no_fuel_step(g, out);
         return;
     }
     x = speed_x(in->h_us);
@@ -173,88 +217,8 @@ void dg_gov_step(dg_gov_t *g, const dg_gov_in_t *in_raw, dg_gov_out_t *out)
         u_cmd = dg_cal.cranking_u;
         out->mode = DG_MODE_CRANKING;
     } else {
-        int32_t dx;
-        int32_t dd;
-        int32_t du_prev;
-        int32_t u_model = (dg_cal.delay != 0U) ? g->u_prev2 : g->u_prev;
-        if ((g->first == 0U) && !DG_GOV_IS_PID(g->select)) {
-            observer_predict(g, u_model, h_q, x / 5); /* 1/h(k) = x(k) / 20: in 1/s, Q (F_X + 2) */
-        }
-        g->first = 0U;
-        /* correct: e1 = z1 - x; the disturbance increment since the last step */
-        g->e1_prev = g->e1;
-        g->e1 = dg_sat32((int64_t)g->z1 - (int64_t)x);
-        dd = dg_sat32((int64_t)g->z2 - (int64_t)g->z2_prev);
-        dd = dg_sat32(dg_requant(dg_mul32(dg_cal.eta, dd), DG_F_ETA + DG_F_D, DG_F_D));
-        dx = dg_sat32((int64_t)x - (int64_t)g->x_prev);
-        du_prev = dg_sat32((int64_t)g->u_prev - (int64_t)g->u_prev2);
-        if (g->select == DG_GOV_DOLMMPC) {
-            uint32_t idx = 0U;
-            while (((idx + 1U) < DG_N_TABLES) && (x >= dg_tables[idx].switch_hi_x)) {
-                idx++;
-            }
-            if (idx != (uint32_t)g->active) {
-                /* bumpless switch: keep model rate + estimate across the tables; B and C enter
-                 * the rate linearly, so one rate of their differences (int32: codegen keeps every
-                 * |B|, |C| below 2^30 in its format) */
-                const int64_t delta = model_rate_bc(dg_tables[g->active].b - dg_tables[idx].b,
-                                                    dg_tables[g->active].c - dg_tables[idx].c, x, u_model);
-                g->z2 = dg_sat32((int64_t)g->z2 + delta);
-                g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
-                g->active = (uint8_t)idx;
-            }
-            u_cmd = sat_add(g->u_prev, dolmmpc_move(&dg_tables[idx], in, h_q, x, dx, dd, du_prev));
-        } else if (g->select == DG_GOV_DOLMPC) {
-            int32_t bn;
-            int32_t cn;
-            uint32_t fault = 0U;
-            int64_t delta;
-            int32_t xr[DG_P];
-            projected_reference(in, h_q, xr);
-            interpolated_bc(x, &bn, &cn);
-            delta = model_rate_bc(g->b_cur, g->c_cur, x, u_model) - model_rate_bc(bn, cn, x, u_model);
-            g->z2 = dg_sat32((int64_t)g->z2 + delta);
-            g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
-            g->b_cur = bn;
-            g->c_cur = cn;
-            u_cmd = sat_add(g->u_prev, dolmpc_move(bn, cn, h_q, xr, x, dx, dd, du_prev, &fault));
-            if (fault != 0U) {
-                g->status |= DG_FAULT_ARITH;
-            }
-        } else {
-            /* the PIDs: the SIMC gains, or the schedule's at the reference the error is taken against */
-            const int32_t r = next_reference(in, h_q);
-            int32_t kp = dg_cal.pid_kp;
-            int32_t ki = dg_cal.pid_ki;
-            if (g->select == DG_GOV_PID_GS) {
-                pid_gains_at(r, &kp, &ki);
-            }
-            u_cmd = pid_move(g, dg_sat32((int64_t)r - (int64_t)x), h_q, u_lmt, kp, ki);
-        }
+        u_cmd = closed_loop_step(g, in, x, h_q, u_lmt);
         out->mode = DG_MODE_CLOSED;
     }
-    /* overspeed protection with hysteresis (the ECU's tooth trip latches the cut between steps, its
-     * margin for the fuel already out, dg_ecu.c): released below resume_x, and no nearer overspeed_x
-     * than one firing's rise at u_max (trip_margin_x), so that the fuel that comes back cannot carry
-     * the speed past the limit whatever resume_x is calibrated to. Scaling: overspeed_x and
-     * trip_margin_x are both in 0 .. 2^31 (their ranges, dg_cal_derive): the difference fits int32. */
-    if (x > dg_cal.overspeed_x) {
-        g->cut = 1U;
-        g->status |= DG_FAULT_OVERSPEED;
-    } else if ((x < dg_cal.resume_x) && (x < (dg_cal.overspeed_x - dg_cal.trip_margin_x))) {
-        g->cut = 0U;
-    } else {
-        /* in the hysteresis band: keep the state */
-    }
-    out->u_cmd = u_cmd;
-    out->u = (g->cut != 0U) ? 0 : dg_clamp32(u_cmd, 0, u_lmt);
-    if (g->cut != 0U) {
-        out->mode = DG_MODE_OVERSPEED;
-    }
-    g->x_prev = x;
-    g->u_prev2 = g->u_prev;
-    g->u_prev = out->u;
-    out->z1 = g->z1;
-    out->z2 = g->z2;
-    out->table = g->active;
+    protect_and_apply(g, x, u_cmd, u_lmt, out);
 }

@@ -1,10 +1,6 @@
-/* dieselgov firmware: what the governor task (dg_gov.c) and its laws (dg_observer.h, dg_dolmmpc.h,
- * dg_dolmpc.h, dg_pid.h) share. Internal to the governor.
- *
- * The laws are internal headers of static functions, each included by dg_gov.c alone: the task and
- * its laws stay one translation unit, so the compiler inlines each law into dg_gov_step as it did
- * when they were one file (the PowerPC build has no link-time optimisation, and a call per law
- * would cost the budgeted step its register saves). */
+/* dieselgov firmware: what the governor task (dg_gov.c), its observer (dg_observer.c) and its laws
+ * (dg_law_*.c, the interface in dg_law.h) share: small helpers, inline in each unit that uses them.
+ * Internal to the governor. */
 #ifndef DG_GOV_INT_H
 #define DG_GOV_INT_H
 
@@ -16,12 +12,12 @@
 #define DG_ONE_Q30 0x40000000LL  /* 1.0 in Q30 */
 #define DG_ONE_Q20 0x100000LL    /* 1.0 in Q20 */
 
-static int32_t abs32(int32_t v)
+static inline int32_t abs32(int32_t v)
 {
     return (v == INT32_MIN) ? INT32_MAX : ((v < 0) ? -v : v);
 }
 
-static int32_t sat_add(int32_t a, int32_t b)
+static inline int32_t sat_add(int32_t a, int32_t b)
 {
     return dg_sat32((int64_t)a + (int64_t)b);
 }
@@ -29,7 +25,7 @@ static int32_t sat_add(int32_t a, int32_t b)
 /* Model rate B x + C u of eq (36) for one table.
  * Scaling and overflow: B (Q F_B) * x (Q F_X) and C (Q F_C) * u (Q F_U) in int64 (each < 2^62),
  * requantised to Q F_D (together when their formats agree), summed in int64; the caller narrows. */
-static int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
+static inline int64_t model_rate_bc(int32_t b, int32_t c, int32_t x, int32_t u)
 {
 #if (DG_F_B + DG_F_X) == (DG_F_C + DG_F_U)
     /* the two products share a format: one requantisation of their sum (< 2^63) */
@@ -61,6 +57,41 @@ static inline void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
     if (gap != 0) {
         r->step = dg_gov_ramp_step(in->ramp_x, h_q);
     }
+}
+
+/* B and C of eq (36) interpolated linearly in speed between the tables (held outside), Q F_B / F_C:
+ * the model DOLMPC schedules, and the one closed loop starts with (dg_gov.c). */
+static inline void interpolated_bc(int32_t x, int32_t *b, int32_t *c)
+{
+    uint32_t i = 0U;
+    const dg_table_t *lo;
+    const dg_table_t *hi;
+    int64_t span;
+    int64_t off;
+    int64_t frac;
+    if (x <= dg_tables[0].speed_x) {
+        *b = dg_tables[0].b;
+        *c = dg_tables[0].c;
+        return;
+    }
+    while (((i + 1U) < DG_N_TABLES) && (x >= dg_tables[i + 1U].speed_x)) {
+        i++;
+    }
+    if ((i + 1U) >= DG_N_TABLES) {
+        *b = dg_tables[DG_N_TABLES - 1U].b;
+        *c = dg_tables[DG_N_TABLES - 1U].c;
+        return;
+    }
+    lo = &dg_tables[i];
+    hi = &dg_tables[i + 1U];
+    span = (int64_t)hi->speed_x - (int64_t)lo->speed_x;
+    /* Q30, 0..1: lo->speed_x <= x < hi->speed_x (the search above), so 0 <= x - lo < span < 2^31
+     * (speed_x are positive, ascending Q F_X speeds) and the quotient is below 2^30: it fits 32 bits,
+     * one dg_udiv64_32 (exact, as the division it replaces for non-negative values) */
+    off = (int64_t)x - (int64_t)lo->speed_x;
+    frac = (span > 0) ? (int64_t)dg_udiv64_32((uint64_t)off << 30U, (uint32_t)span) : 0;
+    *b = dg_sat32((int64_t)lo->b + dg_shr_round(frac * ((int64_t)hi->b - (int64_t)lo->b), 30U));
+    *c = dg_sat32((int64_t)lo->c + dg_shr_round(frac * ((int64_t)hi->c - (int64_t)lo->c), 30U));
 }
 
 #endif /* DG_GOV_INT_H */

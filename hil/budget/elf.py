@@ -44,7 +44,8 @@ def build_elf(*, generated: Path | None = None, design: Path | None | str = "def
     src = sorted((FIRMWARE / "src").glob("*.c")) + [folder / name for name in C_SOURCES] + \
         sorted((FIRMWARE / "port").glob("*.c")) + sorted((FIRMWARE / "port").glob("*.S"))
     ELF.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [CROSS, *FLAGS, f"-I{FIRMWARE / 'include'}", f"-I{FIRMWARE / 'port'}", f"-I{folder}", f"-I{secret.parent}",
+    cmd = [CROSS, *FLAGS, f"-I{FIRMWARE / 'include'}", f"-I{FIRMWARE / 'src'}", f"-I{FIRMWARE / 'port'}", f"-I{folder}",
+           f"-I{secret.parent}",
            "-nostdlib", "-static",
            f"-Wl,-T,{FIRMWARE / 'port' / 'dg_ppc.ld'}", "-Wl,--build-id=none", "-Wl,-e,dg_b_init",
            "-o", str(ELF), *map(str, src), "-lgcc"]

@@ -41,8 +41,8 @@ VARIANTS = {
 # What Python sees of the firmware: its public headers (and the generated ones), in include order. The
 # cffi declarations are rendered from them (hil/host/cdef.py), not kept by hand: structs whole, so
 # cffi checks every field against the real headers when it compiles the module.
-HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h", "dg_formats.h", "dg_tables.h", "dg_cal.h", "dg_gov.h", "dg_ecu.h",
-           "dg_meas.h", "dg_xcp.h", "dg_comm.h"]
+HEADERS = ["dg_status.h", "dg_fixed.h", "dg_crank.h", "dg_formats.h", "dg_tables.h", "dg_cal.h", "dg_laws.h",
+           "dg_gov.h", "dg_ecu.h", "dg_meas.h", "dg_xcp.h", "dg_comm.h"]
 
 
 def firmware_cdef(generated: Path = GENERATED) -> str:
@@ -156,8 +156,9 @@ def _build_locked(variant: str, force: bool, generated: Path) -> Path:
         shutil.rmtree(out)
     objdir = out / "obj"
     objdir.mkdir(parents=True)
-    flags = STRICT + VARIANTS[variant] + ["-fPIC", "-DDG_XCP_LINK_OFFSET", f"-I{FIRMWARE / 'include'}", f"-I{generated}",
-                                          f"-I{secret.parent}"]
+    # firmware/src: the generated dispatch table (dg_laws.c) includes the laws' headers
+    flags = STRICT + VARIANTS[variant] + ["-fPIC", "-DDG_XCP_LINK_OFFSET", f"-I{FIRMWARE / 'include'}",
+                                          f"-I{FIRMWARE / 'src'}", f"-I{generated}", f"-I{secret.parent}"]
     objects = []
     for src in _sources(generated):
         obj = objdir / (src.stem + ".o")

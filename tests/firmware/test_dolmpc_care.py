@@ -1,4 +1,4 @@
-"""DOLMPC written with the care of DOLMMPC (firmware/src/dg_dolmpc.h).
+"""DOLMPC written with the care of DOLMMPC (firmware/src/dg_law_dolmpc.c).
 
 * its first move against the float law (the normal equations of eq 47 solved in float64) over the
   whole input range its formats allow, within a tolerance derived from those formats; its fault
@@ -8,7 +8,7 @@
 * the PowerPC build: no 64-bit division routine (libgcc's __divdi3 and kin) on the law's path,
   checked in the disassembly and counted in the emulator, and its cycles per step against DOLMMPC's.
 
-``dolmpc_move`` is static: a small harness (written here) includes dg_gov.c, gives it a calibration
+``dolmpc_move`` is static: a small harness (written here) includes dg_law_dolmpc.c, gives it a calibration
 of its own (the weight and the input delay, the only fields the law reads) and exports the move to
 ctypes.
 """
@@ -38,7 +38,7 @@ W_DESIGN = int(LIB.dg_cal.gu2_q20)  # (gamma_u / gamma_y)^2 in Q20
 I32_MAX = 2**31 - 1
 
 HARNESS = r"""
-#include "dg_gov.c"
+#include "dg_law_dolmpc.c"
 dg_cal_t dg_cal = { .delay = T_DELAY, .gu2_q20 = T_W };
 dg_table_t dg_tables[DG_N_TABLES];
 #ifdef DG_PID_SCHED_N
@@ -294,7 +294,7 @@ def test_the_law_calls_no_64_bit_division_routine_in_the_disassembly(ppc):
 
 def test_a_dolmpc_step_never_calls_a_64_bit_division_routine(ppc):
     """Every entry into a 64-bit division routine during DOLMPC steps, by its caller: none, from the law
-    or from the scheduling of B and C (interpolated_bc, dg_gov.c: one dg_udiv64_32 since issue 14)."""
+    or from the scheduling of B and C (interpolated_bc, dg_gov_int.h: one dg_udiv64_32 since issue 14)."""
     from unicorn import UC_HOOK_CODE
     from unicorn import ppc_const as PC
 

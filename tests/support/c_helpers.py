@@ -2,7 +2,7 @@
 
 They are not part of the firmware (no firmware code calls them): fixed-point compositions the tests
 pin (``dg_mul_q``, ``dg_div_q``, ``dg_sdiv_sat``) and ``dg_fhan_q``, fhan of eq (24) from h0 alone
-through the observer's own fhan (``firmware/src/dg_observer.h``). The module is built with the
+through the observer's own fhan (``firmware/src/dg_fhan.h``). The module is built with the
 release variant's flags into ``build/ecu/test_only`` (rebuilt when a source or header changes) and
 its declarations are rendered from ``c/dg_test_only.h`` as the firmware's are.
 """

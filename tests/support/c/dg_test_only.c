@@ -1,10 +1,10 @@
 /* dieselgov tests: the helpers of dg_test_only.h, over the firmware's fixed-point primitives
- * (dg_fixed.h) and its observer's fhan (firmware/src/dg_observer.h, static there: compiled into this
+ * (dg_fixed.h) and its observer's fhan (firmware/src/dg_fhan.h, static there: compiled into this
  * test module as its own copy). */
 #include <stdint.h>
 
 #include "dg_fixed.h"
-#include "dg_observer.h"
+#include "dg_fhan.h"
 #include "dg_test_only.h"
 
 /* a (Qfa) * b (Qfb) -> Qfo, saturated to int32.

@@ -1,13 +1,12 @@
-/* dieselgov firmware: the DOLMMPC law (Fig. 6, eq 47 folded into one gain row per reference
- * speed). Internal: included by dg_gov.c only (see dg_gov_int.h). */
-#ifndef DG_DOLMMPC_H
-#define DG_DOLMMPC_H
-
+/* dieselgov firmware: the DOLMMPC law (Fig. 6, eq 47 folded into one gain row per reference speed),
+ * see dg_law_dolmmpc.h. */
 #include <stdint.h>
 
 #include "dg_fixed.h"
 #include "dg_gov.h"
 #include "dg_gov_int.h"
+#include "dg_law.h"
+#include "dg_law_dolmmpc.h"
 
 /* DOLMMPC first move (folded row), in Q F_U:
  * du = sum_i k_i (X_R(i) - x) - k_dx dx - k_dd dD - k_du du_prev.
@@ -47,4 +46,28 @@ static int32_t dolmmpc_move(const dg_table_t *t, const dg_gov_in_t *in, int32_t 
     return dg_sat32(dg_shr_round(acc, DG_F_MACC - DG_F_U));
 }
 
-#endif /* DG_DOLMMPC_H */
+/* The table in force at speed x: the first whose switch_hi_x is above x (the last above them all). */
+static uint32_t table_at(int32_t x)
+{
+    uint32_t idx = 0U;
+    while (((idx + 1U) < DG_N_TABLES) && (x >= dg_tables[idx].switch_hi_x)) {
+        idx++;
+    }
+    return idx;
+}
+
+int32_t dg_law_dolmmpc_step(dg_gov_t *g, const dg_law_in_t *s)
+{
+    const uint32_t idx = table_at(s->x);
+    if (idx != (uint32_t)g->active) {
+        /* bumpless switch: keep model rate + estimate across the tables; B and C enter the rate
+         * linearly, so one rate of their differences (int32: codegen keeps every |B|, |C| below 2^30
+         * in its format) */
+        const int64_t delta = model_rate_bc(dg_tables[g->active].b - dg_tables[idx].b,
+                                            dg_tables[g->active].c - dg_tables[idx].c, s->x, s->u_model);
+        g->z2 = dg_sat32((int64_t)g->z2 + delta);
+        g->z2_prev = dg_sat32((int64_t)g->z2_prev + delta);
+        g->active = (uint8_t)idx;
+    }
+    return sat_add(g->u_prev, dolmmpc_move(&dg_tables[idx], s->in, s->h_q, s->x, s->dx, s->dd, s->du_prev));
+}

@@ -1,12 +1,13 @@
-/* dieselgov firmware: the PI baseline law and its gain-scheduled form (PID-GS). Internal: included by dg_gov.c only (see dg_gov_int.h). */
-#ifndef DG_PID_H
-#define DG_PID_H
-
+/* dieselgov firmware: the PI baseline law (PID) and its gain-scheduled form (PID-GS), two governor
+ * laws (dg_law.h) that share the move. */
 #include <stdint.h>
 
 #include "dg_fixed.h"
 #include "dg_gov.h"
 #include "dg_gov_int.h"
+#include "dg_law.h"
+#include "dg_law_pid.h"
+#include "dg_law_pid_gs.h"
 
 /* X_R(1), the next step's reference (PID). */
 static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
@@ -82,4 +83,19 @@ static int32_t pid_move(dg_gov_t *g, int32_t e, int32_t h_q, int32_t u_lmt, int3
     return u;
 }
 
-#endif /* DG_PID_H */
+/* PID: the SIMC gains of the calibration, at the next step's reference. */
+int32_t dg_law_pid_step(dg_gov_t *g, const dg_law_in_t *s)
+{
+    const int32_t r = next_reference(s->in, s->h_q);
+    return pid_move(g, dg_sat32((int64_t)r - (int64_t)s->x), s->h_q, s->u_lmt, dg_cal.pid_kp, dg_cal.pid_ki);
+}
+
+/* PID-GS: the schedule's gains at the reference the error is taken against. */
+int32_t dg_law_pid_gs_step(dg_gov_t *g, const dg_law_in_t *s)
+{
+    const int32_t r = next_reference(s->in, s->h_q);
+    int32_t kp;
+    int32_t ki;
+    pid_gains_at(r, &kp, &ki);
+    return pid_move(g, dg_sat32((int64_t)r - (int64_t)s->x), s->h_q, s->u_lmt, kp, ki);
+}

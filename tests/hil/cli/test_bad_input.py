@@ -214,7 +214,8 @@ def test_an_accepted_design_never_replaces_the_design_in_force(design_text, in_f
     assert rc == 0, err
     unchanged(in_force)
     assert sorted(p.name for p in out.iterdir()) == ["dg_can.c", "dg_can.h", "dg_context.json", "dg_formats.h",
-                                                     "dg_tables.c", "dg_tables.h"]  # the CAN code too: all of --out
+                                                     "dg_laws.c", "dg_laws.h", "dg_tables.c",
+                                                     "dg_tables.h"]  # the CAN code and the laws too: all of --out
     assert "copied" not in stdout
     assert json.loads((out / "dg_context.json").read_text())["cal"]["pid_kp"] != \
         json.loads((GENERATED / "dg_context.json").read_text())["cal"]["pid_kp"]

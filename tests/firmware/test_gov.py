@@ -112,6 +112,24 @@ def test_a_corrupted_table_index_is_repaired():
     assert out.table < lib.DG_N_TABLES and g.status & lib.DG_FAULT_ARITH
 
 
+@pytest.mark.parametrize("law", ["DOLMMPC", "PID"])
+def test_a_corrupted_law_code_is_repaired(law):
+    """The task indexes the generated dispatch table (dg_laws[]) by the law's code: a code past it is
+    repaired to the ECU's default law and flagged, never called through."""
+    g = CGovernor(law)
+    g.start(1200.0, 150.0)
+    g.g.select = lib.DG_GOV_N_LAWS + 7
+    out = step(g, 1200.0)
+    assert g.g.select == lib.DG_GOV_DEFAULT == lib.DG_GOV_DOLMMPC and g.status & lib.DG_FAULT_ARITH
+    assert out.mode == lib.DG_MODE_CLOSED and 0 <= out.u <= out.u_lmt
+
+
+def test_an_unknown_law_at_init_is_the_default():
+    g = CGovernor("PID")
+    lib.dg_gov_init(g.g, lib.DG_GOV_N_LAWS, 0, 1)
+    assert g.g.select == lib.DG_GOV_DEFAULT
+
+
 def test_fhan_matches_the_float_law():
     rng = np.random.default_rng(0)
     fault = ffi.new("uint32_t *")

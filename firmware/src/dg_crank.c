@@ -281,71 +281,51 @@ static uint32_t search_sync(dg_crank_t *c, uint32_t t_us, uint32_t p)
     return dg_crank_on_gap(c, t_us, p);
 }
 
-/* Every edge the short path does not take: the full classification (see the file comment).
- * Scaling and overflow: see the file comment; every product below is of bounded uint32 periods. */
-static uint32_t classify(dg_crank_t *c, uint32_t t_us)
+/* The search's clocks at an edge while not synced: every edge it sees (tooth_slow times it out), and
+ * the edges within which a gap may restore the phase (dg_crank_track.c, T7, T8). */
+static void search_clock(dg_crank_t *c)
 {
-    uint32_t p;
-    uint32_t lp;   /* last normal period, <= 2 max_period_us */
-    uint32_t maxp; /* max_period_us */
-    uint32_t m;    /* missing teeth */
-
-    if (c->ok == 0U) {
-        c->status |= DG_FAULT_BAD_INPUT;
-        return 0U;
-    }
-    if (c->have_edge == 0U) {
-        return dg_crank_restart_at(c, t_us); /* first edge ever: only its time is recorded */
-    }
-    p = t_us - c->last_t_us;
-    if (c->synced != 0U) {
-        return dg_crank_classify_synced(c, t_us, p); /* dg_crank_track.c */
-    }
     if (c->search_left != 0U) {
-        c->search_left -= 1U; /* the search's clock: every edge it sees (tooth_slow times it out) */
+        c->search_left -= 1U;
     }
     if (c->hint_on != 0U) {
-        /* the edges within which a gap may restore the phase (dg_crank_track.c, T7, T8) */
         const uint32_t seen = (uint32_t)c->hint_seen + 1U + c->lost_edges; /* the edges told lost count too */
         c->hint_seen = (uint16_t)((seen > 0xFFFFU) ? 0xFFFFU : seen);
         if ((uint32_t)c->hint_seen > ((uint32_t)c->hint_due + DG_CRANK_HINT_TEETH)) {
             c->hint_on = 0U;
         }
     }
-    if ((p == 0U) || (p < c->cal.min_period_us)) {
-        return reject(c);
-    }
-    maxp = c->cal.max_period_us;
-    m = c->cal.missing;
-    lp = c->last_period_us;
+}
 
-    if (c->lost_edges != 0U) {
-        /* Searching, after n edges known to be lost: p spans at least n + 1 pitches (more if the
-         * gap was among them), so p / (n + 1) is only a provisional reference (S1) -- unless it is a
-         * plain period against a confirmed one: the edges told lost were teeth of that period, the
-         * gap not among them, and the reference stays confirmed (S6). n + 1 <= 256. */
-        const uint32_t q = p / (c->lost_edges + 1U);
-        c->lost_edges = 0U;
-        if (q > maxp) {
-            return dg_crank_too_slow(c, t_us);
-        }
-        c->status |= DG_FAULT_TOOTH_TIME;
-        if ((c->tooth == 1U) && (lp != 0U) && (dg_crank_period_plain(c, q) != 0)) {
-            set_ref(c, q);
-            c->last_t_us = t_us;
-            c->edges = dg_sat_inc(c->edges);
-            return DG_CRANK_EV_TOOTH;
-        }
-        return provisional(c, t_us, q);
+/* Searching, after n edges known to be lost: p spans at least n + 1 pitches (more if the gap was
+ * among them), so p / (n + 1) is only a provisional reference (S1) -- unless it is a plain period
+ * against a confirmed one: the edges told lost were teeth of that period, the gap not among them,
+ * and the reference stays confirmed (S6). n + 1 <= 256. */
+static uint32_t after_lost(dg_crank_t *c, uint32_t t_us, uint32_t p)
+{
+    const uint32_t q = p / (c->lost_edges + 1U);
+    c->lost_edges = 0U;
+    if (q > c->cal.max_period_us) {
+        return dg_crank_too_slow(c, t_us);
     }
+    c->status |= DG_FAULT_TOOTH_TIME;
+    if ((c->tooth == 1U) && (c->last_period_us != 0U) && (dg_crank_period_plain(c, q) != 0)) {
+        set_ref(c, q);
+        c->last_t_us = t_us;
+        c->edges = dg_sat_inc(c->edges);
+        return DG_CRANK_EV_TOOTH;
+    }
+    return provisional(c, t_us, q);
+}
 
-    if (lp == 0U) {
-        /* Second edge of a search: a first, provisional period. */
-        if (p > maxp) {
-            return dg_crank_too_slow(c, t_us);
-        }
-        return provisional(c, t_us, p);
-    }
+/* A searching edge's period p against the last normal period lp (> 0): the gap, noise, a normal
+ * tooth, one tooth missing, or implausible.
+ * Scaling and overflow: see the file comment; every product below is of bounded uint32 periods. */
+static uint32_t search_period(dg_crank_t *c, uint32_t t_us, uint32_t p)
+{
+    const uint32_t lp = c->last_period_us;    /* last normal period, <= 2 max_period_us */
+    const uint32_t maxp = c->cal.max_period_us;
+    const uint32_t m = c->cal.missing;        /* missing teeth */
 
     /* Longer than any class allows (the gap with a lost tooth, m + 2 pitches, is the longest):
      * the engine stopped; every class below would restart the search on it the same way. */
@@ -399,6 +379,40 @@ static uint32_t classify(dg_crank_t *c, uint32_t t_us)
     }
     c->status |= DG_FAULT_TOOTH_TIME;
     return dg_crank_restart_at(c, t_us);
+}
+
+/* Every edge the short path does not take: the full classification (see the file comment): synced
+ * (dg_crank_track.c), or a step of the search (search_clock, after_lost, search_period). */
+static uint32_t classify(dg_crank_t *c, uint32_t t_us)
+{
+    uint32_t p;
+
+    if (c->ok == 0U) {
+        c->status |= DG_FAULT_BAD_INPUT;
+        return 0U;
+    }
+    if (c->have_edge == 0U) {
+        return dg_crank_restart_at(c, t_us); /* first edge ever: only its time is recorded */
+    }
+    p = t_us - c->last_t_us;
+    if (c->synced != 0U) {
+        return dg_crank_classify_synced(c, t_us, p); /* dg_crank_track.c */
+    }
+    search_clock(c);
+    if ((p == 0U) || (p < c->cal.min_period_us)) {
+        return reject(c);
+    }
+    if (c->lost_edges != 0U) {
+        return after_lost(c, t_us, p);
+    }
+    if (c->last_period_us == 0U) {
+        /* Second edge of a search: a first, provisional period. */
+        if (p > c->cal.max_period_us) {
+            return dg_crank_too_slow(c, t_us);
+        }
+        return provisional(c, t_us, p);
+    }
+    return search_period(c, t_us, p);
 }
 
 /* Every edge the short path does not take: the full classification, then the derived state. */

@@ -131,19 +131,195 @@ class RandomTeeth:
         return [t]
 
 
+class _Replay:
+    """One replay of recorded inputs into the emulated firmware (``emu``, its memory system ``mem`` or
+    None) through the port layer, and into the same firmware built for the host (``host``), which says
+    where the control points are; the ECU and its CAN layer initialised for law ``code``
+    (:func:`measure_isr`)."""
+
+    def __init__(self, emu: Emulator, mem, host, code: int, *, warm: bool, pit_us: int, scenario_name: str,
+                 label: str):
+        from hil.budget.replay import interval_positions
+        from hil.canbus import FrameCodec
+
+        self.emu, self.mem, self.warm, self.pit_us = emu, mem, warm, pit_us
+        self.scenario_name, self.label = scenario_name, label
+        self.ffi, self.lib = host.ffi, host.lib
+        lib = self.lib
+        self.he, self.hc = self.ffi.new("dg_ecu_t *"), self.ffi.new("dg_comm_t *")
+        self.inj = self.ffi.new("dg_injection_t *")
+        self.hout = self.ffi.new("dg_frame_t[]", lib.DG_COMM_TX_FRAMES)
+        lib.dg_ecu_init(self.he, code)
+        lib.dg_comm_init(self.hc)
+        self.hc.governor = code
+        sym = emu.symbols
+        self.sym = sym
+        self.vectors, self.tooth_ring, self.cam_ring = sym["dg_port_vectors"], sym["dg_port_tooth_ring"], \
+            sym["dg_port_cam_ring"]
+        self.steps_addr, self.boost_addr = sym["dg_port_steps"], sym["dg_port_adc_boost"]
+        self.codec = FrameCodec()
+        self.per_interval = interval_positions()  # wheel positions per 120 deg
+        self.unwrap, self.edge_unwrap = _Unwrap(), _Unwrap()
+        self.events: list[Event] = []
+        self.hs: list[float] = []  # the 120 deg time in force at each event
+        self.edge_times: list[int] = []
+        self.wt = self.wc = 0  # ring write positions
+        self.pending = 0
+        self.boost_counts = 0
+        self.t_now = 0
+        self.h_now = None
+        self.steps = 0
+        self.next_pit = None
+
+    def irq(self, vector: int, t_us: int, step: bool = False) -> None:
+        """One interrupt through the port layer at ``t_us``: its event (cycles, misses, stack, parts)."""
+        emu, mem = self.emu, self.mem
+        if vector == VEC_CRANK and mem is not None and not self.warm:
+            mem.invalidate()
+        emu.write_u32(INTC_IACKR, self.vectors + 4 * vector)
+        emu.write_u32(STM_CNT, t_us % 2**32)
+        c0, o0, m0, p0 = emu.total_cycles, emu.cycles, mem.fetch_misses if mem else 0, dict(emu.by_part)
+        f0 = dict(emu.by_function)
+        emu.stack_low = STACK_TOP
+        emu.call("dg_b_irq")
+        parts = {k: v - p0.get(k, 0) for k, v in emu.by_part.items() if v != p0.get(k, 0)}
+        stack = max(0, CALL_SP - emu.stack_low)
+        funcs = {k: v - f0.get(k, 0) for k, v in emu.by_function.items() if v != f0.get(k, 0)}
+        self.events.append(Event(self.unwrap(t_us), vector, emu.total_cycles - c0, emu.cycles - o0,
+                                 (mem.fetch_misses - m0) if mem else 0, stack, parts, step, funcs))
+        self.hs.append(self.h_now if self.h_now is not None else np.nan)
+
+    def advance(self, t: int) -> None:
+        """The PIT's interrupts up to time t (the ECU's timer), at its period."""
+        if not self.pit_us:
+            return
+        if self.next_pit is None:
+            self.next_pit = t
+        while (t - self.next_pit) % 2**32 < 2**31:  # next_pit <= t on the wrapping timer
+            self.lib.dg_comm_background(self.hc, self.he, self.next_pit, self.hout)
+            self.t_now = self.next_pit
+            self.irq(VEC_PIT, self.next_pit)
+            self.next_pit = (self.next_pit + self.pit_us) % 2**32
+
+    def tooth(self, t: int) -> None:
+        """A crank edge at t: into the capture ring; the control point when the host firmware steps."""
+        emu, lib, he = self.emu, self.lib, self.he
+        self.advance(t)
+        self.edge_times.append(self.edge_unwrap(t))
+        emu.write_u32(self.tooth_ring + 4 * (self.wt % TOOTH_RING), t & 0xFFFFFF)
+        self.wt += 1
+        emu.write_u32(EDMA_DADDR[0], self.tooth_ring + 4 * (self.wt % TOOTH_RING))
+        self.pending += 1
+        lib.dg_ecu_set_boost(he, self.boost_counts * BOOST_PA_PER_COUNT)
+        step = bool(lib.dg_ecu_tooth(he, t, self.inj))
+        self.t_now = t
+        # the control point; without one (no sync, no phase, a stop) the eTPU's periodic compare
+        # after 24 edges (120 deg of wheel positions and a margin for a control point the decoder
+        # reports one edge late), so that the rings never overflow
+        if step or self.pending >= self.per_interval + 4:
+            if step:
+                self.steps += 1
+                self.h_now = he.crank.h_us * 1e-6 if he.crank.h_us else self.h_now
+            self.irq(VEC_CRANK, t, step)
+            self.pending = 0
+            got = emu.read_u32(self.steps_addr)
+            if got != self.steps:
+                raise BudgetError(f"{self.scenario_name}{self.label}: the emulated control handler ran {got} governor "
+                                  f"steps where the host firmware ran {self.steps} (at t = {t} us; decoder "
+                                  f"host/emulated: {self._decoders()}): the port layer and the firmware disagree")
+
+    def _decoders(self) -> str:
+        """The host's and the emulated decoder's state, for the disagreement's error."""
+        ffi, he, emu = self.ffi, self.he, self.emu
+        layout = dict(ffi.typeof("dg_crank_t").fields)
+        base = self.sym["dg_b_ecu"] + ffi.offsetof("dg_ecu_t", "crank")
+
+        def emu_field(f: str) -> int:  # the emulated decoder's field (big-endian, the host's layout)
+            fld = layout[f]
+            return int.from_bytes(bytes(emu.uc.mem_read(base + fld.offset, ffi.sizeof(fld.type))), "big")
+        return ", ".join(f"{f} {getattr(he.crank, f)}/{emu_field(f)}"
+                         for f in ("edges", "tooth", "synced", "phase_known", "status", "rejected"))
+
+    def cam(self, t: int) -> None:
+        """A cam edge at t: into its capture ring (and the host decoder)."""
+        self.advance(t)
+        self.emu.write_u32(self.cam_ring + 4 * (self.wc % CAM_RING), t & 0xFFFFFF)
+        self.wc += 1
+        self.emu.write_u32(EDMA_DADDR[1], self.cam_ring + 4 * (self.wc % CAM_RING))
+        self.lib.dg_ecu_cam(self.he, t)
+
+    def tick(self, t: int) -> None:
+        """The bench's background tick: the time (pit_us), or an interrupt of its own (pit_us 0)."""
+        if self.pit_us:
+            self.advance(t)
+        else:
+            self.lib.dg_comm_background(self.hc, self.he, t, self.hout)
+            self.t_now = t
+            self.irq(VEC_PIT, t)
+
+    def frame(self, fid: int, data: bytes) -> None:
+        """A recorded CAN frame: the boost reading left in RAM, or a SpeedReference received by FlexCAN."""
+        import can
+
+        try:
+            d = self.codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        except ValueError:
+            return  # a frame the CAN layer refuses never reaches the ECU (and a real ECU gets no edges over CAN)
+        s = d.signals
+        if d.name == "EngineSensors":
+            self.boost_counts = min(4095, max(0, round(float(s["BoostPressure"]) * 1000 / BOOST_PA_PER_COUNT)))
+            self.emu.write_u32(self.boost_addr, self.boost_counts)
+        elif d.name == "SpeedReference":
+            self.lib.dg_comm_rx(self.hc, self.he, fid, data, 8, self.hout)
+            self.emu.write_u32(CAN_MB_RX + 4, fid << 18)
+            self.emu.write_u32(CAN_MB_RX + 8, int.from_bytes(data[:4], "big"))
+            self.emu.write_u32(CAN_MB_RX + 12, int.from_bytes(data[4:8], "big"))
+            self.irq(VEC_CAN, self.t_now)
+
+
 def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulator: Emulator | None = None,
                 warm: bool = False, memory: bool = True, breakdown: bool = False, timing_path=None,
                 teeth=None, label: str = "", lock: bool = True, pit_us: int = PIT_US) -> IsrBudget:
-    """Replay ``scenario``'s recorded inputs (or ``inputs`` from :func:`hil.budget.replay.record_inputs`)
-    into the emulated firmware through the port layer; the events and the 120 deg windows.
-    ``teeth``: maps each recorded tooth time to the edge times the capture sees (e.g. :class:`RandomTeeth`).
-    ``pit_us``: the background timer's period (the port's PIT); the recorded run's ticks then only
-    tell the time (the bench ticks once per plant step); 0: a background interrupt at every
-    recorded tick."""
-    import can
+    """Replay a scenario's recorded inputs into the emulated firmware through the port layer.
 
-    from hil.budget.replay import interval_positions, record_inputs
-    from hil.canbus import FrameCodec
+    Parameters
+    ----------
+    controller : str
+        The firmware law (a registry name).
+    scenario : Scenario
+        The operating condition whose SIL run is replayed.
+    seed : int
+        The recorded run's seed.
+    inputs : tuple, optional
+        The recorded inputs (:func:`hil.budget.replay.record_inputs`), recorded here when None.
+    emulator : Emulator, optional
+        An emulator to reuse (its memory system, e.g. for a profile), else a new one of the ELF.
+    warm, memory, breakdown : bool
+        Keep the caches warm between control points (default: cold at each); price the memory system
+        (``timing_path``'s, default the e200z4's); attribute the cycles to the source parts.
+    timing_path : Path, optional
+        Another timing file.
+    teeth : callable, optional
+        Maps each recorded tooth time to the edge times the capture sees (e.g. :class:`RandomTeeth`).
+    label : str
+        Appended to the scenario's name in errors.
+    lock : bool
+        Lock the port's hottest code lines in the cache (when the memory system locks any).
+    pit_us : int
+        The background timer's period (the port's PIT); the recorded run's ticks then only tell the
+        time (the bench ticks once per plant step); 0: a background interrupt at every recorded tick.
+
+    Returns
+    -------
+    IsrBudget
+        The events and the 120 deg windows.
+
+    Raises
+    ------
+    BudgetError
+        The emulated firmware and the host firmware disagree on the governor steps.
+    """
+    from hil.budget.replay import record_inputs
     from hil.host.build import load
 
     if inputs is None:
@@ -160,137 +336,25 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
     if mem is not None and mem.cfg.icache_locked_bytes and lock:
         mem.lock(locked_lines(controller, timing_path))
     host = load("release")
-    ffi, lib = host.ffi, host.lib
-    code = firmware_code(controller, lib)
-    he, hc = ffi.new("dg_ecu_t *"), ffi.new("dg_comm_t *")
-    inj = ffi.new("dg_injection_t *")
-    hout = ffi.new("dg_frame_t[]", lib.DG_COMM_TX_FRAMES)
-    lib.dg_ecu_init(he, code)
-    lib.dg_comm_init(hc)
-    hc.governor = code
-    u0q = round(u0 * 2**lib.DG_F_U)
+    code = firmware_code(controller, host.lib)
+    r = _Replay(emu, mem, host, code, warm=warm, pit_us=pit_us, scenario_name=scenario.name, label=label)
+    u0q = round(u0 * 2**host.lib.DG_F_U)
     emu.call("dg_b_init", code, u0q, 0)
     emu.reset_counts()
-    sym = emu.symbols
-    vectors, tooth_ring, cam_ring = sym["dg_port_vectors"], sym["dg_port_tooth_ring"], sym["dg_port_cam_ring"]
-    steps_addr, boost_addr = sym["dg_port_steps"], sym["dg_port_adc_boost"]
-    codec = FrameCodec()
-    per_interval = interval_positions()  # wheel positions per 120 deg
-    unwrap, edge_unwrap = _Unwrap(), _Unwrap()
-    events: list[Event] = []
-    hs: list[float] = []  # the 120 deg time in force at each event
-    wt = wc = 0  # ring write positions
-    pending = 0
-    boost_counts = 0
-    t_now = 0
-    h_now = None
-    steps = 0
-
-    def irq(vector: int, t_us: int, step: bool = False) -> None:
-        if vector == VEC_CRANK and mem is not None and not warm:
-            mem.invalidate()
-        emu.write_u32(INTC_IACKR, vectors + 4 * vector)
-        emu.write_u32(STM_CNT, t_us % 2**32)
-        c0, o0, m0, p0 = emu.total_cycles, emu.cycles, mem.fetch_misses if mem else 0, dict(emu.by_part)
-        f0 = dict(emu.by_function)
-        emu.stack_low = STACK_TOP
-        emu.call("dg_b_irq")
-        parts = {k: v - p0.get(k, 0) for k, v in emu.by_part.items() if v != p0.get(k, 0)}
-        stack = max(0, CALL_SP - emu.stack_low)
-        funcs = {k: v - f0.get(k, 0) for k, v in emu.by_function.items() if v != f0.get(k, 0)}
-        events.append(Event(unwrap(t_us), vector, emu.total_cycles - c0, emu.cycles - o0,
-                            (mem.fetch_misses - m0) if mem else 0, stack, parts, step, funcs))
-        hs.append(h_now if h_now is not None else np.nan)
-
-    edge_times: list[int] = []
-
-    next_pit = None
-
-    def advance(t: int) -> None:
-        """The PIT's interrupts up to time t (the ECU's timer), at its period."""
-        nonlocal next_pit, t_now
-        if not pit_us:
-            return
-        if next_pit is None:
-            next_pit = t
-        while (t - next_pit) % 2**32 < 2**31:  # next_pit <= t on the wrapping timer
-            lib.dg_comm_background(hc, he, next_pit, hout)
-            t_now = next_pit
-            irq(VEC_PIT, next_pit)
-            next_pit = (next_pit + pit_us) % 2**32
-
-    def tooth(t: int) -> None:
-        nonlocal wt, pending, t_now, steps, h_now
-        advance(t)
-        edge_times.append(edge_unwrap(t))
-        emu.write_u32(tooth_ring + 4 * (wt % TOOTH_RING), t & 0xFFFFFF)
-        wt += 1
-        emu.write_u32(EDMA_DADDR[0], tooth_ring + 4 * (wt % TOOTH_RING))
-        pending += 1
-        lib.dg_ecu_set_boost(he, boost_counts * BOOST_PA_PER_COUNT)
-        step = bool(lib.dg_ecu_tooth(he, t, inj))
-        t_now = t
-        # the control point; without one (no sync, no phase, a stop) the eTPU's periodic compare
-        # after 24 edges (120 deg of wheel positions and a margin for a control point the decoder
-        # reports one edge late), so that the rings never overflow
-        if step or pending >= per_interval + 4:
-            if step:
-                steps += 1
-                h_now = he.crank.h_us * 1e-6 if he.crank.h_us else h_now
-            irq(VEC_CRANK, t, step)
-            pending = 0
-            got = emu.read_u32(steps_addr)
-            if got != steps:
-                layout = dict(ffi.typeof("dg_crank_t").fields)
-                base = sym["dg_b_ecu"] + ffi.offsetof("dg_ecu_t", "crank")
-
-                def emu_field(f: str) -> int:  # the emulated decoder's field (big-endian, the host's layout)
-                    fld = layout[f]
-                    return int.from_bytes(bytes(emu.uc.mem_read(base + fld.offset, ffi.sizeof(fld.type))), "big")
-                state = ", ".join(f"{f} {getattr(he.crank, f)}/{emu_field(f)}"
-                                  for f in ("edges", "tooth", "synced", "phase_known", "status", "rejected"))
-                raise BudgetError(f"{scenario.name}{label}: the emulated control handler ran {got} governor steps "
-                                  f"where the host firmware ran {steps} (at t = {t} us; decoder host/emulated: "
-                                  f"{state}): the port layer and the firmware disagree")
-
-    for kind, fid, data in _edges_in_time_order(log, codec, teeth):
+    for kind, fid, data in _edges_in_time_order(log, r.codec, teeth):
         if kind == "tooth":
-            tooth(fid)
-            continue
-        if kind == "cam":
-            advance(fid)
-            emu.write_u32(cam_ring + 4 * (wc % CAM_RING), fid & 0xFFFFFF)
-            wc += 1
-            emu.write_u32(EDMA_DADDR[1], cam_ring + 4 * (wc % CAM_RING))
-            lib.dg_ecu_cam(he, fid)
-            continue
-        if kind == "warm":
-            lib.dg_ecu_warm_start(he, u0q)
+            r.tooth(fid)
+        elif kind == "cam":
+            r.cam(fid)
+        elif kind == "warm":
+            host.lib.dg_ecu_warm_start(r.he, u0q)
             emu.call_uncounted("dg_b_warm", u0q)
-            continue
-        if kind == "tick":
-            if pit_us:
-                advance(fid)  # the bench's tick: the time, not an interrupt
-            else:
-                lib.dg_comm_background(hc, he, fid, hout)
-                t_now = fid
-                irq(VEC_PIT, fid)
-            continue
-        try:
-            d = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-        except ValueError:
-            continue  # a frame the CAN layer refuses never reaches the ECU (and a real ECU gets no edges over CAN)
-        s = d.signals
-        if d.name == "EngineSensors":
-            boost_counts = min(4095, max(0, round(float(s["BoostPressure"]) * 1000 / BOOST_PA_PER_COUNT)))
-            emu.write_u32(boost_addr, boost_counts)
-        elif d.name == "SpeedReference":
-            lib.dg_comm_rx(hc, he, fid, data, 8, hout)
-            emu.write_u32(CAN_MB_RX + 4, fid << 18)
-            emu.write_u32(CAN_MB_RX + 8, int.from_bytes(data[:4], "big"))
-            emu.write_u32(CAN_MB_RX + 12, int.from_bytes(data[4:8], "big"))
-            irq(VEC_CAN, t_now)
-    return _windows(scenario.name, events, hs, steps, warm, np.array(edge_times, dtype=float), per_interval)
+        elif kind == "tick":
+            r.tick(fid)
+        else:
+            r.frame(fid, data)
+    return _windows(scenario.name, r.events, r.hs, r.steps, warm, np.array(r.edge_times, dtype=float),
+                    r.per_interval)
 
 
 _LOCKED: dict[tuple, frozenset[int]] = {}

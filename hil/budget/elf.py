@@ -28,8 +28,30 @@ class BudgetError(RuntimeError):
 
 
 def build_elf(*, generated: Path | None = None, design: Path | None | str = "default") -> Path:
-    """Cross-compile the firmware + the generated folder's sources (default build/generated,
-    checked as the host build checks it, never regenerated) + the budget harness for PowerPC."""
+    """Cross-compile the firmware, the generated folder's sources and the budget harness for PowerPC.
+
+    Every ``firmware/src/*.c`` and every generated source (``codegen.artifacts.C_SOURCES``) is
+    compiled, with ``firmware/src`` on the include path (the generated dispatch table includes the
+    laws' headers); rebuilt only when a source, a header, the command or the compiler changed.
+
+    Parameters
+    ----------
+    generated : Path, optional
+        The generated folder (default ``build/generated``), checked as the host build checks it and
+        never regenerated.
+    design : Path or None or "default"
+        The design the folder must have been generated from (as :func:`hil.host.build.generated_folder`).
+
+    Returns
+    -------
+    Path
+        The ELF, ``build/ppc/dg_ecu.elf``.
+
+    Raises
+    ------
+    BudgetError
+        No cross compiler, no device secret, or the cross compilation failed (its output in the message).
+    """
     import hashlib
 
     from codegen.artifacts import C_SOURCES
@@ -67,7 +89,18 @@ def build_elf(*, generated: Path | None = None, design: Path | None | str = "def
 
 
 def section_sizes(elf: Path = ELF) -> dict[str, int]:
-    """Bytes of .text, .rodata, .data and .bss (those the ELF has)."""
+    """Bytes of .text, .rodata, .data and .bss (those the ELF has).
+
+    Parameters
+    ----------
+    elf : Path
+        A PowerPC ELF (default the budget's).
+
+    Returns
+    -------
+    dict of str to int
+        Bytes by section name.
+    """
     from elftools.elf.elffile import ELFFile
 
     with open(elf, "rb") as f:
@@ -75,8 +108,20 @@ def section_sizes(elf: Path = ELF) -> dict[str, int]:
 
 
 def memory_use(sections: dict[str, int]) -> tuple[int, int]:
-    """(flash, RAM) bytes: code, constants and initial data in flash; data and bss in RAM (the stack
-    not counted)."""
+    """The flash and RAM an ELF's sections take.
+
+    Code, constants and initial data are in flash; data and bss in RAM (the stack not counted).
+
+    Parameters
+    ----------
+    sections : dict of str to int
+        Bytes by section (:func:`section_sizes`).
+
+    Returns
+    -------
+    tuple of (int, int)
+        (flash, RAM) bytes.
+    """
     flash = sections.get(".text", 0) + sections.get(".rodata", 0) + sections.get(".data", 0)
     ram = sections.get(".data", 0) + sections.get(".bss", 0)
     return flash, ram

@@ -38,8 +38,24 @@ DEFAULT_TIMING = Path(__file__).resolve().parents[1] / "e200z4_timing.toml"
 
 
 def load_timing(path: Path | None = None) -> dict[str, int]:
-    """The [cycles] table of a timing file (default: the e200z4 one); another file must give whole
-    cycles >= 0 for exactly the default's instruction classes. Raises BudgetError."""
+    """The [cycles] table of a timing file.
+
+    Parameters
+    ----------
+    path : Path, optional
+        The timing file (default: the e200z4 one, ``hil/e200z4_timing.toml``); another file must give
+        whole cycles >= 0 for exactly the default's instruction classes.
+
+    Returns
+    -------
+    dict of str to int
+        Cycles by instruction class.
+
+    Raises
+    ------
+    BudgetError
+        The file cannot be read, or its classes or cycles are not the default's kind.
+    """
     path = path or DEFAULT_TIMING
     try:
         timing = dict(tomllib.loads(path.read_text())["cycles"])
@@ -79,12 +95,23 @@ def _category(mnemonic: str) -> str:
 
 
 class Emulator:
-    """The PowerPC ELF in unicorn; functions called by name; every instruction counted."""
+    """The PowerPC ELF in unicorn; functions called by name; every instruction counted.
+
+    Parameters
+    ----------
+    elf : Path
+        The firmware's PowerPC ELF (default ``build/ppc/dg_ecu.elf``).
+    timing : dict of str to int, optional
+        Cycles by instruction class (default :func:`load_timing`).
+    memory : MemoryModel, optional
+        The memory system (:class:`hil.budget.memory.MemoryModel`); None: every access at the
+        [cycles] cost.
+    breakdown : bool
+        Count the cycles by source part and function as well (slower).
+    """
 
     def __init__(self, elf: Path = ELF, timing: dict[str, int] | None = None, memory=None,
                  breakdown: bool = False):
-        """``memory``: a :class:`hil.budget.memory.MemoryModel` (None: no memory system, every
-        access at the [cycles] cost); ``breakdown``: the cycles by source part (slower)."""
         from capstone import CS_ARCH_PPC, CS_MODE_32, CS_MODE_BIG_ENDIAN, Cs
         from elftools.elf.elffile import ELFFile
         from unicorn import UC_ARCH_PPC, UC_HOOK_CODE, UC_MODE_32, UC_MODE_BIG_ENDIAN, Uc
@@ -142,7 +169,20 @@ class Emulator:
                     pass
 
     def call_uncounted(self, name: str, *args: int) -> int:
-        """Call ``name`` without counting it (bench set-up, e.g. the warm start's takeover)."""
+        """Call ``name`` without counting it (bench set-up, e.g. the warm start's takeover).
+
+        Parameters
+        ----------
+        name : str
+            The function's symbol.
+        *args : int
+            Its arguments (r3 ..).
+
+        Returns
+        -------
+        int
+            Its result (r3).
+        """
         saved = (self.instructions, self.cycles, dict(self.by_category), self._prev_branch, self.mem_cycles,
                  dict(self.by_part), self.stack_low, dict(self.by_function))
         try:
@@ -152,6 +192,7 @@ class Emulator:
              self.stack_low, self.by_function) = saved
 
     def reset_counts(self) -> None:
+        """Every count (instructions, cycles, stalls, by category, part and function) back to zero."""
         self.instructions = 0
         self.cycles = 0  # the instructions' own cycles ([cycles]), memory stalls not included
         self.mem_cycles = 0  # the memory system's stalls (0 without a memory model)
@@ -238,13 +279,49 @@ class Emulator:
             self._charge(part, address, own)
 
     def write(self, name: str, data: bytes, offset: int = 0) -> None:
+        """Write ``data`` into the firmware's memory at symbol ``name`` plus ``offset``.
+
+        Parameters
+        ----------
+        name : str
+            A symbol of the ELF.
+        data : bytes
+            The bytes, in the target's order.
+        offset : int
+            Bytes past the symbol.
+        """
         self.uc.mem_write(self.symbols[name] + offset, data)
 
     def read_u32(self, addr: int) -> int:
+        """The big-endian 32-bit word at ``addr``.
+
+        Parameters
+        ----------
+        addr : int
+            A mapped address.
+
+        Returns
+        -------
+        int
+            The word, unsigned.
+        """
         return int.from_bytes(bytes(self.uc.mem_read(addr, 4)), "big")
 
     def call(self, name: str, *args: int) -> int:
-        """Call ``name(args)`` (PowerPC SysV: r3.. arguments, r3 result)."""
+        """Call ``name(args)``, counting every instruction (PowerPC SysV: r3.. arguments, r3 result).
+
+        Parameters
+        ----------
+        name : str
+            The function's symbol.
+        *args : int
+            Its arguments, as 32-bit words.
+
+        Returns
+        -------
+        int
+            Its result (r3), unsigned.
+        """
         P = self.P
         uc = self.uc
         for i, a in enumerate(args):
@@ -262,6 +339,15 @@ class Emulator:
         return uc.reg_read(P.UC_PPC_REG_3)
 
     def write_u32(self, addr: int, value: int) -> None:
+        """Write ``value`` as a big-endian 32-bit word at ``addr``.
+
+        Parameters
+        ----------
+        addr : int
+            A mapped address (RAM or a peripheral register).
+        value : int
+            The word (taken modulo 2^32).
+        """
         self.uc.mem_write(addr, (int(value) & 0xFFFFFFFF).to_bytes(4, "big"))
 
 

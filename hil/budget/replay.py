@@ -20,6 +20,26 @@ from hil.budget.emulator import Emulator
 
 @dataclass
 class IntervalBudget:
+    """The cycles of one replay per 120 deg control interval (:func:`measure`).
+
+    Parameters
+    ----------
+    scenario : str
+        The scenario's name.
+    cycles : ndarray
+        Cycles per control interval: every handler call in it.
+    h_s : ndarray
+        The interval's time, s.
+    instructions : int
+        Instructions executed over the replay.
+    by_category : dict of str to int
+        Instructions by timing class.
+    tooth_cycles : ndarray, optional
+        The tooth handler calls alone (the governor task included), per interval.
+    stepped : ndarray of bool, optional
+        The interval ended with a governor step (else: 120 deg of teeth without one).
+    """
+
     scenario: str
     cycles: np.ndarray  # per control interval: every handler call in it
     h_s: np.ndarray
@@ -30,18 +50,38 @@ class IntervalBudget:
 
     @property
     def share(self) -> np.ndarray:
+        """Each interval's cycles as a share of 150 MHz x its time."""
         return self.cycles / (CLOCK_HZ * self.h_s)
 
 
 def record_inputs(controller: str, scenario, seed: int = 0, params=None, *, faults=None,
                   effects=None) -> tuple[list, bool, float]:
-    """Run the SIL on the host and record, in order, every input the ECU node took: ("rx",
-    arbitration ID, data) for each received frame, ("tick", t_us, b"") for each background tick
-    (t_us = the simulated instant in us, modulo 2**32) and ("warm", 0, b"") where the bench hands it
-    the running engine (the end of a warm run's pre-roll). These are the inputs the emulated firmware
+    """Run the SIL on the host and record, in order, every input the ECU node took.
+
+    The inputs are ("rx", arbitration ID, data) for each received frame, ("tick", t_us, b"") for each
+    background tick (t_us = the simulated instant in us, modulo 2**32) and ("warm", 0, b"") where the
+    bench hands it the running engine (the end of a warm run's pre-roll): what the emulated firmware
     is then given.
 
-    Returns (inputs, warm, u0): whether the run started warm and its initial fuel (mg; 0 from rest)."""
+    Parameters
+    ----------
+    controller : str
+        The firmware law the SIL run's ECU runs (a registry name).
+    scenario : Scenario
+        The operating condition.
+    seed : int
+        The run's seed.
+    params : EngineParams, optional
+        The engine (default the packaged one).
+    faults, effects : optional
+        The run's faults and bus effects (``hil.sil.effects``; default none).
+
+    Returns
+    -------
+    tuple of (list, bool, float)
+        (inputs, warm, u0): the inputs, whether the run started warm and its initial fuel (mg; 0 from
+        rest).
+    """
     from hil.sil.run import run_sil
     from plant.params import load_engine_params
 
@@ -95,8 +135,13 @@ def _deliver(emu: Emulator, codec, fid: int, data: bytes, f_x: int, d=None) -> t
 
 
 def interval_positions() -> int:
-    """Wheel positions (teeth, missing ones included) in one control interval: 120 deg of a
-    60-tooth wheel on six cylinders is 20."""
+    """Wheel positions (teeth, missing ones included) in one control interval.
+
+    Returns
+    -------
+    int
+        120 deg of the engine's wheel: 20 for a 60-tooth wheel on six cylinders.
+    """
     from plant.params import load_engine_params
 
     p = load_engine_params()
@@ -114,6 +159,26 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
     An interval ends with a governor step (h = the firmware's h(k)) or, where there is none (before
     the first step after sync, while the engine stops), once it holds the tooth frames of one
     control interval's wheel positions (h = the time those teeth span): 120 deg either way.
+
+    Parameters
+    ----------
+    controller : str
+        The firmware law (a registry name).
+    scenario : Scenario
+        The operating condition whose SIL run is replayed.
+    seed : int
+        The recorded run's seed.
+    emulator : Emulator, optional
+        An emulator to reuse (else a new one of the ELF).
+    frames : bool
+        Count the whole CAN frame handlers (else the ECU's entry points).
+    inputs : tuple, optional
+        The recording (:func:`record_inputs`), made here when None.
+
+    Returns
+    -------
+    IntervalBudget
+        The cycles per interval.
     """
     from hil.host.build import load
     from hil.canbus import FrameCodec
@@ -174,9 +239,29 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
 
 
 def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | None = None, inputs=None) -> dict:
-    """Cycles of the governor task per control step (the control tooth's handler call minus a plain
-    tooth handler, the median of the calls without a step), for DOLMMPC, DOLMPC or PID, on the
-    inputs of a recorded SIL run of DOLMMPC (``inputs``: that recording, else it is made)."""
+    """Cycles of the governor task per control step, for one firmware law.
+
+    The control tooth's handler call minus a plain tooth handler (the median of the calls without a
+    step), on the inputs of a recorded SIL run of DOLMMPC.
+
+    Parameters
+    ----------
+    select : str
+        The firmware law (a registry name: DOLMMPC, DOLMPC, PID ...).
+    scenario : Scenario
+        The operating condition.
+    seed : int
+        The recorded run's seed.
+    emulator : Emulator, optional
+        An emulator to reuse.
+    inputs : tuple, optional
+        The DOLMMPC recording (:func:`record_inputs`), made here when None.
+
+    Returns
+    -------
+    dict
+        ``controller``, ``steps``, ``task_mean``, ``task_max``, ``tooth_plain``, ``tooth_mean`` (cycles).
+    """
     from hil.host.build import load
     from hil.canbus import FrameCodec
 
@@ -205,6 +290,21 @@ def task_cycles(select: str, scenario, *, seed: int = 0, emulator: Emulator | No
 
 
 def summary(b: IntervalBudget, share: float) -> dict:
+    """The figures of one replay against its budget share.
+
+    Parameters
+    ----------
+    b : IntervalBudget
+        The replay's cycles per interval.
+    share : float
+        The share of 150 MHz x h(k) the speed governor may take (0.1: 10 %).
+
+    Returns
+    -------
+    dict
+        Worst, p99 and mean cycles (all handlers and the tooth handler alone), the worst share, whether
+        it is within the budget, the intervals without a step and the shortest interval's cycles.
+    """
     c = b.cycles
     t = b.tooth_cycles if b.tooth_cycles is not None else c
     return {"scenario": b.scenario, "intervals": int(c.size),

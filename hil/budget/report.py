@@ -18,8 +18,17 @@ COMPARED = ("DONMPC", "DOLMPC", "DOLMMPC", "PID")
 
 @dataclass
 class ScenarioBudget:
-    """One scenario's two summaries (``replay.summary``): the speed governor's entry points alone,
-    and the whole CAN frame handlers around them."""
+    """One scenario's two summaries (``replay.summary``).
+
+    Parameters
+    ----------
+    scenario : str
+        The scenario's name.
+    governor : dict
+        The speed governor's entry points alone.
+    frames : dict
+        The whole CAN frame handlers around them.
+    """
 
     scenario: str
     governor: dict
@@ -75,6 +84,40 @@ def measure_honest(controller: str, scenario_name: str, *, fault: str | None = N
 
 @dataclass
 class BudgetReport:
+    """Everything the budget report shows (:func:`collect`, :func:`render`).
+
+    Parameters
+    ----------
+    controller : str
+        The ECU's law the report is of.
+    timing : Path or None
+        The timing file given, None for the e200z4 table.
+    share : float
+        The speed governor's budget, a fraction of 150 MHz x h(k).
+    goal_cycles : float
+        The goal for the tooth handler calls with the governor task.
+    scenarios : list of ScenarioBudget
+        The entry points called directly, per scenario.
+    tasks : dict
+        ``replay.task_cycles`` per firmware law, on the first scenario.
+    host : dict
+        Controller name -> ``hil.study.bench.ControllerBench`` (host float step times).
+    sections : dict of str to int
+        ELF section sizes (bytes).
+    honest : list of IsrRow, optional
+        The replays through the port layer (scenarios, then fault runs).
+    warm : bool
+        The caches stayed warm between control points.
+    ratios : dict of str to float, optional
+        DOLMPC / DOLMMPC task cycles per scenario.
+    stack_static : dict of str to int, optional
+        -fstack-usage: the largest frames.
+    locked_bytes : int
+        Code the port locks in the instruction cache.
+    xcp : list, optional
+        ``hil.budget.xcp.FrameCycles``: the XCP slave per frame.
+    """
+
     controller: str
     timing: Path | None  # the timing file given, None for the e200z4 table
     share: float  # the speed governor's budget, a fraction of 150 MHz x h(k)
@@ -107,11 +150,41 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
             share: float, goal_cycles: float, design_path: Path,
             progress: Callable[[Iterable[str]], Iterable[str]] = iter, faults: tuple[str, ...] = FAULT_RUNS,
             warm: bool = False) -> BudgetReport:
-    """Measure everything the report shows (minutes: each scenario is one SIL run, recorded once and
-    replayed in the emulator for each measure and firmware governor; each fault run a SIL run of its
-    own; a float closed loop per controller).
+    """Measure everything the report shows.
 
-    ``progress`` wraps the scenario loop (e.g. a tqdm bar)."""
+    Minutes: each scenario is one SIL run, recorded once and replayed in the emulator for each measure
+    and firmware law; each fault run a SIL run of its own; a float closed loop per controller.
+
+    Parameters
+    ----------
+    controller : str
+        The ECU's law.
+    scenarios : list of str
+        The scenarios' names.
+    elf : Path
+        The PowerPC ELF (:func:`hil.budget.elf.build_elf`).
+    timing : dict of str to int
+        Cycles by instruction class (:func:`hil.budget.emulator.load_timing`).
+    timing_path : Path or None
+        The timing file given (None: the e200z4 table).
+    share : float
+        The speed governor's budget, a fraction of 150 MHz x h(k).
+    goal_cycles : float
+        The goal of a 120 deg window.
+    design_path : Path
+        The design file (the float controllers' host step times).
+    progress : callable
+        Wraps the scenario loop (e.g. a tqdm bar).
+    faults : tuple of str
+        The fault runs (:data:`FAULT_RUNS`).
+    warm : bool
+        Keep the caches warm between control points.
+
+    Returns
+    -------
+    BudgetReport
+        The measures.
+    """
     from controllers.design_file import load_design
     from controllers.registry import FIRMWARE_NAMES
     from plant.params import load_engine_params
@@ -265,7 +338,18 @@ def deepest_stack(report: BudgetReport) -> int:
 
 
 def render(report: BudgetReport) -> str:
-    """The report as Markdown."""
+    """The report as Markdown.
+
+    Parameters
+    ----------
+    report : BudgetReport
+        The measures (:func:`collect`).
+
+    Returns
+    -------
+    str
+        The Markdown text.
+    """
     sec = report.sections
     flash, ram = memory_use(sec)
     stack = deepest_stack(report)
@@ -294,7 +378,20 @@ def _xcp(report: BudgetReport) -> str:
 
 
 def write_report(report: BudgetReport, out: Path) -> str:
-    """Write ``out/budget.md``; returns its text."""
+    """Write ``out/budget.md``.
+
+    Parameters
+    ----------
+    report : BudgetReport
+        The measures (:func:`collect`).
+    out : Path
+        The output folder.
+
+    Returns
+    -------
+    str
+        The text written.
+    """
     from hil.files import write_text
 
     text = render(report)

@@ -56,12 +56,37 @@ class Controller(ABC):
 
     @abstractmethod
     def start(self, x_rpm: float, u_mg: float) -> None:
-        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far."""
+        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far.
+
+        Parameters
+        ----------
+        x_rpm : float
+            The measured speed at closed-loop entry, r/min.
+        u_mg : float
+            The fuel applied so far, mg (bumpless entry).
+        """
 
     @abstractmethod
     def step(self, m: Measurement) -> float:
-        """The fuel command u(k) in mg (the loop limits it to [0, u_lmt])."""
+        """The fuel command u(k) in mg (the loop limits it to [0, u_lmt]).
+
+        Parameters
+        ----------
+        m : Measurement
+            The inputs at control step k.
+
+        Returns
+        -------
+        float
+            The fuel command before the limiter, mg.
+        """
 
     def telemetry(self) -> dict[str, float]:
-        """Internal signals worth logging (observer states, active model, ...)."""
+        """Internal signals worth logging (observer states, active model, ...).
+
+        Returns
+        -------
+        dict of str to float
+            Signal name (with its unit) -> value.
+        """
         return {}

@@ -19,8 +19,26 @@ from plant.params import EngineParams, load_engine_params
 
 
 def identification_data(params: EngineParams, dp: DesignParams, speed_rpm: float, *, seed: int) -> tuple:
-    """Per-firing (x, h, u) of the engine on its propeller curve near ``speed_rpm``, open loop,
-    with random fuel steps of ±excitation_fraction held for hold_firings each."""
+    """Per-firing (x, h, u) of the engine on its propeller curve near ``speed_rpm``, open loop.
+
+    Random fuel steps of ±excitation_fraction are held for hold_firings each.
+
+    Parameters
+    ----------
+    params : EngineParams
+        The engine.
+    dp : DesignParams
+        The design parameters (duration, excitation, hold).
+    speed_rpm : float
+        The reference speed the data is taken around, r/min.
+    seed : int
+        The run's seed.
+
+    Returns
+    -------
+    tuple of ndarray
+        (x r/min, h s, u mg), one entry per firing.
+    """
     f0, _ = equilibrium_fuel_mg(params, speed_rpm, LoadState())
     rng = np.random.default_rng([seed, int(speed_rpm)])
     eng = CylinderEngine(params, seed=seed, speed_rpm=speed_rpm, fuel_mg=f0, record=False)
@@ -43,7 +61,24 @@ def identification_data(params: EngineParams, dp: DesignParams, speed_rpm: float
 
 def identify(params: EngineParams | None = None, dp: DesignParams | None = None, *, seed: int = 0,
              progress: bool = False) -> Design:
-    """Identify the models at every reference speed and assemble the design (PID by SIMC)."""
+    """Identify the models at every reference speed and assemble the design (PID by SIMC).
+
+    Parameters
+    ----------
+    params : EngineParams, optional
+        The engine (default the packaged ``plant/engine.toml``).
+    dp : DesignParams, optional
+        The design parameters (default ``controllers/design.toml``).
+    seed : int
+        The identification runs' seed.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    Design
+        The models, their fits and the SIMC PID.
+    """
     from tqdm import tqdm
 
     params = params if params is not None else load_engine_params()

@@ -65,7 +65,13 @@ class _ObserverMPC(Controller):
 
 
 class DOLMMPC(_ObserverMPC):
-    """Linear multi-model MPC with the linear DO: offline tables, switched at midpoints."""
+    """Linear multi-model MPC with the linear DO: offline tables, switched at midpoints.
+
+    Parameters
+    ----------
+    design : Design
+        The identified design (models, weights, observer gains, horizons).
+    """
 
     name = "DOLMMPC"
 
@@ -80,6 +86,15 @@ class DOLMMPC(_ObserverMPC):
         return self._lin[self.active].rate(x, u)
 
     def start(self, x_rpm: float, u_mg: float) -> None:
+        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far.
+
+        Parameters
+        ----------
+        x_rpm : float
+            The measured speed at closed-loop entry, r/min.
+        u_mg : float
+            The fuel applied so far, mg (bumpless entry).
+        """
         self.active = self.design.model_index(x_rpm)
         super().start(x_rpm, u_mg)
 
@@ -94,11 +109,24 @@ class DOLMMPC(_ObserverMPC):
         return self.tables[idx].first_move(m.x_ref_rpm, m.x_rpm, dx, dd, du_prev)
 
     def telemetry(self) -> dict[str, float]:
+        """Internal signals worth logging (observer states, active model, ...).
+
+        Returns
+        -------
+        dict of str to float
+            Signal name (with its unit) -> value.
+        """
         return {**super().telemetry(), "model": float(self.active)}
 
 
 class DOLMPC(_ObserverMPC):
-    """Linear MPC with the linear DO, matrices rebuilt every step from h(k) and the scheduled B, C."""
+    """Linear MPC with the linear DO, matrices rebuilt every step from h(k) and the scheduled B, C.
+
+    Parameters
+    ----------
+    design : Design
+        The identified design (models, weights, observer gains, horizons).
+    """
 
     name = "DOLMPC"
 
@@ -111,6 +139,15 @@ class DOLMPC(_ObserverMPC):
         return b * x + c * u
 
     def start(self, x_rpm: float, u_mg: float) -> None:
+        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far.
+
+        Parameters
+        ----------
+        x_rpm : float
+            The measured speed at closed-loop entry, r/min.
+        u_mg : float
+            The fuel applied so far, mg (bumpless entry).
+        """
         self._bc = self.design.interpolated_linear(x_rpm)
         super().start(x_rpm, u_mg)
 
@@ -127,7 +164,13 @@ class DOLMPC(_ObserverMPC):
 
 
 class DONMPC(_ObserverMPC):
-    """Nonlinear MPC with the nonlinear DO; SLSQP on (34) subject to (35), warm-started."""
+    """Nonlinear MPC with the nonlinear DO; SLSQP on (34) subject to (35), warm-started.
+
+    Parameters
+    ----------
+    design : Design
+        The identified design (models, weights, observer gains, horizons).
+    """
 
     name = "DONMPC"
 
@@ -138,12 +181,41 @@ class DONMPC(_ObserverMPC):
         self.solver_iterations = 0
 
     def start(self, x_rpm: float, u_mg: float) -> None:
+        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far.
+
+        Parameters
+        ----------
+        x_rpm : float
+            The measured speed at closed-loop entry, r/min.
+        u_mg : float
+            The fuel applied so far, mg (bumpless entry).
+        """
         super().start(x_rpm, u_mg)
         self._warm = np.zeros(self.m)
 
     def predict(self, x: float, x_prev: float, h: float, dd: float, du: np.ndarray, du_prev: float = 0.0) -> np.ndarray:
-        """Predicted x(k+1..k+p) of eq (33) for the moves ``du`` (m,), held after m; with the
-        input delay the first step is driven by the last applied move ``du_prev``."""
+        """Predicted x(k+1..k+p) of eq (33) for the moves ``du``.
+
+        With the input delay the first step is driven by the last applied move ``du_prev``.
+
+        Parameters
+        ----------
+        x, x_prev : float
+            The speeds x(k) and x(k-1), r/min.
+        h : float
+            The step h(k), s.
+        dd : float
+            The disturbance increment (eta times the observer's), r/min/s.
+        du : ndarray
+            The moves (m,), mg, held after m.
+        du_prev : float
+            The last applied move, mg.
+
+        Returns
+        -------
+        ndarray
+            The predicted speeds (p,), r/min.
+        """
         nl = self.model
         a0h, bh1, gh = nl.a0 * h, nl.b0 * h + 1.0, nl.g0 * h
         out = np.empty(self.p)

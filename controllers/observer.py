@@ -25,6 +25,11 @@ def fhan(x1: float, x2: float, r0: float, h0: float) -> float:
         gain: the largest "acceleration" the law commands, > 0.
     h0 : float
         filter factor, > 0 (the observer passes k_h·h(k)).
+
+    Returns
+    -------
+    float
+        The law's output, within +/- r0.
     """
     d = r0 * h0
     d0 = h0 * d
@@ -62,19 +67,46 @@ class DisturbanceObserver:
         self.h_prev = 0.0
 
     def start(self, x: float) -> None:
-        """Start at speed ``x``: ẑ1 = x, ẑ2 = 0 (paper §IV-A, the observer starts at 300 r/min)."""
+        """Start at speed ``x``: ẑ1 = x, ẑ2 = 0 (paper §IV-A, the observer starts at 300 r/min).
+
+        Parameters
+        ----------
+        x : float
+            The measured speed, r/min.
+        """
         self.started = True
         self.z1, self.z2, self.z2_prev = float(x), 0.0, 0.0
         self.e1 = self.e1_prev = 0.0
         self.h_prev = 0.0
 
     def correct(self, x: float) -> tuple[float, float]:
-        """Take the measured x(k); returns (ẑ2(k), ẑ2(k) − ẑ2(k−1))."""
+        """Take the measured x(k).
+
+        Parameters
+        ----------
+        x : float
+            The measured speed x(k), r/min.
+
+        Returns
+        -------
+        tuple of (float, float)
+            (ẑ2(k), ẑ2(k) − ẑ2(k−1)), r/min/s.
+        """
         self.e1_prev, self.e1 = self.e1, self.z1 - x
         return self.z2, self.z2 - self.z2_prev
 
     def predict(self, x: float, u: float, h: float) -> None:
-        """Advance to k+1 with the applied u(k) and the step h(k) (eq 25 / 42)."""
+        """Advance to k+1 with the applied u(k) and the step h(k) (eq 25 / 42).
+
+        Parameters
+        ----------
+        x : float
+            The speed the model is evaluated at, r/min.
+        u : float
+            The fuel that drives the model over the step, mg.
+        h : float
+            The step h(k), s.
+        """
         g = self.gains
         e1 = self.e1
         e2 = (e1 - self.e1_prev) / self.h_prev if self.h_prev > 0.0 else 0.0  # e2 from e1 differences
@@ -85,7 +117,14 @@ class DisturbanceObserver:
         self.h_prev = h
 
     def rebase(self, delta_rate: float) -> None:
-        """Shift the disturbance estimate by ``delta_rate`` (r/min/s) without a step in the
-        predicted rate: used when the model under the observer is switched."""
+        """Shift the disturbance estimate without a step in the predicted rate.
+
+        Used when the model under the observer is switched.
+
+        Parameters
+        ----------
+        delta_rate : float
+            The old model's rate minus the new one's, r/min/s.
+        """
         self.z2 += delta_rate
         self.z2_prev += delta_rate

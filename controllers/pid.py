@@ -24,7 +24,22 @@ from .design import LinearModel, PidGains, interpolate_gains, step_time_s
 
 
 def simc_gains(model: LinearModel, *, tau_c_factor: float = 2.0, tf_s: float = 0.02) -> PidGains:
-    """PI gains by the SIMC rules for the first-order model at ``model.speed_rpm``."""
+    """PI gains by the SIMC rules for the first-order model at ``model.speed_rpm``.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The identified first-order model (B, C of eq 36) at its reference speed.
+    tau_c_factor : float
+        The closed-loop time constant in units of the dead time (1.5 control steps).
+    tf_s : float
+        The derivative filter's time constant, s (no derivative: the SIMC PI has none).
+
+    Returns
+    -------
+    PidGains
+        K_p (mg per r/min), T_i (s), T_d = 0, T_f.
+    """
     gain = -model.c / model.b
     tau = -1.0 / model.b
     theta = 1.5 * step_time_s(model.speed_rpm)
@@ -40,6 +55,13 @@ class PidController(Controller):
     ``u = K_p e + I + D``; ``I += K_p h/T_i e``; the derivative acts on the measurement through a
     first-order filter ``T_f``. When the limiter cuts the output, the integrator is set back to
     what the limited output leaves for it (no wind-up), so recovery from a limit is immediate.
+
+    Parameters
+    ----------
+    gains : PidGains
+        K_p, T_i, T_d, T_f.
+    name : str
+        The controller's name in reports.
     """
 
     name = "PID"
@@ -52,11 +74,32 @@ class PidController(Controller):
         self.x_prev: float | None = None
 
     def start(self, x_rpm: float, u_mg: float) -> None:
+        """Enter closed loop at speed ``x_rpm`` with ``u_mg`` the fuel applied so far.
+
+        Parameters
+        ----------
+        x_rpm : float
+            The measured speed at closed-loop entry, r/min.
+        u_mg : float
+            The fuel applied so far, mg (bumpless entry).
+        """
         self.integral = u_mg  # bumpless: the integrator takes over the fuel applied so far
         self.deriv = 0.0
         self.x_prev = x_rpm
 
     def step(self, m: Measurement) -> float:
+        """The fuel command u(k) in mg (the loop limits it to [0, u_lmt]).
+
+        Parameters
+        ----------
+        m : Measurement
+            The inputs at control step k.
+
+        Returns
+        -------
+        float
+            The fuel command before the limiter, mg.
+        """
         g = self.g
         e = float(m.x_ref_rpm[0]) - m.x_rpm
         h = m.h_s
@@ -75,6 +118,13 @@ class PidController(Controller):
         return u
 
     def telemetry(self) -> dict[str, float]:
+        """Internal signals worth logging (observer states, active model, ...).
+
+        Returns
+        -------
+        dict of str to float
+            Signal name (with its unit) -> value.
+        """
         return {"integral_mg": self.integral}
 
 
@@ -85,6 +135,20 @@ class ScheduledPidController(PidController):
     error is taken against, ``x_ref_rpm[0]``) between the gain sets at the design's reference
     speeds ``speeds_rpm``, and held at the end sets outside them. The integrator accumulates
     ``K_p h/T_i e`` in mg, so a change of gains moves no fuel by itself (bumpless scheduling).
+
+    Parameters
+    ----------
+    speeds_rpm : sequence of float
+        The design's reference speeds, ascending.
+    gains : tuple of PidGains
+        One gain set per reference speed.
+    name : str
+        The controller's name in reports.
+
+    Raises
+    ------
+    ValueError
+        Not one gain set per reference speed.
     """
 
     def __init__(self, speeds_rpm, gains: tuple[PidGains, ...], *, name: str = "PID-GS"):
@@ -95,11 +159,42 @@ class ScheduledPidController(PidController):
         self.schedule = tuple(gains)
 
     def gains_at(self, ref_rpm: float) -> PidGains:
+        """The gains at reference ``ref_rpm``, interpolated between the schedule's speeds.
+
+        Parameters
+        ----------
+        ref_rpm : float
+            The reference speed, r/min.
+
+        Returns
+        -------
+        PidGains
+            K_p, T_i, T_d, T_f interpolated linearly, held at the end sets outside.
+        """
         return interpolate_gains(self.speeds_rpm, self.schedule, ref_rpm)
 
     def step(self, m: Measurement) -> float:
+        """The fuel command u(k) in mg (the loop limits it to [0, u_lmt]).
+
+        Parameters
+        ----------
+        m : Measurement
+            The inputs at control step k.
+
+        Returns
+        -------
+        float
+            The fuel command before the limiter, mg.
+        """
         self.g = self.gains_at(float(m.x_ref_rpm[0]))
         return super().step(m)
 
     def telemetry(self) -> dict[str, float]:
+        """Internal signals worth logging (observer states, active model, ...).
+
+        Returns
+        -------
+        dict of str to float
+            Signal name (with its unit) -> value.
+        """
         return {"integral_mg": self.integral, "kp": self.g.kp, "ti_s": self.g.ti_s}

@@ -18,9 +18,13 @@ from typing import Callable
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """name : as the CLI, the reports and the DBC spell it
+    """One law of the registry: its float factory, whether the firmware and the ECU have it, its code.
+
+    Fields:
+
+    name : as the CLI, the reports and the DBC spell it
     factory : Design -> the float controller (controllers/)
-    in_firmware : the fixed-point firmware has the law (dg_gov.c)
+    in_firmware : the fixed-point firmware has the law (a dg_law_<name>.c unit, dispatched by dg_gov.c)
     on_ecu : the ECU runs it as its governor (selectable over CAN); DOLMPC is in the firmware only
         for the paper's computation comparison
     study : in the study's default set (the paper's four); the tuned PIDs join it when the design has
@@ -107,6 +111,22 @@ ECU_GOVERNORS = tuple(sorted((c.name for c in CONTROLLERS if c.on_ecu), key=lamb
 
 
 def spec(name: str) -> ControllerSpec:
+    """The registry's entry of law ``name``.
+
+    Parameters
+    ----------
+    name : str
+        As the CLI spells it (``"DOLMMPC"``, ``"PID-GS"`` ...).
+
+    Returns
+    -------
+    ControllerSpec
+
+    Raises
+    ------
+    ValueError
+        No law of that name (the message lists them).
+    """
     for c in CONTROLLERS:
         if c.name == name:
             return c
@@ -114,12 +134,48 @@ def spec(name: str) -> ControllerSpec:
 
 
 def make_controller(name: str, design):
-    """The float controller ``name`` for ``design``."""
+    """The float controller ``name`` for ``design``.
+
+    Parameters
+    ----------
+    name : str
+        A registered law.
+    design : Design
+        The identified design.
+
+    Returns
+    -------
+    Controller
+        The float controller.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, or a design without what the law needs (``DesignError``).
+    """
     return spec(name).factory(design)
 
 
 def firmware_code(name: str, lib) -> int:
-    """The firmware's code of law ``name`` (``DG_GOV_<NAME>`` of the loaded host build ``lib``)."""
+    """The firmware's code of law ``name`` (``DG_GOV_<NAME>`` of the loaded host build ``lib``).
+
+    Parameters
+    ----------
+    name : str
+        A registered law.
+    lib
+        The host build's cffi library (``hil.host.build.load(...).lib``).
+
+    Returns
+    -------
+    int
+        Its code, as codegen rendered it from the registry (``dg_laws.h``).
+
+    Raises
+    ------
+    ValueError
+        The law is not in the firmware.
+    """
     if not spec(name).in_firmware:
         raise ValueError(f"the firmware has no {name}; it has {', '.join(FIRMWARE_NAMES)}")
     # PID-GS (DG_GOV_PID_GS) of a build generated from a design without pid_schedule runs the PID's
@@ -129,6 +185,17 @@ def firmware_code(name: str, lib) -> int:
 
 
 def firmware_has_schedule(lib) -> bool:
-    """The host build ``lib`` was generated from a design with ``pid_schedule`` (its PID-GS
-    interpolates the schedule; without one PID-GS is the PID, bit for bit)."""
+    """Whether the host build ``lib`` was generated from a design with ``pid_schedule``.
+
+    Its PID-GS then interpolates the schedule; without one PID-GS is the PID, bit for bit.
+
+    Parameters
+    ----------
+    lib
+        The host build's cffi library.
+
+    Returns
+    -------
+    bool
+    """
     return hasattr(lib, "DG_PID_SCHED_N")

@@ -243,7 +243,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     }
     (void)memset(&fz, 0, sizeof(fz));
     h0 = rd8(&r);
-    select = (uint8_t)((h0 % 3U == 1U) ? DG_GOV_PID : ((h0 % 3U == 2U) ? DG_GOV_DOLMPC : DG_GOV_DOLMMPC));
+    select = (uint8_t)(h0 % DG_GOV_N_LAWS); /* every firmware law of the registry (dg_laws.h), PID-GS too */
     law = (uint8_t)((h0 >> 3) & 1U);
     dg_ecu_init(&fz.ecu, select);
     dg_comm_init(&fz.comm);

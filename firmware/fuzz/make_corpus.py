@@ -44,8 +44,9 @@ U_MAX_MG = 330.0  # dg_cal.u_max (the warm start's fuel byte is a fraction of it
 
 def header(*, select: int = 0, warm_fuel_mg: float | None = None, t0_us: int = 0, start: int = 0,
            clean_law: int = 0) -> bytes:
-    """select 0 DOLMMPC, 1 PID, 2 DOLMPC; warm_fuel_mg: a warm start on that fuel; clean_law: the
-    clean stream's law (0 DOLMMPC, 1 PID)."""
+    """select: the law's code (dg_laws.h, taken modulo DG_GOV_N_LAWS from the byte's low two bits: 0
+    DOLMMPC, 1 PID, 2 DOLMPC, 3 PID-GS); warm_fuel_mg: a warm start on that fuel; clean_law: the clean
+    stream's law (0 DOLMMPC, 1 PID)."""
     h0 = select | (0x04 if warm_fuel_mg is not None else 0) | (clean_law << 3)
     fuel = 0 if warm_fuel_mg is None else max(0, min(255, round(255 * warm_fuel_mg / U_MAX_MG)))
     return struct.pack("<BBIB", h0, fuel, t0_us & 0xFFFFFFFF, start)

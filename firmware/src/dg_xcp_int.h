@@ -121,14 +121,14 @@ void dg_xcp_stage_set_mta(dg_xcp_t *x, uint32_t addr);
 void dg_xcp_stage_release(dg_xcp_t *x);
 void dg_xcp_stage_synch(dg_xcp_t *x);
 void dg_xcp_stage_abandon(dg_xcp_t *x);
-/* The cross-field rules (dg_xcp_rules.c): 1 when the configuration's rules hold for the page as it
+/* The cross-field rules (dg_xcp_stage.c): 1 when the configuration's rules hold for the page as it
  * would be if every complete element staged were committed (what an answered write may become: the
- * master moving on commits what it staged as it is), or when there are none; dg_xcp_rules_view_hold:
- * 1 when every rule holds with the runs marked in view (view[i] != 0) over memory, O(rules x (count +
- * runs)) (the commit's check, dg_xcp_stage.c); dg_xcp_xfer_drop (dg_xcp_stage.c): the current transfer
- * dropped whole, the objects it staged whole too (a write the rules refused). */
+ * master moving on commits what it staged as it is), or when there are none; dg_xcp_rule_holds
+ * (dg_xcp_rules.c): 1 when rule r holds with the runs marked in view (view[i] != 0) over memory;
+ * dg_xcp_xfer_drop: the current transfer dropped whole, the objects it staged whole too (a write the
+ * rules refused). */
 uint32_t dg_xcp_rules_hold(const dg_xcp_t *x);
-uint32_t dg_xcp_rules_view_hold(const dg_xcp_t *x, const uint8_t *view);
+uint32_t dg_xcp_rule_holds(const dg_xcp_t *x, const uint8_t *view, const dg_xcp_rule_t *r);
 /* The configuration's rules well formed (dg_xcp_rules.c, at init): kinds known, counts within bounds,
  * every address range inside a readable segment. */
 uint32_t dg_xcp_rules_ok(const dg_xcp_t *x);

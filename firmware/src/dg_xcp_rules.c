@@ -1,6 +1,7 @@
 /* dieselgov firmware: the XCP slave's cross-field rules (see dg_xcp.h and dg_xcp_cal.c, whose head
- * states them): the configuration's hook, run on the calibration page as it would be with a set of the
- * stage's runs (dg_xcp_stage.c) laid over it; and the check at init that the rules are well formed. */
+ * states them): one rule of the configuration's hook, run on the calibration page as it would be with a
+ * set of the stage's runs laid over it (the stage and the commit run every rule, dg_xcp_stage.c); and
+ * the check at init that the rules are well formed. */
 #include <stddef.h>
 #include <string.h>
 
@@ -77,7 +78,7 @@ static uint32_t touched(const dg_xcp_t *x, const uint8_t *view, uint32_t addr, u
 /* 1 when rule r holds on the page with the runs in view over memory (a rule no marked run touches is
  * not read: memory keeps it). Scaling and overflow: a sum of at most DG_XCP_RULE_COUNT_MAX int32 is
  * below 2^36 in magnitude. */
-static uint32_t rule_holds(const dg_xcp_t *x, const uint8_t *view, const dg_xcp_rule_t *r)
+uint32_t dg_xcp_rule_holds(const dg_xcp_t *x, const uint8_t *view, const dg_xcp_rule_t *r)
 {
     uint8_t b[4U * DG_XCP_RULE_COUNT_MAX];
     const uint32_t n = 4U * (uint32_t)r->count;
@@ -106,17 +107,6 @@ static uint32_t rule_holds(const dg_xcp_t *x, const uint8_t *view, const dg_xcp_
         /* untouched */
     }
     return ok;
-}
-
-uint32_t dg_xcp_rules_view_hold(const dg_xcp_t *x, const uint8_t *view)
-{
-    uint32_t i;
-    for (i = 0U; i < x->cfg->n_rules; i++) {
-        if (rule_holds(x, view, &x->cfg->rules[i]) == 0U) {
-            return 0U;
-        }
-    }
-    return 1U;
 }
 
 /* 1 when [addr, addr + len) lies inside a readable segment (at init: before cfg_ok is set). */
@@ -155,14 +145,4 @@ uint32_t dg_xcp_rules_ok(const dg_xcp_t *x)
         }
     }
     return 1U;
-}
-
-uint32_t dg_xcp_rules_hold(const dg_xcp_t *x)
-{
-    uint8_t view[DG_XCP_STAGE_RUNS];
-    if ((x->cfg->n_rules == 0U) || (x->n_runs == 0U)) {
-        return 1U;
-    }
-    (void)memset(view, 1, sizeof(view)); /* every complete element staged: what commits if the master moves on now */
-    return dg_xcp_rules_view_hold(x, view);
 }

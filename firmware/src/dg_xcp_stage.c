@@ -1,7 +1,7 @@
 /* dieselgov firmware: the XCP slave's calibration stage (see dg_xcp.h and dg_xcp_cal.c, whose head
  * states the rules): its runs, what the master's moves do to them (a refused frame, moving on, SYNCH,
- * the session's end, the timeout) and the commit at the control step boundary, once the page's
- * cross-field rules (dg_xcp_rules.c) hold on the page it would make. */
+ * the session's end, the timeout), the page's cross-field rules run over them (each rule's check:
+ * dg_xcp_rules.c) and the commit at the control step boundary. */
 #include <stddef.h>
 #include <string.h>
 
@@ -276,6 +276,30 @@ void dg_xcp_block_done(dg_xcp_t *x)
     }
 }
 
+/* --- the cross-field rules (each rule: dg_xcp_rules.c) ------------------------------------------------ */
+
+/* 1 when every rule holds with the runs in view over memory. O(rules x (count + runs)). */
+static uint32_t rules_hold(const dg_xcp_t *x, const uint8_t *view)
+{
+    uint32_t i;
+    for (i = 0U; i < x->cfg->n_rules; i++) {
+        if (dg_xcp_rule_holds(x, view, &x->cfg->rules[i]) == 0U) {
+            return 0U;
+        }
+    }
+    return 1U;
+}
+
+uint32_t dg_xcp_rules_hold(const dg_xcp_t *x)
+{
+    uint8_t view[DG_XCP_STAGE_RUNS];
+    if ((x->cfg->n_rules == 0U) || (x->n_runs == 0U)) {
+        return 1U;
+    }
+    (void)memset(view, 1, sizeof(view)); /* every complete element staged: what commits if the master moves on now */
+    return rules_hold(x, view);
+}
+
 void dg_xcp_xfer_drop(dg_xcp_t *x)
 {
     drop_incomplete(x);
@@ -342,7 +366,7 @@ uint32_t dg_xcp_commit(dg_xcp_t *x)
     if (bytes == 0U) {
         return 0U;
     }
-    if (dg_xcp_rules_view_hold(x, take) == 0U) {
+    if (rules_hold(x, take) == 0U) {
         /* the cross-field rules on the page this commit would make: refused, nothing is copied and
          * what it would have copied is dropped (no command to answer: counted) */
         i = x->n_runs;

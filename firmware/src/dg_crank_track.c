@@ -192,9 +192,35 @@ static fit_t other(fit_kind_t kind)
     return (fit_t){kind, 0U, 0U, 0U, 0U, 0U, 0U, 0U};
 }
 
-/* The edge p after the last accepted one, against the state (see the file comment); changes
- * nothing. */
-fit_t dg_crank_fit(const dg_crank_t *c, uint32_t p)
+/* T4 for a long loss (DG_CRANK_LONG_LOSS edges told or more): the count places the edge, n + 1 on;
+ * its time only has to be one the engine can take for those pitches (a period of 7/8 .. 2 of the
+ * reference: it slows without fuel, it does not race); else the count is lost (T8). */
+static fit_t fit_long_loss(const dg_crank_t *c, uint32_t p)
+{
+    const uint32_t lp = c->last_period_us;
+    const uint32_t m = c->cal.missing;
+    const uint32_t last = c->last_tooth;
+    const uint32_t lost = c->lost_edges;
+    const uint32_t maxp = c->cal.max_period_us;
+    const uint32_t tooth = c->tooth;
+    const uint32_t idx = tooth + lost + 1U;      /* from tooth 0 of this revolution, < 2^10 */
+    const uint32_t e = last + 1U;                /* edges per revolution */
+    const uint32_t crossings = idx / e;
+    const uint32_t span = (lost + 1U) + (crossings * m); /* pitches: < 2^10 + 2^9 x 360 */
+    if (((uint64_t)p * 8U >= (uint64_t)span * 7U * lp) && ((uint64_t)p <= (uint64_t)span * 2U * lp)) {
+        if ((uint64_t)p > ((uint64_t)span * maxp)) {
+            return other(FIT_TOO_SLOW);
+        }
+        /* the reference: the mean period over the loss (the speed changed meanwhile: the next tooth,
+         * doubtful against it, is confirmed by the one after, T6) */
+        return dg_crank_position(idx % e, span, (crossings & 1U), 0U, 1U, p / span, 0U);
+    }
+    return other(FIT_LOST);
+}
+
+/* T4 (fewer edges told lost than DG_CRANK_LONG_LOSS): the nearest whole number of pitches and the
+ * position that many pitches on; T7 when none fits. */
+static fit_t fit_pitches(const dg_crank_t *c, uint32_t p)
 {
     const uint32_t lp = c->last_period_us;
     const uint32_t m = c->cal.missing;
@@ -209,58 +235,6 @@ fit_t dg_crank_fit(const dg_crank_t *c, uint32_t p)
     uint32_t tooth = c->tooth;
     uint32_t crossed = 0U;
 
-    if ((p == 0U) || (p < c->cal.min_period_us)) {
-        return other(FIT_NOISE); /* T1 */
-    }
-    if (p > c->stop_us) {
-        return other(FIT_TOO_SLOW); /* longer than any class allows: the engine stopped */
-    }
-    if (lp == 0U) {
-        return other(FIT_NO_REF); /* (accepted periods of less than a microsecond per pitch) */
-    }
-    if ((4U * p) < (3U * lp)) {
-        return other(FIT_NOISE); /* T1 */
-    }
-    /* T2: the gap where it is due */
-    if ((c->tooth == last) && (lost == 0U) && ((2U * p) >= ((2U * m + 1U) * lp)) &&
-        ((2U * p) <= ((2U * m + 3U) * lp))) {
-        if (p > c->gap_max_us) {
-            return other(FIT_TOO_SLOW);
-        }
-        return (dg_crank_gap_snug(c, p) != 0) ? dg_crank_position(0U, m + 1U, 1U, 0U, 0U, dg_crank_gap_ref(c, p), 0U)
-                                              : other(FIT_GAP_LOOSE);
-    }
-    /* T3: the next tooth */
-    if ((lost == 0U) && ((8U * p) < (11U * lp))) {
-        if (p > maxp) {
-            return other(FIT_TOO_SLOW);
-        }
-        if (c->tooth >= last) {
-            return other(FIT_GAP_MISSING);
-        }
-        if ((dg_crank_period_plain(c, p) != 0) || ((c->doubt_p != 0U) && (dg_plain_pair(p, c->doubt_p) != 0))) {
-            return dg_crank_position(c->tooth + 1U, 1U, 0U, 0U, 0U, p, 0U); /* plain, or a change the last tooth began */
-        }
-        return dg_crank_position(c->tooth + 1U, 1U, 0U, 0U, 0U, lp, p); /* doubtful: the reference kept */
-    }
-    /* T4 for a long loss (DG_CRANK_LONG_LOSS edges told or more): the count places the edge, n + 1 on;
-     * its time only has to be one the engine can take for those pitches (a period of 7/8 .. 2 of the
-     * reference: it slows without fuel, it does not race); else the count is lost (T8) */
-    if (lost >= DG_CRANK_LONG_LOSS) {
-        const uint32_t idx = tooth + lost + 1U;      /* from tooth 0 of this revolution, < 2^10 */
-        const uint32_t e = last + 1U;                /* edges per revolution */
-        const uint32_t crossings = idx / e;
-        const uint32_t span = (lost + 1U) + (crossings * m); /* pitches: < 2^10 + 2^9 x 360 */
-        if (((uint64_t)p * 8U >= (uint64_t)span * 7U * lp) && ((uint64_t)p <= (uint64_t)span * 2U * lp)) {
-            if ((uint64_t)p > ((uint64_t)span * maxp)) {
-                return other(FIT_TOO_SLOW);
-            }
-            /* the reference: the mean period over the loss (the speed changed meanwhile: the next tooth,
-             * doubtful against it, is confirmed by the one after, T6) */
-            return dg_crank_position(idx % e, span, (crossings & 1U), 0U, 1U, p / span, 0U);
-        }
-        return other(FIT_LOST);
-    }
     /* T4: the nearest whole number of pitches, and the position that many pitches on */
     pstar = ((2U * p) + lp) / (2U * lp); /* >= 1: p >= 0.75 lp */
     d = dg_absdiff(p, pstar * lp);
@@ -308,6 +282,56 @@ fit_t dg_crank_fit(const dg_crank_t *c, uint32_t p)
         return other(FIT_NOISE); /* inside the span of the positions: above 1.375 lp, between windows */
     }
     return other(FIT_LOST);
+}
+
+/* The edge p after the last accepted one, against the state (see the file comment); changes
+ * nothing. */
+fit_t dg_crank_fit(const dg_crank_t *c, uint32_t p)
+{
+    const uint32_t lp = c->last_period_us;
+    const uint32_t m = c->cal.missing;
+    const uint32_t last = c->last_tooth;
+    const uint32_t lost = c->lost_edges;
+    const uint32_t maxp = c->cal.max_period_us;
+
+    if ((p == 0U) || (p < c->cal.min_period_us)) {
+        return other(FIT_NOISE); /* T1 */
+    }
+    if (p > c->stop_us) {
+        return other(FIT_TOO_SLOW); /* longer than any class allows: the engine stopped */
+    }
+    if (lp == 0U) {
+        return other(FIT_NO_REF); /* (accepted periods of less than a microsecond per pitch) */
+    }
+    if ((4U * p) < (3U * lp)) {
+        return other(FIT_NOISE); /* T1 */
+    }
+    /* T2: the gap where it is due */
+    if ((c->tooth == last) && (lost == 0U) && ((2U * p) >= ((2U * m + 1U) * lp)) &&
+        ((2U * p) <= ((2U * m + 3U) * lp))) {
+        if (p > c->gap_max_us) {
+            return other(FIT_TOO_SLOW);
+        }
+        return (dg_crank_gap_snug(c, p) != 0) ? dg_crank_position(0U, m + 1U, 1U, 0U, 0U, dg_crank_gap_ref(c, p), 0U)
+                                              : other(FIT_GAP_LOOSE);
+    }
+    /* T3: the next tooth */
+    if ((lost == 0U) && ((8U * p) < (11U * lp))) {
+        if (p > maxp) {
+            return other(FIT_TOO_SLOW);
+        }
+        if (c->tooth >= last) {
+            return other(FIT_GAP_MISSING);
+        }
+        if ((dg_crank_period_plain(c, p) != 0) || ((c->doubt_p != 0U) && (dg_plain_pair(p, c->doubt_p) != 0))) {
+            return dg_crank_position(c->tooth + 1U, 1U, 0U, 0U, 0U, p, 0U); /* plain, or a change the last tooth began */
+        }
+        return dg_crank_position(c->tooth + 1U, 1U, 0U, 0U, 0U, lp, p); /* doubtful: the reference kept */
+    }
+    if (lost >= DG_CRANK_LONG_LOSS) {
+        return fit_long_loss(c, p); /* T4 for a long loss */
+    }
+    return fit_pitches(c, p); /* T4, else T7 */
 }
 
 /* The edge at t_us, p after the last accepted one, takes the position of the fit f. */

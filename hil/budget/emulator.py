@@ -22,8 +22,7 @@ PERIPHERAL_PAGES = (0xFFF3C000, 0xFFF44000, 0xFFF45000, 0xFFF48000, 0xFFFC0000, 
 SOURCE_PARTS = {
     "dg_port_isr.S": "interrupt entry and exit", "dg_crank.c": "decoder", "dg_crank_fast.c": "decoder",
     "dg_crank_init.c": "decoder", "dg_crank_int.h": "decoder", "dg_ecu.h": "decoder",
-    "dg_observer.c": "observer", "dg_fhan.h": "observer", "dg_law_dolmmpc.c": "law", "dg_law_dolmpc.c": "law",
-    "dg_law_pid.c": "law", "dg_laws.c": "law",
+    "dg_observer.c": "observer", "dg_fhan.h": "observer", "dg_laws.c": "law",  # and every dg_law_*: "law"
     "dg_gov.c": "governor: reference, limiter, modes", "dg_gov_int.h": "governor: reference, limiter, modes",
     "dg_ecu.c": "ECU application", "dg_comm.c": "CAN layer", "dg_can.c": "CAN layer", "dg_can.h": "CAN layer",
     "dg_fixed.h": "fixed-point helpers", "dg_crank.h": "decoder", "dg_gov.h": "governor: reference, limiter, modes", "dg_budget_main.c": "harness", "dg_port.c": "libc (memset, memcpy)",
@@ -382,7 +381,11 @@ class _SourceParts:
         if name == "dg_port_isr.c":
             j = self._bisect.bisect_right(self.port_lines, line) - 1
             return PORT_FUNCTIONS.get(self.port[j][1] if j >= 0 else "", "port: capture drain")
-        return SOURCE_PARTS.get(name, "libgcc" if not name else f"other ({name})")
+        if name in SOURCE_PARTS:
+            return SOURCE_PARTS[name]
+        if name.startswith("dg_law_"):  # a governor law's unit (firmware/src/dg_law_<name>.c, its header)
+            return "law"
+        return "libgcc" if not name else f"other ({name})"
 
 
 def _port_functions() -> list[tuple[int, str]]:

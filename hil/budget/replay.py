@@ -152,33 +152,25 @@ def measure(controller: str, scenario, *, seed: int = 0, emulator: Emulator | No
             frames: bool = False, inputs=None) -> IntervalBudget:
     """Replay a scenario's recorded inputs into the emulated firmware; cycles per interval.
 
-    ``frames=False``: the ECU's entry points (tooth handler with the governor task, cam handler,
-    boost, telegraph, background check), the speed governor's work. ``frames=True``: the whole CAN
-    frame handlers (E2E check, unpacking, packing the answers) around them.
-
     An interval ends with a governor step (h = the firmware's h(k)) or, where there is none (before
     the first step after sync, while the engine stops), once it holds the tooth frames of one
     control interval's wheel positions (h = the time those teeth span): 120 deg either way.
 
     Parameters
     ----------
-    controller : str
-        The firmware law (a registry name).
-    scenario : Scenario
-        The operating condition whose SIL run is replayed.
-    seed : int
-        The recorded run's seed.
-    emulator : Emulator, optional
-        An emulator to reuse (else a new one of the ELF).
+    controller, scenario, seed
+        The firmware law (a registry name), the operating condition and the seed of the replayed run.
+    emulator, inputs : optional
+        An emulator to reuse (else a new one of the ELF); the recording (:func:`record_inputs`), made
+        here when None.
     frames : bool
-        Count the whole CAN frame handlers (else the ECU's entry points).
-    inputs : tuple, optional
-        The recording (:func:`record_inputs`), made here when None.
+        False: the ECU's entry points (tooth handler with the governor task, cam handler, boost,
+        telegraph, background check), the speed governor's work; True: the whole CAN frame handlers
+        (E2E check, unpacking, packing the answers) around them.
 
     Returns
     -------
     IntervalBudget
-        The cycles per interval.
     """
     from hil.host.build import load
     from hil.canbus import FrameCodec

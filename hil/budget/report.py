@@ -157,33 +157,25 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
 
     Parameters
     ----------
-    controller : str
-        The ECU's law.
-    scenarios : list of str
-        The scenarios' names.
+    controller, scenarios
+        The ECU's law; the scenarios' names.
     elf : Path
         The PowerPC ELF (:func:`hil.budget.elf.build_elf`).
-    timing : dict of str to int
-        Cycles by instruction class (:func:`hil.budget.emulator.load_timing`).
-    timing_path : Path or None
-        The timing file given (None: the e200z4 table).
-    share : float
-        The speed governor's budget, a fraction of 150 MHz x h(k).
-    goal_cycles : float
-        The goal of a 120 deg window.
+    timing, timing_path
+        Cycles by instruction class (:func:`hil.budget.emulator.load_timing`); the file given (None:
+        the e200z4 table).
+    share, goal_cycles : float
+        The speed governor's budget (a fraction of 150 MHz x h(k)); the goal of a 120 deg window.
     design_path : Path
         The design file (the float controllers' host step times).
     progress : callable
         Wraps the scenario loop (e.g. a tqdm bar).
-    faults : tuple of str
-        The fault runs (:data:`FAULT_RUNS`).
-    warm : bool
-        Keep the caches warm between control points.
+    faults, warm
+        The fault runs (:data:`FAULT_RUNS`); keep the caches warm between control points.
 
     Returns
     -------
     BudgetReport
-        The measures.
     """
     from controllers.design_file import load_design
     from controllers.registry import FIRMWARE_NAMES

@@ -1,4 +1,4 @@
-"""PID-GS in the firmware (DG_GOV_PID_GS, dg_pid.h): the schedule codegen renders from the design's
+"""PID-GS in the firmware (DG_GOV_PID_GS, dg_law_pid.c): the schedule codegen renders from the design's
 pid_schedule, held to the float ScheduledPidController. A build generated from a scheduled design
 runs in its own process (pid_schedule_runner.py: one host build per process, in its own folder)."""
 

@@ -1,10 +1,13 @@
 """The controllers, in one place: each one's float factory, whether the fixed-point firmware has it
 and whether the ECU runs it (a law the telegraph's SpeedReference can select).
 
-The firmware's code of a law is its ``DG_GOV_<NAME>`` constant (``firmware/include/dg_gov.h``,
-read through the host build, :func:`firmware_code`) and the telegraph's its choice of
-``SpeedReference.Governor`` in ``candb/engine.dbc`` (cantools encodes the name, the firmware reads
-the cantools-generated ``..._CHOICE`` macros): neither is restated here.
+The firmware side of a law follows from its entry: codegen (``codegen/laws.py``) renders its
+``DG_GOV_<NAME>`` code from ``code``, and the dispatch table entry (its step function
+``dg_law_<name>_step``, whether the disturbance observer runs for it and on which model) from
+``observer``, into the generated ``dg_laws.h`` and ``dg_laws.c``; the host build reads the codes back
+(:func:`firmware_code`). The telegraph's code of an ``on_ecu`` law is its choice of
+``SpeedReference.Governor`` in ``candb/engine.dbc``, written from the registry's ``on_ecu`` laws (``python -m candb --write``,
+run by ``make generate``); the firmware maps it to the law through the generated ``dg_can_map.h``.
 """
 
 from __future__ import annotations
@@ -15,16 +18,31 @@ from typing import Callable
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """name : as the CLI, the reports and the DBC spell it
+    """One law of the registry: its float factory, whether the firmware and the ECU have it, its code.
+
+    Fields:
+
+    name : as the CLI, the reports and the DBC spell it
     factory : Design -> the float controller (controllers/)
-    in_firmware : the fixed-point firmware has the law (dg_gov.c)
+    in_firmware : the fixed-point firmware has the law (a dg_law_<name>.c unit, dispatched by dg_gov.c)
     on_ecu : the ECU runs it as its governor (selectable over CAN); DOLMPC is in the firmware only
         for the paper's computation comparison
     study : in the study's default set (the paper's four); the tuned PIDs join it when the design has
         their gains (``dieselgov identify`` attaches ``controllers/pid_gains.toml`` by default;
         ``dieselgov tune`` makes new ones): :func:`hil.study.runs.study_controllers`
-    code : the law's number in the firmware (``DG_GOV_<NAME>``) and, for an ``on_ecu`` law, its
-        ``SpeedReference.Governor`` choice on the bus; None for a float-only law"""
+    code : the law's number in the firmware (``DG_GOV_<NAME>``, rendered by codegen; the firmware
+        laws' codes are 0 .. n - 1, the index of the dispatch table) and, for an ``on_ecu`` law, its
+        ``SpeedReference.Governor`` choice on the bus; None for a float-only law
+    observer : for a firmware law, the model the firmware's disturbance observer runs on before the
+        law's step: ``"table"`` (B, C of the active DOLMMPC table), ``"scheduled"`` (B, C interpolated
+        in speed, kept by the law in ``b_cur``, ``c_cur``), or None (no observer: the PIDs)
+
+    Parameters
+    ----------
+    name, factory, in_firmware, on_ecu, study, code, observer
+        As above; ``in_firmware=True`` needs a ``code`` and a C step function
+        ``dg_law_<name>_step`` (``name`` lower case, ``-`` as ``_``) declared in
+        ``firmware/src/dg_law_<name>.h`` (codegen refuses the entry otherwise)."""
 
     name: str
     factory: Callable
@@ -32,6 +50,7 @@ class ControllerSpec:
     on_ecu: bool
     study: bool = True
     code: int | None = None
+    observer: str | None = None
 
 
 def _pid(design):
@@ -78,8 +97,8 @@ def _mpc(kind: str):
 CONTROLLERS: tuple[ControllerSpec, ...] = (
     ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True, code=1),
     ControllerSpec("DONMPC", _mpc("DONMPC"), in_firmware=False, on_ecu=False),
-    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False, code=2),
-    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True, code=0),
+    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False, code=2, observer="scheduled"),
+    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True, code=0, observer="table"),
     ControllerSpec("PID-T", _pid_tuned, in_firmware=False, on_ecu=False, study=False),
     ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=False, study=False, code=3),
 )
@@ -92,6 +111,22 @@ ECU_GOVERNORS = tuple(sorted((c.name for c in CONTROLLERS if c.on_ecu), key=lamb
 
 
 def spec(name: str) -> ControllerSpec:
+    """The registry's entry of law ``name``.
+
+    Parameters
+    ----------
+    name : str
+        As the CLI spells it (``"DOLMMPC"``, ``"PID-GS"`` ...).
+
+    Returns
+    -------
+    ControllerSpec
+
+    Raises
+    ------
+    ValueError
+        No law of that name (the message lists them).
+    """
     for c in CONTROLLERS:
         if c.name == name:
             return c
@@ -99,12 +134,48 @@ def spec(name: str) -> ControllerSpec:
 
 
 def make_controller(name: str, design):
-    """The float controller ``name`` for ``design``."""
+    """The float controller ``name`` for ``design``.
+
+    Parameters
+    ----------
+    name : str
+        A registered law.
+    design : Design
+        The identified design.
+
+    Returns
+    -------
+    Controller
+        The float controller.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, or a design without what the law needs (``DesignError``).
+    """
     return spec(name).factory(design)
 
 
 def firmware_code(name: str, lib) -> int:
-    """The firmware's code of law ``name`` (``DG_GOV_<NAME>`` of the loaded host build ``lib``)."""
+    """The firmware's code of law ``name`` (``DG_GOV_<NAME>`` of the loaded host build ``lib``).
+
+    Parameters
+    ----------
+    name : str
+        A registered law.
+    lib
+        The host build's cffi library (``hil.host.build.load(...).lib``).
+
+    Returns
+    -------
+    int
+        Its code, as codegen rendered it from the registry (``dg_laws.h``).
+
+    Raises
+    ------
+    ValueError
+        The law is not in the firmware.
+    """
     if not spec(name).in_firmware:
         raise ValueError(f"the firmware has no {name}; it has {', '.join(FIRMWARE_NAMES)}")
     # PID-GS (DG_GOV_PID_GS) of a build generated from a design without pid_schedule runs the PID's
@@ -114,6 +185,17 @@ def firmware_code(name: str, lib) -> int:
 
 
 def firmware_has_schedule(lib) -> bool:
-    """The host build ``lib`` was generated from a design with ``pid_schedule`` (its PID-GS
-    interpolates the schedule; without one PID-GS is the PID, bit for bit)."""
+    """Whether the host build ``lib`` was generated from a design with ``pid_schedule``.
+
+    Its PID-GS then interpolates the schedule; without one PID-GS is the PID, bit for bit.
+
+    Parameters
+    ----------
+    lib
+        The host build's cffi library.
+
+    Returns
+    -------
+    bool
+    """
     return hasattr(lib, "DG_PID_SCHED_N")

@@ -22,7 +22,7 @@ PERIPHERAL_PAGES = (0xFFF3C000, 0xFFF44000, 0xFFF45000, 0xFFF48000, 0xFFFC0000, 
 SOURCE_PARTS = {
     "dg_port_isr.S": "interrupt entry and exit", "dg_crank.c": "decoder", "dg_crank_fast.c": "decoder",
     "dg_crank_init.c": "decoder", "dg_crank_int.h": "decoder", "dg_ecu.h": "decoder",
-    "dg_observer.h": "observer", "dg_dolmmpc.h": "law", "dg_dolmpc.h": "law", "dg_pid.h": "law",
+    "dg_observer.c": "observer", "dg_fhan.h": "observer", "dg_laws.c": "law",  # and every dg_law_*: "law"
     "dg_gov.c": "governor: reference, limiter, modes", "dg_gov_int.h": "governor: reference, limiter, modes",
     "dg_ecu.c": "ECU application", "dg_comm.c": "CAN layer", "dg_can.c": "CAN layer", "dg_can.h": "CAN layer",
     "dg_fixed.h": "fixed-point helpers", "dg_crank.h": "decoder", "dg_gov.h": "governor: reference, limiter, modes", "dg_budget_main.c": "harness", "dg_port.c": "libc (memset, memcpy)",
@@ -37,8 +37,24 @@ DEFAULT_TIMING = Path(__file__).resolve().parents[1] / "e200z4_timing.toml"
 
 
 def load_timing(path: Path | None = None) -> dict[str, int]:
-    """The [cycles] table of a timing file (default: the e200z4 one); another file must give whole
-    cycles >= 0 for exactly the default's instruction classes. Raises BudgetError."""
+    """The [cycles] table of a timing file.
+
+    Parameters
+    ----------
+    path : Path, optional
+        The timing file (default: the e200z4 one, ``hil/e200z4_timing.toml``); another file must give
+        whole cycles >= 0 for exactly the default's instruction classes.
+
+    Returns
+    -------
+    dict of str to int
+        Cycles by instruction class.
+
+    Raises
+    ------
+    BudgetError
+        The file cannot be read, or its classes or cycles are not the default's kind.
+    """
     path = path or DEFAULT_TIMING
     try:
         timing = dict(tomllib.loads(path.read_text())["cycles"])
@@ -78,12 +94,23 @@ def _category(mnemonic: str) -> str:
 
 
 class Emulator:
-    """The PowerPC ELF in unicorn; functions called by name; every instruction counted."""
+    """The PowerPC ELF in unicorn; functions called by name; every instruction counted.
+
+    Parameters
+    ----------
+    elf : Path
+        The firmware's PowerPC ELF (default ``build/ppc/dg_ecu.elf``).
+    timing : dict of str to int, optional
+        Cycles by instruction class (default :func:`load_timing`).
+    memory : MemoryModel, optional
+        The memory system (:class:`hil.budget.memory.MemoryModel`); None: every access at the
+        [cycles] cost.
+    breakdown : bool
+        Count the cycles by source part and function as well (slower).
+    """
 
     def __init__(self, elf: Path = ELF, timing: dict[str, int] | None = None, memory=None,
                  breakdown: bool = False):
-        """``memory``: a :class:`hil.budget.memory.MemoryModel` (None: no memory system, every
-        access at the [cycles] cost); ``breakdown``: the cycles by source part (slower)."""
         from capstone import CS_ARCH_PPC, CS_MODE_32, CS_MODE_BIG_ENDIAN, Cs
 
         from codegen.elf import read_elf
@@ -133,7 +160,20 @@ class Emulator:
                     pass
 
     def call_uncounted(self, name: str, *args: int) -> int:
-        """Call ``name`` without counting it (bench set-up, e.g. the warm start's takeover)."""
+        """Call ``name`` without counting it (bench set-up, e.g. the warm start's takeover).
+
+        Parameters
+        ----------
+        name : str
+            The function's symbol.
+        *args : int
+            Its arguments (r3 ..).
+
+        Returns
+        -------
+        int
+            Its result (r3).
+        """
         saved = (self.instructions, self.cycles, dict(self.by_category), self._prev_branch, self.mem_cycles,
                  dict(self.by_part), self.stack_low, dict(self.by_function))
         try:
@@ -143,6 +183,7 @@ class Emulator:
              self.stack_low, self.by_function) = saved
 
     def reset_counts(self) -> None:
+        """Every count (instructions, cycles, stalls, by category, part and function) back to zero."""
         self.instructions = 0
         self.cycles = 0  # the instructions' own cycles ([cycles]), memory stalls not included
         self.mem_cycles = 0  # the memory system's stalls (0 without a memory model)
@@ -229,13 +270,49 @@ class Emulator:
             self._charge(part, address, own)
 
     def write(self, name: str, data: bytes, offset: int = 0) -> None:
+        """Write ``data`` into the firmware's memory at symbol ``name`` plus ``offset``.
+
+        Parameters
+        ----------
+        name : str
+            A symbol of the ELF.
+        data : bytes
+            The bytes, in the target's order.
+        offset : int
+            Bytes past the symbol.
+        """
         self.uc.mem_write(self.symbols[name] + offset, data)
 
     def read_u32(self, addr: int) -> int:
+        """The big-endian 32-bit word at ``addr``.
+
+        Parameters
+        ----------
+        addr : int
+            A mapped address.
+
+        Returns
+        -------
+        int
+            The word, unsigned.
+        """
         return int.from_bytes(bytes(self.uc.mem_read(addr, 4)), "big")
 
     def call(self, name: str, *args: int) -> int:
-        """Call ``name(args)`` (PowerPC SysV: r3.. arguments, r3 result)."""
+        """Call ``name(args)``, counting every instruction (PowerPC SysV: r3.. arguments, r3 result).
+
+        Parameters
+        ----------
+        name : str
+            The function's symbol.
+        *args : int
+            Its arguments, as 32-bit words.
+
+        Returns
+        -------
+        int
+            Its result (r3), unsigned.
+        """
         P = self.P
         uc = self.uc
         for i, a in enumerate(args):
@@ -253,6 +330,15 @@ class Emulator:
         return uc.reg_read(P.UC_PPC_REG_3)
 
     def write_u32(self, addr: int, value: int) -> None:
+        """Write ``value`` as a big-endian 32-bit word at ``addr``.
+
+        Parameters
+        ----------
+        addr : int
+            A mapped address (RAM or a peripheral register).
+        value : int
+            The word (taken modulo 2^32).
+        """
         self.uc.mem_write(addr, (int(value) & 0xFFFFFFFF).to_bytes(4, "big"))
 
 
@@ -287,7 +373,11 @@ class _SourceParts:
         if name == "dg_port_isr.c":
             j = self._bisect.bisect_right(self.port_lines, line) - 1
             return PORT_FUNCTIONS.get(self.port[j][1] if j >= 0 else "", "port: capture drain")
-        return SOURCE_PARTS.get(name, "libgcc" if not name else f"other ({name})")
+        if name in SOURCE_PARTS:
+            return SOURCE_PARTS[name]
+        if name.startswith("dg_law_"):  # a governor law's unit (firmware/src/dg_law_<name>.c, its header)
+            return "law"
+        return "libgcc" if not name else f"other ({name})"
 
 
 def _port_functions() -> list[tuple[int, str]]:

@@ -78,6 +78,7 @@ class Sources:
 
     @property
     def rated(self) -> float:
+        """The engine's rated speed, r/min (the engine fact ``rated_speed_rpm``)."""
         return float(self.eng["rated_speed_rpm"])
 
     def frac(self, key) -> int:

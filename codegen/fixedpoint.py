@@ -23,7 +23,19 @@ class FormatError(ValueError):
 
 @dataclass(frozen=True)
 class QFormat:
-    """A signed int32 format with ``frac`` fractional bits, proven to hold ``bound``."""
+    """A signed int32 format with ``frac`` fractional bits, proven to hold ``bound``.
+
+    Parameters
+    ----------
+    name : str
+        The value's name in the render context (``DG_F_<NAME>`` in the C).
+    frac : int
+        Fraction bits: a raw integer r stands for r x 2^-frac.
+    bound : float
+        The largest magnitude proven for the value, in ``unit``.
+    unit : str
+        The physical unit (empty for a ratio).
+    """
 
     name: str
     frac: int
@@ -32,10 +44,12 @@ class QFormat:
 
     @property
     def lsb(self) -> float:
+        """One raw step, in the value's unit (2^-frac)."""
         return 2.0**-self.frac
 
     @property
     def max_value(self) -> float:
+        """The largest value the int32 holds, in the value's unit (INT32_MAX x 2^-frac)."""
         return INT32_MAX / 2.0**self.frac
 
     def quantise(self, value: float) -> int:

@@ -449,8 +449,28 @@ def generate(design: Design, *, design_text: str | None = None, engine=None, sou
 
     The design is checked first (codegen/validate.py): ``design_text`` value by value as the
     design file ``source`` it was read from, and its engine facts against ``engine``, the engine
-    parameters (``plant.params.EngineParams``) when given. Raises DesignError or GenerationError
-    (both ValueErrors) naming the value.
+    parameters (``plant.params.EngineParams``) when given.
+
+    Parameters
+    ----------
+    design : Design
+        The controller design (``controllers.design_file.load_design``).
+    design_text : str, optional
+        The design file's text, for checks that name its keys.
+    engine : plant.params.EngineParams, optional
+        The engine the design's facts are checked against.
+    source : str
+        The design file's name in error messages.
+
+    Returns
+    -------
+    dict of str to str
+        File name -> text: ``dg_formats.h``, ``dg_tables.h``, ``dg_tables.c`` and ``dg_context.json``.
+
+    Raises
+    ------
+    DesignError, GenerationError
+        Both ValueErrors, naming the value.
     """
     from .validate import check_context, check_design
 

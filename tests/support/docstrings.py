@@ -31,6 +31,9 @@ TOP = ("plant", "controllers", "codegen", "candb", "hil")
 MODULES = {
     "hil": ("hil.files", "hil.fileset", "hil.mdf"),
     "hil.xcp": ("hil.xcp.master", "hil.xcp.names", "hil.xcp.secret", "hil.xcp.seedkey", "hil.xcp.session"),
+    "controllers": ("controllers.registry", "controllers.base", "controllers.pid", "controllers.mpc",
+                    "controllers.observer", "controllers.identification", "controllers.config",
+                    "controllers.design_file"),
 }
 
 
@@ -84,8 +87,31 @@ def _parse(path: Path) -> ast.Module:
     return ast.parse(path.read_text(encoding="utf-8"), str(path))
 
 
+def _lazy_exports(tree: ast.Module) -> dict[str, str]:
+    """{name: submodule} of a package that imports its exports on first use: ``__all__ =
+    sorted(_EXPORTS)`` with ``_EXPORTS`` a dict literal of name -> submodule (codegen's form)."""
+    dicts = {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) \
+                and isinstance(node.value, ast.Dict):
+            try:
+                dicts[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError:
+                continue
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) \
+                and node.targets[0].id == "__all__" and isinstance(node.value, ast.Call) \
+                and len(node.value.args) == 1 and isinstance(node.value.args[0], ast.Name) \
+                and node.value.args[0].id in dicts:
+            return dict(dicts[node.value.args[0].id])
+    return {}
+
+
 def _all_of(tree: ast.Module) -> list[str] | None:
     names: list[str] | None = None
+    lazy = _lazy_exports(tree)
+    if lazy:
+        return list(lazy)
     for node in tree.body:
         target = node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1 else \
             getattr(node, "target", None)
@@ -150,6 +176,9 @@ def _definition(module: str, name: str, depth: int = 0):
                     if source.split(".")[0] not in TOP:
                         return None
                     return _definition(source, a.name, depth + 1)
+    submodule = _lazy_exports(tree).get(name)
+    if submodule is not None:
+        return _definition(f"{package}.{submodule}", name, depth + 1)
     return None
 
 

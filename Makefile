@@ -38,7 +38,7 @@ CODEGEN_INPUTS := $(wildcard codegen/*.py codegen/templates/*.j2) hil/engine.dbc
 FIRMWARE_INPUTS := $(wildcard firmware/src/*.c firmware/src/*.h firmware/include/*.h)
 # the XCP device secret (a build input: DIESELGOV_XCP_SECRET names its file, else a random development
 # default drawn once into build/xcp/): its header is rewritten only when the secret changes, so that a
-# new secret rebuilds the firmware and the seed&key library (hil/xcp/secret.py)
+# new secret rebuilds the firmware and the seed&key library (hil/host/secret.py)
 XCP_SECRET := build/xcp/dg_xcp_secret.h
 
 $(DESIGN): $(DESIGN_INPUTS) | $(STAMP)
@@ -49,7 +49,7 @@ $(GEN_STAMP): $(DESIGN) $(CODEGEN_INPUTS) | $(STAMP)
 	touch $@
 
 $(XCP_SECRET): FORCE | $(STAMP)
-	@$(PY) -m hil.xcp.secret >/dev/null
+	@$(PY) -m hil.host.secret >/dev/null
 
 .PHONY: FORCE
 FORCE:
@@ -161,7 +161,7 @@ report: $(DESIGN)
 ## build/design/tuned.json beside the identified one, and the Pareto plot into build/tune/ (about 5 min)
 TUNED := build/design/tuned.json
 tune: $(TUNED)
-$(TUNED): $(DESIGN) hil/study/tune.py hil/study/tune_mpc.py controllers/pid.py | $(STAMP)
+$(TUNED): $(DESIGN) hil/tuning/tune.py hil/tuning/tune_mpc.py controllers/pid.py | $(STAMP)
 	$(DG) tune --design $(DESIGN) --out $(TUNED)
 	$(DG) tune --mpc --horizons 10,15,20 --design $(DESIGN) --out $(TUNED) --plots build/tune
 

@@ -189,7 +189,7 @@ class PidGains:
 
 @dataclass(frozen=True)
 class PidTuning:
-    """How ``pid_tuned`` and ``pid_schedule`` were found (``hil/study/tune.py``): the weight w of
+    """How ``pid_tuned`` and ``pid_schedule`` were found (``hil/tuning/tune.py``): the weight w of
     the fuel activity in the objective (r/min s per mg/firing), the plant seed, the tuning set and
     the objective Σ (IAE + w · fuel activity) of the SIMC gains, the tuned set and the schedule."""
 

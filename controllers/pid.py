@@ -11,7 +11,7 @@ a noise amplifier for no gain here (SIMC adds D only for second-order dominant p
 :func:`simc_gains` does the computation; the identification step stores the result in the
 design file.
 
-Beside it, two PIDs tuned over closed loops by ``dieselgov tune`` (``hil/study/tune.py``) on the
+Beside it, two PIDs tuned over closed loops by ``dieselgov tune`` (``hil/tuning/tune.py``) on the
 same loop and limiter: one gain set for all conditions (``PID-T``, :class:`PidController` on the
 design's ``pid_tuned``) and a gain-scheduled PID (``PID-GS``, :class:`ScheduledPidController`),
 one gain set per reference speed interpolated in the reference, as industrial governors do.

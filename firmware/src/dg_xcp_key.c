@@ -1,7 +1,7 @@
 /* dieselgov firmware: the XCP key of a seed, and the key of the seed generator, both from the device
  * secret (see dg_xcp.h).
  *
- * The secret is a build input, not source: dg_xcp_secret.h, which hil/xcp/secret.py writes into
+ * The secret is a build input, not source: dg_xcp_secret.h, which hil/host/secret.py writes into
  * build/xcp/ from the file DIESELGOV_XCP_SECRET names (or from the checkout's development default,
  * drawn at random once). A build without it fails here, on the #include. This file is compiled into
  * the firmware and, unchanged, into the master's seed&key library (firmware/seednkey/), so that the

@@ -226,7 +226,7 @@ def _flat(values: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 def run_one(spec: CampaignSpec, index: int, governor: str, *, trace_dir: Path | None = None) -> tuple[dict, Any]:
     """Variant ``index`` governed by ``governor``: (its row, the main run). Raises on a failing run."""
-    from hil.study.metrics import compute
+    from hil.loop.metrics import compute
 
     values, seed, sc, params = variant(spec, index)
     if index in spec.fail_runs:
@@ -261,7 +261,7 @@ def typetest_row(spec: CampaignSpec, governor: str, seed: int, params, values) -
     from hil.typetest.events import event_scenario
     from hil.typetest.limits import load_classes
     from hil.typetest.runner import EventResult, judge
-    from hil.study.metrics import cycle_mean
+    from hil.loop.metrics import cycle_mean
 
     cls = load_classes()[spec.typetest.cls]
     of = float(values.get("design", {}).get("limits.overspeed_factor", load_design_params().overspeed_factor))

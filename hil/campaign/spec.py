@@ -360,7 +360,7 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
     return spec
 
 
-# the metrics of a run (hil.study.metrics.Metrics less its wall-clock compute times, which no
+# the metrics of a run (hil.loop.metrics.Metrics less its wall-clock compute times, which no
 # replay reproduces)
 METRICS = ("iae_rpm_s", "overshoot_pct", "settling_s", "max_dev_rpm", "recovery_s", "fluct_std_rpm", "fluct_p2p_rpm",
            "fuel_g", "fuel_activity_mg", "max_transient_pct", "at_limit_pct")

@@ -172,7 +172,7 @@ def _cmd_sil(args) -> int:
     from hil.files import output_folder
     from hil.canbus import LOCKSTEP_INTERFACE
     from hil.sil import SIL_FILES, Effects, Faults, open_bus, run_sil, write_trace_csv, write_trace_mf4
-    from hil.sil.report import write_report
+    from hil.study.sil_report import write_report
     from hil.study.report import verdict_status
     from plant.scenarios import scenario
 
@@ -226,7 +226,7 @@ def _per_run_line(out, runs: int, what: str, endings, who: str = "governor") -> 
 
 def _cmd_plant(args) -> int:
     from hil.files import output_folder
-    from hil.study.metrics import compute
+    from hil.loop.metrics import compute
     from hil.study.report import verdict_status
     from hil.sil import Faults, open_bus, run_plant, write_trace_csv, write_trace_mf4
     from plant.scenarios import scenario
@@ -408,7 +408,7 @@ COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "iden
 def _expected_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that carry a message for the user (imported only when one is raised)."""
     errors: list[type[BaseException]] = [ParameterError, ScenarioError, DesignError, IdentificationError]
-    for module, names in (("hil.study.tune", ("TuningError",)), ("codegen.fixedpoint", ("FormatError",)), ("codegen.generate", ("GenerationError",)),
+    for module, names in (("hil.tuning.tune", ("TuningError",)), ("codegen.fixedpoint", ("FormatError",)), ("codegen.generate", ("GenerationError",)),
                           ("codegen.a2l", ("A2lError",)),
                           ("hil.sil", ("SilError",)), ("hil.budget", ("BudgetError",)),
                           ("hil.host.build", ("BuildError",)), ("hil.canbus", ("DbcError", "FrameError")),

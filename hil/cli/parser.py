@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from controllers.design_file import GAINS_PATH
-from hil.study.tune import DEFAULT_SCENARIOS as DEFAULT_TUNING
+from hil.tuning.tune import DEFAULT_SCENARIOS as DEFAULT_TUNING
 from controllers.registry import ALL_NAMES, CONTROLLER_NAMES, ECU_GOVERNORS
 from plant.scenarios import ALL_SCENARIO_NAMES, SCENARIO_NAMES
 

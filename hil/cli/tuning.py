@@ -1,6 +1,6 @@
 """``dieselgov tune``: the PID tuner (PID-T, PID-GS) and the MPC tuner (``--mpc``) with its Pareto plot,
 each writing a tuned design file (and, asked for, the tuned-gains file); the command line parses,
-:mod:`hil.study.tune` and :mod:`hil.study.tune_mpc` tune."""
+:mod:`hil.tuning.tune` and :mod:`hil.tuning.tune_mpc` tune."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from plant.params import load_engine_params
 def cmd_tune(args) -> int:
     from hil.cli.inputs import read_design
     from hil.files import write_text
-    from hil.study.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, tune_design
+    from hil.tuning.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, tune_design
 
     if args.mpc:
         return _cmd_tune_mpc(args)
@@ -63,7 +63,7 @@ def cmd_tune(args) -> int:
 def _tuned_mpc_of_out(args, design):
     """The tuned MPC params of an existing ``--out`` made from ``design``'s models (None if none)."""
     from hil.cli.inputs import read_design
-    from hil.study.tune_mpc import tuned_mpc_of
+    from hil.tuning.tune_mpc import tuned_mpc_of
 
     if not args.out.exists() or args.out.resolve() == args.design.resolve():
         return None
@@ -78,9 +78,9 @@ def _cmd_tune_mpc(args) -> int:
 
     from hil.cli.inputs import read_design
     from hil.files import output_folder, write_text
-    from hil.study.pareto import PARETO_FILES, write_pareto
-    from hil.study.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT
-    from hil.study.tune_mpc import load_variants, point, tune_mpc_design
+    from hil.tuning.pareto import PARETO_FILES, write_pareto
+    from hil.tuning.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT
+    from hil.tuning.tune_mpc import load_variants, point, tune_mpc_design
 
     params = load_engine_params(args.params)
     weight = FUEL_WEIGHT if args.fuel_weight is None else args.fuel_weight

@@ -80,9 +80,9 @@ def _sources(generated: Path) -> list[Path]:
 
 
 def secret_header() -> Path:
-    """The XCP device secret's header (build/xcp/dg_xcp_secret.h, written by hil.xcp.secret from its
+    """The XCP device secret's header (build/xcp/dg_xcp_secret.h, written by hil.host.secret from its
     build input): the firmware's key source includes it; every build of the firmware adds its folder."""
-    from hil.xcp.secret import SecretError, header
+    from hil.host.secret import SecretError, header
 
     try:
         return header()

@@ -69,7 +69,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.study.metrics import cycle_mean  # the band is judged on the mean over one working cycle, as the metrics
+from hil.loop.metrics import cycle_mean  # the band is judged on the mean over one working cycle, as the metrics
 
 OUTCOMES = ("governed", "degraded", "lost")
 CAUSE_KINDS = ("node died", "never fuelled", "stalled", "overspeed", "off band", "deadline misses")

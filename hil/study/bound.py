@@ -36,7 +36,7 @@ from plant.params import EngineParams
 from plant.scenarios import Scenario
 
 from hil.loop.record import Run
-from hil.study import metrics
+from hil.loop import metrics
 
 # a window that the limit governor's speed never enters (the full fuel outran the load) closes
 # after this long past its event: the bound of such a window is what accrued until then

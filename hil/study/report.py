@@ -14,7 +14,7 @@ from plant.scenarios import SCENARIO_NAMES, scenario
 
 from hil.study.figures import plt, save_figure
 from hil.files import write_text
-from hil.study.metrics import Metrics, compute
+from hil.loop.metrics import Metrics, compute
 from hil.study.runs import CONTROLLER_NAMES, SIMC_LABEL, TUNED_PIDS, Run, simulate
 from hil.loop.verdict import Verdict
 
@@ -313,7 +313,7 @@ def write_report(runs, out: Path, bounds=None) -> list[Path]:
     if tuned:
         notes += (f"\n{SIMC_LABEL}: the PID set by the SIMC rules on the identified model, kept "
                   "as the reference; PID-T: one gain set and PID-GS: gains per reference speed, tuned over closed "
-                  "loops by `dieselgov tune` (hil/study/tune.py). IAE / best tuned PID's: the row's IAE over the "
+                  "loops by `dieselgov tune` (hil/tuning/tune.py). IAE / best tuned PID's: the row's IAE over the "
                   "lowest IAE of the tuned PIDs on its scenario.\n" + tuned_comparison(metrics)
                   + bound_section(bounds or {}, runs, metrics))
     written = [write_text(out / "metrics.md", title + md + notes), write_text(out / "metrics.csv", csv_text)]

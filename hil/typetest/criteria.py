@@ -3,7 +3,7 @@
 Readings (stated in the report, :data:`READINGS`):
 
 - **speed**: the criteria read the cycle mean of the measured per-firing speed (a moving mean over
-  one working cycle, six firings: :func:`hil.study.metrics.cycle_mean`, as the study's metrics and
+  one working cycle, six firings: :func:`hil.loop.metrics.cycle_mean`, as the study's metrics and
   the verdict's band use), which removes the cylinder-to-cylinder scatter that an alternator's
   frequency does not show; the overspeed reads the plant's true per-firing speed, unaveraged (the
   verdict's overspeed reading). The runner applies those; the functions here take any array.
@@ -26,7 +26,7 @@ import numpy as np
 
 READINGS = {
     "speed": "cycle mean of the measured per-firing speed (moving mean over one working cycle, six firings, "
-             "hil.study.metrics.cycle_mean); the overspeed reads the plant's true per-firing speed, unaveraged",
+             "hil.loop.metrics.cycle_mean); the overspeed reads the plant's true per-firing speed, unaveraged",
     "transient": "largest drop below (application) or rise above (rejection) the initial steady speed (mean over "
                  "the second before the event) after the event, in % of rated speed",
     "recovery": "time from the event until the speed enters and then stays in +/- band % of rated speed around "

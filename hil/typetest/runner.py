@@ -16,7 +16,7 @@ from plant.params import EngineParams, load_engine_params
 
 from hil.loop.record import Run
 from hil.loop.verdict import Limits
-from hil.study.metrics import cycle_mean
+from hil.loop.metrics import cycle_mean
 from hil.typetest import criteria as cr
 from hil.typetest.events import Event, ForcedOverspeed, event_scenario, forced_overspeed_scenario
 from hil.typetest.limits import ClassLimits, StepSequence, TypeTestError

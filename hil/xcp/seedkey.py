@@ -3,7 +3,7 @@
 The master's key comes from a shared library with the ASAM / CANape seed&key entry points
 (``XCP_GetAvailablePrivileges``, ``XCP_ComputeKeyFromSeed``: ``firmware/seednkey/dg_seednkey.c``),
 built from the firmware's own key source ``firmware/src/dg_xcp_key.c`` and the build's secret
-header (:mod:`hil.xcp.secret`) into ``build/xcp/libdg_seednkey.so``: the firmware and the master
+header (:mod:`hil.host.secret`) into ``build/xcp/libdg_seednkey.so``: the firmware and the master
 are built from one source and one secret, and neither is in git. :func:`library` builds it when a
 source, the secret or the compiler changed; pyxcp loads it as its ``seed_n_key_dll``
 (:func:`hil.xcp.master.open_master`); :func:`key_for` calls it through ctypes, with the signature
@@ -20,7 +20,7 @@ import subprocess
 import threading
 from pathlib import Path
 
-from hil.xcp import secret
+from hil.host import secret
 
 __all__ = ["SeedKeyError", "key_for", "library"]
 
@@ -59,7 +59,7 @@ def library() -> Path:
     Raises
     ------
     hil.host.build.BuildError
-        If the secret is malformed (:class:`hil.xcp.secret.SecretError`'s message), no compiler is
+        If the secret is malformed (:class:`hil.host.secret.SecretError`'s message), no compiler is
         there or the library does not compile.
     """
     from hil.host.build import BuildError

@@ -11,7 +11,7 @@ import struct
 
 import pytest
 
-from hil.xcp import secret
+from hil.host import secret
 from hil.xcp.seedkey import key_for
 from tests.firmware.test_xcp import BIG, E_LOCKED, E_RANGE, E_SEQ, E_TEMP, I16, I32, U32, U64, Slave, le
 

@@ -1,4 +1,4 @@
-"""The XCP device secret is a build input (hil/xcp/secret.py), in no file of the repository, and the
+"""The XCP device secret is a build input (hil/host/secret.py), in no file of the repository, and the
 master's key comes from the seed&key library built from it (hil/xcp/seedkey.py)."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ def test_the_secret_is_in_no_file_of_the_repository(firmware):
     from hil.xcp import seedkey
 
     assert not any(n.isupper() and "SECRET" in n for n in vars(seedkey)), "hil/xcp/seedkey.py holds the key's secret"
-    from hil.xcp import secret
+    from hil.host import secret
 
     words = secret.secret_words()
     raw = b"".join(w.to_bytes(4, "big") for w in words)
@@ -40,7 +40,7 @@ def test_the_secret_is_in_no_file_of_the_repository(firmware):
 
 
 def test_the_secret_is_a_build_input(tmp_path, monkeypatch):
-    from hil.xcp import secret
+    from hil.host import secret
 
     monkeypatch.setenv(secret.ENV, str(tmp_path / "none.hex"))
     with pytest.raises(secret.SecretError, match="not a file"):
@@ -54,7 +54,7 @@ def test_the_secret_is_a_build_input(tmp_path, monkeypatch):
     (tmp_path / "s.hex").write_text("0x00112233 44556677\n8899aabb ccddeeff\n")
     assert secret.secret_words() == (0x00112233, 0x44556677, 0x8899AABB, 0xCCDDEEFF)
     assert secret.secret_source() == f"{secret.ENV}={tmp_path / 's.hex'}"
-    proc = subprocess.run([os.environ.get("PYTHON", str(ROOT / ".venv/bin/python")), "-m", "hil.xcp.secret"], cwd=ROOT,
+    proc = subprocess.run([os.environ.get("PYTHON", str(ROOT / ".venv/bin/python")), "-m", "hil.host.secret"], cwd=ROOT,
                           env=dict(os.environ, **{secret.ENV: str(tmp_path / "none.hex")}), capture_output=True,
                           text=True)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
@@ -102,7 +102,7 @@ def test_the_library_has_the_asam_entry_points():
 
 
 def test_the_development_default_is_drawn_once_and_kept(tmp_path, monkeypatch):
-    from hil.xcp import secret
+    from hil.host import secret
 
     monkeypatch.delenv(secret.ENV, raising=False)
     monkeypatch.setattr(secret, "SECRET_DIR", tmp_path / "xcp")

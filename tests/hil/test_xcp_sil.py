@@ -365,7 +365,7 @@ def test_seeds_cannot_be_predicted_from_the_bus(calmap, firmware):
         else:
             ecu.warm_start(scenario("steady").initial_fuel_mg(load_engine_params()))
     assert again == seeds
-    from hil.xcp import secret
+    from hil.host import secret
     from tests.firmware.test_xcp_protect import model_seed_rk, speck
 
     true_rk = model_seed_rk(secret.secret_words())

@@ -11,7 +11,7 @@ import pytest
 
 import hil.host.ecu
 from hil.canbus import cycle_times_s, frame_id, load_database, read_log
-from hil.study.metrics import cycle_mean
+from hil.loop.metrics import cycle_mean
 from hil.loop.cyclic import CyclicSchedule, ScheduleError, TelegraphSource
 from hil.sil import BenchConfigError, EcuNode, Effects, Faults, PlantNode, SilError, open_bus, run_direct, run_sil
 from plant.params import load_engine_params

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hil.study.metrics import compute, cycle_mean
+from hil.loop.metrics import compute, cycle_mean
 from controllers.identification import identify
 from hil.loop.governor import fuel_limit
 from hil.study.runs import simulate
@@ -208,7 +208,7 @@ def test_the_report_of_a_tuned_design_compares_with_the_best_tuned_pid(pipeline,
     name = "PID-T" if iae["PID-T"] <= iae["PID-GS"] else "PID-GS"
     assert f"| first_loading | {name} | {best:.1f} | {iae['DOLMMPC']:.1f} | {iae['DOLMMPC'] / best:.2f} |" in md
     # the same runs without a tuned PID: the table as before, no new column, the SIMC PID named "PID"
-    from hil.study.metrics import Metrics
+    from hil.loop.metrics import Metrics
 
     plain = [Metrics(**{k: (float(v) if k not in ("controller", "scenario") else v) for k, v in r.items()
                         if k in Metrics.__dataclass_fields__}) for r in rows if r["controller"] in CONTROLLER_NAMES]

@@ -1,4 +1,4 @@
-"""The PID tuner (hil/study/tune.py): it improves a detuned start, is deterministic for a seed,
+"""The PID tuner (hil/tuning/tune.py): it improves a detuned start, is deterministic for a seed,
 keeps to its bounds, and ``dieselgov tune`` writes a new design file and nothing else."""
 
 from dataclasses import replace
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers.design_file import design_from_json, load_design
-from hil.study import tune
+from hil.tuning import tune
 from plant.params import load_engine_params
 from plant.scenarios import scenario
 

@@ -1,7 +1,7 @@
 """The MPC tuner (``dieselgov tune --mpc``): DOLMMPC's weights, the linear observer's gains and the
-horizon on the PID tuner's objective, tuning set, weight and seed (:mod:`hil.study.tune`), over the
+horizon on the PID tuner's objective, tuning set, weight and seed (:mod:`hil.tuning.tune`), over the
 nominal engine or the mean over plant variants; every evaluated design a point of the trade-off
-(:mod:`hil.study.pareto`)."""
+(:mod:`hil.tuning.pareto`)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from controllers.pid import PidController, ScheduledPidController
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import Scenario
 
-from hil.study.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, Evaluation, TuningError, evaluate, tuning_set
+from hil.tuning.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, Evaluation, TuningError, evaluate, tuning_set
 
 
 # ============================================================================ the MPC tuner --

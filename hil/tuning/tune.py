@@ -39,7 +39,7 @@ The MPC tuner (:func:`tune_mpc`, :func:`tune_mpc_design`, ``dieselgov tune --mpc
 DOLMMPC's γ_u and its linear observer's k_h and c (and the prediction horizon from a small grid) on
 the same objective, set, weight and seed, optionally as the mean over plant variants; the design
 keeps the paper's values unless the search lowers J. Every evaluated design is a point of the
-trade-off IAE against fuel activity (:mod:`hil.study.pareto`). See the comment above
+trade-off IAE against fuel activity (:mod:`hil.tuning.pareto`). See the comment above
 :data:`MPC_BOUNDS` for why those parameters.
 """
 
@@ -57,7 +57,7 @@ from plant.params import EngineParams, load_engine_params
 from plant.scenarios import GENSET_SPEED_RPM, Scenario, scenario
 
 from hil.loop.record import Run
-from hil.study.metrics import iae_rpm_s  # the objective's IAE is the study's
+from hil.loop.metrics import iae_rpm_s  # the objective's IAE is the study's
 from hil.study.runs import simulate
 
 # the tuning set: the transient and steady scenarios of the catalog (the start is open loop to
@@ -92,8 +92,8 @@ class TuningError(ValueError):
 
 def fuel_activity_mg(run: Run) -> float:
     """Mean |u(k) − u(k−1)| of the applied fuel over the closed-loop firings, mg per firing (the
-    study's metric, :func:`hil.study.metrics.fuel_activity_mg`; 0 without two closed-loop firings)."""
-    from hil.study.metrics import fuel_activity_mg as metric
+    study's metric, :func:`hil.loop.metrics.fuel_activity_mg`; 0 without two closed-loop firings)."""
+    from hil.loop.metrics import fuel_activity_mg as metric
 
     v = metric(run.u_mg, run.closed_loop)
     return 0.0 if math.isnan(v) else v
@@ -129,7 +129,7 @@ def evaluate(make, scenarios: dict[str, Scenario], *, design: Design, params: En
 def rejection_rise_pct(run: Run, params: EngineParams) -> float:
     """The speed rise after the first electrical load rejection of ``run``'s scenario in % of rated
     speed, as the type test reads it (cycle-mean speed above the speed before); 0 without one."""
-    from hil.study.metrics import cycle_mean
+    from hil.loop.metrics import cycle_mean
     from hil.typetest.criteria import transient_pct
 
     drops = [t for t, kw in run.scenario.load.electrical_steps_kw if kw < 0]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.files import write_text
-from hil.study.tune_mpc import Point
+from hil.tuning.tune_mpc import Point
 
 PARETO_FILES = ("pareto.png", "pareto.csv")
 

@@ -12,7 +12,7 @@ library (:mod:`hil.xcp.seedkey`) are compiled with the same 128-bit secret, writ
   later build of that checkout. ``make clean`` draws a new one; keys of one checkout do not open
   the firmware of another.
 
-Run as ``python -m hil.xcp.secret``: writes the header (only when its content changes, so that
+Run as ``python -m hil.host.secret``: writes the header (only when its content changes, so that
 ``make`` sees a change of secret as a change of input) and prints its path and the secret's source,
 never the secret.
 """
@@ -96,7 +96,7 @@ def header() -> Path:
     """Write ``build/xcp/dg_xcp_secret.h`` when its content changes; returns its path. Raises
     :class:`SecretError` for a malformed secret."""
     words = secret_words()
-    text = ("/* The XCP device secret (hil/xcp/secret.py wrote it; build/ is never committed). Included by\n"
+    text = ("/* The XCP device secret (hil/host/secret.py wrote it; build/ is never committed). Included by\n"
             " * firmware/src/dg_xcp_key.c only: the firmware and the seed&key library are built with it. */\n"
             "#ifndef DG_XCP_SECRET_H\n#define DG_XCP_SECRET_H\n"
             + "".join(f"#define XCP_SECRET_W{i} 0x{w:08X}UL\n" for i, w in enumerate(words))
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         path = header()
     except SecretError as exc:
-        print(f"python -m hil.xcp.secret: error: {exc}", file=sys.stderr)
+        print(f"python -m hil.host.secret: error: {exc}", file=sys.stderr)
         return 2
     print(f"{path.relative_to(ROOT)} (from {secret_source()})")
     return 0

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from hil.files import write_text
-from hil.study.metrics import compute
+from hil.loop.metrics import compute
 from hil.study.report import fig_control, metrics_table
 
 NOTE = ("\nDeadline misses: due injections (from the first due one, hil/loop/verdict.py) without a command in "

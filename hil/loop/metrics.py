@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from hil.study.runs import Run
+    from hil.loop.record import Run
 
 BAND = 0.01  # settling band: +/-1 % of the reference
 FIRINGS_PER_CYCLE = 6

@@ -1,4 +1,4 @@
-"""The MPC tuner (hil/study/tune_mpc.py) and its trade-off (hil/study/pareto.py): it improves a detuned
+"""The MPC tuner (hil/tuning/tune_mpc.py) and its trade-off (hil/tuning/pareto.py): it improves a detuned
 DOLMMPC, is deterministic, keeps to its bounds, averages over plant variants, and `dieselgov tune
 --mpc` writes the tuned design and the Pareto plot and nothing else."""
 
@@ -10,7 +10,8 @@ import pytest
 
 from controllers.design import gain_matrix, gain_table, prediction_matrices
 from controllers.design_file import design_from_json, load_design
-from hil.study import pareto, tune, tune_mpc
+
+from hil.tuning import pareto, tune, tune_mpc
 from plant.params import load_engine_params
 from plant.scenarios import scenario
 

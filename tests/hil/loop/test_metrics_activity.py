@@ -1,10 +1,10 @@
-"""The fuel activity and largest transient metrics (hil/study/metrics.py) on records with known answers."""
+"""The fuel activity and largest transient metrics (hil/loop/metrics.py) on records with known answers."""
 
 import math
 
 import numpy as np
 
-from hil.study.metrics import fuel_activity_mg, max_transient_pct
+from hil.loop.metrics import fuel_activity_mg, max_transient_pct
 
 
 def test_fuel_activity_is_the_mean_step_over_consecutive_closed_loop_firings():
@@ -26,7 +26,7 @@ def test_the_largest_transient_counts_from_the_first_firing_in_the_band():
 def test_a_run_that_ends_before_the_sea_starts_has_metrics():
     """periodic_load shorter than its start (2 s): no deviation from the sea, not a crash."""
     from hil.sil.run import run_direct
-    from hil.study.metrics import compute
+    from hil.loop.metrics import compute
     from plant.scenarios import scenario
 
     m = compute(run_direct("DOLMMPC", scenario("periodic_load", duration_s=1.5), 0))

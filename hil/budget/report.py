@@ -8,12 +8,15 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from controllers.registry import CONTROLLER_NAMES
+
 from hil.budget.elf import FLASH_BYTES, RAM_BYTES, memory_use, section_sizes
 from hil.budget.emulator import Emulator
 from hil.budget.replay import measure, summary, task_cycles
 
-# the comparison table's rows: the paper's four controllers (those not on the ECU get host times only)
-COMPARED = ("DONMPC", "DOLMPC", "DOLMMPC", "PID")
+# the comparison table's rows: the registry's study set, the PID (the labelled reference) last (those not
+# on the ECU get host times only)
+COMPARED = tuple(sorted(CONTROLLER_NAMES, key=lambda n: n == "PID"))
 
 
 @dataclass

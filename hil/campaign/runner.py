@@ -28,6 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from hil.loop.transport import LoopRequest
+from hil.loop.verdict import Limits
+from hil.sil import switch
+from hil.sil.effects import Effects, Faults
+
 from hil.campaign.spec import METRICS, CampaignError, CampaignSpec, run_id, run_seed, variant_values
 
 CONTEXT = Path(__file__).resolve().parents[2] / "build" / "generated" / "dg_context.json"
@@ -173,42 +178,22 @@ def _firmware_cal(spec: CampaignSpec, values: dict[str, dict[str, Any]]) -> dict
 
 def close_loop(spec: CampaignSpec, governor: str, sc, seed: int, params, values: dict[str, dict[str, Any]], *,
                limits=None, expect=None):
-    """One closed loop of ``governor`` on scenario ``sc`` over the campaign's transport, with the
-    variant's design, calibration, faults and effects; returns the judged :class:`Run`."""
-    from hil.loop.verdict import Limits
-
+    """One closed loop of ``governor`` on scenario ``sc`` over the campaign's transport
+    (:func:`hil.sil.switch.close_loop`), with the variant's design, calibration, faults and effects;
+    returns the judged :class:`Run`."""
     if limits is None:
         of = values.get("design", {}).get("limits.overspeed_factor")
         limits = Limits() if of is None else Limits(overspeed_factor=float(of))
     if spec.transport == "float":
-        from hil.study.runs import simulate
-
-        return simulate(governor, sc, seed, design=_float_design(spec, values.get("design", {})), params=params,
-                        limits=limits, expect=expect)
-    cal = _firmware_cal(spec, values)
-    if spec.transport == "direct":
-        from hil.loop.direct import DirectFirmware
-        from hil.loop.firing import run_loop
-        from hil.sil.effects import Effects, Faults, expectation
-
-        gov = DirectFirmware(governor)
-        write_calibration(gov.ecu.lib, cal)
-        return run_loop(gov, governor, sc, seed, params=params, expect=expectation(expect, Faults(), Effects()),
-                        limits=limits).run
-    from hil.host.build import load
-    from hil.sil.effects import Effects, Faults
-    from hil.sil.run import run_sil
-
-    faults = Faults(**values.get("faults", {}))
-    effects = Effects(**values.get("effects", {}))
-    lib = load("release").lib
-
-    def attach(interface, channel):  # the ECU node is made (its page reset): calibrate it
-        write_calibration(lib, cal)
-        return []
-
-    return run_sil(governor, sc, seed, params=params, faults=faults, effects=effects, limits=limits, expect=expect,
-                   attach=attach).run
+        req = LoopRequest("float", governor, sc, seed, params=params, limits=limits, expect=expect,
+                          design=_float_design(spec, values.get("design", {})))
+    else:
+        cal = _firmware_cal(spec, values)
+        bench = {"faults": Faults(**values.get("faults", {})), "effects": Effects(**values.get("effects", {}))
+                 } if spec.transport == "sil" else {}
+        req = LoopRequest(spec.transport, governor, sc, seed, params=params, limits=limits, expect=expect,
+                          calibrate=lambda lib: write_calibration(lib, cal), **bench)
+    return switch.close_loop(req).run
 
 
 def variant(spec: CampaignSpec, index: int):

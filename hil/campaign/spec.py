@@ -31,10 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hil.loop.transport import TRANSPORTS, TransportError, check_governor
+
 from hil.campaign.draws import (DISTRIBUTIONS, CampaignError, Dist, _fail, _is_number, parse_dist,  # noqa: F401
                                 parse_run_id, run_id, run_seed, variant_values)
 
-TRANSPORTS = ("direct", "sil", "float")
 CAMPAIGN_KEYS = {"name", "runs", "seed", "governors", "transport", "batch_size", "keep_traces", "fail_runs",
                  "design_file"}
 TOP_KEYS = {"campaign", "scenario", "engine", "design", "calibration", "faults", "effects", "typetest", "criteria"}
@@ -272,7 +273,7 @@ def _typetest(source: str, raw: Any) -> TypeTestSpec | None:
 
 def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
     """A validated :class:`CampaignSpec` from a parsed campaign file."""
-    from controllers.registry import ALL_NAMES, FIRMWARE_NAMES, spec as ctrl_spec
+    from controllers.registry import ALL_NAMES
     from plant.scenarios import ScenarioError, scenario
 
     if not isinstance(raw, dict):
@@ -294,10 +295,10 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
     for g in govs:
         if g not in ALL_NAMES:
             raise _fail(source, f"campaign.governors: unknown controller {g!r}; known: {', '.join(ALL_NAMES)}")
-        if transport == "direct" and g not in FIRMWARE_NAMES:
-            raise _fail(source, f"campaign.governors: the firmware has no {g}; it has {', '.join(FIRMWARE_NAMES)}")
-        if transport == "sil" and not (ctrl_spec(g).on_ecu or g == "PID-GS"):
-            raise _fail(source, f"campaign.governors: {g} cannot be selected over the bus")
+        try:
+            check_governor(transport, g)
+        except TransportError as exc:
+            raise _fail(source, f"campaign.governors: {exc}") from None
     batch = c.get("batch_size")
     if batch is not None and (not isinstance(batch, int) or isinstance(batch, bool) or not 1 <= batch <= 10_000):
         raise _fail(source, f"campaign.batch_size = {batch!r}: runs per task, an integer in [1, 10000]")

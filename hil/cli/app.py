@@ -10,13 +10,14 @@ import sys
 import threading
 
 from controllers.config import DesignError
-from controllers.registry import ALL_NAMES, ECU_GOVERNORS
+from controllers.registry import ALL_NAMES
 from controllers.identify import IdentificationError
 from hil.cli.calibration import cmd_a2l
 from hil.cli.campaign import cmd_campaign, cmd_replay
 from hil.cli.parser import build_parser
 from hil.cli.tuning import cmd_tune
 from hil.cli.xcp import cmd_xcp
+from hil.loop.transport import governors
 from plant.params import ParameterError, load_engine_params
 from plant.scenarios import ALL_SCENARIO_NAMES, SCENARIO_NAMES, ScenarioError
 
@@ -178,9 +179,10 @@ def _cmd_sil(args) -> int:
 
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
     scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
-    bad = [x for x in controllers if x not in ECU_GOVERNORS] + [x for x in scenarios if x not in ALL_SCENARIO_NAMES]
+    sil_governors = governors("sil")  # the laws the ECU runs over the bus (hil/loop/transport.py)
+    bad = [x for x in controllers if x not in sil_governors] + [x for x in scenarios if x not in ALL_SCENARIO_NAMES]
     if bad or not controllers or not scenarios:
-        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: {', '.join(ECU_GOVERNORS)}; "
+        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: {', '.join(sil_governors)}; "
                             f"scenarios: {', '.join(ALL_SCENARIO_NAMES)}")
     for name, v in (("--loss", args.loss), ("--corrupt", args.corrupt)):
         if not 0.0 <= v < 1.0:
@@ -365,13 +367,12 @@ def _cmd_typetest(args) -> int:
     classes = load_classes(args.classes)
     if args.klass not in classes:
         raise TypeTestError(f"--class {args.klass}: unknown; the classes are {', '.join(classes)}")
-    from controllers.registry import FIRMWARE_NAMES
+    from hil.loop.transport import TransportError, check_governor
 
-    allowed = {"float": ALL_NAMES, "direct": FIRMWARE_NAMES, "sil": ECU_GOVERNORS}[args.transport]
-    if args.governor not in allowed:
-        why = "not in the firmware" if args.transport == "direct" else "not a law the ECU runs over the bus"
-        raise TypeTestError(f"--governor {args.governor} is {why}; over {args.transport}: {', '.join(allowed)}"
-                            + (" (PID-GS is in the firmware: --transport direct)" if args.governor == "PID-GS" else ""))
+    try:  # the one table of which law runs over which transport (hil/loop/transport.py)
+        check_governor(args.transport, args.governor)
+    except TransportError as exc:
+        raise TypeTestError(f"--governor {args.governor}: {exc}") from None
     design = None
     if args.transport == "float":
         from hil.cli.inputs import read_design
@@ -412,7 +413,7 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
                           ("codegen.a2l", ("A2lError",)),
                           ("hil.sil", ("SilError",)), ("hil.budget", ("BudgetError",)),
                           ("hil.host.build", ("BuildError",)), ("hil.canbus", ("DbcError", "FrameError")),
-                          ("hil.typetest.limits", ("TypeTestError",)), ("hil.campaign.spec", ("CampaignError",))):
+                          ("hil.typetest.limits", ("TypeTestError",)), ("hil.loop.transport", ("TransportError",)), ("hil.campaign.spec", ("CampaignError",))):
         try:
             mod = __import__(module, fromlist=list(names))
         except Exception:  # a module that cannot be imported raised none of its errors

@@ -8,6 +8,7 @@ from pathlib import Path
 from controllers.design_file import GAINS_PATH
 from hil.tuning.tune import DEFAULT_SCENARIOS as DEFAULT_TUNING
 from controllers.registry import ALL_NAMES, CONTROLLER_NAMES, ECU_GOVERNORS
+from hil.loop.transport import TRANSPORTS
 from plant.scenarios import ALL_SCENARIO_NAMES, SCENARIO_NAMES
 
 __all__ = ["EPILOG", "build_parser"]
@@ -309,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     tt.add_argument("--governor", choices=ALL_NAMES, default="DOLMMPC",
                     help="governor (float: any controller, PID-T and PID-GS where the design has their gains; direct: "
                          "the firmware's laws, PID-GS included; sil: the ECU's, DOLMMPC or PID)")
-    tt.add_argument("--transport", choices=("float", "direct", "sil"), default="float",
+    tt.add_argument("--transport", choices=TRANSPORTS, default="float",
                     help="float controller, firmware called directly, or firmware over the SIL bus (default float)")
     tt.add_argument("--class", dest="klass", default="G2", help="the class whose verdict sets the exit code (default G2)")
     tt.add_argument("--steps", default=None, metavar="FILE|PCT,PCT,..",

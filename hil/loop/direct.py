@@ -15,7 +15,8 @@ from plant.scenarios import Scenario
 from hil.canbus import load_database, signal_range
 from hil.host.ecu import Ecu, Injection
 from hil.loop.cyclic import CyclicSchedule, TelegraphSource
-from hil.loop.firing import Command, Status, Timing, segments_in_order
+from hil.loop.firing import Timing, segments_in_order
+from hil.loop.protocol import Command, SensorViewGovernor, Status
 from hil.loop.verdict import ecu_report
 
 TIMER_WRAP = 2**32
@@ -50,10 +51,9 @@ class BoostSignal:
         return (raw * self.scale + self.offset) * 1e3
 
 
-class DirectFirmware:
+class DirectFirmware(SensorViewGovernor):
     """The firmware (``dg_ecu_*``) fed the sensor view directly."""
 
-    at_control_point = False
     label = "direct"
 
     def __init__(self, controller: str, *, variant: str = "release"):
@@ -73,11 +73,11 @@ class DirectFirmware:
         self.schedule = CyclicSchedule({"SpeedReference": TelegraphSource(scenario.telegraph, self.controller)},
                                        start_s=t0_s)
 
-    def takeover(self, scenario: Scenario, params: EngineParams) -> None:
+    def _takeover(self, scenario: Scenario, params: EngineParams) -> None:
         """Take over the engine running on the scenario's initial fuel: closed loop from the next step."""
         self.ecu.warm_start(scenario.initial_fuel_mg(params))
 
-    def feed(self, seg, *, sensors: bool, control: bool) -> None:
+    def _feed(self, seg, *, sensors: bool, control: bool) -> None:
         ecu = self.ecu
         cyclic = self.schedule.due(seg.time_s)
         teeth = seg.tooth_time_s.tolist()
@@ -126,25 +126,15 @@ class DirectFirmware:
             else:
                 self._pending = ecu.tooth(t_us) or self._pending
 
-    def command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None:
+    def _command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None:
         inj, self._pending = self._pending, None
         if inj is None or inj.cylinder != cylinder:
             return None
         return Command(inj.cylinder, inj.soi_deg, pulse_us=inj.pulse_us, tdc_deg=tdc_deg)
 
-    def status(self) -> Status:
+    def _status(self) -> Status:
         last = self._last
         return Status(int(last.mode) == self._closed_mode, last.z2 / self._z2_one)
 
-    def first_fuel_mg(self, scenario, params) -> float:  # pragma: no cover - decides on edges
-        raise NotImplementedError
-
-    def control(self, rec, scenario):  # pragma: no cover - decides on edges
-        raise NotImplementedError
-
     def ecu_report(self) -> str | None:
         return ecu_report(self.ecu.mode, self.ecu.status)
-
-    def close(self) -> None:
-        pass
-

@@ -10,13 +10,13 @@ counts only if it is applied before its cylinder's start of injection), the reco
 (:class:`hil.loop.record.Recorder`) and the verdict (:func:`hil.loop.verdict.judge`); a governor
 only answers.
 
-Two kinds of governor:
+Two kinds of governor (:mod:`hil.loop.protocol`):
 
-- one that decides at the control point (``at_control_point = True``): the loop asks it for the
-  next firing's fuel (:meth:`Governor.control`), injects it and steps one firing;
-- one that lives on the sensor view, the firmware (``at_control_point = False``): the loop feeds
-  it every step's crank and cam edges and sensors (:meth:`Governor.feed`), moves one tooth past
-  the control point and asks for the command of the next cylinder (:meth:`Governor.command`);
+- one that decides at the control point (a :class:`~hil.loop.protocol.ControlPointGovernor`): the
+  loop asks it for the next firing's fuel (``control``), injects it and steps one firing;
+- one that lives on the sensor view, the firmware (a :class:`~hil.loop.protocol.SensorViewGovernor`):
+  the loop feeds it every step's crank and cam edges and sensors (``feed``), moves one tooth past
+  the control point and asks for the command of the next cylinder (``command``);
   while none has come and a whole tooth is left before that cylinder's start of injection it
   goes on tooth by tooth (the ECU steps at the first tooth it gets when its control tooth was
   lost); then to the next control point.
@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -43,77 +43,12 @@ from plant.params import EngineParams
 from plant.scenarios import Scenario
 
 from controllers.design import step_speed_rpm, step_time_s
+from hil.loop.protocol import (Command, ControlPointGovernor, Decision, Governor,  # noqa: F401  (the loop's names)
+                               SensorViewGovernor, Status)
 from hil.loop.record import FIELD_NAMES, Recorder, Run
 from hil.loop.verdict import DecoderTimeline, Expect, Limits, Timeline, judge
 
 PREROLL_CYCLES = 2  # 720-deg cycles of pre-roll: a gap and a cam edge in each, whatever the phase
-
-
-@dataclass(frozen=True)
-class Command:
-    """An injection command for one firing: start of injection (deg after its TDC), and a pulse
-    width (the firmware) or a fuel mass (a float governor); ``tdc_deg`` the firing it is for (None:
-    the cylinder's next open window)."""
-
-    cylinder: int
-    soi_deg: float
-    pulse_us: float | None = None
-    fuel_mg: float | None = None
-    tdc_deg: float | None = None
-
-
-@dataclass(frozen=True)
-class Decision:
-    """What a governor deciding at the control point did: the fuel it gives the next firing and
-    what goes into the record."""
-
-    fuel_mg: float  # applied (after the start mode and the limiter)
-    u_cmd_mg: float
-    u_lmt_mg: float
-    closed_loop: bool
-    speed_rpm: float  # the speed it was given
-    h_s: float  # the step time it was given
-    boost_pa: float  # the boost it was given
-    z2: float = math.nan
-    z1: float = math.nan
-    compute_s: float = 0.0
-
-
-@dataclass(frozen=True)
-class Status:
-    """What the firmware reported of its last step (from its status frames or its state)."""
-
-    closed_loop: bool
-    z2: float = math.nan
-
-
-class Governor(Protocol):
-    """What the loop needs of a governor (see the module docstring)."""
-
-    at_control_point: bool
-    timing: "Timing | None"  # its own control phase and interval (the firmware's), or None: design.toml's
-    label: str  # the run's name is "<controller>-<label>" ("" for the float study: the controller's name)
-    error: str | None  # what killed it (the run ends; verdict lost, "node died")
-
-    def begin(self, eng: CylinderEngine, scenario: Scenario, params: EngineParams, t0_s: float) -> None:
-        """Before the first step; ``t0_s`` the first instant it sees (the pre-roll's start, or 0)."""
-
-    def takeover(self, scenario: Scenario, params: EngineParams) -> None:
-        """The end of the pre-roll: the governor takes over the running engine (warm start)."""
-
-    def feed(self, seg, *, sensors: bool, control: bool) -> None: ...
-
-    def command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None: ...
-
-    def status(self) -> Status: ...
-
-    def control(self, rec, scenario: Scenario) -> Decision: ...
-
-    def first_fuel_mg(self, scenario: Scenario, params: EngineParams) -> float: ...
-
-    def ecu_report(self) -> str | None: ...
-
-    def close(self) -> None: ...
 
 
 @dataclass
@@ -226,14 +161,17 @@ def run_loop(gov: Governor, controller: str, scenario: Scenario, seed: int, *, p
     if profile is not None:
         for name in ("advance", "step_firing", "inject"):
             time_calls(eng, name, profile, "plant model")
-        time_calls(gov, "feed", profile, "governor: sensor view in")
+        if isinstance(gov, SensorViewGovernor):
+            time_calls(gov, "feed", profile, "governor: sensor view in")
         for name in ("command", "status", "control"):
-            time_calls(gov, name, profile, "governor: answers out")
+            if hasattr(gov, name):
+                time_calls(gov, name, profile, "governor: answers out")
     t_wall = time.perf_counter()
     try:
-        do_preroll = preroll and not gov.at_control_point and not scenario.start_from_rest
+        at_control_point = isinstance(gov, ControlPointGovernor)
+        do_preroll = preroll and not at_control_point and not scenario.start_from_rest
         gov.begin(eng, scenario, params, preroll_start_s(eng) if do_preroll else 0.0)
-        if gov.at_control_point:
+        if at_control_point:
             stalled_at, first_due = _loop_at_control_point(gov, eng, scenario, params, rec_out, on_row)
             first_tooth, startup = None, 0  # every firing is due, from the first
         else:

@@ -22,7 +22,7 @@ from controllers.design import step_speed_rpm
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from hil.loop.firing import Decision
+from hil.loop.protocol import ControlPointGovernor, Decision
 
 
 def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
@@ -31,16 +31,11 @@ def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
     return min(dp.u_max_mg, smoke)
 
 
-class FloatGovernor:
+class FloatGovernor(ControlPointGovernor):
     """``ctrl`` (a float controller) deciding at every control point.
 
     ``ecu_inputs``: quantise the measurements as the ECU sees them (h in whole microseconds,
     boost in whole pascals), so that a float controller and the firmware get identical inputs."""
-
-    at_control_point = True
-    timing = None  # steps whole firings at the control point
-    label = ""
-    error = None
 
     def __init__(self, ctrl: Controller, dp: DesignParams, *, ecu_inputs: bool = False):
         self.ctrl, self.dp, self.ecu_inputs = ctrl, dp, ecu_inputs
@@ -60,11 +55,11 @@ class FloatGovernor:
         self.cut_rpm = self.dp.overspeed_factor * params.rated.speed_rpm
         self.resume_rpm = self.dp.overspeed_resume_factor * params.rated.speed_rpm
 
-    def first_fuel_mg(self, scenario: Scenario, params: EngineParams) -> float:
+    def _first_fuel_mg(self, scenario: Scenario, params: EngineParams) -> float:
         self.u_applied = self.dp.cranking_fuel_mg if scenario.start_from_rest else scenario.initial_fuel_mg(params)
         return self.u_applied
 
-    def control(self, rec, scenario: Scenario) -> Decision:
+    def _control(self, rec, scenario: Scenario) -> Decision:
         dp = self.dp
         x, h, t, boost = rec.measured_speed_rpm, rec.measured_h_s, rec.time_s, rec.p_im_pa
         if self.ecu_inputs and not rec.stalled:
@@ -99,22 +94,3 @@ class FloatGovernor:
         tel = self.ctrl.telemetry() if self.started else {}
         return Decision(self.u_applied, u_cmd, u_lmt, self.closed, x, h, boost, tel.get("z2_rpm_s", math.nan),
                         tel.get("z1_rpm", math.nan), ct)
-
-    def takeover(self, scenario, params) -> None:  # pragma: no cover - no pre-roll at the control point
-        raise NotImplementedError
-
-    # the sensor-view side of the protocol: not used by a governor deciding at the control point
-    def feed(self, seg, *, sensors: bool, control: bool) -> None:  # pragma: no cover
-        raise NotImplementedError
-
-    def command(self, cylinder, tdc_deg, t_soi_s):  # pragma: no cover
-        raise NotImplementedError
-
-    def status(self):  # pragma: no cover
-        raise NotImplementedError
-
-    def ecu_report(self) -> str | None:
-        return None
-
-    def close(self) -> None:
-        pass

@@ -33,7 +33,8 @@ from plant.scenarios import Scenario
 
 from hil.canbus import BusLoad, FrameLog, choice_value, frame_id
 from hil.loop.cyclic import CyclicSchedule, TelegraphSource
-from hil.loop.firing import Command, Status, Timing
+from hil.loop.firing import Timing, time_calls
+from hil.loop.protocol import Command, SensorViewGovernor, Status
 from hil.loop.verdict import ecu_report
 from hil.sil.effects import Effects, Faults
 from hil.sil.nodes import EcuNode, PlantNode
@@ -45,7 +46,7 @@ def mode_number(value) -> int:
     return choice_value("EcuMode", "Mode", str(value))
 
 
-class BusGovernor:
+class BusGovernor(SensorViewGovernor):
     """The firmware behind a bus: see the module docstring.
 
     Parameters
@@ -57,7 +58,6 @@ class BusGovernor:
     frame_log : where every frame on the bus goes (None: no log)
     """
 
-    at_control_point = False
 
     def __init__(self, controller: str, plant_bus: can.BusABC, *, ecu: EcuNode | None, synchronous: bool = False,
                  effects: Effects = Effects(), faults: Faults = Faults(), seed: int = 0, wait_s: float = 0.5,
@@ -96,8 +96,6 @@ class BusGovernor:
         self.schedule = CyclicSchedule({"SpeedReference": TelegraphSource(scenario.telegraph, self.controller)},
                                        start_s=t0_s)
         if self.profile is not None:
-            from hil.loop.firing import time_calls
-
             time_calls(self.plant, "frames_of", self.profile, "plant node: frames encoded")
         self._preroll = t0_s < 0.0
         if not scenario.start_from_rest and not self._preroll:  # a warm start without pre-roll: take over now
@@ -105,13 +103,13 @@ class BusGovernor:
         if self._preroll:
             self.plant.log = None  # the pre-roll's frames are not logged (a log starts at 0 s)
 
-    def takeover(self, scenario: Scenario, params: EngineParams) -> None:
+    def _takeover(self, scenario: Scenario, params: EngineParams) -> None:
         """The ECU in this process takes over the engine running on the scenario's initial fuel (a
         bench convenience, as a real ECU would have been running; an ECU elsewhere starts cold)."""
         if self.ecu is not None:
             self.ecu.warm_start(scenario.initial_fuel_mg(params))
 
-    def feed(self, seg, *, sensors: bool, control: bool) -> None:
+    def _feed(self, seg, *, sensors: bool, control: bool) -> None:
         msgs = self.plant.frames_of(seg, sensors=sensors, cyclic=self.schedule.due(seg.time_s))
         if self._preroll:  # before t = 0 the frames go as they are (no faults), unlogged and uncounted
             early = [m for m in msgs if m.timestamp < 0.0]
@@ -137,7 +135,7 @@ class BusGovernor:
         if not self.synchronous and expected > ecu.processed:
             ecu.wait_processed(expected, self.wait_s)
 
-    def command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None:
+    def _command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None:
         """The ECU's frames so far: its status, and the first command for this firing in time."""
         found = None
         for m, d in self._answers():
@@ -156,19 +154,13 @@ class BusGovernor:
                     found = Command(cylinder, float(s["SOI"]), pulse_us=float(s["PulseWidth"]), tdc_deg=tdc_deg)
         return found
 
-    def status(self) -> Status:
+    def _status(self) -> Status:
         return Status(self._mode == self._closed, self._z2)
 
     def ecu_report(self) -> str | None:
         if self.ecu is not None:
             return ecu_report(int(self.ecu.ecu.e.last.mode), self.ecu.ecu.status)
         return ecu_report(*self.last_mode) if self.last_mode else "no EcuMode frame"
-
-    def first_fuel_mg(self, scenario, params) -> float:  # pragma: no cover - decides on edges
-        raise NotImplementedError
-
-    def control(self, rec, scenario):  # pragma: no cover - decides on edges
-        raise NotImplementedError
 
     def close(self) -> None:
         try:

@@ -43,6 +43,9 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from hil.loop.transport import TRANSPORTS, LoopRequest
+from hil.sil.switch import close_loop
+
 # (name, what runs it): the firmware called directly on the campaign's scenarios, a float
 # controller at the control point, the bus, a start from rest, the generator set
 CASES: tuple[tuple[str, str, str, dict], ...] = (
@@ -136,22 +139,15 @@ def case_record(kind: str, controller: str, name: str, changes: dict, seed: int 
     sc = scenario(name, **changes)
     if short:
         sc = sc.with_(duration_s=min(sc.duration_s, SHORT_S))
-    if kind == "direct":
-        from hil.sil.run import run_direct
-
-        run = run_direct(controller, sc, seed)
-    elif kind == "sil":
-        from hil.sil.run import run_sil
-
-        run = run_sil(controller, sc, seed).run
-    elif kind == "float":
+    if kind not in TRANSPORTS:
+        raise ValueError(f"unknown kind {kind!r}: one of {', '.join(TRANSPORTS)}")
+    des = None
+    if kind == "float":
         from controllers.design_file import load_design
         from hil.host.build import DESIGN
-        from hil.study.runs import simulate
 
-        run = simulate(controller, sc, seed, design=load_design(Path(design) if design is not None else DESIGN))
-    else:
-        raise ValueError(f"unknown kind {kind!r}: one of direct, sil, float")
+        des = load_design(Path(design) if design is not None else DESIGN)
+    run = close_loop(LoopRequest(kind, controller, sc, seed, design=des)).run
     return Record(dict(run.columns), _run_extra(run), FIRMWARE_COLUMNS if kind in FIRMWARE_KINDS else (),
                   SKIP.get(kind, ()))
 

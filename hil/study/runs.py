@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from controllers import registry
 from controllers.base import Controller
+from controllers.config import DesignError
 from controllers.design import Design
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import Scenario
@@ -22,15 +23,33 @@ from controllers.identification import identify  # noqa: E402,F401
 from controllers.registry import CONTROLLER_NAMES  # noqa: E402,F401
 
 
-# the tuned PIDs (``dieselgov tune``) and the design field each needs: the study runs those the design
-# has beside its default set, against which the SIMC PID ("PID") stays as the labelled reference
-TUNED_PIDS = {"PID-T": "pid_tuned", "PID-GS": "pid_schedule"}
+# the tuned laws (``dieselgov tune``): the registry's entries outside the study's default set, run when
+# the design has what each needs; against them the SIMC PID ("PID") stays as the labelled reference
+TUNED_PIDS = tuple(c.name for c in registry.CONTROLLERS if not c.study)
 SIMC_LABEL = "PID (SIMC reference)"
 
 
 def tuned_pids(design: Design) -> tuple[str, ...]:
-    """The tuned PIDs ``design`` has (none for a design file made by ``dieselgov identify``)."""
-    return tuple(n for n, f in TUNED_PIDS.items() if getattr(design, f, None) is not None)
+    """The tuned laws ``design`` has (none for a design file made by ``dieselgov identify``).
+
+    Parameters
+    ----------
+    design : Design
+        The design file's contents.
+
+    Returns
+    -------
+    tuple of str
+        The registry's non-study laws whose factory accepts ``design``, in the registry's order.
+    """
+    out = []
+    for name in TUNED_PIDS:
+        try:
+            registry.make_controller(name, design)
+        except DesignError:  # the design lacks its gains (controllers.registry._require)
+            continue
+        out.append(name)
+    return tuple(out)
 
 
 def study_controllers(design: Design) -> tuple[str, ...]:

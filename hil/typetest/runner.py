@@ -6,22 +6,30 @@ bisection; and the overspeed cut forced (:func:`run_forced_overspeed`)."""
 from __future__ import annotations
 
 import math
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from controllers.config import load_design_params
 from controllers.design import Design
 from plant.params import EngineParams, load_engine_params
 
-from hil.loop.record import Run
-from hil.loop.verdict import Limits
+from hil.canbus import choice_value
+from hil.canbus.logs import read_log
+from hil.host.ecu import FAULT_NAMES
 from hil.loop.metrics import cycle_mean
+from hil.loop.record import Run
+from hil.loop.transport import LoopRequest, TransportError
+from hil.loop.verdict import Limits, parse_expect
+from hil.sil.switch import close_loop
+from hil.sil.transport import mode_number
 from hil.typetest import criteria as cr
 from hil.typetest.events import Event, ForcedOverspeed, event_scenario, forced_overspeed_scenario
-from hil.typetest.limits import ClassLimits, StepSequence, TypeTestError
+from hil.typetest.limits import ClassLimits, StepSequence, TypeTestError, bmep_bar
 
-TRANSPORTS = ("float", "direct", "sil")
 STEADY_WINDOW_S = 3.0  # the final steady speed and the steady band: the last 3 s of each run
 INITIAL_WINDOW_S = 1.0  # the initial speed: the second before the event
 
@@ -75,34 +83,53 @@ class EventResult:
         return cr.peak_ratio(self.t_s, self.true_rpm, self.event.t_event_s, self.rated_rpm)
 
 
+def _request(transport: str, governor: str, sc, seed: int, **kw) -> LoopRequest:
+    """The closed loop of one type-test run; a transport that cannot run it is a :class:`TypeTestError`."""
+    try:
+        return LoopRequest(transport, governor, sc, seed, **kw)
+    except TransportError as exc:
+        raise TypeTestError(str(exc)) from None
+
+
 def run_event(governor: str, event: Event, seed: int, *, transport: str = "float", design: Design | None = None,
               params: EngineParams | None = None) -> EventResult:
-    """Run ``event`` with ``governor`` through the one closed loop: the float controller
-    (``transport="float"``, :func:`hil.study.runs.simulate`, needs ``design``), the firmware called
-    directly (``"direct"``, :func:`hil.sil.run_direct`) or over the SIL bus (``"sil"``,
-    :func:`hil.sil.run_sil`, the lockstep bus)."""
+    """Run ``event`` with ``governor`` through the one closed loop over ``transport``.
+
+    Parameters
+    ----------
+    governor : str
+        A law of ``controllers/registry.py`` that ``transport`` runs (:mod:`hil.loop.transport`).
+    event : Event
+        The load step or rejection.
+    seed : int
+        The plant's noise seed.
+    transport : str
+        ``"float"`` (the float controller, needs ``design``), ``"direct"`` (the firmware called
+        directly) or ``"sil"`` (the firmware over the lockstep SIL bus).
+    design : Design, optional
+        The float law's design.
+    params : EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+
+    Returns
+    -------
+    EventResult
+        The judged run and its trace as the criteria read it.
+
+    Raises
+    ------
+    TypeTestError
+        If the transport cannot run the law, the float transport has no design, or the run ended
+        before the event.
+    """
     params = params if params is not None else load_engine_params()
     sc = event_scenario(event, params)
     # the verdict's band is the study's (10 % of the reference); a type-test step may leave it on purpose
     # (the bisection looks for where a class fails), so the run is judged with a wide band here and the
     # criteria decide
     limits = Limits(band_pct=50.0)
-    if transport == "float":
-        if design is None:
-            raise TypeTestError("the float transport needs a design file (dieselgov identify)")
-        from hil.study.runs import simulate
-
-        run = simulate(governor, sc, seed, design=design, params=params, limits=limits, expect="degraded")
-    elif transport == "direct":
-        from hil.sil import run_direct
-
-        run = run_direct(governor, sc, seed, params=params, limits=limits, expect="degraded")
-    elif transport == "sil":
-        from hil.sil import run_sil
-
-        run = run_sil(governor, sc, seed, params=params, limits=limits, expect="degraded").run
-    else:
-        raise TypeTestError(f"transport {transport!r}; allowed: {', '.join(TRANSPORTS)}")
+    run = close_loop(_request(transport, governor, sc, seed, design=design, params=params, limits=limits,
+                              expect="degraded")).run
     t = np.asarray(run.t_s, float)
     if t.size == 0 or t[-1] <= event.t_event_s:
         raise TypeTestError(f"{governor} ({transport}) on {event.name}: the run ended at "
@@ -232,10 +259,6 @@ class CutResult:
 
 def _sil_modes(log_path, t_s: np.ndarray) -> np.ndarray:
     """Per row, whether the last EcuMode frame sent at or before the row's time said OVERSPEED."""
-    from hil.canbus.logs import read_log
-    from hil.sil.transport import mode_number
-    from hil.canbus import choice_value
-
     over = choice_value("EcuMode", "Mode", "OVERSPEED")
     frames = [(d.timestamp, mode_number(d.signals["Mode"]) == over) for d in read_log(log_path) if d.name == "EcuMode"]
     if not frames:
@@ -252,54 +275,34 @@ def run_forced_overspeed(governor: str, seed: int, *, transport: str = "float", 
     record where it cut: over ``transport`` as :func:`run_event`. The cut speeds are the design's
     (``limits.overspeed_factor`` and ``overspeed_resume_factor`` x rated speed; for the firmware
     the generated calibration of the same values)."""
-    from controllers.config import load_design_params
-    from hil.loop.firing import run_loop
-    from hil.loop.verdict import parse_expect
-
     params = params if params is not None else load_engine_params()
     forced = forced if forced is not None else ForcedOverspeed()
     sc = forced_overspeed_scenario(forced, params)
     limits = Limits(band_pct=50.0)
     expect = parse_expect("lost:overspeed")
     cut_on: list[bool] = []
-    faults: tuple[str, ...] = ()
-    if transport == "float":
-        if design is None:
-            raise TypeTestError("the float transport needs a design file (dieselgov identify)")
-        from hil.loop.governor import FloatGovernor
-        from hil.study.runs import make_controller
 
-        ctrl = make_controller(governor, design)
-        gov = FloatGovernor(ctrl, design.params)
-        run = run_loop(gov, ctrl.name, sc, seed, params=params, expect=expect, limits=limits,
-                       on_row=lambda _row: cut_on.append(gov.cut)).run
-        dp = design.params
-    elif transport == "direct":
-        from hil.loop.direct import DirectFirmware
-
-        gov = DirectFirmware(governor)
+    def watch(gov):  # per row: the float governor's cut state, the firmware's mode after its step
+        if transport == "float":
+            return lambda _row: cut_on.append(gov.cut)
         over = int(gov.ecu.lib.DG_MODE_OVERSPEED)
-        run = run_loop(gov, governor, sc, seed, params=params, expect=expect, limits=limits,
-                       on_row=lambda _row: cut_on.append(gov.ecu.mode == over)).run
-        faults = tuple(gov.ecu.faults)
-        dp = design.params if design is not None else load_design_params(None)
-    elif transport == "sil":
-        import tempfile
-        from pathlib import Path
+        return lambda _row: cut_on.append(gov.ecu.mode == over)
 
-        from hil.host.ecu import FAULT_NAMES
-        from hil.sil import run_sil
-
-        with tempfile.TemporaryDirectory(prefix="dieselgov-forced-") as tmp:
-            log = Path(tmp) / "forced.asc"
-            res = run_sil(governor, sc, seed, params=params, limits=limits, expect=expect, log=log)
-            run = res.run
+    faults: tuple[str, ...] = ()
+    with tempfile.TemporaryDirectory(prefix="dieselgov-forced-") as tmp:
+        log = Path(tmp) / "forced.asc" if transport == "sil" else None
+        req = _request(transport, governor, sc, seed, design=design, params=params, limits=limits, expect=expect,
+                       log=log, on_row=None if transport == "sil" else watch)
+        out = close_loop(req)
+        run = out.run
+        if transport == "sil":  # the Mode of the EcuMode frames on the bus, read back from the frame log
             cut_on = list(_sil_modes(log, np.asarray(run.t_s, float)))
-        word = int(res.extra["faults_reported"])
+    if transport == "direct":
+        faults = tuple(out.governor.ecu.faults)
+    elif transport == "sil":
+        word = int(out.sil.extra["faults_reported"])
         faults = tuple(n for bit, n in enumerate(FAULT_NAMES) if word >> bit & 1)
-        dp = design.params if design is not None else load_design_params(None)
-    else:
-        raise TypeTestError(f"transport {transport!r}; allowed: {', '.join(TRANSPORTS)}")
+    dp = design.params if design is not None else load_design_params(None)
     rated = float(params.rated.speed_rpm)
     t = np.asarray(run.t_s, float)
     return CutResult(forced, governor, transport, run, rated, dp.overspeed_factor * rated,
@@ -419,8 +422,6 @@ def run_typetest(governor: str, *, transport: str, seed: int, classes: dict[str,
     largest single step from no load by bisection (at most ``max_runs`` closed loops per class; the
     runs are shared between the classes); and the overspeed cut forced (``forced``, None: not run),
     a criterion of every class: a class fails when the cut does not act."""
-    from hil.typetest.limits import bmep_bar
-
     params = params if params is not None else load_engine_params()
     factor = overspeed_factor if overspeed_factor is not None else Limits().overspeed_factor
     say = progress or (lambda _msg: None)

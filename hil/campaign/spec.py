@@ -31,7 +31,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from controllers.config import DesignError, design_from_dict, load_design_params
+from controllers.registry import ALL_NAMES
+from plant.params import ParameterError, load_engine_params, params_from_dict, to_dict
+from plant.scenarios import ScenarioError, scenario
+
 from hil.loop.transport import TRANSPORTS, TransportError, check_governor
+from hil.sil.effects import BenchConfigError, Effects, Faults
+from hil.typetest.events import Event
+from hil.typetest.limits import TypeTestError, load_classes
 
 from hil.campaign.draws import (DISTRIBUTIONS, CampaignError, Dist, _fail, _is_number, parse_dist,  # noqa: F401
                                 parse_run_id, run_id, run_seed, variant_values)
@@ -138,8 +146,6 @@ def _check_bounds(source: str, table: str, key: str, d: Dist, base: dict, load, 
 
 def _check_engine(source: str, ds: dict[str, Dist]) -> None:
     """Every engine key exists and every bound of its distribution passes the engine file's check."""
-    from plant.params import ParameterError, load_engine_params, params_from_dict, to_dict
-
     base = to_dict(load_engine_params())
     for key, d in ds.items():
         sec, _, name = key.partition(".")
@@ -151,8 +157,6 @@ def _check_engine(source: str, ds: dict[str, Dist]) -> None:
 
 
 def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
-    from controllers.config import DesignError, design_from_dict, load_design_params
-
     base = load_design_params().to_dict()
     for key, d in ds.items():
         sec, _, name = key.partition(".")
@@ -178,7 +182,7 @@ def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
 def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist]) -> None:
     """Every bound of a firmware governor's design and calibration values inside the write range
     of its calibration value (the range that keeps the firmware's proofs)."""
-    from hil.campaign.runner import check_calibration_name, design_calibration, to_raw
+    from hil.campaign.runner import check_calibration_name, design_calibration, to_raw  # runner imports this module
 
     for key, d in cal.items():
         check_calibration_name(key)
@@ -201,8 +205,6 @@ def _check_calibration(source: str, design: dict[str, Dist], cal: dict[str, Dist
 def _check_bench(source: str, group: str, ds: dict[str, Dist]) -> None:
     """Every value a fault or effect can draw is of its key's type and passes the bench's own check
     (:class:`hil.sil.effects.Faults`, ``Effects``) at the ends of its distribution."""
-    from hil.sil.effects import BenchConfigError, Effects, Faults
-
     make = Faults if group == "faults" else Effects
     for key, d in ds.items():
         want, got = BENCH_TYPES.get(key, "float"), d.value_type
@@ -233,9 +235,8 @@ def _check_design_file(source: str, path: Any, transport: str) -> None:
     if not Path(path).is_file():
         raise _fail(source, f"campaign.design_file = {path!r}: no such file (relative paths are from the folder the "
                     "campaign runs in); make one with `dieselgov identify --out FILE`")
-    from controllers.config import DesignError
 
-    from hil.campaign.runner import _design
+    from hil.campaign.runner import _design  # runner imports this module at its top
 
     try:
         _design(path)
@@ -246,8 +247,6 @@ def _check_design_file(source: str, path: Any, transport: str) -> None:
 def _typetest(source: str, raw: Any) -> TypeTestSpec | None:
     if raw is None:
         return None
-    from hil.typetest.events import Event
-    from hil.typetest.limits import TypeTestError, load_classes
 
     t = _only(source, "typetest", raw, TYPETEST_KEYS)
     classes = load_classes()
@@ -273,12 +272,22 @@ def _typetest(source: str, raw: Any) -> TypeTestSpec | None:
 
 def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
     """A validated :class:`CampaignSpec` from a parsed campaign file."""
-    from controllers.registry import ALL_NAMES
-    from plant.scenarios import ScenarioError, scenario
-
     if not isinstance(raw, dict):
         raise _fail(source, "expected a TOML document of tables")
     _only(source, "the file", raw, TOP_KEYS)
+    c = _campaign_table(source, raw)
+    transport, govs = c["transport"], c["governors"]
+    sc_name, dists = _spread(source, raw, transport, govs)
+    typetest = _typetest(source, raw.get("typetest"))
+    spec = CampaignSpec(c["name"], c["runs"], c["seed"], tuple(govs), transport, sc_name, c["batch"], c["keep"],
+                        tuple(sorted(set(c["fail_runs"]))), c["design_file"], dists, typetest, _criteria(source, raw),
+                        source, raw)
+    _check_grid(spec)
+    return spec
+
+
+def _campaign_table(source: str, raw: dict) -> dict[str, Any]:
+    """The ``[campaign]`` table checked: its values by name."""
     c = _only(source, "campaign", raw.get("campaign", {}), CAMPAIGN_KEYS)
     runs = c.get("runs")
     if not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= 10_000_000:
@@ -315,7 +324,13 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
     name = c.get("name", Path(source).stem if source != "<dict>" else "campaign")
     if not isinstance(name, str) or not name:
         raise _fail(source, "campaign.name must be a non-empty string")
+    return {"name": name, "runs": runs, "seed": seed, "governors": govs, "transport": transport, "batch": batch,
+            "keep": keep, "fail_runs": fail_runs, "design_file": design_file}
 
+
+def _spread(source: str, raw: dict, transport: str, govs: list[str]) -> tuple[str, dict[str, dict[str, Dist]]]:
+    """The scenario's name and the distributions of every group (scenario, engine, design, calibration, faults, effects), each
+    checked at the ends of its distribution."""
     s = _only(source, "scenario", raw.get("scenario", {}), SCENARIO_KEYS)
     sc_name = s.get("name", "periodic_load")
     dists = {"scenario": _dists(source, "scenario.params", s.get("params", {}))}
@@ -348,18 +363,18 @@ def spec_from_dict(raw: Any, *, source: str = "<dict>") -> CampaignSpec:
         _check_bench(source, group, dists[group])
     if transport != "float":
         _check_calibration(source, dists["design"], dists["calibration"])
-    typetest = _typetest(source, raw.get("typetest"))
+    return sc_name, dists
+
+
+def _criteria(source: str, raw: dict) -> tuple[Criterion, ...]:
+    """The ``[criteria]`` table: a max and/or min per metric."""
     crit = []
     for metric, lim in _only(source, "criteria", raw.get("criteria", {}), METRICS).items():
         lim = _only(source, f"criteria.{metric}", lim, CRITERION_KEYS)
         if not lim or not all(_is_number(v) for v in lim.values()):
             raise _fail(source, f"criteria.{metric}: give max and/or min, numbers")
         crit.append(Criterion(metric, lim.get("max"), lim.get("min")))
-    spec = CampaignSpec(name, runs, seed, tuple(govs), transport, sc_name, batch, keep, tuple(sorted(set(fail_runs))),
-                        design_file, dists, typetest, tuple(crit), source, raw)
-    _check_grid(spec)
-    return spec
-
+    return tuple(crit)
 
 # the metrics of a run (hil.loop.metrics.Metrics less its wall-clock compute times, which no
 # replay reproduces)

@@ -38,11 +38,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from controllers.config import load_design_params
+from controllers.design import step_speed_rpm, step_time_s
 from plant.engine import CylinderEngine
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from controllers.design import step_speed_rpm, step_time_s
 from hil.loop.protocol import (Command, ControlPointGovernor, Decision, Governor,  # noqa: F401  (the loop's names)
                                SensorViewGovernor, Status)
 from hil.loop.record import FIELD_NAMES, Recorder, Run
@@ -91,8 +92,6 @@ class Timing:
 
     @classmethod
     def of(cls, eng: CylinderEngine, dp=None) -> "Timing":
-        from controllers.config import load_design_params
-
         dp = dp if dp is not None else load_design_params()
         firing = eng.steps_per_firing * eng.res  # the plant's firing interval (720 deg / cylinders)
         if abs(dp.control_interval_deg - firing) > 1e-9:
@@ -254,67 +253,21 @@ def _loop_on_edges(gov: Governor, eng: CylinderEngine, scenario: Scenario, param
     timing = Timing.check(eng, gov.timing) if getattr(gov, "timing", None) is not None else Timing.of(eng)
     soi_angle = timing.phase_deg + params.injector.soi_nominal_deg  # control point to SOI, deg
     tg = scenario.telegraph
-    if preroll:
-        segs = preroll_segments(eng)
-        for k, seg in enumerate(segs):
-            if k == len(segs) - 1:
-                gov.takeover(scenario, params)  # the ECU takes over the running engine at t = 0
-            decoder.observe(seg)
-            gov.feed(seg, sensors=True, control=True)
-            if k < len(segs) - 1:
-                decoder.due(seg.time_s)
-        rec = segs[-1]
-        meas_h = true_h = step_time_s(eng.speed_rpm, timing.interval_deg)
-        boost, load_nm = eng.gas_state.p_im_pa, math.nan  # the load: the plant's first record's
-    else:
-        rec = eng.step_firing()  # up to the first control point
-        decoder.observe(rec)
-        gov.feed(rec, sensors=True, control=True)
-        meas_h, true_h, boost, load_nm = rec.measured_h_s, rec.h_s, rec.p_im_pa, rec.load_nm
+    rec, meas_h, true_h, boost, load_nm = _first_control_point(gov, eng, scenario, params, decoder, timing, preroll)
     startup, in_business = 0, False
     stalled_at = None
     while rec.time_s < scenario.duration_s and gov.error is None:
         t_ctrl = rec.time_s
         n_ctrl = timing.speed_rpm(true_h) if true_h > 0 else 0.0
-        # one tooth past the control point, well before the next start of injection: a command
-        # triggered by this tooth (its control tooth was lost) is still in time
-        seg = eng.advance(pitch)
-        if seg.stalled:
-            stalled_at = seg.time_s
-            break
-        if math.isnan(load_nm):  # the pre-roll's control point: the load there is the plant's at t = 0
-            load_nm = seg.load_nm
-        decoder.observe(seg)
-        gov.feed(seg, sensors=False, control=False)
-        if gov.error is not None:
-            break
-        due = decoder.due(t_ctrl)
-        cyl = seg.next_cylinder
-        tdc = eng.tdc_deg(cyl)
-        t_soi = t_ctrl + soi_angle / (6.0 * max(n_ctrl, 1.0))
-        cmd = gov.command(cyl, tdc, t_soi)
-        moved: list = [seg]
-        while due and cmd is None and (len(moved) + 1) * pitch < soi_angle:
-            seg = eng.advance(pitch)
-            moved.append(seg)
-            if seg.stalled:
-                break
-            decoder.observe(seg)
-            gov.feed(seg, sensors=False, control=False)
-            if gov.error is not None:
-                break
-            cmd = gov.command(cyl, tdc, t_soi)
+        moved, cmd, due, cyl, tdc = _past_control_point(gov, eng, decoder, pitch, soi_angle, t_ctrl, n_ctrl)
         if moved[-1].stalled:
             stalled_at = moved[-1].time_s
             break
         if gov.error is not None:
             break
-        applied, fuel = False, 0.0
-        if cmd is not None:
-            st = eng.inject(cyl, cmd.soi_deg, pulse_us=cmd.pulse_us, fuel_mg=cmd.fuel_mg, tdc_deg=tdc)
-            applied = st.accepted
-            if applied:
-                fuel = cmd.fuel_mg if cmd.fuel_mg is not None else params.injector.fuel_mg_from_pulse(cmd.pulse_us)
+        if math.isnan(load_nm):  # the pre-roll's control point: the load there is the plant's at t = 0
+            load_nm = moved[0].load_nm
+        applied, fuel = _apply(eng, params, cyl, tdc, cmd)
         if applied:
             in_business = True
         elif not in_business:  # before its first command the ECU is still finding sync and phase
@@ -340,6 +293,71 @@ def _loop_on_edges(gov: Governor, eng: CylinderEngine, scenario: Scenario, param
         decoder.observe(rec)
         gov.feed(rec, sensors=True, control=True)
     return stalled_at, startup
+
+
+def _first_control_point(gov: Governor, eng: CylinderEngine, scenario: Scenario, params: EngineParams,
+                         decoder: DecoderTimeline, timing: Timing, preroll: bool):
+    """Up to the first control point: the pre-roll (a warm start: the takeover at t = 0) or the
+    engine's first firing. Returns (its last segment, measured and true step time s, boost Pa, load
+    N m: nan after a pre-roll, the plant's at t = 0 is taken at the first tooth)."""
+    if preroll:
+        segs = preroll_segments(eng)
+        for k, seg in enumerate(segs):
+            if k == len(segs) - 1:
+                gov.takeover(scenario, params)  # the ECU takes over the running engine at t = 0
+            decoder.observe(seg)
+            gov.feed(seg, sensors=True, control=True)
+            if k < len(segs) - 1:
+                decoder.due(seg.time_s)
+        h = step_time_s(eng.speed_rpm, timing.interval_deg)
+        return segs[-1], h, h, eng.gas_state.p_im_pa, math.nan
+    rec = eng.step_firing()  # up to the first control point
+    decoder.observe(rec)
+    gov.feed(rec, sensors=True, control=True)
+    return rec, rec.measured_h_s, rec.h_s, rec.p_im_pa, rec.load_nm
+
+
+def _past_control_point(gov: Governor, eng: CylinderEngine, decoder: DecoderTimeline, pitch: float,
+                        soi_angle: float, t_ctrl: float, n_ctrl: float):
+    """One tooth past the control point, well before the next start of injection (a command
+    triggered by this tooth, its control tooth lost, is still in time), then tooth by tooth while a
+    due command has not come and a whole tooth is left before that cylinder's start of injection.
+    Returns (the segments moved, the command or None, due, cylinder, its TDC deg); it stops early
+    (the caller looks at the last segment's ``stalled`` and the governor's ``error``)."""
+    seg = eng.advance(pitch)
+    if seg.stalled:
+        return [seg], None, False, None, None
+    decoder.observe(seg)
+    gov.feed(seg, sensors=False, control=False)
+    if gov.error is not None:
+        return [seg], None, False, None, None
+    due = decoder.due(t_ctrl)
+    cyl = seg.next_cylinder
+    tdc = eng.tdc_deg(cyl)
+    t_soi = t_ctrl + soi_angle / (6.0 * max(n_ctrl, 1.0))
+    cmd = gov.command(cyl, tdc, t_soi)
+    moved: list = [seg]
+    while due and cmd is None and (len(moved) + 1) * pitch < soi_angle:
+        seg = eng.advance(pitch)
+        moved.append(seg)
+        if seg.stalled:
+            break
+        decoder.observe(seg)
+        gov.feed(seg, sensors=False, control=False)
+        if gov.error is not None:
+            break
+        cmd = gov.command(cyl, tdc, t_soi)
+    return moved, cmd, due, cyl, tdc
+
+
+def _apply(eng: CylinderEngine, params: EngineParams, cyl, tdc, cmd: Command | None) -> tuple[bool, float]:
+    """The command injected, if the engine accepts it: (applied, fuel mg)."""
+    if cmd is None:
+        return False, 0.0
+    st = eng.inject(cyl, cmd.soi_deg, pulse_us=cmd.pulse_us, fuel_mg=cmd.fuel_mg, tdc_deg=tdc)
+    if not st.accepted:
+        return False, 0.0
+    return True, cmd.fuel_mg if cmd.fuel_mg is not None else params.injector.fuel_mg_from_pulse(cmd.pulse_us)
 
 
 def segments_in_order(seg, cyclic: Sequence[tuple[float, str, dict]] = ()) -> list[tuple[float, int, object]]:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
+from hil.files import write_text
 
 if TYPE_CHECKING:
     from plant.scenarios import Scenario
@@ -174,7 +175,6 @@ def write_csv(path: str | Path, run: Run) -> None:
     """The run's rows as CSV (header ``name [unit]``), written atomically."""
     import io
 
-    from hil.files import write_text
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -69,6 +69,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.config import load_design_params
+
+from hil.canbus import load_database
+
 from hil.loop.metrics import cycle_mean  # the band is judged on the mean over one working cycle, as the metrics
 
 OUTCOMES = ("governed", "degraded", "lost")
@@ -84,8 +88,6 @@ class ExpectError(ValueError):
 @functools.lru_cache(maxsize=None)
 def _design_limit(name: str) -> float:
     """A limit of the packaged design parameters (controllers/design.toml), read once."""
-    from controllers.config import load_design_params
-
     return getattr(load_design_params(), name)
 
 
@@ -192,8 +194,6 @@ class Timeline:
 
 def mode_names() -> dict[int, str]:
     """EcuMode.Mode's value table in the DBC (the firmware's DG_MODE_*): value -> name."""
-    from hil.canbus import load_database
-
     sig = load_database().get_message_by_name("EcuMode").get_signal_by_name("Mode")
     return {int(v): str(n) for v, n in sig.choices.items()}
 

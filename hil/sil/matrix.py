@@ -28,11 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.config import load_design_params
 from controllers.registry import ECU_GOVERNORS
-from plant.scenarios import SCENARIO_NAMES
+from plant.params import load_engine_params
+from plant.scenarios import SCENARIO_NAMES, scenario
+
+from hil.files import output_folder, write_text
+from hil.host.build import build, load
+from hil.host.ecu import FAULT_NAMES
+from hil.loop.verdict import Limits, judge
 
 from hil.sil import Effects, Faults, run_sil
-from hil.loop.verdict import Limits, judge
 
 FIRMWARE_GOVERNORS = ECU_GOVERNORS  # the ECU's governors (controllers/registry.py)
 
@@ -155,8 +161,6 @@ class FaultRun:
 
 def fault_bits(names: tuple[str, ...]) -> int:
     """The mask of DG_FAULT_<name> bits, from the firmware's own header (through the host build)."""
-    from hil.host.build import load
-
     lib = load("release").lib
     mask = 0
     for n in names:
@@ -167,8 +171,6 @@ def fault_bits(names: tuple[str, ...]) -> int:
 def bit_names(mask: int) -> str:
     """The DG_FAULT_* names of the bits set in ``mask`` (hil.host.ecu.FAULT_NAMES, held to the header by
     its test), comma-separated in name order; "-" for none."""
-    from hil.host.ecu import FAULT_NAMES
-
     return ",".join(sorted(n for bit, n in enumerate(FAULT_NAMES) if mask >> bit & 1)) or "-"
 
 
@@ -181,10 +183,6 @@ def case_by_name(name: str) -> FaultCase:
 
 def run_case(case: FaultCase, scenario_name: str, governor: str, seed: int = 0) -> FaultRun:
     """Run one case and check it (see the module docstring)."""
-    from controllers.config import load_design_params
-    from plant.params import load_engine_params
-    from plant.scenarios import scenario
-
     params = load_engine_params()
     res = run_sil(governor, scenario(scenario_name), seed, params=params, faults=case.faults, effects=case.effects,
                   expect=case.expect_for(scenario_name))
@@ -220,7 +218,6 @@ def run_matrix(cases=CASE_NAMES, scenarios=SCENARIO_NAMES, governors=FIRMWARE_GO
     results in the matrix's order."""
     from tqdm import tqdm
 
-    from hil.host.build import build
 
     build("release")  # once, before the workers load it
     cases = [c if isinstance(c, FaultCase) else case_by_name(c) for c in cases]
@@ -313,8 +310,6 @@ def describe() -> str:
 
 
 def write_report(rows: list[FaultRun], out: Path) -> list[Path]:
-    from hil.files import output_folder, write_text
-
     failed = [r for r in rows if not r.ok]
     text = ("# Fault matrix (SIL over the python-can virtual bus)\n\n"
             f"{len(rows)} runs, {len(rows) - len(failed)} pass every check (verdict against its expectation, speed "

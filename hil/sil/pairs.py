@@ -18,9 +18,12 @@ from dataclasses import fields
 
 from plant.scenarios import scenario as make_scenario
 
-from hil.loop.verdict import parse_expect
+from hil.files import output_folder, write_text
+from hil.host.build import load
+from hil.loop.verdict import Limits, parse_expect
+
 from hil.sil.effects import Effects, Faults
-from hil.sil.matrix import CASES, FaultCase, case_by_name
+from hil.sil.matrix import CASES, FaultCase, _finite_max, _why_failed, bit_names, case_by_name, describe, detail_csv
 
 # which fields of Faults / Effects make each kind of fault
 KIND_FIELDS = {
@@ -47,7 +50,6 @@ def _silence_outlasts_a_stop(case: FaultCase, scenario_name: str) -> bool:
     span = case.faults.silence
     if span is None:
         return False
-    from hil.host.build import load
 
     crank = load("release").lib.dg_cal.crank
     return (span[1] - span[0]) * 1e6 > (crank.missing + 2) * crank.max_period_us
@@ -229,8 +231,6 @@ def pair_cases(names: tuple[str, ...] | None = None) -> list[PairCase]:
 def pair_table(rows) -> str:
     """The pairs as Markdown, one row per pair and governor: runs, outcomes, expected losses with their
     reasons, max speed, the longest excursion and worst share off the band, the bits reported."""
-    from hil.sil.matrix import _finite_max, _why_failed, bit_names
-
     lines = ["| pair | governor | runs ok | governed / degraded / lost | expected | max speed (% rated) | "
              "longest excursion (s) | worst share off band (%) | bits reported (all runs) | failures |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -274,9 +274,6 @@ def write_pairs_report(rows, out) -> list:
     into ``out`` (beside ``faults.md``: the single cases' report is kept)."""
     from pathlib import Path
 
-    from hil.files import output_folder, write_text
-    from hil.loop.verdict import Limits
-    from hil.sil.matrix import describe, detail_csv
 
     out = Path(out)
     failed = [r for r in rows if not r.ok]

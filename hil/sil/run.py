@@ -97,6 +97,49 @@ def _bus_result(res, gov: BusGovernor, log: LogPaths, extra: dict[str, Any]) -> 
                      logs[0] if logs else None, logs)
 
 
+class _Buses:
+    """The run's buses (the plant's, the ECU node's), the ECU node's notifier and the frame log,
+    closed once: the loop closes the governor, an interrupt before the loop began closes here."""
+
+    def __init__(self, interface: str, channel: str | None, plant: can.BusABC) -> None:
+        self.interface, self.channel, self.plant = interface, channel, plant
+        self.buses: list[can.BusABC] = [plant]
+        self.notifier: can.Notifier | None = None
+        self.frame_log: FrameLog | None = None
+        self._closed = False
+
+    @classmethod
+    def open(cls, interface: str, channel: str | None) -> "_Buses":
+        return cls(interface, channel, open_bus(interface, channel))
+
+    def open_ecu_bus(self) -> can.BusABC:
+        bus = open_bus(self.interface, self.channel)
+        self.buses.append(bus)
+        return bus
+
+    def attach(self, node: EcuNode, *, synchronous: bool) -> None:
+        """The ECU node on its bus: inside ``send`` on the lockstep bus, else behind a notifier."""
+        ecu_bus = self.buses[-1]
+        if synchronous:
+            node.synchronous = True
+            ecu_bus.attach(node.on_message_received)
+        else:
+            self.notifier = can.Notifier(ecu_bus, [node], timeout=0.05)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.notifier is not None:
+                self.notifier.stop()
+        finally:
+            for b in self.buses:
+                b.shutdown()
+            if self.frame_log is not None:
+                self.frame_log.close()
+
+
 def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None,
             interface: str = LOCKSTEP_INTERFACE, channel: str | None = None, effects: Effects = Effects(),
             faults: Faults = Faults(), wait_s: float = 0.5, log: LogPaths = None,
@@ -131,39 +174,17 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     chan = channel if channel is not None else (f"dieselgov-{id(scenario)}-{seed}-{time.monotonic_ns()}"
                                                  if local else None)
     synchronous = interface == LOCKSTEP
-    plant_bus = open_bus(interface, chan)
-    buses: list[can.BusABC] = [plant_bus]
-    notifier = None
-    frame_log = None
-    closed = []
-
-    def close() -> None:  # once: the loop closes the governor, an interrupt before the loop began closes here
-        if closed:
-            return
-        closed.append(True)
-        try:
-            if notifier is not None:
-                notifier.stop()
-        finally:
-            for b in buses:
-                b.shutdown()
-            if frame_log is not None:
-                frame_log.close()
-
+    buses = _Buses.open(interface, chan)
     try:
-        ecu_bus = open_bus(interface, chan)
-        buses.append(ecu_bus)
-        node = EcuNode(ecu_bus, select=controller, effects=effects, faults=faults, seed=seed, on_input=ecu_input)
-        if synchronous:
-            node.synchronous = True
-            ecu_bus.attach(node.on_message_received)
-        else:
-            notifier = can.Notifier(ecu_bus, [node], timeout=0.05)
+        node = EcuNode(buses.open_ecu_bus(), select=controller, effects=effects, faults=faults, seed=seed,
+                       on_input=ecu_input)
+        buses.attach(node, synchronous=synchronous)
         logs = _log_paths(log)
-        frame_log = FrameLog(*logs) if logs else None
+        buses.frame_log = FrameLog(*logs) if logs else None
     except BaseException:
-        close()
+        buses.close()
         raise
+    plant_bus, frame_log, close = buses.plant, buses.frame_log, buses.close
     gov = BusGovernor(controller, plant_bus, ecu=node, synchronous=synchronous, effects=effects, faults=faults,
                       seed=seed, wait_s=wait_s, frame_log=frame_log, label="SIL", close=close)
     if attach is not None:

@@ -10,6 +10,12 @@ from plant.engine import CylinderEngine
 from plant.loads import LoadState
 from plant.mvem import equilibrium_fuel_mg
 from plant.params import EngineParams
+from plant.scenarios import scenario
+
+from hil.sil import LOCKSTEP, run_sil
+from hil.sil.run import run_direct
+
+from hil.study.runs import simulate
 
 
 class _RealTime:
@@ -88,9 +94,7 @@ def bench_controllers(design, params: EngineParams, *, scenario_name: str = "acc
     """Wall time of each controller's step (float, Python, this machine) over a closed-loop run."""
     import numpy as np
 
-    from plant.scenarios import scenario
 
-    from hil.study.runs import simulate
 
     out = []
     for name in controllers:
@@ -108,9 +112,7 @@ def bench_sil(params: EngineParams, *, simulated_s: float = 10.0, seed: int = 0,
     :func:`hil.sil.run_sil` ``profile``). ``interface``: default the SIL's (the lockstep bus)."""
     import time
 
-    from plant.scenarios import scenario
 
-    from hil.sil import LOCKSTEP, run_sil
 
     interface = interface if interface is not None else LOCKSTEP
     sc = scenario("steady", speed_rpm=params.rated.speed_rpm, duration_s=simulated_s, noise_fraction=0.0)
@@ -155,10 +157,6 @@ def bench_direct(params: EngineParams, *, controllers=("DOLMMPC", "PID"), scenar
     firmware called directly on the cylinder-by-cylinder engine, ``simulated_s`` per run, one
     process, the firmware loaded and the caches warm (a campaign's worker runs many). Each
     repeat has its own seed (the runs of a campaign do)."""
-    from plant.scenarios import scenario
-
-    from hil.sil.run import run_direct
-
     out = []
     for ctrl in controllers:
         for name in scenarios:
@@ -189,9 +187,7 @@ def bench_soak(*, simulated_s: float = 3600.0, seed: int = 0, log: str = "none",
     import tempfile
     from pathlib import Path
 
-    from plant.scenarios import scenario
 
-    from hil.sil import run_sil
 
     run_sil("DOLMMPC", scenario("steady", duration_s=0.2), seed)  # build and load the firmware first
     before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -35,8 +35,10 @@ from controllers.design import Design
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from hil.loop.record import Run
 from hil.loop import metrics
+from hil.loop.record import Run
+
+from hil.study.runs import make_controller, simulate
 
 # a window that the limit governor's speed never enters (the full fuel outran the load) closes
 # after this long past its event: the bound of such a window is what accrued until then
@@ -151,8 +153,6 @@ class LimiterBound:
 
 def limiter_bound(sc: Scenario, seed: int, *, design: Design, params: EngineParams | None = None) -> LimiterBound | None:
     """The limiter's bound on ``sc`` (None for a scenario without discrete events)."""
-    from hil.study.runs import make_controller, simulate
-
     events = disturbance_events(sc)
     if not events:
         return None

@@ -43,6 +43,15 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from codegen.artifacts import GeneratedError
+from controllers.config import DesignError
+from plant.engine import CylinderEngine
+from plant.loads import LoadState
+from plant.mvem import equilibrium_fuel_mg
+from plant.params import load_engine_params
+from plant.scenarios import scenario
+
+from hil.host.build import BuildError
 from hil.loop.transport import TRANSPORTS, LoopRequest
 from hil.sil.switch import close_loop
 
@@ -134,8 +143,6 @@ def case_record(kind: str, controller: str, name: str, changes: dict, seed: int 
                 short: bool = False, design: str | Path | None = None) -> Record:
     """Run one case of :data:`CASES`; ``design``: the float controllers' design file (default
     ``build/design/design.json``)."""
-    from plant.scenarios import scenario
-
     sc = scenario(name, **changes)
     if short:
         sc = sc.with_(duration_s=min(sc.duration_s, SHORT_S))
@@ -154,11 +161,6 @@ def case_record(kind: str, controller: str, name: str, changes: dict, seed: int 
 
 def plant_trace_record(seconds: float = 2.0, seed: int = 0) -> Record:
     """The crank-angle trace of the engine open loop at rated fuel with noise (one command per firing)."""
-    from plant.engine import CylinderEngine
-    from plant.loads import LoadState
-    from plant.mvem import equilibrium_fuel_mg
-    from plant.params import load_engine_params
-
     p = load_engine_params()
     fuel, _ = equilibrium_fuel_mg(p, p.rated.speed_rpm, LoadState())
     eng = CylinderEngine(p, seed=seed, fuel_mg=fuel, record=True)
@@ -401,10 +403,6 @@ def _main(argv=None) -> int:
 
 def _pipeline_errors() -> tuple[type[Exception], ...]:
     """A missing or stale design, generated folder or host build: the user's to remake."""
-    from codegen.artifacts import GeneratedError
-    from controllers.config import DesignError
-    from hil.host.build import BuildError
-
     return GeneratedError, DesignError, BuildError
 
 

@@ -12,11 +12,14 @@ from controllers.design import Design
 from plant.params import EngineParams
 from plant.scenarios import SCENARIO_NAMES, scenario
 
-from hil.study.figures import plt, save_figure
+from hil.canbus import load_database
 from hil.files import write_text
 from hil.loop.metrics import Metrics, compute
-from hil.study.runs import CONTROLLER_NAMES, SIMC_LABEL, TUNED_PIDS, Run, simulate
+from hil.loop.record import write_mdf
 from hil.loop.verdict import Verdict
+
+from hil.study.figures import plt, save_figure
+from hil.study.runs import CONTROLLER_NAMES, SIMC_LABEL, TUNED_PIDS, Run, simulate
 
 COLUMNS = (
     ("controller", "controller", "{}"), ("scenario", "scenario", "{}"),
@@ -289,8 +292,6 @@ REPORT_FILES = ("metrics.md", "metrics.csv", "fig7_*", "fig8_*", "fig9_*", "fig1
 def write_traces(runs, out: Path) -> list[Path]:
     """Every run's trace as MDF4 (:func:`hil.loop.record.write_mdf`: units, conversions) into
     ``out``, as ``<controller>_<scenario>_trace.mf4``; the paths written."""
-    from hil.loop.record import write_mdf
-
     return [write_mdf(out / f"{c}_{s}_trace.mf4", run) for (c, s), run in runs.items()]
 
 
@@ -351,8 +352,6 @@ def bench_plant_line(r, *, record: bool, repeats: int) -> str:
 def bench_sil_line(params: EngineParams, sil: dict) -> str:
     """:func:`hil.study.bench.bench_sil`'s figures against the SIL's goal (the bit rate is the DBC's),
     then where the wall time went, by part."""
-    from hil.canbus import load_database
-
     verdict = "meets" if sil["realtime_factor"] >= SIL_GOAL_X else "MISSES"
     kbit_s = load_database().buses[0].baudrate / 1000
     head = (f"SIL over the python-can {sil['interface']} bus at {params.rated.speed_rpm:g} r/min (DOLMMPC firmware): "

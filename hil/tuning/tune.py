@@ -56,9 +56,12 @@ from controllers.pid import PidController, ScheduledPidController
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import GENSET_SPEED_RPM, Scenario, scenario
 
+from hil.loop import metrics
+from hil.loop.metrics import cycle_mean, iae_rpm_s  # the objective's IAE is the study's
 from hil.loop.record import Run
-from hil.loop.metrics import iae_rpm_s  # the objective's IAE is the study's
 from hil.study.runs import simulate
+from hil.typetest.criteria import transient_pct
+from hil.typetest.events import Event, event_scenario
 
 # the tuning set: the transient and steady scenarios of the catalog (the start is open loop to
 # 300 r/min and then what first_loading covers at idle) and the generator set's sudden load and
@@ -93,9 +96,7 @@ class TuningError(ValueError):
 def fuel_activity_mg(run: Run) -> float:
     """Mean |u(k) − u(k−1)| of the applied fuel over the closed-loop firings, mg per firing (the
     study's metric, :func:`hil.loop.metrics.fuel_activity_mg`; 0 without two closed-loop firings)."""
-    from hil.loop.metrics import fuel_activity_mg as metric
-
-    v = metric(run.u_mg, run.closed_loop)
+    v = metrics.fuel_activity_mg(run.u_mg, run.closed_loop)
     return 0.0 if math.isnan(v) else v
 
 
@@ -129,9 +130,6 @@ def evaluate(make, scenarios: dict[str, Scenario], *, design: Design, params: En
 def rejection_rise_pct(run: Run, params: EngineParams) -> float:
     """The speed rise after the first electrical load rejection of ``run``'s scenario in % of rated
     speed, as the type test reads it (cycle-mean speed above the speed before); 0 without one."""
-    from hil.loop.metrics import cycle_mean
-    from hil.typetest.criteria import transient_pct
-
     drops = [t for t, kw in run.scenario.load.electrical_steps_kw if kw < 0]
     if not drops or run.t_s.size == 0:
         return 0.0
@@ -220,8 +218,6 @@ def tuning_set(names=DEFAULT_SCENARIOS) -> dict[str, Scenario]:
 
 def typetest_rejection() -> Scenario:
     """The type test's rejection of rated load at rated speed (hil.typetest: its event and scenario)."""
-    from hil.typetest.events import Event, event_scenario
-
     return event_scenario(Event("rejection", "rejection", 100.0, 0.0))
 
 

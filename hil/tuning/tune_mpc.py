@@ -11,7 +11,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from controllers.config import PAPER_PATH, load_design_params
 from controllers.design import Design
+from controllers.mpc import DOLMMPC
 from controllers.pid import PidController, ScheduledPidController
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import Scenario
@@ -72,8 +74,6 @@ class MpcParams:
 
 def paper_mpc_params() -> MpcParams:
     """The paper's γ_u, k_h, c and p (``controllers/design-paper.toml``): the MPC tuner's start."""
-    from controllers.config import PAPER_PATH, load_design_params
-
     p = load_design_params(PAPER_PATH)
     return MpcParams(p.gamma_u, p.observer_linear.k_h, p.observer_linear.c, p.prediction_horizon)
 
@@ -196,7 +196,6 @@ def tune_mpc(design: Design, scenarios: dict[str, Scenario], *, start: MpcParams
     from scipy.optimize import minimize
     from tqdm import tqdm
 
-    from controllers.mpc import DOLMMPC
 
     if weight < 0 or not math.isfinite(weight):
         raise TuningError(f"fuel weight = {weight!r}: a finite number >= 0")

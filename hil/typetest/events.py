@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import TELEGRAPH_SPEEDS_RPM, LoadSchedule, Scenario, Telegraph
 
+from hil.typetest.limits import TypeTestError
+
 KINDS = ("application", "rejection")
 
 
@@ -37,8 +39,6 @@ class Event:
     duration_s: float = 14.0
 
     def __post_init__(self) -> None:
-        from hil.typetest.limits import TypeTestError
-
         if self.kind not in KINDS:
             raise TypeTestError(f"event {self.name}: kind = {self.kind!r}; allowed: {', '.join(KINDS)}")
         for k in ("initial_pct", "final_pct"):
@@ -96,8 +96,6 @@ class ForcedOverspeed:
     duration_s: float = 8.0
 
     def __post_init__(self) -> None:
-        from hil.typetest.limits import TypeTestError
-
         if not 0.0 < self.drive_pct <= 100.0:
             raise TypeTestError(f"{self.name}: drive_pct = {self.drive_pct:g}; allowed (0, 100] % of rated torque")
         if not (self.t_event_s >= 0.5 and self.hold_s > 0.0 and self.t_event_s + self.hold_s < self.duration_s - 1.0):

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.files import write_text
 from hil.study.figures import plt, save_figure
+
 from hil.typetest.criteria import READINGS
 from hil.typetest.limits import LIMIT_KEYS
 from hil.typetest.runner import CutResult, EventResult, TypeTestResult
@@ -166,8 +168,6 @@ def markdown(r: TypeTestResult, requested: str) -> str:
 
 def write_report(r: TypeTestResult, out: Path, requested: str) -> list[Path]:
     """Write ``typetest.md`` and one PNG per event into the folder ``out``; the paths written."""
-    from hil.files import write_text
-
     out = Path(out)
     written = [figure(res, r, requested, out / f"typetest_{res.event.name}.png") for res in r.events]
     if r.forced is not None:

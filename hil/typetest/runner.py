@@ -26,6 +26,7 @@ from hil.loop.transport import LoopRequest, TransportError
 from hil.loop.verdict import Limits, parse_expect
 from hil.sil.switch import close_loop
 from hil.sil.transport import mode_number
+
 from hil.typetest import criteria as cr
 from hil.typetest.events import Event, ForcedOverspeed, event_scenario, forced_overspeed_scenario
 from hil.typetest.limits import ClassLimits, StepSequence, TypeTestError, bmep_bar

@@ -46,8 +46,9 @@ class TelegraphSource:
 
 
 class CyclicSchedule:
-    """When the bench sends its cyclic frames: every frame the DBC gives a cycle time (cantools'
-    ``Message.cycle_time``) and that a node the bench plays sends, at every multiple of its cycle
+    """When the bench sends its cyclic frames.
+
+    Every frame the DBC gives a cycle time (cantools' ``Message.cycle_time``) and that a node the bench plays sends, at every multiple of its cycle
     time in simulated time from ``start_s`` (default t = 0), and at each change of its content (one frame where the two
     coincide). The periodic grid is not moved by a change.
 
@@ -89,8 +90,18 @@ class CyclicSchedule:
         return {f[0]: f[1] for f in self._frames}
 
     def due(self, t_end_s: float) -> list[tuple[float, str, dict[str, Any]]]:
-        """The (time, frame name, signals) of every cyclic frame due at or before ``t_end_s`` not
-        yet given, in time order."""
+        """The cyclic frames due at or before ``t_end_s`` not yet given.
+
+        Parameters
+        ----------
+        t_end_s : float
+            The end of the step, simulated s.
+
+        Returns
+        -------
+        list of (float, str, dict)
+            (time s, frame name, signals) of each, in time order.
+        """
         if t_end_s < self._next_s:  # the loop asks at every step; a frame is due every few
             return []
         out = []

@@ -84,14 +84,36 @@ class LoopConfigError(ValueError):
 
 @dataclass(frozen=True)
 class Timing:
-    """The fixed-phase control of ``[timing]`` in controllers/design.toml: the control point
-    ``phase_deg`` before each TDC, one control interval of ``interval_deg`` (one firing)."""
+    """The fixed-phase control of ``[timing]`` in controllers/design.toml.
+
+    The control point ``phase_deg`` before each TDC, one control interval of ``interval_deg`` (one
+    firing), both crank deg.
+    """
 
     phase_deg: float
     interval_deg: float
 
     @classmethod
     def of(cls, eng: CylinderEngine, dp=None) -> "Timing":
+        """The timing of ``controllers/design.toml`` (or ``dp``), checked against the engine.
+
+        Parameters
+        ----------
+        eng : plant.engine.CylinderEngine
+            The engine the loop steps.
+        dp : controllers.config.DesignParams, optional
+            The design's parameters (default: ``controllers/design.toml``).
+
+        Returns
+        -------
+        Timing
+            The control phase and interval.
+
+        Raises
+        ------
+        LoopConfigError
+            If the control interval is not the engine's firing interval.
+        """
         dp = dp if dp is not None else load_design_params()
         firing = eng.steps_per_firing * eng.res  # the plant's firing interval (720 deg / cylinders)
         if abs(dp.control_interval_deg - firing) > 1e-9:
@@ -101,8 +123,25 @@ class Timing:
 
     @staticmethod
     def check(eng: CylinderEngine, timing: "Timing") -> "Timing":
-        """A governor's own timing (the firmware's, from its generated constants), checked against
-        the engine's firing interval."""
+        """A governor's own timing (the firmware's), checked against the engine's firing interval.
+
+        Parameters
+        ----------
+        eng : plant.engine.CylinderEngine
+            The engine the loop steps.
+        timing : Timing
+            The governor's timing.
+
+        Returns
+        -------
+        Timing
+            ``timing`` itself.
+
+        Raises
+        ------
+        LoopConfigError
+            If its control interval is not the engine's firing interval.
+        """
         firing = eng.steps_per_firing * eng.res
         if abs(timing.interval_deg - firing) > 1e-9:
             raise LoopConfigError(f"the governor's control interval ({timing.interval_deg:g} deg) is not the engine's "
@@ -111,10 +150,33 @@ class Timing:
 
     @classmethod
     def of_firmware(cls, lib) -> "Timing":
-        """The timing the firmware was generated with (DG_TDC_AHEAD_DEG10, DG_CTRL_INTERVAL_DEG10)."""
+        """The timing the firmware was generated with (DG_TDC_AHEAD_DEG10, DG_CTRL_INTERVAL_DEG10).
+
+        Parameters
+        ----------
+        lib : cffi library
+            The loaded host build.
+
+        Returns
+        -------
+        Timing
+            Its control phase and interval.
+        """
         return cls(lib.DG_TDC_AHEAD_DEG10 / 10.0, lib.DG_CTRL_INTERVAL_DEG10 / 10.0)
 
     def speed_rpm(self, h_s: float) -> float:
+        """The mean speed over one control interval that took ``h_s``.
+
+        Parameters
+        ----------
+        h_s : float
+            The interval's duration, s.
+
+        Returns
+        -------
+        float
+            Speed, r/min.
+        """
         return step_speed_rpm(h_s, self.interval_deg)
 
 
@@ -151,10 +213,38 @@ def run_loop(gov: Governor, controller: str, scenario: Scenario, seed: int, *, p
              profile: dict[str, float] | None = None) -> LoopResult:
     """Close the loop of ``gov`` on ``scenario``'s engine (noise seeded by ``seed``) and judge it.
 
-    ``recorder``: where the rows go (default: a new one, kept in memory); ``preroll``: give a
-    firmware governor the pre-roll on a warm start (see the module docstring); ``profile``: a dict
-    the wall time of the run is added to by part (the plant model, the governor's inputs, its
-    answers, the rest: the loop and the record), for ``dieselgov bench``."""
+    Parameters
+    ----------
+    gov : Governor
+        A :class:`~hil.loop.protocol.ControlPointGovernor` or a
+        :class:`~hil.loop.protocol.SensorViewGovernor`; the loop closes it at the end.
+    controller : str
+        The law's name (the run's name is ``"<controller>-<gov.label>"``).
+    scenario : plant.scenarios.Scenario
+        The operating condition.
+    seed : int
+        The plant's noise seed.
+    params : plant.params.EngineParams
+        The engine.
+    expect : Expect
+        The documented outcome the verdict is judged against.
+    limits : Limits, optional
+        The verdict's band and overspeed limit (default :class:`Limits`).
+    recorder : Recorder, optional
+        Where the rows go (default: a new one, kept in memory).
+    preroll : bool
+        Give a firmware governor the pre-roll on a warm start (see the module docstring).
+    on_row : callable, optional
+        Sees every row as it is recorded (a dict of :data:`hil.loop.record.FIELDS`).
+    profile : dict, optional
+        The run's wall time is added to it by part (the plant model, the governor's inputs, its
+        answers, the loop and the record), for ``dieselgov bench``.
+
+    Returns
+    -------
+    LoopResult
+        The judged run, its wall time and the firings before the governor's first applied command.
+    """
     rec_out = recorder if recorder is not None else Recorder()
     eng = scenario.make_engine(params, seed=seed, record=False)
     if profile is not None:

@@ -17,9 +17,21 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Command:
-    """An injection command for one firing: start of injection (deg after its TDC), and a pulse
-    width (the firmware) or a fuel mass (a float governor); ``tdc_deg`` the firing it is for (None:
-    the cylinder's next open window)."""
+    """An injection command for one firing.
+
+    Attributes
+    ----------
+    cylinder : int
+        The cylinder it is for.
+    soi_deg : float
+        Start of injection, deg after its TDC.
+    pulse_us : float or None
+        The pulse width (the firmware), us.
+    fuel_mg : float or None
+        The fuel mass (a float governor), mg.
+    tdc_deg : float or None
+        The TDC of the firing it is for, crank deg (None: the cylinder's next open window).
+    """
 
     cylinder: int
     soi_deg: float
@@ -30,8 +42,12 @@ class Command:
 
 @dataclass(frozen=True)
 class Decision:
-    """What a governor deciding at the control point did: the fuel it gives the next firing and
-    what goes into the record."""
+    """What a governor deciding at the control point did.
+
+    The fuel it gives the next firing (after the start mode and the limiter) and what goes into the
+    record: the command before the limiter, the limit, closed loop or not, the speed, step time and
+    boost it was given (r/min, s, Pa), the observer's states z2 and z1, and its step's compute time, s.
+    """
 
     fuel_mg: float  # applied (after the start mode and the limiter)
     u_cmd_mg: float
@@ -47,7 +63,15 @@ class Decision:
 
 @dataclass(frozen=True)
 class Status:
-    """What the firmware reported of its last step (from its status frames or its state)."""
+    """What the firmware reported of its last step (from its status frames or its state).
+
+    Attributes
+    ----------
+    closed_loop : bool
+        It governs in closed loop.
+    z2 : float
+        The observer's disturbance estimate (nan: not reported).
+    """
 
     closed_loop: bool
     z2: float = math.nan
@@ -100,7 +124,11 @@ class Governor(ABC):
 
 
 class ControlPointGovernor(Governor):
-    """A governor deciding at the control point: it writes :meth:`_first_fuel_mg` and :meth:`_control`."""
+    """A governor deciding at the control point.
+
+    It writes :meth:`_first_fuel_mg` and :meth:`_control`; the loop calls :meth:`first_fuel_mg` and
+    :meth:`control`.
+    """
 
     def first_fuel_mg(self, scenario, params) -> float:
         """The fuel of the first firing, before any control point.
@@ -146,8 +174,11 @@ class ControlPointGovernor(Governor):
 
 
 class SensorViewGovernor(Governor):
-    """A governor fed the sensor view (the firmware): it writes :meth:`_feed`, :meth:`_command`,
-    :meth:`_status` and :meth:`_takeover`."""
+    """A governor fed the sensor view (the firmware).
+
+    It writes :meth:`_feed`, :meth:`_command`, :meth:`_status` and :meth:`_takeover`; the loop calls
+    :meth:`feed`, :meth:`command`, :meth:`status` and :meth:`takeover`.
+    """
 
     def takeover(self, scenario, params) -> None:
         """The end of the pre-roll: the governor takes over the running engine (warm start).

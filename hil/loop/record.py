@@ -84,7 +84,18 @@ class Recorder:
             self._writer.writerow([f"{f.name} [{f.unit}]" if f.unit else f.name for f in FIELDS])
 
     def add(self, **row: float | bool) -> None:
-        """One firing: a value for every field of :data:`FIELDS` (a missing or unknown one raises)."""
+        """One firing: a value for every field of :data:`FIELDS`.
+
+        Parameters
+        ----------
+        **row : float or bool
+            The fields by name.
+
+        Raises
+        ------
+        ValueError
+            If a field is missing or unknown.
+        """
         if row.keys() != _BY_NAME.keys():
             missing = sorted(set(FIELD_NAMES) - row.keys())
             extra = sorted(row.keys() - set(FIELD_NAMES))
@@ -92,8 +103,13 @@ class Recorder:
         self.add_values(tuple(row[name] for name in FIELD_NAMES))
 
     def add_values(self, values: tuple) -> None:
-        """One firing: the values of :data:`FIELDS` in their order (what :meth:`add` does once it
-        has checked the names; the loop's fast path)."""
+        """One firing: the values of :data:`FIELDS` in their order (the loop's fast path).
+
+        Parameters
+        ----------
+        values : tuple
+            One value per field of :data:`FIELDS`, in order (:meth:`add` once it has checked the names).
+        """
         if len(values) != len(FIELDS):
             raise ValueError(f"a record row has {len(FIELDS)} values ({', '.join(FIELD_NAMES)}), got {len(values)}")
         if self.keep:
@@ -104,7 +120,13 @@ class Recorder:
         self.rows += 1
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The kept columns as arrays over the recorder's memory (floats as float64, flags as bool)."""
+        """The kept columns as arrays over the recorder's memory.
+
+        Returns
+        -------
+        dict of str -> numpy.ndarray
+            Floats as float64, flags as bool, by field name.
+        """
         out = {}
         for f in FIELDS:
             col = self._cols[f.name]
@@ -114,6 +136,7 @@ class Recorder:
         return out
 
     def close(self) -> None:
+        """Close the stream file, if any (idempotent)."""
         if self._file is not None:
             self._file.close()
             self._file = None
@@ -128,11 +151,12 @@ class Recorder:
 
 @dataclass
 class Run:
-    """A finished closed-loop run: its columns (:data:`FIELDS`, read as attributes:
-    ``run.speed_rpm``), what is not per firing, and its verdict.
+    """A finished closed-loop run: its columns, what is not per firing, and its verdict.
 
-    The record :func:`hil.loop.verdict.judge` reads: the columns, ``due`` and ``applied`` and
-    ``timeline``; ``verdict`` is set by the loop that made it."""
+    The columns are :data:`FIELDS`, read as attributes (``run.speed_rpm``). The record
+    :func:`hil.loop.verdict.judge` reads: the columns, ``due`` and ``applied`` and ``timeline``;
+    ``verdict`` is set by the loop that made it.
+    """
 
     controller: str
     scenario: "Scenario"
@@ -149,13 +173,36 @@ class Run:
         raise AttributeError(f"{type(self).__name__} has no attribute or column {name!r}")
 
     def rows(self) -> Iterator[dict[str, float]]:
+        """The record row by row.
+
+        Yields
+        ------
+        dict of str -> float
+            One firing's fields (:data:`FIELD_NAMES`).
+        """
         for k in range(len(self.columns["t_s"])):
             yield {name: self.columns[name][k] for name in FIELD_NAMES}
 
     @classmethod
     def from_arrays(cls, controller: str, scenario: "Scenario", seed: int, **columns: Any) -> "Run":
-        """A run from named arrays (a test's record): the columns given, the others NaN / False /
-        True (``due`` and ``applied``: every firing)."""
+        """A run from named arrays (a test's record).
+
+        Parameters
+        ----------
+        controller : str
+            The run's name.
+        scenario : plant.scenarios.Scenario
+            Its scenario.
+        seed : int
+            Its seed.
+        **columns : array_like
+            The columns given (``t_s`` at least); the others NaN / False, ``due`` and ``applied`` True.
+
+        Returns
+        -------
+        Run
+            The run, not judged.
+        """
         n = len(columns["t_s"])
         cols = {}
         for f in FIELDS:

@@ -125,14 +125,38 @@ def check_governor(name: str, governor: str) -> None:
 
 @dataclass(frozen=True)
 class LoopRequest:
-    """One closed loop to close: ``governor`` over ``transport`` on ``scenario``'s engine, noise
-    seeded by ``seed``.
+    """One closed loop to close: ``governor`` over ``transport`` on ``scenario``, noise seeded by ``seed``.
 
-    ``design``: the float law's design (float only); ``calibrate(lib)``: called with the firmware's
-    host build once its ECU is made (its calibration page reset), before the run (direct, sil); ``faults``, ``effects``, ``log``:
-    the bus's (sil only; :class:`hil.sil.effects.Faults`, ``Effects``, a frame log path);
-    ``on_row(governor)``: called once with the governor before the run, returns the callback each
-    record row goes to (or None) — float and direct; ``expect``, ``limits``: the verdict's."""
+    Checked when made (:func:`check_governor` and what each transport takes).
+
+    Attributes
+    ----------
+    transport, governor : str
+        One of :data:`TRANSPORTS`, a law that transport runs.
+    scenario : plant.scenarios.Scenario
+        The operating condition.
+    seed : int
+        The plant's noise seed.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    design : controllers.design.Design, optional
+        The float law's design (float only, required there).
+    expect, limits : optional
+        The verdict's documented outcome and limits.
+    calibrate : callable, optional
+        Called with the firmware's host build once its ECU is made (its calibration page reset),
+        before the run (direct, sil).
+    faults, effects, log : optional
+        The SIL bus's :class:`hil.sil.effects.Faults`, ``Effects`` and frame log (sil only).
+    on_row : callable, optional
+        Called once with the governor before the run; returns the callback each record row goes to, or
+        None (float, direct).
+
+    Raises
+    ------
+    TransportError
+        If the transport cannot run the law, or takes none of what is given.
+    """
 
     transport: str
     governor: str

@@ -93,14 +93,22 @@ def _design_limit(name: str) -> float:
 
 @dataclass(frozen=True)
 class Limits:
-    """What a run allows (the defaults: ``[verdict]`` and ``limits.overspeed_factor`` of
-    ``controllers/design.toml``; see the module docstring).
+    """What a run allows (see the module docstring).
 
-    band_pct : the cycle-mean speed's allowed deviation from the reference, % of the reference
-    allowance_s : after each scenario event the speed may be off the band this long uncounted
-    lost_share : lost above this share of the counted due firings, or of their time, off the band
-    lost_excursion_s : lost when one excursion off the band lasts longer (its counted time)
-    overspeed_factor : true speed limit as a multiple of the rated speed (the firmware's cut)
+    The defaults are ``[verdict]`` and ``limits.overspeed_factor`` of ``controllers/design.toml``.
+
+    Attributes
+    ----------
+    band_pct : float
+        The cycle-mean speed's allowed deviation from the reference, % of the reference.
+    overspeed_factor : float
+        True speed limit as a multiple of the rated speed (the firmware's cut).
+    allowance_s : float
+        After each scenario event the speed may be off the band this long uncounted.
+    lost_share : float
+        Lost above this share of the counted due firings, or of their time, off the band.
+    lost_excursion_s : float
+        Lost when one excursion off the band lasts longer (its counted time).
     """
 
     band_pct: float = field(default_factory=lambda: _design_limit("band_pct"))
@@ -143,7 +151,18 @@ class Expect:
         return self.outcome + (":" + ",".join(self.causes) if self.causes else "")
 
     def admits(self, v: "Verdict") -> bool:
-        """True if the verdict is what this expectation documents."""
+        """Whether the verdict is what this expectation documents.
+
+        Parameters
+        ----------
+        v : Verdict
+            A run's verdict.
+
+        Returns
+        -------
+        bool
+            True if its outcome (and, if given, its causes) are the documented ones.
+        """
         kinds = {c.kind for c in v.causes}
         if self.outcome == "governed":
             return v.outcome == "governed"
@@ -256,7 +275,13 @@ class Verdict:
         return tuple(c.kind for c in self.causes)
 
     def summary(self) -> str:
-        """``lost: never fuelled (...); stalled (at 5.31 s)`` -- one line for tables and messages."""
+        """One line for tables and messages, e.g. ``lost: never fuelled (...); stalled (at 5.31 s)``.
+
+        Returns
+        -------
+        str
+            The outcome and its causes.
+        """
         return self.outcome + (": " + "; ".join(map(str, self.causes)) if self.causes else "")
 
     def __str__(self) -> str:

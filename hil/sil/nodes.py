@@ -27,7 +27,27 @@ COMMAND_MAX_DELTA = 6  # counter jump the plant accepts on InjectorCommand: thre
 
 
 def open_bus(interface: str = "virtual", channel: str | None = None, **kwargs: Any) -> can.BusABC:
-    """A python-can bus; a clear error where the interface is not there."""
+    """A python-can bus; a clear error where the interface is not there.
+
+    Parameters
+    ----------
+    interface : str
+        A python-can interface (``virtual``, ``dieselgov-lockstep``, ``socketcan``, ...).
+    channel : str, optional
+        Its channel (default ``dieselgov`` in process, ``vcan0`` otherwise).
+    **kwargs
+        Passed to ``can.Bus``.
+
+    Returns
+    -------
+    can.BusABC
+        The open bus.
+
+    Raises
+    ------
+    SilError
+        If the interface cannot be opened (for SocketCAN, how to make ``vcan0``).
+    """
     channel = channel if channel is not None else ("dieselgov" if interface in ("virtual", LOCKSTEP_INTERFACE)
                                                    else "vcan0")
     if interface == "virtual":
@@ -83,6 +103,13 @@ class EcuNode(can.Listener):
         self._firmware = threading.Lock()
 
     def on_message_received(self, msg: can.Message) -> None:
+        """Take one frame off the bus (python-can's ``Listener`` calls this).
+
+        Parameters
+        ----------
+        msg : can.Message
+            The delivered frame.
+        """
         if self.error is not None:
             return  # a dead node answers nothing
         try:
@@ -98,7 +125,13 @@ class EcuNode(can.Listener):
             self.cond.notify_all()
 
     def on_error(self, exc: Exception) -> None:
-        """The notifier's receive thread failed (python-can calls this)."""
+        """The notifier's receive thread failed (python-can calls this): the node dies with the error.
+
+        Parameters
+        ----------
+        exc : Exception
+            What the thread raised.
+        """
         self._die(exc)
 
     def _die(self, exc: BaseException) -> None:
@@ -135,8 +168,16 @@ class EcuNode(can.Listener):
             self.load.add(out)
 
     def tick(self, now_s: float) -> None:
-        """The ECU's timer reaches ``now_s``: its background task (``dg_comm_background``: stall and
-        reference checks, and EcuMode when no control step sent one for its cycle time)."""
+        """The ECU's timer reaches ``now_s``: its background task runs.
+
+        ``dg_comm_background``: the stall and reference checks, and EcuMode when no control step sent
+        one for its cycle time.
+
+        Parameters
+        ----------
+        now_s : float
+            The time, s (simulated in process; the wall clock for ``dieselgov ecu``).
+        """
         if self.error is None:
             try:
                 t_us = int(round(now_s * 1e6)) % TIMER_WRAP
@@ -149,14 +190,33 @@ class EcuNode(can.Listener):
                 self._die(exc)
 
     def warm_start(self, fuel_mg: float) -> None:
-        """Take over an engine running on ``fuel_mg`` (between frames: the firmware is one task set)."""
+        """Take over an engine running on ``fuel_mg`` (between frames: the firmware is one task set).
+
+        Parameters
+        ----------
+        fuel_mg : float
+            The fuel the engine runs on, mg per injection.
+        """
         with self._firmware:
             if self.on_input is not None:
                 self.on_input("warm", 0, b"")
             self.ecu.warm_start(fuel_mg)
 
     def wait_processed(self, count: int, timeout_s: float) -> bool:
-        """Wait until ``count`` frames are processed (True), the node died or the time is up (False)."""
+        """Wait until ``count`` frames are processed, the node died or the time is up.
+
+        Parameters
+        ----------
+        count : int
+            Frames received so far that must be processed.
+        timeout_s : float
+            The longest wait, wall-clock s.
+
+        Returns
+        -------
+        bool
+            True if they were processed, False if the node died or the time ran out.
+        """
         with self.cond:
             self.cond.wait_for(lambda: self.processed >= count or self.error is not None, timeout=timeout_s)
             return self.processed >= count
@@ -169,8 +229,21 @@ class EcuNode(can.Listener):
 
 
 class PlantNode:
-    """The engine model as a CAN node: edges out, injector commands in. ``log`` (a callable
-    taking a frame, e.g. a :class:`hil.canbus.frames.FrameLog`) sees every frame it puts on the bus."""
+    """The plant's node: the engine's crank and cam edges and sensors as frames, the ECU's answers read.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The plant's bus.
+    engine : plant.engine.CylinderEngine
+        The engine the loop steps.
+    effects, faults : Effects, Faults
+        The bench's effects and faults (:mod:`hil.sil.effects`).
+    seed : int
+        Seed of the faults' draws (the telegraph's frames draw from a stream of their own).
+    log : callable, optional
+        Sees every frame the node sends.
+    """
 
     def __init__(self, bus: can.BusABC, engine: CylinderEngine, *, effects: Effects = Effects(),
                  faults: Faults = Faults(), seed: int = 0, log: Callable[[can.Message], None] | None = None):
@@ -217,9 +290,25 @@ class PlantNode:
         return (int(t_us // q) * q) % TIMER_WRAP
 
     def frames_of(self, rec, *, sensors: bool = True, cyclic: Sequence[tuple[float, str, dict]] = ()) -> list[can.Message]:
-        """The frames of one step: teeth, cam edges and the ``cyclic`` frames due in it (from
-        :meth:`CyclicSchedule.due`) in time order (a cyclic frame first at the same instant), then
-        the boost reading at its end if ``sensors``; faults applied."""
+        """The frames of one step, faults applied.
+
+        Teeth, cam edges and the ``cyclic`` frames due in it (from :meth:`CyclicSchedule.due`) in time
+        order (a cyclic frame first at the same instant), then the boost reading at its end if ``sensors``.
+
+        Parameters
+        ----------
+        rec : plant segment
+            The step's edges and boost.
+        sensors : bool
+            Send the boost reading at its end.
+        cyclic : sequence of (float, str, dict)
+            The cyclic frames due in the step.
+
+        Returns
+        -------
+        list of can.Message
+            The frames, in time order.
+        """
         f, c = self.faults, self.codec
         out: list[can.Message] = [c.encode(name, timestamp=t, **sig) for t, name, sig in cyclic]
         teeth = list(zip(rec.tooth_time_s, rec.tooth_id))
@@ -260,10 +349,24 @@ class PlantNode:
         return False
 
     def deliver(self, msgs: list[can.Message], *, faults: bool = True) -> int:
-        """Put frames on the bus (faults: silence of the plant's frames by their instant, loss,
-        corruption); returns how many went. ``faults=False`` (the pre-roll before t = 0): not
-        counted in the node's bus load and not logged, and no random loss or corruption; only a
-        silence or a lost reference that starts at 0 (from power-up) holds for it too."""
+        """Put frames on the bus, the faults applied (silence of the plant's frames, loss, corruption).
+
+        ``faults=False`` (the pre-roll before t = 0): not counted in the node's bus load and not logged,
+        and no random loss or corruption; only a silence or a lost reference that starts at 0 (from
+        power-up) holds for it too.
+
+        Parameters
+        ----------
+        msgs : list of can.Message
+            The frames.
+        faults : bool
+            Apply the faults.
+
+        Returns
+        -------
+        int
+            How many frames went on the bus.
+        """
         f = self.faults
         n = 0
         if not faults:

@@ -147,13 +147,19 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
             ecu_input: Callable[[str, int, bytes], None] | None = None,
             recorder: Recorder | None = None, profile: dict[str, float] | None = None,
             attach: Callable[[str, str], list[tuple[float, Callable[[], None]]]] | None = None) -> SilResult:
-    """Both nodes in this process over a python-can bus; returns the judged run and the bench
-    counters.
+    """Both nodes in this process over a python-can bus: the judged run and the bench's counters.
 
     Parameters
     ----------
+    controller : a law the ECU runs over the bus (``controllers/registry.py`` ``on_ecu``)
+    scenario : the operating condition (:class:`plant.scenarios.Scenario`)
+    seed : the plant's noise seed (and the faults' draws)
+    params : the engine (default ``plant/engine.toml``)
     interface : ``dieselgov-lockstep`` (default: the ECU node takes each frame inside ``send``),
         ``virtual`` (python-can's; the node behind a ``can.Notifier``), or any other interface
+    channel : the bus's channel (default: one of its own per run in process)
+    effects, faults : the bench's effects and faults (:mod:`hil.sil.effects`)
+    wait_s : the longest wait for the ECU node's answer per frame batch (``virtual``), wall-clock s
     log : path of a ``.blf``, ``.asc`` or ``.mf4`` frame log to stream every frame on the bus to, or
         several paths (each gets every frame: :class:`hil.canbus.FrameLog`); None: no log
     expect : the documented outcome (overrides ``faults.expect``; see :mod:`hil.loop.verdict`)
@@ -167,6 +173,11 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
     attach : called with (interface, channel) once the bus is up, before the run: a third node joins
         the bus (an XCP master, :class:`hil.xcp.session.XcpSession`); it returns its actions,
         (simulated time s, callable), run between frames when the plant's time reaches them
+
+    Returns
+    -------
+    SilResult
+        The judged run (``.run``, ``.verdict``) and the bench's counters.
     """
     params = params if params is not None else load_engine_params()
     exp = expectation(expect, faults, effects)
@@ -213,8 +224,32 @@ def run_sil(controller: str, scenario: Scenario, seed: int, *, params: EnginePar
 
 def run_direct(controller: str, scenario: Scenario, seed: int, *, params: EngineParams | None = None,
                expect: str | Expect | None = None, limits: Limits | None = None, preroll: bool = True) -> Run:
-    """The same firmware on the same engine, its functions called directly (no frames, no bus):
-    the reference the bus run is compared with. Returns the judged run."""
+    """The same firmware on the same engine, its functions called directly (no frames, no bus).
+
+    The reference the bus run is compared with.
+
+    Parameters
+    ----------
+    controller : str
+        A law the firmware has.
+    scenario : plant.scenarios.Scenario
+        The operating condition.
+    seed : int
+        The plant's noise seed.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    expect : str or Expect, optional
+        The documented outcome (default governed).
+    limits : Limits, optional
+        The verdict's band and overspeed limit.
+    preroll : bool
+        Bring the ECU to the running engine before t = 0 on a warm start.
+
+    Returns
+    -------
+    Run
+        The judged run.
+    """
     params = params if params is not None else load_engine_params()
     exp = expectation(expect, Faults(), Effects())
     return run_loop(DirectFirmware(controller), controller, scenario, seed, params=params, expect=exp, limits=limits,
@@ -225,13 +260,41 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
               interface: str = "socketcan", channel: str | None = "vcan0", wait_s: float = 0.2,
               effects: Effects = Effects(), faults: Faults = Faults(), log: LogPaths = None,
               expect: str | Expect | None = None, limits: Limits | None = None) -> SilResult:
-    """The plant node alone (``dieselgov plant``), for an ECU on the other end of a real bus:
-    another process (``dieselgov ecu``) or a real ECU that speaks ``engine.dbc``. Lockstep by
-    the bus: after each step's frames the plant waits (bounded, wall clock) for the ECU's answer
-    to the control tooth, which ends with its EcuMode frame. The ECU starts cold (nothing can
-    warm-start it over the bus): it finds sync and phase on its own, and governs from its start
-    mode. ``log``: a frame log (or several, as :func:`run_sil`'s) of every frame the plant sends and
-    receives, streamed."""
+    """The plant node alone (``dieselgov plant``), for an ECU on the other end of a real bus.
+
+    Another process (``dieselgov ecu``) or a real ECU that speaks ``engine.dbc``. Lockstep by the bus:
+    after each step's frames the plant waits (bounded, wall clock) for the ECU's answer to the control
+    tooth, which ends with its EcuMode frame. The ECU starts cold (nothing can warm-start it over the
+    bus): it finds sync and phase on its own, and governs from its start mode.
+
+    Parameters
+    ----------
+    controller : str
+        The law asked for in SpeedReference.
+    scenario : plant.scenarios.Scenario
+        The operating condition.
+    seed : int
+        The plant's noise seed.
+    params : plant.params.EngineParams, optional
+        The engine.
+    interface, channel : str
+        The bus (default SocketCAN ``vcan0``).
+    wait_s : float
+        The longest wait for the ECU's answer per control point, wall-clock s.
+    effects, faults : Effects, Faults
+        The bench's effects and faults.
+    log : path or sequence of paths, optional
+        Frame logs of every frame the plant sends and receives, streamed.
+    expect : str or Expect, optional
+        The documented outcome.
+    limits : Limits, optional
+        The verdict's band and overspeed limit.
+
+    Returns
+    -------
+    SilResult
+        The judged run and the bench's counters.
+    """
     params = params if params is not None else load_engine_params()
     exp = expectation(expect, faults, effects)
     bus = open_bus(interface, channel)
@@ -256,8 +319,24 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
 
 def serve_ecu(interface: str, channel: str | None, *, select: str = "DOLMMPC",
               duration_s: float | None = None) -> EcuNode:
-    """The ECU node alone (``dieselgov ecu``): the firmware on a bus until stopped, or until the
-    node dies (then ``node.error`` says why). Its timer is the wall clock (for the stall check)."""
+    """The ECU node alone (``dieselgov ecu``): the firmware on a bus until stopped or until it dies.
+
+    Its timer is the wall clock (for the stall check).
+
+    Parameters
+    ----------
+    interface, channel : str
+        The bus.
+    select : str
+        The law it runs until SpeedReference selects another.
+    duration_s : float, optional
+        Stop after this long, wall-clock s (default: until interrupted).
+
+    Returns
+    -------
+    EcuNode
+        The node (``node.error`` says why it died, if it did).
+    """
     bus = open_bus(interface, channel)
     node = EcuNode(bus, select=select)
     notifier = can.Notifier(bus, [node], timeout=0.05)
@@ -276,14 +355,38 @@ def serve_ecu(interface: str, channel: str | None, *, select: str = "DOLMMPC",
 
 
 def write_trace_csv(path, result: SilResult) -> None:
-    """The per-firing trace of a bench run as CSV, every field of the record with its unit (the
-    frames themselves go to a BLF/ASC/MF4 log)."""
+    """The per-firing trace of a bench run as CSV, every field of the record with its unit.
+
+    The frames themselves go to a BLF/ASC/MF4 log.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (written whole or not at all).
+    result : SilResult
+        The bench run.
+    """
     write_csv(path, result.run)
 
 
 def write_trace_mf4(path, result: SilResult) -> Path:
-    """The same trace as an MDF4 file (:func:`hil.loop.record.write_mdf`: units, what each channel
-    is, the flags' value-to-text conversions), to sit beside the CSV."""
+    """The same trace as an MDF4 file, to sit beside the CSV.
+
+    :func:`hil.loop.record.write_mdf`: units, what each channel is, the flags' value-to-text
+    conversions.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mf4`` file.
+    result : SilResult
+        The bench run.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     return write_mdf(path, result.run)
 
 

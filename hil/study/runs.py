@@ -53,12 +53,36 @@ def tuned_pids(design: Design) -> tuple[str, ...]:
 
 
 def study_controllers(design: Design) -> tuple[str, ...]:
-    """The study's controllers for ``design``: the default set, then the tuned PIDs it has."""
+    """The study's controllers for ``design``: the default set, then the tuned laws it has.
+
+    Parameters
+    ----------
+    design : Design
+        The design file's contents.
+
+    Returns
+    -------
+    tuple of str
+        Registry names, in the study's order.
+    """
     return tuple(CONTROLLER_NAMES) + tuned_pids(design)
 
 
 def make_controller(name: str, design: Design) -> Controller:
-    """The float controller ``name`` (controllers/registry.py) for ``design``."""
+    """The float controller ``name`` (controllers/registry.py) for ``design``.
+
+    Parameters
+    ----------
+    name : str
+        A registry name.
+    design : Design
+        The design file's contents.
+
+    Returns
+    -------
+    controllers.base.Controller
+        The float controller.
+    """
     return registry.make_controller(name, design)
 
 
@@ -66,14 +90,37 @@ def make_controller(name: str, design: Design) -> Controller:
 def simulate(controller: Controller | str, scenario: Scenario, seed: int, *, design: Design,
              params: EngineParams | None = None, ecu_inputs: bool = False, expect: str | Expect | None = None,
              limits: Limits | None = None, recorder: Recorder | None = None) -> Run:
-    """Run the float ``controller`` over ``scenario`` with the plant's noise seeded by ``seed``, in
-    the one loop (:func:`hil.loop.firing.run_loop`, governor :class:`hil.loop.governor.FloatGovernor`:
-    start mode, limiter, the step at the control point); the run is judged (``Run.verdict``): the
-    loop commands every firing, so every firing is due, from the first.
+    """Run the float ``controller`` over ``scenario`` in the one loop and judge it.
 
-    ``ecu_inputs``: quantise the measurements as the ECU sees them (h in whole microseconds,
-    boost in whole pascals), so that a float controller and the firmware get identical inputs.
-    ``expect``: the documented outcome (default governed); ``limits``: the verdict's band.
+    The governor is :class:`hil.loop.governor.FloatGovernor` (start mode, limiter, the step at the
+    control point); the loop commands every firing, so every firing is due, from the first.
+
+    Parameters
+    ----------
+    controller : Controller or str
+        The float controller, or its registry name.
+    scenario : plant.scenarios.Scenario
+        The operating condition.
+    seed : int
+        The plant's noise seed.
+    design : Design
+        The design the controller is made from.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    ecu_inputs : bool
+        Quantise the measurements as the ECU sees them (h in whole microseconds, boost in whole
+        pascals), so that a float controller and the firmware get identical inputs.
+    expect : str or Expect, optional
+        The documented outcome (default governed).
+    limits : Limits, optional
+        The verdict's band and overspeed limit.
+    recorder : Recorder, optional
+        Where the rows go (default in memory).
+
+    Returns
+    -------
+    Run
+        The judged run.
     """
     params = params if params is not None else load_engine_params()
     exp = parse_expect(expect) or Expect("governed")

@@ -63,11 +63,28 @@ class Event:
 
 
 def event_scenario(event: Event, params: EngineParams | None = None, *, noise: bool = True) -> Scenario:
-    """The scenario of one type-test event: the generator set (the alternator on the shaft, the
-    propeller disengaged) isochronous at rated speed, its electrical load switched at
-    ``event.t_event_s`` from ``event.initial_pct`` to ``event.final_pct`` % of the rated electrical
-    power (the engine's rated power times the alternator's efficiency: torque P / (eta omega) at the
-    present speed), from a warm start (steady state) at the initial load."""
+    """The scenario of one type-test event.
+
+    The generator set (the alternator on the shaft, the propeller disengaged) isochronous at rated
+    speed, its electrical load switched at ``event.t_event_s`` from ``event.initial_pct`` to
+    ``event.final_pct`` % of the rated electrical power (the engine's rated power times the
+    alternator's efficiency: torque P / (eta omega) at the present speed), from a warm start (steady
+    state) at the initial load.
+
+    Parameters
+    ----------
+    event : Event
+        The load step or rejection.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    noise : bool
+        The plant's sensor and load noise on.
+
+    Returns
+    -------
+    plant.scenarios.Scenario
+        The scenario.
+    """
     params = params if params is not None else load_engine_params()
     rated = float(params.rated.speed_rpm)
     positions = TELEGRAPH_SPEEDS_RPM if rated in TELEGRAPH_SPEEDS_RPM else (rated,)
@@ -82,12 +99,15 @@ def event_scenario(event: Event, params: EngineParams | None = None, *, noise: b
 
 @dataclass(frozen=True)
 class ForcedOverspeed:
-    """A rejection that the governor cannot hold: the rated electrical load is switched off at
-    ``t_event_s`` and, at the same moment, an external driving torque of ``drive_pct`` % of the
-    rated torque (a negative load torque: the alternator motored by the bus, a shaft driven from
-    the other end) acts for ``hold_s``, so that the shaft passes the overspeed cut with no fuel at
-    all; after it the engine coasts back down through the resume speed. What is checked is the
-    cut itself (:func:`hil.typetest.runner.run_forced_overspeed`), not the governor's control."""
+    """A rejection that the governor cannot hold: the check of the overspeed cut itself.
+
+    The rated electrical load is switched off at ``t_event_s`` and, at the same moment, an external
+    driving torque of ``drive_pct`` % of the rated torque (a negative load torque: the alternator
+    motored by the bus, a shaft driven from the other end) acts for ``hold_s``, so that the shaft
+    passes the overspeed cut with no fuel at all; after it the engine coasts back down through the
+    resume speed. What is checked is the cut (:func:`hil.typetest.runner.run_forced_overspeed`), not
+    the governor's control.
+    """
 
     name: str = "forced_overspeed"
     drive_pct: float = 20.0
@@ -110,10 +130,26 @@ class ForcedOverspeed:
 
 def forced_overspeed_scenario(forced: ForcedOverspeed, params: EngineParams | None = None, *,
                               noise: bool = True) -> Scenario:
-    """The scenario of :class:`ForcedOverspeed`: the generator set at rated speed and rated
-    electrical load, the load switched off at ``t_event_s`` and the driving torque (a load step of
-    ``-drive_pct`` % of rated torque, :class:`plant.scenarios.LoadSchedule` ``steps``) from then
-    for ``hold_s``."""
+    """The scenario of :class:`ForcedOverspeed`.
+
+    The generator set at rated speed and rated electrical load, the load switched off at
+    ``t_event_s`` and the driving torque (a load step of ``-drive_pct`` % of rated torque,
+    :class:`plant.scenarios.LoadSchedule` ``steps``) from then for ``hold_s``.
+
+    Parameters
+    ----------
+    forced : ForcedOverspeed
+        The event.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    noise : bool
+        The plant's sensor and load noise on.
+
+    Returns
+    -------
+    plant.scenarios.Scenario
+        The scenario.
+    """
     params = params if params is not None else load_engine_params()
     rated = float(params.rated.speed_rpm)
     positions = TELEGRAPH_SPEEDS_RPM if rated in TELEGRAPH_SPEEDS_RPM else (rated,)

@@ -82,7 +82,23 @@ def _only_key(path: Path, key: str, kind: type, what: str):
 
 
 def load_classes(path: str | Path | None = None) -> dict[str, ClassLimits]:
-    """The classes of ``path`` (default the packaged ``classes.toml``), by name, in file order."""
+    """The classes of ``path`` (default the packaged ``classes.toml``), by name, in file order.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A class-limits file.
+
+    Returns
+    -------
+    dict of str -> ClassLimits
+        The classes, validated.
+
+    Raises
+    ------
+    TypeTestError
+        Naming the file and the key that is wrong.
+    """
     path = Path(path) if path is not None else CLASSES_FILE
     classes = _only_key(path, "classes", dict, "[classes.NAME] tables")
     out = {}
@@ -158,7 +174,23 @@ def _check_steps(where: str, steps) -> tuple[float, ...]:
 
 
 def load_sequences(path: str | Path | None = None) -> list[StepSequence]:
-    """The sequences of ``path`` (default the packaged ``steps.toml``), validated."""
+    """The sequences of ``path`` (default the packaged ``steps.toml``), validated.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A load-step file.
+
+    Returns
+    -------
+    list of StepSequence
+        The sequences, by bmep range.
+
+    Raises
+    ------
+    TypeTestError
+        Naming the file and the key that is wrong.
+    """
     path = Path(path) if path is not None else STEPS_FILE
     seqs = _only_key(path, "sequence", list, "[[sequence]] tables")
     out = []
@@ -185,14 +217,43 @@ def load_sequences(path: str | Path | None = None) -> list[StepSequence]:
 
 
 def bmep_bar(params: EngineParams) -> float:
-    """Brake mean effective pressure at rated power (bar) of a four-stroke engine:
-    bmep = 4 pi T / V_d, T the rated torque (N m), V_d the swept volume of all cylinders (m^3)."""
+    """Brake mean effective pressure at rated power of a four-stroke engine, bar.
+
+    bmep = 4 pi T / V_d, T the rated torque (N m), V_d the swept volume of all cylinders (m^3).
+
+    Parameters
+    ----------
+    params : plant.params.EngineParams
+        The engine.
+
+    Returns
+    -------
+    float
+        bmep, bar.
+    """
     return 4.0 * math.pi * params.rated_torque_nm / params.geometry.displacement_m3 * 1e-5
 
 
 def sequence_for(params: EngineParams, override: str | Path | None = None) -> StepSequence:
-    """The load-step sequence for the engine's bmep: from ``override`` (a TOML file like
-    ``steps.toml``, or a comma-separated list of steps in %) when given, else ``steps.toml``."""
+    """The load-step sequence for the engine's bmep.
+
+    Parameters
+    ----------
+    params : plant.params.EngineParams
+        The engine (its bmep chooses the sequence).
+    override : str or Path, optional
+        A TOML file like ``steps.toml``, or a comma-separated list of steps in %; default ``steps.toml``.
+
+    Returns
+    -------
+    StepSequence
+        The levels of the steps, % of rated power.
+
+    Raises
+    ------
+    TypeTestError
+        If the override is malformed or no sequence covers the engine's bmep.
+    """
     if isinstance(override, str) and re.fullmatch(r"[0-9.,\s]+", override):
         where = f"--steps {override}"
         try:

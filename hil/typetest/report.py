@@ -167,7 +167,22 @@ def markdown(r: TypeTestResult, requested: str) -> str:
 
 
 def write_report(r: TypeTestResult, out: Path, requested: str) -> list[Path]:
-    """Write ``typetest.md`` and one PNG per event into the folder ``out``; the paths written."""
+    """Write ``typetest.md`` and one PNG per event into the folder ``out``.
+
+    Parameters
+    ----------
+    r : TypeTestResult
+        The type test.
+    out : Path
+        The folder.
+    requested : str
+        The class the command asked for (named first in the report).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out = Path(out)
     written = [figure(res, r, requested, out / f"typetest_{res.event.name}.png") for res in r.events]
     if r.forced is not None:

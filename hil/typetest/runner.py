@@ -143,14 +143,15 @@ def run_event(governor: str, event: Event, seed: int, *, transport: str = "float
 # ------------------------------------------------------------------- the forced overspeed --
 @dataclass
 class CutResult:
-    """The forced overspeed (:class:`~hil.typetest.events.ForcedOverspeed`) of one governor over one
-    transport: its trace, where the governor said its cut was on, and the check of the cut.
+    """The forced overspeed of one governor over one transport, and the check of its cut.
 
+    Its trace, where the governor said its cut was on (:class:`~hil.typetest.events.ForcedOverspeed`).
     ``cut_on`` is per row of the record: the float governor's cut state after its step
     (:class:`hil.loop.governor.FloatGovernor` ``cut``), the firmware's mode after its step (called
     directly: ``DG_MODE_OVERSPEED``), or the Mode of the last EcuMode frame on the bus at the row's
-    control point (SIL: read back from the frame log). ``faults`` the fault bits the firmware
-    reported (direct: its status word; SIL: every FaultWord of its EcuMode frames), () for float."""
+    control point (SIL: read back from the frame log). ``faults`` the fault bits the firmware reported
+    (direct: its status word; SIL: every FaultWord of its EcuMode frames), () for float.
+    """
 
     forced: ForcedOverspeed
     governor: str
@@ -233,7 +234,13 @@ class CutResult:
         return abs(self.final_rpm - self.rated_rpm) <= 0.01 * self.rated_rpm
 
     def failures(self) -> list[str]:
-        """Why the check fails ([] when the cut acts)."""
+        """Why the check fails.
+
+        Returns
+        -------
+        list of str
+            One line per failed part of the check ([] when the cut acts).
+        """
         out = []
         if not self.forced_past_cut:
             return [f"not forced: the measured speed never passed the cut ({self.speed_rpm.max():.0f} r/min, "
@@ -272,10 +279,36 @@ def _sil_modes(log_path, t_s: np.ndarray) -> np.ndarray:
 
 def run_forced_overspeed(governor: str, seed: int, *, transport: str = "float", design: Design | None = None,
                          params: EngineParams | None = None, forced: ForcedOverspeed | None = None) -> CutResult:
-    """Force ``governor`` past its overspeed cut (:class:`~hil.typetest.events.ForcedOverspeed`) and
-    record where it cut: over ``transport`` as :func:`run_event`. The cut speeds are the design's
-    (``limits.overspeed_factor`` and ``overspeed_resume_factor`` x rated speed; for the firmware
-    the generated calibration of the same values)."""
+    """Force ``governor`` past its overspeed cut and record where it cut.
+
+    The cut speeds are the design's (``limits.overspeed_factor`` and ``overspeed_resume_factor`` x
+    rated speed; for the firmware the generated calibration of the same values).
+
+    Parameters
+    ----------
+    governor : str
+        A law ``transport`` runs.
+    seed : int
+        The plant's noise seed.
+    transport : str
+        As :func:`run_event`.
+    design : Design, optional
+        The float law's design (float: required).
+    params : plant.params.EngineParams, optional
+        The engine.
+    forced : ForcedOverspeed, optional
+        The event (default :class:`~hil.typetest.events.ForcedOverspeed`).
+
+    Returns
+    -------
+    CutResult
+        The trace and the check of the cut.
+
+    Raises
+    ------
+    TypeTestError
+        If the transport cannot run the law, or the float transport has no design.
+    """
     params = params if params is not None else load_engine_params()
     forced = forced if forced is not None else ForcedOverspeed()
     sc = forced_overspeed_scenario(forced, params)
@@ -334,8 +367,25 @@ CRITERIA = ("transient", "recovery", "steady", "overspeed")
 
 
 def judge(res: EventResult, cls: ClassLimits, *, overspeed_factor: float) -> list[Check]:
-    """The checks of one event against one class: transient change, recovery time (to the class's
-    band around the final speed), steady band, and on a rejection the overspeed."""
+    """The checks of one event against one class.
+
+    The transient change, the recovery time (to the class's band around the final speed), the steady
+    band, and on a rejection the overspeed.
+
+    Parameters
+    ----------
+    res : EventResult
+        The event's run.
+    cls : ClassLimits
+        The class.
+    overspeed_factor : float
+        The overspeed limit, x rated speed.
+
+    Returns
+    -------
+    list of Check
+        One per criterion (a limit without a source is not judged).
+    """
     e = res.event
     tkey = "transient_application_pct" if e.kind == "application" else "transient_rejection_pct"
     band = cls.recovery_band_pct
@@ -418,11 +468,48 @@ def run_typetest(governor: str, *, transport: str, seed: int, classes: dict[str,
                  design: Design | None = None, params: EngineParams | None = None, max_runs: int = 7,
                  overspeed_factor: float | None = None, progress: Callable[[str], None] | None = None,
                  forced: ForcedOverspeed | None = ForcedOverspeed()) -> TypeTestResult:
-    """The type test of ``governor`` over ``transport``: each load step of ``sequence`` (from its
-    level before to its level after), the rejection of rated load (100 -> 0 %), and per class the
-    largest single step from no load by bisection (at most ``max_runs`` closed loops per class; the
-    runs are shared between the classes); and the overspeed cut forced (``forced``, None: not run),
-    a criterion of every class: a class fails when the cut does not act."""
+    """The type test of ``governor`` over ``transport``.
+
+    Each load step of ``sequence`` (from its level before to its level after), the rejection of rated
+    load (100 -> 0 %), and per class the largest single step from no load by bisection (at most
+    ``max_runs`` closed loops per class; the runs are shared between the classes); and the overspeed
+    cut forced, a criterion of every class: a class fails when the cut does not act.
+
+    Parameters
+    ----------
+    governor : str
+        A law ``transport`` runs (:mod:`hil.loop.transport`).
+    transport : str
+        ``"float"``, ``"direct"`` or ``"sil"``.
+    seed : int
+        The plant's noise seed.
+    classes : dict of str -> ClassLimits
+        The classes to judge against.
+    sequence : StepSequence
+        The load steps.
+    design : Design, optional
+        The float law's design (float: required).
+    params : plant.params.EngineParams, optional
+        The engine.
+    max_runs : int
+        Closed loops of the bisection per class.
+    overspeed_factor : float, optional
+        The overspeed limit, x rated (default the verdict's).
+    progress : callable, optional
+        Told each event's label as it starts.
+    forced : ForcedOverspeed or None
+        The forced overspeed (None: not run).
+
+    Returns
+    -------
+    TypeTestResult
+        Every event's run and each class's outcome.
+
+    Raises
+    ------
+    TypeTestError
+        If the transport cannot run the law, or a run ends before its event.
+    """
     params = params if params is not None else load_engine_params()
     factor = overspeed_factor if overspeed_factor is not None else Limits().overspeed_factor
     say = progress or (lambda _msg: None)

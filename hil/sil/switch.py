@@ -24,8 +24,17 @@ from hil.sil.run import SilResult, run_sil
 
 @dataclass
 class LoopOutcome:
-    """A closed loop's judged run, with the governor that ran it (float, direct) or the bench's
-    result (sil: counters, what the ECU reported, the frame logs)."""
+    """A closed loop's judged run, with what ran it.
+
+    Attributes
+    ----------
+    run : Run
+        The judged run.
+    governor : Governor or None
+        The governor that ran it (float, direct).
+    sil : SilResult or None
+        The bench's result (sil: counters, what the ECU reported, the frame logs).
+    """
 
     run: Run
     governor: Any = None

@@ -14,8 +14,8 @@ from hil.budget.elf import FLASH_BYTES, RAM_BYTES, memory_use, section_sizes
 from hil.budget.emulator import Emulator
 from hil.budget.replay import measure, summary, task_cycles
 
-# the comparison table's rows: the registry's study set, the PID (the labelled reference) last (those not
-# on the ECU get host times only)
+# the comparison table's rows: the registry's study set, the PID (the labelled reference) last, as the
+# study's benchmark (hil.study.bench.COMPARED; those not on the ECU get host times only)
 COMPARED = tuple(sorted(CONTROLLER_NAMES, key=lambda n: n == "PID"))
 
 

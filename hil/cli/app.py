@@ -129,7 +129,7 @@ def _cmd_report(args) -> int:
     from hil.files import output_folder
     from hil.study.report import REPORT_FILES, run_all, verdict_status, write_report, write_traces
 
-    from hil.study.runs import study_controllers
+    from hil.study.runs import TUNED_PIDS, study_controllers
 
     params = load_engine_params(args.params)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers is not None else None
@@ -152,7 +152,7 @@ def _cmd_report(args) -> int:
         make_controller(c, design)
     runs = run_all(design, params, seed=args.seed, controllers=controllers, scenarios=scenarios)
     bounds = {}
-    if "DOLMMPC" in controllers and any(c in ("PID-T", "PID-GS") for c in controllers):
+    if "DOLMMPC" in controllers and any(c in TUNED_PIDS for c in controllers):  # the registry's tuned laws
         from hil.study.bound import limiter_bound
         from plant.scenarios import scenario
 

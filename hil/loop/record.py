@@ -222,7 +222,6 @@ def write_csv(path: str | Path, run: Run) -> None:
     """The run's rows as CSV (header ``name [unit]``), written atomically."""
     import io
 
-
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow([f"{f.name} [{f.unit}]" if f.unit else f.name for f in FIELDS])

@@ -218,7 +218,6 @@ def run_matrix(cases=CASE_NAMES, scenarios=SCENARIO_NAMES, governors=FIRMWARE_GO
     results in the matrix's order."""
     from tqdm import tqdm
 
-
     build("release")  # once, before the workers load it
     cases = [c if isinstance(c, FaultCase) else case_by_name(c) for c in cases]
     work = [(c, s, g, seed) for c in cases for s in scenarios for g in governors]

@@ -274,7 +274,6 @@ def write_pairs_report(rows, out) -> list:
     into ``out`` (beside ``faults.md``: the single cases' report is kept)."""
     from pathlib import Path
 
-
     out = Path(out)
     failed = [r for r in rows if not r.ok]
     lost = [r for r in rows if r.error is None and r.verdict.startswith("lost")]

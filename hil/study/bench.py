@@ -6,6 +6,7 @@ import statistics
 import time
 from dataclasses import dataclass
 
+from controllers.registry import CONTROLLER_NAMES, ECU_GOVERNORS
 from plant.engine import CylinderEngine
 from plant.loads import LoadState
 from plant.mvem import equilibrium_fuel_mg
@@ -16,6 +17,10 @@ from hil.sil import LOCKSTEP, run_sil
 from hil.sil.run import run_direct
 
 from hil.study.runs import simulate
+
+# the compared laws: the registry's study set, the PID (the labelled reference) last (the budget's
+# comparison table's rows too)
+COMPARED = tuple(sorted(CONTROLLER_NAMES, key=lambda n: n == "PID"))
 
 
 class _RealTime:
@@ -90,14 +95,13 @@ class ControllerBench:
 
 
 def bench_controllers(design, params: EngineParams, *, scenario_name: str = "accel_decel", seed: int = 0,
-                      controllers=("DONMPC", "DOLMPC", "DOLMMPC", "PID")) -> list[ControllerBench]:
-    """Wall time of each controller's step (float, Python, this machine) over a closed-loop run."""
+                      controllers=None) -> list[ControllerBench]:
+    """Wall time of each controller's step (float, Python, this machine) over a closed-loop run;
+    ``controllers`` default :data:`COMPARED`."""
     import numpy as np
 
-
-
     out = []
-    for name in controllers:
+    for name in controllers if controllers is not None else COMPARED:
         run = simulate(name, scenario(scenario_name), seed, design=design, params=params)
         ct = run.compute_s[run.closed_loop] * 1e6
         out.append(ControllerBench(name, int(ct.size), float(ct.mean()), float(np.median(ct)),
@@ -111,8 +115,6 @@ def bench_sil(params: EngineParams, *, simulated_s: float = 10.0, seed: int = 0,
     per wall second, and where the wall time goes (``parts``: seconds by part of the run, see
     :func:`hil.sil.run_sil` ``profile``). ``interface``: default the SIL's (the lockstep bus)."""
     import time
-
-
 
     interface = interface if interface is not None else LOCKSTEP
     sc = scenario("steady", speed_rpm=params.rated.speed_rpm, duration_s=simulated_s, noise_fraction=0.0)
@@ -151,7 +153,7 @@ class DirectBench(_RealTime):
         return budget_s * cores / self.cpu_s
 
 
-def bench_direct(params: EngineParams, *, controllers=("DOLMMPC", "PID"), scenarios=("periodic_load", "load_step"),
+def bench_direct(params: EngineParams, *, controllers=ECU_GOVERNORS, scenarios=("periodic_load", "load_step"),
                  simulated_s: float = 20.0, repeats: int = 3, seed: int = 0) -> list[DirectBench]:
     """Simulated seconds per wall (and per CPU) second of the closed loop a campaign runs: the
     firmware called directly on the cylinder-by-cylinder engine, ``simulated_s`` per run, one
@@ -186,8 +188,6 @@ def bench_soak(*, simulated_s: float = 3600.0, seed: int = 0, log: str = "none",
     import resource
     import tempfile
     from pathlib import Path
-
-
 
     run_sil("DOLMMPC", scenario("steady", duration_s=0.2), seed)  # build and load the firmware first
     before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -196,7 +196,6 @@ def tune_mpc(design: Design, scenarios: dict[str, Scenario], *, start: MpcParams
     from scipy.optimize import minimize
     from tqdm import tqdm
 
-
     if weight < 0 or not math.isfinite(weight):
         raise TuningError(f"fuel weight = {weight!r}: a finite number >= 0")
     start = start if start is not None else MpcParams.of(design)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import TELEGRAPH_SPEEDS_RPM, LoadSchedule, Scenario, Telegraph
 
+from hil.loop.transport import LoopRequest, TransportError
+
 from hil.typetest.limits import TypeTestError
 
 KINDS = ("application", "rejection")
@@ -105,7 +107,7 @@ class ForcedOverspeed:
     driving torque of ``drive_pct`` % of the rated torque (a negative load torque: the alternator
     motored by the bus, a shaft driven from the other end) acts for ``hold_s``, so that the shaft
     passes the overspeed cut with no fuel at all; after it the engine coasts back down through the
-    resume speed. What is checked is the cut (:func:`hil.typetest.runner.run_forced_overspeed`), not
+    resume speed. What is checked is the cut (:func:`hil.typetest.overspeed.run_forced_overspeed`), not
     the governor's control.
     """
 
@@ -159,3 +161,33 @@ def forced_overspeed_scenario(forced: ForcedOverspeed, params: EngineParams | No
                         steps=((t0, -forced.drive_pct / 100.0), (t0 + forced.hold_s, 0.0)))
     return Scenario(f"typetest_{forced.name}", forced.label, forced.duration_s,
                     Telegraph(rated, positions=positions), load, noise=noise, alternator=True)
+
+
+def loop_request(transport: str, governor: str, sc: Scenario, seed: int, **kw) -> LoopRequest:
+    """The closed loop of one type-test run.
+
+    Parameters
+    ----------
+    transport, governor : str
+        A transport of :data:`hil.loop.transport.TRANSPORTS` and a law it runs.
+    sc : plant.scenarios.Scenario
+        The event's scenario.
+    seed : int
+        The plant's noise seed.
+    **kw
+        The rest of :class:`hil.loop.transport.LoopRequest`.
+
+    Returns
+    -------
+    LoopRequest
+        The checked request.
+
+    Raises
+    ------
+    TypeTestError
+        If the transport cannot run the law (the transport table's refusal).
+    """
+    try:
+        return LoopRequest(transport, governor, sc, seed, **kw)
+    except TransportError as exc:
+        raise TypeTestError(str(exc)) from None

@@ -14,7 +14,8 @@ from hil.study.figures import plt, save_figure
 
 from hil.typetest.criteria import READINGS
 from hil.typetest.limits import LIMIT_KEYS
-from hil.typetest.runner import CutResult, EventResult, TypeTestResult
+from hil.typetest.overspeed import CutResult
+from hil.typetest.runner import EventResult, TypeTestResult
 
 TYPETEST_FILES = ("typetest.md", "typetest_*.png")
 CUT_READING = ("the rated load is rejected and an external driving torque (a negative load torque, the "

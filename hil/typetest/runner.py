@@ -1,35 +1,28 @@
 """The type test's runs: one event through the one closed loop (:func:`run_event`), the judgement of
 an event against a class (:func:`judge`), and the whole type test (:func:`run_typetest`): the load
 steps for the engine's bmep, the rejection of rated load, and the largest single step per class by
-bisection; and the overspeed cut forced (:func:`run_forced_overspeed`)."""
+bisection; and the overspeed cut forced (:func:`hil.typetest.overspeed.run_forced_overspeed`, re-exported)."""
 
 from __future__ import annotations
 
 import math
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from controllers.config import load_design_params
 from controllers.design import Design
 from plant.params import EngineParams, load_engine_params
 
-from hil.canbus import choice_value
-from hil.canbus.logs import read_log
-from hil.host.ecu import FAULT_NAMES
 from hil.loop.metrics import cycle_mean
 from hil.loop.record import Run
-from hil.loop.transport import LoopRequest, TransportError
-from hil.loop.verdict import Limits, parse_expect
+from hil.loop.verdict import Limits
 from hil.sil.switch import close_loop
-from hil.sil.transport import mode_number
 
 from hil.typetest import criteria as cr
-from hil.typetest.events import Event, ForcedOverspeed, event_scenario, forced_overspeed_scenario
+from hil.typetest.events import Event, ForcedOverspeed, event_scenario, loop_request
 from hil.typetest.limits import ClassLimits, StepSequence, TypeTestError, bmep_bar
+from hil.typetest.overspeed import CutResult, run_forced_overspeed
 
 STEADY_WINDOW_S = 3.0  # the final steady speed and the steady band: the last 3 s of each run
 INITIAL_WINDOW_S = 1.0  # the initial speed: the second before the event
@@ -84,14 +77,6 @@ class EventResult:
         return cr.peak_ratio(self.t_s, self.true_rpm, self.event.t_event_s, self.rated_rpm)
 
 
-def _request(transport: str, governor: str, sc, seed: int, **kw) -> LoopRequest:
-    """The closed loop of one type-test run; a transport that cannot run it is a :class:`TypeTestError`."""
-    try:
-        return LoopRequest(transport, governor, sc, seed, **kw)
-    except TransportError as exc:
-        raise TypeTestError(str(exc)) from None
-
-
 def run_event(governor: str, event: Event, seed: int, *, transport: str = "float", design: Design | None = None,
               params: EngineParams | None = None) -> EventResult:
     """Run ``event`` with ``governor`` through the one closed loop over ``transport``.
@@ -129,7 +114,7 @@ def run_event(governor: str, event: Event, seed: int, *, transport: str = "float
     # (the bisection looks for where a class fails), so the run is judged with a wide band here and the
     # criteria decide
     limits = Limits(band_pct=50.0)
-    run = close_loop(_request(transport, governor, sc, seed, design=design, params=params, limits=limits,
+    run = close_loop(loop_request(transport, governor, sc, seed, design=design, params=params, limits=limits,
                               expect="degraded")).run
     t = np.asarray(run.t_s, float)
     if t.size == 0 or t[-1] <= event.t_event_s:
@@ -138,211 +123,6 @@ def run_event(governor: str, event: Event, seed: int, *, transport: str = "float
     x = np.asarray(run.speed_rpm, float)
     return EventResult(event, run, float(params.rated.speed_rpm), t, cycle_mean(x), x,
                        np.asarray(run.true_speed_rpm, float))
-
-
-# ------------------------------------------------------------------- the forced overspeed --
-@dataclass
-class CutResult:
-    """The forced overspeed of one governor over one transport, and the check of its cut.
-
-    Its trace, where the governor said its cut was on (:class:`~hil.typetest.events.ForcedOverspeed`).
-    ``cut_on`` is per row of the record: the float governor's cut state after its step
-    (:class:`hil.loop.governor.FloatGovernor` ``cut``), the firmware's mode after its step (called
-    directly: ``DG_MODE_OVERSPEED``), or the Mode of the last EcuMode frame on the bus at the row's
-    control point (SIL: read back from the frame log). ``faults`` the fault bits the firmware reported
-    (direct: its status word; SIL: every FaultWord of its EcuMode frames), () for float.
-    """
-
-    forced: ForcedOverspeed
-    governor: str
-    transport: str
-    run: Run
-    rated_rpm: float
-    cut_rpm: float
-    resume_rpm: float
-    t_s: np.ndarray
-    speed_rpm: np.ndarray  # the measured per-firing speed: what the cut reads (dg_gov.c's x)
-    true_rpm: np.ndarray
-    u_mg: np.ndarray  # the fuel applied to each firing
-    cut_on: np.ndarray  # bool per row
-    faults: tuple[str, ...] = ()
-
-    @property
-    def peak_ratio(self) -> float:
-        return float(self.true_rpm.max()) / self.rated_rpm
-
-    @property
-    def forced_past_cut(self) -> bool:
-        """The measured speed went above the cut (else the test did not force anything)."""
-        return bool((self.speed_rpm > self.cut_rpm).any())
-
-    def _first_above(self) -> int:
-        return int(np.flatnonzero(self.speed_rpm > self.cut_rpm)[0])
-
-    def _first_below_resume(self) -> int | None:
-        """The first row after the cut first engaged with the speed below the resume speed."""
-        k0 = self._first_above()
-        below = np.flatnonzero(self.speed_rpm[k0:] < self.resume_rpm)
-        return k0 + int(below[0]) if below.size else None
-
-    @property
-    def fuel_above_cut_mg(self) -> float:
-        """The most fuel given to any firing decided above the cut speed (0: the cut held)."""
-        sel = self.speed_rpm > self.cut_rpm
-        return float(self.u_mg[sel].max()) if sel.any() else math.nan
-
-    @property
-    def fuel_in_hysteresis_mg(self) -> float:
-        """The most fuel from the cut's first engagement until the speed first falls below the
-        resume speed (0: the cut held through the hysteresis band)."""
-        if not self.forced_past_cut:
-            return math.nan
-        k0, k1 = self._first_above(), self._first_below_resume()
-        return float(self.u_mg[k0:k1].max())
-
-    @property
-    def resume(self) -> tuple[float, float] | None:
-        """(time s, measured speed r/min) of the first firing fuelled again after the cut, or None."""
-        k1 = self._first_below_resume() if self.forced_past_cut else None
-        if k1 is None:
-            return None
-        fuelled = np.flatnonzero(self.u_mg[k1:] > 0.0)
-        if not fuelled.size:
-            return None
-        k = k1 + int(fuelled[0])
-        return float(self.t_s[k]), float(self.speed_rpm[k])
-
-    @property
-    def cut_reported(self) -> bool:
-        """The governor said its cut was on above the cut speed (float: its state; firmware: Mode
-        OVERSPEED, and the DG_FAULT_OVERSPEED bit in its fault word)."""
-        said = bool(self.cut_on[self.speed_rpm > self.cut_rpm].any()) if self.forced_past_cut else False
-        return said and (self.transport == "float" or "OVERSPEED" in self.faults)
-
-    @property
-    def cut_released(self) -> bool:
-        """The cut was off again at the end of the run (the governor left OVERSPEED below resume)."""
-        return not bool(self.cut_on[-5:].any())
-
-    @property
-    def final_rpm(self) -> float:
-        return cr.final_speed(self.t_s, self.speed_rpm, window_s=2.0)
-
-    @property
-    def governed_back(self) -> bool:
-        """The speed over the last 2 s is within 1 % of rated of the rated speed."""
-        return abs(self.final_rpm - self.rated_rpm) <= 0.01 * self.rated_rpm
-
-    def failures(self) -> list[str]:
-        """Why the check fails.
-
-        Returns
-        -------
-        list of str
-            One line per failed part of the check ([] when the cut acts).
-        """
-        out = []
-        if not self.forced_past_cut:
-            return [f"not forced: the measured speed never passed the cut ({self.speed_rpm.max():.0f} r/min, "
-                    f"cut {self.cut_rpm:.0f})"]
-        if self.fuel_above_cut_mg > 0.0:
-            out.append(f"fuel {self.fuel_above_cut_mg:.2f} mg above the cut")
-        if self.fuel_in_hysteresis_mg > 0.0:
-            out.append(f"fuel {self.fuel_in_hysteresis_mg:.2f} mg before the speed fell below the resume speed")
-        if not self.cut_reported:
-            out.append("the cut was not reported" + ("" if self.transport == "float" else
-                                                     f" (faults {', '.join(self.faults) or 'none'})"))
-        if self.resume is None:
-            out.append("no fuel again below the resume speed")
-        if not self.cut_released:
-            out.append("the cut still on at the end")
-        if not self.governed_back:
-            out.append(f"final speed {self.final_rpm:.0f} r/min, not back within 1 % of rated")
-        return out
-
-    @property
-    def ok(self) -> bool:
-        return not self.failures()
-
-
-def _sil_modes(log_path, t_s: np.ndarray) -> np.ndarray:
-    """Per row, whether the last EcuMode frame sent at or before the row's time said OVERSPEED."""
-    over = choice_value("EcuMode", "Mode", "OVERSPEED")
-    frames = [(d.timestamp, mode_number(d.signals["Mode"]) == over) for d in read_log(log_path) if d.name == "EcuMode"]
-    if not frames:
-        return np.zeros(t_s.shape, bool)
-    ft = np.array([f[0] for f in frames])
-    fm = np.array([f[1] for f in frames])
-    k = np.searchsorted(ft, t_s, side="right") - 1
-    return np.where(k >= 0, fm[np.clip(k, 0, None)], False)
-
-
-def run_forced_overspeed(governor: str, seed: int, *, transport: str = "float", design: Design | None = None,
-                         params: EngineParams | None = None, forced: ForcedOverspeed | None = None) -> CutResult:
-    """Force ``governor`` past its overspeed cut and record where it cut.
-
-    The cut speeds are the design's (``limits.overspeed_factor`` and ``overspeed_resume_factor`` x
-    rated speed; for the firmware the generated calibration of the same values).
-
-    Parameters
-    ----------
-    governor : str
-        A law ``transport`` runs.
-    seed : int
-        The plant's noise seed.
-    transport : str
-        As :func:`run_event`.
-    design : Design, optional
-        The float law's design (float: required).
-    params : plant.params.EngineParams, optional
-        The engine.
-    forced : ForcedOverspeed, optional
-        The event (default :class:`~hil.typetest.events.ForcedOverspeed`).
-
-    Returns
-    -------
-    CutResult
-        The trace and the check of the cut.
-
-    Raises
-    ------
-    TypeTestError
-        If the transport cannot run the law, or the float transport has no design.
-    """
-    params = params if params is not None else load_engine_params()
-    forced = forced if forced is not None else ForcedOverspeed()
-    sc = forced_overspeed_scenario(forced, params)
-    limits = Limits(band_pct=50.0)
-    expect = parse_expect("lost:overspeed")
-    cut_on: list[bool] = []
-
-    def watch(gov):  # per row: the float governor's cut state, the firmware's mode after its step
-        if transport == "float":
-            return lambda _row: cut_on.append(gov.cut)
-        over = int(gov.ecu.lib.DG_MODE_OVERSPEED)
-        return lambda _row: cut_on.append(gov.ecu.mode == over)
-
-    faults: tuple[str, ...] = ()
-    with tempfile.TemporaryDirectory(prefix="dieselgov-forced-") as tmp:
-        log = Path(tmp) / "forced.asc" if transport == "sil" else None
-        req = _request(transport, governor, sc, seed, design=design, params=params, limits=limits, expect=expect,
-                       log=log, on_row=None if transport == "sil" else watch)
-        out = close_loop(req)
-        run = out.run
-        if transport == "sil":  # the Mode of the EcuMode frames on the bus, read back from the frame log
-            cut_on = list(_sil_modes(log, np.asarray(run.t_s, float)))
-    if transport == "direct":
-        faults = tuple(out.governor.ecu.faults)
-    elif transport == "sil":
-        word = int(out.sil.extra["faults_reported"])
-        faults = tuple(n for bit, n in enumerate(FAULT_NAMES) if word >> bit & 1)
-    dp = design.params if design is not None else load_design_params(None)
-    rated = float(params.rated.speed_rpm)
-    t = np.asarray(run.t_s, float)
-    return CutResult(forced, governor, transport, run, rated, dp.overspeed_factor * rated,
-                     dp.overspeed_resume_factor * rated, t, np.asarray(run.speed_rpm, float),
-                     np.asarray(run.true_speed_rpm, float), np.asarray(run.u_mg, float),
-                     np.asarray(cut_on[:t.size], bool), faults)
 
 
 # ------------------------------------------------------------------------------ judging --
@@ -527,21 +307,29 @@ def run_typetest(governor: str, *, transport: str, seed: int, classes: dict[str,
         result.forced = run_forced_overspeed(governor, seed, transport=transport, design=design, params=params,
                                              forced=forced)
     for name, cls in classes.items():
-        used: set[float] = set()
-
-        def passes_at(step: float) -> bool:
-            used.add(step)
-            if step not in result.singles:
-                result.singles[step] = run(Event(f"single_{step:g}", "application", 0.0, step))
-            return passes(judge(result.singles[step], cls, overspeed_factor=factor))
-
-        lo, hi, _ = bisect_max_step(passes_at, max_runs=max_runs)
-        checks = [c for r in events for c in judge(r, cls, overspeed_factor=factor)]
-        if not passes(checks) or (result.forced is not None and not result.forced.ok):
-            verdict = "fail"
-        elif any(c.ok is None for c in checks):
-            verdict = "pass (incomplete)"
-        else:
-            verdict = "pass"
-        result.outcomes[name] = ClassOutcome(name, verdict, lo, hi, len(used))
+        result.outcomes[name] = _class_outcome(result, name, cls, run, max_runs=max_runs)
     return result
+
+
+def _class_outcome(result: TypeTestResult, name: str, cls: ClassLimits, run: Callable[[Event], EventResult], *,
+                   max_runs: int) -> ClassOutcome:
+    """One class's verdict on the runs of ``result`` and its largest single step by bisection (the
+    bisection's runs shared with the other classes through ``result.singles``)."""
+    factor = result.overspeed_factor
+    used: set[float] = set()
+
+    def passes_at(step: float) -> bool:
+        used.add(step)
+        if step not in result.singles:
+            result.singles[step] = run(Event(f"single_{step:g}", "application", 0.0, step))
+        return passes(judge(result.singles[step], cls, overspeed_factor=factor))
+
+    lo, hi, _ = bisect_max_step(passes_at, max_runs=max_runs)
+    checks = [c for r in result.events for c in judge(r, cls, overspeed_factor=factor)]
+    if not passes(checks) or (result.forced is not None and not result.forced.ok):
+        verdict = "fail"
+    elif any(c.ok is None for c in checks):
+        verdict = "pass (incomplete)"
+    else:
+        verdict = "pass"
+    return ClassOutcome(name, verdict, lo, hi, len(used))

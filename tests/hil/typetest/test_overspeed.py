@@ -12,7 +12,7 @@ import pytest
 from controllers.design_file import load_design
 from hil.typetest.events import ForcedOverspeed, forced_overspeed_scenario
 from hil.typetest.limits import TypeTestError
-from hil.typetest.runner import run_forced_overspeed
+from hil.typetest.overspeed import run_forced_overspeed
 from plant.params import load_engine_params
 
 P = load_engine_params()

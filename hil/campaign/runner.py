@@ -28,6 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from hil.loop.transport import LoopRequest
+from hil.loop.verdict import Limits
+from hil.sil import switch
+from hil.sil.effects import Effects, Faults
+
 from hil.campaign.spec import METRICS, CampaignError, CampaignSpec, run_id, run_seed, variant_values
 
 CONTEXT = Path(__file__).resolve().parents[2] / "build" / "generated" / "dg_context.json"
@@ -213,42 +218,22 @@ def _firmware_cal(spec: CampaignSpec, values: dict[str, dict[str, Any]], params=
 
 def close_loop(spec: CampaignSpec, governor: str, sc, seed: int, params, values: dict[str, dict[str, Any]], *,
                limits=None, expect=None):
-    """One closed loop of ``governor`` on scenario ``sc`` over the campaign's transport, with the
-    variant's design, calibration, faults and effects; returns the judged :class:`Run`."""
-    from hil.loop.verdict import Limits
-
+    """One closed loop of ``governor`` on scenario ``sc`` over the campaign's transport
+    (:func:`hil.sil.switch.close_loop`), with the variant's design, calibration, faults and effects;
+    returns the judged :class:`Run`."""
     if limits is None:
         of = values.get("design", {}).get("limits.overspeed_factor")
         limits = Limits() if of is None else Limits(overspeed_factor=float(of))
     if spec.transport == "float":
-        from hil.study.runs import simulate
-
-        return simulate(governor, sc, seed, design=_float_design(spec, values.get("design", {})), params=params,
-                        limits=limits, expect=expect)
-    cal = _firmware_cal(spec, values, params)
-    if spec.transport == "direct":
-        from hil.loop.direct import DirectFirmware
-        from hil.loop.firing import run_loop
-        from hil.sil.effects import Effects, Faults, expectation
-
-        gov = DirectFirmware(governor)
-        write_calibration(gov.ecu.lib, cal)
-        return run_loop(gov, governor, sc, seed, params=params, expect=expectation(expect, Faults(), Effects()),
-                        limits=limits).run
-    from hil.host.build import load
-    from hil.sil.effects import Effects, Faults
-    from hil.sil.run import run_sil
-
-    faults = Faults(**values.get("faults", {}))
-    effects = Effects(**values.get("effects", {}))
-    lib = load("release").lib
-
-    def attach(interface, channel):  # the ECU node is made (its page reset): calibrate it
-        write_calibration(lib, cal)
-        return []
-
-    return run_sil(governor, sc, seed, params=params, faults=faults, effects=effects, limits=limits, expect=expect,
-                   attach=attach).run
+        req = LoopRequest("float", governor, sc, seed, params=params, limits=limits, expect=expect,
+                          design=_float_design(spec, values.get("design", {})))
+    else:
+        cal = _firmware_cal(spec, values, params)
+        bench = {"faults": Faults(**values.get("faults", {})), "effects": Effects(**values.get("effects", {}))
+                 } if spec.transport == "sil" else {}
+        req = LoopRequest(spec.transport, governor, sc, seed, params=params, limits=limits, expect=expect,
+                          calibrate=lambda lib: write_calibration(lib, cal), **bench)
+    return switch.close_loop(req).run
 
 
 def variant(spec: CampaignSpec, index: int):
@@ -266,7 +251,7 @@ def _flat(values: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 def run_one(spec: CampaignSpec, index: int, governor: str, *, trace_dir: Path | None = None) -> tuple[dict, Any]:
     """Variant ``index`` governed by ``governor``: (its row, the main run). Raises on a failing run."""
-    from hil.study.metrics import compute
+    from hil.loop.metrics import compute
 
     values, seed, sc, params = variant(spec, index)
     if index in spec.fail_runs:
@@ -301,7 +286,7 @@ def typetest_row(spec: CampaignSpec, governor: str, seed: int, params, values) -
     from hil.typetest.events import event_scenario
     from hil.typetest.limits import load_classes
     from hil.typetest.runner import EventResult, judge
-    from hil.study.metrics import cycle_mean
+    from hil.loop.metrics import cycle_mean
 
     cls = load_classes()[spec.typetest.cls]
     of = float(values.get("design", {}).get("limits.overspeed_factor", load_design_params().overspeed_factor))

@@ -10,13 +10,14 @@ import sys
 import threading
 
 from controllers.config import DesignError
-from controllers.registry import ALL_NAMES, ECU_GOVERNORS
+from controllers.registry import ALL_NAMES
 from controllers.identify import IdentificationError
 from hil.cli.calibration import cmd_a2l
 from hil.cli.campaign import cmd_campaign, cmd_replay
 from hil.cli.parser import build_parser
 from hil.cli.tuning import cmd_tune
 from hil.cli.xcp import cmd_xcp
+from hil.loop.transport import governors
 from plant.params import ParameterError, load_engine_params
 from plant.scenarios import ALL_SCENARIO_NAMES, SCENARIO_NAMES, ScenarioError
 
@@ -128,7 +129,7 @@ def _cmd_report(args) -> int:
     from hil.files import output_folder
     from hil.study.report import REPORT_FILES, run_all, verdict_status, write_report, write_traces
 
-    from hil.study.runs import study_controllers
+    from hil.study.runs import TUNED_PIDS, study_controllers
 
     params = load_engine_params(args.params)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers is not None else None
@@ -151,7 +152,7 @@ def _cmd_report(args) -> int:
         make_controller(c, design)
     runs = run_all(design, params, seed=args.seed, controllers=controllers, scenarios=scenarios)
     bounds = {}
-    if "DOLMMPC" in controllers and any(c in ("PID-T", "PID-GS") for c in controllers):
+    if "DOLMMPC" in controllers and any(c in TUNED_PIDS for c in controllers):  # the registry's tuned laws
         from hil.study.bound import limiter_bound
         from plant.scenarios import scenario
 
@@ -172,15 +173,16 @@ def _cmd_sil(args) -> int:
     from hil.files import output_folder
     from hil.canbus import LOCKSTEP_INTERFACE
     from hil.sil import SIL_FILES, Effects, Faults, open_bus, run_sil, write_trace_csv, write_trace_mf4
-    from hil.sil.report import write_report
+    from hil.study.sil_report import write_report
     from hil.study.report import verdict_status
     from plant.scenarios import scenario
 
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
     scenarios = [x.strip() for x in args.scenarios.split(",") if x.strip()]
-    bad = [x for x in controllers if x not in ECU_GOVERNORS] + [x for x in scenarios if x not in ALL_SCENARIO_NAMES]
+    sil_governors = governors("sil")  # the laws the ECU runs over the bus (hil/loop/transport.py)
+    bad = [x for x in controllers if x not in sil_governors] + [x for x in scenarios if x not in ALL_SCENARIO_NAMES]
     if bad or not controllers or not scenarios:
-        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: {', '.join(ECU_GOVERNORS)}; "
+        raise ScenarioError(f"unknown or empty choice {bad or '(none)'}; firmware governors: {', '.join(sil_governors)}; "
                             f"scenarios: {', '.join(ALL_SCENARIO_NAMES)}")
     for name, v in (("--loss", args.loss), ("--corrupt", args.corrupt)):
         if not 0.0 <= v < 1.0:
@@ -226,7 +228,7 @@ def _per_run_line(out, runs: int, what: str, endings, who: str = "governor") -> 
 
 def _cmd_plant(args) -> int:
     from hil.files import output_folder
-    from hil.study.metrics import compute
+    from hil.loop.metrics import compute
     from hil.study.report import verdict_status
     from hil.sil import Faults, open_bus, run_plant, write_trace_csv, write_trace_mf4
     from plant.scenarios import scenario
@@ -365,13 +367,12 @@ def _cmd_typetest(args) -> int:
     classes = load_classes(args.classes)
     if args.klass not in classes:
         raise TypeTestError(f"--class {args.klass}: unknown; the classes are {', '.join(classes)}")
-    from controllers.registry import FIRMWARE_NAMES
+    from hil.loop.transport import TransportError, check_governor
 
-    allowed = {"float": ALL_NAMES, "direct": FIRMWARE_NAMES, "sil": ECU_GOVERNORS}[args.transport]
-    if args.governor not in allowed:
-        why = "not in the firmware" if args.transport == "direct" else "not a law the ECU runs over the bus"
-        raise TypeTestError(f"--governor {args.governor} is {why}; over {args.transport}: {', '.join(allowed)}"
-                            + (" (PID-GS is in the firmware: --transport direct)" if args.governor == "PID-GS" else ""))
+    try:  # the one table of which law runs over which transport (hil/loop/transport.py)
+        check_governor(args.transport, args.governor)
+    except TransportError as exc:
+        raise TypeTestError(f"--governor {args.governor}: {exc}") from None
     design = None
     if args.transport == "float":
         from hil.cli.inputs import read_design
@@ -408,11 +409,11 @@ COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "iden
 def _expected_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that carry a message for the user (imported only when one is raised)."""
     errors: list[type[BaseException]] = [ParameterError, ScenarioError, DesignError, IdentificationError]
-    for module, names in (("hil.study.tune", ("TuningError",)), ("codegen.fixedpoint", ("FormatError",)), ("codegen.generate", ("GenerationError",)),
+    for module, names in (("hil.tuning.tune", ("TuningError",)), ("codegen.fixedpoint", ("FormatError",)), ("codegen.generate", ("GenerationError",)),
                           ("codegen.a2l", ("A2lError",)),
                           ("hil.sil", ("SilError",)), ("hil.budget", ("BudgetError",)),
                           ("hil.host.build", ("BuildError",)), ("hil.canbus", ("DbcError", "FrameError")),
-                          ("hil.typetest.limits", ("TypeTestError",)), ("hil.campaign.spec", ("CampaignError",))):
+                          ("hil.typetest.limits", ("TypeTestError",)), ("hil.loop.transport", ("TransportError",)), ("hil.campaign.spec", ("CampaignError",))):
         try:
             mod = __import__(module, fromlist=list(names))
         except Exception:  # a module that cannot be imported raised none of its errors

@@ -10,13 +10,13 @@ counts only if it is applied before its cylinder's start of injection), the reco
 (:class:`hil.loop.record.Recorder`) and the verdict (:func:`hil.loop.verdict.judge`); a governor
 only answers.
 
-Two kinds of governor:
+Two kinds of governor (:mod:`hil.loop.protocol`):
 
-- one that decides at the control point (``at_control_point = True``): the loop asks it for the
-  next firing's fuel (:meth:`Governor.control`), injects it and steps one firing;
-- one that lives on the sensor view, the firmware (``at_control_point = False``): the loop feeds
-  it every step's crank and cam edges and sensors (:meth:`Governor.feed`), moves one tooth past
-  the control point and asks for the command of the next cylinder (:meth:`Governor.command`);
+- one that decides at the control point (a :class:`~hil.loop.protocol.ControlPointGovernor`): the
+  loop asks it for the next firing's fuel (``control``), injects it and steps one firing;
+- one that lives on the sensor view, the firmware (a :class:`~hil.loop.protocol.SensorViewGovernor`):
+  the loop feeds it every step's crank and cam edges and sensors (``feed``), moves one tooth past
+  the control point and asks for the command of the next cylinder (``command``);
   while none has come and a whole tooth is left before that cylinder's start of injection it
   goes on tooth by tooth (the ECU steps at the first tooth it gets when its control tooth was
   lost); then to the next control point.
@@ -34,86 +34,22 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
+from controllers.config import load_design_params
+from controllers.design import step_speed_rpm, step_time_s
 from plant.engine import CylinderEngine
 from plant.params import EngineParams
 from plant.scenarios import Scenario
 
-from controllers.design import step_speed_rpm, step_time_s
+from hil.loop.protocol import (Command, ControlPointGovernor, Decision, Governor,  # noqa: F401  (the loop's names)
+                               SensorViewGovernor, Status)
 from hil.loop.record import FIELD_NAMES, Recorder, Run
 from hil.loop.verdict import DecoderTimeline, Expect, Limits, Timeline, judge
 
 PREROLL_CYCLES = 2  # 720-deg cycles of pre-roll: a gap and a cam edge in each, whatever the phase
-
-
-@dataclass(frozen=True)
-class Command:
-    """An injection command for one firing: start of injection (deg after its TDC), and a pulse
-    width (the firmware) or a fuel mass (a float governor); ``tdc_deg`` the firing it is for (None:
-    the cylinder's next open window)."""
-
-    cylinder: int
-    soi_deg: float
-    pulse_us: float | None = None
-    fuel_mg: float | None = None
-    tdc_deg: float | None = None
-
-
-@dataclass(frozen=True)
-class Decision:
-    """What a governor deciding at the control point did: the fuel it gives the next firing and
-    what goes into the record."""
-
-    fuel_mg: float  # applied (after the start mode and the limiter)
-    u_cmd_mg: float
-    u_lmt_mg: float
-    closed_loop: bool
-    speed_rpm: float  # the speed it was given
-    h_s: float  # the step time it was given
-    boost_pa: float  # the boost it was given
-    z2: float = math.nan
-    z1: float = math.nan
-    compute_s: float = 0.0
-
-
-@dataclass(frozen=True)
-class Status:
-    """What the firmware reported of its last step (from its status frames or its state)."""
-
-    closed_loop: bool
-    z2: float = math.nan
-
-
-class Governor(Protocol):
-    """What the loop needs of a governor (see the module docstring)."""
-
-    at_control_point: bool
-    timing: "Timing | None"  # its own control phase and interval (the firmware's), or None: design.toml's
-    label: str  # the run's name is "<controller>-<label>" ("" for the float study: the controller's name)
-    error: str | None  # what killed it (the run ends; verdict lost, "node died")
-
-    def begin(self, eng: CylinderEngine, scenario: Scenario, params: EngineParams, t0_s: float) -> None:
-        """Before the first step; ``t0_s`` the first instant it sees (the pre-roll's start, or 0)."""
-
-    def takeover(self, scenario: Scenario, params: EngineParams) -> None:
-        """The end of the pre-roll: the governor takes over the running engine (warm start)."""
-
-    def feed(self, seg, *, sensors: bool, control: bool) -> None: ...
-
-    def command(self, cylinder: int, tdc_deg: float, t_soi_s: float) -> Command | None: ...
-
-    def status(self) -> Status: ...
-
-    def control(self, rec, scenario: Scenario) -> Decision: ...
-
-    def first_fuel_mg(self, scenario: Scenario, params: EngineParams) -> float: ...
-
-    def ecu_report(self) -> str | None: ...
-
-    def close(self) -> None: ...
 
 
 @dataclass
@@ -148,16 +84,36 @@ class LoopConfigError(ValueError):
 
 @dataclass(frozen=True)
 class Timing:
-    """The fixed-phase control of ``[timing]`` in controllers/design.toml: the control point
-    ``phase_deg`` before each TDC, one control interval of ``interval_deg`` (one firing)."""
+    """The fixed-phase control of ``[timing]`` in controllers/design.toml.
+
+    The control point ``phase_deg`` before each TDC, one control interval of ``interval_deg`` (one
+    firing), both crank deg.
+    """
 
     phase_deg: float
     interval_deg: float
 
     @classmethod
     def of(cls, eng: CylinderEngine, dp=None) -> "Timing":
-        from controllers.config import load_design_params
+        """The timing of ``controllers/design.toml`` (or ``dp``), checked against the engine.
 
+        Parameters
+        ----------
+        eng : plant.engine.CylinderEngine
+            The engine the loop steps.
+        dp : controllers.config.DesignParams, optional
+            The design's parameters (default: ``controllers/design.toml``).
+
+        Returns
+        -------
+        Timing
+            The control phase and interval.
+
+        Raises
+        ------
+        LoopConfigError
+            If the control interval is not the engine's firing interval.
+        """
         dp = dp if dp is not None else load_design_params()
         firing = eng.steps_per_firing * eng.res  # the plant's firing interval (720 deg / cylinders)
         if abs(dp.control_interval_deg - firing) > 1e-9:
@@ -167,8 +123,25 @@ class Timing:
 
     @staticmethod
     def check(eng: CylinderEngine, timing: "Timing") -> "Timing":
-        """A governor's own timing (the firmware's, from its generated constants), checked against
-        the engine's firing interval."""
+        """A governor's own timing (the firmware's), checked against the engine's firing interval.
+
+        Parameters
+        ----------
+        eng : plant.engine.CylinderEngine
+            The engine the loop steps.
+        timing : Timing
+            The governor's timing.
+
+        Returns
+        -------
+        Timing
+            ``timing`` itself.
+
+        Raises
+        ------
+        LoopConfigError
+            If its control interval is not the engine's firing interval.
+        """
         firing = eng.steps_per_firing * eng.res
         if abs(timing.interval_deg - firing) > 1e-9:
             raise LoopConfigError(f"the governor's control interval ({timing.interval_deg:g} deg) is not the engine's "
@@ -177,10 +150,33 @@ class Timing:
 
     @classmethod
     def of_firmware(cls, lib) -> "Timing":
-        """The timing the firmware was generated with (DG_TDC_AHEAD_DEG10, DG_CTRL_INTERVAL_DEG10)."""
+        """The timing the firmware was generated with (DG_TDC_AHEAD_DEG10, DG_CTRL_INTERVAL_DEG10).
+
+        Parameters
+        ----------
+        lib : cffi library
+            The loaded host build.
+
+        Returns
+        -------
+        Timing
+            Its control phase and interval.
+        """
         return cls(lib.DG_TDC_AHEAD_DEG10 / 10.0, lib.DG_CTRL_INTERVAL_DEG10 / 10.0)
 
     def speed_rpm(self, h_s: float) -> float:
+        """The mean speed over one control interval that took ``h_s``.
+
+        Parameters
+        ----------
+        h_s : float
+            The interval's duration, s.
+
+        Returns
+        -------
+        float
+            Speed, r/min.
+        """
         return step_speed_rpm(h_s, self.interval_deg)
 
 
@@ -217,23 +213,54 @@ def run_loop(gov: Governor, controller: str, scenario: Scenario, seed: int, *, p
              profile: dict[str, float] | None = None) -> LoopResult:
     """Close the loop of ``gov`` on ``scenario``'s engine (noise seeded by ``seed``) and judge it.
 
-    ``recorder``: where the rows go (default: a new one, kept in memory); ``preroll``: give a
-    firmware governor the pre-roll on a warm start (see the module docstring); ``profile``: a dict
-    the wall time of the run is added to by part (the plant model, the governor's inputs, its
-    answers, the rest: the loop and the record), for ``dieselgov bench``."""
+    Parameters
+    ----------
+    gov : Governor
+        A :class:`~hil.loop.protocol.ControlPointGovernor` or a
+        :class:`~hil.loop.protocol.SensorViewGovernor`; the loop closes it at the end.
+    controller : str
+        The law's name (the run's name is ``"<controller>-<gov.label>"``).
+    scenario : plant.scenarios.Scenario
+        The operating condition.
+    seed : int
+        The plant's noise seed.
+    params : plant.params.EngineParams
+        The engine.
+    expect : Expect
+        The documented outcome the verdict is judged against.
+    limits : Limits, optional
+        The verdict's band and overspeed limit (default :class:`Limits`).
+    recorder : Recorder, optional
+        Where the rows go (default: a new one, kept in memory).
+    preroll : bool
+        Give a firmware governor the pre-roll on a warm start (see the module docstring).
+    on_row : callable, optional
+        Sees every row as it is recorded (a dict of :data:`hil.loop.record.FIELDS`).
+    profile : dict, optional
+        The run's wall time is added to it by part (the plant model, the governor's inputs, its
+        answers, the loop and the record), for ``dieselgov bench``.
+
+    Returns
+    -------
+    LoopResult
+        The judged run, its wall time and the firings before the governor's first applied command.
+    """
     rec_out = recorder if recorder is not None else Recorder()
     eng = scenario.make_engine(params, seed=seed, record=False)
     if profile is not None:
         for name in ("advance", "step_firing", "inject"):
             time_calls(eng, name, profile, "plant model")
-        time_calls(gov, "feed", profile, "governor: sensor view in")
+        if isinstance(gov, SensorViewGovernor):
+            time_calls(gov, "feed", profile, "governor: sensor view in")
         for name in ("command", "status", "control"):
-            time_calls(gov, name, profile, "governor: answers out")
+            if hasattr(gov, name):
+                time_calls(gov, name, profile, "governor: answers out")
     t_wall = time.perf_counter()
     try:
-        do_preroll = preroll and not gov.at_control_point and not scenario.start_from_rest
+        at_control_point = isinstance(gov, ControlPointGovernor)
+        do_preroll = preroll and not at_control_point and not scenario.start_from_rest
         gov.begin(eng, scenario, params, preroll_start_s(eng) if do_preroll else 0.0)
-        if gov.at_control_point:
+        if at_control_point:
             stalled_at, first_due = _loop_at_control_point(gov, eng, scenario, params, rec_out, on_row)
             first_tooth, startup = None, 0  # every firing is due, from the first
         else:
@@ -316,67 +343,21 @@ def _loop_on_edges(gov: Governor, eng: CylinderEngine, scenario: Scenario, param
     timing = Timing.check(eng, gov.timing) if getattr(gov, "timing", None) is not None else Timing.of(eng)
     soi_angle = timing.phase_deg + params.injector.soi_nominal_deg  # control point to SOI, deg
     tg = scenario.telegraph
-    if preroll:
-        segs = preroll_segments(eng)
-        for k, seg in enumerate(segs):
-            if k == len(segs) - 1:
-                gov.takeover(scenario, params)  # the ECU takes over the running engine at t = 0
-            decoder.observe(seg)
-            gov.feed(seg, sensors=True, control=True)
-            if k < len(segs) - 1:
-                decoder.due(seg.time_s)
-        rec = segs[-1]
-        meas_h = true_h = step_time_s(eng.speed_rpm, timing.interval_deg)
-        boost, load_nm = eng.gas_state.p_im_pa, math.nan  # the load: the plant's first record's
-    else:
-        rec = eng.step_firing()  # up to the first control point
-        decoder.observe(rec)
-        gov.feed(rec, sensors=True, control=True)
-        meas_h, true_h, boost, load_nm = rec.measured_h_s, rec.h_s, rec.p_im_pa, rec.load_nm
+    rec, meas_h, true_h, boost, load_nm = _first_control_point(gov, eng, scenario, params, decoder, timing, preroll)
     startup, in_business = 0, False
     stalled_at = None
     while rec.time_s < scenario.duration_s and gov.error is None:
         t_ctrl = rec.time_s
         n_ctrl = timing.speed_rpm(true_h) if true_h > 0 else 0.0
-        # one tooth past the control point, well before the next start of injection: a command
-        # triggered by this tooth (its control tooth was lost) is still in time
-        seg = eng.advance(pitch)
-        if seg.stalled:
-            stalled_at = seg.time_s
-            break
-        if math.isnan(load_nm):  # the pre-roll's control point: the load there is the plant's at t = 0
-            load_nm = seg.load_nm
-        decoder.observe(seg)
-        gov.feed(seg, sensors=False, control=False)
-        if gov.error is not None:
-            break
-        due = decoder.due(t_ctrl)
-        cyl = seg.next_cylinder
-        tdc = eng.tdc_deg(cyl)
-        t_soi = t_ctrl + soi_angle / (6.0 * max(n_ctrl, 1.0))
-        cmd = gov.command(cyl, tdc, t_soi)
-        moved: list = [seg]
-        while due and cmd is None and (len(moved) + 1) * pitch < soi_angle:
-            seg = eng.advance(pitch)
-            moved.append(seg)
-            if seg.stalled:
-                break
-            decoder.observe(seg)
-            gov.feed(seg, sensors=False, control=False)
-            if gov.error is not None:
-                break
-            cmd = gov.command(cyl, tdc, t_soi)
+        moved, cmd, due, cyl, tdc = _past_control_point(gov, eng, decoder, pitch, soi_angle, t_ctrl, n_ctrl)
         if moved[-1].stalled:
             stalled_at = moved[-1].time_s
             break
         if gov.error is not None:
             break
-        applied, fuel = False, 0.0
-        if cmd is not None:
-            st = eng.inject(cyl, cmd.soi_deg, pulse_us=cmd.pulse_us, fuel_mg=cmd.fuel_mg, tdc_deg=tdc)
-            applied = st.accepted
-            if applied:
-                fuel = cmd.fuel_mg if cmd.fuel_mg is not None else params.injector.fuel_mg_from_pulse(cmd.pulse_us)
+        if math.isnan(load_nm):  # the pre-roll's control point: the load there is the plant's at t = 0
+            load_nm = moved[0].load_nm
+        applied, fuel = _apply(eng, params, cyl, tdc, cmd)
         if applied:
             in_business = True
         elif not in_business:  # before its first command the ECU is still finding sync and phase
@@ -402,6 +383,71 @@ def _loop_on_edges(gov: Governor, eng: CylinderEngine, scenario: Scenario, param
         decoder.observe(rec)
         gov.feed(rec, sensors=True, control=True)
     return stalled_at, startup
+
+
+def _first_control_point(gov: Governor, eng: CylinderEngine, scenario: Scenario, params: EngineParams,
+                         decoder: DecoderTimeline, timing: Timing, preroll: bool):
+    """Up to the first control point: the pre-roll (a warm start: the takeover at t = 0) or the
+    engine's first firing. Returns (its last segment, measured and true step time s, boost Pa, load
+    N m: nan after a pre-roll, the plant's at t = 0 is taken at the first tooth)."""
+    if preroll:
+        segs = preroll_segments(eng)
+        for k, seg in enumerate(segs):
+            if k == len(segs) - 1:
+                gov.takeover(scenario, params)  # the ECU takes over the running engine at t = 0
+            decoder.observe(seg)
+            gov.feed(seg, sensors=True, control=True)
+            if k < len(segs) - 1:
+                decoder.due(seg.time_s)
+        h = step_time_s(eng.speed_rpm, timing.interval_deg)
+        return segs[-1], h, h, eng.gas_state.p_im_pa, math.nan
+    rec = eng.step_firing()  # up to the first control point
+    decoder.observe(rec)
+    gov.feed(rec, sensors=True, control=True)
+    return rec, rec.measured_h_s, rec.h_s, rec.p_im_pa, rec.load_nm
+
+
+def _past_control_point(gov: Governor, eng: CylinderEngine, decoder: DecoderTimeline, pitch: float,
+                        soi_angle: float, t_ctrl: float, n_ctrl: float):
+    """One tooth past the control point, well before the next start of injection (a command
+    triggered by this tooth, its control tooth lost, is still in time), then tooth by tooth while a
+    due command has not come and a whole tooth is left before that cylinder's start of injection.
+    Returns (the segments moved, the command or None, due, cylinder, its TDC deg); it stops early
+    (the caller looks at the last segment's ``stalled`` and the governor's ``error``)."""
+    seg = eng.advance(pitch)
+    if seg.stalled:
+        return [seg], None, False, None, None
+    decoder.observe(seg)
+    gov.feed(seg, sensors=False, control=False)
+    if gov.error is not None:
+        return [seg], None, False, None, None
+    due = decoder.due(t_ctrl)
+    cyl = seg.next_cylinder
+    tdc = eng.tdc_deg(cyl)
+    t_soi = t_ctrl + soi_angle / (6.0 * max(n_ctrl, 1.0))
+    cmd = gov.command(cyl, tdc, t_soi)
+    moved: list = [seg]
+    while due and cmd is None and (len(moved) + 1) * pitch < soi_angle:
+        seg = eng.advance(pitch)
+        moved.append(seg)
+        if seg.stalled:
+            break
+        decoder.observe(seg)
+        gov.feed(seg, sensors=False, control=False)
+        if gov.error is not None:
+            break
+        cmd = gov.command(cyl, tdc, t_soi)
+    return moved, cmd, due, cyl, tdc
+
+
+def _apply(eng: CylinderEngine, params: EngineParams, cyl, tdc, cmd: Command | None) -> tuple[bool, float]:
+    """The command injected, if the engine accepts it: (applied, fuel mg)."""
+    if cmd is None:
+        return False, 0.0
+    st = eng.inject(cyl, cmd.soi_deg, pulse_us=cmd.pulse_us, fuel_mg=cmd.fuel_mg, tdc_deg=tdc)
+    if not st.accepted:
+        return False, 0.0
+    return True, cmd.fuel_mg if cmd.fuel_mg is not None else params.injector.fuel_mg_from_pulse(cmd.pulse_us)
 
 
 def segments_in_order(seg, cyclic: Sequence[tuple[float, str, dict]] = ()) -> list[tuple[float, int, object]]:

@@ -69,7 +69,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.study.metrics import cycle_mean  # the band is judged on the mean over one working cycle, as the metrics
+from controllers.config import load_design_params
+
+from hil.canbus import load_database
+
+from hil.loop.metrics import cycle_mean  # the band is judged on the mean over one working cycle, as the metrics
 
 OUTCOMES = ("governed", "degraded", "lost")
 CAUSE_KINDS = ("node died", "never fuelled", "stalled", "overspeed", "off band", "deadline misses")
@@ -84,21 +88,27 @@ class ExpectError(ValueError):
 @functools.lru_cache(maxsize=None)
 def _design_limit(name: str) -> float:
     """A limit of the packaged design parameters (controllers/design.toml), read once."""
-    from controllers.config import load_design_params
-
     return getattr(load_design_params(), name)
 
 
 @dataclass(frozen=True)
 class Limits:
-    """What a run allows (the defaults: ``[verdict]`` and ``limits.overspeed_factor`` of
-    ``controllers/design.toml``; see the module docstring).
+    """What a run allows (see the module docstring).
 
-    band_pct : the cycle-mean speed's allowed deviation from the reference, % of the reference
-    allowance_s : after each scenario event the speed may be off the band this long uncounted
-    lost_share : lost above this share of the counted due firings, or of their time, off the band
-    lost_excursion_s : lost when one excursion off the band lasts longer (its counted time)
-    overspeed_factor : true speed limit as a multiple of the rated speed (the firmware's cut)
+    The defaults are ``[verdict]`` and ``limits.overspeed_factor`` of ``controllers/design.toml``.
+
+    Attributes
+    ----------
+    band_pct : float
+        The cycle-mean speed's allowed deviation from the reference, % of the reference.
+    overspeed_factor : float
+        True speed limit as a multiple of the rated speed (the firmware's cut).
+    allowance_s : float
+        After each scenario event the speed may be off the band this long uncounted.
+    lost_share : float
+        Lost above this share of the counted due firings, or of their time, off the band.
+    lost_excursion_s : float
+        Lost when one excursion off the band lasts longer (its counted time).
     """
 
     band_pct: float = field(default_factory=lambda: _design_limit("band_pct"))
@@ -141,7 +151,18 @@ class Expect:
         return self.outcome + (":" + ",".join(self.causes) if self.causes else "")
 
     def admits(self, v: "Verdict") -> bool:
-        """True if the verdict is what this expectation documents."""
+        """Whether the verdict is what this expectation documents.
+
+        Parameters
+        ----------
+        v : Verdict
+            A run's verdict.
+
+        Returns
+        -------
+        bool
+            True if its outcome (and, if given, its causes) are the documented ones.
+        """
         kinds = {c.kind for c in v.causes}
         if self.outcome == "governed":
             return v.outcome == "governed"
@@ -192,8 +213,6 @@ class Timeline:
 
 def mode_names() -> dict[int, str]:
     """EcuMode.Mode's value table in the DBC (the firmware's DG_MODE_*): value -> name."""
-    from hil.canbus import load_database
-
     sig = load_database().get_message_by_name("EcuMode").get_signal_by_name("Mode")
     return {int(v): str(n) for v, n in sig.choices.items()}
 
@@ -256,7 +275,13 @@ class Verdict:
         return tuple(c.kind for c in self.causes)
 
     def summary(self) -> str:
-        """``lost: never fuelled (...); stalled (at 5.31 s)`` -- one line for tables and messages."""
+        """One line for tables and messages, e.g. ``lost: never fuelled (...); stalled (at 5.31 s)``.
+
+        Returns
+        -------
+        str
+            The outcome and its causes.
+        """
         return self.outcome + (": " + "; ".join(map(str, self.causes)) if self.causes else "")
 
     def __str__(self) -> str:

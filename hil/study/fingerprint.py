@@ -43,6 +43,18 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from codegen.artifacts import GeneratedError
+from controllers.config import DesignError
+from plant.engine import CylinderEngine
+from plant.loads import LoadState
+from plant.mvem import equilibrium_fuel_mg
+from plant.params import load_engine_params
+from plant.scenarios import scenario
+
+from hil.host.build import BuildError
+from hil.loop.transport import TRANSPORTS, LoopRequest
+from hil.sil.switch import close_loop
+
 # (name, what runs it): the firmware called directly on the campaign's scenarios, a float
 # controller at the control point, the bus, a start from rest, the generator set
 CASES: tuple[tuple[str, str, str, dict], ...] = (
@@ -131,38 +143,24 @@ def case_record(kind: str, controller: str, name: str, changes: dict, seed: int 
                 short: bool = False, design: str | Path | None = None) -> Record:
     """Run one case of :data:`CASES`; ``design``: the float controllers' design file (default
     ``build/design/design.json``)."""
-    from plant.scenarios import scenario
-
     sc = scenario(name, **changes)
     if short:
         sc = sc.with_(duration_s=min(sc.duration_s, SHORT_S))
-    if kind == "direct":
-        from hil.sil.run import run_direct
-
-        run = run_direct(controller, sc, seed)
-    elif kind == "sil":
-        from hil.sil.run import run_sil
-
-        run = run_sil(controller, sc, seed).run
-    elif kind == "float":
+    if kind not in TRANSPORTS:
+        raise ValueError(f"unknown kind {kind!r}: one of {', '.join(TRANSPORTS)}")
+    des = None
+    if kind == "float":
         from controllers.design_file import load_design
         from hil.host.build import DESIGN
-        from hil.study.runs import simulate
 
-        run = simulate(controller, sc, seed, design=load_design(Path(design) if design is not None else DESIGN))
-    else:
-        raise ValueError(f"unknown kind {kind!r}: one of direct, sil, float")
+        des = load_design(Path(design) if design is not None else DESIGN)
+    run = close_loop(LoopRequest(kind, controller, sc, seed, design=des)).run
     return Record(dict(run.columns), _run_extra(run), FIRMWARE_COLUMNS if kind in FIRMWARE_KINDS else (),
                   SKIP.get(kind, ()))
 
 
 def plant_trace_record(seconds: float = 2.0, seed: int = 0) -> Record:
     """The crank-angle trace of the engine open loop at rated fuel with noise (one command per firing)."""
-    from plant.engine import CylinderEngine
-    from plant.loads import LoadState
-    from plant.mvem import equilibrium_fuel_mg
-    from plant.params import load_engine_params
-
     p = load_engine_params()
     fuel, _ = equilibrium_fuel_mg(p, p.rated.speed_rpm, LoadState())
     eng = CylinderEngine(p, seed=seed, fuel_mg=fuel, record=True)
@@ -405,10 +403,6 @@ def _main(argv=None) -> int:
 
 def _pipeline_errors() -> tuple[type[Exception], ...]:
     """A missing or stale design, generated folder or host build: the user's to remake."""
-    from codegen.artifacts import GeneratedError
-    from controllers.config import DesignError
-    from hil.host.build import BuildError
-
     return GeneratedError, DesignError, BuildError
 
 

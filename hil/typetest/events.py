@@ -8,6 +8,10 @@ from dataclasses import dataclass
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import TELEGRAPH_SPEEDS_RPM, LoadSchedule, Scenario, Telegraph
 
+from hil.loop.transport import LoopRequest, TransportError
+
+from hil.typetest.limits import TypeTestError
+
 KINDS = ("application", "rejection")
 
 
@@ -37,8 +41,6 @@ class Event:
     duration_s: float = 14.0
 
     def __post_init__(self) -> None:
-        from hil.typetest.limits import TypeTestError
-
         if self.kind not in KINDS:
             raise TypeTestError(f"event {self.name}: kind = {self.kind!r}; allowed: {', '.join(KINDS)}")
         for k in ("initial_pct", "final_pct"):
@@ -63,11 +65,28 @@ class Event:
 
 
 def event_scenario(event: Event, params: EngineParams | None = None, *, noise: bool = True) -> Scenario:
-    """The scenario of one type-test event: the generator set (the alternator on the shaft, the
-    propeller disengaged) isochronous at rated speed, its electrical load switched at
-    ``event.t_event_s`` from ``event.initial_pct`` to ``event.final_pct`` % of the rated electrical
-    power (the engine's rated power times the alternator's efficiency: torque P / (eta omega) at the
-    present speed), from a warm start (steady state) at the initial load."""
+    """The scenario of one type-test event.
+
+    The generator set (the alternator on the shaft, the propeller disengaged) isochronous at rated
+    speed, its electrical load switched at ``event.t_event_s`` from ``event.initial_pct`` to
+    ``event.final_pct`` % of the rated electrical power (the engine's rated power times the
+    alternator's efficiency: torque P / (eta omega) at the present speed), from a warm start (steady
+    state) at the initial load.
+
+    Parameters
+    ----------
+    event : Event
+        The load step or rejection.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    noise : bool
+        The plant's sensor and load noise on.
+
+    Returns
+    -------
+    plant.scenarios.Scenario
+        The scenario.
+    """
     params = params if params is not None else load_engine_params()
     rated = float(params.rated.speed_rpm)
     positions = TELEGRAPH_SPEEDS_RPM if rated in TELEGRAPH_SPEEDS_RPM else (rated,)
@@ -82,12 +101,15 @@ def event_scenario(event: Event, params: EngineParams | None = None, *, noise: b
 
 @dataclass(frozen=True)
 class ForcedOverspeed:
-    """A rejection that the governor cannot hold: the rated electrical load is switched off at
-    ``t_event_s`` and, at the same moment, an external driving torque of ``drive_pct`` % of the
-    rated torque (a negative load torque: the alternator motored by the bus, a shaft driven from
-    the other end) acts for ``hold_s``, so that the shaft passes the overspeed cut with no fuel at
-    all; after it the engine coasts back down through the resume speed. What is checked is the
-    cut itself (:func:`hil.typetest.runner.run_forced_overspeed`), not the governor's control."""
+    """A rejection that the governor cannot hold: the check of the overspeed cut itself.
+
+    The rated electrical load is switched off at ``t_event_s`` and, at the same moment, an external
+    driving torque of ``drive_pct`` % of the rated torque (a negative load torque: the alternator
+    motored by the bus, a shaft driven from the other end) acts for ``hold_s``, so that the shaft
+    passes the overspeed cut with no fuel at all; after it the engine coasts back down through the
+    resume speed. What is checked is the cut (:func:`hil.typetest.overspeed.run_forced_overspeed`), not
+    the governor's control.
+    """
 
     name: str = "forced_overspeed"
     drive_pct: float = 20.0
@@ -96,8 +118,6 @@ class ForcedOverspeed:
     duration_s: float = 8.0
 
     def __post_init__(self) -> None:
-        from hil.typetest.limits import TypeTestError
-
         if not 0.0 < self.drive_pct <= 100.0:
             raise TypeTestError(f"{self.name}: drive_pct = {self.drive_pct:g}; allowed (0, 100] % of rated torque")
         if not (self.t_event_s >= 0.5 and self.hold_s > 0.0 and self.t_event_s + self.hold_s < self.duration_s - 1.0):
@@ -112,10 +132,26 @@ class ForcedOverspeed:
 
 def forced_overspeed_scenario(forced: ForcedOverspeed, params: EngineParams | None = None, *,
                               noise: bool = True) -> Scenario:
-    """The scenario of :class:`ForcedOverspeed`: the generator set at rated speed and rated
-    electrical load, the load switched off at ``t_event_s`` and the driving torque (a load step of
-    ``-drive_pct`` % of rated torque, :class:`plant.scenarios.LoadSchedule` ``steps``) from then
-    for ``hold_s``."""
+    """The scenario of :class:`ForcedOverspeed`.
+
+    The generator set at rated speed and rated electrical load, the load switched off at
+    ``t_event_s`` and the driving torque (a load step of ``-drive_pct`` % of rated torque,
+    :class:`plant.scenarios.LoadSchedule` ``steps``) from then for ``hold_s``.
+
+    Parameters
+    ----------
+    forced : ForcedOverspeed
+        The event.
+    params : plant.params.EngineParams, optional
+        The engine (default ``plant/engine.toml``).
+    noise : bool
+        The plant's sensor and load noise on.
+
+    Returns
+    -------
+    plant.scenarios.Scenario
+        The scenario.
+    """
     params = params if params is not None else load_engine_params()
     rated = float(params.rated.speed_rpm)
     positions = TELEGRAPH_SPEEDS_RPM if rated in TELEGRAPH_SPEEDS_RPM else (rated,)
@@ -125,3 +161,33 @@ def forced_overspeed_scenario(forced: ForcedOverspeed, params: EngineParams | No
                         steps=((t0, -forced.drive_pct / 100.0), (t0 + forced.hold_s, 0.0)))
     return Scenario(f"typetest_{forced.name}", forced.label, forced.duration_s,
                     Telegraph(rated, positions=positions), load, noise=noise, alternator=True)
+
+
+def loop_request(transport: str, governor: str, sc: Scenario, seed: int, **kw) -> LoopRequest:
+    """The closed loop of one type-test run.
+
+    Parameters
+    ----------
+    transport, governor : str
+        A transport of :data:`hil.loop.transport.TRANSPORTS` and a law it runs.
+    sc : plant.scenarios.Scenario
+        The event's scenario.
+    seed : int
+        The plant's noise seed.
+    **kw
+        The rest of :class:`hil.loop.transport.LoopRequest`.
+
+    Returns
+    -------
+    LoopRequest
+        The checked request.
+
+    Raises
+    ------
+    TypeTestError
+        If the transport cannot run the law (the transport table's refusal).
+    """
+    try:
+        return LoopRequest(transport, governor, sc, seed, **kw)
+    except TransportError as exc:
+        raise TypeTestError(str(exc)) from None

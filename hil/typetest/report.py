@@ -9,10 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.files import write_text
 from hil.study.figures import plt, save_figure
+
 from hil.typetest.criteria import READINGS
 from hil.typetest.limits import LIMIT_KEYS
-from hil.typetest.runner import CutResult, EventResult, TypeTestResult
+from hil.typetest.overspeed import CutResult
+from hil.typetest.runner import EventResult, TypeTestResult
 
 TYPETEST_FILES = ("typetest.md", "typetest_*.png")
 CUT_READING = ("the rated load is rejected and an external driving torque (a negative load torque, the "
@@ -165,9 +168,22 @@ def markdown(r: TypeTestResult, requested: str) -> str:
 
 
 def write_report(r: TypeTestResult, out: Path, requested: str) -> list[Path]:
-    """Write ``typetest.md`` and one PNG per event into the folder ``out``; the paths written."""
-    from hil.files import write_text
+    """Write ``typetest.md`` and one PNG per event into the folder ``out``.
 
+    Parameters
+    ----------
+    r : TypeTestResult
+        The type test.
+    out : Path
+        The folder.
+    requested : str
+        The class the command asked for (named first in the report).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out = Path(out)
     written = [figure(res, r, requested, out / f"typetest_{res.event.name}.png") for res in r.events]
     if r.forced is not None:

@@ -1,7 +1,7 @@
 """The MPC tuner (``dieselgov tune --mpc``): DOLMMPC's weights, the linear observer's gains and the
-horizon on the PID tuner's objective, tuning set, weight and seed (:mod:`hil.study.tune`), over the
+horizon on the PID tuner's objective, tuning set, weight and seed (:mod:`hil.tuning.tune`), over the
 nominal engine or the mean over plant variants; every evaluated design a point of the trade-off
-(:mod:`hil.study.pareto`)."""
+(:mod:`hil.tuning.pareto`)."""
 
 from __future__ import annotations
 
@@ -11,12 +11,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from controllers.config import PAPER_PATH, load_design_params
 from controllers.design import Design
+from controllers.mpc import DOLMMPC
 from controllers.pid import PidController, ScheduledPidController
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import Scenario
 
-from hil.study.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, Evaluation, TuningError, evaluate, tuning_set
+from hil.tuning.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, Evaluation, TuningError, evaluate, tuning_set
 
 
 # ============================================================================ the MPC tuner --
@@ -72,8 +74,6 @@ class MpcParams:
 
 def paper_mpc_params() -> MpcParams:
     """The paper's γ_u, k_h, c and p (``controllers/design-paper.toml``): the MPC tuner's start."""
-    from controllers.config import PAPER_PATH, load_design_params
-
     p = load_design_params(PAPER_PATH)
     return MpcParams(p.gamma_u, p.observer_linear.k_h, p.observer_linear.c, p.prediction_horizon)
 
@@ -195,8 +195,6 @@ def tune_mpc(design: Design, scenarios: dict[str, Scenario], *, start: MpcParams
     seed, variants and budget give the same params."""
     from scipy.optimize import minimize
     from tqdm import tqdm
-
-    from controllers.mpc import DOLMMPC
 
     if weight < 0 or not math.isfinite(weight):
         raise TuningError(f"fuel weight = {weight!r}: a finite number >= 0")

@@ -14,8 +14,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "hil" / "README.md"
 PACKAGES = ("plant", "controllers", "candb", "codegen", "hil")
-# allowed while the DBC has no package of its own (issue 23, item 3): codegen reads it through hil.canbus
-PENDING_CANDB = {("codegen", "hil.canbus")}
 
 
 def layer_order(text: str) -> list[str]:
@@ -86,12 +84,11 @@ def imports(order: list[str]):
 
 def graph_and_violations(order: list[str]) -> tuple[dict[str, set[str]], list[str]]:
     rank = {u: i for i, u in enumerate(order)}
-    pending = PENDING_CANDB if not (ROOT / "candb").is_dir() else set()
     graph: dict[str, set[str]] = defaultdict(set)
     bad = []
     for src, dst, where in imports(order):
         graph[src].add(dst)
-        if rank[dst] > rank.get(src, -1) and (src, dst) not in pending:
+        if rank[dst] > rank.get(src, -1):
             bad.append(f"{where}: {src} imports {dst}, which is above it (hil/README.md, Layers)")
     return graph, bad
 
@@ -131,7 +128,7 @@ def test_every_import_follows_the_layer_order():
 
 def test_no_cycle_between_packages():
     graph, _ = graph_and_violations(layer_order(README.read_text()))
-    cycle = find_cycle({s: {d for d in ds if (s, d) not in PENDING_CANDB} for s, ds in graph.items()})
+    cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 

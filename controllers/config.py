@@ -119,7 +119,23 @@ _SCHEMA: dict[str, dict[str, tuple[str, float, float]]] = {
 
 @dataclass(frozen=True)
 class ObserverGains:
-    """Gains of the discrete disturbance observer (eqs 24, 25, 42)."""
+    """Gains of the discrete disturbance observer (eqs 24, 25, 42).
+
+    The observer's law is ẑ2(k+1) = ẑ2(k) + h(k) [−λ e2(k) + fhan(e1(k), c e2(k), r0, k_h h(k))],
+    ẑ2 the disturbance estimate in r/min/s; ``design.toml`` has one set for the linear observer
+    (``[observer_linear]``, eq 42) and one for the nonlinear one (``[observer_nonlinear]``, eq 25).
+
+    Parameters
+    ----------
+    lambda_ : float
+        λ, the direct damping on the disturbance error e2 (estimated from e1's differences), 1/s.
+    r0 : float
+        r0, the gain of fhan (eq 24), the bound of its output, r/min/s².
+    c : float
+        c, fhan's damping factor, dimensionless.
+    k_h : float
+        k_h, fhan's filter factor as a share of the step: h0 = k_h h(k), dimensionless.
+    """
 
     lambda_: float
     r0: float

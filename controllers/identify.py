@@ -29,7 +29,31 @@ class IdentificationError(ValueError):
 
 @dataclass(frozen=True)
 class Fit:
-    """Parameters, their standard errors and the quality of one least-squares fit."""
+    """Parameters, their standard errors and the quality of one least-squares fit.
+
+    The regressand is the speed rate y(k) = (x(k+1) − x(k)) / h(k+1), r/min/s; ``fit["B"]`` gives
+    one parameter's value by name.
+
+    Parameters
+    ----------
+    names : tuple of str
+        The parameters' names: ``("A0", "B0", "g0", "D0")`` (:func:`fit_nonlinear`) or
+        ``("B", "C", "D_L0")`` (:func:`fit_linear`).
+    values : tuple of float
+        Their estimates, in the order of ``names``: A0 in r/min/s per (r/min)², B0 and B in 1/s,
+        g0 and C in r/min/s per mg, D0 and D_L0 (the data's mean disturbance) in r/min/s.
+    std_errors : tuple of float
+        Their standard errors, same order and units (from the residual variance).
+    r_squared : float
+        The coefficient of determination of the rates, dimensionless (0 for constant rates).
+    rms_residual : float
+        The root-mean-square residual of the rates, r/min/s.
+    samples : int
+        The regression rows (control steps) fitted.
+    condition : float
+        The 2-norm condition number of the column-scaled regressor matrix (below
+        :data:`MAX_CONDITION`, else the fit is refused).
+    """
 
     names: tuple[str, ...]
     values: tuple[float, ...]
@@ -43,6 +67,13 @@ class Fit:
         return self.values[self.names.index(name)]
 
     def to_dict(self) -> dict:
+        """The fit as the design file's ``fits`` entry stores it.
+
+        Returns
+        -------
+        dict
+            The fields by name (:data:`controllers.design.FIT_KEYS`).
+        """
         return asdict(self)
 
 
@@ -100,9 +131,32 @@ def _least_squares(reg: np.ndarray, y: np.ndarray, names: tuple[str, ...], what:
 
 
 def fit_nonlinear(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], *, delay: int = 0) -> Fit:
-    """A0, B0, g0 (and the mean disturbance D0) of eq (18)/(20) over one or more runs of
-    ``(x, h, u)`` (e.g. one per reference speed; no step is taken across two runs); with
-    ``delay`` = 1 the fuel enters one step late: y(k) = A0 x(k)² + B0 x(k) + g0 u(k-1) + D0."""
+    """Fit A0, B0, g0 (and the mean disturbance D0) of eq (18)/(20) over one or more runs.
+
+    One regression y(k) = A0 x(k)² + B0 x(k) + g0 u(k) + D0 over all runs together (e.g. one per
+    reference speed; no step is taken across two runs), y(k) = (x(k+1) − x(k)) / h(k+1). With
+    ``delay`` = 1 the fuel enters one step late: y(k) = A0 x(k)² + B0 x(k) + g0 u(k−1) + D0, and
+    each run's first step is dropped.
+
+    Parameters
+    ----------
+    runs : list of tuple of (ndarray, ndarray, ndarray)
+        Per run ``(x, h, u)``, 1-D arrays of one length, at least :data:`MIN_SAMPLES` + 1: the
+        speed x(k) (mean over the last firing, r/min), the step h(k) (s) and the fuel u(k) (mg).
+    delay : {0, 1}
+        The steps by which the fuel enters late (``mpc.input_delay_steps``).
+
+    Returns
+    -------
+    Fit
+        Parameters ``("A0", "B0", "g0", "D0")``.
+
+    Raises
+    ------
+    IdentificationError
+        No runs; a run of mismatched shapes, too few samples, non-finite values, non-positive h or
+        too little fuel excitation; or normal equations singular or ill-conditioned.
+    """
     what = "nonlinear model (eq 20)"
     regs, ys = [], []
     for x, h, u in runs:
@@ -117,8 +171,35 @@ def fit_nonlinear(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], *, dela
 
 
 def fit_linear(x: np.ndarray, h: np.ndarray, u: np.ndarray, *, label: str = "", delay: int = 0) -> Fit:
-    """B, C (and the mean disturbance D_L0) of the linear model (36) at one reference speed
-    (with ``delay`` = 1: y(k) = B x(k) + C u(k-1) + D_L0)."""
+    """Fit B, C (and the mean disturbance D_L0) of the linear model (36) at one reference speed.
+
+    The regression is y(k) = B x(k) + C u(k) + D_L0, y(k) = (x(k+1) − x(k)) / h(k+1); with
+    ``delay`` = 1, y(k) = B x(k) + C u(k−1) + D_L0 and the first step is dropped.
+
+    Parameters
+    ----------
+    x : ndarray
+        The speed x(k), mean over the last firing, r/min (1-D, at least :data:`MIN_SAMPLES` + 1).
+    h : ndarray
+        The step h(k), s (positive), same length.
+    u : ndarray
+        The fuel u(k) commanded at step k, mg, same length.
+    label : str
+        What error messages call the data (e.g. ``"1200 r/min"``).
+    delay : {0, 1}
+        The steps by which the fuel enters late (``mpc.input_delay_steps``).
+
+    Returns
+    -------
+    Fit
+        Parameters ``("B", "C", "D_L0")``.
+
+    Raises
+    ------
+    IdentificationError
+        Mismatched shapes, too few samples, non-finite values, non-positive h, too little fuel
+        excitation, or normal equations singular or ill-conditioned.
+    """
     x, h, u = (np.asarray(a, dtype=float) for a in (x, h, u))
     what = f"linear model (eq 36){' at ' + label if label else ''}"
     _check(x, h, u, what)

@@ -83,6 +83,28 @@ def _pid_scheduled(design):
     return ScheduledPidController(design.params.speeds_rpm, _require(design, "pid_schedule"), name="PID-GS")
 
 
+def law(module: str, name: str) -> Callable:
+    """The factory of a law written as a class in its own module of ``controllers``.
+
+    Parameters
+    ----------
+    module : str
+        The module's name in ``controllers`` (``"pid_twin"`` for ``controllers/pid_twin.py``).
+    name : str
+        The class (or function) there that takes the design and returns the float controller.
+
+    Returns
+    -------
+    callable
+        Design -> the float controller; the module is imported at the first call.
+    """
+    def make(design):
+        import importlib
+
+        return getattr(importlib.import_module(f"controllers.{module}"), name)(design)
+    return make
+
+
 def _mpc(kind: str):
     def make(design):
         from . import mpc

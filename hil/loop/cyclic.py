@@ -87,6 +87,7 @@ class CyclicSchedule:
 
     @property
     def periods_s(self) -> dict[str, float]:
+        """The cycle time of each frame the schedule sends (the DBC's, of the bench's nodes), by frame name, s."""
         return {f[0]: f[1] for f in self._frames}
 
     def due(self, t_end_s: float) -> list[tuple[float, str, dict[str, Any]]]:

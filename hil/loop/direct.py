@@ -52,7 +52,17 @@ class BoostSignal:
 
 
 class DirectFirmware(SensorViewGovernor):
-    """The firmware (``dg_ecu_*``) fed the sensor view directly."""
+    """The firmware (``dg_ecu_*``) fed the sensor view directly.
+
+    Parameters
+    ----------
+    controller : str
+        The law the firmware runs (the host build's selection, e.g. ``"DOLMMPC"``); it is also
+        the Governor signal of the SpeedReference frames the schedule makes.
+    variant : str
+        The host build (:data:`hil.host.build.VARIANTS`: ``"release"``, ``"reference"``,
+        ``"sanitize"``).
+    """
 
     label = "direct"
 
@@ -68,6 +78,22 @@ class DirectFirmware(SensorViewGovernor):
         self._closed_mode, self._z2_one = self.ecu.lib.DG_MODE_CLOSED, 2**self.ecu.lib.DG_F_D
 
     def begin(self, eng, scenario: Scenario, params: EngineParams, t0_s: float) -> None:
+        """Before the first step: take over a warm start now if it has no pre-roll, schedule SpeedReference.
+
+        The SpeedReference frames (the scenario's telegraph) are scheduled from ``t0_s`` on.
+
+        Parameters
+        ----------
+        eng : plant.engine.CylinderEngine
+            The engine the loop steps (not read here).
+        scenario : plant.scenarios.Scenario
+            The run's scenario: its start (from rest or warm), initial fuel and telegraph.
+        params : plant.params.EngineParams
+            The engine's parameters (the initial fuel of a warm start).
+        t0_s : float
+            The first instant the firmware sees, s: the pre-roll's start (negative), or 0 (no
+            pre-roll: a warm start is taken over here).
+        """
         if not scenario.start_from_rest and t0_s == 0.0:  # a warm start without pre-roll: take over now
             self.takeover(scenario, params)
         self.schedule = CyclicSchedule({"SpeedReference": TelegraphSource(scenario.telegraph, self.controller)},
@@ -137,4 +163,11 @@ class DirectFirmware(SensorViewGovernor):
         return Status(int(last.mode) == self._closed_mode, last.z2 / self._z2_one)
 
     def ecu_report(self) -> str | None:
+        """The firmware's last mode and status word, for the verdict.
+
+        Returns
+        -------
+        str
+            e.g. ``"ECU mode STOPPED, faults 0x0104"`` (:func:`hil.loop.verdict.ecu_report`).
+        """
         return ecu_report(self.ecu.mode, self.ecu.status)

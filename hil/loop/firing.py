@@ -54,7 +54,18 @@ PREROLL_CYCLES = 2  # 720-deg cycles of pre-roll: a gap and a cam edge in each, 
 
 @dataclass
 class LoopResult:
-    """A run of :func:`run_loop`: the judged run, and how it went."""
+    """A run of :func:`run_loop`: the judged run, and how it went.
+
+    Attributes
+    ----------
+    run : Run
+        The record, its counters and timeline, judged (``run.verdict``).
+    wall_s : float
+        The wall-clock time of the loop, s (the governor's ``begin`` to its ``close``).
+    startup_firings : int
+        Firings, due or not, before the governor's first applied command (0 for a governor at the
+        control point: every firing is due from the first).
+    """
 
     run: Run
     wall_s: float
@@ -86,8 +97,12 @@ class LoopConfigError(ValueError):
 class Timing:
     """The fixed-phase control of ``[timing]`` in controllers/design.toml.
 
-    The control point ``phase_deg`` before each TDC, one control interval of ``interval_deg`` (one
-    firing), both crank deg.
+    Attributes
+    ----------
+    phase_deg : float
+        How far before each TDC the control point is, crank deg.
+    interval_deg : float
+        One control interval (one firing: 720 deg / cylinders), crank deg.
     """
 
     phase_deg: float

@@ -35,8 +35,19 @@ def fuel_limit(dp: DesignParams, p_im_pa: float) -> float:
 class FloatGovernor(ControlPointGovernor):
     """``ctrl`` (a float controller) deciding at every control point.
 
-    ``ecu_inputs``: quantise the measurements as the ECU sees them (h in whole microseconds,
-    boost in whole pascals), so that a float controller and the firmware get identical inputs."""
+    Parameters
+    ----------
+    ctrl : controllers.base.Controller
+        The float controller; it computes only its step (the start mode, the limiter and the
+        overspeed cut are the governor's).
+    dp : controllers.config.DesignParams
+        The design's parameters: cranking fuel, fuel and smoke limits, prediction horizon, control
+        interval, droop and the overspeed cut and resume factors.
+    ecu_inputs : bool
+        Quantise the measurements as the ECU sees them (h in whole microseconds, boost in whole
+        pascals, the speed recomputed from that h), so that a float controller and the firmware get
+        identical inputs.
+    """
 
     def __init__(self, ctrl: Controller, dp: DesignParams, *, ecu_inputs: bool = False):
         self.ctrl, self.dp, self.ecu_inputs = ctrl, dp, ecu_inputs
@@ -49,6 +60,23 @@ class FloatGovernor(ControlPointGovernor):
         self.cut_rpm = self.resume_rpm = math.inf
 
     def begin(self, eng, scenario: Scenario, params: EngineParams, t0_s: float) -> None:
+        """Before the first step: the start mode, the droop and the overspeed cut set for this run.
+
+        A warm start governs in closed loop from the first step; the droop (r/min per mg) and the
+        cut and resume speeds (r/min) follow from the engine's rating; the cut starts off.
+
+        Parameters
+        ----------
+        eng : plant.engine.CylinderEngine
+            The engine the loop steps (not read here).
+        scenario : plant.scenarios.Scenario
+            The run's scenario (a start from rest begins in the open-loop start mode).
+        params : plant.params.EngineParams
+            The engine's parameters (its rated speed, r/min, and rated fuel, mg).
+        t0_s : float
+            The first instant the governor sees, s (0: a governor at the control point gets no
+            pre-roll).
+        """
         self.closed = not scenario.start_from_rest
         # speed droop (reference.droop_pct): the setting falls by droop % of rated speed per rated fuel
         self.droop_rpm_per_mg = self.dp.droop_pct / 100.0 * params.rated.speed_rpm / params.rated.fuel_mg

@@ -44,9 +44,28 @@ class Command:
 class Decision:
     """What a governor deciding at the control point did.
 
-    The fuel it gives the next firing (after the start mode and the limiter) and what goes into the
-    record: the command before the limiter, the limit, closed loop or not, the speed, step time and
-    boost it was given (r/min, s, Pa), the observer's states z2 and z1, and its step's compute time, s.
+    Attributes
+    ----------
+    fuel_mg : float
+        The fuel it gives the next firing, after the start mode and the limiter, mg.
+    u_cmd_mg : float
+        The command before the limiter, mg.
+    u_lmt_mg : float
+        The fuel limit (the smoke limit from the boost, and u_max), mg.
+    closed_loop : bool
+        It governs in closed loop (False: the open-loop start mode).
+    speed_rpm : float
+        The speed it was given, r/min.
+    h_s : float
+        The step time it was given, s.
+    boost_pa : float
+        The boost it was given, Pa.
+    z2 : float
+        The observer's disturbance state z2, r/min per s (nan: not reported).
+    z1 : float
+        The observer's speed state z1, r/min (nan: not reported).
+    compute_s : float
+        Its step's compute time, wall-clock s.
     """
 
     fuel_mg: float  # applied (after the start mode and the limiter)

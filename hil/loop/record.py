@@ -153,9 +153,29 @@ class Recorder:
 class Run:
     """A finished closed-loop run: its columns, what is not per firing, and its verdict.
 
-    The columns are :data:`FIELDS`, read as attributes (``run.speed_rpm``). The record
-    :func:`hil.loop.verdict.judge` reads: the columns, ``due`` and ``applied`` and ``timeline``;
-    ``verdict`` is set by the loop that made it.
+    The record :func:`hil.loop.verdict.judge` reads is the columns (among them ``due`` and
+    ``applied``) and ``timeline``.
+
+    Attributes
+    ----------
+    controller : str
+        The run's name (:func:`hil.loop.firing.run_loop`: ``"<controller>-<label>"``, or the
+        controller's name when its governor has no label).
+    scenario : plant.scenarios.Scenario
+        The operating condition it ran.
+    seed : int
+        The plant's noise seed.
+    columns : dict of str -> numpy.ndarray
+        One array per field of :data:`FIELDS`, one entry per firing (floats as float64 in the
+        fields' units, flags as bool); each reads as an attribute too (``run.speed_rpm``).
+    counters : dict
+        The plant's injection counts (:func:`~hil.loop.firing.run_loop`: ``fired``, ``missed``,
+        ``rejected``, ``late`` and ``rejected_by``, the rejections by reason).
+    timeline : Timeline or None
+        The facts of the run that are not per firing (:class:`hil.loop.verdict.Timeline`); None:
+        not given (a test's record).
+    verdict : Verdict or None
+        Set by the loop that made it (None: not judged).
     """
 
     controller: str

@@ -133,7 +133,21 @@ class Limits:
 
 @dataclass(frozen=True)
 class Expect:
-    """The documented outcome of a run (see the module docstring for the rules)."""
+    """The documented outcome of a run (see the module docstring for the rules).
+
+    Attributes
+    ----------
+    outcome : str
+        One of :data:`OUTCOMES`: ``"governed"`` (the default), ``"degraded"`` or ``"lost"``.
+    causes : tuple of str
+        Cause kinds (:data:`CAUSE_KINDS`) the run must have among its causes; none for
+        ``"governed"``.
+
+    Raises
+    ------
+    ExpectError
+        If the outcome or a cause is unknown, or a governed run is given causes.
+    """
 
     outcome: str = "governed"
     causes: tuple[str, ...] = ()
@@ -238,17 +252,36 @@ class Cause:
 class Verdict:
     """The outcome of one run, its causes, the figures they come from, and the expectation.
 
-    outcome : "governed", "degraded" or "lost"
-    causes : in the order of :data:`CAUSE_KINDS`
-    expect : the expectation it was judged against
-    due, fuelled, misses : injections due, due ones that got fuel, due ones without a command in time
-    first_due_s, stalled_at_s : as in the :class:`Timeline`
-    max_dev_pct : largest deviation of the cycle-mean speed from the reference after the first
-        due injection, % of the reference (NaN: no firing due)
-    max_speed_rpm : largest true speed
-    off_share, off_time_share : the share of the counted due firings, and of their time, off the band
-        (counted: from the first in the band on, outside the events' allowances; NaN: none counted)
-    longest_excursion_s : the longest excursion off the band, its counted time
+    Attributes
+    ----------
+    outcome : str
+        ``"governed"``, ``"degraded"`` or ``"lost"``.
+    causes : tuple of Cause
+        Its causes, in the order of :data:`CAUSE_KINDS`.
+    expect : Expect
+        The expectation it was judged against.
+    due : int
+        Injections due.
+    fuelled : int
+        Due injections that got fuel.
+    misses : int
+        Due injections without a command in time (deadline misses).
+    first_due_s : float or None
+        The first due injection's control point, s, as in the :class:`Timeline` (None: none came due).
+    stalled_at_s : float or None
+        When the engine stalled, s, as in the :class:`Timeline` (None: it did not).
+    max_dev_pct : float
+        Largest deviation of the cycle-mean speed from the reference after the first due injection,
+        % of the reference (NaN: no firing due).
+    max_speed_rpm : float
+        Largest true speed, r/min.
+    off_share : float
+        The share of the counted due firings off the band, in [0, 1] (counted: from the first in
+        the band on, outside the events' allowances; NaN: none counted).
+    off_time_share : float
+        The share of the counted due firings' time off the band, in [0, 1] (NaN: none counted).
+    longest_excursion_s : float
+        The longest excursion off the band, its counted time, s.
     """
 
     outcome: str
@@ -272,6 +305,7 @@ class Verdict:
 
     @property
     def kinds(self) -> tuple[str, ...]:
+        """The kinds of its causes (:data:`CAUSE_KINDS`), in their order, e.g. ``("stalled",)``."""
         return tuple(c.kind for c in self.causes)
 
     def summary(self) -> str:

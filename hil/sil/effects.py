@@ -33,10 +33,22 @@ def _nonneg(name: str, v: float, *, inf_ok: bool = False) -> None:
 class Effects:
     """Semi-physical effects of the bench (all default off).
 
-    latency_s, jitter_s : transport delay of an ECU frame and its 1-sigma jitter (simulated time);
-        an infinite latency: the ECU's frames never arrive
-    timer_quantum_us : resolution of the edge timestamps (the ECU's capture timer)
-    tooth_noise_us : extra 1-sigma noise on the edge times
+    Attributes
+    ----------
+    latency_s : float
+        Transport delay of an ECU frame, simulated s, >= 0; an infinite latency: the ECU's frames
+        never arrive.
+    jitter_s : float
+        1-sigma jitter of that delay, simulated s, finite and >= 0.
+    timer_quantum_us : int
+        Resolution of the edge timestamps (the ECU's capture timer), us, a whole number >= 1.
+    tooth_noise_us : float
+        Extra 1-sigma noise on the edge times, us, finite and >= 0.
+
+    Raises
+    ------
+    BenchConfigError
+        If a value is out of its range (the message names it).
     """
 
     latency_s: float = 0.0
@@ -53,6 +65,7 @@ class Effects:
 
     @property
     def active(self) -> bool:
+        """Any effect differs from its default (off); such a run is by default allowed to degrade."""
         return self != Effects()
 
 
@@ -60,18 +73,37 @@ class Effects:
 class Faults:
     """Fault injection (all default off), and the outcome the run documents for them.
 
-    frame_loss : probability that any frame is lost on the bus
-    corrupt : probability that a frame is delivered with one bit flipped
-    command_delay_s : extra delay of every injector command (simulated time)
-    missing_tooth_every, extra_tooth_every : drop / add a tooth edge every N teeth (0: never)
-    cam_loss : the cam edge frames are never sent (a cam sensor dead from power-up)
-    cam_fails_at_s : the cam edge frames are not sent from this instant on (a cam sensor that dies
-        mid-run; None: never)
-    silence : (start_s, end_s) during which the plant's frames do not reach the bus
-    reference_loss : (start_s, end_s) during which every SpeedReference frame is lost (the telegraph's
-        link is down; None: never)
-    expect : the documented outcome, e.g. ``"lost:never fuelled"`` (:func:`hil.loop.verdict.parse_expect`);
-        None: governed without faults, at worst degraded with them
+    Attributes
+    ----------
+    frame_loss : float
+        Probability that any frame is lost on the bus, in [0, 1).
+    corrupt : float
+        Probability that a frame is delivered with one bit flipped, in [0, 1).
+    command_delay_s : float
+        Extra delay of every injector command, simulated s, >= 0 (infinite: none arrives).
+    missing_tooth_every : int
+        Drop a tooth edge every N teeth (0: never).
+    extra_tooth_every : int
+        Add a tooth edge every N teeth (0: never).
+    cam_loss : bool
+        The cam edge frames are never sent (a cam sensor dead from power-up).
+    silence : tuple of (float, float) or None
+        (start_s, end_s), simulated s, during which the plant's frames do not reach the bus
+        (None: never).
+    expect : str or None
+        The documented outcome, e.g. ``"lost:never fuelled"`` (:func:`hil.loop.verdict.parse_expect`);
+        None: governed without faults, at worst degraded with them.
+    cam_fails_at_s : float or None
+        The cam edge frames are not sent from this instant on, simulated s (a cam sensor that dies
+        mid-run; None: never).
+    reference_loss : tuple of (float, float) or None
+        (start_s, end_s), simulated s, during which every SpeedReference frame is lost (the
+        telegraph's link is down; None: never).
+
+    Raises
+    ------
+    BenchConfigError
+        If a value is out of its range or ``expect`` cannot be parsed (the message names it).
     """
 
     frame_loss: float = 0.0

@@ -77,7 +77,25 @@ class EcuNode(can.Listener):
     ``on_input(kind, ident, data)`` sees every input the node takes, in order: ("rx", frame ID,
     data) for a received frame, ("tick", timer µs, b"") for a background tick and ("warm", 0, b"")
     for the bench's takeover of a running engine (the cycle budget replays them into the emulated
-    firmware)."""
+    firmware).
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The ECU's bus: it sends its answers there.
+    select : str
+        The law the firmware runs (e.g. ``"DOLMMPC"``).
+    effects : Effects
+        The bench's effects on the ECU's frames (latency and jitter, :mod:`hil.sil.effects`).
+    faults : Faults
+        The bench's faults on them (frame loss, the injector command's extra delay).
+    seed : int
+        Seed of the draws of the ECU's frames' jitter and loss.
+    variant : str
+        The host build (:data:`hil.host.build.VARIANTS`).
+    on_input : callable, optional
+        ``on_input(kind, ident, data)``: sees every input the node takes, as above.
+    """
 
     def __init__(self, bus: can.BusABC, *, select: str = "DOLMMPC", effects: Effects = Effects(),
                  faults: Faults = Faults(), seed: int = 0, variant: str = "release",
@@ -223,6 +241,7 @@ class EcuNode(can.Listener):
 
     @property
     def counters(self) -> dict[str, int]:
+        """The firmware CAN layer's frame counts: ``accepted``, ``lost`` (per the alive counters), ``bad_*``."""
         c = self.comm
         return {k: int(getattr(c, k)) for k in ("accepted", "lost", "bad_id", "bad_length", "bad_crc", "bad_counter",
                                                 "bad_value")}
@@ -278,6 +297,7 @@ class PlantNode:
 
     @property
     def sent_count(self) -> int:
+        """The frames this node has put on the bus (since its bus load was last reset), a count."""
         return self.load.frames
 
     def _edge_us(self, t_s: float) -> int:

@@ -50,7 +50,37 @@ LOCKSTEP = LOCKSTEP_INTERFACE  # the in-process lockstep bus (hil.canbus.lockste
 
 @dataclass
 class SilResult:
-    """A bench run: the per-firing record (with its verdict) and the bench counters."""
+    """A bench run: the per-firing record (with its verdict) and the bench counters.
+
+    Attributes
+    ----------
+    run : Run
+        The per-firing record, judged (``run.verdict``).
+    deadline_misses : int
+        Due injections without a command in time (``Verdict.misses``).
+    ecu_counters : dict of str -> int
+        The ECU node's frame counts (:attr:`hil.sil.nodes.EcuNode.counters`); empty when the ECU
+        is not in this process.
+    plant_counters : dict of str -> Any
+        The plant's injection counts: ``fired``, ``missed``, ``late`` and ``rejected`` (by reason).
+    plant_refused : dict of Reason -> int
+        The frames the plant node's E2E receiver refused, by reason (:class:`hil.canbus.e2e.Reason`).
+    sent_frames : int
+        Frames on the bus from t = 0 on (the pre-roll's not counted), both nodes'.
+    wall_s : float
+        The loop's wall-clock time, s.
+    bus_load_pct : float
+        The bus load of those frames over the record's span, % of the bit rate (0: one row or none).
+    overspeed : bool
+        The verdict has an ``overspeed`` cause.
+    extra : dict of str -> Any
+        What else the runner reports (``startup_firings``; ``run_sil``: the ECU's status and mode,
+        the faults reported, frames corrupted and lost, the node's traceback, the decoder's counts).
+    log : Path or None
+        The frame log written, if any (the first of ``logs``).
+    logs : tuple of Path
+        Every frame log written (e.g. the BLF and the MF4).
+    """
 
     run: Run
     deadline_misses: int  # due injections without a command in time (Verdict.misses)
@@ -67,10 +97,12 @@ class SilResult:
 
     @property
     def verdict(self) -> Verdict:
+        """The run's verdict (``run.verdict``): governed, degraded or lost, and why."""
         return self.run.verdict
 
     @property
     def realtime_factor(self) -> float:
+        """The record's last instant, simulated s, per wall-clock s of the loop (above 1: faster than real time)."""
         sim = float(self.run.t_s[-1]) if self.run.t_s.size else 0.0
         return sim / self.wall_s if self.wall_s > 0 else math.inf
 

@@ -57,10 +57,12 @@ class Event:
 
     @property
     def step_pct(self) -> float:
+        """The size of the load change, % of rated power (positive for an application and a rejection alike)."""
         return abs(self.final_pct - self.initial_pct)
 
     @property
     def label(self) -> str:
+        """The event in words, e.g. ``"rejection: rejection 100 -> 0 % of rated power"`` (its scenario's description)."""
         return f"{self.name}: {self.kind} {self.initial_pct:g} -> {self.final_pct:g} % of rated power"
 
 
@@ -109,6 +111,24 @@ class ForcedOverspeed:
     passes the overspeed cut with no fuel at all; after it the engine coasts back down through the
     resume speed. What is checked is the cut (:func:`hil.typetest.overspeed.run_forced_overspeed`), not
     the governor's control.
+
+    Attributes
+    ----------
+    name : str
+        Names the event in the report, its figure and its scenario (``typetest_<name>``).
+    drive_pct : float
+        The external driving torque, % of the rated torque, in (0, 100].
+    t_event_s : float
+        When the rated load is switched off and the drive starts, s (>= 0.5).
+    hold_s : float
+        How long the drive acts, s (> 0).
+    duration_s : float
+        Length of the run, s; at least 1 s of it must be left after the drive ends.
+
+    Raises
+    ------
+    TypeTestError
+        If a value is out of its range.
     """
 
     name: str = "forced_overspeed"
@@ -126,6 +146,7 @@ class ForcedOverspeed:
 
     @property
     def label(self) -> str:
+        """The event in words: the drive's torque, % of rated torque, and how long, s (its scenario's description)."""
         return (f"{self.name}: rated load rejected and a driving torque of {self.drive_pct:g} % of rated torque "
                 f"for {self.hold_s:g} s")
 

@@ -29,12 +29,41 @@ from hil.typetest.events import ForcedOverspeed, forced_overspeed_scenario, loop
 class CutResult:
     """The forced overspeed of one governor over one transport, and the check of its cut.
 
-    Its trace, where the governor said its cut was on (:class:`~hil.typetest.events.ForcedOverspeed`).
-    ``cut_on`` is per row of the record: the float governor's cut state after its step
-    (:class:`hil.loop.governor.FloatGovernor` ``cut``), the firmware's mode after its step (called
-    directly: ``DG_MODE_OVERSPEED``), or the Mode of the last EcuMode frame on the bus at the row's
-    control point (SIL: read back from the frame log). ``faults`` the fault bits the firmware reported
-    (direct: its status word; SIL: every FaultWord of its EcuMode frames), () for float.
+    Its trace, and where the governor said its cut was on (:class:`~hil.typetest.events.ForcedOverspeed`).
+
+    Attributes
+    ----------
+    forced : ForcedOverspeed
+        The event that forced it.
+    governor : str
+        The law that governed.
+    transport : str
+        The transport it ran over (:data:`hil.loop.transport.TRANSPORTS`: ``"float"``, ``"direct"``,
+        ``"sil"``).
+    run : Run
+        The judged record.
+    rated_rpm : float
+        The engine's rated speed, r/min.
+    cut_rpm : float
+        The overspeed cut's speed (``limits.overspeed_factor`` x rated), r/min.
+    resume_rpm : float
+        The speed below which fuel is given again (``overspeed_resume_factor`` x rated), r/min.
+    t_s : numpy.ndarray
+        The time of each row of the record, s.
+    speed_rpm : numpy.ndarray
+        The measured per-firing speed, r/min: what the cut reads (dg_gov.c's x).
+    true_rpm : numpy.ndarray
+        The engine's true speed per row, r/min.
+    u_mg : numpy.ndarray
+        The fuel applied to each firing, mg.
+    cut_on : numpy.ndarray
+        Bool per row of the record: the float governor's cut state after its step
+        (:class:`hil.loop.governor.FloatGovernor` ``cut``), the firmware's mode after its step
+        (called directly: ``DG_MODE_OVERSPEED``), or the Mode of the last EcuMode frame on the bus at
+        the row's control point (SIL: read back from the frame log).
+    faults : tuple of str
+        The fault bits the firmware reported (:data:`hil.host.ecu.FAULT_NAMES`; direct: its status
+        word; SIL: every FaultWord of its EcuMode frames), () for float.
     """
 
     forced: ForcedOverspeed
@@ -53,6 +82,7 @@ class CutResult:
 
     @property
     def peak_ratio(self) -> float:
+        """The highest true speed of the run as a multiple of the rated speed (a ratio, e.g. 1.2)."""
         return float(self.true_rpm.max()) / self.rated_rpm
 
     @property
@@ -110,6 +140,7 @@ class CutResult:
 
     @property
     def final_rpm(self) -> float:
+        """The mean measured speed over the last 2 s of the run, r/min."""
         return cr.final_speed(self.t_s, self.speed_rpm, window_s=2.0)
 
     @property
@@ -146,6 +177,7 @@ class CutResult:
 
     @property
     def ok(self) -> bool:
+        """The cut acted: every part of the check passed (:meth:`failures` is empty)."""
         return not self.failures()
 
 

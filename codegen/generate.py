@@ -143,7 +143,7 @@ def _slope_format(name: str, slopes, x_fmt: QFormat, gain_fmt: QFormat, unit: st
 
 
 def _pid_schedule(design: Design, x_fmt: QFormat, kp_fmt: QFormat, ki_fmt: QFormat) -> dict:
-    """The gain-scheduled PI (PID-GS) as the firmware interpolates it (``dg_pid.h``): per
+    """The gain-scheduled PI (PID-GS) as the firmware interpolates it (``dg_law_pid.c``): per
     reference speed s_j (``speed_x``, Q F_X) its K_p (Q F_KP) and K_i = K_p / T_i (Q F_KI), and
     the slopes of the segment [s_j, s_j+1) from the quantised end gains, K_p per r/min (Q F_KPS)
     and K_i per r/min (Q F_KIS), 0 for the last speed (held above it; below s_0 the first set is

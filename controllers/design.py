@@ -342,7 +342,7 @@ def interpolate_gains(speeds_rpm, gains: tuple[PidGains, ...], speed_rpm: float)
     K_p, the integral gain K_i = K_p / T_i, T_d and T_f are each interpolated linearly in
     ``speed_rpm`` between the neighbouring sets, and T_i is then K_p / K_i (so T_i itself is not
     linear in speed); outside the range the end set is returned as is. This is the law the
-    firmware's PID-GS runs (dg_pid.h interpolates K_p and K_i).
+    firmware's PID-GS runs (dg_law_pid.c interpolates K_p and K_i).
 
     Parameters
     ----------

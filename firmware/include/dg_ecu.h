@@ -103,6 +103,10 @@ static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *
     }
     return dg_ecu_tooth_full(e, t_us, out);
 }
+/* Crank tooth edges t_us[0..n-1] in time order, each as dg_ecu_tooth: returns the number of governor
+ * steps they ran; *out is the last one's, written only when one ran. A buffer of captured edges
+ * read at once (the host bench hands it one step's edges in one call). */
+uint32_t dg_ecu_teeth(dg_ecu_t *e, const uint32_t *t_us, uint32_t n, dg_injection_t *out);
 void dg_ecu_cam(dg_ecu_t *e, uint32_t t_us);
 /* Background check at now_us (stall detection, the reference's age); returns the status word. Run it
  * periodically, well within dg_cal.ref_timeout_us: a reference's age counts from the first check

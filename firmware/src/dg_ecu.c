@@ -222,6 +222,18 @@ static void droop_step(dg_ecu_t *e)
     dg_gov_step(&e->gov, &in, &e->last);
 }
 
+/* Edges in order, each through dg_ecu_tooth (see dg_ecu.h); each runs at most one step, so the count
+ * is at most n. */
+uint32_t dg_ecu_teeth(dg_ecu_t *e, const uint32_t *t_us, uint32_t n, dg_injection_t *out)
+{
+    uint32_t steps = 0U;
+    uint32_t k;
+    for (k = 0U; k < n; k++) {
+        steps += dg_ecu_tooth(e, t_us[k], out);
+    }
+    return steps;
+}
+
 /* The rest of the tooth interrupt (dg_ecu_tooth in dg_ecu.h): the decoder's full path, the overspeed
  * trip's check and, at a control point, the governor step, the underspeed diagnosis and the trip's
  * period for the interval that follows. */

@@ -128,13 +128,11 @@ class Ecu:
     def teeth(self, times_us: list[int]) -> Injection | None:
         """Crank edges in order (times already in [0, 2**32)): the last Injection of the control
         steps they ran, or None (as :meth:`tooth` called for each)."""
-        fn, e, inj = self.lib.dg_ecu_tooth, self.e, self._inj
-        stepped = False
-        for t_us in times_us:
-            if fn(e, t_us, inj):
-                stepped = True
-                last = self._injection()
-        return last if stepped else None
+        # one call into the firmware for all of them (dg_ecu_teeth: each edge as dg_ecu_tooth; *out
+        # is the last step's); cffi passes the list as a temporary uint32_t array
+        if not self.lib.dg_ecu_teeth(self.e, times_us, len(times_us), self._inj):
+            return None
+        return self._injection()
 
     def _injection(self) -> Injection:
         j = self._inj

@@ -70,7 +70,7 @@ class Cylinders:
         # (zero elsewhere: the open stages are weights of p_im and p_em), and the same times dV
         self.trace = np.zeros((self.n, t.n))
         self.trace_dv = np.zeros((self.n, t.n))
-        self._p_ivc = np.zeros(self.n)
+        self._p_ivc = [0.0] * self.n  # (a list: read back at every combustion, a float)
         self._views: list[tuple | None] = [None] * self.n  # _row_views
         self._motored_closed = t.motored_unit[: t.psi_evo]
         self._motored_evo = float(t.motored_unit[t.psi_evo])
@@ -132,7 +132,7 @@ class Cylinders:
         np.multiply(both, self._dv_bd, out=dv_row)
 
     def _fill_motored(self, c: int, p_ivc: float) -> None:
-        self._p_ivc[c] = p_ivc
+        self._p_ivc[c] = float(p_ivc)
         np.multiply(self._motored_closed, p_ivc, out=self._row_views(c)[0])  # p_ivc * m[:k]
         self._set_row(c, p_ivc * self._motored_evo)
 
@@ -140,7 +140,7 @@ class Cylinders:
         """Combustion of ``fuel_mg`` in cylinder c from ``soi_deg``; returns lambda."""
         if fuel_mg <= 0.0:
             return math.inf
-        p_ivc = float(self._p_ivc[c])
+        p_ivc = self._p_ivc[c]
         m_f = fuel_mg * 1e-6
         if m_f * self._afr <= 0.0:  # a denormal command: no fuel to speak of
             return math.inf

@@ -169,8 +169,9 @@ class GasPath:
         burned = fuel_kg_s if burned_kg_s is None else burned_kg_s
         floor = 0.2 * p0
         j_e = -2.0 * c_b / j_tc
-        phi_e = _phi(j_e * h)
         sqrt, expm1 = math.sqrt, math.expm1
+        z = j_e * h
+        phi_e = 1.0 + 0.5 * z if abs(z) < 1e-6 else expm1(z) / z  # _phi(j_e * h)
         for _ in range(n_sub):
             omega = sqrt(2.0 * e_tc / j_tc) if e_tc > 0.0 else 0.0
             # the compressor (self.compressor)

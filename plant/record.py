@@ -162,18 +162,28 @@ class NormalStream:
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
         self.buf = np.zeros(0)
+        self._floats: list[float] | None = None  # buf as Python floats (made at the first one())
         self.pos = 0
 
     def block(self, k: int) -> np.ndarray:
         if self.pos + k > self.buf.size:
             self.buf = self.rng.standard_normal(max(4096, k))
+            self._floats = None
             self.pos = 0
         out = self.buf[self.pos : self.pos + k]
         self.pos += k
         return out
 
     def one(self) -> float:
-        return float(self.block(1)[0])
+        """The next draw as a float (``float(self.block(1)[0])``, read from the block as a list)."""
+        pos = self.pos
+        if pos + 1 > self.buf.size:
+            return float(self.block(1)[0])
+        floats = self._floats
+        if floats is None:
+            floats = self._floats = self.buf.tolist()
+        self.pos = pos + 1
+        return floats[pos]
 
 
 _STEPS_CACHE: dict[int, np.ndarray] = {}

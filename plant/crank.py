@@ -94,11 +94,11 @@ class Crank:
             engine stalls in the step.
         """
         # m_ip = trace_dv.take(flat).sum(axis=0); m_ip += p_im g_im; m_ip += p_em g_em; m_ip -= dv_sum_p0
-        stack = seg.stack
-        trace_dv.take(seg.flat, out=stack[:n_cyl], mode="clip")  # every index is in range
-        _mul(seg.g_im, p_im, out=stack[n_cyl])
-        _mul(seg.g_em, p_em, out=stack[n_cyl + 1])
-        m_ip = _add_reduce(stack, 0)
+        rows_cyl, row_im, row_em = seg.stack_rows  # stack[:n_cyl], stack[n_cyl], stack[n_cyl + 1]
+        trace_dv.take(seg.flat, out=rows_cyl, mode="clip")  # every index is in range
+        _mul(seg.g_im, p_im, out=row_im)
+        _mul(seg.g_em, p_em, out=row_em)
+        m_ip = _add_reduce(seg.stack, 0)
         half, k_e, e_stall = self.half, self.k_e, self.e_stall
         energy = np.empty(length + 1)
         energy[0] = e0

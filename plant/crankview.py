@@ -45,6 +45,7 @@ class Segment:
     # -dv_sum_p0: their sum over the first axis is the compound torque, in the order of
     # ``trace.take(flat).sum(axis=0) + p_im g_im + p_em g_em - dv_sum_p0``
     stack: np.ndarray | None = None
+    stack_rows: tuple | None = None  # views of stack: (the cylinders' rows, the p_im row, the p_em row)
 
     def lists(self) -> tuple[list[float], list[float], list[float]]:
         """``g_im``, ``g_em`` and ``dv_sum_p0`` as Python lists (a short step's integration)."""
@@ -106,6 +107,7 @@ class SegmentCache:
         seg.tooth_at, seg.cam_at = _on_grid(seg.tooth_rel, length), _on_grid(seg.cam_rel, length)
         seg.stack = np.empty((n_cyl + 3, length + 1))
         np.negative(seg.dv_sum_p0, out=seg.stack[n_cyl + 2])
+        seg.stack_rows = (seg.stack[:n_cyl], seg.stack[n_cyl], seg.stack[n_cyl + 1])
         if len(self._segments) >= MAX_CACHED_SEGMENTS:
             self._segments.clear()
         self._segments[key] = seg

@@ -177,36 +177,39 @@ class Cylinders:
         """
         n = self.n_grid
         latest = -math.inf
+        # the lists read for every cylinder, looked up once (they are never rebound)
+        next_ivc, pending, target_tdc, latched_tdc = self.next_ivc, self.pending, self.target_tdc, self.latched_tdc
+        res, soi_max_steps = self.res, self.soi_max_steps
         for c in range(self.n):
-            if self.next_ivc[c] <= i1:
+            if next_ivc[c] <= i1:
                 self._fill_motored(c, p_im_pa)
-                self.next_ivc[c] += n
-            pend = self.pending[c]
-            if pend is not None and pend[0] + pend[1] / self.res <= i1:
+                next_ivc[c] += n
+            pend = pending[c]
+            if pend is not None and pend[0] + pend[1] / res <= i1:
                 tdc, soi, mass = pend
-                self.pending[c] = None
-                self.latched_tdc[c] = tdc
+                pending[c] = None
+                latched_tdc[c] = tdc
                 self.recent_fuel_mg[c] = mass
                 lam = math.inf
                 if mass > 0.0:
                     lam = self._fill_fired(c, soi, mass, speed_rpm, vary=True)
                     self.counters.fired += 1
                 self.recent_burned_mg[c] = mass * min(1.0, lam)
-                at = tdc + soi / self.res
+                at = tdc + soi / res
                 if at >= latest:
                     latest, self.last_fuel_mg = at, mass
                     if mass > 0.0:
                         self.last_lambda = lam
-            tdc = self.target_tdc[c]
-            at = tdc + self.soi_max_steps
+            tdc = target_tdc[c]
+            at = tdc + soi_max_steps
             if at <= i1:
-                if self.latched_tdc[c] != tdc:
+                if latched_tdc[c] != tdc:
                     self.counters.missed += 1
                     self.recent_fuel_mg[c] = 0.0
                     self.recent_burned_mg[c] = 0.0
                     if at >= latest:
                         latest, self.last_fuel_mg = at, 0.0
-                self.target_tdc[c] = tdc + n
+                target_tdc[c] = tdc + n
         self.update_next_event()
 
     # ------------------------------------------------------------------- commands --

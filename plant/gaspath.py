@@ -171,19 +171,21 @@ class GasPath:
         j_e = -2.0 * c_b / j_tc
         sqrt, expm1 = math.sqrt, math.expm1
         z = j_e * h
-        phi_e = 1.0 + 0.5 * z if abs(z) < 1e-6 else expm1(z) / z  # _phi(j_e * h)
+        phi_e = 1.0 + 0.5 * z if -1e-6 < z < 1e-6 else expm1(z) / z  # _phi(j_e * h)
+        h_k_im = h * k_im  # (h * k_im) * (w_c - w_ic) * phi, left to right
         for _ in range(n_sub):
             omega = sqrt(2.0 * e_tc / j_tc) if e_tc > 0.0 else 0.0
             # the compressor (self.compressor)
             pi_max = 1.0 + c_pi * (omega / omega_ref) ** 2
-            head = pi_max - p_im / p0
+            p_ratio = p_im / p0
+            head = pi_max - p_ratio
             if head >= HEAD_LIN:
                 w_c = sqrt(head / comp_denom)
                 dwc = -1.0 / (2.0 * w_c * comp_denom * p0)
             else:
                 w_c = head * comp_slope
                 dwc = comp_dslope
-            pi_c = p_im / p0 + k_loss * w_c * w_c
+            pi_c = p_ratio + k_loss * w_c * w_c
             p_c = w_c * comp_work * (pi_c**exp_c - 1.0) if (pi_c > 1.0 and w_c > 0.0) else 0.0
             w_ic = w_ic_k * p_im  # eq (5)
             w_ec = w_ic + fuel_kg_s  # eq (6)
@@ -203,11 +205,11 @@ class GasPath:
             k_em = k_em0 * t_em
             # exponential Euler on the diagonal of the Jacobian (_phi written out)
             z = k_im * (dwc - w_ic_k) * h
-            phi = 1.0 + 0.5 * z if abs(z) < 1e-6 else expm1(z) / z
-            x = p_im + h * k_im * (w_c - w_ic) * phi
+            phi = 1.0 + 0.5 * z if -1e-6 < z < 1e-6 else expm1(z) / z  # abs(z) < 1e-6
+            x = p_im + h_k_im * (w_c - w_ic) * phi
             p_im = x if x > floor else floor
             z = -k_em * dwt * h
-            phi = 1.0 + 0.5 * z if abs(z) < 1e-6 else expm1(z) / z
+            phi = 1.0 + 0.5 * z if -1e-6 < z < 1e-6 else expm1(z) / z  # abs(z) < 1e-6
             x = p_em + h * k_em * (w_ec - w_t) * phi
             p_em = x if x > floor else floor
             x = e_tc + h * (p_t - p_c + j_e * e_tc) * phi_e

@@ -19,8 +19,6 @@ step of at most :data:`SHORT_STEPS` grid points (one tooth: 7) is integrated on 
 from __future__ import annotations
 
 import math
-from itertools import accumulate
-from operator import add
 
 import numpy as np
 
@@ -160,8 +158,7 @@ class Crank:
         half = self.half
         e_stall = self.e_stall
         energy = _cumulate([x - loss for x in m_ip], half, e0)
-        above = e_stall.__lt__  # above(e): e > e_stall (False for a NaN)
-        if all(map(above, energy)):  # _min_reduce(energy) > e_stall (a NaN fails both)
+        if all(e > e_stall for e in energy):  # _min_reduce(energy) > e_stall (a NaN fails both)
             k_e = self.k_e
             speed = [sqrt(e * k_e) for e in energy]
             net = [(x - a0) - (a2 * v + a1) * v for x, v in zip(m_ip, speed)]
@@ -171,7 +168,7 @@ class Crank:
             if k_el:
                 net = [x - k_el / v for x, v in zip(net, speed)]
             energy = _cumulate(net, half, e0)
-        if not all(map(above, energy)):
+        if not all(e > e_stall for e in energy):
             return None
         k_e = self.k_e
         speed = [sqrt(e * k_e) for e in energy]
@@ -180,9 +177,13 @@ class Crank:
 
 
 def _cumulate(net: list[float], half: float, start: float) -> list[float]:
-    """``[start] + list(np.add.accumulate(net[1:] + net[:-1]) * half + start)`` on Python floats:
-    the pair sums ``net[k + 1] + net[k]``, their running sum from the first (numpy's order), each
-    times ``half`` plus ``start``."""
+    """``[start] + list(np.add.accumulate(net[1:] + net[:-1]) * half + start)`` on Python floats."""
     out = [start]
-    out += [acc * half + start for acc in accumulate(map(add, net[1:], net[:-1]))]
+    acc = None
+    prev = net[0]
+    for x in net[1:]:
+        y = x + prev
+        acc = y if acc is None else acc + y
+        out.append(acc * half + start)
+        prev = x
     return out

@@ -1,5 +1,6 @@
 """The firmware called directly as a governor of the one loop: no frames, no bus. Its crank and
-cam edges go to ``dg_ecu_tooth`` / ``dg_ecu_cam`` on the same 1 µs capture timer as a bus run's
+cam edges go to ``dg_ecu_teeth`` (the teeth between two other events in one call, each as
+``dg_ecu_tooth``) / ``dg_ecu_cam`` on the same 1 µs capture timer as a bus run's
 EdgeTime, the reference to ``dg_ecu_set_reference`` at the instants the bus runs send
 SpeedReference (:class:`hil.loop.cyclic.CyclicSchedule`), the boost as the bus carries it. The
 reference the bus runs are compared with (0.0 r/min apart on the same seed)."""

@@ -67,7 +67,6 @@ class DirectFirmware:
         self.timing = Timing.of_firmware(self.ecu.lib)
         self._last = self.ecu.e.last  # the firmware's last step (its struct, read in place)
         self._closed_mode, self._z2_one = self.ecu.lib.DG_MODE_CLOSED, 2**self.ecu.lib.DG_F_D
-        self._check = self.ecu.lib.dg_ecu_check  # at every step (feed): looked up once
 
     def begin(self, eng, scenario: Scenario, params: EngineParams, t0_s: float) -> None:
         if not scenario.start_from_rest and t0_s == 0.0:  # a warm start without pre-roll: take over now
@@ -105,7 +104,7 @@ class DirectFirmware:
                 teeth = teeth[k:]
             if teeth:
                 self._teeth(teeth)
-        self._check(ecu.e, round(seg.time_s * 1e6) % TIMER_WRAP)  # Ecu.check, the time already in range
+        ecu.check(round(seg.time_s * 1e6) % TIMER_WRAP)
         if sensors:
             ecu.set_boost(self.boost.on_bus_pa(seg.p_im_pa))
 

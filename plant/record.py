@@ -175,7 +175,13 @@ class NormalStream:
         return out
 
     def one(self) -> float:
-        """The next draw as a float (``float(self.block(1)[0])``, read from the block as a list)."""
+        """The next draw as a float: ``float(self.block(1)[0])``, read from the block as a list.
+
+        Returns
+        -------
+        float
+            a standard normal draw.
+        """
         pos = self.pos
         if pos + 1 > self.buf.size:
             return float(self.block(1)[0])

@@ -10,9 +10,18 @@ from hil.host.ecu import Ecu
 from plant.engine import CylinderEngine
 from plant.params import load_engine_params
 
-MOD = load("release")
-ffi, lib = MOD.ffi, MOD.lib
+# the release build, set by _firmware from the session's pipeline (not at import: collecting the tests
+# builds nothing)
+ffi = lib = None
 P = load_engine_params()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _firmware(pipeline):
+    """The release build's ffi and lib as this module's globals."""
+    global ffi, lib
+    mod = load("release")
+    ffi, lib = mod.ffi, mod.lib
 
 
 def engine_edges_us(seed: int, firings: int = 240) -> list[tuple[list[int], list[int]]]:

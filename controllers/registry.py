@@ -105,22 +105,14 @@ def law(module: str, name: str) -> Callable:
     return make
 
 
-def _mpc(kind: str):
-    def make(design):
-        from . import mpc
-
-        return getattr(mpc, kind)(design)
-    return make
-
-
 # the order is the study's (reports, figures). "PID" is the SIMC PID, the labelled reference;
 # PID-GS is in the firmware too (DG_GOV_PID_GS: the schedule of a firmware generated from a tuned
 # design, else the PID's gains); PID-T runs in float only for now.
 CONTROLLERS: tuple[ControllerSpec, ...] = (
     ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True, code=1),
-    ControllerSpec("DONMPC", _mpc("DONMPC"), in_firmware=False, on_ecu=False),
-    ControllerSpec("DOLMPC", _mpc("DOLMPC"), in_firmware=True, on_ecu=False, code=2, observer="scheduled"),
-    ControllerSpec("DOLMMPC", _mpc("DOLMMPC"), in_firmware=True, on_ecu=True, code=0, observer="table"),
+    ControllerSpec("DONMPC", law("mpc", "DONMPC"), in_firmware=False, on_ecu=False),
+    ControllerSpec("DOLMPC", law("mpc", "DOLMPC"), in_firmware=True, on_ecu=False, code=2, observer="scheduled"),
+    ControllerSpec("DOLMMPC", law("mpc", "DOLMMPC"), in_firmware=True, on_ecu=True, code=0, observer="table"),
     ControllerSpec("PID-T", _pid_tuned, in_firmware=False, on_ecu=False, study=False),
     ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=False, study=False, code=3),
 )

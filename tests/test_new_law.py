@@ -63,6 +63,13 @@ def twin_tree(tmp_path_factory, pipeline):
     return tree, changed
 
 
+@pytest.fixture(scope="module")
+def twin_report(twin_tree):
+    """What followed from the entry in the copy (tests/support/law_twin/check.py), run once."""
+    tree, _ = twin_tree
+    return json.loads(_run(tree, str(TWIN / "check.py")).stdout)
+
+
 def test_the_law_is_three_places_and_nothing_else_is_edited(twin_tree):
     tree, changed = twin_tree
     diff = subprocess.run(["git", "diff", "--no-index", "--name-only", str(ROOT / "controllers"), str(tree / "controllers")],
@@ -79,9 +86,8 @@ def test_the_law_is_three_places_and_nothing_else_is_edited(twin_tree):
     assert len(changed) == 4
 
 
-def test_every_list_of_laws_and_the_firmware_follow_the_entry(twin_tree):
-    tree, _ = twin_tree
-    out = json.loads(_run(tree, str(TWIN / "check.py")).stdout)
+def test_every_list_of_laws_and_the_firmware_follow_the_entry(twin_report):
+    out = twin_report
     assert "PID-TWIN" in out["registry"]
     assert "PID-TWIN" in out["transports"]["float"] and "PID-TWIN" in out["transports"]["direct"]
     assert "PID-TWIN" not in out["transports"]["sil"]  # on_ecu=False: the 2-bit Governor signal is full
@@ -93,9 +99,8 @@ def test_every_list_of_laws_and_the_firmware_follow_the_entry(twin_tree):
     assert out["dbc_choices"] == ["DOLMMPC", "PID"]
 
 
-def test_the_twin_runs_as_the_pid_bit_for_bit(twin_tree):
-    tree, _ = twin_tree
-    out = json.loads(_run(tree, str(TWIN / "check.py")).stdout)
+def test_the_twin_runs_as_the_pid_bit_for_bit(twin_report):
+    out = twin_report
     for transport in ("float", "direct"):
         same = out["same_as_pid"][transport]
         assert same["columns"] and same["equal"], (transport, same)

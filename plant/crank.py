@@ -23,10 +23,13 @@ import math
 import numpy as np
 
 from .crankview import Segment
+from .kernel import PK_OK, PK_STALL, kernel
 from .loads import ShaftTorques
 from .record import RPM_PER_RAD_S
 
-__all__ = ["Crank", "SHORT_STEPS"]
+__all__ = ["Crank", "SHORT_STEPS", "STALLED"]
+
+STALLED = "stalled"  # Crank.integrate_kernel: the engine stalls in the step
 
 SHORT_STEPS = 12  # a step of at most this many grid points is integrated on Python floats (integrate_short)
 
@@ -58,6 +61,62 @@ class Crank:
         self.half = 0.5 * res_rad
         self.k_e = 1.0 / e_per_rpm2
         self.e_stall = e_stall
+        self._attach_kernel()
+
+    def _attach_kernel(self) -> None:
+        k = kernel()
+        self._k = None if k is None else (k.ffi, k.lib.pk_crank_integrate, k.ffi.new("pk_crank *", (
+            self.half, self.k_e, self.e_stall, RPM_PER_RAD_S, self.shaft.starter_torque, self.shaft.starter_free)))
+        self._dv = (None, None)  # trace_dv and its pointer
+        self._out: tuple = ()  # times, speed, energy, m_ip (scratch, length + 1 used) and their pointers
+
+    def __getstate__(self) -> dict:  # copies and pickles: the kernel's pointers are made again
+        return {k: v for k, v in self.__dict__.items() if k not in ("_k", "_dv", "_out")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._attach_kernel()
+
+    def integrate_kernel(self, seg: Segment, trace_dv: np.ndarray, n_cyl: int, length: int, p_im: float,
+                         p_em: float, e0: float, loss: float, a2: float, a1: float, a0: float, k_el: float,
+                         starter: bool, t_start: float):
+        """:meth:`integrate` in the compiled kernel (:mod:`plant.kernel`), bit for bit the same.
+
+        Parameters
+        ----------
+        seg, trace_dv, n_cyl, length, p_im, p_em, e0, loss, a2, a1, a0, k_el, starter, t_start
+            as :meth:`integrate`'s.
+
+        Returns
+        -------
+        tuple, STALLED or None
+            (times, speed, energy, m_ip) as :meth:`integrate`'s (views of scratch arrays, valid until
+            the next step); :data:`STALLED`: the engine stalls in the step; None: no kernel here, or a
+            value that is not finite: :meth:`integrate` decides.
+        """
+        if self._k is None:
+            return None
+        ffi, step, consts = self._k
+        if trace_dv is not self._dv[0]:
+            if not trace_dv.flags.c_contiguous or trace_dv.dtype != np.float64:
+                return None  # (never: Cylinders owns a C-ordered float array, written in place)
+            self._dv = (trace_dv, ffi.from_buffer("double[]", trace_dv))
+        args = seg.kernel_args
+        if args is None:
+            keep = (np.ascontiguousarray(seg.flat, np.int64), np.ascontiguousarray(seg.g_im, float),
+                    np.ascontiguousarray(seg.g_em, float), np.ascontiguousarray(seg.dv_sum_p0, float))
+            args = seg.kernel_args = (ffi.from_buffer("int64_t[]", keep[0]),
+                                      *(ffi.from_buffer("double[]", a) for a in keep[1:]), keep)
+        out = self._out
+        if not out or out[0].size <= length:
+            arrays = [np.empty(max(length + 1, 128)) for _ in range(4)]
+            out = self._out = (*arrays, *(ffi.from_buffer("double[]", a) for a in arrays))
+        rc = step(consts, self._dv[1], args[0], args[1], args[2], args[3], n_cyl, length, p_im, p_em, e0, loss,
+                  a2, a1, a0, k_el, bool(starter), t_start, out[4], out[5], out[6], out[7])
+        if rc == PK_OK:
+            n = length + 1
+            return out[0][:n], out[1][:n], out[2][:n], out[3][:n]
+        return STALLED if rc == PK_STALL else None
 
     def integrate(self, seg: Segment, trace_dv: np.ndarray, n_cyl: int, length: int, p_im: float, p_em: float,
                   e0: float, loss: float, a2: float, a1: float, a0: float, k_el: float, starter: bool,

@@ -46,6 +46,18 @@ class Segment:
     # ``trace.take(flat).sum(axis=0) + p_im g_im + p_em g_em - dv_sum_p0``
     stack: np.ndarray | None = None
     stack_rows: tuple | None = None  # views of stack: (the cylinders' rows, the p_im row, the p_em row)
+    kernel_args: tuple | None = None  # flat, g_im, g_em, dv_sum_p0 as the compiled kernel's pointers (plant.crank)
+
+    def __getstate__(self) -> dict:
+        """Copies and pickles: the views of ``stack`` and the kernel's pointers are made again on the
+        copy's own arrays (a copied view would be an array of its own, written to in vain)."""
+        return {**self.__dict__, "kernel_args": None, "stack_rows": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.stack is not None:
+            n_cyl = self.stack.shape[0] - 3
+            self.stack_rows = (self.stack[:n_cyl], self.stack[n_cyl], self.stack[n_cyl + 1])
 
     def lists(self) -> tuple[list[float], list[float], list[float]]:
         """``g_im``, ``g_em`` and ``dv_sum_p0`` as Python lists (a short step's integration)."""

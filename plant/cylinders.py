@@ -113,6 +113,11 @@ class Cylinders:
             self.target_tdc[c] = tdc if tdc + self.soi_max_steps > i else tdc + n
 
     # ------------------------------------------------------------------- the traces --
+    def __getstate__(self) -> dict:
+        """Copies and pickles: the row views are made again on the copy's own traces (a copied view
+        would be an array of its own, written to in vain)."""
+        return {**self.__dict__, "_views": [None] * self.n}
+
     def _row_views(self, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cylinder c's closed-cycle part, blowdown part and both of its trace, and the same part of
         its p dV/dtheta (views, made once)."""

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .crank import SHORT_STEPS, Crank
+from .crank import SHORT_STEPS, STALLED, Crank
 from .crankview import MAX_CACHED_SEGMENTS, Segment, SegmentCache, SensorView
 from .cycle import CycleTables, shared_tables
 from .cylinders import Cylinders
@@ -281,6 +281,15 @@ class CylinderEngine:
         loss = (a2 * n0 + a1) * n0 + a0 - (sh.starter(n0) if starter else 0.0)
         if k_el:
             loss += k_el / n0
+        out = self._crank.integrate_kernel(seg, self._trace_dv, self.n_cyl, length, p_im, p_em, e0, loss, a2, a1,
+                                           a0, k_el, starter, t_start)
+        if out is STALLED:
+            return self._stall()
+        if out is not None:  # None: no compiled kernel, or a value it leaves to the Python forms
+            times, speed, energy, m_ip = out
+            return self._finish(i1, seg, length, times, t_start, times.item(length), speed.item(length),
+                                energy.item(length), k_prop, load, k_el, starter,
+                                (i0, speed, m_ip, p_im, p_em) if self.record else None)
         if length <= SHORT_STEPS and not self.record and self.n_cyl == 6:  # (the short sum is written for six)
             short = self._crank.integrate_short(seg, self._trace_dv, p_im, p_em, e0, loss, a2, a1, a0, k_el,
                                                 starter, t_start)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .kernel import kernel
 from .params import EngineParams
 
 MAX_STEP_S = 0.015
@@ -86,6 +87,24 @@ class GasPath:
                         self.comp_denom, self.k_loss, self.comp_work, self.exp_c, self.exp_t, self.turb_work, self.a_t,
                         self.r_e, self._p0_sq, self._turb_d2_lin, self._comp_slope, self._comp_dslope,
                         self._turb_root_lin, self.j_tc, self.c_b, self.w_ic_per_pa_rpm)
+        self._attach_kernel()
+
+    def _attach_kernel(self) -> None:
+        """The compiled step (:mod:`plant.kernel`) with this gas path's constants; ``_kstep`` None:
+        the Python form."""
+        self._kstep = None
+        k = kernel()
+        if k is not None:
+            self._kconsts = k.ffi.new("pk_gas *", (*self._consts, MAX_STEP_S, HEAD_LIN))
+            self._kstate = k.ffi.new("double[3]")
+            self._kstep = k.lib.pk_gas_step
+
+    def __getstate__(self) -> dict:  # copies and pickles: the kernel's pointers are made again
+        return {k: v for k, v in self.__dict__.items() if k not in ("_kstep", "_kconsts", "_kstate")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._attach_kernel()
 
     # --- algebraic relations -------------------------------------------------------------
     def cylinder_air_flow(self, p_im_pa: float, speed_rpm: float) -> float:
@@ -158,8 +177,16 @@ class GasPath:
         The hot path of the engine model (one call per step): :meth:`compressor`,
         :meth:`turbine` and the exponential-Euler weight are written out here, operation for
         operation the same (a test checks the result bit for bit against them); the constants are
-        read once, at construction (``_consts``).
+        read once, at construction (``_consts``). The compiled kernel (:mod:`plant.kernel`) is the
+        same arithmetic bit for bit; where it meets a value that is not finite this form runs.
         """
+        kstep = self._kstep
+        if kstep is not None:
+            st = self._kstate
+            st[0], st[1], st[2] = s.p_im_pa, s.p_em_pa, s.e_tc_j
+            if not kstep(self._kconsts, st, dt_s, speed_rpm, fuel_kg_s,
+                         fuel_kg_s if burned_kg_s is None else burned_kg_s):
+                return GasState(st[0], st[1], st[2])
         (p0, k_im, k_em0, t_im, exh_heat, c_pi, omega_ref, comp_denom, k_loss, comp_work, exp_c, exp_t, turb_work,
          a_t, r_e, p0_sq, d2_lin, comp_slope, comp_dslope, root_lin, j_tc, c_b, w_ic_per_pa_rpm) = self._consts
         n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))

@@ -21,6 +21,13 @@ P = load_engine_params()
 SOI = P.injector.soi_nominal_deg
 
 
+@pytest.fixture(autouse=True)
+def python_forms(monkeypatch):
+    """These tests pin the Python forms against each other; the compiled kernel (plant.kernel) is
+    held to them in tests/plant/test_kernel.py."""
+    monkeypatch.setenv("DG_PLANT_KERNEL", "python")
+
+
 def reference_gas_step(gas: GasPath, s: GasState, dt_s, speed_rpm, fuel_kg_s, burned_kg_s=None) -> GasState:
     """GasPath.step as it was written before the hot path: through compressor, turbine and _phi."""
     n_sub = max(1, math.ceil(dt_s / MAX_STEP_S - 1e-9))

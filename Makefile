@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp campaign campaign-scaling clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp campaign campaign-scaling campaign-breakdown clean
 
 setup: $(STAMP)
 
@@ -202,6 +202,10 @@ campaign: $(HOST)
 ## runs per hour, efficiency, the whole campaign's wall time projected
 campaign-scaling: $(HOST)
 	$(PY) -m hil.campaign.bench $(SPEC) --runs $(or $(RUNS),100)
+
+## campaign-breakdown: where a run of SPEC spends its time (RUNS variants, default 20, in one process), by part
+campaign-breakdown: $(HOST)
+	$(PY) -m hil.campaign.bench $(SPEC) --runs $(or $(RUNS),20) --breakdown
 
 ## bench: speed of the engine model and per-step time of the float controllers
 bench: $(DESIGN) $(HOST)

@@ -24,8 +24,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=100, help="variants (x governors = runs) per measurement (default 100)")
     ap.add_argument("--workers", default=f"1,{os.cpu_count() or 1}", help="worker counts, comma-separated")
     ap.add_argument("--repeat", type=int, default=1, help="measure each worker count this many times")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="instead: where a run's time goes, by part of the tree (in this process, cProfile)")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        ap.error(f"--runs {args.runs}: need at least 1 variant")
     full = load_spec(args.spec)
+    if args.breakdown:
+        from hil.campaign.breakdown import print_breakdown
+
+        print_breakdown(full, args.runs)
+        return 0
     total = full.runs * len(full.governors)
     base = None
     sim_s = scenario(full.scenario, **variant_values(full, 0)["scenario"]).duration_s  # simulated s a run

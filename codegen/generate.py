@@ -26,6 +26,7 @@ from .calrows import (CAM_WAIT_CYCLES, CLASS_OVERSPEED_FACTOR, DROOP_SHIFT, GOVE
                       REF_TIMEOUT_CYCLES, ctrl_interval10, ctrl_phase10, inv_k_h, requant_int, trip_margin_x,
                       trip_period_us, trip_rpm_per_mg, trip_us_per_mg)
 from .fixedpoint import FormatError, QFormat, choose, quantisation_error
+from .pid_tables import GAIN_RATIO_MAX, _pid_schedule, _pid_window, _slope_format, pid_window_gains  # noqa: F401
 
 TEMPLATES = Path(__file__).with_name("templates")
 OUTPUTS = ("dg_formats.h", "dg_tables.h", "dg_tables.c")
@@ -127,45 +128,6 @@ def input_limits(dp, dbc_path: Path = DBC_PATH) -> dict:
             signals.append({"macro": name, "min": raw[0], "max": raw[1], "signed": bool(sig.is_signed)})
     return {"signals": signals, "boost_min_pa": int(round(dp.boost_min_kpa * 1e3)),
             "boost_max_pa": int(round(dp.boost_max_kpa * 1e3))}
-
-
-def _slope_format(name: str, slopes, x_fmt: QFormat, gain_fmt: QFormat, unit: str) -> QFormat:
-    """The format of a gain's slope per r/min: |slope| < 2^30 in it (one guard bit), with more
-    than the 30 fractional bits :func:`choose` stops at (slopes are small numbers: a gain's change
-    over hundreds of r/min), at most 62 - F_X (the product with a speed difference in Q F_X is
-    then moved to the gain's format by a right shift) and at least the gain's own."""
-    bound = max((abs(v) for v in slopes), default=0.0)
-    frac = 30 - max(-32, math.ceil(math.log2(bound))) if bound > 0.0 else 62 - x_fmt.frac
-    frac = max(gain_fmt.frac - x_fmt.frac, min(frac, 62 - x_fmt.frac))
-    if bound * 2.0**frac >= 2.0**30:
-        raise FormatError(f"{name}: {bound:.6g} {unit} does not fit int32 beside the speed format Q{x_fmt.frac}")
-    return QFormat(name, frac, bound, unit)
-
-
-def _pid_schedule(design: Design, x_fmt: QFormat, kp_fmt: QFormat, ki_fmt: QFormat) -> dict:
-    """The gain-scheduled PI (PID-GS) as the firmware interpolates it (``dg_law_pid.c``): per
-    reference speed s_j (``speed_x``, Q F_X) its K_p (Q F_KP) and K_i = K_p / T_i (Q F_KI), and
-    the slopes of the segment [s_j, s_j+1) from the quantised end gains, K_p per r/min (Q F_KPS)
-    and K_i per r/min (Q F_KIS), 0 for the last speed (held above it; below s_0 the first set is
-    held). The firmware forms g_j + slope_j (r - s_j): one multiplication per gain, no division.
-
-    Scaling and overflow: 0 <= r - s_j < s_j+1 - s_j < 2^31 (Q F_X) and |slope| < 2^31 in its
-    format: the product is below 2^62; the sum lies between the segment's end gains within the
-    slope's rounding times the span (a fraction of an LSB of the gain's format), inside the gain's
-    format, which keeps a guard bit; the firmware still saturates it. Raises FormatError."""
-    speeds = design.params.speeds_rpm
-    sx = [x_fmt.quantise(s) for s in speeds]
-    kp = [kp_fmt.quantise(g.kp) for g in design.pid_schedule]
-    ki = [ki_fmt.quantise(g.kp / g.ti_s) for g in design.pid_schedule]
-    span = [(b - a) / 2.0**x_fmt.frac for a, b in zip(sx, sx[1:])]  # r/min, of the quantised speeds
-    d_kp = [(b - a) / 2.0**kp_fmt.frac / w for a, b, w in zip(kp, kp[1:], span)] + [0.0]
-    d_ki = [(b - a) / 2.0**ki_fmt.frac / w for a, b, w in zip(ki, ki[1:], span)] + [0.0]
-    kps_fmt = _slope_format("PID-GS kp slope", d_kp, x_fmt, kp_fmt, "mg per (r/min)^2")
-    kis_fmt = _slope_format("PID-GS ki slope", d_ki, x_fmt, ki_fmt, "mg per (r/min)^2 s")
-    rows = [{"speed_rpm": s, "speed_x": x, "kp": p, "ki": i, "kp_slope": kps_fmt.quantise(a),
-             "ki_slope": kis_fmt.quantise(b)}
-            for s, x, p, i, a, b in zip(speeds, sx, kp, ki, d_kp, d_ki)]
-    return {"rows": rows, "formats": {"KPS": asdict(kps_fmt), "KIS": asdict(kis_fmt)}}
 
 
 def _formats(design: Design, tables) -> dict[str, QFormat]:
@@ -314,6 +276,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     try:
         f = _formats(design, tables)
         pid_sched = _pid_schedule(design, f["X"], f["KP"], f["KI"]) if design.pid_schedule else None
+        pid_win = _pid_window(design, f["X"])
     except FormatError as exc:
         raise GenerationError(str(exc)) from None
     table_ctx = _table_rows(design, tables, f)
@@ -330,6 +293,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     if pid_sched is not None:  # only when present: a design without it renders the C it always did
         formats.update(pid_sched.pop("formats"))
         extra["pid_schedule"] = pid_sched
+    formats.update(pid_win.pop("formats"))
     # floats in the context are rounded so that its hash (in every banner) does not depend on
     # the last bit of a library's summation order
     for fmt in formats.values():
@@ -345,6 +309,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         "engine": {"rated_speed_rpm": float(eng["rated_speed_rpm"]), "fuel_max_mg": float(eng["fuel_max_mg"]),
                    "rated_fuel_mg": float(eng["rated_fuel_mg"])},
         **extra,
+        "pid_window": pid_win,
         "timing": {"cylinders": int(eng["cylinders"]), "interval_deg10": ctrl_interval10(p),
                    "tdc_ahead_deg10": int(round(p.control_phase_deg * 10)),
                    # x = (interval / 6) / h: interval_deg10 / 60 r/min s, in us (exact: the interval is 720 / n)

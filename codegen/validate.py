@@ -230,10 +230,11 @@ def check_design(design: Design, *, design_text: str | None = None, engine: Any 
         if design.pid.td_s != 0.0:
             raise DesignError(f"pid.td_s = {design.pid.td_s:g}: the firmware's governor is a PI (no derivative term); "
                               "allowed 0")
-        for i, g in enumerate(design.pid_schedule or ()):
-            if g.td_s != 0.0:
-                raise DesignError(f"pid_schedule[{i}].td_s = {g.td_s:g}: the firmware's gain-scheduled governor is a PI "
-                                  "(no derivative term); allowed 0")
+        for key in ("pid_schedule", "pid_window_schedule"):
+            for i, g in enumerate(getattr(design, key) or ()):
+                if g.td_s != 0.0:
+                    raise DesignError(f"{key}[{i}].td_s = {g.td_s:g}: the firmware's gain-scheduled governors are PIs "
+                                      "(no derivative term); allowed 0")
         if engine is not None:
             _check_against_engine_file(design.engine, engine)
     except DesignError as exc:
@@ -286,4 +287,12 @@ def check_context(ctx: dict, design: Design) -> None:
                 raise GenerationError(
                     f"pid_schedule[{i}].{what} = {value:.3g} quantises to 0 in Q{frac} (the format holds the largest "
                     f"gain of the PID and the schedule); allowed: at least half an LSB, {0.5 * 2.0**-frac:.3g} "
+                    f"{fmt[f]['unit']}")
+    for i, (row, g) in enumerate(zip(ctx["pid_window"]["rows"], design.pid_window_schedule or ())):
+        for key, what, value, f in (("kp", "kp", g.kp, "KPW"), ("ki", "kp / ti_s", g.kp / g.ti_s, "KIW")):
+            if row[key] == 0:
+                frac = fmt[f]["frac"]
+                raise GenerationError(
+                    f"pid_window_schedule[{i}].{what} = {value:.3g} quantises to 0 in Q{frac} (the format holds the "
+                    f"largest gain of the schedule); allowed: at least half an LSB, {0.5 * 2.0**-frac:.3g} "
                     f"{fmt[f]['unit']}")

@@ -7,7 +7,9 @@ prediction matrices S_x, S_u, S_d of eq (44) and the folded gain row of eq (47).
 
 Optional (written by ``dieselgov tune``, absent from an identified file): ``pid_tuned``, one PID
 gain set tuned over closed loops; ``pid_schedule``, one gain set per reference speed (the
-gain-scheduled PID); ``pid_tuning``, how they were tuned. A file without them reads as before and
+gain-scheduled PID); ``pid_tuning``, how they were tuned; ``pid_window_schedule`` and
+``pid_window``, the PID with a gain window (PID-W, :mod:`controllers.pid_window`): its gain set per
+reference speed and its window. A file without them reads as before and
 writes byte for byte as before.
 
 The gain tables in the file are the contract: a design read from a file hands out the file's
@@ -47,8 +49,9 @@ DOCUMENT_KEYS = ("format", "params", "nonlinear", "linear", "pid", "switch_point
                  "engine")
 TABLE_KEYS = ("speed_rpm", "h_s", "B", "C", "S_x", "S_u", "S_d", "s_prev", "k", "k_x", "k_dx", "k_dd", "k_du")
 # the optional keys (``dieselgov tune``), in the order they are checked
-OPTIONAL_KEYS = ("pid_tuned", "pid_schedule", "pid_tuning")
+OPTIONAL_KEYS = ("pid_tuned", "pid_schedule", "pid_tuning", "pid_window_schedule", "pid_window")
 PID_KEYS = ("kp", "ti_s", "td_s", "tf_s")
+WINDOW_KEYS = ("window_rpm", "gain_ratio")
 TUNING_KEYS = ("fuel_weight", "seed", "scenarios", "objective_simc", "objective_tuned", "objective_schedule")
 FIT_KEYS = ("names", "values", "std_errors", "r_squared", "rms_residual", "samples", "condition")
 ENGINE_INT_KEYS = ("cylinders", "teeth", "missing_teeth")
@@ -86,6 +89,24 @@ class PidGains:
     ti_s: float
     td_s: float
     tf_s: float
+
+
+@dataclass(frozen=True)
+class PidWindow:
+    """The gain window of PID-W (:mod:`controllers.pid_window`): the error's shaping.
+
+    ``e_w = e`` for ``|e| <= window_rpm``, else ``sign(e) (window_rpm + gain_ratio (|e| - window_rpm))``.
+
+    Parameters
+    ----------
+    window_rpm : float
+        w, the window's half-width, r/min (> 0).
+    gain_ratio : float
+        g, the slope outside the window against 1 inside (>= 1; 1: PID-GS exactly).
+    """
+
+    window_rpm: float
+    gain_ratio: float
 
 
 @dataclass(frozen=True)
@@ -148,6 +169,11 @@ class Design:
         One gain set per reference speed (PID-GS), in the order of ``params.speeds_rpm``.
     pid_tuning : PidTuning, optional
         How ``pid_tuned`` and ``pid_schedule`` were tuned.
+    pid_window_schedule : tuple of PidGains, optional
+        PID-W's gain set per reference speed, in the order of ``params.speeds_rpm``.
+    pid_window : PidWindow, optional
+        PID-W's window of record (the gains file's); without it PID-W takes ``[pid_window]`` of
+        ``design.toml`` (:meth:`window`).
 
     Raises
     ------
@@ -165,6 +191,8 @@ class Design:
     pid_tuned: PidGains | None = None  # one gain set tuned over closed loops (PID-T)
     pid_schedule: tuple[PidGains, ...] | None = None  # one gain set per reference speed (PID-GS)
     pid_tuning: PidTuning | None = None
+    pid_window_schedule: tuple[PidGains, ...] | None = None  # one gain set per reference speed (PID-W)
+    pid_window: PidWindow | None = None  # PID-W's window of record (else design.toml's [pid_window])
 
     def __post_init__(self) -> None:
         speeds = tuple(m.speed_rpm for m in self.linear)
@@ -172,6 +200,9 @@ class Design:
             raise DesignError(f"linear models at {speeds} do not match reference.speeds_rpm {self.params.speeds_rpm}")
         if self.pid_schedule is not None and len(self.pid_schedule) != len(speeds):
             raise DesignError(f"pid_schedule has {len(self.pid_schedule)} gain sets for {len(speeds)} reference speeds")
+        if self.pid_window_schedule is not None and len(self.pid_window_schedule) != len(speeds):
+            raise DesignError(f"pid_window_schedule has {len(self.pid_window_schedule)} gain sets for {len(speeds)} "
+                              "reference speeds")
         for m in self.linear:
             if not (m.b < 0.0 and m.c > 0.0 and math.isfinite(m.b) and math.isfinite(m.c)):
                 raise DesignError(
@@ -289,7 +320,23 @@ class Design:
             doc["pid_schedule"] = [{"speed_rpm": m.speed_rpm, **vars(g)} for m, g in zip(self.linear, self.pid_schedule)]
         if self.pid_tuning is not None:
             doc["pid_tuning"] = {**vars(self.pid_tuning), "scenarios": list(self.pid_tuning.scenarios)}
+        if self.pid_window_schedule is not None:
+            doc["pid_window_schedule"] = [{"speed_rpm": m.speed_rpm, **vars(g)}
+                                          for m, g in zip(self.linear, self.pid_window_schedule)]
+        if self.pid_window is not None:
+            doc["pid_window"] = vars(self.pid_window).copy()
         return doc
+
+    def window(self) -> PidWindow:
+        """PID-W's window: the design's of record (``pid_window``), else ``[pid_window]`` of the parameters.
+
+        Returns
+        -------
+        PidWindow
+        """
+        if self.pid_window is not None:
+            return self.pid_window
+        return PidWindow(self.params.pid_window_rpm, self.params.pid_gain_ratio)
 
     def scheduled_pid(self, speed_rpm: float) -> PidGains:
         """The gain-scheduled PID's gains at ``speed_rpm``, interpolated in speed (:func:`interpolate_gains`).

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .config import DesignError, DesignParams, design_from_dict
-from .design import DOCUMENT_KEYS, Design, ENGINE_INT_KEYS, ENGINE_KEYS, FIT_KEYS, FORMAT, GainTable, LinearModel, NonlinearModel, OPTIONAL_KEYS, PID_KEYS, PidGains, PidTuning, TABLE_KEYS, TABLE_RTOL, TUNING_KEYS, gain_table, step_time_s
+from .design import DOCUMENT_KEYS, Design, ENGINE_INT_KEYS, ENGINE_KEYS, FIT_KEYS, FORMAT, GainTable, LinearModel, NonlinearModel, OPTIONAL_KEYS, PID_KEYS, PidGains, PidTuning, PidWindow, TABLE_KEYS, TABLE_RTOL, TUNING_KEYS, WINDOW_KEYS, gain_table, step_time_s
 from .identify import Fit
 
 
@@ -164,22 +164,38 @@ def _check_pid(raw: Any, path: str, keys: tuple[str, ...] = PID_KEYS) -> PidGain
         tf_s=_number(pid["tf_s"], f"{path}.tf_s", 0.0, lo_open=True, why=" s (the derivative filter)"))
 
 
+def _check_window(raw: Any) -> PidWindow:
+    """PID-W's window: the ranges of ``[pid_window]`` in ``design.toml`` (controllers/config.py)."""
+    from .config import BY_NAME
+
+    win = _object(raw, "pid_window", WINDOW_KEYS)
+    vals = {}
+    for key in WINDOW_KEYS:
+        f = BY_NAME[f"pid_window.{key}"]
+        vals[key] = _number(win[key], f"pid_window.{key}", f.lo, f.hi, why=f" ({f.doc})")
+    return PidWindow(**vals)
+
+
 def _check_optional(raw: dict[str, Any], speeds: tuple[float, ...]) -> None:
     """The optional tuned-PID keys, where present (``dieselgov tune``)."""
     if "pid_tuned" in raw:
         _check_pid(raw["pid_tuned"], "pid_tuned")
-    if "pid_schedule" in raw:
-        sched = raw["pid_schedule"]
+    for key in ("pid_schedule", "pid_window_schedule"):
+        if key not in raw:
+            continue
+        sched = raw[key]
         if not isinstance(sched, list) or len(sched) != len(speeds):
             got = f"{len(sched)}" if isinstance(sched, list) else f"a {type(sched).__name__}"
-            raise DesignError(f"pid_schedule: expected {len(speeds)} gain sets (one per params.reference.speeds_rpm), "
+            raise DesignError(f"{key}: expected {len(speeds)} gain sets (one per params.reference.speeds_rpm), "
                               f"got {got}")
         for i, item in enumerate(sched):
-            _check_pid(item, f"pid_schedule[{i}]", ("speed_rpm",) + PID_KEYS)
-            if _number(item["speed_rpm"], f"pid_schedule[{i}].speed_rpm") != speeds[i]:
-                raise DesignError(f"pid_schedule[{i}].speed_rpm = {item['speed_rpm']!r} is not "
+            _check_pid(item, f"{key}[{i}]", ("speed_rpm",) + PID_KEYS)
+            if _number(item["speed_rpm"], f"{key}[{i}].speed_rpm") != speeds[i]:
+                raise DesignError(f"{key}[{i}].speed_rpm = {item['speed_rpm']!r} is not "
                                   f"params.reference.speeds_rpm[{i}] = {speeds[i]:g}: one gain set per reference "
                                   "speed, in their order")
+    if "pid_window" in raw:
+        _check_window(raw["pid_window"])
     if "pid_tuning" in raw:
         tu = _object(raw["pid_tuning"], "pid_tuning", TUNING_KEYS)
         _number(tu["fuel_weight"], "pid_tuning.fuel_weight", 0.0, why=" r/min s per mg/firing")
@@ -283,6 +299,10 @@ def _optional_of(raw: dict[str, Any]) -> dict[str, Any]:
         "pid_schedule": tuple(_pid_gains(g) for g in raw["pid_schedule"]) if "pid_schedule" in raw else None,
         "pid_tuning": (PidTuning(**{**raw["pid_tuning"], "scenarios": tuple(raw["pid_tuning"]["scenarios"])})
                        if "pid_tuning" in raw else None),
+        "pid_window_schedule": (tuple(_pid_gains(g) for g in raw["pid_window_schedule"])
+                                if "pid_window_schedule" in raw else None),
+        "pid_window": (PidWindow(**{k: float(raw["pid_window"][k]) for k in WINDOW_KEYS})
+                       if "pid_window" in raw else None),
     }
 
 
@@ -379,6 +399,10 @@ def gains_toml(design: Design, *, header: str = "") -> str:
         table("pid_schedule", g, array=True)
     if "pid_tuning" in doc:
         table("pid_tuning", doc["pid_tuning"])
+    if "pid_window" in doc:
+        table("pid_window", doc["pid_window"])
+    for g in doc.get("pid_window_schedule", []):
+        table("pid_window_schedule", g, array=True)
     return "\n".join(lines).lstrip("\n") + "\n"
 
 

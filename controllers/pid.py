@@ -101,11 +101,11 @@ class PidController(Controller):
             The fuel command before the limiter, mg.
         """
         g = self.g
-        e = float(m.x_ref_rpm[0]) - m.x_rpm
+        e, slope = self._shape(float(m.x_ref_rpm[0]) - m.x_rpm)
         h = m.h_s
         if g.td_s > 0.0 and self.x_prev is not None:
             alpha = h / (g.tf_s + h)
-            self.deriv += alpha * (-g.kp * g.td_s * (m.x_rpm - self.x_prev) / h - self.deriv)
+            self.deriv += alpha * (-g.kp * g.td_s * slope * (m.x_rpm - self.x_prev) / h - self.deriv)
         self.x_prev = m.x_rpm
         integral = self.integral + g.kp * h / g.ti_s * e
         u = g.kp * e + integral + self.deriv
@@ -116,6 +116,27 @@ class PidController(Controller):
             integral -= u
         self.integral = integral
         return u
+
+    def _shape(self, e_rpm: float) -> tuple[float, float]:
+        """The error the P, I and D actions act on, and its slope d e_shaped / d e there.
+
+        The plain PID's: ``e`` itself, slope 1 (:class:`controllers.pid_window.WindowPidController`
+        shapes it; the slope scales the derivative on the measurement, which is ``d e / dt`` with
+        the reference held).
+
+        Parameters
+        ----------
+        e_rpm : float
+            The speed error x_r(k+1) - x(k), r/min.
+
+        Returns
+        -------
+        e_shaped : float
+            r/min.
+        slope : float
+            1.
+        """
+        return e_rpm, 1.0
 
     def telemetry(self) -> dict[str, float]:
         """Internal signals worth logging (observer states, active model, ...).

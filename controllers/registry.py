@@ -105,16 +105,19 @@ def law(module: str, name: str) -> Callable:
     return make
 
 
-# the order is the study's (reports, figures). "PID" is the SIMC PID, the labelled reference;
+# the order is the study's (reports, figures). "PID" is the SIMC PID, the labelled textbook reference;
 # PID-GS is in the firmware too (DG_GOV_PID_GS: the schedule of a firmware generated from a tuned
-# design, else the PID's gains); PID-T runs in float only for now.
+# design, else the PID's gains), and so is PID-W, the PID with a gain window (controllers/pid_window.py,
+# firmware/src/dg_law_pid_w.c); both run on the ECU, selectable over CAN (SpeedReference.Governor is
+# 4 bits: codes 0 .. 15); PID-T runs in float only for now.
 CONTROLLERS: tuple[ControllerSpec, ...] = (
     ControllerSpec("PID", _pid, in_firmware=True, on_ecu=True, code=1),
     ControllerSpec("DONMPC", law("mpc", "DONMPC"), in_firmware=False, on_ecu=False),
     ControllerSpec("DOLMPC", law("mpc", "DOLMPC"), in_firmware=True, on_ecu=False, code=2, observer="scheduled"),
     ControllerSpec("DOLMMPC", law("mpc", "DOLMMPC"), in_firmware=True, on_ecu=True, code=0, observer="table"),
     ControllerSpec("PID-T", _pid_tuned, in_firmware=False, on_ecu=False, study=False),
-    ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=False, study=False, code=3),
+    ControllerSpec("PID-GS", _pid_scheduled, in_firmware=True, on_ecu=True, study=False, code=3),
+    ControllerSpec("PID-W", law("pid_window", "pid_window"), in_firmware=True, on_ecu=True, study=False, code=4),
 )
 # the study's default set (reports, figures); every registered law by name in ALL_NAMES
 CONTROLLER_NAMES = tuple(c.name for c in CONTROLLERS if c.study)

@@ -34,7 +34,7 @@ def test_dbc_layout_and_rules():
     assert units["TargetSpeed"] == "r/min" and units["SOI"] == "deg" and units["ObservedDisturbance"] == "r/min/s"
     gov = DB.get_message_by_name("SpeedReference").get_signal_by_name("Governor")
     mode = DB.get_message_by_name("EcuMode").get_signal_by_name("Mode")
-    assert {k: str(v) for k, v in gov.choices.items()} == {0: "DOLMMPC", 1: "PID"}
+    assert {k: str(v) for k, v in gov.choices.items()} == {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W"}
     assert {k: str(v) for k, v in mode.choices.items()} == {0: "CRANKING", 1: "CLOSED", 2: "OVERSPEED", 3: "STOPPED"}
     # 0..600 kPa at 0.01 kPa fits 16 bits; 0.125 r/min covers the speeds
     boost = DB.get_message_by_name("EngineSensors").get_signal_by_name("BoostPressure")

@@ -25,18 +25,23 @@ def test_the_shipped_dbc_is_the_registrys():
     text = DBC_PATH.read_text(encoding="utf-8")
     assert governor_dbc_text(text) == text, "candb/engine.dbc is stale: run `make generate` (python -m candb --write)"
     choices = {c.code: c.name for c in CONTROLLERS if c.on_ecu}
-    assert governor_choices() == dict(sorted(choices.items())) == {0: "DOLMMPC", 1: "PID"}
+    assert governor_choices() == dict(sorted(choices.items())) == {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W"}
     check_governor_signal()
     # what cantools (any outside reader) sees in the shipped file
     sig = cantools.database.load_file(DBC_PATH).get_message_by_name("SpeedReference").get_signal_by_name("Governor")
-    assert {k: str(v) for k, v in sig.choices.items()} == choices and (sig.minimum, sig.maximum) == (0, 1)
-    assert "0 DOLMMPC, 1 PID" in sig.comment
+    assert {k: str(v) for k, v in sig.choices.items()} == choices and (sig.minimum, sig.maximum) == (0, 4)
+    assert "0 DOLMMPC, 1 PID, 3 PID-GS, 4 PID-W" in sig.comment
+    # 4 bits (12 .. 15), between E2E_Counter (8 .. 11) and TargetSpeed (16 .. 31): no overlap in the frame
+    assert (sig.start, sig.length) == (12, 4)
+    msg = cantools.database.load_file(DBC_PATH).get_message_by_name("SpeedReference")
+    bits = [b for s in msg.signals for b in range(s.start, s.start + s.length)]
+    assert len(bits) == len(set(bits)) and max(bits) < 8 * msg.length
 
 
 def test_a_new_law_on_the_ecu_rewrites_only_the_governor_lines(tmp_path):
     text = DBC_PATH.read_text(encoding="utf-8")
-    choices = governor_choices(_with_law("LQR", 2))
-    assert choices == {0: "DOLMMPC", 1: "PID", 2: "LQR"}
+    choices = governor_choices(_with_law("LQR", 5))
+    assert choices == {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W", 5: "LQR"}
     new = governor_dbc_text(text, choices)
     changed = [(a, b) for a, b in zip(text.splitlines(), new.splitlines()) if a != b]
     assert len(text.splitlines()) == len(new.splitlines()) and len(changed) == 3
@@ -46,7 +51,7 @@ def test_a_new_law_on_the_ecu_rewrites_only_the_governor_lines(tmp_path):
     path.write_text(new, encoding="utf-8")
     db = load_database(path)  # still a bench DBC
     sig = db.get_message_by_name("SpeedReference").get_signal_by_name("Governor")
-    assert {k: str(v) for k, v in sig.choices.items()} == choices and (sig.minimum, sig.maximum) == (0, 2)
+    assert {k: str(v) for k, v in sig.choices.items()} == choices and (sig.minimum, sig.maximum) == (0, 5)
     check_governor_signal(db, choices)
     with pytest.raises(GovernorChoiceError, match=r"not the registry's on_ecu laws .*run `make generate`"):
         check_governor_signal(load_database(), choices)  # the shipped file, before the rewrite
@@ -55,10 +60,12 @@ def test_a_new_law_on_the_ecu_rewrites_only_the_governor_lines(tmp_path):
 
 def test_a_code_the_signal_cannot_carry_is_refused():
     text = DBC_PATH.read_text(encoding="utf-8")
-    with pytest.raises(GovernorChoiceError, match=r"Governor has 2 bit\(s\), too few for code 4 of LQR; widen"):
-        governor_dbc_text(text, governor_choices(_with_law("LQR", 4)))
-    with pytest.raises(GovernorChoiceError, match=r"Governor has 2 bit\(s\), too few for code 4"):
-        check_governor_signal(load_database(), governor_choices(_with_law("LQR", 4)))
+    # the 4-bit signal carries codes 0 .. 15: 15 is written, 16 refused
+    assert '15 "LQR"' in governor_dbc_text(text, governor_choices(_with_law("LQR", 15)))
+    with pytest.raises(GovernorChoiceError, match=r"Governor has 4 bit\(s\), too few for code 16 of LQR; widen"):
+        governor_dbc_text(text, governor_choices(_with_law("LQR", 16)))
+    with pytest.raises(GovernorChoiceError, match=r"Governor has 4 bit\(s\), too few for code 16"):
+        check_governor_signal(load_database(), governor_choices(_with_law("LQR", 16)))
 
 
 def test_the_registry_must_give_every_ecu_law_its_own_code():
@@ -66,7 +73,7 @@ def test_the_registry_must_give_every_ecu_law_its_own_code():
         governor_choices(_with_law("LQR", 1))
     with pytest.raises(GovernorChoiceError, match="LQR runs on the ECU .* its code is None"):
         governor_choices(_with_law("LQR", None))
-    assert governor_choices(_with_law("LQR", 1, on_ecu=False)) == {0: "DOLMMPC", 1: "PID"}  # firmware only
+    assert governor_choices(_with_law("LQR", 1, on_ecu=False)) == {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W"}  # firmware only
     with pytest.raises(GovernorChoiceError, match="no on_ecu law"):
         governor_choices([c for c in CONTROLLERS if not c.on_ecu])
     assert law_macro("PID-GS") == "DG_GOV_PID_GS" and law_macro("DOLMMPC") == "DG_GOV_DOLMMPC"
@@ -83,7 +90,8 @@ def test_a_dbc_without_the_governor_signal_is_refused_by_name():
 def test_the_command_checks_and_writes_the_file(tmp_path, capsys):
     stale = tmp_path / "engine.dbc"
     text = DBC_PATH.read_text(encoding="utf-8")
-    stale.write_text(text.replace('VAL_ 256 Governor 0 "DOLMMPC" 1 "PID" ;', 'VAL_ 256 Governor 0 "DOLMMPC" ;'),
+    stale.write_text(text.replace('VAL_ 256 Governor 0 "DOLMMPC" 1 "PID" 3 "PID-GS" 4 "PID-W" ;',
+                                  'VAL_ 256 Governor 0 "DOLMMPC" ;'),
                      encoding="utf-8")
     assert main(["--check", "--dbc", str(stale)]) == 1
     err = capsys.readouterr().err
@@ -116,7 +124,7 @@ def test_a_law_added_to_the_registry_is_seen_at_the_call(monkeypatch):
     """The registry alone: a law put into ``controllers.registry.CONTROLLERS`` is a Governor choice."""
     from controllers import registry
 
-    monkeypatch.setattr(registry, "CONTROLLERS", _with_law("LQR", 2))
-    assert governor_choices() == {0: "DOLMMPC", 1: "PID", 2: "LQR"}
+    monkeypatch.setattr(registry, "CONTROLLERS", _with_law("LQR", 5))
+    assert governor_choices() == {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W", 5: "LQR"}
     with pytest.raises(GovernorChoiceError, match="run `make generate`"):
         check_governor_signal()  # the shipped DBC does not have it yet

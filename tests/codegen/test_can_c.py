@@ -118,7 +118,8 @@ def test_the_map_header_carries_the_dbcs_scales_and_the_registrys_laws():
     assert "#define DG_CAN_ECU_STATUS_FUEL_MASS_RAW_PER_MG 100U\n" in text  # 0.01 mg
     assert "#define DG_CAN_ENGINE_SENSORS_BOOST_PRESSURE_PA_PER_RAW 10U\n" in text  # 0.01 kPa
     assert "#define DG_CAN_CRANK_TOOTH_TOOTH_COUNT_MODULO 256U\n" in text  # 8 bits
-    assert "#define DG_CAN_SPEED_REFERENCE_GOVERNOR_LAWS { DG_GOV_DOLMMPC, DG_GOV_PID }\n" in text
+    assert ("#define DG_CAN_SPEED_REFERENCE_GOVERNOR_LAWS { DG_GOV_DOLMMPC, DG_GOV_PID, "
+            "DG_CAN_SPEED_REFERENCE_GOVERNOR_NO_LAW, DG_GOV_PID_GS, DG_GOV_PID_W }\n") in text
     assert set(can_files()) == set(CAN_FILES) == {"dg_can.h", "dg_can.c", "dg_can_map.h"}
 
 
@@ -147,30 +148,30 @@ def test_a_scale_the_c_cannot_use_is_a_codegen_error(tmp_path):
 
 def test_governor_choices_not_the_registrys_are_a_codegen_error(tmp_path):
     base = DBC_PATH.read_text(encoding="utf-8")
-    db = _dbc(tmp_path, base.replace('VAL_ 256 Governor 0 "DOLMMPC" 1 "PID" ;', 'VAL_ 256 Governor 0 "PID" 1 "DOLMMPC" ;'))
+    db = _dbc(tmp_path, base.replace('VAL_ 256 Governor 0 "DOLMMPC" 1 "PID" ', 'VAL_ 256 Governor 0 "PID" 1 "DOLMMPC" '))
     with pytest.raises(CanMapError, match=r"not the registry's on_ecu laws .*run `make generate`"):
         generate_map_header(db)
-    # a code the 2-bit signal cannot carry: the DBC must be widened first
-    with pytest.raises(CanMapError, match=r"Governor has 2 bit\(s\), too few for code 4 of LQR; widen"):
-        generate_map_header(load_database(), {0: "DOLMMPC", 1: "PID", 4: "LQR"})
+    # a code the 4-bit signal cannot carry (codes 0 .. 15): the DBC must be widened first
+    with pytest.raises(CanMapError, match=r"Governor has 4 bit\(s\), too few for code 16 of LQR; widen"):
+        generate_map_header(load_database(), {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W", 16: "LQR"})
 
 
 def test_a_law_added_in_the_registry_gets_its_table_entry(tmp_path):
-    """A law with code 3 on the ECU (e.g. PID-GS made selectable): the DBC rewritten from the registry,
-    the table maps 3 to DG_GOV_PID_GS and refuses the unused value 2."""
+    """A law with code 6 on the ECU: the DBC rewritten from the registry, the table maps 6 to its
+    DG_GOV_ and refuses the unused values 2 (DOLMPC: not on the ECU) and 5."""
     import dataclasses
 
     from controllers.registry import CONTROLLERS
 
-    laws = tuple(dataclasses.replace(c, on_ecu=True) if c.name == "PID-GS" else c for c in CONTROLLERS)
-    laws = tuple(c for c in laws if c.name != "DOLMPC")
+    laws = (*CONTROLLERS, dataclasses.replace(CONTROLLERS[0], name="LQR", on_ecu=True, code=6))
     choices = governor_choices(laws)
-    assert choices == {0: "DOLMMPC", 1: "PID", 3: "PID-GS"}
+    assert choices == {0: "DOLMMPC", 1: "PID", 3: "PID-GS", 4: "PID-W", 6: "LQR"}
     db = _dbc(tmp_path, governor_dbc_text(DBC_PATH.read_text(encoding="utf-8"), choices))
     text = generate_map_header(db, choices)
     assert ("#define DG_CAN_SPEED_REFERENCE_GOVERNOR_LAWS { DG_GOV_DOLMMPC, DG_GOV_PID, "
-            "DG_CAN_SPEED_REFERENCE_GOVERNOR_NO_LAW, DG_GOV_PID_GS }\n") in text
-    assert "#define DG_CAN_SPEED_REFERENCE_GOVERNOR_N_VALUES 4U\n" in text
+            "DG_CAN_SPEED_REFERENCE_GOVERNOR_NO_LAW, DG_GOV_PID_GS, DG_GOV_PID_W, "
+            "DG_CAN_SPEED_REFERENCE_GOVERNOR_NO_LAW, DG_GOV_LQR }\n") in text
+    assert "#define DG_CAN_SPEED_REFERENCE_GOVERNOR_N_VALUES 7U\n" in text
 
 
 def test_dg_comm_c_reads_the_generated_conversions_not_literal_scales():

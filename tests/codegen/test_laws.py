@@ -41,7 +41,8 @@ def test_the_codes_and_the_table_are_the_registrys():
     assert [r[2] for r in rows] == ["DG_GOV_" + c.name.replace("-", "_") for c in by_code]
     assert dict((r[2], r[1]) for r in rows) == {
         "DG_GOV_DOLMMPC": "DG_LAW_OBSERVER_TABLE", "DG_GOV_DOLMPC": "DG_LAW_OBSERVER_SCHEDULED",
-        "DG_GOV_PID": "DG_LAW_OBSERVER_NONE", "DG_GOV_PID_GS": "DG_LAW_OBSERVER_NONE"}
+        "DG_GOV_PID": "DG_LAW_OBSERVER_NONE", "DG_GOV_PID_GS": "DG_LAW_OBSERVER_NONE",
+        "DG_GOV_PID_W": "DG_LAW_OBSERVER_NONE"}
     assert render_laws() == files  # the same registry, the same bytes
     lib = load("release").lib  # and the host build compiled what was rendered
     assert lib.DG_GOV_N_LAWS == len(by_code) and lib.DG_GOV_DEFAULT == lib.DG_GOV_DOLMMPC
@@ -53,7 +54,7 @@ def _with(*extra, drop=()):
 
 
 def test_a_firmware_law_without_a_step_function_is_refused_naming_it():
-    law = ControllerSpec("PID-X", CONTROLLERS[0].factory, in_firmware=True, on_ecu=False, code=4)
+    law = ControllerSpec("PID-X", CONTROLLERS[0].factory, in_firmware=True, on_ecu=False, code=5)
     with pytest.raises(LawError) as exc:
         render_laws(_with(law))
     one_line(exc, "PID-X", "dg_law_pid_x_step", "firmware/src/dg_law_pid_x.h", "in_firmware=False")
@@ -62,7 +63,7 @@ def test_a_firmware_law_without_a_step_function_is_refused_naming_it():
 @pytest.mark.parametrize("change, words", [
     (dict(code=None), ["DOLMPC", "no integer code"]),
     (dict(code=3), ["share code 3", "DOLMPC", "PID-GS"]),
-    (dict(code=7), ["[0, 1, 3, 7]", "0 .. 3"]),
+    (dict(code=7), ["[0, 1, 3, 4, 7]", "0 .. 4"]),
     (dict(observer="kalman"), ["DOLMPC", "observer 'kalman'", "'table'"]),
 ])
 def test_codes_and_observer_models_the_table_cannot_take_are_refused(change, words):
@@ -88,7 +89,7 @@ def test_a_declared_step_the_firmware_does_not_define_is_a_link_error_naming_it(
     shutil.copytree(FIRMWARE_SRC, src)
     (src / "dg_law_pid_x.h").write_text(
         '#include "dg_law.h"\nint32_t dg_law_pid_x_step(dg_gov_t *g, const dg_law_in_t *s);\n')
-    law = ControllerSpec("PID-X", CONTROLLERS[0].factory, in_firmware=True, on_ecu=False, code=4)
+    law = ControllerSpec("PID-X", CONTROLLERS[0].factory, in_firmware=True, on_ecu=False, code=5)
     gen = tmp_path / "gen"
     shutil.copytree(GENERATED, gen)
     for name, text in render_laws(_with(law), src).items():

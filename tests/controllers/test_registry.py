@@ -9,9 +9,10 @@ from hil.canbus import choice_value, load_database
 
 def test_the_registry_names_every_law_once():
     assert registry.CONTROLLER_NAMES == ("PID", "DONMPC", "DOLMPC", "DOLMMPC")  # the study's default set
-    assert registry.ALL_NAMES == registry.CONTROLLER_NAMES + ("PID-T", "PID-GS")  # the tuned PIDs, by name
-    assert registry.FIRMWARE_NAMES == ("PID", "DOLMPC", "DOLMMPC", "PID-GS")  # PID-GS: DG_GOV_PID_GS
-    assert registry.ECU_GOVERNORS == ("DOLMMPC", "PID")  # the default first
+    assert registry.ALL_NAMES == registry.CONTROLLER_NAMES + ("PID-T", "PID-GS", "PID-W")  # the tuned PIDs, by name
+    assert registry.FIRMWARE_NAMES == ("PID", "DOLMPC", "DOLMMPC", "PID-GS", "PID-W")  # DG_GOV_PID_GS, DG_GOV_PID_W
+    assert registry.ECU_GOVERNORS == ("DOLMMPC", "PID", "PID-GS", "PID-W")  # the default first; every firmware law
+    # but DOLMPC (in the firmware for the paper's computation comparison) is selectable over CAN
     with pytest.raises(ValueError, match="unknown controller 'MPC'"):
         registry.spec("MPC")
 

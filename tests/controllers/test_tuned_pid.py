@@ -100,10 +100,11 @@ def test_bad_optional_fields_are_refused_by_path(design, edit, match):
 
 
 def test_the_registry_makes_the_tuned_pids_from_a_tuned_design(design):
-    assert registry.ALL_NAMES == registry.CONTROLLER_NAMES + ("PID-T", "PID-GS")
+    assert registry.ALL_NAMES == registry.CONTROLLER_NAMES + ("PID-T", "PID-GS", "PID-W")
     for name in ("PID-T", "PID-GS"):
         s = registry.spec(name)
-        assert s.in_firmware == (name == "PID-GS") and not s.on_ecu and not s.study
+        # PID-GS is in the firmware and selectable over CAN (SpeedReference.Governor 3)
+        assert s.in_firmware == s.on_ecu == (name == "PID-GS") and not s.study
         with pytest.raises(DesignError, match="dieselgov tune"):
             registry.make_controller(name, replace(design, pid_tuned=None, pid_schedule=None, pid_tuning=None))
         assert registry.make_controller(name, tuned(design)).name == name

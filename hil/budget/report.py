@@ -8,15 +8,17 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from controllers.registry import CONTROLLER_NAMES
+from controllers.registry import CONTROLLER_NAMES, FIRMWARE_NAMES
 
 from hil.budget.elf import FLASH_BYTES, RAM_BYTES, memory_use, section_sizes
 from hil.budget.emulator import Emulator
 from hil.budget.replay import measure, summary, task_cycles
 
 # the comparison table's rows: the registry's study set, the PID (the labelled reference) last, as the
-# study's benchmark (hil.study.bench.COMPARED; those not on the ECU get host times only)
-COMPARED = tuple(sorted(CONTROLLER_NAMES, key=lambda n: n == "PID"))
+# study's benchmark (hil.study.bench.COMPARED; those not on the ECU get host times only), then the
+# firmware's tuned PIDs outside the study set (PID-GS, PID-W: the baselines DOLMMPC is held to)
+COMPARED = (tuple(sorted(CONTROLLER_NAMES, key=lambda n: n == "PID"))
+            + tuple(n for n in FIRMWARE_NAMES if n not in CONTROLLER_NAMES))
 
 
 @dataclass
@@ -210,7 +212,7 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
                           for n in names}
     tasks = by_scenario[scenarios[0]]
     host = {b.controller: b for b in bench_controllers(load_design(design_path), load_engine_params(),
-                                                       scenario_name=scenarios[0])}
+                                                       scenario_name=scenarios[0], controllers=COMPARED)}
     runs = [(s, None) for s in scenarios] + [(FAULT_SCENARIO, f) for f in faults]
     honest = [measure_honest(controller, s, fault=f, elf=elf, timing=timing, timing_path=timing_path, warm=warm,
                              goal_cycles=goal_cycles, inputs=None if f else inputs(controller, s))
@@ -259,7 +261,8 @@ def _comparison(report: BudgetReport) -> str:
         c = comp.get(name)
         target = (f"{c['task_mean']:.0f} | {c['task_max']:.0f} | {c['task_mean'] / 150.0:.1f}" if c
                   else "(not on the ECU) | | ")
-        return f"| {name} | {target} | {h.mean_us:.1f} | {h.median_us:.1f} |"
+        label = "PID (SIMC, textbook reference)" if name == "PID" else name
+        return f"| {label} | {target} | {h.mean_us:.1f} | {h.median_us:.1f} |"
 
     return ("\n\n## The computation comparison (governor task per control step, " + report.scenarios[0].scenario
             + ")\n\n"

@@ -241,7 +241,9 @@ def _add_sil(sub) -> None:
                    help="python-can interface: dieselgov-lockstep (default: both nodes in this process, each frame "
                         "taken inside send), virtual (python-can's, behind a Notifier), socketcan for vcan0")
     s.add_argument("--channel", default=None, help="bus channel (default: a private virtual channel, or vcan0)")
-    s.add_argument("--controllers", default="DOLMMPC,PID", help="firmware governors to run (default DOLMMPC,PID)")
+    s.add_argument("--controllers", default=",".join(ECU_GOVERNORS),
+                   help=f"firmware governors to run (default every law the ECU runs: {','.join(ECU_GOVERNORS)}; "
+                        "the SIMC PID is labelled the textbook reference beside the tuned ones)")
     s.add_argument("--scenarios", default=",".join(SCENARIO_NAMES), help="comma-separated scenarios of the catalog (default the six propulsion ones; `dieselgov scenarios` lists all)")
     _out(s, "build/sil")
     _seed(s)
@@ -326,14 +328,14 @@ def _add_params(sub) -> None:
 
 def _add_faults(sub) -> None:
     """``dieselgov faults``: the fault matrix."""
-    fm = sub.add_parser("faults", help="the fault matrix: every fault on every scenario, DOLMMPC and PID firmware over "
+    fm = sub.add_parser("faults", help="the fault matrix: every fault on every scenario, every law the ECU runs over "
                                        "the SIL bus, each run checked (verdict, overspeed, status bits)")
     fm.add_argument("--cases", type=_choices("fault case", "faults"), default=None,
                     help="comma-separated subset of the cases (default all; `dieselgov faults --list` names them)")
     fm.add_argument("--scenarios", type=_choices("scenario", "scenarios"), default=None,
                     help="comma-separated subset of the catalog (default all)")
     fm.add_argument("--controllers", type=_choices("firmware governor", "governors"), default=None,
-                    help="comma-separated subset of DOLMMPC,PID (default both)")
+                    help=f"comma-separated subset of {','.join(ECU_GOVERNORS)} (default all)")
     fm.add_argument("--jobs", type=t.positive_int, default=None, help="worker processes (default: one per core)")
     fm.add_argument("--list", action="store_true", help="print the cases with their expectations and stop")
     fm.add_argument("--pairs", choices=("all", "ci"), default=None,

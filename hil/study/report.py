@@ -42,6 +42,12 @@ def has_tuned(controllers) -> bool:
     return any(c in TUNED_PIDS for c in controllers)
 
 
+def law_name(controller: str) -> str:
+    """The registry law a run's controller name stands for: a bench run's is the law's with its
+    transport's label (``DOLMMPC-SIL``, ``hil/sil/transport.py``), a float run's the law's own."""
+    return controller.removesuffix("-SIL")
+
+
 def label(controller: str, controllers) -> str:
     """How tables and legends name ``controller``: the SIMC PID as the labelled reference when a
     tuned PID is among ``controllers``."""
@@ -52,7 +58,7 @@ def best_tuned(metrics: list[Metrics]) -> dict[str, Metrics]:
     """Per scenario, the tuned PID with the lowest IAE (scenarios without a tuned PID: absent)."""
     best: dict[str, Metrics] = {}
     for m in metrics:
-        if m.controller in TUNED_PIDS and (m.scenario not in best or m.iae_rpm_s < best[m.scenario].iae_rpm_s):
+        if law_name(m.controller) in TUNED_PIDS and (m.scenario not in best or m.iae_rpm_s < best[m.scenario].iae_rpm_s):
             best[m.scenario] = m
     return best
 
@@ -159,7 +165,7 @@ def metrics_table(metrics: list[Metrics], verdicts: list[Verdict | None] | None 
         if tuned:
             b = best.get(m.scenario)
             d["iae_vs_best_tuned"] = m.iae_rpm_s / b.iae_rpm_s if b is not None and b.iae_rpm_s > 0 else ""
-        md_d = d | ({"controller": SIMC_LABEL} if tuned and m.controller == "PID" else {})
+        md_d = d | ({"controller": SIMC_LABEL} if tuned and law_name(m.controller) == "PID" else {})
         rows.append("| " + " | ".join((fmts[k].format(md_d[k]) if md_d[k] != "" else "").replace("|", "/")
                                       for k, _ in keys) + " |")
         w.writerow([d[k] if isinstance(d[k], str) else f"{d[k]:.6g}" for k, _ in keys])
@@ -313,8 +319,9 @@ def write_report(runs, out: Path, bounds=None) -> list[Path]:
     )
     if tuned:
         notes += (f"\n{SIMC_LABEL}: the PID set by the SIMC rules on the identified model, kept "
-                  "as the reference; PID-T: one gain set and PID-GS: gains per reference speed, tuned over closed "
-                  "loops by `dieselgov tune` (hil/tuning/tune.py). IAE / best tuned PID's: the row's IAE over the "
+                  "as the textbook reference; PID-T: one gain set and PID-GS: gains per reference speed, tuned over "
+                  "closed loops by `dieselgov tune` (hil/tuning/tune.py); PID-W: PID-GS on a speed-error window with "
+                  "a gain ratio outside it (controllers/pid_window.py). IAE / best tuned PID's: the row's IAE over the "
                   "lowest IAE of the tuned PIDs on its scenario.\n" + tuned_comparison(metrics)
                   + bound_section(bounds or {}, runs, metrics))
     written = [write_text(out / "metrics.md", title + md + notes), write_text(out / "metrics.csv", csv_text)]

@@ -26,7 +26,7 @@ from controllers.registry import CONTROLLER_NAMES  # noqa: E402,F401
 # the tuned laws (``dieselgov tune``): the registry's entries outside the study's default set, run when
 # the design has what each needs; against them the SIMC PID ("PID") stays as the labelled reference
 TUNED_PIDS = tuple(c.name for c in registry.CONTROLLERS if not c.study)
-SIMC_LABEL = "PID (SIMC reference)"
+SIMC_LABEL = "PID (SIMC, textbook reference)"
 
 
 def tuned_pids(design: Design) -> tuple[str, ...]:

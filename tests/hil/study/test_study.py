@@ -203,7 +203,7 @@ def test_the_report_of_a_tuned_design_compares_with_the_best_tuned_pid(pipeline,
     assert ratio["DOLMMPC"] == pytest.approx(iae["DOLMMPC"] / best, rel=1e-4)
     assert min(ratio["PID-T"], ratio["PID-GS"]) == pytest.approx(1.0)
     md = (out / "metrics.md").read_text()
-    assert "| PID (SIMC reference) | first_loading |" in md and "| PID-GS | first_loading |" in md
+    assert "| PID (SIMC, textbook reference) | first_loading |" in md and "| PID-GS | first_loading |" in md
     assert "## DOLMMPC against the best tuned PID" in md
     name = "PID-T" if iae["PID-T"] <= iae["PID-GS"] else "PID-GS"
     assert f"| first_loading | {name} | {best:.1f} | {iae['DOLMMPC']:.1f} | {iae['DOLMMPC'] / best:.2f} |" in md

@@ -109,7 +109,8 @@ check: $(GEN_STAMP) $(XCP_SECRET)
 	@cppcheck --addon=misra $(CPPCHECK_ARGS) 2> build/misra.txt || true
 	$(PY) -m hil.host.misra build/misra.txt --strict $(MISRA_STRICT)
 
-## sil: the firmware (DOLMMPC and PID) governs the engine model over a python-can bus (the in-process lockstep bus)
+## sil: the firmware (every law the ECU runs: DOLMMPC, PID, PID-GS, PID-W) governs the engine model over a python-can
+## bus (the in-process lockstep bus); DOLMMPC against the best tuned PID, the SIMC PID labelled the textbook reference
 sil: $(HOST)
 	$(DG) sil --out build/sil
 

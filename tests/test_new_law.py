@@ -18,7 +18,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TWIN = ROOT / "tests" / "support" / "law_twin"
-ENTRY = '    ControllerSpec("PID-TWIN", law("pid_twin", "PidTwin"), in_firmware=True, on_ecu=False, code=4),\n'
+ENTRY = '    ControllerSpec("PID-TWIN", law("pid_twin", "PidTwin"), in_firmware=True, on_ecu=False, code=5),\n'
 
 
 def _tracked_copy(dest: Path) -> None:
@@ -90,13 +90,13 @@ def test_every_list_of_laws_and_the_firmware_follow_the_entry(twin_report):
     out = twin_report
     assert "PID-TWIN" in out["registry"]
     assert "PID-TWIN" in out["transports"]["float"] and "PID-TWIN" in out["transports"]["direct"]
-    assert "PID-TWIN" not in out["transports"]["sil"]  # on_ecu=False: the 2-bit Governor signal is full
+    assert "PID-TWIN" not in out["transports"]["sil"]  # on_ecu=False: not a Governor choice
     assert "cannot run over the SIL bus" in out["sil_refusal"] and "PID-TWIN runs over float or direct" in out["sil_refusal"]
     assert "PID-TWIN" in out["study"] and "PID-TWIN" in out["budget"]
     assert out["cli_typetest"] == "PID-TWIN"
     assert out["campaign_governors"] == ["PID-TWIN", "PID"]
-    assert out["firmware"] == {"code": 4, "n_laws": 5}
-    assert out["dbc_choices"] == ["DOLMMPC", "PID"]
+    assert out["firmware"] == {"code": 5, "n_laws": 6}
+    assert out["dbc_choices"] == ["DOLMMPC", "PID", "PID-GS", "PID-W"]
 
 
 def test_the_twin_runs_as_the_pid_bit_for_bit(twin_report):

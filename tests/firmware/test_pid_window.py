@@ -108,13 +108,13 @@ def test_codegen_refuses_a_derivative_in_the_window_schedule(design):
     assert "\n" not in str(exc.value)
 
 
-def test_at_g_1_the_firmware_pid_w_is_its_pid_gs_bit_for_bit(tmp_path, design):
+def test_at_g_1_the_firmware_pid_w_is_its_pid_gs_bit_for_bit(tmp_path, design, firmware):
     """A build of the design with PID-W's window at g = 1 (its e_w format is then the speed's): on a ramp
     with errors to 3 windows out, PID-W and PID-GS of that build give the same fuel and integrator at
     every step; at g = 2 they differ wherever the error left the window."""
     from hil.cli.app import main
 
-    def run(gain_ratio: float) -> dict:
+    def run(gain_ratio: float) -> dict:  # a build of its own, in its own process
         d = replace(design, pid_window=PidWindow(design.window().window_rpm, gain_ratio))
         folder = tmp_path / f"g{gain_ratio:g}"
         folder.mkdir()
@@ -130,5 +130,9 @@ def test_at_g_1_the_firmware_pid_w_is_its_pid_gs_bit_for_bit(tmp_path, design):
 
     one = run(1.0)
     assert one["outside"] > 300 and one["differ"] == 0 and one["f_ew"] == one["f_x"] and one["gain_m1"] == 0
-    two = run(2.0)
-    assert two["differ"] >= two["outside"] > 300
+    # the session's build (g = 2): they differ wherever the error left the window
+    sys.path.insert(0, str(RUNNER.parent))
+    from pid_window_runner import ramp_differences
+
+    two = ramp_differences(firmware[1], design.window().window_rpm)
+    assert design.window().gain_ratio == 2.0 and two["differ"] >= two["outside"] == one["outside"]

@@ -168,8 +168,8 @@ def test_the_study_runs_the_tuned_pids_a_design_has(pipeline):
     from hil.study.runs import study_controllers, tuned_pids
 
     d = load_design(pipeline["design"])  # identified with the packaged tuned gains
-    assert study_controllers(d) == (*CONTROLLER_NAMES, "PID-T", "PID-GS")
-    bare = replace(d, pid_tuned=None, pid_schedule=None, pid_tuning=None)
+    assert study_controllers(d) == (*CONTROLLER_NAMES, "PID-T", "PID-GS", "PID-W")
+    bare = replace(d, pid_tuned=None, pid_schedule=None, pid_tuning=None, pid_window_schedule=None, pid_window=None)
     assert study_controllers(bare) == CONTROLLER_NAMES and tuned_pids(bare) == ()
     assert study_controllers(replace(bare, pid_tuned=d.pid_tuned)) == (*CONTROLLER_NAMES, "PID-T")
 
@@ -187,10 +187,11 @@ def test_the_report_of_a_tuned_design_compares_with_the_best_tuned_pid(pipeline,
     out = tmp_path / "r"
     assert main(["report", "--design", str(design), "--scenarios", "first_loading", "--out", str(out)]) == 0
     rows = list(csv.DictReader((out / "metrics.csv").open()))
-    assert [r["controller"] for r in rows] == ["PID", "DONMPC", "DOLMPC", "DOLMMPC", "PID-T", "PID-GS"]
+    # PID-W from the packaged gains the pipeline's design carries
+    assert [r["controller"] for r in rows] == ["PID", "DONMPC", "DOLMPC", "DOLMMPC", "PID-T", "PID-GS", "PID-W"]
     from hil.mdf import read_trace_mdf  # every run's trace as MDF4, with the record's units
 
-    assert f"wrote 6 traces: {out}/<controller>_<scenario>_trace.mf4\n" in capsys.readouterr().out
+    assert f"wrote 7 traces: {out}/<controller>_<scenario>_trace.mf4\n" in capsys.readouterr().out
     for r in rows:
         tr = read_trace_mdf(out / f"{r['controller']}_first_loading_trace.mf4")
         assert tr["speed_rpm"].unit == "r/min" and tr["u_mg"].values.size > 100
@@ -198,14 +199,14 @@ def test_the_report_of_a_tuned_design_compares_with_the_best_tuned_pid(pipeline,
     head[2:2] = [k for k, _ in VERDICT_COLUMNS]
     assert list(rows[0]) == head + ["iae_vs_best_tuned"]  # the new column at the end
     iae = {r["controller"]: float(r["iae_rpm_s"]) for r in rows}
-    best = min(iae["PID-T"], iae["PID-GS"])
+    best = min(iae["PID-T"], iae["PID-GS"], iae["PID-W"])
     ratio = {r["controller"]: float(r["iae_vs_best_tuned"]) for r in rows}
     assert ratio["DOLMMPC"] == pytest.approx(iae["DOLMMPC"] / best, rel=1e-4)
-    assert min(ratio["PID-T"], ratio["PID-GS"]) == pytest.approx(1.0)
+    assert min(ratio["PID-T"], ratio["PID-GS"], ratio["PID-W"]) == pytest.approx(1.0)
     md = (out / "metrics.md").read_text()
     assert "| PID (SIMC, textbook reference) | first_loading |" in md and "| PID-GS | first_loading |" in md
     assert "## DOLMMPC against the best tuned PID" in md
-    name = "PID-T" if iae["PID-T"] <= iae["PID-GS"] else "PID-GS"
+    name = min(("PID-T", "PID-GS", "PID-W"), key=lambda n: iae[n])  # the first of equal ones
     assert f"| first_loading | {name} | {best:.1f} | {iae['DOLMMPC']:.1f} | {iae['DOLMMPC'] / best:.2f} |" in md
     # the same runs without a tuned PID: the table as before, no new column, the SIMC PID named "PID"
     from hil.loop.metrics import Metrics

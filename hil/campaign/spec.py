@@ -165,6 +165,10 @@ def _check_design(source: str, ds: dict[str, Dist], transport: str) -> None:
                         "is judged by controllers/design.toml's [verdict] (a campaign compares governors by one "
                         "yardstick); vary the governor's keys, or compare a criterion in [criteria]")
         if transport == "float":
+            if sec == "pid_window":  # a drawn value would lose to the design's window of record: refused, not ignored
+                raise _fail(source, f"[design] {key}: PID-W runs on the window of record the design carries "
+                            "(controllers/pid_gains.toml [pid_window], attached by `dieselgov identify`), not on "
+                            "design.toml's; a campaign cannot vary it yet: identify with another gains file instead")
             if sec in FLOAT_REFUSED_SECTIONS or key in FLOAT_REFUSED_KEYS:
                 raise _fail(source, f"[design] {key} changes the identification (a new `dieselgov identify`): a "
                             f"campaign cannot vary it; the float governors take every other key")

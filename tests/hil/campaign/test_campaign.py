@@ -64,6 +64,8 @@ def raw_tiny() -> dict:
     (lambda r: r["campaign"].update(fail_runs=[99]), "campaign.fail_runs"),
     (lambda r: r["scenario"]["params"].update(wave_height_m=2.0), "its parameters are"),
     (lambda r: r.update(faults={"frame_loss": 0.01}), "needs the bus"),
+    (lambda r: (r["campaign"].update(transport="float"), r["design"].update({"pid_window.gain_ratio": 3.0})),
+     "[design] pid_window.gain_ratio: PID-W runs on the window of record the design carries"),
 ])
 def test_spec_refuses_naming_the_key(change, message):
     raw = raw_tiny()

@@ -59,6 +59,18 @@ static inline void ramp_of(const dg_gov_in_t *in, int32_t h_q, dg_ramp_t *r)
     }
 }
 
+/* X_R(1), the next step's reference (the PIDs': the error is taken against it).
+ * Scaling and overflow: ref in 0 .. 2 x overspeed (checked), the move at most |target - ref|: the sum
+ * lies between ref and target, saturated to int32 all the same. */
+static inline int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
+{
+    dg_ramp_t r;
+    int64_t move;
+    ramp_of(in, h_q, &r);
+    move = (int64_t)((r.step < r.mag) ? r.step : r.mag);
+    return dg_sat32((int64_t)in->ref_x + ((r.down != 0U) ? -move : move));
+}
+
 /* B and C of eq (36) interpolated linearly in speed between the tables (held outside), Q F_B / F_C:
  * the model DOLMPC schedules, and the one closed loop starts with (dg_gov.c). */
 static inline void interpolated_bc(int32_t x, int32_t *b, int32_t *c)

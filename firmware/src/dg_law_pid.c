@@ -9,16 +9,6 @@
 #include "dg_law_pid.h"
 #include "dg_law_pid_gs.h"
 
-/* X_R(1), the next step's reference (PID). */
-static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
-{
-    dg_ramp_t r;
-    int64_t move;
-    ramp_of(in, h_q, &r);
-    move = (int64_t)((r.step < r.mag) ? r.step : r.mag);
-    return dg_sat32((int64_t)in->ref_x + ((r.down != 0U) ? -move : move));
-}
-
 /* The gain-scheduled PI's gains at the reference r (Q DG_F_X): K_p (Q DG_F_KP) and K_i (Q DG_F_KI)
  * interpolated linearly between the schedule's reference speeds, held outside (the float
  * ScheduledPidController's rule for K_p; K_i = K_p / T_i is interpolated itself, so no division:

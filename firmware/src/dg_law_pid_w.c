@@ -20,16 +20,6 @@
 #error "the PID-W slope formats must hold at least the gains' fractional bits"
 #endif
 
-/* X_R(1), the next step's reference (as the PID's). */
-static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
-{
-    dg_ramp_t r;
-    int64_t move;
-    ramp_of(in, h_q, &r);
-    move = (int64_t)((r.step < r.mag) ? r.step : r.mag);
-    return dg_sat32((int64_t)in->ref_x + ((r.down != 0U) ? -move : move));
-}
-
 /* The shaped error.
  * Scaling and overflow: e in Q F_X, |e| <= the speed format's bound B_X = 3600 r/min (r and x both in
  * 0 .. B_X: the task checks them), moved to Q F_EW by a rounding right shift of F_X - F_EW >= 0 bits
@@ -40,7 +30,7 @@ static int32_t next_reference(const dg_gov_in_t *in, int32_t h_q)
  * |e_w| = w + g (|e| - w) <= g |e| <= g B_X, which is the bound codegen chose F_EW from with a guard
  * bit (|e_w| < 2^30 LSB: 7 200 r/min at g = 2 in Q17), so the final dg_sat32 never acts on a checked
  * input; an e beyond B_X (not possible from the task) would saturate, never wrap. */
-int32_t dg_law_pid_w_shape(int32_t e)
+static int32_t shaped_error(int32_t e)
 {
     const int64_t e_q = dg_requant((int64_t)e, DG_F_X, DG_F_EW);
     const int64_t mag = (e_q < 0) ? -e_q : e_q;
@@ -85,7 +75,7 @@ static void pidw_gains_at(int32_t r, int32_t *kp, int32_t *ki)
 int32_t dg_law_pid_w_step(dg_gov_t *g, const dg_law_in_t *s)
 {
     const int32_t r = next_reference(s->in, s->h_q);
-    const int32_t e_w = dg_law_pid_w_shape(dg_sat32((int64_t)r - (int64_t)s->x));
+    const int32_t e_w = shaped_error(dg_sat32((int64_t)r - (int64_t)s->x));
     int32_t kp;
     int32_t ki;
     int64_t ki_e;

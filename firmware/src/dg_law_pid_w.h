@@ -14,7 +14,4 @@
  * Returns the fuel command, Q DG_F_U. */
 int32_t dg_law_pid_w_step(dg_gov_t *g, const dg_law_in_t *s);
 
-/* The shaped error e_w of e (Q DG_F_X), Q DG_F_EW (exposed for the tests of the window's shaping). */
-int32_t dg_law_pid_w_shape(int32_t e);
-
 #endif /* DG_LAW_PID_W_H */

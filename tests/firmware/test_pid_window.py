@@ -64,8 +64,8 @@ def test_the_firmware_follows_the_float_law_in_closed_loop(design, firmware, nam
     """The firmware's PID-W (the governor task, fixed point) in the float loop beside the float law, the
     same ECU inputs: the speed RMS difference <= 0.05 r/min over each of the study's scenarios (measured
     0.004 .. 0.025), no arithmetic fault. (Over the direct transport the two loops also differ by the
-    injector pulse's whole microseconds and the decoder: about 0.5 .. 1.5 r/min for every law, PID-GS and
-    DOLMMPC alike; hil/README.md.)"""
+    injector pulse's whole microseconds and the decoder: 0.77 .. 1.56 r/min for PID-W, PID-GS and DOLMMPC
+    alike; hil/README.md.)"""
     sc = scenario(name)
     f = simulate("PID-W", sc, 1, design=design, params=P, ecu_inputs=True)
     cg = CGovernor("PID-W")

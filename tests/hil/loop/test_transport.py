@@ -1,7 +1,7 @@
 """The one transport table (hil/loop/transport.py): which laws each transport runs comes from the
 registry alone, and every path (the request, the campaign file, the CLI's type test) gives the same
-refusal for a law the transport cannot run (PID-GS over SIL: the ECU's CAN mapping selects only the
-registry's ``on_ecu`` laws)."""
+refusal for a law the transport cannot run (DOLMPC over SIL: the ECU's CAN mapping selects only the
+registry's ``on_ecu`` laws; PID-GS and PID-W are among them since issue 24)."""
 
 from __future__ import annotations
 
@@ -30,7 +30,8 @@ def test_a_new_registry_entry_reaches_every_transport_with_no_edit(monkeypatch):
 
 
 @pytest.mark.parametrize("transport, governor, message", [
-    ("sil", "PID-GS", "PID-GS cannot run over the SIL bus"),
+    ("sil", "DOLMPC", "DOLMPC cannot run over the SIL bus"),
+    ("sil", "PID-T", "PID-T cannot run over the SIL bus"),
     ("direct", "DONMPC", "the firmware has no DONMPC"),
     ("float", "MPC", "unknown controller 'MPC'"),
 ])
@@ -39,22 +40,27 @@ def test_a_law_a_transport_cannot_run_is_refused_by_the_request(transport, gover
         tr.LoopRequest(transport, governor, scenario=None, seed=0, design=object())
 
 
-def test_pid_gs_over_sil_is_refused_by_the_campaign_file_as_by_the_request():
-    """Before the one table the campaign file let PID-GS over SIL through (hil/campaign/spec.py)
-    where the CLI's type test refused it."""
+def test_a_firmware_law_off_the_ecu_over_sil_is_refused_by_the_campaign_file_as_by_the_request():
+    """Before the one table the campaign file let a law over SIL through that the ECU cannot select
+    (hil/campaign/spec.py) where the CLI's type test refused it; PID-GS and PID-W are selectable now."""
     from hil.campaign.spec import CampaignError, spec_from_dict
 
-    raw = {"campaign": {"runs": 1, "governors": ["DOLMMPC", "PID-GS"], "transport": "sil"}}
-    with pytest.raises(CampaignError, match="PID-GS cannot run over the SIL bus: .*over sil: DOLMMPC, PID"):
+    raw = {"campaign": {"runs": 1, "governors": ["DOLMMPC", "DOLMPC"], "transport": "sil"}}
+    with pytest.raises(CampaignError, match="DOLMPC cannot run over the SIL bus: .*over sil: DOLMMPC, PID, PID-GS, "
+                                            "PID-W"):
         spec_from_dict(raw)
+    raw["campaign"]["governors"] = ["DOLMMPC", "PID-GS", "PID-W"]
+    assert spec_from_dict(raw).governors == ("DOLMMPC", "PID-GS", "PID-W")
+    for law in ("PID-GS", "PID-W"):
+        tr.check_governor("sil", law)
 
 
-def test_pid_gs_over_sil_is_refused_by_the_cli_typetest(capsys):
+def test_a_firmware_law_off_the_ecu_over_sil_is_refused_by_the_cli_typetest(capsys):
     from hil.cli.app import main
 
-    assert main(["typetest", "--governor", "PID-GS", "--transport", "sil", "--out", "/nonexistent/x"]) == 2
+    assert main(["typetest", "--governor", "DOLMPC", "--transport", "sil", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err
-    assert "PID-GS cannot run over the SIL bus" in err and "Traceback" not in err
+    assert "DOLMPC cannot run over the SIL bus" in err and "Traceback" not in err
 
 
 def test_the_bus_arguments_are_refused_off_the_bus():

@@ -110,20 +110,39 @@ class Evaluation:
     failed: tuple[str, ...]  # scenarios whose run failed its verdict
 
 
+@dataclass(frozen=True)
+class RunCost:
+    """One judged run's share of J: its IAE (r/min s), fuel activity (mg per firing), its cost
+    IAE + w · fuel activity (+ :data:`FAILED_PENALTY` if it failed its verdict, + :data:`RISE_PENALTY`
+    per % of a rejection rise past :data:`MAX_REJECTION_RISE_PCT`) and whether it counts as failed."""
+
+    iae_rpm_s: float
+    fuel_activity_mg: float
+    cost: float
+    failed: bool
+
+
+def run_cost(run: Run, params: EngineParams, weight: float = FUEL_WEIGHT) -> RunCost:
+    """The cost of ``run`` (on the engine ``params``) in J with the fuel weight ``weight``."""
+    iae, fa = iae_rpm_s(run), fuel_activity_mg(run)
+    ok = run.verdict is not None and run.verdict.passed and math.isfinite(iae)
+    over = max(0.0, rejection_rise_pct(run, params) - MAX_REJECTION_RISE_PCT) if ok else 0.0
+    cost = ((iae if math.isfinite(iae) else 0.0) + weight * fa + (0.0 if ok else FAILED_PENALTY)
+            + RISE_PENALTY * over)
+    return RunCost(iae, fa, cost, not ok or over > 0.0)
+
+
 def evaluate(make, scenarios: dict[str, Scenario], *, design: Design, params: EngineParams, seed: int,
              weight: float = FUEL_WEIGHT) -> Evaluation:
     """J of the controller ``make()`` builds (a fresh one per scenario) over ``scenarios``."""
     iae, fa, failed = {}, {}, []
     total = 0.0
     for name, sc in scenarios.items():
-        run = simulate(make(), sc, seed, design=design, params=params)
-        iae[name], fa[name] = iae_rpm_s(run), fuel_activity_mg(run)
-        ok = run.verdict is not None and run.verdict.passed and math.isfinite(iae[name])
-        over = max(0.0, rejection_rise_pct(run, params) - MAX_REJECTION_RISE_PCT) if ok else 0.0
-        if not ok or over > 0.0:
+        c = run_cost(simulate(make(), sc, seed, design=design, params=params), params, weight)
+        iae[name], fa[name] = c.iae_rpm_s, c.fuel_activity_mg
+        if c.failed:
             failed.append(name)
-        total += ((iae[name] if math.isfinite(iae[name]) else 0.0) + weight * fa[name] + (0.0 if ok else FAILED_PENALTY)
-                  + RISE_PENALTY * over)
+        total += c.cost
     return Evaluation(total, iae, fa, tuple(failed))
 
 

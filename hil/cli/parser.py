@@ -20,6 +20,7 @@ EPILOG = """examples:
   dieselgov identify                  identify the models, write the design file build/design/design.json
   dieselgov tune                      tune the PID and the gain-scheduled PID, write build/design/tuned.json
   dieselgov tune --mpc                tune DOLMMPC into the same file; the trade-off in build/tune/pareto.png
+  dieselgov tune --family PID-GS      CMA-ES with restarts over the whole schedule; convergence in build/tune/
   dieselgov report                    the software study: metrics table and Figs. 7-11 into build/report/
   dieselgov generate                  fixed-point ECU tables and calibration (C) into build/generated/
   dieselgov a2l --elf ppc             the PowerPC ECU's A2L (XCP on CAN), checked by re-import, build/a2l/
@@ -180,15 +181,30 @@ def _add_tune(sub) -> None:
     tu.add_argument("--mpc", action="store_true",
                     help="tune DOLMMPC instead (gamma_u, the linear observer's k_h and c, optionally p) on the same "
                          "objective; adopted only where J improves; the PID gains of an existing --out are kept")
-    tu.add_argument("--budget", type=t.positive_int, default=60,
-                    help="with --mpc: closed-loop evaluations of the tuning set (default 60)")
+    tu.add_argument("--budget", type=t.positive_int, default=None,
+                    help="with --mpc: closed-loop evaluations of the tuning set (default 60); with --family: the "
+                         "CMA-ES evaluations of the tuning set over all restarts (default 210)")
+    tu.add_argument("--family", choices=("PID-GS", "PID-W"), default=None,
+                    help="tune this family globally instead: CMA-ES with restarts, then Powell, on the tuning set "
+                         "(scenarios x seeds x engines, hil/tuning/sets.py), every restart scored on the evaluation "
+                         "set too; the convergence table into --plots; --gains-out written only when the result "
+                         "beats the design's own gains on the evaluation set")
+    tu.add_argument("--restarts", type=t.positive_int, default=3,
+                    help="with --family: CMA-ES restarts (the first from the design's gains, the others from "
+                         "seeded random points; default 3)")
+    tu.add_argument("--refine-evals", type=t.non_negative_int, default=50,
+                    help="with --family: Powell's evaluations from the best restart (default 50; 0: none)")
+    tu.add_argument("--jobs", type=t.positive_int, default=2,
+                    help="with --family: worker processes for the closed loops (default 2; the figures do not "
+                         "depend on it)")
     tu.add_argument("--horizons", type=_int_list, default=None,
                     help="with --mpc: prediction horizons p to search, comma-separated (default: the design's p)")
     tu.add_argument("--variants", type=Path, default=None, metavar="TOML",
                     help="with --mpc: plant variants, [[variant]] tables of a name and engine-file overrides; "
                          "J is the mean over them (default: the engine file alone)")
     tu.add_argument("--plots", type=t.output_folder, default=Path("build/tune"),
-                    help="with --mpc: folder for pareto.png and pareto.csv (default build/tune)")
+                    help="with --mpc: folder for pareto.png and pareto.csv; with --family: for its convergence table "
+                         "(default build/tune)")
     _seed(tu, "of the plant noise in the tuning runs")
     _engine_file(tu)
 

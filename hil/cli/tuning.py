@@ -13,8 +13,12 @@ def cmd_tune(args) -> int:
     from hil.files import write_text
     from hil.tuning.tune import DEFAULT_SCENARIOS, FUEL_WEIGHT, tune_design
 
+    if args.mpc and args.family:
+        raise DesignError("--mpc and --family each choose what to tune: give one")
     if args.mpc:
         return _cmd_tune_mpc(args)
+    if args.family:
+        return _cmd_tune_family(args)
     params = load_engine_params(args.params)
     weight = FUEL_WEIGHT if args.fuel_weight is None else args.fuel_weight
     design = read_design(args.design)
@@ -97,7 +101,8 @@ def _cmd_tune_mpc(args) -> int:
             print(f"kept PID-T{' and PID-GS' if old.pid_schedule else ''} of {args.out}")
     scenarios = args.scenarios or DEFAULT_SCENARIOS
     r = tune_mpc_design(design, scenarios=scenarios, variants=variants, seed=args.seed, weight=weight,
-                        horizons=args.horizons, max_evals=args.budget, progress=True)
+                        horizons=args.horizons, max_evals=60 if args.budget is None else args.budget,
+                        progress=True)
     s = r.search
     write_text(args.out, r.design.to_json())
     print(f"wrote {args.out} (sha256 {r.design.digest()[:16]}); {args.design} unchanged")
@@ -129,4 +134,62 @@ def _cmd_tune_mpc(args) -> int:
     for p in written:
         print(f"wrote {args.plots / p.relative_to(tmp)}")
     print(f"  {s.evaluations} evaluations in {s.wall_s:.1f} s; total {r.wall_s:.1f} s")
+    return 0
+
+
+def _cmd_tune_family(args) -> int:
+    """``dieselgov tune --family NAME``: the global tuner (:mod:`hil.tuning.cmaes`) on the tuning set,
+    reported on the evaluation set (:mod:`hil.tuning.sets`)."""
+    from dataclasses import replace
+
+    from controllers.registry import make_controller
+    from hil.cli.inputs import read_design
+    from hil.files import output_folder, write_text
+    from hil.tuning import cmaes, sets
+    from hil.tuning.families import family
+    from hil.tuning.tune import FUEL_WEIGHT, evaluate, tuning_set
+
+    params = load_engine_params(args.params)
+    weight = FUEL_WEIGHT if args.fuel_weight is None else args.fuel_weight
+    design = read_design(args.design)
+    fam = family(args.family, design, derivative=args.derivative)  # refused before any run
+    scen = args.scenarios or sets.DEFAULT_SCENARIOS
+    tset, eset = sets.tuning_set(scenarios=scen, base=params), sets.evaluation_set(base=params)
+    print(tset.describe())
+    print(eset.describe())
+    r = cmaes.tune_family(fam, design, tset, eset, seed=args.seed, restarts=args.restarts,
+                          budget=cmaes.BUDGET if args.budget is None else args.budget, refine_evals=args.refine_evals,
+                          weight=weight, jobs=args.jobs, progress=True)
+    print(cmaes.format_convergence(r))
+    with output_folder(args.plots, owns=(cmaes.CONVERGENCE_FILE.format(family=fam.name.lower().replace("-", "_")),)) \
+            as tmp:
+        written = cmaes.write_convergence(tmp, r)
+    print(f"wrote {args.plots / written.name}")
+    new = r.design
+    if fam.name == "PID-GS" and new.pid_tuning is not None:  # the old objective's figure of the new schedule
+        sched = evaluate(lambda: make_controller("PID-GS", new), tuning_set(scen), design=new, params=params, seed=args.seed, weight=weight)
+        new = replace(new, pid_tuning=replace(new.pid_tuning, objective_schedule=sched.objective))
+    write_text(args.out, new.to_json())
+    print(f"wrote {args.out} (sha256 {new.digest()[:16]}); {args.design} unchanged")
+    if args.gains_out is not None:
+        if not r.better_on_evaluation:
+            print(f"not written: {args.gains_out} (the tuned {fam.name} is not better than the design's on the "
+                  f"evaluation set: J {r.final_evaluation.objective:.1f} >= {r.start_evaluation.objective:.1f})")
+            return 0
+        from controllers.design_file import gains_toml
+
+        tu = new.pid_tuning
+        write_text(args.gains_out, gains_toml(new, header=(
+            "dieselgov tuned PID gains (PID-T: one set; PID-GS: one set per reference speed).\n"
+            f"{fam.name}: `dieselgov tune --family {fam.name}` (CMA-ES, {args.restarts} restarts, then Powell, seed "
+            f"{args.seed}) on the tuning set ({len(tset.cases)} runs: {', '.join(tset.scenarios)} x seeds "
+            f"{', '.join(map(str, tset.seeds))} x engines {', '.join(tset.engines)}, hil/tuning/sets.py),\n"
+            f"J = mean over engine x seed of sum(IAE + {weight:g} x fuel activity): tuning {r.final_tuning.objective:.1f} "
+            f"(today's {r.start_tuning.objective:.1f}), evaluation set {r.final_evaluation.objective:.1f} "
+            f"(today's {r.start_evaluation.objective:.1f}).\n"
+            + (f"pid_tuning: PID-T by `dieselgov tune` over closed loops of {', '.join(tu.scenarios)}, nominal engine,\n"
+               f"seed {tu.seed}: SIMC {tu.objective_simc:.1f}, PID-T {tu.objective_tuned:.1f}, PID-GS (the schedule "
+               f"above, same runs) {tu.objective_schedule:.1f}.\n" if tu is not None else "")
+            + "`dieselgov identify` attaches them to the design it identifies (--gains).")))
+        print(f"wrote {args.gains_out}")
     return 0

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp campaign campaign-scaling clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid typetest xcp campaign campaign-scaling clean
 
 setup: $(STAMP)
 
@@ -168,6 +168,17 @@ tune: $(TUNED)
 $(TUNED): $(DESIGN) hil/tuning/tune.py hil/tuning/tune_mpc.py controllers/pid.py | $(STAMP)
 	$(DG) tune --design $(DESIGN) --out $(TUNED)
 	$(DG) tune --mpc --horizons 10,15,20 --design $(DESIGN) --out $(TUNED) --plots build/tune
+
+## tune-pid: the global tuner of a PID family (FAMILY=PID-GS or PID-W): CMA-ES with restarts over the whole
+## schedule, then Powell, on the tuning set; every restart also on the evaluation set (hil/tuning/sets.py). The
+## convergence table into build/tune/, the tuned design build/design/tuned-$(FAMILY).json, and its gains file
+## build/tune/gains-$(FAMILY).toml only where they beat today's on the evaluation set (copy it over
+## controllers/pid_gains.toml to ship them). About 10-20 min on 2 shared cores (TUNE_ARGS=, e.g. --budget 30)
+FAMILY ?= PID-GS
+TUNE_ARGS ?=
+tune-pid: $(DESIGN) | $(STAMP)
+	$(DG) tune --family $(FAMILY) --design $(DESIGN) --out build/design/tuned-$(FAMILY).json --plots build/tune \
+	  --gains-out build/tune/gains-$(FAMILY).toml $(TUNE_ARGS)
 
 ## typetest: ISO 8528-5 (G1-G3) and IACS UR M3 load acceptance and rejection of the DOLMMPC firmware over the
 ## SIL bus on the generator set, into build/typetest/ (GOVERNOR=, TRANSPORT=float|direct|sil, CLASS=G2)

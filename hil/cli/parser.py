@@ -183,7 +183,7 @@ def _add_tune(sub) -> None:
                          "objective; adopted only where J improves; the PID gains of an existing --out are kept")
     tu.add_argument("--budget", type=t.positive_int, default=None,
                     help="with --mpc: closed-loop evaluations of the tuning set (default 60); with --family: the "
-                         "CMA-ES evaluations of the tuning set over all restarts (default 210)")
+                         "CMA-ES evaluations of the tuning set over all restarts (default 120)")
     tu.add_argument("--family", choices=("PID-GS", "PID-W"), default=None,
                     help="tune this family globally instead: CMA-ES with restarts, then Powell, on the tuning set "
                          "(scenarios x seeds x engines, hil/tuning/sets.py), every restart scored on the evaluation "
@@ -192,8 +192,8 @@ def _add_tune(sub) -> None:
     tu.add_argument("--restarts", type=t.positive_int, default=3,
                     help="with --family: CMA-ES restarts (the first from the design's gains, the others from "
                          "seeded random points; default 3)")
-    tu.add_argument("--refine-evals", type=t.non_negative_int, default=50,
-                    help="with --family: Powell's evaluations from the best restart (default 50; 0: none)")
+    tu.add_argument("--refine-evals", type=t.non_negative_int, default=30,
+                    help="with --family: Powell's evaluations from the best restart (default 30; 0: none)")
     tu.add_argument("--jobs", type=t.positive_int, default=2,
                     help="with --family: worker processes for the closed loops (default 2; the figures do not "
                          "depend on it)")

@@ -34,9 +34,9 @@ from hil.tuning.tune import FUEL_WEIGHT, TuningError
 
 SIGMA_START = 0.1  # CMA-ES step size from the design's parameters, share of each bound's width
 SIGMA_RANDOM = 0.25  # from a random start
-RESTARTS = 4
-BUDGET = 240  # CMA-ES evaluations of the tuning set over all restarts
-REFINE_EVALS = 60  # Powell's
+RESTARTS = 3
+BUDGET = 120  # CMA-ES evaluations of the tuning set over all restarts (with Powell's about 10 min on 2 shared cores)
+REFINE_EVALS = 30  # Powell's
 
 
 @dataclass(frozen=True)

@@ -31,8 +31,10 @@ from __future__ import annotations
 import math
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from controllers.design import Design
 from plant.params import EngineParams, ParameterError, load_engine_params, params_from_dict, to_dict
@@ -93,37 +95,91 @@ def _cross(name: str, scenarios: dict[str, Scenario], seeds, engines: dict[str, 
     return EvalSet(name, scenarios, engines, tuple(int(s) for s in seeds), cases)
 
 
-def _campaign(path: Path = CAMPAIGN):
-    from hil.campaign.spec import load_spec
+# The campaign's spread, drawn as hil.campaign.draws draws it (tuning sits below the campaigns in the
+# layer order, hil/README.md, so the few lines of the draw are here; a test pins them to the campaign's):
+# each key of a table from its own stream, numpy's SeedSequence of (master seed, variant, crc32 of
+# "table.key").
+def _campaign(path: Path = CAMPAIGN) -> dict:
+    try:
+        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise TuningError(f"cannot read the campaign file {path}: {exc}") from None
+    for table in ("engine", "scenario"):
+        if not isinstance(raw.get(table), dict):
+            raise TuningError(f"{path}: no [{table}] table (the spread the tuning sets draw from)")
+    return raw
 
-    return load_spec(path)
+
+def _draw(where: str, key: str, d, rng: np.random.Generator) -> float:
+    """One value of the campaign's distribution ``d`` (a number, or uniform, normal, lognormal)."""
+    if not isinstance(d, dict):
+        return d
+    kind = d.get("dist")
+    if kind == "fixed":
+        return d["value"]
+    if kind == "uniform":
+        return float(rng.uniform(d["low"], d["high"]))
+    if kind == "normal":
+        lo, hi = d.get("low", -math.inf), d.get("high", math.inf)
+        for _ in range(1000):
+            v = float(rng.normal(d["mean"], d["std"]))
+            if lo <= v <= hi:
+                return v
+    if kind == "lognormal":
+        return float(d["median"] * math.exp(d["sigma"] * rng.standard_normal()))
+    raise TuningError(f"{where}: {key} = {d!r}: the tuning sets draw a number, uniform, normal or lognormal")
+
+
+def _bounds(d) -> tuple[float, float]:
+    """The smallest and largest value the distribution ``d`` can draw (as the campaign bounds it)."""
+    if not isinstance(d, dict):
+        return d, d
+    if d.get("dist") == "uniform":
+        return d["low"], d["high"]
+    if d.get("dist") == "normal":
+        return d.get("low", d["mean"] - 4 * d["std"]), d.get("high", d["mean"] + 4 * d["std"])
+    if d.get("dist") == "lognormal":
+        return d["median"] * math.exp(-4 * d["sigma"]), d["median"] * math.exp(4 * d["sigma"])
+    return d["value"], d["value"]
+
+
+def campaign_draws(table: str, seed: int, index: int, *, campaign: Path = CAMPAIGN) -> dict:
+    """The draw of variant ``index`` of the campaign's ``[table]`` (``engine``; ``scenario``: its
+    ``params``) with the master seed ``seed``, as ``hil.campaign.draws.variant_values`` draws it."""
+    import zlib
+
+    raw = _campaign(campaign)
+    t = raw[table]["params"] if table == "scenario" else raw[table]
+    group = "scenario" if table == "scenario" else table
+    out = {}
+    for key, d in t.items():
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index), zlib.crc32(f"{group}.{key}".encode())]))
+        out[key] = _draw(f"{campaign} [{table}]", key, d, rng)
+    return out
 
 
 def spread_engines(count: int, seed: int, *, prefix: str, base: EngineParams | None = None,
                    campaign: Path = CAMPAIGN) -> dict[str, EngineParams]:
     """``count`` engines drawn from the campaign's ``[engine]`` spread with the master seed ``seed``
-    (variant i's draw as the campaign draws it, :func:`hil.campaign.draws.variant_values`), named
-    ``prefix-1`` ... on ``base`` (default the packaged engine file)."""
-    from hil.campaign.draws import variant_values
-
-    spec = replace(_campaign(campaign), seed=int(seed))
+    (variants 0 .. count − 1 as the campaign draws them), named ``prefix-1`` ... on ``base``
+    (default the packaged engine file)."""
     base = base if base is not None else load_engine_params()
     out = {}
     for i in range(count):
         raw = to_dict(base)
-        for key, v in variant_values(spec, i)["engine"].items():
+        for key, v in campaign_draws("engine", seed, i, campaign=campaign).items():
             sec, _, k = key.partition(".")
             raw[sec][k] = v
-        out[f"{prefix}-{i + 1}"] = params_from_dict(raw, source=f"{campaign.name} variant {i} (seed {seed})")
+        try:
+            out[f"{prefix}-{i + 1}"] = params_from_dict(raw, source=f"{campaign.name} variant {i} (seed {seed})")
+        except ParameterError as exc:
+            raise TuningError(str(exc)) from None
     return out
 
 
 def campaign_sea(seed: int, *, campaign: Path = CAMPAIGN) -> Scenario:
     """The campaign's scenario with its sea spread (amplitude, period) drawn as variant 0 of ``seed``."""
-    from hil.campaign.draws import variant_values
-
-    spec = replace(_campaign(campaign), seed=int(seed))
-    return scenario(spec.scenario, **variant_values(spec, 0)["scenario"])
+    return scenario(_campaign(campaign)["scenario"]["name"], **campaign_draws("scenario", seed, 0, campaign=campaign))
 
 
 def load_engine_changes(path: Path = ENGINES_FILE, base: EngineParams | None = None) -> dict[str, EngineParams]:
@@ -157,7 +213,7 @@ def load_engine_changes(path: Path = ENGINES_FILE, base: EngineParams | None = N
 def noisy_engine(base: EngineParams | None = None, *, campaign: Path = CAMPAIGN) -> EngineParams:
     """``base`` with the crank pickup's tooth jitter at the high end of the campaign's spread."""
     base = base if base is not None else load_engine_params()
-    high = max(_campaign(campaign).dists["engine"]["sensors.tooth_jitter_us"].bounds())
+    high = _bounds(_campaign(campaign)["engine"]["sensors.tooth_jitter_us"])[1]
     return base.replace(sensors={"tooth_jitter_us": float(high)})
 
 

@@ -138,3 +138,17 @@ def test_dieselgov_tune_family_writes_the_design_the_table_and_refuses_bad_optio
     assert "give one" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["tune", "--family", "PID-GS", "--budget", "0", "--design", str(DESIGN)])
+
+
+def test_the_command_lines_defaults_are_the_tuners():
+    import argparse
+
+    from hil.cli.parser import build_parser
+
+    parser = build_parser()
+    a = parser.parse_args(["tune", "--family", "PID-GS"])
+    assert a.restarts == cmaes.RESTARTS and a.refine_evals == cmaes.REFINE_EVALS and a.budget is None
+    sub = next(x for x in parser._actions if isinstance(x, argparse._SubParsersAction)).choices["tune"]
+    budget = next(x for x in sub._actions if x.dest == "budget")
+    assert f"--family: the CMA-ES evaluations of the tuning set over all restarts (default {cmaes.BUDGET})" \
+        in " ".join(budget.help.split())

@@ -65,14 +65,22 @@ def test_the_evaluation_engines_are_as_documented(both):
     noisy = ev.engines["noisy"]
     assert noisy.sensors.tooth_jitter_us == 6.0 > base.sensors.tooth_jitter_us  # the campaign's high end
     assert to_dict(noisy.replace(sensors={"tooth_jitter_us": base.sensors.tooth_jitter_us})) == to_dict(base)
-    # drawn from the campaign's spread: within its bounds, the same draw every time
-    spec = sets._campaign()
-    for name in ("evaluation-1", "evaluation-2"):
+    # drawn from the campaign's spread as the campaign draws it (hil.campaign.draws), the same every time
+    from dataclasses import replace
+
+    from hil.campaign.draws import variant_values
+    from hil.campaign.spec import load_spec
+
+    spec = replace(load_spec(sets.CAMPAIGN), seed=sets.EVALUATION_ENGINE_SEED)
+    for i, name in enumerate(("evaluation-1", "evaluation-2")):
         e = ev.engines[name]
-        for key, d in spec.dists["engine"].items():
+        for key, v in variant_values(spec, i)["engine"].items():
             sec, _, k = key.partition(".")
-            lo, hi = min(d.bounds()), max(d.bounds())
-            assert lo <= getattr(getattr(e, sec), k) <= hi
+            assert getattr(getattr(e, sec), k) == v
+            assert v != getattr(getattr(base, sec), k)
+    assert ev.scenarios["campaign_sea"] == scenario(spec.scenario, **variant_values(spec, 0)["scenario"])
+    tspec = replace(spec, seed=sets.TUNING_ENGINE_SEED)
+    assert sets.tuning_set().engines["tuning-2"].friction.kf1 == variant_values(tspec, 1)["engine"]["friction.kf1"]
     again = sets.spread_engines(2, sets.EVALUATION_ENGINE_SEED, prefix="evaluation")
     assert again == {k: v for k, v in ev.engines.items() if k.startswith("evaluation")}
 

@@ -188,7 +188,8 @@ def _add_tune(sub) -> None:
                     help="tune this family globally instead: CMA-ES with restarts, then Powell, on the tuning set "
                          "(scenarios x seeds x engines, hil/tuning/sets.py), every restart scored on the evaluation "
                          "set too; the convergence table into --plots; --gains-out written only when the result "
-                         "beats the design's own gains on the evaluation set")
+                         "beats the design's own gains on the evaluation set; --seed is the search's (the sets' seeds are "
+                         "fixed)")
     tu.add_argument("--restarts", type=t.positive_int, default=3,
                     help="with --family: CMA-ES restarts (the first from the design's gains, the others from "
                          "seeded random points; default 3)")

@@ -166,9 +166,13 @@ def _cmd_tune_family(args) -> int:
         written = cmaes.write_convergence(tmp, r)
     print(f"wrote {args.plots / written.name}")
     new = r.design
-    if fam.name == "PID-GS" and new.pid_tuning is not None:  # the old objective's figure of the new schedule
-        sched = evaluate(lambda: make_controller("PID-GS", new), tuning_set(scen), design=new, params=params, seed=args.seed, weight=weight)
-        new = replace(new, pid_tuning=replace(new.pid_tuning, objective_schedule=sched.objective))
+    tu = new.pid_tuning
+    if fam.name == "PID-GS" and tu is not None:  # pid_tuning's figure of the new schedule, on its own runs
+        sched = evaluate(lambda: make_controller("PID-GS", new), tuning_set(tu.scenarios), design=new, params=params,
+                         seed=tu.seed, weight=tu.fuel_weight)
+        new = replace(new, pid_tuning=replace(tu, objective_schedule=sched.objective))
+        print(f"  PID-GS on pid_tuning's runs ({', '.join(tu.scenarios)}, seed {tu.seed}, nominal engine): "
+              f"J {tu.objective_schedule:.1f} -> {sched.objective:.1f}")
     write_text(args.out, new.to_json())
     print(f"wrote {args.out} (sha256 {new.digest()[:16]}); {args.design} unchanged")
     if args.gains_out is not None:
@@ -178,18 +182,24 @@ def _cmd_tune_family(args) -> int:
             return 0
         from controllers.design_file import gains_toml
 
-        tu = new.pid_tuning
-        write_text(args.gains_out, gains_toml(new, header=(
-            "dieselgov tuned PID gains (PID-T: one set; PID-GS: one set per reference speed).\n"
-            f"{fam.name}: `dieselgov tune --family {fam.name}` (CMA-ES, {args.restarts} restarts, then Powell, seed "
-            f"{args.seed}) on the tuning set ({len(tset.cases)} runs: {', '.join(tset.scenarios)} x seeds "
-            f"{', '.join(map(str, tset.seeds))} x engines {', '.join(tset.engines)}, hil/tuning/sets.py),\n"
-            f"J = mean over engine x seed of sum(IAE + {weight:g} x fuel activity): tuning {r.final_tuning.objective:.1f} "
-            f"(today's {r.start_tuning.objective:.1f}), evaluation set {r.final_evaluation.objective:.1f} "
-            f"(today's {r.start_evaluation.objective:.1f}).\n"
-            + (f"pid_tuning: PID-T by `dieselgov tune` over closed loops of {', '.join(tu.scenarios)}, nominal engine,\n"
-               f"seed {tu.seed}: SIMC {tu.objective_simc:.1f}, PID-T {tu.objective_tuned:.1f}, PID-GS (the schedule "
-               f"above, same runs) {tu.objective_schedule:.1f}.\n" if tu is not None else "")
-            + "`dieselgov identify` attaches them to the design it identifies (--gains).")))
+        write_text(args.gains_out, gains_toml(new, header=family_gains_header(r, tset, new, args.restarts, weight)))
         print(f"wrote {args.gains_out}")
     return 0
+
+
+def family_gains_header(r, tset, design, restarts: int, weight: float) -> str:
+    """The header of the tuned-gains file of a family tuning ``r`` (:class:`hil.tuning.cmaes.FamilyTuning`)
+    on the tuning set ``tset``: how it was tuned and its J on both sets beside today's."""
+    name, tu = r.family.name, design.pid_tuning
+    return (f"dieselgov tuned PID gains (PID-T: one set; {name}: one set per reference speed).\n"
+            f"{name}: `dieselgov tune --family {name}` (CMA-ES, {restarts} restarts, then Powell; seed {r.seed};\n"
+            f"{r.evaluations} evaluations) on the tuning set of hil/tuning/sets.py ({len(tset.cases)} runs: "
+            f"{', '.join(tset.scenarios)}\nx seeds {', '.join(map(str, tset.seeds))} x engines "
+            f"{', '.join(tset.engines)}); J = mean over engine x seed of sum(IAE + {weight:g} x fuel activity):\n"
+            f"tuning set {r.final_tuning.objective:.1f} (the schedule before: {r.start_tuning.objective:.1f}), "
+            f"evaluation set {r.final_evaluation.objective:.1f} (before: {r.start_evaluation.objective:.1f}).\n"
+            + (f"pid_tuning: PID-T by `dieselgov tune` over closed loops of {', '.join(tu.scenarios)}, nominal engine,\n"
+               f"seed {tu.seed}, J = sum(IAE + {tu.fuel_weight:g} x fuel activity): SIMC {tu.objective_simc:.1f}, "
+               f"PID-T {tu.objective_tuned:.1f}, PID-GS (the schedule here) {tu.objective_schedule:.1f}.\n"
+               if tu is not None else "")
+            + "`dieselgov identify` attaches them to the design it identifies (--gains).")

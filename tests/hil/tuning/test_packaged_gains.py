@@ -1,0 +1,34 @@
+"""The packaged PID-GS schedule (controllers/pid_gains.toml) is the global tuner's, and it beats the
+schedule it replaced on the EVALUATION set (hil/tuning/sets.py): a baseline is only ever replaced by
+a better one, judged on runs the tuner never saw (issue 24)."""
+
+from dataclasses import replace
+
+import pytest
+
+from controllers.design_file import load_design
+from hil.tuning import sets
+
+# the schedule shipped before issue 24 (Powell one reference speed at a time, nominal engine, seed 0):
+# (speed r/min, K_p mg per r/min, T_i s)
+BEFORE = ((600.0, 1.0371769448520116, 0.1635732764901399), (900.0, 1.2751574141182476, 0.09175102457875306),
+          (1200.0, 1.5260680042147776, 0.06703544935474275), (1500.0, 2.085942614530308, 0.07247154513395854))
+
+
+@pytest.fixture(scope="module")
+def design():
+    from hil.host.build import DESIGN
+
+    return load_design(DESIGN)
+
+
+def test_the_packaged_schedule_beats_the_one_it_replaced_on_the_evaluation_set(design):
+    assert [s for s, _, _ in BEFORE] == list(design.params.speeds_rpm)
+    old = replace(design, pid_schedule=tuple(replace(g, kp=kp, ti_s=ti)
+                                             for g, (_, kp, ti) in zip(design.pid_schedule, BEFORE)))
+    assert old.pid_schedule != design.pid_schedule
+    ev = sets.evaluation_set()
+    with sets.SetRunner(2) as r:
+        new_s, old_s = r.score("PID-GS", [design, old], ev)
+    assert new_s.objective < old_s.objective
+    assert len(new_s.failed) <= len(old_s.failed)

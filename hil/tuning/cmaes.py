@@ -6,7 +6,7 @@ it found holds on runs it never saw. The evaluation set only reports: no choice 
 The search (:func:`tune_family`):
 
 1. restart 1 starts at the design's own parameters (today's schedule) with a step size
-   :data:`SIGMA_START`; restarts 2 .. R at seeded uniform random points of the bounds with
+   :data:`SIGMA_START` (its best is those parameters where no sample beats them); restarts 2 .. R at seeded uniform random points of the bounds with
    :data:`SIGMA_RANDOM` (both on the unit cube over the family's bounds, ``cma``'s bound handling);
    the CMA-ES budget is split evenly (each restart ends at its share or when ``cma`` stops), the
    population ``cma``'s default 4 + 3 ln n (10 for PID-GS's 8 parameters);
@@ -135,7 +135,9 @@ def tune_family(fam: Family, design: Design, tuning: EvalSet, evaluation: EvalSe
             es = cma.CMAEvolutionStrategy(list(z0), SIGMA_START if r == 0 else SIGMA_RANDOM,
                                           {"bounds": [0.0, 1.0], "seed": int(seed) * 1000 + r + 1, "verbose": -9,
                                            "verb_log": 0, "verb_disp": 0, "maxfevals": share})
-            used, best_z, best = 0, None, None
+            # restart 1's best starts as the design's own parameters (cma samples around its mean, never at
+            # it): no restart from the design returns worse than the design
+            used, best_z, best = (0, fam.to_unit(start_x), start_tuning) if r == 0 else (0, None, None)
             while not es.stop() and used < share:
                 zs = es.ask()
                 zs = zs[:share - used] if used + len(zs) > share else zs

@@ -32,3 +32,19 @@ def test_the_packaged_schedule_beats_the_one_it_replaced_on_the_evaluation_set(d
         new_s, old_s = r.score("PID-GS", [design, old], ev)
     assert new_s.objective < old_s.objective
     assert len(new_s.failed) <= len(old_s.failed)
+
+
+def test_the_packaged_window_pid_beats_its_start_and_the_packaged_pid_gs_on_the_evaluation_set(design):
+    """PID-W was tuned from the packaged PID-GS schedule with a 15 r/min window and a gain ratio of 2;
+    the tuned one beats that start and PID-GS itself on runs the tuner never saw."""
+    from controllers.design import PidWindow
+
+    start = replace(design, pid_window_schedule=design.pid_schedule, pid_window=PidWindow(15.0, 2.0))
+    assert start.pid_window != design.pid_window
+    ev = sets.evaluation_set()
+    with sets.SetRunner(2) as r:
+        tuned_s, start_s = r.score("PID-W", [design, start], ev)
+        (gs,) = r.score("PID-GS", [design], ev)
+    assert tuned_s.objective < start_s.objective
+    assert tuned_s.objective < gs.objective
+    assert len(tuned_s.failed) <= len(gs.failed)

@@ -3,7 +3,7 @@
 Same rules as the engine's parameter file: an unknown, missing, mistyped or out-of-range key is
 a :class:`DesignError` that names the key and its allowed range; so are inconsistent values
 (p <= m, unsorted or duplicate reference speeds, a default reference outside them, non-positive
-weights or observer gains, an overspeed resume not below the cut, a control interval that does
+weights or observer gains, a wave period range upside down, the constrained moves with m > 4, an overspeed resume not below the cut, a control interval that does
 not divide the 720 deg cycle or a control phase beyond it).
 """
 
@@ -106,6 +106,30 @@ FIELDS: tuple[Field, ...] = (
     Field("identification", "hold_firings", "int", 1, 1000, doc="firings each step is held"),
     Field("identification", "duration_s", "float", 1.0, 3600.0, "identification_duration_s",
           doc="simulated time per reference speed, s"),
+    # DOLMMPC's predictive options (controllers/predictive.py, controllers/kalman.py): 0/1 switches, all 0
+    # is the paper's law as the gain row folds it, bit for bit
+    Field("mpc_options", "disturbance_oscillator", "int", 0, 1,
+          doc="1: predict the disturbance over the horizon as an oscillator at the estimated wave frequency"),
+    Field("mpc_options", "disturbance_ramp", "int", 0, 1, doc="1: predict the disturbance's mean as a ramp"),
+    Field("mpc_options", "wave_period_min_s", "float", 0.5, 60.0, doc="shortest wave period estimated, s"),
+    Field("mpc_options", "wave_period_max_s", "float", 1.0, 120.0, doc="longest wave period estimated, s"),
+    Field("mpc_options", "oscillator_q_ratio", "float", 1e-9, 1.0,
+          doc="harmonic estimator: process / measurement noise variance ratio (its bandwidth)"),
+    Field("mpc_options", "constrained_moves", "int", 0, 1,
+          doc="1: the m moves bounded by 0 and u_lmt inside the QP (exact active-set enumeration)"),
+    Field("mpc_options", "scheduled_weights", "int", 0, 1,
+          doc="1: gamma_u blended between a transient and a steady value by the speed error"),
+    Field("mpc_options", "gamma_u_transient", "float", 1e-9, 1e6, doc="gamma_u at and above blend_error_rpm"),
+    Field("mpc_options", "gamma_u_steady", "float", 1e-9, 1e6, doc="gamma_u at zero speed error"),
+    Field("mpc_options", "blend_error_rpm", "float", 0.01, 1000.0,
+          doc="speed error (peak held) at which the transient weight takes over fully, r/min"),
+    Field("mpc_options", "blend_hold_s", "float", 0.0, 60.0, doc="decay time of the held error peak, s"),
+    Field("mpc_options", "kalman_observer", "int", 0, 1,
+          doc="1: the linear observer is a steady-state Kalman filter from the identified noise"),
+    Field("mpc_options", "kalman_q_d", "float", 1e-12, 1e12,
+          doc="identified disturbance random walk: variance of its increment per firing, (r/min/s)^2"),
+    Field("mpc_options", "kalman_r_x", "float", 1e-12, 1e6,
+          doc="identified speed measurement noise variance, (r/min)^2"),
 )
 FIELDS = tuple(f if f.attr else Field(f.section, f.key, f.kind, f.lo, f.hi,
                                       f"{f.section}.{f.key}" if f.section in _OBSERVERS else f.key, f.doc)
@@ -345,6 +369,13 @@ def design_from_dict(raw: Any, *, source: str = "<dict>") -> DesignParams:
         raise DesignError(f"{source}: timing.control_phase_deg = {tm['control_phase_deg']:g} must be at most "
                           f"timing.control_interval_deg ({tm['control_interval_deg']:g}): the step runs within the "
                           "firing interval before its TDC")
+    opt = vals["mpc_options"]
+    if not opt["wave_period_min_s"] < opt["wave_period_max_s"]:
+        raise DesignError(f"{source}: mpc_options.wave_period_min_s ({opt['wave_period_min_s']:g}) must be below "
+                          f"mpc_options.wave_period_max_s ({opt['wave_period_max_s']:g})")
+    if opt["constrained_moves"] and mpc["control_horizon"] > 4:
+        raise DesignError(f"{source}: mpc_options.constrained_moves = 1 enumerates 3^m active sets: it needs "
+                          f"mpc.control_horizon <= 4, got {mpc['control_horizon']}")
     kwargs: dict[str, Any] = {}
     for f in FIELDS:
         top, _, sub = f.attr.partition(".")

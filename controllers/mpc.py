@@ -18,7 +18,9 @@ from scipy.optimize import minimize
 
 from .base import Controller, Measurement
 from .design import Design, gain_matrix, prediction_matrices
+from .kalman import KalmanObserver, kalman_gain
 from .observer import DisturbanceObserver
+from .predictive import HarmonicPredictor, MpcOptions, WeightBlend, box_qp, difference_matrix, option_table
 
 
 class _ObserverMPC(Controller):
@@ -79,8 +81,21 @@ class DOLMMPC(_ObserverMPC):
         self.tables = design.gain_tables()
         self.active = 0
         lin = design.linear
-        super().__init__(design, DisturbanceObserver(design.params.observer_linear, self._rate))
+        self.options = MpcOptions.of(design.params)
+        if self.options.kalman:  # option (d): the observer's gain from the identified noise
+            gains = [kalman_gain(t.h_s, self.options.kalman_q_d, self.options.kalman_r_x) for t in self.tables]
+            observer = KalmanObserver(gains, self._rate, lambda: self.active)
+        else:
+            observer = DisturbanceObserver(design.params.observer_linear, self._rate)
+        super().__init__(design, observer)
         self._lin = lin
+        # options (a)-(c): their per-table matrices, the disturbance predictor, the weight blend
+        self._ext = None
+        if self.options.any_move_option:
+            self._ext = tuple(option_table(t, design.params, self.options) for t in self.tables)
+            self._predictor = HarmonicPredictor(self.options, [t.h_s for t in self.tables])
+            self._blend = WeightBlend(self.options)
+            self._share = 0.0
 
     def _rate(self, x: float, u: float) -> float:
         return self._lin[self.active].rate(x, u)
@@ -96,7 +111,20 @@ class DOLMMPC(_ObserverMPC):
             The fuel applied so far, mg (bumpless entry).
         """
         self.active = self.design.model_index(x_rpm)
+        if self._ext is not None:
+            self._predictor.reset()
+            self._blend.reset()
         super().start(x_rpm, u_mg)
+
+    def step(self, m: Measurement) -> float:
+        """The fuel command u(k), mg: the observer's step, then the move (see the class)."""
+        if self._ext is not None and not self._first:
+            # (a): the one-step disturbance over the step just finished, the model of the active table
+            d = (m.x_rpm - self.x_prev) / m.h_s - self._rate(self.x_prev, self.model_input(m.u_prev_mg))
+            self._predictor.update(d, m.h_s, self.active)
+            if m.x_ref_rpm[-1] != m.x_ref_rpm[0]:
+                self._predictor.hold()
+        return super().step(m)
 
     def _move(self, m: Measurement, dx: float, dd: float, du_prev: float) -> float:
         idx = self.design.model_index(m.x_rpm)
@@ -106,7 +134,31 @@ class DOLMMPC(_ObserverMPC):
             u = self.model_input(m.u_prev_mg)
             self.observer.rebase(old.rate(m.x_rpm, u) - new.rate(m.x_rpm, u))
             self.active = idx
-        return self.tables[idx].first_move(m.x_ref_rpm, m.x_rpm, dx, dd, du_prev)
+        if self._ext is None:
+            return self.tables[idx].first_move(m.x_ref_rpm, m.x_rpm, dx, dd, du_prev)
+        return self._option_move(self.tables[idx], self._ext[idx], m, dx, dd, du_prev)
+
+    def _option_move(self, t, ext, m: Measurement, dx: float, dd: float, du_prev: float) -> float:
+        """The first move with options (a)-(c): the predicted error E_p with the disturbance's predicted
+        increments, then the blended row's move or the box QP's (module :mod:`controllers.predictive`)."""
+        opt = self.options
+        e_p = m.x_ref_rpm - m.x_rpm - t.s_x * dx - t.s_d * dd - t.s_prev * du_prev
+        if opt.oscillator or opt.ramp:
+            e_p = e_p - ext.t_d @ self._predictor.increments(self.p, self.active)
+        w = self._blend.share(m.x_ref_rpm, m.x_rpm, m.h_s) if opt.scheduled else None
+        self._share = 0.0 if w is None else w
+        if not opt.constrained:
+            k = t.k if w is None else (1.0 - w) * ext.k_steady + w * ext.k_transient
+            return float(k @ e_p)
+        gu2 = self.design.params.gamma_u**2 if w is None else (
+            (1.0 - w) * opt.gamma_u_steady**2 + w * opt.gamma_u_transient**2)
+        # in the cumulative moves v = L dU the fuel bounds 0 <= u(k-1) + v <= u_lmt are a box
+        dmat = difference_matrix(self.m)
+        hess = dmat.T @ (ext.hess_y + gu2 * np.eye(self.m)) @ dmat
+        grad = dmat.T @ (ext.g_y @ e_p)
+        u0 = m.u_prev_mg
+        lo, hi = np.full(self.m, -u0), np.full(self.m, max(m.u_lmt_mg - u0, -u0))
+        return float(box_qp(hess, grad, lo, hi)[0])
 
     def telemetry(self) -> dict[str, float]:
         """Internal signals worth logging (observer states, active model, ...).
@@ -116,7 +168,11 @@ class DOLMMPC(_ObserverMPC):
         dict of str to float
             Signal name (with its unit) -> value.
         """
-        return {**super().telemetry(), "model": float(self.active)}
+        out = {**super().telemetry(), "model": float(self.active)}
+        if self._ext is not None:
+            out["transient_share"] = self._share
+            out["wave_period_s"] = self._predictor.period_s if self._predictor.period_valid else float("nan")
+        return out
 
 
 class DOLMPC(_ObserverMPC):

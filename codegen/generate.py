@@ -20,7 +20,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined, UndefinedErro
 from candb import DBC_PATH  # the frames' one definition
 from controllers.design import ENGINE_KEYS, Design, step_time_s
 
-from . import calrows
+from . import calrows, options
 from .calpage import k_sum_min
 from .calrows import (CAM_WAIT_CYCLES, CLASS_OVERSPEED_FACTOR, DROOP_SHIFT, GOVERNOR_REJECTION_FACTOR,  # noqa: F401
                       REF_TIMEOUT_CYCLES, ctrl_interval10, ctrl_phase10, inv_k_h, requant_int, trip_margin_x,
@@ -311,13 +311,17 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     digest = hashlib.sha256(text.encode()).hexdigest()
     p, eng = design.params, design.engine
     tables = design.gain_tables()
+    opt_tables = options.option_tables(design)  # the scheduled weights' rows: one format with the main rows
     try:
-        f = _formats(design, tables)
+        f = _formats(design, tables + sum(opt_tables, ()))
         pid_sched = _pid_schedule(design, f["X"], f["KP"], f["KI"]) if design.pid_schedule else None
+        blend = options.blend_context(design, f["X"], f["T"]) if opt_tables else None
     except FormatError as exc:
         raise GenerationError(str(exc)) from None
     table_ctx = _table_rows(design, tables, f)
     bound, tolerance = _error_bound(design, tables, f)
+    for extra_set in opt_tables:  # their first moves' error proven as the main rows'
+        bound = max(bound, _error_bound(design, extra_set, f)[0])
     _check_overspeed(p)
     src = calrows.Sources(p=p, eng=eng, pid=design.pid, c_per_mg=[t.c for t in tables], formats=f,
                           ref_cycle_ms=_cycle_time_ms(dbc_path, "SpeedReference"))
@@ -330,6 +334,9 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     if pid_sched is not None:  # only when present: a design without it renders the C it always did
         formats.update(pid_sched.pop("formats"))
         extra["pid_schedule"] = pid_sched
+    if blend is not None:  # likewise the scheduled weights (codegen/options.py)
+        extra["dolmmpc_sched"] = {**blend, "steady": _table_rows(design, opt_tables[0], f),
+                                  "transient": _table_rows(design, opt_tables[1], f)}
     # floats in the context are rounded so that its hash (in every banner) does not depend on
     # the last bit of a library's summation order
     for fmt in formats.values():

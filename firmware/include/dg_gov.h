@@ -66,6 +66,7 @@ typedef struct {
     int32_t integ;       /* PID integrator, Q DG_F_U */
     int32_t b_cur;       /* DOLMPC: B, C the observer's scheduled model uses now, Q DG_F_B / DG_F_C */
     int32_t c_cur;
+    int32_t held_e;      /* DOLMMPC's scheduled weights: the held speed error, Q DG_F_X (0 without them) */
     uint32_t status;     /* DG_FAULT_* bits */
 } dg_gov_t;
 

@@ -65,6 +65,7 @@ static void enter_closed_loop(dg_gov_t *g, int32_t x)
     g->x_prev = x;
     g->u_prev2 = g->u_prev;
     g->integ = g->u_prev; /* PID: bumpless, the integrator takes over the fuel so far */
+    g->held_e = 0;        /* DOLMMPC's scheduled weights start at steady running */
     interpolated_bc(x, &g->b_cur, &g->c_cur);
     g->active = 0U;
     for (i = 0U; (i + 1U) < DG_N_TABLES; i++) {

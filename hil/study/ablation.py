@@ -48,6 +48,8 @@ OPTIONS = {
     "kalman_observer": "(d) Kalman observer",
 }
 REPORT_SEEDS = (1, 2, 3)  # the tuners use seed 0
+# the options that pay (the ablation's finding, seeds 1-3): the new governor's set
+CHOSEN = ("disturbance_oscillator", "scheduled_weights")
 
 
 def ablation_scenarios() -> dict[str, Scenario]:
@@ -81,12 +83,13 @@ def with_options(design: Design, **switches: int) -> Design:
 
 
 def configurations(design: Design) -> dict[str, Design]:
-    """The ablation's rows: all off, each option alone, all on (each a design)."""
+    """The ablation's rows: all off, each option alone, all on, and the chosen set (:data:`CHOSEN`), each a design."""
     off = {k: 0 for k in OPTIONS}
     rows = {"DOLMMPC (all off)": with_options(design, **off)}
     for key, label in OPTIONS.items():
         rows[f"+ {label}"] = with_options(design, **{**off, key: 1})
     rows["all on"] = with_options(design, **{k: 1 for k in OPTIONS})
+    rows["chosen: (a) oscillator + (c) weights"] = with_options(design, **{**off, **{k: 1 for k in CHOSEN}})
     return rows
 
 

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp campaign campaign-scaling clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune typetest xcp campaign campaign-scaling clean ablation
 
 setup: $(STAMP)
 
@@ -159,6 +159,11 @@ fuzz: $(GEN_STAMP) $(XCP_SECRET)
 ## report: the software study (every controller over every scenario): metrics and Figs. 7-11
 report: $(DESIGN)
 	$(DG) report --design $(DESIGN) --out build/report
+
+## ablation: DOLMMPC's predictive options ([mpc_options]) one at a time, all on and the chosen set, beside
+## PID-GS: IAE and fuel activity per scenario, seeds 1-3, into build/ablation/ablation.md (and .json)
+ablation: $(DESIGN) | $(STAMP)
+	$(PY) -m hil.study.ablation --design $(DESIGN) --out build/ablation
 
 ## tune: the PID tuner (PID-T, and PID-GS per reference speed), then the MPC tuner (gamma_u, the observer's
 ## k_h and c, the horizon) on the same objective over closed loops of the tuning set, into a new design file

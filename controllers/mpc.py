@@ -5,7 +5,9 @@
 * :class:`DOLMPC` — incremental linear prediction (43) with B, C scheduled on speed and the
   matrices rebuilt every step from h(k); explicit solution (47) (an m×m solve), then clipped.
 * :class:`DOLMMPC` — the same law with S_u, S_x, S_d computed offline per reference speed
-  (Fig. 6), tables switched at the midpoints, folded into one gain row each.
+  (Fig. 6), tables switched at the midpoints, folded into one gain row each; with the predictive
+  options of the design file's ``[mpc_options]`` (:mod:`controllers.predictive`,
+  :mod:`controllers.kalman`) when a switch is on, the folded row as before when all are off.
 
 All three share :class:`_ObserverMPC`: per step, advance the observer with the fuel actually
 applied and the measured step, correct it with the measured speed, then compute the move.
@@ -146,6 +148,8 @@ class DOLMMPC(_ObserverMPC):
         if opt.oscillator or opt.ramp:
             e_p = e_p - ext.t_d @ self._predictor.increments(self.p, self.active)
         w = self._blend.share(m.x_ref_rpm, m.x_rpm, m.h_s) if opt.scheduled else None
+        if w is not None and opt.oscillator and self._predictor.period_valid:
+            w = 1.0  # a sea running is no steady running: the prediction gets the transient row's authority
         self._share = 0.0 if w is None else w
         if not opt.constrained:
             k = t.k if w is None else (1.0 - w) * ext.k_steady + w * ext.k_transient

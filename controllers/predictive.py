@@ -10,7 +10,9 @@
   3^m active sets (each variable free, at its lower or at its upper bound) are enumerated; the feasible
   candidate of least cost is the exact optimum (the Hessian is positive definite).
 * (c) :class:`WeightBlend` — γ_u blended between a transient and a steady value by the (peak-held)
-  speed error, so that steady running does not turn tooth noise into fuel.
+  speed error, so that steady running does not turn tooth noise into fuel. While (a) predicts a wave
+  the law takes the transient share in full (a sea is no steady running, and the prediction acts
+  through the row: at γ_u steady it would be damped away).
 * (d) the observer gain from identified noise: :mod:`controllers.kalman`.
 
 With every switch 0 DOLMMPC runs the folded gain row as before, bit for bit (it does not enter

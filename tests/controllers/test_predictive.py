@@ -124,7 +124,8 @@ def test_the_blend_holds_the_error_and_releases_it_linearly():
     assert bl.share(ref, 1160.0, 0.01) == 1.0  # 40 r/min off: fully transient
     shares = [bl.share(ref, 1200.0, 0.01) for _ in range(100)]
     # held at 40, falling by 20 r/min per 0.5 s (0.4 per 0.01 s step): 1 down to 20 r/min, 0 at 0 r/min
-    assert shares[0] == 1.0 and shares[60] == pytest.approx((40 - 0.4 * 61) / 20, abs=1e-9) and shares[-1] == 0.0
+    assert shares[0] == 1.0 and shares[60] == pytest.approx((40 - 0.4 * 61) / 20, abs=1e-12)
+    assert shares[-1] == pytest.approx(0.0, abs=1e-12) and shares[-1] >= 0.0
     assert bl.share(np.r_[np.full(9, 1200.0), 1300.0], 1200.0, 0.01) == 1.0  # the previewed telegraph move
 
 
@@ -237,3 +238,44 @@ def test_the_qp_keeps_every_move_within_the_limit_and_differs_from_the_clip_when
     base = _moves(_design(), u_lmt=152.0)
     qp = _moves(_design(constrained_moves=1), u_lmt=152.0)
     assert np.all(qp <= 152.0) and not np.allclose(qp, base)
+
+
+# --------------------------------------------------------------- the options on the engine --
+def _simulate(design, name, **kw):
+    from hil.study.runs import simulate
+    from plant.scenarios import scenario
+
+    ctrl = DOLMMPC(design)
+    return simulate(ctrl, scenario(name, **kw), 1, design=design), ctrl
+
+
+@pytest.fixture(scope="module")
+def identified():
+    from controllers.identification import identify
+    from plant.params import load_engine_params
+
+    return identify(load_engine_params(), load_design_params())
+
+
+def test_regular_telegraph_moves_are_not_taken_for_a_sea(identified):
+    """accel_decel moves the telegraph every 6 s: before the estimator forgot the wave while the reference
+    moves, it took the moves' disturbance for a 6 s sea and the IAE doubled (24.0 -> 53.0 r/min s)."""
+    from hil.loop.metrics import iae_rpm_s
+
+    off, _ = _simulate(_with(identified), "accel_decel")
+    osc, _ = _simulate(_with(identified, disturbance_oscillator=1), "accel_decel")
+    assert iae_rpm_s(osc) == pytest.approx(iae_rpm_s(off), rel=0.02)
+
+
+def test_a_sea_is_found_and_predicted_and_counts_as_transient(identified):
+    from hil.loop.metrics import iae_rpm_s
+
+    off, _ = _simulate(_with(identified), "periodic_load")
+    run, ctrl = _simulate(_with(identified, disturbance_oscillator=1, scheduled_weights=1), "periodic_load")
+    assert ctrl._predictor.period_valid and ctrl._share == 1.0
+    assert ctrl._predictor.grid_s[ctrl._predictor.bin] == pytest.approx(4.0, rel=0.1)  # the scenario's 4 s period
+    assert iae_rpm_s(run) < 0.8 * iae_rpm_s(off)
+
+
+def _with(design, **switches):
+    return dataclasses.replace(design, params=design.params.replace(mpc_options=switches))

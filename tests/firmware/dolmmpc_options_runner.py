@@ -3,7 +3,8 @@ firmware generated from a design with DOLMMPC's scheduled weights on (mpc_option
 built into its own folder, against the float DOLMMPC of the same design.
 ``python dolmmpc_options_runner.py BUILD GENERATED DESIGN SCENARIOS`` prints JSON: per scenario the
 RMS of speed between the firmware called directly (run_direct) and the float law on ECU inputs, and
-the largest per-step fuel difference of the replay (the firmware fed the float run's inputs)."""
+the largest per-step fuel difference of the replay (the firmware fed the float run's inputs), and the
+largest speed and fuel differences between the firmware over the bus (SIL) and called directly."""
 
 import json
 import sys
@@ -22,7 +23,7 @@ def main(build_dir: str, generated: str, design_path: str, names: str) -> None:
     hb.BUILD = Path(build_dir)  # not the session's build/ecu: that one is the default design's
     mod = hb.load("release", generated=Path(generated), design=Path(design_path))
     from controllers.design_file import load_design
-    from hil.sil.run import run_direct
+    from hil.sil.run import run_direct, run_sil
     from hil.study.runs import simulate
     from plant.params import load_engine_params
     from plant.scenarios import scenario
@@ -49,6 +50,12 @@ def main(build_dir: str, generated: str, design_path: str, names: str) -> None:
                      "fuel_rms": float(np.sqrt(np.mean((f.u_mg[same] - c.u_mg[ci[same]]) ** 2))),
                      "replay_max": float(max(errs)), "replay_steps": len(errs),
                      "arith": int(g.status & mod.lib.DG_FAULT_ARITH)}
+        # the same firmware over the bus (SIL, the lockstep virtual bus) against its direct calls
+        b = run_sil("DOLMMPC", sc, 1, params=params).run
+        m = min(b.t_s.size, c.t_s.size)
+        out[name].update({"sil_dn": int(abs(b.t_s.size - c.t_s.size)),
+                          "sil_speed_max": float(np.max(np.abs(b.speed_rpm[:m] - c.speed_rpm[:m]))),
+                          "sil_fuel_max": float(np.max(np.abs(b.u_mg[:m] - c.u_mg[:m])))})
     print(json.dumps(out))
 
 

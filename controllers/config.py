@@ -124,6 +124,8 @@ FIELDS: tuple[Field, ...] = (
     Field("mpc_options", "blend_error_rpm", "float", 0.01, 1000.0,
           doc="speed error (peak held) at which the transient weight takes over fully, r/min"),
     Field("mpc_options", "blend_hold_s", "float", 0.0, 60.0, doc="decay time of the held error peak, s"),
+    Field("mpc_options", "wave_share", "float", 0.0, 1.0,
+          doc="with (a) and (c): the least transient share while a wave is predicted"),
     Field("mpc_options", "kalman_observer", "int", 0, 1,
           doc="1: the linear observer is a steady-state Kalman filter from the identified noise"),
     Field("mpc_options", "kalman_q_d", "float", 1e-12, 1e12,

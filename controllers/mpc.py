@@ -149,7 +149,7 @@ class DOLMMPC(_ObserverMPC):
             e_p = e_p - ext.t_d @ self._predictor.increments(self.p, self.active)
         w = self._blend.share(m.x_ref_rpm, m.x_rpm, m.h_s) if opt.scheduled else None
         if w is not None and opt.oscillator and self._predictor.period_valid:
-            w = 1.0  # a sea running is no steady running: the prediction gets the transient row's authority
+            w = max(w, opt.wave_share)  # a sea is no steady running: the prediction needs the row's authority
         self._share = 0.0 if w is None else w
         if not opt.constrained:
             k = t.k if w is None else (1.0 - w) * ext.k_steady + w * ext.k_transient

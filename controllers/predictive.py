@@ -11,8 +11,8 @@
   candidate of least cost is the exact optimum (the Hessian is positive definite).
 * (c) :class:`WeightBlend` — γ_u blended between a transient and a steady value by the (peak-held)
   speed error, so that steady running does not turn tooth noise into fuel. While (a) predicts a wave
-  the law takes the transient share in full (a sea is no steady running, and the prediction acts
-  through the row: at γ_u steady it would be damped away).
+  the share is at least ``wave_share`` (a sea is no steady running, and the prediction acts through
+  the row: at γ_u steady it is damped away).
 * (d) the observer gain from identified noise: :mod:`controllers.kalman`.
 
 With every switch 0 DOLMMPC runs the folded gain row as before, bit for bit (it does not enter
@@ -47,6 +47,8 @@ class MpcOptions:
         The held speed error at which the transient weight is in full, r/min.
     blend_hold_s : float
         The decay time of the held error, s.
+    wave_share : float
+        With (a) and (c): the least transient share while a wave is predicted.
     kalman_q_d : float
         The disturbance increment's variance per firing, (r/min/s)².
     kalman_r_x : float
@@ -65,6 +67,7 @@ class MpcOptions:
     gamma_u_steady: float
     blend_error_rpm: float
     blend_hold_s: float
+    wave_share: float
     kalman_q_d: float
     kalman_r_x: float
 
@@ -75,7 +78,7 @@ class MpcOptions:
         return cls(bool(p.disturbance_oscillator), bool(p.disturbance_ramp), bool(p.constrained_moves),
                    bool(p.scheduled_weights), bool(p.kalman_observer), p.wave_period_min_s, p.wave_period_max_s,
                    p.oscillator_q_ratio, p.gamma_u_transient, p.gamma_u_steady, p.blend_error_rpm, p.blend_hold_s,
-                   p.kalman_q_d, p.kalman_r_x)
+                   p.wave_share, p.kalman_q_d, p.kalman_r_x)
 
     @property
     def any_move_option(self) -> bool:

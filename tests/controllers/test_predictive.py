@@ -272,7 +272,7 @@ def test_a_sea_is_found_and_predicted_and_counts_as_transient(identified):
 
     off, _ = _simulate(_with(identified), "periodic_load")
     run, ctrl = _simulate(_with(identified, disturbance_oscillator=1, scheduled_weights=1), "periodic_load")
-    assert ctrl._predictor.period_valid and ctrl._share == 1.0
+    assert ctrl._predictor.period_valid and ctrl._share >= ctrl.options.wave_share > 0.0
     assert ctrl._predictor.grid_s[ctrl._predictor.bin] == pytest.approx(4.0, rel=0.1)  # the scenario's 4 s period
     assert iae_rpm_s(run) < 0.8 * iae_rpm_s(off)
 

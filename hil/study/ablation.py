@@ -14,16 +14,14 @@ the estimator has the cycles it needs); the type test's duty is the tuner's, not
 ``python -m hil.study.ablation --design build/design/design.json --out build/ablation`` (``make
 ablation``) writes ``ablation.md`` (the table) and ``ablation.json`` (every figure); with
 ``--identify-noise`` it prints the observer noise identified on simulated steady running
-(:func:`identify_observer_noise`), the values of ``mpc_options.kalman_q_d`` and ``kalman_r_x``; with
-``--tune-weights`` it runs the grid the scheduled weights' values come from (:func:`tune_weights`, the
-tuning set and seed 0 of the MPC tuner).
+(:func:`identify_observer_noise`), the values of ``mpc_options.kalman_q_d`` and ``kalman_r_x``. The
+scheduled weights' values come from a grid on the tuning set (:mod:`hil.tuning.tune_options`).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import json
 import math
 import sys
@@ -38,9 +36,8 @@ from controllers.mpc import DOLMMPC
 from plant.params import EngineParams, load_engine_params
 from plant.scenarios import Scenario, scenario
 
-from hil.loop.metrics import iae_rpm_s
+from hil.loop.metrics import fuel_activity_mg as _fuel_activity, iae_rpm_s
 from hil.study.runs import simulate
-from hil.tuning.tune import fuel_activity_mg
 
 # the options, each a 0/1 switch of [mpc_options], as the table names them
 OPTIONS = {
@@ -142,7 +139,8 @@ def run_ablation(design: Design, *, seeds=REPORT_SEEDS, params: EngineParams | N
             for seed in seeds:
                 run = simulate(law if law is not None else DOLMMPC(d), sc, seed, design=d, params=params)
                 iae.append(iae_rpm_s(run))
-                fa.append(fuel_activity_mg(run))
+                v = _fuel_activity(run.u_mg, run.closed_loop)
+                fa.append(0.0 if math.isnan(v) else v)
                 failed += int(run.verdict is None or not run.verdict.passed)
             row[sn] = {"iae_rpm_s": float(np.mean(iae)), "fuel_activity_mg": float(np.mean(fa)), "failed": failed}
         out["rows"][name] = row
@@ -228,54 +226,6 @@ def identify_observer_noise(design: Design, *, seed: int = 0, params: EnginePara
     return identify_noise(segments)
 
 
-# the grid the scheduled weights' values in design.toml come from (:func:`tune_weights`)
-WEIGHT_GRID = {"gamma_u_transient": (0.2, 0.4, 0.8, 1.4), "gamma_u_steady": (3.0, 6.0, 12.0, 24.0),
-               "blend_error_rpm": (5.0, 10.0, 15.0, 25.0, 40.0), "blend_hold_s": (0.25, 0.5, 2.0)}
-
-
-def tune_weights(design: Design, *, grid=None, params: EngineParams | None = None, seed: int = 0,
-                 progress=None) -> list[tuple[float, dict]]:
-    """The scheduled weights (option c) on the MPC tuner's objective and tuning set, over a grid.
-
-    J = Σ (IAE + 20 fuel activity) over :func:`hil.tuning.tune.tuning_set` with its penalties
-    (:func:`hil.tuning.tune.evaluate`), seed 0: the tuners' set and seed, never the reporting seeds.
-
-    Parameters
-    ----------
-    design : Design
-        The design (its DOLMMPC, the other options off).
-    grid : dict, optional
-        Key -> values (default :data:`WEIGHT_GRID`, 240 points).
-    params : EngineParams, optional
-        The engine.
-    seed : int
-        The plant's seed.
-    progress : callable, optional
-        Called with (J, values) after each point.
-
-    Returns
-    -------
-    list of (float, dict)
-        (J, the point's values), best first.
-    """
-    from hil.tuning.tune import evaluate, tuning_set
-
-    grid = grid if grid is not None else WEIGHT_GRID
-    params = params if params is not None else load_engine_params()
-    scenarios = tuning_set()
-    off = {k: 0 for k in OPTIONS}
-    out = []
-    keys = list(grid)
-    for values in itertools.product(*(grid[k] for k in keys)):
-        point = dict(zip(keys, values))
-        d = with_options(design, **off, scheduled_weights=1, **point)
-        j = evaluate(lambda: DOLMMPC(d), scenarios, design=d, params=params, seed=seed).objective
-        out.append((j, point))
-        if progress is not None:
-            progress(j, point)
-    return sorted(out, key=lambda r: r[0])
-
-
 def main(argv=None) -> int:
     """``python -m hil.study.ablation``: the table into ``--out``, or ``--identify-noise``."""
     ap = argparse.ArgumentParser(prog="python -m hil.study.ablation", description=__doc__.split("\n")[0])
@@ -283,8 +233,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("build/ablation"), help="the folder for ablation.md/.json")
     ap.add_argument("--seeds", default=",".join(str(s) for s in REPORT_SEEDS), help="reporting seeds, e.g. 1,2,3")
     ap.add_argument("--identify-noise", action="store_true", help="print the identified kalman_q_d, kalman_r_x")
-    ap.add_argument("--tune-weights", action="store_true",
-                    help="grid-search the scheduled weights on the tuning set (seed 0) and print the best points")
     a = ap.parse_args(argv)
     from controllers.design_file import load_design
 
@@ -298,10 +246,6 @@ def main(argv=None) -> int:
         if a.identify_noise:
             q, r = identify_observer_noise(design)
             print(f"kalman_q_d = {q:.6g}   # (r/min/s)^2 per firing\nkalman_r_x = {r:.6g}   # (r/min)^2")
-            return 0
-        if a.tune_weights:
-            ranked = tune_weights(design, progress=lambda j, pt: print(f"J = {j:8.1f}  {pt}", flush=True))
-            print("best:", *(f"J = {j:.1f} {pt}" for j, pt in ranked[:5]), sep="\n  ")
             return 0
         if 0 in seeds:
             raise AblationError("seed 0 is the tuners': report on other seeds (--seeds 1,2,3)")

@@ -106,9 +106,10 @@ def identify_noise(segments: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 class KalmanObserver:
-    """The linear observer with a steady-state Kalman gain; the interface of
-    :class:`controllers.observer.DisturbanceObserver` (``start``, ``correct``, ``predict``,
-    ``rebase``, ``z1``, ``z2``).
+    """The linear observer with a steady-state Kalman gain.
+
+    The interface of :class:`controllers.observer.DisturbanceObserver` (``start``, ``correct``,
+    ``predict``, ``rebase``, ``z1``, ``z2``).
 
     Parameters
     ----------
@@ -129,13 +130,24 @@ class KalmanObserver:
         self.z1 = self.z2 = self.z2_prev = 0.0
 
     def start(self, x: float) -> None:
-        """Start at speed ``x``: ẑ1 = x, ẑ2 = 0."""
+        """Start at speed ``x``: ẑ1 = x, ẑ2 = 0.
+
+        Parameters
+        ----------
+        x : float
+            The measured speed, r/min.
+        """
         self.started = True
         self.z1, self.z2, self.z2_prev = float(x), 0.0, 0.0
         self._predicted = False
 
     def correct(self, x: float) -> tuple[float, float]:
         """Take the measured x(k): correct by the innovation (after a prediction).
+
+        Parameters
+        ----------
+        x : float
+            The measured speed x(k), r/min.
 
         Returns
         -------
@@ -150,12 +162,28 @@ class KalmanObserver:
         return self.z2, self.z2 - self.z2_prev
 
     def predict(self, x: float, u: float, h: float) -> None:
-        """Advance to k+1 with the fuel ``u`` that drives the model over the step ``h``, the model at ``x``."""
+        """Advance to k+1 with the fuel ``u`` that drives the model over the step ``h``, the model at ``x``.
+
+        Parameters
+        ----------
+        x : float
+            The speed the model is evaluated at, r/min.
+        u : float
+            The fuel that drives the model over the step, mg.
+        h : float
+            The step h(k), s.
+        """
         self.z2_prev = self.z2
         self.z1 = self.z1 + h * (self.model(x, u) + self.z2)
         self._predicted = True
 
     def rebase(self, delta_rate: float) -> None:
-        """Shift the disturbance estimate without a step in the predicted rate (a model switch)."""
+        """Shift the disturbance estimate without a step in the predicted rate (a model switch).
+
+        Parameters
+        ----------
+        delta_rate : float
+            The old model's rate minus the new one's, r/min/s.
+        """
         self.z2 += delta_rate
         self.z2_prev += delta_rate

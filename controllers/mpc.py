@@ -119,7 +119,18 @@ class DOLMMPC(_ObserverMPC):
         super().start(x_rpm, u_mg)
 
     def step(self, m: Measurement) -> float:
-        """The fuel command u(k), mg: the observer's step, then the move (see the class)."""
+        """The fuel command u(k): the observer's step (and option a's estimator), then the move.
+
+        Parameters
+        ----------
+        m : Measurement
+            The inputs at control step k.
+
+        Returns
+        -------
+        float
+            The fuel command before the limiter, mg.
+        """
         if self._ext is not None and not self._first:
             # (a): the one-step disturbance over the step just finished, the model of the active table
             d = (m.x_rpm - self.x_prev) / m.h_s - self._rate(self.x_prev, self.model_input(m.u_prev_mg))

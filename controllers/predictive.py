@@ -73,7 +73,17 @@ class MpcOptions:
 
     @classmethod
     def of(cls, params) -> "MpcOptions":
-        """The options of ``params`` (a :class:`controllers.config.DesignParams`)."""
+        """The options of ``params``.
+
+        Parameters
+        ----------
+        params : controllers.config.DesignParams
+            The design parameters (their ``[mpc_options]``).
+
+        Returns
+        -------
+        MpcOptions
+        """
         p = params
         return cls(bool(p.disturbance_oscillator), bool(p.disturbance_ramp), bool(p.constrained_moves),
                    bool(p.scheduled_weights), bool(p.kalman_observer), p.wave_period_min_s, p.wave_period_max_s,
@@ -206,8 +216,11 @@ class HarmonicPredictor:
         self.hold()
 
     def hold(self) -> None:
-        """Forget the wave's period and crossings (the reference moves: a telegraph move's
-        disturbance is the propeller's new load, and moves at regular intervals are no sea)."""
+        """Forget the wave's period and crossings.
+
+        The law calls it while the reference moves: a telegraph move's disturbance is the propeller's
+        new load, and moves at regular intervals are no sea.
+        """
         self.period_valid = False
         self.last_up_s: float | None = None
         self.last_interval_s: float | None = None
@@ -338,13 +351,26 @@ def box_qp(hess: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -
 
 
 def difference_matrix(m: int) -> np.ndarray:
-    """D with ΔU = D v for the cumulative moves v = L ΔU (L lower triangular of ones)."""
+    """D with ΔU = D v for the cumulative moves v = L ΔU (L lower triangular of ones).
+
+    Parameters
+    ----------
+    m : int
+        The control horizon.
+
+    Returns
+    -------
+    ndarray, shape (m, m)
+        D: ones on the diagonal, −1 below it.
+    """
     return np.eye(m) - np.eye(m, k=-1)
 
 
 # ------------------------------------------------------------------- (c) scheduled weights --
 class WeightBlend:
-    """The transient share w in [0, 1] of γ_u: w = min(1, s / blend_error_rpm), s the speed error
+    """The transient share w in [0, 1] of γ_u (option c).
+
+    w = min(1, s / blend_error_rpm), s the speed error
     held at its peak and released linearly by ``blend_error_rpm`` per ``blend_hold_s`` (fast attack,
     slow release, so a recovery stays transient; linear, so the firmware needs no exponential). The error is the larger of |x_r(k+1) − x| and |x_r(k+p) − x| (the
     reference preview makes a telegraph move transient before the speed lags).
@@ -412,7 +438,21 @@ class OptionTable:
 
 
 def option_table(table, params, options: MpcOptions) -> OptionTable:
-    """The :class:`OptionTable` of one DOLMMPC gain table (:class:`controllers.models.GainTable`)."""
+    """The :class:`OptionTable` of one DOLMMPC gain table.
+
+    Parameters
+    ----------
+    table : controllers.models.GainTable
+        The table (its S_u, S_d).
+    params : controllers.config.DesignParams
+        The design parameters (γ_y).
+    options : MpcOptions
+        The two γ_u of the scheduled weights.
+
+    Returns
+    -------
+    OptionTable
+    """
     from .models import gain_matrix
 
     gy2 = params.gamma_y**2

@@ -311,8 +311,8 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     digest = hashlib.sha256(text.encode()).hexdigest()
     p, eng = design.params, design.engine
     tables = design.gain_tables()
-    opt_tables = options.option_tables(design)  # the scheduled weights' rows: one format with the main rows
     try:
+        opt_tables = options.option_tables(design)  # the scheduled weights' rows: one format with the main rows
         f = _formats(design, tuple(tables) + sum(opt_tables, ()))
         pid_sched = _pid_schedule(design, f["X"], f["KP"], f["KI"]) if design.pid_schedule else None
         blend = options.blend_context(design, f["X"], f["T"]) if opt_tables else None

@@ -22,10 +22,25 @@ from .fixedpoint import FormatError, QFormat, choose
 W_FRAC = 30  # the transient share w in Q30
 
 
+# the options the firmware does not have: a design with one on is refused, so that the firmware never
+# runs another law than the float one it is compared with
+FLOAT_ONLY = ("disturbance_oscillator", "disturbance_ramp", "constrained_moves", "kalman_observer")
+
+
 def option_tables(design) -> tuple:
     """The extra DOLMMPC gain tables the design's options need: (steady, transient) per reference
-    speed, each a tuple of :class:`controllers.models.GainTable`; empty without ``scheduled_weights``."""
+    speed, each a tuple of :class:`controllers.models.GainTable`; empty without ``scheduled_weights``.
+
+    Raises
+    ------
+    FormatError
+        An option the firmware does not have is on (:data:`FLOAT_ONLY`).
+    """
     p = design.params
+    on = [k for k in FLOAT_ONLY if getattr(p, k)]
+    if on:
+        raise FormatError(f"mpc_options.{on[0]} = 1 is in the float DOLMMPC only; the firmware has "
+                          "mpc_options.scheduled_weights alone: switch the others off to generate the C")
     if not p.scheduled_weights:
         return ()
     out = []

@@ -58,3 +58,13 @@ def test_the_scheduled_firmware_follows_the_float_law(tmp_path, design):
         # closed loop, the firmware called directly beside the float loop: the loops' own difference
         # (today's DOLMMPC measures 0.6-0.9 r/min the same way), not the law's
         assert r["dn"] <= 1 and r["speed_rms"] < 2.0, (name, r)
+
+
+def test_an_option_the_firmware_has_not_is_refused_by_name(design):
+    import pytest
+
+    from codegen.generate import GenerationError
+
+    for key in ("disturbance_oscillator", "disturbance_ramp", "constrained_moves", "kalman_observer"):
+        with pytest.raises(GenerationError, match=f"mpc_options.{key} = 1 is in the float DOLMMPC only"):
+            generate(with_switches(design, **{key: 1}))

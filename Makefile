@@ -187,14 +187,18 @@ tune-pid: $(DESIGN) | $(STAMP)
 	  --gains-out build/tune/gains-$(FAMILY).toml $(TUNE_ARGS)
 
 ## claim: issue 24's claim measured on the evaluation set (hil/tuning/claim.py): the tuned PIDs, DOLMMPC (tuned and
-## the paper's weights) per scenario and on the aged engine, each against the best tuned PID, start against the
+## the paper's weights) and DOLMMPC-P (design-predictive.toml: the wave oscillator and the scheduled weights) per
+## scenario and on the aged engine, each against the best tuned PID, start against the
 ## limiter's bound; into build/claim/claim.md
 PAPER_DESIGN := build/design/paper.json
 $(PAPER_DESIGN): controllers/design-paper.toml controllers/pid_gains.toml | $(STAMP)
 	$(DG) identify --design-params controllers/design-paper.toml --out $@
-claim: $(DESIGN) $(PAPER_DESIGN)
+PREDICTIVE_DESIGN := build/design/predictive.json
+$(PREDICTIVE_DESIGN): controllers/design-predictive.toml controllers/pid_gains.toml | $(STAMP)
+	$(DG) identify --design-params controllers/design-predictive.toml --out $@
+claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN)
 	$(PY) -m hil.tuning.claim PID-GS=PID-GS:$(DESIGN) PID-W=PID-W:$(DESIGN) DOLMMPC=DOLMMPC:$(DESIGN) \
-	  DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) --out build/claim/claim.md
+	  DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) DOLMMPC-P=DOLMMPC:$(PREDICTIVE_DESIGN) --out build/claim/claim.md
 
 ## typetest: ISO 8528-5 (G1-G3) and IACS UR M3 load acceptance and rejection of the DOLMMPC firmware over the
 ## SIL bus on the generator set, into build/typetest/ (GOVERNOR=, TRANSPORT=float|direct|sil, CLASS=G2)

@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid typetest claim xcp campaign campaign-scaling campaign-breakdown ablation clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid typetest claim claim-campaign xcp campaign campaign-scaling campaign-breakdown ablation clean
 
 setup: $(STAMP)
 
@@ -199,6 +199,10 @@ $(PREDICTIVE_DESIGN): controllers/design-predictive.toml controllers/pid_gains.t
 claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN)
 	$(PY) -m hil.tuning.claim PID-GS=PID-GS:$(DESIGN) PID-W=PID-W:$(DESIGN) DOLMMPC=DOLMMPC:$(DESIGN) \
 	  DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) DOLMMPC-P=DOLMMPC:$(PREDICTIVE_DESIGN) --out build/claim/claim.md
+
+## claim-campaign: campaigns/claim_sea.toml, DOLMMPC-P against PID-W over 1 000 sea and engine variants (float)
+claim-campaign: $(PREDICTIVE_DESIGN)
+	$(DG) campaign campaigns/claim_sea.toml --out build/campaign/claim_sea $(if $(RESUME),--resume)
 
 ## typetest: ISO 8528-5 (G1-G3) and IACS UR M3 load acceptance and rejection of the DOLMMPC firmware over the
 ## SIL bus on the generator set, into build/typetest/ (GOVERNOR=, TRANSPORT=float|direct|sil, CLASS=G2)

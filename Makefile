@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid typetest claim claim-campaign xcp campaign campaign-scaling campaign-breakdown ablation clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid typetest claim claim-campaign fronts xcp campaign campaign-scaling campaign-breakdown ablation clean
 
 setup: $(STAMP)
 
@@ -199,6 +199,12 @@ $(PREDICTIVE_DESIGN): controllers/design-predictive.toml controllers/pid_gains.t
 claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN)
 	$(PY) -m hil.tuning.claim PID-GS=PID-GS:$(DESIGN) PID-W=PID-W:$(DESIGN) DOLMMPC=DOLMMPC:$(DESIGN) \
 	  DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) DOLMMPC-P=DOLMMPC:$(PREDICTIVE_DESIGN) --out build/claim/claim.md
+
+## fronts: each family's front of IAE against fuel activity per class on the evaluation set (hil/tuning/fronts.py:
+## the PIDs by their tuner at fuel weights 5 and 80 beside the packaged 20, DOLMMPC paper over gamma_u, DOLMMPC-P over
+## its steady gamma_u), the packaged designs marked; into build/fronts/ (about 10 min on 2 cores)
+fronts: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN)
+	$(PY) -m hil.tuning.fronts --design $(DESIGN) --paper $(PAPER_DESIGN) --predictive $(PREDICTIVE_DESIGN) --out build/fronts
 
 ## claim-campaign: campaigns/claim_sea.toml, DOLMMPC-P against PID-W over 1 000 sea and engine variants (float)
 claim-campaign: $(PREDICTIVE_DESIGN)

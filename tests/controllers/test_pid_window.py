@@ -3,6 +3,7 @@ PID-GS bit for bit, the window's keys in design.toml, the design file and the tu
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,9 +121,14 @@ def test_the_registry_makes_pid_w_from_the_packaged_gains(design):
     assert (s.in_firmware, s.on_ecu, s.study, s.code, s.observer) == (True, True, False, 4, None)
     c = registry.make_controller("PID-W", design)
     assert isinstance(c, WindowPidController) and c.name == "PID-W"
-    # the packaged start: PID-GS's schedule, window 15 r/min, gain ratio 2
-    assert c.schedule == design.pid_schedule == design.pid_window_schedule
-    assert c.window == design.window() == PidWindow(15.0, 2.0)
+    # the packaged PID-W: its own schedule and window from controllers/pid_gains.toml
+    import tomllib
+
+    t = tomllib.loads((Path(__file__).resolve().parents[2] / "controllers" / "pid_gains.toml").read_text())
+    assert c.schedule == design.pid_window_schedule
+    assert [(v, g.kp, g.ti_s) for v, g in zip(design.params.speeds_rpm, c.schedule)] == [
+        (r["speed_rpm"], r["kp"], r["ti_s"]) for r in t["pid_window_schedule"]]
+    assert c.window == design.window() == PidWindow(t["pid_window"]["window_rpm"], t["pid_window"]["gain_ratio"])
     with pytest.raises(DesignError, match="no pid_window_schedule.*pid_gains.toml") as exc:
         registry.make_controller("PID-W", replace(design, pid_window_schedule=None))
     assert "\n" not in str(exc.value)

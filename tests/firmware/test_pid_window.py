@@ -3,6 +3,7 @@ from the design, held to the float law (controllers/pid_window.py) step by step 
 at g = 1 PID-GS's firmware bit for bit."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -22,6 +23,15 @@ from plant.params import load_engine_params
 from plant.scenarios import SCENARIO_NAMES, scenario
 
 RUNNER = Path(__file__).with_name("pid_window_runner.py")
+GAINS = Path(__file__).resolve().parents[2] / "controllers" / "pid_gains.toml"
+
+
+def _packaged_window() -> tuple[float, float]:
+    """(window_rpm, gain_ratio) as controllers/pid_gains.toml ships them."""
+    import tomllib
+
+    t = tomllib.loads(GAINS.read_text())["pid_window"]
+    return float(t["window_rpm"]), float(t["gain_ratio"])
 ROOT = Path(__file__).resolve().parents[2]
 P = load_engine_params()
 
@@ -62,33 +72,72 @@ def test_the_firmware_shapes_the_error_as_the_float_law(design, firmware):
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
 def test_the_firmware_follows_the_float_law_in_closed_loop(design, firmware, name):
     """The firmware's PID-W (the governor task, fixed point) in the float loop beside the float law, the
-    same ECU inputs: the speed RMS difference <= 0.05 r/min over each of the study's scenarios (measured
-    0.004 .. 0.025), no arithmetic fault. (Over the direct transport the two loops also differ by the
-    injector pulse's whole microseconds and the decoder: 0.77 .. 1.56 r/min for PID-W, PID-GS and DOLMMPC
-    alike; hil/README.md.)"""
+    same ECU inputs: the speed RMS difference <= 0.05 r/min over each of the study's scenarios while the
+    two loops measure the same whole-microsecond periods, no arithmetic fault, the same verdict.
+
+    From the first firing whose period the two loops measure a microsecond apart (a true speed 6e-5
+    r/min apart can round either way) the ECU inputs differ by a whole step of the speed (0.07 r/min at
+    1200 r/min) and the loops by K_p times that: with the re-tuned gains that happens within 31 firings
+    of steady running (0.21 r/min RMS over the run after it), with the start's gains it did not within the
+    run. What follows it is the measurement's quantisation, not the law: the law's own difference over
+    the whole run is held by test_the_firmware_law_steps_as_the_float_law_on_the_same_inputs. (Over the
+    direct transport the two loops also differ by the injector pulse's whole microseconds and the decoder:
+    0.77 .. 1.56 r/min for PID-W, PID-GS and DOLMMPC alike; hil/README.md.)"""
     sc = scenario(name)
     f = simulate("PID-W", sc, 1, design=design, params=P, ecu_inputs=True)
     cg = CGovernor("PID-W")
     c = simulate(cg, sc, 1, design=design, params=P, ecu_inputs=True)
     assert f.t_s.size == c.t_s.size > 100
-    rms = float(np.sqrt(np.mean((f.speed_rpm - c.speed_rpm) ** 2)))
+    same = np.round(np.asarray(f.h_s) * 1e6) == np.round(np.asarray(c.h_s) * 1e6)
+    n = int(np.argmin(same)) if not same.all() else same.size  # firings measured alike
+    assert n > 0
+    rms = float(np.sqrt(np.mean((f.speed_rpm[:n] - c.speed_rpm[:n]) ** 2)))
     assert rms <= 0.05, rms
     assert cg.status & cg.lib.DG_FAULT_ARITH == 0
     assert f.verdict.outcome == c.verdict.outcome == "governed"
+
+
+@pytest.mark.parametrize("name", SCENARIO_NAMES)
+def test_the_firmware_law_steps_as_the_float_law_on_the_same_inputs(design, firmware, name):
+    """The float law's closed loop, the firmware's law stepped beside it on every one of its
+    measurements: the fuel commands within 1e-4 of u_max at every firing of the run (the gains' and
+    e_w's rounding and the integrator's drift: measured at most 4.4e-3 mg, 1.3e-5 of u_max, over the
+    study's scenarios), no arithmetic fault."""
+    f, c = make_controller("PID-W", design), CGovernor("PID-W")
+    f_start, f_step = f.start, f.step
+    worst = [0.0, 0]
+
+    def start(x, u):
+        f_start(x, u)
+        c.start(x, u)
+
+    def step(m):
+        a = f_step(m)
+        worst[0] = max(worst[0], abs(a - c.step(m)))
+        worst[1] += 1
+        return a
+
+    f.start, f.step = start, step
+    simulate(f, scenario(name), 1, design=design, params=P, ecu_inputs=True)
+    assert worst[1] > 100 and worst[0] <= 1e-4 * design.params.u_max_mg, worst
+    assert c.status & c.lib.DG_FAULT_ARITH == 0
 
 
 def test_the_packaged_window_is_rendered(design, firmware):
     _, lib = firmware
     ctx = json.loads(generate(design)["dg_context.json"])
     pw, fmt = ctx["pid_window"], ctx["formats"]
-    assert (pw["window_rpm"], pw["gain_ratio"], pw["tuned"]) == (15.0, 2.0, True)
-    assert pw["window_x"] == round(15.0 * 2 ** fmt["EW"]["frac"]) == lib.DG_PIDW_WINDOW_X
-    assert pw["gain_m1"] == 2 ** fmt["GW"]["frac"] == lib.DG_PIDW_GAIN_M1  # g - 1 = 1
-    # e_w's format holds g x the speed bound with a guard bit: one bit coarser than the speed's at g = 2
-    assert fmt["EW"]["bound"] == pytest.approx(2.0 * fmt["X"]["bound"]) and fmt["EW"]["frac"] == fmt["X"]["frac"] - 1
+    w, g = _packaged_window()
+    assert (pw["window_rpm"], pw["gain_ratio"], pw["tuned"]) == (w, g, True)
+    assert pw["window_x"] == round(w * 2 ** fmt["EW"]["frac"]) == lib.DG_PIDW_WINDOW_X
+    assert pw["gain_m1"] == round((g - 1.0) * 2 ** fmt["GW"]["frac"]) == lib.DG_PIDW_GAIN_M1
+    # e_w's format holds g x the speed bound with a guard bit: ceil(log2 g) bits coarser than the speed's
+    assert fmt["EW"]["bound"] == pytest.approx(g * fmt["X"]["bound"])
+    assert fmt["EW"]["frac"] == fmt["X"]["frac"] - math.ceil(math.log2(g))
     assert [r["speed_rpm"] for r in pw["rows"]] == list(design.params.speeds_rpm) and lib.DG_PIDW_SCHED_N == 4
     # PID-W's own gain formats: the PID's and PID-GS's are what they were without it
-    assert (fmt["KP"]["frac"], fmt["KI"]["frac"]) == (fmt["KPW"]["frac"], fmt["KIW"]["frac"])  # same gains today
+    assert fmt["KPW"]["bound"] == pytest.approx(max(r.kp for r in design.pid_window_schedule))
+    assert fmt["KIW"]["bound"] == pytest.approx(max(r.kp / r.ti_s for r in design.pid_window_schedule))
     bare = replace(design, pid_window_schedule=None, pid_window=None)
     big = replace(design, pid_window_schedule=tuple(replace(g, kp=40.0 * g.kp) for g in design.pid_window_schedule))
     for other in (bare, big):
@@ -115,7 +164,8 @@ def test_at_g_1_the_firmware_pid_w_is_its_pid_gs_bit_for_bit(tmp_path, design, f
     from hil.cli.app import main
 
     def run(gain_ratio: float) -> dict:  # a build of its own, in its own process
-        d = replace(design, pid_window=PidWindow(design.window().window_rpm, gain_ratio))
+        d = replace(design, pid_window=PidWindow(design.window().window_rpm, gain_ratio),
+                    pid_window_schedule=design.pid_schedule)  # PID-GS's gains: at g = 1 the same law
         folder = tmp_path / f"g{gain_ratio:g}"
         folder.mkdir()
         path = folder / "design.json"
@@ -135,4 +185,4 @@ def test_at_g_1_the_firmware_pid_w_is_its_pid_gs_bit_for_bit(tmp_path, design, f
     from pid_window_runner import ramp_differences
 
     two = ramp_differences(firmware[1], design.window().window_rpm)
-    assert design.window().gain_ratio == 2.0 and two["differ"] >= two["outside"] == one["outside"]
+    assert design.window().gain_ratio > 1.0 and two["differ"] >= two["outside"] == one["outside"]

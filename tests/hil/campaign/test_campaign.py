@@ -75,8 +75,17 @@ def test_spec_refuses_naming_the_key(change, message):
     assert message in str(err.value)
 
 
-def test_sample_specs_are_valid():
-    for p in (ROOT / "campaigns").glob("*.toml"):
+def test_sample_specs_are_valid(pipeline, monkeypatch):
+    """Every shipped campaign file loads; one that names a design file made by make (claim_sea.toml:
+    build/design/predictive.json, ``make claim-campaign``) gets it made the same way first."""
+    from hil.cli.app import main
+
+    monkeypatch.chdir(ROOT)  # a campaign's relative paths are from the folder it runs in
+    for p in sorted((ROOT / "campaigns").glob("*.toml")):
+        design_file = tomllib.loads(p.read_text())["campaign"].get("design_file")
+        if design_file == "build/design/predictive.json" and not (ROOT / design_file).is_file():
+            assert main(["identify", "--design-params", str(ROOT / "controllers" / "design-predictive.toml"),
+                         "--out", str(ROOT / design_file)]) == 0
         load_spec(p)
 
 

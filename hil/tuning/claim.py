@@ -18,6 +18,7 @@ import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from hil.tuning import sets
@@ -36,13 +37,20 @@ class Entry:
     design: Path
 
 
-def _case(task) -> tuple[float, float, float, bool]:
+@lru_cache(maxsize=8)
+def _design(path: Path):
+    """A design file read once per process (every case of an entry runs the same one)."""
     from controllers.design_file import load_design
+
+    return load_design(path)
+
+
+def _case(task) -> tuple[float, float, float, bool]:
     from hil.loop.metrics import compute
     from hil.study.runs import simulate
 
     governor, design_path, sc, seed, params = task
-    run = simulate(governor, sc, seed, design=load_design(design_path), params=params)
+    run = simulate(governor, sc, seed, design=_design(design_path), params=params)
     c = sets.run_cost(run, params)
     return c.iae_rpm_s, c.fuel_activity_mg, compute(run).fluct_std_rpm, c.failed
 
@@ -103,7 +111,6 @@ def table(summ: dict, entries: list[Entry]) -> str:
 
 def start_rows(entries: list[Entry], seeds=sets.EVALUATION_SEEDS) -> str:
     """start on the nominal and aged engines: each entry's IAE against the limiter's bound."""
-    from controllers.design_file import load_design
     from hil.study.bound import limiter_bound
     from hil.study.runs import simulate
     from plant.scenarios import scenario
@@ -114,11 +121,11 @@ def start_rows(entries: list[Entry], seeds=sets.EVALUATION_SEEDS) -> str:
              "| --- | ---: | ---: | " + " | ".join("---:" for _ in entries) + " |"]
     for eng in ("nominal", "aged"):
         for seed in seeds:
-            base = load_design(entries[0].design)
+            base = _design(entries[0].design)
             b = limiter_bound(sc, seed, design=base, params=engines[eng])
             cells = []
             for e in entries:
-                run = simulate(e.governor, sc, seed, design=load_design(e.design), params=engines[eng])
+                run = simulate(e.governor, sc, seed, design=_design(e.design), params=engines[eng])
                 iae = sets.run_cost(run, engines[eng]).iae_rpm_s
                 cells.append(f"{iae:.1f} ({iae / b.bound_iae_rpm_s:.2f})")
             lines.append(f"| {eng} | {seed} | {b.bound_iae_rpm_s:.1f} | " + " | ".join(cells) + " |")

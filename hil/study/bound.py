@@ -22,6 +22,20 @@ at every firing, so its observer follows the applied fuel, and hands over to it 
 and the direction of each window is the event's (a load put on or a move up: full fuel), not the
 measured error's, which is noise at the event's instant. Scenarios with no discrete event
 (``steady``, the sea state of ``periodic_load``) have no bound here.
+
+That limit governor knows when a load comes: it acts at the event's first control point, before the
+speed has moved. The **causal** bound (``limiter_bound(..., causal=True)``) lets it act on a load
+event only once the measured error on the event's side leaves the noise it had before the event
+(:data:`DETECT_SIGMAS` standard deviations of the error over the :data:`NOISE_S` before it, at least
+:data:`DETECT_MIN_RPM`); a telegraph move and the closed-loop entry are commanded, so known at once.
+It bounds every governor that cannot tell a load from its speed noise sooner (an assumption, not a
+theorem: a governor may guess), and over the same windows from the event on.
+
+Where there are no events (the seas, steady running) :func:`limited_share` says how much of a run's
+IAE accrued while the governor had no authority left in the direction it needed: the speed behind
+the reference with the fuel at the limiter's bound, or ahead of it with no fuel. A governor that
+lowers the IAE by more than the rest of the share must reach the limiter sooner or from a better
+state; in a heavy sea most of the best PID's IAE is of that kind.
 """
 
 from __future__ import annotations
@@ -44,6 +58,10 @@ from hil.study.runs import make_controller, simulate
 # after this long past its event: the bound of such a window is what accrued until then
 _OPEN_S = 0.05
 _FULL, _NONE = 1e9, -1e9  # the loop's limiter clamps these to u_lmt and to 0
+DETECT_SIGMAS = 3.0  # the causal bound: a load is seen once the error leaves 3 sigma of the noise before it ..
+DETECT_MIN_RPM = 0.5  # .. and at least this far, r/min
+NOISE_S = 0.5  # .. the noise measured over this long before the event
+AT_LIMIT_MG = 0.5  # limited_share: the fuel within this of the limiter's bound (or of 0) is at the limit
 
 
 def disturbance_events(sc: Scenario) -> list[tuple[float | None, int]]:
@@ -78,10 +96,15 @@ class LimitController(Controller):
 
     name = "LIMIT"
 
-    def __init__(self, inner: Controller, events: list[tuple[float | None, int]]):
+    def __init__(self, inner: Controller, events: list[tuple[float | None, int]], *,
+                 detect: frozenset[float] = frozenset()):
         self.inner, self.pending = inner, list(events)
+        self.detect = detect  # the events (times) acted on only once seen in the error (the causal bound)
         self.open: tuple[float, int] | None = None
         self.entered = False
+        self.seen = True
+        self.threshold_rpm = 0.0
+        self.errors: list[tuple[float, float]] = []  # (t, error) over the last NOISE_S
         self.windows: list[tuple[float, float, int]] = []
 
     def start(self, x_rpm: float, u_mg: float) -> None:
@@ -89,15 +112,29 @@ class LimitController(Controller):
 
     def step(self, m: Measurement) -> float:
         u = self.inner.step(m)
+        err = m.ref_rpm - m.x_rpm
         while self.pending and (self.pending[0][0] is None or m.t_s >= self.pending[0][0]):
             t0, d = self.pending.pop(0)
             if self.open is not None:  # the next event before the crossing: the window ends at it
                 self.windows.append((self.open[0], m.t_s, self.open[1]))
             self.open, self.entered = (m.t_s if t0 is None else t0, d), False
+            self.seen = t0 not in self.detect
+            if not self.seen:
+                noise = [e for _, e in self.errors]
+                self.threshold_rpm = max(DETECT_SIGMAS * float(np.std(noise)) if len(noise) > 1 else 0.0,
+                                         DETECT_MIN_RPM)
+        self.errors = [(t, e) for t, e in self.errors if m.t_s - t <= NOISE_S] + [(m.t_s, err)]
         if self.open is None:
             return u
         t0, d = self.open
-        behind = d * (m.ref_rpm - m.x_rpm)
+        behind = d * err
+        if not self.seen:  # the causal bound: the load not told from the noise yet, the inner governor's fuel
+            if behind <= self.threshold_rpm:
+                if behind < 0 and m.t_s - t0 > _OPEN_S:  # never seen: the window closes as one never entered
+                    self.windows.append((t0, m.t_s, d))
+                    self.open = None
+                return u
+            self.seen = True
         self.entered = self.entered or behind > 0
         if behind < 0 and (self.entered or m.t_s - t0 > _OPEN_S):
             self.windows.append((t0, m.t_s, d))
@@ -151,12 +188,40 @@ class LimiterBound:
         return iae_rpm_s(run, self.windows)
 
 
-def limiter_bound(sc: Scenario, seed: int, *, design: Design, params: EngineParams | None = None) -> LimiterBound | None:
-    """The limiter's bound on ``sc`` (None for a scenario without discrete events)."""
+def load_event_times(sc: Scenario) -> frozenset[float]:
+    """The times of ``sc``'s events that are loads (a governor learns of them from the speed), not
+    commands (the telegraph's moves, the closed-loop entry: known when they come)."""
+    moves = {float(t) for t, _ in sc.telegraph.commands}
+    return frozenset(t for t, _ in disturbance_events(sc) if t is not None and t not in moves)
+
+
+def limiter_bound(sc: Scenario, seed: int, *, design: Design, params: EngineParams | None = None,
+                  causal: bool = False) -> LimiterBound | None:
+    """The limiter's bound on ``sc`` (None for a scenario without discrete events); ``causal``: the
+    limit governor acts on a load only once it is seen in the error (module docstring)."""
     events = disturbance_events(sc)
     if not events:
         return None
-    ctrl = LimitController(make_controller("DOLMMPC", design), events)
+    ctrl = LimitController(make_controller("DOLMMPC", design), events,
+                           detect=load_event_times(sc) if causal else frozenset())
     run = simulate(ctrl, sc, seed, design=design, params=params)
     windows = tuple(ctrl.close(sc.duration_s))
     return LimiterBound(sc.name, windows, iae_rpm_s(run, windows, deficit=True), run)
+
+
+def limited_share(run: Run) -> float:
+    """The share of ``run``'s IAE (:func:`iae_rpm_s`) accrued at the limit: behind the reference with
+    the fuel within :data:`AT_LIMIT_MG` of the limiter's bound, or ahead of it with the fuel within
+    that of 0 (NaN for a run without IAE or without the limiter's bound recorded)."""
+    t, cl = run.t_s, run.closed_loop
+    if t.size == 0:
+        return float("nan")
+    dt = np.diff(np.concatenate(([t[0]], t)))
+    e = run.ref_rpm - run.speed_rpm
+    w = np.where(cl, np.abs(e) * dt, 0.0)
+    total = float(np.sum(w))
+    if total <= 0.0 or not np.all(np.isfinite(run.u_lmt_mg[cl])):
+        return float("nan")
+    top = (run.u_mg >= run.u_lmt_mg - AT_LIMIT_MG) & (e > 0)
+    bottom = (run.u_mg <= AT_LIMIT_MG) & (e < 0)
+    return float(np.sum(w[top | bottom])) / total

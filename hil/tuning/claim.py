@@ -9,6 +9,11 @@ is the PID entry (PID-GS, PID-W...) with the lowest IAE there; every other entry
 to it, and the goal of the issue is checked: IAE ≤ 0.7 × the best PID's at a fuel activity no
 higher (steady: fluctuation std and fuel activity no higher). ``start``, which no PID sets the pace
 of, is checked against the limiter's bound (:func:`hil.study.bound.limiter_bound`): within 5 %.
+
+Where the goal is missed, what bounds it (:func:`bounds_table`): on the scenarios with discrete events
+the limiter's bounds, the oracle one (the limit governor acts at the event) and the causal one (it
+acts once the load shows in the error), each as the lowest IAE ratio to the best PID any governor can
+reach; and on every scenario the share of each governor's IAE accrued at the limit.
 """
 
 from __future__ import annotations
@@ -45,18 +50,20 @@ def _design(path: Path):
     return load_design(path)
 
 
-def _case(task) -> tuple[float, float, float, bool]:
+def _case(task) -> tuple[float, float, float, bool, float]:
     from hil.loop.metrics import compute
+    from hil.study.bound import limited_share
     from hil.study.runs import simulate
 
     governor, design_path, sc, seed, params = task
     run = simulate(governor, sc, seed, design=_design(design_path), params=params)
     c = sets.run_cost(run, params)
-    return c.iae_rpm_s, c.fuel_activity_mg, compute(run).fluct_std_rpm, c.failed
+    return c.iae_rpm_s, c.fuel_activity_mg, compute(run).fluct_std_rpm, c.failed, limited_share(run)
 
 
 def measure(entries: list[Entry], eset, jobs: int = 2) -> dict[str, dict[tuple, tuple]]:
-    """{label: {(scenario, engine, seed): (IAE, fuel activity, fluct std, failed)}}."""
+    """{label: {(scenario, engine, seed): (IAE, fuel activity, fluct std, failed, share of the IAE at the
+    limit (:func:`hil.study.bound.limited_share`))}}."""
     tasks = [(e.governor, e.design, eset.scenarios[c.scenario], c.seed, eset.engines[c.engine])
              for e in entries for c in eset.cases]
     with ProcessPoolExecutor(max_workers=jobs) as pool:
@@ -72,7 +79,8 @@ def _mean(xs) -> float:
 
 
 def summary(results: dict, entries: list[Entry], *, engine: str | None = None) -> dict[str, dict[str, tuple]]:
-    """{scenario: {label: (IAE, fuel activity, fluct std, failed runs)}} (``engine``: that engine only)."""
+    """{scenario: {label: (IAE, fuel activity, fluct std, failed runs, share at the limit)}} (``engine``:
+    that engine only; the share NaN where the results do not carry it)."""
     out: dict[str, dict[str, tuple]] = {}
     for e in entries:
         groups: dict[str, list] = {}
@@ -81,7 +89,8 @@ def summary(results: dict, entries: list[Entry], *, engine: str | None = None) -
                 groups.setdefault(sc, []).append(r)
         for sc, rows in groups.items():
             out.setdefault(sc, {})[e.label] = (_mean(r[0] for r in rows), _mean(r[1] for r in rows),
-                                               _mean(r[2] for r in rows), sum(bool(r[3]) for r in rows))
+                                               _mean(r[2] for r in rows), sum(bool(r[3]) for r in rows),
+                                               _mean(r[4] for r in rows if len(r) > 4))
     return out
 
 
@@ -94,7 +103,7 @@ def table(summ: dict, entries: list[Entry]) -> str:
     for sc, row in summ.items():
         best = min(pids, key=lambda p: row[p][0]) if pids else None
         for e in entries:
-            iae, fa, fl, bad = row[e.label]
+            iae, fa, fl, bad = row[e.label][:4]
             ratio = fuel = goal = ""
             if best is not None and e.governor not in PIDS:
                 b = row[best]
@@ -106,6 +115,63 @@ def table(summ: dict, entries: list[Entry]) -> str:
                 goal = "met" if ok else "missed"
             name = f"**{e.label}** (best PID)" if e.label == best else e.label
             lines.append(f"| {sc} | {name} | {iae:.1f} | {fa:.2f} | {fl:.2f} | {bad} | {ratio} | {fuel} | {goal} |")
+    return "\n".join(lines)
+
+
+BOUND_SCENARIOS = ("first_loading", "accel_decel", "load_step")  # the goal's scenarios with discrete events
+
+
+def _bound_case(task) -> tuple[float, float, float, float]:
+    """(oracle bound, the oracle limit governor's whole-run IAE, causal bound, its run's IAE)."""
+    from hil.study.bound import limiter_bound
+
+    design_path, sc, seed, params = task
+    out: list[float] = []
+    for causal in (False, True):
+        b = limiter_bound(sc, seed, design=_design(design_path), params=params, causal=causal)
+        out += [b.bound_iae_rpm_s, sets.run_cost(b.run, params).iae_rpm_s]
+    return tuple(out)
+
+
+def measure_bounds(design: Path, eset, jobs: int = 2) -> dict[str, tuple[float, float, float, float]]:
+    """Per scenario of :data:`BOUND_SCENARIOS` in ``eset``, the means over its cases of
+    :func:`_bound_case`'s four figures (the limit governor's inner law DOLMMPC of ``design``)."""
+    cases = [c for c in eset.cases if c.scenario in BOUND_SCENARIOS]
+    tasks = [(design, eset.scenarios[c.scenario], c.seed, eset.engines[c.engine]) for c in cases]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        rows = list(pool.map(_bound_case, tasks, chunksize=2))
+    out: dict[str, tuple] = {}
+    for sc in BOUND_SCENARIOS:
+        mine = [r for c, r in zip(cases, rows) if c.scenario == sc]
+        if mine:
+            out[sc] = tuple(_mean(r[i] for r in mine) for i in range(4))
+    return out
+
+
+def bounds_table(summ: dict, bounds: dict, entries: list[Entry]) -> str:
+    """Markdown: what bounds the goal, per scenario. The limiter's bounds (oracle and causal, each
+    over the best PID's IAE: the lowest ratio any governor can reach, under the causal bound's
+    assumption for the second), the limit governors' whole runs, and the share of each entry's IAE
+    accrued at the limit (no authority left in the direction needed)."""
+    pids = [e.label for e in entries if e.governor in PIDS]
+    others = [e.label for e in entries if e.governor not in PIDS]
+    head = ("| scenario | best PID, IAE | bound, oracle (x best PID) | bound, causal (x) | limit governor's run, "
+            "oracle (x) | causal (x) | goal 0.7 | " + " | ".join(f"at the limit: {x}" for x in pids + others) + " |")
+    lines = [head, "| --- | --- | ---: | ---: | ---: | ---: | --- | " + " | ".join("---:" for _ in pids + others) + " |"]
+    for sc, row in summ.items():
+        if not pids:
+            break
+        best = min(pids, key=lambda p: row[p][0])
+        b_iae = row[best][0]
+        cells = ["–"] * 4
+        verdict = "no bound (no discrete event)"
+        if sc in bounds:
+            cells = [f"{v:.1f} ({v / b_iae:.2f})" for v in bounds[sc]]
+            oracle, causal = bounds[sc][0] / b_iae, bounds[sc][2] / b_iae
+            verdict = ("excluded" if oracle > IAE_GOAL else "excluded if causal" if causal > IAE_GOAL
+                       else "not excluded")
+        share = [f"{row[x][4]:.2f}" if len(row[x]) > 4 and math.isfinite(row[x][4]) else "–" for x in pids + others]
+        lines.append(f"| {sc} | {best} {b_iae:.1f} | " + " | ".join(cells) + f" | {verdict} | " + " | ".join(share) + " |")
     return "\n".join(lines)
 
 
@@ -161,7 +227,10 @@ def main(argv: list[str] | None = None) -> int:
     ev = sets.evaluation_set()
     print(ev.describe(), file=sys.stderr)
     res = measure(args.entry, ev, args.jobs)
-    text = ["## Evaluation set, every engine", table(summary(res, args.entry), args.entry),
+    bounds = measure_bounds(args.entry[0].design, ev, args.jobs)
+    summ = summary(res, args.entry)
+    text = ["## Evaluation set, every engine", table(summ, args.entry),
+            "", "## What bounds the goal (evaluation set, every engine; hil/study/bound.py)", bounds_table(summ, bounds, args.entry),
             "", "## Evaluation set, the aged engine", table(summary(res, args.entry, engine="aged"), args.entry),
             "", "## start against the limiter's bound (goal: within 5 %)", start_rows(args.entry)]
     out = "\n".join(text)

@@ -7,7 +7,8 @@ import pytest
 from controllers.design_file import load_design
 from plant.scenarios import Scenario, Telegraph, LoadSchedule, scenario
 
-from hil.study.bound import disturbance_events, iae_rpm_s, limiter_bound
+from hil.loop.record import Run
+from hil.study.bound import disturbance_events, iae_rpm_s, limited_share, limiter_bound, load_event_times
 from hil.study.runs import simulate
 
 
@@ -68,3 +69,57 @@ def test_the_start_is_bound_by_the_limiter(design):
     b = limiter_bound(scenario("start"), 0, design=design)
     best = min(iae_rpm_s(simulate(g, scenario("start"), 0, design=design)) for g in ("PID-T", "PID-GS"))
     assert len(b.windows) == 1 and b.bound_iae_rpm_s > 0.7 * best
+
+
+def test_loads_are_told_from_commands():
+    assert load_event_times(scenario("load_step")) == frozenset({2.0, 7.0, 12.0, 17.0})
+    assert load_event_times(scenario("accel_decel")) == frozenset()  # telegraph moves: commanded
+    assert load_event_times(scenario("start")) == frozenset()  # the closed-loop entry: commanded
+    assert load_event_times(scenario("first_loading")) == frozenset({2.5})  # the gearbox engaging
+
+
+@pytest.fixture(scope="module")
+def causal_step(design):
+    return limiter_bound(scenario("load_step"), 0, design=design, causal=True)
+
+
+def test_the_causal_bound_waits_for_the_load_to_show(load_step, causal_step):
+    # the same windows from the same events, full fuel only once the error has left the noise: a later
+    # recovery, so a larger deficit, and still below what the governors get
+    assert [(t0, d) for t0, _, d in causal_step.windows] == [(t0, d) for t0, _, d in load_step.windows]
+    assert causal_step.bound_iae_rpm_s > 1.2 * load_step.bound_iae_rpm_s
+    run = causal_step.run
+    t0, t1, _ = causal_step.windows[0]
+    first = run.t_s[(run.t_s >= t0) & (run.u_mg == run.u_lmt_mg)][0]
+    assert t0 + 0.01 < first < t0 + 0.1  # one or two firings after the load, not at its control point
+    oracle = load_step.run
+    assert oracle.t_s[(oracle.t_s >= t0) & (oracle.u_mg == oracle.u_lmt_mg)][0] < first
+
+
+@pytest.mark.parametrize("governor", ["PID-GS", "PID-W", "DOLMMPC"])
+def test_no_governor_beats_the_causal_bound(design, causal_step, governor):
+    run = simulate(governor, scenario("load_step"), 0, design=design)
+    assert causal_step.in_windows(run) >= 0.98 * causal_step.bound_iae_rpm_s
+
+
+def _run(e, u, lmt):
+    n = len(e)
+    cols = {"t_s": np.arange(1, n + 1) * 0.01, "ref_rpm": np.full(n, 1000.0), "speed_rpm": 1000.0 - np.asarray(e, float),
+            "u_mg": np.asarray(u, float), "u_lmt_mg": np.asarray(lmt, float), "closed_loop": np.ones(n, bool)}
+    return Run("x", scenario("steady"), 0, cols)
+
+
+def test_the_share_of_the_iae_at_the_limit():
+    # (the first firing has no time before it) behind at the limit (2), ahead with no fuel (1), behind
+    # below the limit (1): 3 of 4 at the limit
+    assert limited_share(_run([0, 2, -1, 1], [0, 100, 0, 50], [100, 100, 100, 100])) == pytest.approx(0.75)
+    # ahead at the limit, or behind with no fuel: the fuel could still go the way needed
+    assert limited_share(_run([0, -1, 1], [0, 100, 0], [100, 100, 100])) == 0.0
+    assert np.isnan(limited_share(_run([0, 0], [1, 1], [100, 100])))  # no IAE
+    assert np.isnan(limited_share(_run([1, 1], [1, 1], [np.nan, np.nan])))  # the bound not recorded
+
+
+def test_a_heavy_sea_is_mostly_at_the_limit(design):
+    heavy = scenario("periodic_load", amplitude_fraction=0.30)
+    assert limited_share(simulate("PID-W", heavy, 0, design=design)) > 0.6
+    assert limited_share(simulate("PID-W", scenario("periodic_load"), 0, design=design)) < 0.1

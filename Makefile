@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid typetest claim claim-campaign fronts xcp campaign campaign-scaling campaign-breakdown ablation clean
+.PHONY: setup demo identify generate build a2l check report sil faults soak budget fuzz test bench tune tune-pid tune-predictive typetest claim claim-campaign fronts xcp campaign campaign-scaling campaign-breakdown ablation clean
 
 setup: $(STAMP)
 
@@ -199,6 +199,14 @@ $(PREDICTIVE_DESIGN): controllers/design-predictive.toml controllers/pid_gains.t
 claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN)
 	$(PY) -m hil.tuning.claim PID-GS=PID-GS:$(DESIGN) PID-W=PID-W:$(DESIGN) DOLMMPC=DOLMMPC:$(DESIGN) \
 	  DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) DOLMMPC-P=DOLMMPC:$(PREDICTIVE_DESIGN) --out build/claim/claim.md
+
+## tune-predictive: the same global tuner for the predictive governor DOLMMPC-P (its weights, blend, wave estimator
+## and observer k_h; hil/tuning/families.py) from build/design/predictive.json, on the same tuning set and objective as
+## the PIDs; the convergence table into build/tune/, the tuned design build/design/tuned-DOLMMPC-P.json (copy the
+## printed values into controllers/design-predictive.toml to ship them). About 20-30 min on 2 cores
+tune-predictive: $(PREDICTIVE_DESIGN) | $(STAMP)
+	$(DG) tune --family DOLMMPC-P --design $(PREDICTIVE_DESIGN) --out build/design/tuned-DOLMMPC-P.json --plots build/tune \
+	  $(TUNE_ARGS)
 
 ## fronts: each family's front of IAE against fuel activity per class on the evaluation set (hil/tuning/fronts.py:
 ## the PIDs by their tuner at fuel weights 5 and 80 beside the packaged 20, DOLMMPC paper over gamma_u, DOLMMPC-P over

@@ -184,12 +184,13 @@ def _add_tune(sub) -> None:
     tu.add_argument("--budget", type=t.positive_int, default=None,
                     help="with --mpc: closed-loop evaluations of the tuning set (default 60); with --family: the "
                          "CMA-ES evaluations of the tuning set over all restarts (default 120)")
-    tu.add_argument("--family", choices=("PID-GS", "PID-W"), default=None,
+    tu.add_argument("--family", choices=("PID-GS", "PID-W", "DOLMMPC-P"), default=None,
                     help="tune this family globally instead: CMA-ES with restarts, then Powell, on the tuning set "
                          "(scenarios x seeds x engines, hil/tuning/sets.py), every restart scored on the evaluation "
                          "set too; the convergence table into --plots; --gains-out written only when the result "
                          "beats the design's own gains on the evaluation set; --seed is the search's (the sets' seeds are "
-                         "fixed)")
+                         "fixed); DOLMMPC-P (the predictive governor: its weights, blend, wave estimator and observer "
+                         "k_h) from --design build/design/predictive.json, its result the --out design")
     tu.add_argument("--restarts", type=t.positive_int, default=3,
                     help="with --family: CMA-ES restarts (the first from the design's gains, the others from "
                          "seeded random points; default 3)")

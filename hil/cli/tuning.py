@@ -147,12 +147,16 @@ def _cmd_tune_family(args) -> int:
     from hil.files import output_folder, write_text
     from hil.tuning import cmaes, sets
     from hil.tuning.families import family
-    from hil.tuning.tune import FUEL_WEIGHT, evaluate, tuning_set
+    from hil.tuning.tune import FUEL_WEIGHT, TuningError, evaluate, tuning_set
 
     params = load_engine_params(args.params)
     weight = FUEL_WEIGHT if args.fuel_weight is None else args.fuel_weight
     design = read_design(args.design)
     fam = family(args.family, design, derivative=args.derivative)  # refused before any run
+    fam.start(design)  # a design the family cannot start from is refused before any run too
+    if args.gains_out is not None and fam.name not in ("PID-GS", "PID-W"):
+        raise TuningError(f"--gains-out writes PID gains; {fam.name}'s result is the design --out (its values are "
+                          "printed: copy them into controllers/design-predictive.toml to ship them)")
     scen = args.scenarios or sets.DEFAULT_SCENARIOS
     tset, eset = sets.tuning_set(scenarios=scen, base=params), sets.evaluation_set(base=params)
     print(tset.describe())

@@ -12,6 +12,13 @@ its search and its start, so that one global search (:mod:`hil.tuning.cmaes`) tu
   :class:`controllers.design.PidWindow`). It needs that law in the registry; without it
   :func:`family` refuses the name with a note of what is missing.
 
+* ``DOLMMPC-P`` (:class:`PredictiveFamily`): the predictive governor of issue 24 (DOLMMPC with the
+  wave oscillator and the scheduled weights on, ``controllers/design-predictive.toml``): log γ_u
+  transient and steady, log blend_error_rpm, blend_hold_s, wave_share, log oscillator_q_ratio and
+  log k_h of the linear observer, all in the design's parameters (the gain tables of both weights
+  are made from them when the controller is built), so the new governor is tuned by the same
+  search, on the same set and objective, as the PIDs it is compared with.
+
 Every vector is in the family's own coordinates (logs where a parameter spans decades) within
 :attr:`Family.lower` .. :attr:`Family.upper`; the search works on the unit cube over them
 (:meth:`Family.to_unit`, :meth:`Family.from_unit`).
@@ -21,6 +28,9 @@ PID (1.3 mg per r/min, 0.4 s) and today's schedule (1.0–2.1, 0.07–0.16 s); b
 governor cannot hold a load step in the band, above 10 the idle loop limit-cycles (the tuner's
 fuel term rules it out long before). T_d 0–0.1 s (:data:`hil.tuning.tune.TD_BOUNDS`). The window
 w 1–100 r/min (tooth noise is ~1 r/min, a load step's dip 30–60 r/min), g 1–8 (design.toml's range).
+DOLMMPC-P (:data:`PREDICTIVE_RANGES`): γ_u 0.05–5 transient (the paper's 0.4 inside) and 0.5–100
+steady, the blend's error 2–60 r/min and hold 0–2 s, the wave share 0–1, the estimator's q ratio
+1e-5–0.1 (the design file's sweep), k_h 4–80 (the paper's 12, the MPC tuner's 27.8).
 """
 
 from __future__ import annotations
@@ -186,7 +196,61 @@ class PidWindowFamily(PidGsFamily):
         return super().describe(v[:-2]) + [f"window: w = {math.exp(v[-2]):.3f} r/min, gain ratio g = {v[-1]:.3f}"]
 
 
-FAMILIES = {"PID-GS": PidGsFamily, "PID-W": PidWindowFamily}
+# DOLMMPC-P's parameters: (name, section, key, low, high, log scale)
+PREDICTIVE_RANGES = (
+    ("gamma_u_transient", "mpc_options", "gamma_u_transient", 0.05, 5.0, True),
+    ("gamma_u_steady", "mpc_options", "gamma_u_steady", 0.5, 100.0, True),
+    ("blend_error_rpm", "mpc_options", "blend_error_rpm", 2.0, 60.0, True),
+    ("blend_hold_s", "mpc_options", "blend_hold_s", 0.0, 2.0, False),
+    ("wave_share", "mpc_options", "wave_share", 0.0, 1.0, False),
+    ("oscillator_q_ratio", "mpc_options", "oscillator_q_ratio", 1e-5, 0.1, True),
+    ("k_h", "observer_linear", "k_h", 4.0, 80.0, True),
+)
+
+
+class PredictiveFamily(Family):
+    """DOLMMPC-P: the scheduled weights, the wave estimator and the linear observer's k_h
+    (:data:`PREDICTIVE_RANGES`), on a design with ``disturbance_oscillator`` and ``scheduled_weights`` on."""
+
+    name = "DOLMMPC-P"
+    law = "DOLMMPC"
+
+    def __init__(self, speeds_rpm=(), *, derivative: bool = False):
+        if derivative:
+            raise TuningError("DOLMMPC-P has no derivative to tune: --derivative is for the PID families")
+        r = PREDICTIVE_RANGES
+        self.names = tuple(("log_" if lg else "") + n for n, _, _, _, _, lg in r)
+        self.lower = np.array([math.log(lo) if lg else lo for _, _, _, lo, _, lg in r])
+        self.upper = np.array([math.log(hi) if lg else hi for _, _, _, _, hi, lg in r])
+
+    def values(self, x) -> dict[tuple[str, str], float]:
+        """{(section, key): value in its units} of the vector ``x``."""
+        v = self.check(x)
+        return {(sec, key): float(math.exp(vi) if lg else vi)
+                for vi, (_, sec, key, _, _, lg) in zip(v, PREDICTIVE_RANGES)}
+
+    def to_design(self, design: Design, x) -> Design:
+        sections: dict[str, dict[str, float]] = {}
+        for (sec, key), val in self.values(x).items():
+            sections.setdefault(sec, {})[key] = val
+        return replace(design, params=design.params.replace(**sections))
+
+    def from_design(self, design: Design) -> np.ndarray:
+        p = design.params
+        if not (p.disturbance_oscillator and p.scheduled_weights):
+            raise TuningError("DOLMMPC-P tunes a design with mpc_options.disturbance_oscillator and scheduled_weights "
+                              "on: start from build/design/predictive.json (controllers/design-predictive.toml)")
+        out = []
+        for _, sec, key, lo, hi, lg in PREDICTIVE_RANGES:
+            val = _clip(getattr(getattr(p, sec) if sec == "observer_linear" else p, key), lo, hi)
+            out.append(math.log(max(val, lo)) if lg else val)
+        return np.array(out)
+
+    def describe(self, x) -> list[str]:
+        return [f"[{sec}] {key} = {val:.6g}" for (sec, key), val in self.values(x).items()]
+
+
+FAMILIES = {"PID-GS": PidGsFamily, "PID-W": PidWindowFamily, "DOLMMPC-P": PredictiveFamily}
 
 
 def family(name: str, design: Design, *, derivative: bool = False) -> Family:

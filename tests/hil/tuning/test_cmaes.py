@@ -152,3 +152,40 @@ def test_the_command_lines_defaults_are_the_tuners():
     budget = next(x for x in sub._actions if x.dest == "budget")
     assert f"--family: the CMA-ES evaluations of the tuning set over all restarts (default {cmaes.BUDGET})" \
         in " ".join(budget.help.split())
+
+
+@pytest.fixture(scope="module")
+def predictive(design):
+    """The design with DOLMMPC-P's two options on (what controllers/design-predictive.toml switches on)."""
+    return replace(design, params=design.params.replace(mpc_options={"disturbance_oscillator": 1, "scheduled_weights": 1}))
+
+
+def test_the_predictive_family_round_trips_and_moves_the_law(design, predictive, tiny):
+    fam = families.family("DOLMMPC-P", predictive)
+    assert fam.law == "DOLMMPC" and fam.dimension == len(families.PREDICTIVE_RANGES)
+    y = fam.lower + np.linspace(0.1, 0.9, fam.dimension) * (fam.upper - fam.lower)
+    moved = fam.to_design(predictive, y)
+    assert np.allclose(fam.from_design(moved), y, rtol=0, atol=1e-12)
+    assert moved.params.observer_linear.k_h == pytest.approx(np.exp(y[-1]))
+    assert moved.params.gamma_u_steady == pytest.approx(np.exp(y[1]))
+    tu, _ = tiny
+    # the parameters reach the law: another vector, another J
+    assert sets.score_set("DOLMMPC", moved, tu).objective != sets.score_set("DOLMMPC", predictive, tu).objective
+    with pytest.raises(TuningError, match="start from build/design/predictive.json"):
+        fam.from_design(design)  # the options off: nothing of the family to tune
+    with pytest.raises(TuningError, match="no derivative"):
+        families.family("DOLMMPC-P", predictive, derivative=True)
+
+
+def test_dieselgov_tune_predictive_refuses_a_design_without_its_options(design, predictive, tmp_path, capsys):
+    from hil.cli.app import main
+    from hil.host.build import DESIGN
+
+    assert main(["tune", "--family", "DOLMMPC-P", "--design", str(DESIGN), "--out", str(tmp_path / "t.json")]) == 2
+    assert "start from build/design/predictive.json" in capsys.readouterr().err
+    path = tmp_path / "predictive.json"
+    path.write_text(predictive.to_json())
+    assert main(["tune", "--family", "DOLMMPC-P", "--design", str(path), "--out", str(tmp_path / "t.json"),
+                 "--gains-out", str(tmp_path / "g.toml")]) == 2
+    assert "--gains-out writes PID gains" in capsys.readouterr().err
+    assert not (tmp_path / "t.json").exists() and not (tmp_path / "g.toml").exists()

@@ -24,6 +24,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
@@ -153,8 +154,11 @@ class HarmonicDesign:
     gain: np.ndarray
 
 
+@lru_cache(maxsize=1024)
 def harmonic_design(h_s: float, period_s: float, q_ratio: float, ramp: bool) -> HarmonicDesign:
-    """The estimator's design at step ``h_s`` and period ``period_s`` (see :class:`HarmonicPredictor`)."""
+    """The estimator's design at step ``h_s`` and period ``period_s`` (see :class:`HarmonicPredictor`;
+    cached: a Riccati equation per table and period, the same for every controller of a design; the
+    gain is read, never written)."""
     theta = 2.0 * math.pi * h_s / period_s
     n = 4 if ramp else 3
     f = np.eye(n)
@@ -169,6 +173,7 @@ def harmonic_design(h_s: float, period_s: float, q_ratio: float, ramp: bool) -> 
         q[1, 1] *= h_s * h_s  # the slope's process noise per step in its own units
     pm = solve_discrete_are(f.T, hm.T, q, np.eye(1))
     gain = (pm @ hm.T / (hm @ pm @ hm.T + 1.0)[0, 0])[:, 0]
+    gain.setflags(write=False)  # shared by the cache
     return HarmonicDesign(c, s, gain)
 
 

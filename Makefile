@@ -196,9 +196,15 @@ $(PAPER_DESIGN): controllers/design-paper.toml controllers/pid_gains.toml | $(ST
 PREDICTIVE_DESIGN := build/design/predictive.json
 $(PREDICTIVE_DESIGN): controllers/design-predictive.toml controllers/pid_gains.toml | $(STAMP)
 	$(DG) identify --design-params controllers/design-predictive.toml --out $@
-claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN)
-	$(PY) -m hil.tuning.claim PID-GS=PID-GS:$(DESIGN) PID-W=PID-W:$(DESIGN) DOLMMPC=DOLMMPC:$(DESIGN) \
-	  DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) DOLMMPC-P=DOLMMPC:$(PREDICTIVE_DESIGN) --out build/claim/claim.md
+# the PID-W of the 150-evaluation tune (hil/tuning/pid_gains_150.toml): lower IAE, more fuel activity than the
+# packaged one; the claim's best PID is the lowest IAE among all its PIDs, this one too
+PID150_DESIGN := build/design/pid-w-150.json
+$(PID150_DESIGN): hil/tuning/pid_gains_150.toml $(DESIGN_INPUTS) | $(STAMP)
+	$(DG) identify --gains hil/tuning/pid_gains_150.toml --out $@
+claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN) $(PID150_DESIGN)
+	$(PY) -m hil.tuning.claim PID-GS=PID-GS:$(DESIGN) PID-W=PID-W:$(DESIGN) PID-W-150=PID-W:$(PID150_DESIGN) \
+	  DOLMMPC=DOLMMPC:$(DESIGN) DOLMMPC-paper=DOLMMPC:$(PAPER_DESIGN) DOLMMPC-P=DOLMMPC:$(PREDICTIVE_DESIGN) \
+	  --out build/claim/claim.md
 
 ## tune-predictive: the same global tuner for the predictive governor DOLMMPC-P (its weights, blend, wave estimator
 ## and observer k_h; hil/tuning/families.py) from build/design/predictive.json, on the same tuning set and objective as

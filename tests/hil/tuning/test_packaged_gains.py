@@ -48,3 +48,20 @@ def test_the_packaged_window_pid_beats_its_start_and_the_packaged_pid_gs_on_the_
     assert tuned_s.objective < start_s.objective
     assert tuned_s.objective < gs.objective
     assert len(tuned_s.failed) <= len(gs.failed)
+
+
+def test_the_packaged_window_pid_beats_the_150_evaluation_one_it_replaced(design):
+    """PID-W was re-tuned with 540 evaluations from the 150-evaluation one, which hil/tuning/pid_gains_150.toml
+    keeps (make claim's extra baseline): the packaged one is better on J on runs the tuner never saw."""
+    from pathlib import Path
+
+    from controllers.design_file import attach_gains
+
+    before = attach_gains(design, Path(__file__).resolve().parents[3] / "hil" / "tuning" / "pid_gains_150.toml")
+    old = replace(design, pid_window_schedule=before.pid_window_schedule, pid_window=before.pid_window)
+    assert old.pid_window != design.pid_window and old.pid_schedule == design.pid_schedule
+    ev = sets.evaluation_set()
+    with sets.SetRunner(2) as r:
+        new_s, old_s = r.score("PID-W", [design, old], ev)
+    assert new_s.objective < old_s.objective
+    assert len(new_s.failed) <= len(old_s.failed)

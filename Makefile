@@ -28,6 +28,10 @@ DG     := $(PY) -m hil.cli
 # generated folder stops and names `make generate`. The venv is an order-only prerequisite: a
 # reinstall does not remake the design.
 DESIGN    := build/design/design.json
+# issue 24's other designs (their rules below, with make claim)
+PAPER_DESIGN := build/design/paper.json
+PREDICTIVE_DESIGN := build/design/predictive.json
+PID150_DESIGN := build/design/pid-w-150.json
 GENERATED := build/generated
 GEN_STAMP := $(GENERATED)/.stamp
 HOST      := build/ecu/release/stamp
@@ -163,8 +167,8 @@ report: $(DESIGN)
 
 ## ablation: DOLMMPC's predictive options ([mpc_options]) one at a time, all on and the chosen set, beside
 ## PID-GS: IAE and fuel activity per scenario, seeds 1-3, into build/ablation/ablation.md (and .json)
-ablation: $(DESIGN) | $(STAMP)
-	$(PY) -m hil.study.ablation --design $(DESIGN) --out build/ablation
+ablation: $(DESIGN) $(PREDICTIVE_DESIGN) | $(STAMP)
+	$(PY) -m hil.study.ablation --design $(DESIGN) --predictive $(PREDICTIVE_DESIGN) --out build/ablation
 
 ## tune: the PID tuner (PID-T, and PID-GS per reference speed), then the MPC tuner (gamma_u, the observer's
 ## k_h and c, the horizon) on the same objective over closed loops of the tuning set, into a new design file
@@ -190,15 +194,12 @@ tune-pid: $(DESIGN) | $(STAMP)
 ## the paper's weights) and DOLMMPC-P (design-predictive.toml: the wave oscillator and the scheduled weights) per
 ## scenario and on the aged engine, each against the best tuned PID, start against the
 ## limiter's bound; into build/claim/claim.md
-PAPER_DESIGN := build/design/paper.json
 $(PAPER_DESIGN): controllers/design-paper.toml controllers/pid_gains.toml | $(STAMP)
 	$(DG) identify --design-params controllers/design-paper.toml --out $@
-PREDICTIVE_DESIGN := build/design/predictive.json
 $(PREDICTIVE_DESIGN): controllers/design-predictive.toml controllers/pid_gains.toml | $(STAMP)
 	$(DG) identify --design-params controllers/design-predictive.toml --out $@
 # the PID-W of the 150-evaluation tune (hil/tuning/pid_gains_150.toml): lower IAE, more fuel activity than the
 # packaged one; the claim's best PID is the lowest IAE among all its PIDs, this one too
-PID150_DESIGN := build/design/pid-w-150.json
 $(PID150_DESIGN): hil/tuning/pid_gains_150.toml $(DESIGN_INPUTS) | $(STAMP)
 	$(DG) identify --gains hil/tuning/pid_gains_150.toml --out $@
 claim: $(DESIGN) $(PAPER_DESIGN) $(PREDICTIVE_DESIGN) $(PID150_DESIGN)

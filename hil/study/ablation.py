@@ -1,11 +1,13 @@
 """The ablation of DOLMMPC's predictive options (design file ``[mpc_options]``, :mod:`controllers.predictive`).
 
 Each option switched on alone over the design's DOLMMPC (every other switch off), then all of them
-together, beside the design's own DOLMMPC (all off: today's law) and the gain-scheduled PID (PID-GS,
-the schedule of ``controllers/pid_gains.toml`` that ``dieselgov identify`` attaches): IAE (r/min s)
-and fuel activity (mean |Δu|, mg per firing) per scenario, each the mean over the reporting seeds
-(not seed 0, the tuners'), and each governor's IAE and fuel activity against PID-GS's. The issue's
-goal is IAE <= 0.7 x the best PID's at equal or lower fuel activity.
+together, beside the design's own DOLMMPC (all off: today's law), the tuned predictive governor
+(``--predictive``: DOLMMPC-P of ``controllers/design-predictive.toml``, its tuned option values) and
+the tuned PIDs (PID-GS and PID-W, the gains of ``controllers/pid_gains.toml`` that ``dieselgov
+identify`` attaches): IAE (r/min s) and fuel activity (mean |Δu|, mg per firing) per scenario, each
+the mean over the reporting seeds (not seed 0, the tuners'), and each governor's IAE and fuel activity
+against the best PID's (per scenario the PID of the lower IAE, the row ``best PID``). The issue's goal
+is IAE <= 0.7 x the best PID's at equal or lower fuel activity.
 
 The scenarios (:data:`ABLATION_SCENARIOS`) are the catalog's transients and steady running plus a
 heavy sea (``periodic_load`` at 30 % rated torque, an 8 s period, 40 s long: a sea state lasts, so
@@ -48,6 +50,7 @@ OPTIONS = {
     "kalman_observer": "(d) Kalman observer",
 }
 REPORT_SEEDS = (1, 2, 3)  # the tuners use seed 0
+BEST = "best PID"  # the reference row: per scenario the tuned PID of the lower IAE
 # the options that pay (the ablation's finding, seeds 1-3): the new governor's set
 CHOSEN = ("disturbance_oscillator", "scheduled_weights")
 
@@ -114,7 +117,8 @@ def run_ablation(design: Design, *, seeds=REPORT_SEEDS, params: EngineParams | N
     -------
     dict
         ``{"seeds": [...], "scenarios": [...], "rows": {name: {scenario: {"iae_rpm_s", "fuel_activity_mg",
-        "failed"}}}}``, PID-GS's row under ``"PID-GS"``.
+        "failed"}}}}``, PID-GS's row under ``"PID-GS"`` (PID-W's under ``"PID-W"`` where the design has
+        its schedule), and under :data:`BEST` per scenario the one of the lower IAE (its name in ``"pid"``).
 
     Raises
     ------
@@ -130,7 +134,10 @@ def run_ablation(design: Design, *, seeds=REPORT_SEEDS, params: EngineParams | N
     params = params if params is not None else load_engine_params()
     scenarios = scenarios if scenarios is not None else ablation_scenarios()
     rows = rows if rows is not None else configurations(design)
-    makers = {"PID-GS": ("PID-GS", design), **{name: (None, d) for name, d in rows.items()}}
+    pids = {"PID-GS": ("PID-GS", design)}
+    if getattr(design, "pid_window_schedule", None) is not None:
+        pids["PID-W"] = ("PID-W", design)
+    makers = {**pids, **{name: (None, d) for name, d in rows.items()}}
     out: dict = {"seeds": list(seeds), "scenarios": list(scenarios), "rows": {}}
     for name, (law, d) in makers.items():
         row = {}
@@ -144,10 +151,15 @@ def run_ablation(design: Design, *, seeds=REPORT_SEEDS, params: EngineParams | N
                 failed += int(run.verdict is None or not run.verdict.passed)
             row[sn] = {"iae_rpm_s": float(np.mean(iae)), "fuel_activity_mg": float(np.mean(fa)), "failed": failed}
         out["rows"][name] = row
+    best = {}
+    for sn in scenarios:  # the reference: per scenario the PID of the lower IAE
+        pid = min(pids, key=lambda n: out["rows"][n][sn]["iae_rpm_s"])
+        best[sn] = {**out["rows"][pid][sn], "pid": pid}
+    out["rows"][BEST] = best
     return out
 
 
-def ablation_markdown(result: dict, *, reference: str = "PID-GS") -> str:
+def ablation_markdown(result: dict, *, reference: str = BEST) -> str:
     """The ablation as a Markdown table: per scenario IAE / fuel activity, and both against ``reference``.
 
     Parameters
@@ -173,7 +185,8 @@ def ablation_markdown(result: dict, *, reference: str = "PID-GS") -> str:
         for sn in scs:
             c, r = row[sn], ref[sn]
             mark = "!" if c["failed"] else ""
-            cells.append(f"{c['iae_rpm_s']:.1f} / {c['fuel_activity_mg']:.2f}{mark}")
+            who = f" ({c['pid']})" if "pid" in c else ""
+            cells.append(f"{c['iae_rpm_s']:.1f} / {c['fuel_activity_mg']:.2f}{mark}{who}")
             ratios.append(f"{_ratio(c['iae_rpm_s'], r['iae_rpm_s'])} / {_ratio(c['fuel_activity_mg'], r['fuel_activity_mg'])}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
         if name != reference:
@@ -231,6 +244,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hil.study.ablation", description=__doc__.split("\n")[0])
     ap.add_argument("--design", type=Path, default=Path("build/design/design.json"), help="the design file")
     ap.add_argument("--out", type=Path, default=Path("build/ablation"), help="the folder for ablation.md/.json")
+    ap.add_argument("--predictive", type=Path, default=None,
+                    help="also the tuned predictive governor of this design file (build/design/predictive.json)")
     ap.add_argument("--seeds", default=",".join(str(s) for s in REPORT_SEEDS), help="reporting seeds, e.g. 1,2,3")
     ap.add_argument("--identify-noise", action="store_true", help="print the identified kalman_q_d, kalman_r_x")
     a = ap.parse_args(argv)
@@ -249,7 +264,10 @@ def main(argv=None) -> int:
             return 0
         if 0 in seeds:
             raise AblationError("seed 0 is the tuners': report on other seeds (--seeds 1,2,3)")
-        result = run_ablation(design, seeds=seeds)
+        rows = configurations(design)
+        if a.predictive is not None:
+            rows["DOLMMPC-P (design-predictive.toml, tuned)"] = load_design(a.predictive)
+        result = run_ablation(design, seeds=seeds, rows=rows)
     except (DesignError, AblationError, NoiseError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

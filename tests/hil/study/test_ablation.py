@@ -32,12 +32,18 @@ def test_each_row_switches_what_its_name_says(design):
 def test_a_small_ablation_gives_figures_and_ratios(design):
     rows = {"DOLMMPC (all off)": configurations(design)["DOLMMPC (all off)"]}
     res = run_ablation(design, seeds=(1,), scenarios={"steady": scenario("steady", duration_s=3.0)}, rows=rows)
-    assert set(res["rows"]) == {"PID-GS", "DOLMMPC (all off)"}
+    assert set(res["rows"]) == {"PID-GS", "PID-W", "best PID", "DOLMMPC (all off)"}
     cell = res["rows"]["DOLMMPC (all off)"]["steady"]
     assert cell["iae_rpm_s"] > 0 and cell["fuel_activity_mg"] > 0 and cell["failed"] == 0
+    # the reference: the tuned PID of the lower IAE, named in its cell
+    best = res["rows"]["best PID"]["steady"]
+    pid = min(("PID-GS", "PID-W"), key=lambda n: res["rows"][n]["steady"]["iae_rpm_s"])
+    assert best["pid"] == pid and best["iae_rpm_s"] == res["rows"][pid]["steady"]["iae_rpm_s"]
     text = ablation_markdown(res)
-    ratio = cell["iae_rpm_s"] / res["rows"]["PID-GS"]["steady"]["iae_rpm_s"]
-    assert f"| ↳ vs PID-GS | {ratio:.2f} /" in text
+    ratio = cell["iae_rpm_s"] / best["iae_rpm_s"]
+    assert f"| ↳ vs best PID | {ratio:.2f} /" in text and f"({pid})" in text
+    gs = ablation_markdown(res, reference="PID-GS")
+    assert f"| ↳ vs PID-GS | {cell['iae_rpm_s'] / res['rows']['PID-GS']['steady']['iae_rpm_s']:.2f} /" in gs
     json.dumps(res)  # the .json file's content
 
 

@@ -122,15 +122,13 @@ BOUND_SCENARIOS = ("first_loading", "accel_decel", "load_step")  # the goal's sc
 
 
 def _bound_case(task) -> tuple[float, float, float, float]:
-    """(oracle bound, the oracle limit governor's whole-run IAE, causal bound, its run's IAE)."""
+    """(oracle bound, causal bound, the oracle limit governor's whole-run IAE, the causal one's), r/min s."""
     from hil.study.bound import limiter_bound
 
     design_path, sc, seed, params = task
-    out: list[float] = []
-    for causal in (False, True):
-        b = limiter_bound(sc, seed, design=_design(design_path), params=params, causal=causal)
-        out += [b.bound_iae_rpm_s, sets.run_cost(b.run, params).iae_rpm_s]
-    return tuple(out)
+    b = [limiter_bound(sc, seed, design=_design(design_path), params=params, causal=c) for c in (False, True)]
+    return (b[0].bound_iae_rpm_s, b[1].bound_iae_rpm_s,
+            sets.run_cost(b[0].run, params).iae_rpm_s, sets.run_cost(b[1].run, params).iae_rpm_s)
 
 
 def measure_bounds(design: Path, eset, jobs: int = 2) -> dict[str, tuple[float, float, float, float]]:
@@ -167,7 +165,7 @@ def bounds_table(summ: dict, bounds: dict, entries: list[Entry]) -> str:
         verdict = "no bound (no discrete event)"
         if sc in bounds:
             cells = [f"{v:.1f} ({v / b_iae:.2f})" for v in bounds[sc]]
-            oracle, causal = bounds[sc][0] / b_iae, bounds[sc][2] / b_iae
+            oracle, causal = bounds[sc][0] / b_iae, bounds[sc][1] / b_iae
             verdict = ("excluded" if oracle > IAE_GOAL else "excluded if causal" if causal > IAE_GOAL
                        else "not excluded")
         share = [f"{row[x][4]:.2f}" if len(row[x]) > 4 and math.isfinite(row[x][4]) else "–" for x in pids + others]

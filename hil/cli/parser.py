@@ -368,8 +368,8 @@ def _add_typetest(sub) -> None:
     tt = sub.add_parser("typetest", help="the generator-set type test (ISO 8528-5 G1-G3, IACS UR M3): load steps for "
                                          "the engine's bmep, rejection of rated load, largest step per class")
     tt.add_argument("--governor", choices=ALL_NAMES, default="DOLMMPC",
-                    help="governor (float: any controller, PID-T and PID-GS where the design has their gains; direct: "
-                         "the firmware's laws, PID-GS included; sil: the ECU's, DOLMMPC or PID)")
+                    help="governor (float: any controller, PID-T, PID-GS and PID-W where the design has their gains; "
+                         "direct: the firmware's laws; sil: the ECU's, " + ", ".join(ECU_GOVERNORS) + ")")
     tt.add_argument("--transport", choices=TRANSPORTS, default="float",
                     help="float controller, firmware called directly, or firmware over the SIL bus (default float)")
     tt.add_argument("--class", dest="klass", default="G2", help="the class whose verdict sets the exit code (default G2)")

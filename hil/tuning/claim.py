@@ -146,11 +146,13 @@ def measure_bounds(design: Path, eset, jobs: int = 2) -> dict[str, tuple[float, 
     return out
 
 
-def bounds_table(summ: dict, bounds: dict, entries: list[Entry]) -> str:
+def bounds_table(summ: dict, bounds: dict, entries: list[Entry], eventless: frozenset[str] = frozenset()) -> str:
     """Markdown: what bounds the goal, per scenario. The limiter's bounds (oracle and causal, each
     over the best PID's IAE: the lowest ratio any governor can reach, under the causal bound's
     assumption for the second), the limit governors' whole runs, and the share of each entry's IAE
-    accrued at the limit (no authority left in the direction needed)."""
+    accrued at the limit (no authority left in the direction needed). ``eventless``: the scenarios
+    without a discrete event (no bound exists for them here); the others not in ``bounds`` are not
+    goal scenarios (not computed)."""
     pids = [e.label for e in entries if e.governor in PIDS]
     others = [e.label for e in entries if e.governor not in PIDS]
     head = ("| scenario | best PID, IAE | bound, oracle (x best PID) | bound, causal (x) | limit governor's run, "
@@ -162,7 +164,7 @@ def bounds_table(summ: dict, bounds: dict, entries: list[Entry]) -> str:
         best = min(pids, key=lambda p: row[p][0])
         b_iae = row[best][0]
         cells = ["–"] * 4
-        verdict = "no bound (no discrete event)"
+        verdict = "no bound (no discrete event)" if sc in eventless else "not bounded here (not a goal scenario)"
         if sc in bounds:
             cells = [f"{v:.1f} ({v / b_iae:.2f})" for v in bounds[sc]]
             oracle, causal = bounds[sc][0] / b_iae, bounds[sc][1] / b_iae
@@ -226,9 +228,12 @@ def main(argv: list[str] | None = None) -> int:
     print(ev.describe(), file=sys.stderr)
     res = measure(args.entry, ev, args.jobs)
     bounds = measure_bounds(args.entry[0].design, ev, args.jobs)
+    from hil.study.bound import disturbance_events
+
+    eventless = frozenset(n for n, sc in ev.scenarios.items() if not disturbance_events(sc))
     summ = summary(res, args.entry)
     text = ["## Evaluation set, every engine", table(summ, args.entry),
-            "", "## What bounds the goal (evaluation set, every engine; hil/study/bound.py)", bounds_table(summ, bounds, args.entry),
+            "", "## What bounds the goal (evaluation set, every engine; hil/study/bound.py)", bounds_table(summ, bounds, args.entry, eventless),
             "", "## Evaluation set, the aged engine", table(summary(res, args.entry, engine="aged"), args.entry),
             "", "## start against the limiter's bound (goal: within 5 %)", start_rows(args.entry)]
     out = "\n".join(text)

@@ -49,7 +49,7 @@ def test_the_bounds_table_puts_each_figure_in_its_column():
     # (oracle bound, causal bound, oracle limit governor's run, causal one's)
     bounds = {"load_step": (20.0, 40.0, 45.0, 60.0), "first_loading": (8.0, 9.0, 12.0, 13.0)}
     rows = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]] for r in
-            bounds_table(summ, bounds, entries).splitlines()[2:]}
+            bounds_table(summ, bounds, entries, frozenset({"steady"})).splitlines()[2:]}
     assert rows["load_step"][:6] == ["A 50.0", "20.0 (0.40)", "40.0 (0.80)", "45.0 (0.90)", "60.0 (1.20)",
                                      "excluded if causal"]
     assert rows["load_step"][6:] == ["0.70", "0.60"]

@@ -279,12 +279,18 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         pid_sched = _pid_schedule(design, f["X"], f["KP"], f["KI"]) if design.pid_schedule else None
         pid_win = _pid_window(design, f["X"])
         blend = options.blend_context(design, f["X"], f["T"]) if opt_tables else None
+        osc = options.oscillator_context(design, tables, f) if p.disturbance_oscillator else None
     except FormatError as exc:
         raise GenerationError(str(exc)) from None
     table_ctx = _table_rows(design, tables, f)
     bound, tolerance = _error_bound(design, tables, f)
     for extra_set in opt_tables:  # their first moves' error proven as the main rows'
         bound = max(bound, _error_bound(design, extra_set, f)[0])
+    if osc is not None:  # the wave term adds its own (codegen/options.py)
+        bound += osc[0]["bound_mg"]
+        if bound > tolerance:
+            raise GenerationError(f"the quantised DOLMMPC law with the wave oscillator's term has the worst-case error "
+                                  f"{bound:.3g} mg, above the tolerance {tolerance:.3g} mg")
     _check_overspeed(p)
     src = calrows.Sources(p=p, eng=eng, pid=design.pid, c_per_mg=[t.c for t in tables], formats=f,
                           ref_cycle_ms=_cycle_time_ms(dbc_path, "SpeedReference"))
@@ -301,6 +307,9 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     if blend is not None:  # likewise the scheduled weights (codegen/options.py)
         extra["dolmmpc_sched"] = {**blend, "steady": _table_rows(design, opt_tables[0], f),
                                   "transient": _table_rows(design, opt_tables[1], f)}
+    if osc is not None:  # and the wave oscillator (codegen/options.py)
+        formats.update({k: asdict(v) for k, v in osc[1].items()})
+        extra["dolmmpc_osc"] = {**osc[0], "bound_mg": float(f"{osc[0]['bound_mg']:.6g}")}
     # floats in the context are rounded so that its hash (in every banner) does not depend on
     # the last bit of a library's summation order
     for fmt in formats.values():

@@ -48,6 +48,22 @@ typedef struct {
     uint8_t table;       /* active DOLMMPC table */
 } dg_gov_out_t;
 
+/* DOLMMPC's wave oscillator (mpc_options.disturbance_oscillator; dg_law_dolmmpc.c): the harmonic
+ * estimator's states and its zero-crossing period tracker. In every build (zero and unused without the
+ * option: its formats, DG_F_OSC and DG_F_P, are a design's with the switch on). */
+typedef struct {
+    int32_t xi[3];            /* mean, c, s of the one-step disturbance, r/min/s, Q DG_F_OSC */
+    int32_t mag;              /* the running mean of |c|, Q DG_F_OSC (the crossings' hysteresis: mag / 4) */
+    uint32_t since_up_us;     /* time since the last upward crossing, us (saturated) */
+    uint32_t last_interval_us; /* the last accepted crossing interval, us (0: none) */
+    uint32_t period_q;        /* the wave's period, the intervals' running mean, Q DG_F_P us */
+    uint8_t phase;            /* 0 at closed-loop entry, 1 after its first step, 2 estimating */
+    uint8_t bin;              /* the period's bin, below DG_OSC_BINS */
+    uint8_t valid;            /* a wave is tracked: its prediction enters the move */
+    uint8_t armed;            /* c went below -mag / 4 since the last upward crossing */
+    uint8_t have_up;          /* an upward crossing since the last hold */
+} dg_osc_t;
+
 typedef struct {
     uint8_t select;      /* the law: a DG_GOV_<NAME> code (dg_laws.h), below DG_GOV_N_LAWS */
     dg_gov_loop_t loop;  /* start mode, closed loop, or closed loop at the next step */
@@ -67,6 +83,7 @@ typedef struct {
     int32_t b_cur;       /* DOLMPC: B, C the observer's scheduled model uses now, Q DG_F_B / DG_F_C */
     int32_t c_cur;
     int32_t held_e;      /* DOLMMPC's scheduled weights: the held speed error, Q DG_F_X (0 without them) */
+    dg_osc_t osc;        /* DOLMMPC's wave oscillator (zero without it) */
     uint32_t status;     /* DG_FAULT_* bits */
 } dg_gov_t;
 

@@ -66,6 +66,10 @@ static void enter_closed_loop(dg_gov_t *g, int32_t x)
     g->u_prev2 = g->u_prev;
     g->integ = g->u_prev; /* PID: bumpless, the integrator takes over the fuel so far */
     g->held_e = 0;        /* DOLMMPC's scheduled weights start at steady running */
+    (void)memset(&g->osc, 0, sizeof(g->osc)); /* the wave oscillator forgets its estimate and its wave */
+#if defined(DG_DOLMMPC_OSC)
+    g->osc.bin = (uint8_t)(DG_OSC_BINS / 2U); /* the grid's middle period until a wave is tracked */
+#endif
     interpolated_bc(x, &g->b_cur, &g->c_cur);
     g->active = 0U;
     for (i = 0U; (i + 1U) < DG_N_TABLES; i++) {

@@ -1,0 +1,120 @@
+"""Run in its own process by test_dolmmpc_osc.py (a host build is one module per process): the firmware
+generated from a design with DOLMMPC's wave oscillator on (mpc_options.disturbance_oscillator, with or
+without the scheduled weights), built into its own folder, against the float DOLMMPC of the same design.
+``python dolmmpc_osc_runner.py BUILD GENERATED DESIGN SCENARIOS [sil]`` prints JSON, per scenario:
+
+* ``step_max``: the largest |u_cmd| difference of the firmware's law stepped beside the float law's
+  closed loop on every one of its measurements (the same inputs at every firing), with the number of
+  steps and of those at which each side tracked a wave (``f_wave``, ``c_wave``) and at which the two
+  disagreed on it or on the period bin (``wave_differ``);
+* ``replay_max``: tests.support.replay's replay (the firmware fed the float run's inputs and applied
+  fuel, the limiter's output compared);
+* ``speed_rms``: the closed loops, the float law's and the firmware's (both on ECU inputs), their speed
+  RMS over the firings they measure alike (the same whole-microsecond periods), and how many;
+* with ``sil``: the same firmware over the bus (SIL, the lockstep virtual bus) against its direct calls.
+
+A scenario name ``heavy_sea`` is periodic_load with hil.tuning.sets.HEAVY_SEA."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:  # the shared test support (tests.support) from the repository
+    sys.path.insert(0, str(ROOT))
+
+
+def scenario_of(name: str):
+    from hil.tuning.sets import HEAVY_SEA
+    from plant.scenarios import scenario
+
+    return scenario("periodic_load", **HEAVY_SEA) if name == "heavy_sea" else scenario(name)
+
+
+def stepped_beside(design, sc, params, lib) -> dict:
+    """The float law's closed loop with the firmware's law stepped on each of its measurements."""
+    from controllers.registry import make_controller
+    from hil.host.ecu import CGovernor
+    from hil.study.runs import simulate
+
+    f, c = make_controller("DOLMMPC", design), CGovernor("DOLMMPC")
+    f_start, f_step = f.start, f.step
+    acc = {"step_max": 0.0, "steps": 0, "f_wave": 0, "c_wave": 0, "wave_differ": 0}
+
+    def start(x, u):
+        f_start(x, u)
+        c.start(x, u)
+
+    def step(m):
+        a = f_step(m)
+        b = c.step(m)
+        acc["step_max"] = max(acc["step_max"], abs(a - b))
+        acc["steps"] += 1
+        fw, cw = bool(f._predictor.period_valid), bool(c.g.osc.valid)
+        acc["f_wave"] += fw
+        acc["c_wave"] += cw
+        acc["wave_differ"] += (fw != cw) or (fw and f._predictor.bin != c.g.osc.bin)
+        return a
+
+    f.start, f.step = start, step
+    simulate(f, sc, 1, design=design, params=params, ecu_inputs=True)
+    acc["arith"] = int(c.status & lib.DG_FAULT_ARITH)
+    return acc
+
+
+def closed_loops(design, sc, params, lib) -> dict:
+    """The float law's and the firmware's closed loops on ECU inputs: speed RMS while they measure alike."""
+    from hil.host.ecu import CGovernor
+    from hil.study.runs import simulate
+
+    f = simulate("DOLMMPC", sc, 1, design=design, params=params, ecu_inputs=True)
+    cg = CGovernor("DOLMMPC")
+    c = simulate(cg, sc, 1, design=design, params=params, ecu_inputs=True)
+    m = min(f.t_s.size, c.t_s.size)
+    same = np.round(np.asarray(f.h_s[:m]) * 1e6) == np.round(np.asarray(c.h_s[:m]) * 1e6)
+    n = int(np.argmin(same)) if not same.all() else m
+    rms = float(np.sqrt(np.mean((f.speed_rpm[:n] - c.speed_rpm[:n]) ** 2))) if n else float("nan")
+    whole = float(np.sqrt(np.mean((f.speed_rpm[:m] - c.speed_rpm[:m]) ** 2)))
+    return {"alike": n, "firings": int(m), "speed_rms": rms, "speed_rms_run": whole,
+            "loop_arith": int(cg.status & lib.DG_FAULT_ARITH),
+            "verdicts": [f.verdict.outcome, c.verdict.outcome]}
+
+
+def main(build_dir: str, generated: str, design_path: str, names: str, sil: str = "") -> None:
+    import hil.host.build as hb
+
+    hb.BUILD = Path(build_dir)  # not the session's build/ecu: that one is the default design's
+    mod = hb.load("release", generated=Path(generated), design=Path(design_path))
+    from controllers.design_file import load_design
+    from hil.sil.run import run_direct, run_sil
+    from hil.study.runs import simulate
+    from plant.params import load_engine_params
+    from tests.support.replay import replay_errors
+
+    assert hasattr(mod.lib, "DG_DOLMMPC_OSC"), "the build is not the design asked for"
+    design, params = load_design(Path(design_path)), load_engine_params()
+    out = {}
+    for name in names.split(","):
+        sc = scenario_of(name)
+        r = stepped_beside(design, sc, params, mod.lib)
+        r.update(closed_loops(design, sc, params, mod.lib))
+        f = simulate("DOLMMPC", sc, 1, design=design, params=params, ecu_inputs=True)
+        u0 = design.params.cranking_fuel_mg if sc.start_from_rest else sc.initial_fuel_mg(params)
+        errs, g = replay_errors(f, sc, u0, "DOLMMPC")
+        r.update({"replay_max": float(max(errs)), "replay_steps": len(errs),
+                  "replay_arith": int(g.status & mod.lib.DG_FAULT_ARITH)})
+        if sil == "sil" and name != "heavy_sea":
+            c = run_direct("DOLMMPC", sc, 1, params=params)
+            b = run_sil("DOLMMPC", sc, 1, params=params).run
+            m = min(b.t_s.size, c.t_s.size)
+            r.update({"sil_dn": int(abs(b.t_s.size - c.t_s.size)),
+                      "sil_speed_max": float(np.max(np.abs(b.speed_rpm[:m] - c.speed_rpm[:m]))),
+                      "sil_fuel_max": float(np.max(np.abs(b.u_mg[:m] - c.u_mg[:m])))})
+        out[name] = r
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:6])

@@ -1,14 +1,23 @@
 """The firmware's share of DOLMMPC's predictive options (design file ``[mpc_options]``).
 
-Ported: (c) the scheduled weights (:class:`controllers.predictive.WeightBlend`). A design with
-``mpc_options.scheduled_weights = 1`` renders two more DOLMMPC table sets, read-only in flash,
-``dg_tables_steady`` and ``dg_tables_transient`` (the folded rows at γ_u steady and transient, in the
-formats of ``dg_tables``: :func:`option_tables` joins the format choice), and the blend's constants;
-the firmware's DOLMMPC (``dg_law_dolmmpc.c``) then blends the two rows' moves by the held speed
-error. A design with the switch off renders the C it always did.
+Ported:
 
-The others are float only (``controllers/predictive.py``, ``controllers/kalman.py``); the ablation
-(``hil/study/ablation.py``) says which pay.
+* (c) the scheduled weights (:class:`controllers.predictive.WeightBlend`). A design with
+  ``mpc_options.scheduled_weights = 1`` renders two more DOLMMPC table sets, read-only in flash,
+  ``dg_tables_steady`` and ``dg_tables_transient`` (the folded rows at γ_u steady and transient, in the
+  formats of ``dg_tables``: :func:`option_tables` joins the format choice), and the blend's constants;
+  the firmware's DOLMMPC (``dg_law_dolmmpc.c``) then blends the two rows' moves by the held speed error.
+* (a) the wave oscillator, not the ramp (:class:`controllers.predictive.HarmonicPredictor`). A design
+  with ``mpc_options.disturbance_oscillator = 1`` renders ``dg_osc_bins`` (per table and per period
+  bin: the estimator's turn and gain, and per row the first move's coefficients on the oscillation's
+  (c, s), the predicted increments' effect through T_d precomputed) and ``dg_osc_edges`` (the period
+  grid's bin edges in microseconds), read-only in flash, and the tracker's constants
+  (:func:`oscillator_context`); the firmware's DOLMMPC runs the estimator and the zero-crossing period
+  tracker every step and subtracts the wave's term from each row's move while a wave is tracked.
+
+A design with both switches off renders the C it always did. The others (the ramp, the constrained
+moves, the Kalman observer) are float only (``controllers/predictive.py``, ``controllers/kalman.py``)
+and refused here; the ablation (``hil/study/ablation.py``) says which pay.
 """
 
 from __future__ import annotations
@@ -43,7 +52,8 @@ def option_tables(design) -> tuple:
     on = [k for k in FLOAT_ONLY if getattr(p, k)]
     if on:
         raise FormatError(f"mpc_options.{on[0]} = 1 is in the float DOLMMPC only; the firmware has "
-                          "mpc_options.scheduled_weights alone: switch the others off to generate the C")
+                          "mpc_options.disturbance_oscillator and scheduled_weights: switch the others off to generate "
+                          "the C")
     if not p.scheduled_weights:
         return ()
     out = []
@@ -102,11 +112,10 @@ def _closed_matrix(des) -> np.ndarray:
     return (np.eye(3) - np.outer(des.gain, hm)) @ f
 
 
-def _gains(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _l1_gains(a: np.ndarray, k: np.ndarray) -> np.ndarray:
     """For a stack of estimators (A of shape (n, 3, 3), K of shape (n, 3)): per estimator the largest over
-    the states of Σ_j |(A^j K)_i| (the l1 gain from d to the state) plus sup_j ‖A^j e_0‖_∞ (the free
-    response of the mean's start value, d at the first step); and Σ_j ‖A^j‖_∞ (the gain from an error
-    made at every step to the states).
+    the states of Σ_j |(A^j K)_i| (the l1 gain from d to the state: |state| <= it times sup |d|) plus
+    sup_j ‖A^j e_0‖_∞ (the free response of the mean's start value, d at the first step).
 
     Raises
     ------
@@ -114,17 +123,16 @@ def _gains(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         An estimator whose A^j has not decayed below 1e-9 within :data:`L1_STEPS` steps.
     """
     n = a.shape[0]
-    l1, free, err = np.zeros((n, 3)), np.zeros(n), np.zeros(n)
+    l1, free = np.zeros((n, 3)), np.zeros(n)
     apow = np.broadcast_to(np.eye(3), a.shape).copy()
     for _ in range(L1_STEPS):
         l1 += np.abs(np.einsum("nij,nj->ni", apow, k))
         free = np.maximum(free, np.abs(apow[:, :, 0]).max(axis=1))
-        err += np.abs(apow).sum(axis=2).max(axis=1)
         apow = np.einsum("nij,njk->nik", a, apow)
     if not np.abs(apow).max() < 1e-9:
         raise FormatError("the wave oscillator's estimator does not settle within "
                           f"{L1_STEPS} steps: raise mpc_options.oscillator_q_ratio")
-    return l1.max(axis=1) + free, err
+    return l1.max(axis=1) + free
 
 
 def oscillator_context(design, tables, f: dict) -> tuple[dict, dict]:
@@ -183,8 +191,7 @@ def oscillator_context(design, tables, f: dict) -> tuple[dict, dict]:
             waves.append([[float(k @ e.t_d @ a), float(k @ e.t_d @ b)] for k in krows])
             gains.append(des.gain)
             mats.append(_closed_matrix(des))
-    l1, err = _gains(np.array(mats), np.array(gains))
-    l1_max, err_max = float(l1.max()), float(err.max())
+    l1_max = float(_l1_gains(np.array(mats), np.array(gains)).max())
     # d = dx/h − rate is the one-step disturbance, the quantity the observer's z2 estimates: the firmware
     # saturates it into D's proven bound (DG_FAULT_ARITH when it had to), so the states stay within l1 d_lim
     d_lim = f["D"].bound
@@ -192,7 +199,7 @@ def oscillator_context(design, tables, f: dict) -> tuple[dict, dict]:
     ko_fmt = choose("wave oscillator gain", float(np.abs(gains).max()), unit="1")
     kw_fmt = choose("wave move w_c, w_s", float(np.abs(waves).max()), unit="mg per r/min/s")
     lo_us, hi_us = round(opt.wave_period_min_s * 1e6), round(opt.wave_period_max_s * 1e6)
-    if not 0 < lo_us < hi_us < 2**31:
+    if not 0 < lo_us < hi_us < 2**31:  # (the design file's range, at most 120 s, keeps it well inside)
         raise FormatError(f"mpc_options.wave_period_max_s = {opt.wave_period_max_s:g}: the period tracker counts "
                           "whole microseconds in 31 bits (at most 2147 s)")
     f_p = min(8, int(math.floor(math.log2((2**32 - 1) / hi_us))))  # the running mean's Q F_P us, uint32
@@ -208,14 +215,13 @@ def oscillator_context(design, tables, f: dict) -> tuple[dict, dict]:
                         "gain": ko_fmt.quantise_all(gains[i]), "wave": [kw_fmt.quantise_all(w) for w in waves[i]]})
             i += 1
         bins.append(row)
-    # the move's worst-case error from the wave term for the same discrete state (bin, validity): the
-    # coefficients' rounding on states at their bound, the states' own error (the speed's truncation in d,
-    # d's rounding, the update's roundings: 2 LSB per step) through sum_j |A^j|, and the term's rounding
-    inv_h = 1.2 * float(design.engine["rated_speed_rpm"]) / (p.control_interval_deg / 6.0)  # 1/h at the envelope, 1/s
-    d_err = 2.0 * f["X"].lsb * inv_h + f["D"].lsb
-    state_err = err_max * (d_err + 2.0 * osc.lsb + 2.0 * 2.0**-TURN_FRAC * osc.bound)
+    # the first move's worst-case error from the wave term, for the same estimator state (bin, validity,
+    # c, s: as _error_bound takes the observer's dD, the estimate rounded): the coefficients' rounding on
+    # states at their bound, the states' rounding (1/2 LSB each) and the term's own rounding. What the
+    # estimator's fixed point adds over a run (d from truncated speeds, the update's roundings, fed back)
+    # is measured against the float law (tests/firmware/test_dolmmpc_osc.py), as the observer's is.
     w_abs = float(np.abs(waves).sum(axis=-1).max())
-    bound = 2.0 * quantisation_error(kw_fmt, waves) * osc.bound + w_abs * state_err + f["U"].lsb
+    bound = 2.0 * quantisation_error(kw_fmt, waves) * osc.bound + w_abs * 0.5 * osc.lsb + f["U"].lsb
     return ({"bins": bins, "n_bins": PERIOD_BINS, "rows": len(rows[0]), "edges": edges, "f_p": f_p,
              "period_min_us": lo_us, "period_max_us": hi_us, "mag_rate": round(0.01 * 2**TURN_FRAC),
              "wave_share": round(opt.wave_share * 2**W_FRAC), "turn_frac": TURN_FRAC, "bound_mg": bound,

@@ -251,6 +251,25 @@ def _cmd_plant(args) -> int:
     return verdict_status("plant", [res.run])
 
 
+def _other_firmware(generated, design):
+    """The ELF and the host module (loaded: the SIL recordings run it) of the generated folder
+    ``generated`` of ``design``, built beside it (``<folder>-ppc/``, ``<folder>-ecu/``). Raises
+    BudgetError (a folder that is not the design's names ``dieselgov generate``)."""
+    from codegen.artifacts import GeneratedError
+    import hil.budget.elf as he
+    import hil.host.build as hb
+    from hil.budget import BudgetError
+
+    folder = generated.resolve()
+    hb.BUILD = folder.with_name(folder.name + "-ecu")
+    he.ELF = folder.with_name(folder.name + "-ppc") / "dg_ecu.elf"
+    try:
+        hb.load("release", generated=folder, design=design)
+        return he.build_elf(generated=folder, design=design)
+    except (GeneratedError, hb.BuildError) as exc:
+        raise BudgetError(f"--generated {generated}: {exc}") from None
+
+
 def _cmd_budget(args) -> int:
     from tqdm import tqdm
 
@@ -276,7 +295,10 @@ def _cmd_budget(args) -> int:
 
         timing = load_timing(args.timing)
         load_memory(args.timing)  # its [memory] checked before minutes of runs
-        elf = build_elf()
+        if args.generated is not None:  # another design's firmware: its own ELF and host build, loaded first
+            elf = _other_firmware(args.generated, args.design)
+        else:
+            elf = build_elf()
     except BudgetError as exc:
         print(f"dieselgov budget: error: {exc}", file=sys.stderr)
         return 2

@@ -326,6 +326,10 @@ def _add_budget(sub) -> None:
     _out(bu, "build/budget", "where the report goes")
     bu.add_argument("--design", type=t.design_path, default=Path("build/design/design.json"),
                     help="design file the firmware was generated from (for the host float times)")
+    bu.add_argument("--generated", type=Path, default=None, metavar="DIR",
+                    help="the firmware of another design: a folder `dieselgov generate --design DESIGN --out DIR` "
+                         "made from --design (e.g. DOLMMPC-P's, build/design/predictive.json); its ELF and host "
+                         "build go into DIR-ppc/ and DIR-ecu/ (default: build/generated, the design in force)")
 
 
 def _add_ecu(sub) -> None:

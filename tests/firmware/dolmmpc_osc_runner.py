@@ -1,7 +1,7 @@
 """Run in its own process by test_dolmmpc_osc.py (a host build is one module per process): the firmware
 generated from a design with DOLMMPC's wave oscillator on (mpc_options.disturbance_oscillator, with or
 without the scheduled weights), built into its own folder, against the float DOLMMPC of the same design.
-``python dolmmpc_osc_runner.py BUILD GENERATED DESIGN SCENARIOS [sil]`` prints JSON, per scenario:
+``python dolmmpc_osc_runner.py BUILD GENERATED DESIGN SCENARIOS [SIL_SCENARIOS]`` prints JSON, per scenario:
 
 * ``step_max``: the largest |u_cmd| difference of the firmware's law stepped beside the float law's
   closed loop on every one of its measurements (the same inputs at every firing), with the number of
@@ -11,11 +11,13 @@ without the scheduled weights), built into its own folder, against the float DOL
   fuel, the limiter's output compared);
 * ``speed_rms``: the closed loops, the float law's and the firmware's (both on ECU inputs), their speed
   RMS over the firings they measure alike (the same whole-microsecond periods), and how many;
-* with ``sil``: the same firmware over the bus (SIL, the lockstep virtual bus) against its direct calls.
+* on the scenarios of SIL_SCENARIOS (comma-separated): the same firmware over the bus (SIL, the lockstep
+  virtual bus) against its direct calls.
 
 A scenario name ``heavy_sea`` is periodic_load with hil.tuning.sets.HEAVY_SEA."""
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -82,7 +84,51 @@ def closed_loops(design, sc, params, lib) -> dict:
             "verdicts": [f.verdict.outcome, c.verdict.outcome]}
 
 
+def robustness(lib) -> dict:
+    """The law on inputs no engine gives: seeded random periods across the whole accepted range, a speed
+    jump (the one-step disturbance beyond its bound), a corrupted period bin. Every command within
+    [0, u_lmt], the faults in the status word, and governing again on plausible inputs after."""
+    from hil.host.ecu import CGovernor
+
+    rng = np.random.default_rng(2024)
+    g = CGovernor("DOLMMPC")
+    g.start(900.0, 100.0)
+    out = {"steps": 0, "outside": 0}
+
+    def step(h_us, ref=900.0):
+        o = g.step_raw(h_us=int(h_us), ref_rpm=ref, target_rpm=ref, ramp_rpm_per_s=0.0, boost_pa=250_000)
+        out["steps"] += 1
+        out["outside"] += not (0 <= o.u <= o.u_lmt)
+        return o
+
+    for _ in range(200):  # plausible running: no fault
+        step(round(20e6 / 900.0) + int(rng.integers(-30, 31)))
+    out["status_plausible"] = g.status
+    step(round(20e6 / 900.0))
+    step(round(20e6 / 1700.0))  # +800 r/min in one firing: d far beyond D's bound
+    out["arith_after_jump"] = int(g.status & lib.DG_FAULT_ARITH)
+    g.start(900.0, 100.0)
+    for _ in range(3000):  # any period the governor accepts, any reference in range
+        step(int(rng.integers(1, 200_000)), ref=float(rng.uniform(0.0, 1700.0)))
+    g.start(900.0, 100.0)
+    step(round(20e6 / 900.0))
+    step(round(20e6 / 900.0))
+    out["status_before_bin"] = g.status
+    g.g.osc.bin = 200  # a corrupted state: repaired, flagged
+    step(round(20e6 / 900.0))
+    out["bin_repaired"] = int(g.g.osc.bin) < int(lib.DG_OSC_BINS)
+    out["arith_after_bin"] = int(g.status & lib.DG_FAULT_ARITH)
+    g.start(900.0, 100.0)
+    us = []
+    for k in range(400):  # governing again: a steady engine, the command settles
+        us.append(step(round(20e6 / (900.0 + 0.5 * math.sin(k / 7.0)))).u / 2.0**lib.DG_F_U)
+    out["settled_spread_mg"] = float(np.ptp(us[-100:]))  # the command follows the 0.5 r/min wobble, bounded
+    out["status_after"] = g.status
+    return out
+
+
 def main(build_dir: str, generated: str, design_path: str, names: str, sil: str = "") -> None:
+    sil_names = {x for x in sil.split(",") if x}
     import hil.host.build as hb
 
     hb.BUILD = Path(build_dir)  # not the session's build/ecu: that one is the default design's
@@ -96,6 +142,9 @@ def main(build_dir: str, generated: str, design_path: str, names: str, sil: str 
     assert hasattr(mod.lib, "DG_DOLMMPC_OSC"), "the build is not the design asked for"
     design, params = load_design(Path(design_path)), load_engine_params()
     out = {}
+    if names == "robust":
+        print(json.dumps(robustness(mod.lib)))
+        return
     for name in names.split(","):
         sc = scenario_of(name)
         r = stepped_beside(design, sc, params, mod.lib)
@@ -105,7 +154,7 @@ def main(build_dir: str, generated: str, design_path: str, names: str, sil: str 
         errs, g = replay_errors(f, sc, u0, "DOLMMPC")
         r.update({"replay_max": float(max(errs)), "replay_steps": len(errs),
                   "replay_arith": int(g.status & mod.lib.DG_FAULT_ARITH)})
-        if sil == "sil" and name != "heavy_sea":
+        if name in sil_names:
             c = run_direct("DOLMMPC", sc, 1, params=params)
             b = run_sil("DOLMMPC", sc, 1, params=params).run
             m = min(b.t_s.size, c.t_s.size)

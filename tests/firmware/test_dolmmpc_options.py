@@ -65,6 +65,6 @@ def test_an_option_the_firmware_has_not_is_refused_by_name(design):
 
     from codegen.generate import GenerationError
 
-    for key in ("disturbance_oscillator", "disturbance_ramp", "constrained_moves", "kalman_observer"):
+    for key in ("disturbance_ramp", "constrained_moves", "kalman_observer"):  # (a)'s oscillator: test_dolmmpc_osc.py
         with pytest.raises(GenerationError, match=f"mpc_options.{key} = 1 is in the float DOLMMPC only"):
             generate(with_switches(design, **{key: 1}))

@@ -82,9 +82,11 @@ static int32_t blend_share(dg_gov_t *g, const dg_law_in_t *s)
     int64_t w;
     if (s->in->target_x != s->in->ref_x) {
         dg_ramp_t r;
+        uint64_t span;
         ramp_of(s->in, s->h_q, &r);
         first = ((uint64_t)r.step < (uint64_t)r.mag) ? (int64_t)r.step : (int64_t)r.mag;
-        last = (((uint64_t)r.step * DG_P) < (uint64_t)r.mag) ? ((int64_t)r.step * DG_P) : (int64_t)r.mag;
+        span = (uint64_t)r.step * DG_P; /* below 2^38 */
+        last = (span < (uint64_t)r.mag) ? (int64_t)span : (int64_t)r.mag;
         if (r.down != 0U) {
             first = -first;
             last = -last;
@@ -100,7 +102,7 @@ static int32_t blend_share(dg_gov_t *g, const dg_law_in_t *s)
     held = (held > (int64_t)INT32_MAX) ? (int64_t)INT32_MAX : held;
     g->held_e = (int32_t)held;
     w = dg_shr_round(held * (int64_t)DG_BLEND_INV_E, (DG_F_X + DG_F_IBL) - DG_F_W);
-    return (w > ((int64_t)1 << DG_F_W)) ? (int32_t)((int64_t)1 << DG_F_W) : (int32_t)w;
+    return (w > DG_ONE_Q30) ? (int32_t)DG_ONE_Q30 : (int32_t)w; /* DG_F_W is 30 (the #error above) */
 }
 #endif
 

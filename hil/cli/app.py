@@ -254,19 +254,31 @@ def _cmd_plant(args) -> int:
 def _other_firmware(generated, design):
     """The ELF and the host module (loaded: the SIL recordings run it) of the generated folder
     ``generated`` of ``design``, built beside it (``<folder>-ppc/``, ``<folder>-ecu/``). Raises
-    BudgetError (a folder that is not the design's names ``dieselgov generate``)."""
+    BudgetError: a folder that is not the design's (naming ``dieselgov generate``), or a host module of
+    another folder already loaded in this process (one host build per process)."""
+    import sys as _sys
+
     from codegen.artifacts import GeneratedError
     import hil.budget.elf as he
     import hil.host.build as hb
     from hil.budget import BudgetError
 
     folder = generated.resolve()
+    try:
+        hb.generated_folder(folder, design)  # checked before anything is built or patched
+    except GeneratedError as exc:
+        raise BudgetError(f"--generated {generated}: {exc}") from None
+    if hb.module_name("release") in _sys.modules:
+        raise BudgetError(f"--generated {generated}: this process has loaded another host build of the firmware "
+                          "already; run the budget in a process of its own")
+    saved = hb.BUILD, he.ELF
     hb.BUILD = folder.with_name(folder.name + "-ecu")
     he.ELF = folder.with_name(folder.name + "-ppc") / "dg_ecu.elf"
     try:
         hb.load("release", generated=folder, design=design)
         return he.build_elf(generated=folder, design=design)
     except (GeneratedError, hb.BuildError) as exc:
+        hb.BUILD, he.ELF = saved
         raise BudgetError(f"--generated {generated}: {exc}") from None
 
 

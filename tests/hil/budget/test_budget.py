@@ -109,3 +109,39 @@ def test_dolmpc_costs_more_cycles_per_step_than_dolmmpc():
     lm = task_cycles("DOLMPC", sc, emulator=Emulator(build_elf()))
     assert lmm["steps"] > 50 and lm["steps"] == lmm["steps"]
     assert lm["task_mean"] > 2.0 * lmm["task_mean"] > 0
+
+
+def test_budget_generated_builds_the_other_designs_firmware(tmp_path):
+    """``dieselgov budget --generated DIR`` (hil.cli.app._other_firmware, in a process of its own): the ELF
+    and the host module of DIR, another design's (DOLMMPC-P's wave oscillator on), built beside DIR; the
+    session's build/ppc ELF is left as it was."""
+    import dataclasses
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from codegen.elf import read_elf
+    from controllers.design_file import load_design
+    from hil.budget.elf import ELF
+    from hil.cli.app import main
+    from hil.host.build import DESIGN
+
+    root = Path(__file__).resolve().parents[3]
+    d = load_design(DESIGN)
+    d = dataclasses.replace(d, params=d.params.replace(mpc_options={"disturbance_oscillator": 1, "scheduled_weights": 1}))
+    path, gen = tmp_path / "predictive.json", tmp_path / "gen"
+    path.write_text(d.to_json())
+    assert main(["generate", "--design", str(path), "--out", str(gen)]) == 0
+    before = ELF.stat().st_mtime_ns if ELF.exists() else None
+    code = ("import json, sys; from pathlib import Path; from hil.cli.app import _other_firmware; "
+            "import hil.host.build as hb; elf = _other_firmware(Path(sys.argv[1]), Path(sys.argv[2])); "
+            "mod = hb.load('release'); print(json.dumps([str(elf), hasattr(mod.lib, 'DG_DOLMMPC_OSC')]))")
+    proc = subprocess.run([sys.executable, "-c", code, str(gen), str(path)], capture_output=True, text=True, cwd=root,
+                          env=dict(os.environ, PYTHONPATH=str(root)), timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    elf, osc = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert Path(elf) == tmp_path / "gen-ppc" / "dg_ecu.elf" and osc
+    assert "dg_osc_bins" in read_elf(Path(elf)).symbols
+    assert (ELF.stat().st_mtime_ns if ELF.exists() else None) == before

@@ -398,3 +398,15 @@ def test_as_a_subprocess(argv, says, in_force, tmp_path):
     assert_one_line_error(proc.returncode, proc.stderr, says)
     assert proc.returncode == 2
     unchanged(in_force, (before, tmp_path))
+
+
+def test_budget_of_a_folder_not_generated_from_the_design_says_how_to_make_it(in_force, tmp_path, capsys):
+    """budget --generated: a folder that is not the design's generated C is refused before anything is
+    built, naming the command that makes it, and nothing is written."""
+    (tmp_path / "gen").mkdir()
+    before = snapshot(tmp_path)
+    rc, _, err = run(["budget", "--generated", str(tmp_path / "gen"), "--scenarios", "steady", "--faults", "none",
+                      "--out", str(tmp_path / "out")], capsys)
+    assert rc == 2
+    assert_one_line_error(rc, err, "dieselgov budget: error: --generated", "dieselgov generate --design")
+    unchanged(in_force, (before, tmp_path))

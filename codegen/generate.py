@@ -230,6 +230,33 @@ def _error_bound(design: Design, tables, f: dict[str, QFormat]) -> tuple[float, 
     return bound, tolerance
 
 
+def _law_bound(design: Design, tables, opt_tables, osc, f: dict[str, QFormat]) -> tuple[float, float]:
+    """(bound, tolerance) mg of the quantised first move: the main rows', the scheduled weights' rows' (each
+    proven as the main rows'), plus the wave oscillator's term (codegen/options.py). Raises GenerationError."""
+    bound, tolerance = _error_bound(design, tables, f)
+    for extra_set in opt_tables:
+        bound = max(bound, _error_bound(design, extra_set, f)[0])
+    if osc is not None:
+        bound += osc[0]["bound_mg"]
+        if bound > tolerance:
+            raise GenerationError(f"the quantised DOLMMPC law with the wave oscillator's term has the worst-case error "
+                                  f"{bound:.3g} mg, above the tolerance {tolerance:.3g} mg")
+    return bound, tolerance
+
+
+def _option_context(design: Design, opt_tables, blend, osc, f: dict[str, QFormat], formats: dict) -> dict:
+    """The render context's ``dolmmpc_sched`` and ``dolmmpc_osc`` (codegen/options.py), each only with its
+    switch on (a design without them renders the C it always did); the oscillator's formats into ``formats``."""
+    out = {}
+    if blend is not None:
+        out["dolmmpc_sched"] = {**blend, "steady": _table_rows(design, opt_tables[0], f),
+                                "transient": _table_rows(design, opt_tables[1], f)}
+    if osc is not None:
+        formats.update({k: asdict(v) for k, v in osc[1].items()})
+        out["dolmmpc_osc"] = {**osc[0], "bound_mg": float(f"{osc[0]['bound_mg']:.6g}")}
+    return out
+
+
 def _check_overspeed(p) -> None:
     """Refuse a ``limits.overspeed_factor`` outside [GOVERNOR_REJECTION_FACTOR, CLASS_OVERSPEED_FACTOR]."""
     allowed = f"allowed [{GOVERNOR_REJECTION_FACTOR:g}, {CLASS_OVERSPEED_FACTOR:g}]"
@@ -283,14 +310,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
     except FormatError as exc:
         raise GenerationError(str(exc)) from None
     table_ctx = _table_rows(design, tables, f)
-    bound, tolerance = _error_bound(design, tables, f)
-    for extra_set in opt_tables:  # their first moves' error proven as the main rows'
-        bound = max(bound, _error_bound(design, extra_set, f)[0])
-    if osc is not None:  # the wave term adds its own (codegen/options.py)
-        bound += osc[0]["bound_mg"]
-        if bound > tolerance:
-            raise GenerationError(f"the quantised DOLMMPC law with the wave oscillator's term has the worst-case error "
-                                  f"{bound:.3g} mg, above the tolerance {tolerance:.3g} mg")
+    bound, tolerance = _law_bound(design, tables, opt_tables, osc, f)
     _check_overspeed(p)
     src = calrows.Sources(p=p, eng=eng, pid=design.pid, c_per_mg=[t.c for t in tables], formats=f,
                           ref_cycle_ms=_cycle_time_ms(dbc_path, "SpeedReference"))
@@ -304,12 +324,7 @@ def build_context(design: Design, *, design_text: str | None = None, dbc_path: P
         formats.update(pid_sched.pop("formats"))
         extra["pid_schedule"] = pid_sched
     formats.update(pid_win.pop("formats"))
-    if blend is not None:  # likewise the scheduled weights (codegen/options.py)
-        extra["dolmmpc_sched"] = {**blend, "steady": _table_rows(design, opt_tables[0], f),
-                                  "transient": _table_rows(design, opt_tables[1], f)}
-    if osc is not None:  # and the wave oscillator (codegen/options.py)
-        formats.update({k: asdict(v) for k, v in osc[1].items()})
-        extra["dolmmpc_osc"] = {**osc[0], "bound_mg": float(f"{osc[0]['bound_mg']:.6g}")}
+    extra.update(_option_context(design, opt_tables, blend, osc, f, formats))  # likewise DOLMMPC's options
     # floats in the context are rounded so that its hash (in every banner) does not depend on
     # the last bit of a library's summation order
     for fmt in formats.values():

@@ -14,7 +14,9 @@ without the scheduled weights), built into its own folder, against the float DOL
 * on the scenarios of SIL_SCENARIOS (comma-separated): the same firmware over the bus (SIL, the lockstep
   virtual bus) against its direct calls.
 
-A scenario name ``heavy_sea`` is periodic_load with hil.tuning.sets.HEAVY_SEA."""
+A scenario name ``heavy_sea`` is periodic_load with hil.tuning.sets.HEAVY_SEA. SCENARIOS ``robust``: the
+law on inputs no engine gives (:func:`robustness`), on the -fsanitize=address,undefined build with
+SIL_SCENARIOS ``sanitize`` (libasan preloaded: hil.host.build.sanitizer_env)."""
 
 import json
 import math
@@ -29,9 +31,17 @@ if str(ROOT) not in sys.path:  # the shared test support (tests.support) from th
 
 
 def scenario_of(name: str):
-    from hil.tuning.sets import HEAVY_SEA
-    from plant.scenarios import scenario
+    """A catalog scenario; ``heavy_sea``: periodic_load with HEAVY_SEA; ``sea_move``: the heavy sea over
+    36 s with a telegraph move 1200 -> 900 r/min at 100 r/min/s at 16 s (the wave tracked, forgotten
+    while the reference moves, tracked again)."""
+    import dataclasses
 
+    from hil.tuning.sets import HEAVY_SEA
+    from plant.scenarios import Telegraph, scenario
+
+    if name == "sea_move":
+        sc = scenario("periodic_load", duration_s=36.0, **HEAVY_SEA)
+        return dataclasses.replace(sc, name="sea_move", telegraph=Telegraph(1200.0, ((16.0, 900.0),), 100.0))
     return scenario("periodic_load", **HEAVY_SEA) if name == "heavy_sea" else scenario(name)
 
 
@@ -44,6 +54,7 @@ def stepped_beside(design, sc, params, lib) -> dict:
     f, c = make_controller("DOLMMPC", design), CGovernor("DOLMMPC")
     f_start, f_step = f.start, f.step
     acc = {"step_max": 0.0, "steps": 0, "f_wave": 0, "c_wave": 0, "wave_differ": 0}
+    waves, moving = [], []
 
     def start(x, u):
         f_start(x, u)
@@ -58,11 +69,20 @@ def stepped_beside(design, sc, params, lib) -> dict:
         acc["f_wave"] += fw
         acc["c_wave"] += cw
         acc["wave_differ"] += (fw != cw) or (fw and f._predictor.bin != c.g.osc.bin)
+        waves.append(fw)
+        moving.append(bool(m.x_ref_rpm[-1] != m.x_ref_rpm[0]))
         return a
 
     f.start, f.step = start, step
     simulate(f, sc, 1, design=design, params=params, ecu_inputs=True)
     acc["arith"] = int(c.status & lib.DG_FAULT_ARITH)
+    # the reference's moves: steps at which it moved with a wave tracked the step before (the wave is
+    # forgotten: no wave while it moves), and wave steps after its last move (tracked again)
+    acc["moving"] = int(sum(moving))
+    acc["held"] = int(sum(mv and prev for mv, prev in zip(moving[1:], waves[:-1])))
+    acc["wave_moving"] = int(sum(w and mv for w, mv in zip(waves, moving)))
+    last = max((i for i, mv in enumerate(moving) if mv), default=-1)
+    acc["wave_after_moves"] = int(sum(waves[last + 1:])) if last >= 0 else 0
     return acc
 
 
@@ -84,14 +104,14 @@ def closed_loops(design, sc, params, lib) -> dict:
             "verdicts": [f.verdict.outcome, c.verdict.outcome]}
 
 
-def robustness(lib) -> dict:
+def robustness(lib, variant: str = "release") -> dict:
     """The law on inputs no engine gives: seeded random periods across the whole accepted range, a speed
     jump (the one-step disturbance beyond its bound), a corrupted period bin. Every command within
     [0, u_lmt], the faults in the status word, and governing again on plausible inputs after."""
     from hil.host.ecu import CGovernor
 
     rng = np.random.default_rng(2024)
-    g = CGovernor("DOLMMPC")
+    g = CGovernor("DOLMMPC", variant=variant)
     g.start(900.0, 100.0)
     out = {"steps": 0, "outside": 0}
 
@@ -132,7 +152,8 @@ def main(build_dir: str, generated: str, design_path: str, names: str, sil: str 
     import hil.host.build as hb
 
     hb.BUILD = Path(build_dir)  # not the session's build/ecu: that one is the default design's
-    mod = hb.load("release", generated=Path(generated), design=Path(design_path))
+    variant = "sanitize" if names == "robust" and sil == "sanitize" else "release"
+    mod = hb.load(variant, generated=Path(generated), design=Path(design_path))
     from controllers.design_file import load_design
     from hil.sil.run import run_direct, run_sil
     from hil.study.runs import simulate
@@ -143,7 +164,7 @@ def main(build_dir: str, generated: str, design_path: str, names: str, sil: str 
     design, params = load_design(Path(design_path)), load_engine_params()
     out = {}
     if names == "robust":
-        print(json.dumps(robustness(mod.lib)))
+        print(json.dumps({**robustness(mod.lib, variant), "variant": variant}))
         return
     for name in names.split(","):
         sc = scenario_of(name)

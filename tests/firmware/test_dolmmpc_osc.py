@@ -21,8 +21,8 @@ from .test_dolmmpc_options import _masked, with_switches
 
 RUNNER = Path(__file__).with_name("dolmmpc_osc_runner.py")
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = ["steady", "load_step", "periodic_load", "heavy_sea"]
-WAVES = ("periodic_load", "heavy_sea")
+SCENARIOS = ["steady", "load_step", "periodic_load", "heavy_sea", "sea_move"]
+WAVES = ("periodic_load", "heavy_sea", "sea_move")  # sea_move: the heavy sea with a telegraph move (the runner's)
 
 
 def predictive(design, **more):
@@ -30,14 +30,14 @@ def predictive(design, **more):
     return with_switches(design, disturbance_oscillator=1, scheduled_weights=1, **more)
 
 
-def run_osc(tmp_path, design, scenarios, sil=()):
+def run_osc(tmp_path, design, scenarios, sil=(), env=None):
     path = tmp_path / "design.json"
     path.write_text(design.to_json())
     gen = tmp_path / "generated"
     from hil.cli.app import main
 
     assert main(["generate", "--design", str(path), "--out", str(gen)]) == 0
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(env or os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, str(RUNNER), str(tmp_path / "ecu"), str(gen), str(path), ",".join(scenarios),
                            ",".join(sil)], capture_output=True, text=True, env=env, cwd=ROOT, timeout=1500)
     assert proc.returncode == 0, proc.stderr
@@ -114,7 +114,11 @@ def _check(res, *, sil=()):
         # the closed loops, float and firmware on ECU inputs: the speed RMS over the firings they measure
         # alike (a true speed 6e-5 r/min apart can round to another whole-us period: test_pid_window.py)
         assert r["alike"] > 50 and r["speed_rms"] <= 0.05, (name, r)
-        assert r["verdicts"] == ["governed", "governed"], (name, r)
+        assert r["verdicts"][0] == r["verdicts"][1] and (name == "sea_move" or r["verdicts"][0] == "governed"), (name, r)
+        assert r["wave_moving"] == 0, (name, r)  # no wave predicted while the reference moves
+    move = res.get("sea_move")
+    if move is not None:  # the wave tracked before the move, forgotten at it, tracked again after it
+        assert move["moving"] > 50 and move["held"] >= 1 and move["wave_after_moves"] > 100, move
         assert r["arith"] == r["loop_arith"] == r["replay_arith"] == 0, (name, r)
     for name in sil:  # the same firmware over the bus (SIL) is its direct calls
         r = res[name]
@@ -136,8 +140,16 @@ def test_the_oscillator_alone_in_the_firmware_follows_the_float_law(tmp_path, de
 def test_the_oscillator_firmware_never_fails_on_inputs_no_engine_gives(tmp_path, design):
     """Seeded random periods and references, a speed jump whose one-step disturbance is beyond D's bound
     (saturated: DG_FAULT_ARITH), a corrupted period bin (repaired: DG_FAULT_ARITH): every command within
-    [0, u_lmt], no fault on plausible running, governing again after a restart."""
-    r = run_osc(tmp_path, predictive(design), ["robust"])
+    [0, u_lmt], no fault on plausible running, governing again after a restart; on the
+    -fsanitize=address,undefined build (any finding aborts the runner)."""
+    from hil.host.build import sanitizer_env
+
+    from .test_crank import _libasan
+
+    if not _libasan():
+        pytest.skip("libasan not found (gcc -print-file-name=libasan.so gives no path): install libasan")
+    r = run_osc(tmp_path, predictive(design), ["robust"], sil=("sanitize",), env=sanitizer_env())
+    assert r["variant"] == "sanitize", r
     assert r["steps"] > 3500 and r["outside"] == 0, r
     assert r["status_plausible"] == 0 and r["arith_after_jump"] != 0, r
     assert r["status_before_bin"] == 0 and r["bin_repaired"] and r["arith_after_bin"] != 0, r

@@ -154,3 +154,26 @@ def test_the_oscillator_firmware_never_fails_on_inputs_no_engine_gives(tmp_path,
     assert r["status_plausible"] == 0 and r["arith_after_jump"] != 0, r
     assert r["status_before_bin"] == 0 and r["bin_repaired"] and r["arith_after_bin"] != 0, r
     assert r["status_after"] == 0 and r["settled_spread_mg"] < 5.0, r
+
+
+def test_the_firmware_with_dolmmpc_ps_options_has_no_blocking_misra_finding(tmp_path, design):
+    """`make check` checks the build of the design in force (the options off); DOLMMPC-P's C (the
+    oscillator and the blend compiled in) is held to the same rule: no Mandatory or Required MISRA C:2012
+    finding in the hand-written firmware (the blend had 10.1, 10.4 and 10.8 before)."""
+    import shutil
+
+    from hil.cli.app import main
+    from hil.host import misra
+
+    if shutil.which("cppcheck") is None:
+        pytest.skip("cppcheck not installed (apt-get install cppcheck)")
+    path, gen = tmp_path / "design.json", tmp_path / "generated"
+    path.write_text(predictive(design).to_json())
+    assert main(["generate", "--design", str(path), "--out", str(gen)]) == 0
+    args = ["--std=c99", "--quiet", f"-I{ROOT / 'firmware' / 'include'}", f"-I{ROOT / 'firmware' / 'src'}", f"-I{gen}",
+            f"-I{ROOT / 'build' / 'xcp'}", str(ROOT / "firmware" / "src"), str(gen / "dg_tables.c"), str(gen / "dg_laws.c")]
+    proc = subprocess.run(["cppcheck", "--addon=misra", *args], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    found = misra.parse(proc.stderr)
+    assert any(f.file == "firmware/src/dg_law_dolmmpc.c" for f in found)  # the addon ran on it (advisories)
+    blocking = misra.blocking(found)
+    assert not blocking, [str(f) for f in blocking]

@@ -257,6 +257,7 @@ def _other_firmware(generated, design):
     BudgetError: a folder that is not the design's (naming ``dieselgov generate``), or a host module of
     another folder already loaded in this process (one host build per process)."""
     import sys as _sys
+    from pathlib import Path
 
     from codegen.artifacts import GeneratedError
     import hil.budget.elf as he
@@ -271,14 +272,17 @@ def _other_firmware(generated, design):
     if hb.module_name("release") in _sys.modules:
         raise BudgetError(f"--generated {generated}: this process has loaded another host build of the firmware "
                           "already; run the budget in a process of its own")
-    saved = hb.BUILD, he.ELF
+    # the folder and its design made the process's defaults, so that every stage that builds or reads "the"
+    # firmware (the cache profile's ELF, the XCP prices' context, the host module) takes this one
+    saved = hb.BUILD, hb.GENERATED, hb.DESIGN, he.ELF
     hb.BUILD = folder.with_name(folder.name + "-ecu")
+    hb.GENERATED, hb.DESIGN = folder, Path(design).resolve()
     he.ELF = folder.with_name(folder.name + "-ppc") / "dg_ecu.elf"
     try:
-        hb.load("release", generated=folder, design=design)
-        return he.build_elf(generated=folder, design=design)
+        hb.load("release")
+        return he.build_elf()
     except (GeneratedError, hb.BuildError) as exc:
-        hb.BUILD, he.ELF = saved
+        hb.BUILD, hb.GENERATED, hb.DESIGN, he.ELF = saved
         raise BudgetError(f"--generated {generated}: {exc}") from None
 
 

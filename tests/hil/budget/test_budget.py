@@ -114,7 +114,9 @@ def test_dolmpc_costs_more_cycles_per_step_than_dolmmpc():
 def test_budget_generated_builds_the_other_designs_firmware(tmp_path):
     """``dieselgov budget --generated DIR`` (hil.cli.app._other_firmware, in a process of its own): the ELF
     and the host module of DIR, another design's (DOLMMPC-P's wave oscillator on), built beside DIR; the
-    session's build/ppc ELF is left as it was."""
+    session's build/ppc ELF is left as it was. (Before, the budget's stages that build "the" ELF without
+    arguments built the design in force's into that path: the cache was locked from its profile and the
+    report's sizes were its.)"""
     import dataclasses
     import json
     import os
@@ -137,11 +139,14 @@ def test_budget_generated_builds_the_other_designs_firmware(tmp_path):
     before = ELF.stat().st_mtime_ns if ELF.exists() else None
     code = ("import json, sys; from pathlib import Path; from hil.cli.app import _other_firmware; "
             "import hil.host.build as hb; elf = _other_firmware(Path(sys.argv[1]), Path(sys.argv[2])); "
-            "mod = hb.load('release'); print(json.dumps([str(elf), hasattr(mod.lib, 'DG_DOLMMPC_OSC')]))")
+            "mod = hb.load('release'); from hil.budget.elf import build_elf; "
+            "print(json.dumps([str(elf), hasattr(mod.lib, 'DG_DOLMMPC_OSC'), str(build_elf())]))")
     proc = subprocess.run([sys.executable, "-c", code, str(gen), str(path)], capture_output=True, text=True, cwd=root,
                           env=dict(os.environ, PYTHONPATH=str(root)), timeout=900)
     assert proc.returncode == 0, proc.stderr
-    elf, osc = json.loads(proc.stdout.strip().splitlines()[-1])
+    elf, osc, default = json.loads(proc.stdout.strip().splitlines()[-1])
     assert Path(elf) == tmp_path / "gen-ppc" / "dg_ecu.elf" and osc
+    # every later default build of that process (the cache profile's, the XCP prices') is that firmware
+    assert default == elf
     assert "dg_osc_bins" in read_elf(Path(elf)).symbols
     assert (ELF.stat().st_mtime_ns if ELF.exists() else None) == before

@@ -251,6 +251,41 @@ def _cmd_plant(args) -> int:
     return verdict_status("plant", [res.run])
 
 
+def _other_firmware(generated, design):
+    """The ELF and the host module (loaded: the SIL recordings run it) of the generated folder
+    ``generated`` of ``design``, built beside it (``<folder>-ppc/``, ``<folder>-ecu/``). Raises
+    BudgetError: a folder that is not the design's (naming ``dieselgov generate``), or a host module of
+    another folder already loaded in this process (one host build per process)."""
+    import sys as _sys
+    from pathlib import Path
+
+    from codegen.artifacts import GeneratedError
+    import hil.budget.elf as he
+    import hil.host.build as hb
+    from hil.budget import BudgetError
+
+    folder = generated.resolve()
+    try:
+        hb.generated_folder(folder, design)  # checked before anything is built or patched
+    except GeneratedError as exc:
+        raise BudgetError(f"--generated {generated}: {exc}") from None
+    if hb.module_name("release") in _sys.modules:
+        raise BudgetError(f"--generated {generated}: this process has loaded another host build of the firmware "
+                          "already; run the budget in a process of its own")
+    # the folder and its design made the process's defaults, so that every stage that builds or reads "the"
+    # firmware (the cache profile's ELF, the XCP prices' context, the host module) takes this one
+    saved = hb.BUILD, hb.GENERATED, hb.DESIGN, he.ELF
+    hb.BUILD = folder.with_name(folder.name + "-ecu")
+    hb.GENERATED, hb.DESIGN = folder, Path(design).resolve()
+    he.ELF = folder.with_name(folder.name + "-ppc") / "dg_ecu.elf"
+    try:
+        hb.load("release")
+        return he.build_elf()
+    except (GeneratedError, hb.BuildError) as exc:
+        hb.BUILD, hb.GENERATED, hb.DESIGN, he.ELF = saved
+        raise BudgetError(f"--generated {generated}: {exc}") from None
+
+
 def _cmd_budget(args) -> int:
     from tqdm import tqdm
 
@@ -276,7 +311,10 @@ def _cmd_budget(args) -> int:
 
         timing = load_timing(args.timing)
         load_memory(args.timing)  # its [memory] checked before minutes of runs
-        elf = build_elf()
+        if args.generated is not None:  # another design's firmware: its own ELF and host build, loaded first
+            elf = _other_firmware(args.generated, args.design)
+        else:
+            elf = build_elf()
     except BudgetError as exc:
         print(f"dieselgov budget: error: {exc}", file=sys.stderr)
         return 2

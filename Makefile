@@ -32,6 +32,7 @@ DESIGN    := build/design/design.json
 PAPER_DESIGN := build/design/paper.json
 PREDICTIVE_DESIGN := build/design/predictive.json
 PID150_DESIGN := build/design/pid-w-150.json
+PRED_GENERATED := build/generated-predictive
 GENERATED := build/generated
 GEN_STAMP := $(GENERATED)/.stamp
 HOST      := build/ecu/release/stamp
@@ -72,11 +73,13 @@ $(ELF): $(GEN_STAMP) $(FIRMWARE_INPUTS) $(XCP_SECRET) $(wildcard firmware/port/*
 
 # ----------------------------------------------------------------------------- the verbs --
 ## demo: the main job: engine-model figures, the software study (build/report/), the ECU C
-## (build/generated/) and its A2L (build/a2l/), and the SIL run over CAN (build/sil/)
-demo: $(DESIGN) $(HOST) build/a2l/dg_ecu_host.a2l
+## (build/generated/) and its A2L (build/a2l/), and the SIL runs over CAN (build/sil/; the predictive governor
+## DOLMMPC-P's firmware against the best tuned PID, build/sil-predictive/)
+demo: $(DESIGN) $(HOST) build/a2l/dg_ecu_host.a2l $(PRED_GENERATED)/.stamp
 	$(DG) demo --out build/report
 	$(DG) report --design $(DESIGN) --out build/report
 	$(DG) sil --out build/sil
+	$(SIL_PREDICTIVE)
 
 ## identify: the control models and the design file
 identify: $(DESIGN)
@@ -114,9 +117,19 @@ check: $(GEN_STAMP) $(XCP_SECRET)
 	$(PY) -m hil.host.misra build/misra.txt --strict $(MISRA_STRICT)
 
 ## sil: the firmware (every law the ECU runs: DOLMMPC, PID, PID-GS, PID-W) governs the engine model over a python-can
-## bus (the in-process lockstep bus); DOLMMPC against the best tuned PID, the SIMC PID labelled the textbook reference
-sil: $(HOST)
+## bus (the in-process lockstep bus); DOLMMPC against the best tuned PID, the SIMC PID labelled the textbook reference;
+## then the firmware generated from build/design/predictive.json, whose DOLMMPC is the predictive governor DOLMMPC-P
+## (the wave oscillator and the scheduled weights), against the tuned PIDs, into build/sil-predictive/
+sil: $(HOST) $(PRED_GENERATED)/.stamp
 	$(DG) sil --out build/sil
+	$(SIL_PREDICTIVE)
+
+# DOLMMPC-P's firmware: its generated C (build/generated-predictive/, its host build beside it)
+$(PRED_GENERATED)/.stamp: $(PREDICTIVE_DESIGN) $(GEN_STAMP)
+	$(DG) generate --design $(PREDICTIVE_DESIGN) --out $(PRED_GENERATED)
+	touch $@
+SIL_PREDICTIVE = $(DG) sil --design $(PREDICTIVE_DESIGN) --generated $(PRED_GENERATED) --controllers DOLMMPC,PID-GS,PID-W \
+	  --out build/sil-predictive
 
 ## faults: the fault matrix: every fault (frame loss, jitter, missing and extra teeth, cam, bus silence,
 ## corruption, lost reference, command delay) on every scenario with the DOLMMPC and PID firmware over the

@@ -197,6 +197,13 @@ def _cmd_sil(args) -> int:
     params = load_engine_params(None)
     if args.channel is not None or args.interface not in ("virtual", LOCKSTEP_INTERFACE):
         open_bus(args.interface, args.channel).shutdown()  # a missing interface fails before any file is made
+    if args.generated is not None:  # another design's firmware (DOLMMPC-P's): its host build, loaded first
+        from hil.sil import SilError
+
+        if args.design is None or not args.design.exists():
+            raise SilError(f"--generated {args.generated} needs --design, the design file it was generated from "
+                           "(e.g. build/design/predictive.json)")
+        _use_firmware_of(args.generated, args.design, SilError)
     results = {}
     # the bus log in the chosen format and as ASAM MDF4 bus logging beside it
     suffixes = () if args.log == "none" else (f".{args.log}", ".mf4")
@@ -251,27 +258,27 @@ def _cmd_plant(args) -> int:
     return verdict_status("plant", [res.run])
 
 
-def _other_firmware(generated, design):
-    """The ELF and the host module (loaded: the SIL recordings run it) of the generated folder
-    ``generated`` of ``design``, built beside it (``<folder>-ppc/``, ``<folder>-ecu/``). Raises
-    BudgetError: a folder that is not the design's (naming ``dieselgov generate``), or a host module of
-    another folder already loaded in this process (one host build per process)."""
+def _use_firmware_of(generated, design, error, *, elf: bool = False):
+    """Make the generated folder ``generated`` of ``design`` this process's firmware: its host module
+    built beside it (``<folder>-ecu/``) and loaded (the SIL and the recordings run it), with ``elf``
+    its PowerPC ELF too (``<folder>-ppc/``, returned). Raises ``error`` (the command's exception): a
+    folder that is not the design's (naming ``dieselgov generate``), or a host module of another folder
+    already loaded in this process (one host build per process)."""
     import sys as _sys
     from pathlib import Path
 
     from codegen.artifacts import GeneratedError
     import hil.budget.elf as he
     import hil.host.build as hb
-    from hil.budget import BudgetError
 
     folder = generated.resolve()
     try:
         hb.generated_folder(folder, design)  # checked before anything is built or patched
     except GeneratedError as exc:
-        raise BudgetError(f"--generated {generated}: {exc}") from None
+        raise error(f"--generated {generated}: {exc}") from None
     if hb.module_name("release") in _sys.modules:
-        raise BudgetError(f"--generated {generated}: this process has loaded another host build of the firmware "
-                          "already; run the budget in a process of its own")
+        raise error(f"--generated {generated}: this process has loaded another host build of the firmware "
+                    "already; run the command in a process of its own")
     # the folder and its design made the process's defaults, so that every stage that builds or reads "the"
     # firmware (the cache profile's ELF, the XCP prices' context, the host module) takes this one
     saved = hb.BUILD, hb.GENERATED, hb.DESIGN, he.ELF
@@ -280,10 +287,17 @@ def _other_firmware(generated, design):
     he.ELF = folder.with_name(folder.name + "-ppc") / "dg_ecu.elf"
     try:
         hb.load("release")
-        return he.build_elf()
+        return he.build_elf() if elf else None
     except (GeneratedError, hb.BuildError) as exc:
         hb.BUILD, hb.GENERATED, hb.DESIGN, he.ELF = saved
-        raise BudgetError(f"--generated {generated}: {exc}") from None
+        raise error(f"--generated {generated}: {exc}") from None
+
+
+def _other_firmware(generated, design):
+    """The ELF and the loaded host module of another design's generated folder (:func:`_use_firmware_of`)."""
+    from hil.budget import BudgetError
+
+    return _use_firmware_of(generated, design, BudgetError, elf=True)
 
 
 def _cmd_budget(args) -> int:

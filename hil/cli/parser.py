@@ -286,6 +286,11 @@ def _add_sil(sub) -> None:
                    help="every SpeedReference frame lost from START_S to END_S (the telegraph link down)")
     s.add_argument("--expect", type=t.expectation, default=None, metavar="OUTCOME[:CAUSES]",
                    help="documented outcome of the runs, e.g. 'lost:never fuelled' (default: governed; with faults, at worst degraded)")
+    s.add_argument("--generated", type=Path, default=None, metavar="DIR",
+                   help="run the firmware of another design: a folder `dieselgov generate --design DESIGN --out DIR` "
+                        "made from --design (e.g. the predictive governor DOLMMPC-P's, build/design/predictive.json: "
+                        "its DOLMMPC is DOLMMPC-P); its host build goes into DIR-ecu/ (default: the design in force)")
+    s.add_argument("--design", type=Path, default=None, help="with --generated: the design file DIR was generated from")
 
 
 def _add_plant(sub) -> None:

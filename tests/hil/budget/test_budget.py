@@ -112,7 +112,7 @@ def test_dolmpc_costs_more_cycles_per_step_than_dolmmpc():
 
 
 def test_budget_generated_builds_the_other_designs_firmware(tmp_path):
-    """``dieselgov budget --generated DIR`` (hil.cli.app._other_firmware, in a process of its own): the ELF
+    """``dieselgov budget --generated DIR`` (hil.cli.firmware.other_firmware, in a process of its own): the ELF
     and the host module of DIR, another design's (DOLMMPC-P's wave oscillator on), built beside DIR; the
     session's build/ppc ELF is left as it was. (Before, the budget's stages that build "the" ELF without
     arguments built the design in force's into that path: the cache was locked from its profile and the
@@ -137,8 +137,8 @@ def test_budget_generated_builds_the_other_designs_firmware(tmp_path):
     path.write_text(d.to_json())
     assert main(["generate", "--design", str(path), "--out", str(gen)]) == 0
     before = ELF.stat().st_mtime_ns if ELF.exists() else None
-    code = ("import json, sys; from pathlib import Path; from hil.cli.app import _other_firmware; "
-            "import hil.host.build as hb; elf = _other_firmware(Path(sys.argv[1]), Path(sys.argv[2])); "
+    code = ("import json, sys; from pathlib import Path; from hil.cli.firmware import other_firmware; "
+            "import hil.host.build as hb; elf = other_firmware(Path(sys.argv[1]), Path(sys.argv[2])); "
             "mod = hb.load('release'); from hil.budget.elf import build_elf; "
             "print(json.dumps([str(elf), hasattr(mod.lib, 'DG_DOLMMPC_OSC'), str(build_elf())]))")
     proc = subprocess.run([sys.executable, "-c", code, str(gen), str(path)], capture_output=True, text=True, cwd=root,

@@ -65,6 +65,13 @@ def _time_to_band(t, x, ref, t0, t1) -> float:
     return float(t[sel][last + 1] - t0)
 
 
+def firing_dt_s(t_s) -> np.ndarray:
+    """Each firing's time since the firing before, s (0 for the first): the weight of a firing in the
+    IAE and its windowed forms (:mod:`hil.study.bound`)."""
+    t = np.asarray(t_s)
+    return np.diff(np.concatenate((t[:1], t)))
+
+
 def iae_rpm_s(run) -> float:
     """IAE over the closed-loop part of ``run``, r/min s: |reference - speed| summed over the
     closed-loop firings, each for the time since the firing before (NaN for an empty record)."""
@@ -72,7 +79,7 @@ def iae_rpm_s(run) -> float:
     if t.size == 0:
         return float("nan")
     cl = np.asarray(run.closed_loop, dtype=bool)
-    dt = np.diff(np.concatenate(([t[0]], t)))
+    dt = firing_dt_s(t)
     return float(np.sum(np.abs(run.ref_rpm - run.speed_rpm)[cl] * dt[cl]))
 
 

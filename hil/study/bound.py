@@ -40,6 +40,7 @@ state; in a heavy sea most of the best PID's IAE is of that kind.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,7 +105,7 @@ class LimitController(Controller):
         self.entered = False
         self.seen = True
         self.threshold_rpm = 0.0
-        self.errors: list[tuple[float, float]] = []  # (t, error) over the last NOISE_S
+        self.errors: deque[tuple[float, float]] = deque()  # (t, error) over the last NOISE_S (causal bound only)
         self.windows: list[tuple[float, float, int]] = []
 
     def start(self, x_rpm: float, u_mg: float) -> None:
@@ -123,7 +124,10 @@ class LimitController(Controller):
                 noise = [e for _, e in self.errors]
                 self.threshold_rpm = max(DETECT_SIGMAS * float(np.std(noise)) if len(noise) > 1 else 0.0,
                                          DETECT_MIN_RPM)
-        self.errors = [(t, e) for t, e in self.errors if m.t_s - t <= NOISE_S] + [(m.t_s, err)]
+        if self.detect:
+            while self.errors and m.t_s - self.errors[0][0] > NOISE_S:
+                self.errors.popleft()
+            self.errors.append((m.t_s, err))
         if self.open is None:
             return u
         t0, d = self.open
@@ -164,7 +168,7 @@ def iae_rpm_s(run: Run, windows=None, *, deficit: bool = False) -> float:
     t, cl = run.t_s, run.closed_loop
     if t.size == 0:
         return float("nan")
-    dt = np.diff(np.concatenate(([t[0]], t)))
+    dt = metrics.firing_dt_s(t)
     e = run.ref_rpm - run.speed_rpm
     total = 0.0
     for t0, t1, d in windows:
@@ -216,7 +220,7 @@ def limited_share(run: Run) -> float:
     t, cl = run.t_s, run.closed_loop
     if t.size == 0:
         return float("nan")
-    dt = np.diff(np.concatenate(([t[0]], t)))
+    dt = metrics.firing_dt_s(t)
     e = run.ref_rpm - run.speed_rpm
     w = np.where(cl, np.abs(e) * dt, 0.0)
     total = float(np.sum(w))

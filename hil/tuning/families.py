@@ -243,7 +243,7 @@ class PredictiveFamily(Family):
         out = []
         for _, sec, key, lo, hi, lg in PREDICTIVE_RANGES:
             val = _clip(getattr(getattr(p, sec) if sec == "observer_linear" else p, key), lo, hi)
-            out.append(math.log(max(val, lo)) if lg else val)
+            out.append(math.log(val) if lg else val)  # clipped: val >= lo > 0 on a log scale
         return np.array(out)
 
     def describe(self, x) -> list[str]:

@@ -126,6 +126,8 @@ def _l1_gains(a: np.ndarray, k: np.ndarray) -> np.ndarray:
     l1, free = np.zeros((n, 3)), np.zeros(n)
     apow = np.broadcast_to(np.eye(3), a.shape).copy()
     for _ in range(L1_STEPS):
+        if np.abs(apow).max() < 1e-9:  # every estimator has settled: the rest of the sums is below that
+            break
         l1 += np.abs(np.einsum("nij,nj->ni", apow, k))
         free = np.maximum(free, np.abs(apow[:, :, 0]).max(axis=1))
         apow = np.einsum("nij,njk->nik", a, apow)

@@ -3,9 +3,9 @@
  * interrupt's SRR0/SRR1, reads INTC IACKR (the address of the vector table entry; the read also
  * acknowledges the request), calls the handler, writes EOIR, restores and returns with rfi.
  * No nesting: the handlers are short and run with external interrupts masked (MSR[EE] = 0).
- *
- * dg_b_irq stands in for the core's exception entry in the emulator (hil/budget/): SRR0 <- the
- * return address, SRR1 <- MSR, then IVOR4. Its five instructions are counted as the entry's cost. */
+ * The start-up (dg_port_start.S) points IVOR4 here and this entry lies in IVPR's page (dg_ppc.ld);
+ * the core's own entry (SRR0, SRR1, MSR[EE] cleared, the fetch here) is the emulator's to take
+ * (hil/budget/emulator.py Emulator.interrupt). */
     .machine "e500"
     .section .text.dg_isr,"ax",@progbits
     .align 4
@@ -73,13 +73,3 @@ dg_ivor4:
     addi 1,1,80
     rfi
     .size dg_ivor4, .-dg_ivor4
-
-    .globl dg_b_irq
-    .type dg_b_irq,@function
-dg_b_irq:
-    mflr 0
-    mtsrr0 0
-    mfmsr 0
-    mtsrr1 0
-    b dg_ivor4
-    .size dg_b_irq, .-dg_b_irq

@@ -11,23 +11,18 @@
 extern dg_ecu_t dg_b_ecu;   /* the application's state (dg_budget_main.c) */
 extern dg_comm_t dg_b_comm;
 
-typedef void (*dg_isr_fn)(void);
-
 void dg_isr_crank(void);
 void dg_isr_can(void);
 void dg_isr_pit(void);
 
-/* the INTC's vector table (software vector mode: IACKR points at an entry) */
-const dg_isr_fn dg_port_vectors[DG_VECTORS] = {dg_isr_crank, dg_isr_can, dg_isr_pit};
-
-/* the eDMA's rings: 24-bit TCR1 captures, written by the eDMA alone */
-volatile uint32_t dg_port_tooth_ring[DG_PORT_TOOTH_RING];
-volatile uint32_t dg_port_cam_ring[DG_PORT_CAM_RING];
+/* the INTC's vector table and the eDMA's rings (24-bit TCR1 captures, written by the eDMA alone)
+ * are in dg_port_start.S, aligned as the hardware needs */
 volatile uint32_t dg_port_adc_boost; /* the latest eQADC boost result, written by the eDMA */
 uint32_t dg_port_steps;              /* governor steps the control handler ran */
 
 static uint32_t tooth_rd;
 static uint32_t cam_rd;
+static uint32_t tx_next; /* the transmit buffer to try first (round robin over DG_CAN_MB_TX..) */
 static dg_frame_t tx[DG_COMM_TX_FRAMES];
 
 /* the STM's 32-bit free-running counter at 1 us (0xFFF3_C004): the firmware's timer */
@@ -46,18 +41,32 @@ static uint32_t ring_fill(uint32_t ch, const volatile uint32_t *base, uint32_t n
     return ((DG_EDMA_DADDR(ch) - (uint32_t)(uintptr_t)base) >> 2U) & (n - 1U);
 }
 
-/* Frames into FlexCAN A's transmit buffers: ID, the data as two big-endian words, then the code
- * (CS: TX data, length 8) that starts the transmission. */
+/* Frames into FlexCAN A's free transmit buffers: ID, the data as two big-endian words, then the
+ * code (CS: TX data, length 8) that starts the transmission. A buffer whose CODE is still TX data
+ * (waiting or on the bus) is never overwritten; a frame that finds none free is dropped and
+ * counted (dg_port_tx_dropped). */
 static void can_tx(const dg_frame_t *f, uint32_t n)
 {
     uint32_t i;
     for (i = 0U; i < n; i++) {
         const uint8_t *d = f[i].data;
-        uint32_t mb = DG_CAN_MB_TX + i;
-        DG_CAN_MB(mb, 1U) = f[i].id << 18U; /* standard ID in bits 28-18 */
-        DG_CAN_MB(mb, 2U) = ((uint32_t)d[0] << 24U) | ((uint32_t)d[1] << 16U) | ((uint32_t)d[2] << 8U) | d[3];
-        DG_CAN_MB(mb, 3U) = ((uint32_t)d[4] << 24U) | ((uint32_t)d[5] << 16U) | ((uint32_t)d[6] << 8U) | d[7];
-        DG_CAN_MB(mb, 0U) = 0x0C080000UL | ((uint32_t)f[i].len << 16U);
+        uint32_t tries;
+        uint32_t mb = DG_CAN_MBS;
+        for (tries = 0U; (tries < (DG_CAN_MBS - DG_CAN_MB_TX)) && (mb == DG_CAN_MBS); tries++) {
+            uint32_t k = DG_CAN_MB_TX + tx_next;
+            tx_next = (tx_next + 1U) % (DG_CAN_MBS - DG_CAN_MB_TX);
+            if (DG_CAN_CODE(DG_CAN_MB(k, 0U)) != DG_CAN_CODE_TX_DATA) {
+                mb = k;
+            }
+        }
+        if (mb == DG_CAN_MBS) {
+            dg_port_tx_dropped++;
+        } else {
+            DG_CAN_MB(mb, 1U) = f[i].id << 18U; /* standard ID in bits 28-18 */
+            DG_CAN_MB(mb, 2U) = ((uint32_t)d[0] << 24U) | ((uint32_t)d[1] << 16U) | ((uint32_t)d[2] << 8U) | d[3];
+            DG_CAN_MB(mb, 3U) = ((uint32_t)d[4] << 24U) | ((uint32_t)d[5] << 16U) | ((uint32_t)d[6] << 8U) | d[7];
+            DG_CAN_MB(mb, 0U) = (DG_CAN_CODE_TX_DATA << 24U) | (((uint32_t)f[i].len & 0xFUL) << 16U);
+        }
     }
 }
 
@@ -155,5 +164,6 @@ void dg_port_init(void)
 {
     tooth_rd = 0U;
     cam_rd = 0U;
+    tx_next = 0U;
     dg_port_steps = 0U;
 }

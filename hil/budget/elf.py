@@ -69,7 +69,7 @@ def build_elf(*, generated: Path | None = None, design: Path | None | str = "def
     cmd = [CROSS, *FLAGS, f"-I{FIRMWARE / 'include'}", f"-I{FIRMWARE / 'src'}", f"-I{FIRMWARE / 'port'}", f"-I{folder}",
            f"-I{secret.parent}",
            "-nostdlib", "-static",
-           f"-Wl,-T,{FIRMWARE / 'port' / 'dg_ppc.ld'}", "-Wl,--build-id=none", "-Wl,-e,dg_b_init",
+           f"-Wl,-T,{FIRMWARE / 'port' / 'dg_ppc.ld'}", "-Wl,--build-id=none", "-Wl,-e,dg_reset",
            "-o", str(ELF), *map(str, src), "-lgcc"]
     # rebuilt only when a source, a header, the command or the compiler changed (a hash in a stamp)
     h = hashlib.sha256(" ".join(cmd).encode())

@@ -30,12 +30,11 @@ import numpy as np
 from controllers.registry import firmware_code
 
 from hil.budget.elf import CLOCK_HZ, BudgetError, build_elf
-from hil.budget.emulator import STACK_TOP, Emulator
-
-CALL_SP = STACK_TOP - 0x100  # the stack pointer Emulator.call starts a function with
+from hil.budget.emulator import Emulator
 from hil.budget.memory import MemoryModel, load_memory
 
-VEC_CRANK, VEC_CAN, VEC_PIT = 0, 1, 2
+# the INTC sources (firmware/port/dg_port_hw.h): eTPU A channel 2, FlexCAN A buffer 0, PIT channel 0
+VEC_CRANK, VEC_CAN, VEC_PIT = 70, 155, 301
 KINDS = {VEC_CRANK: "control point", VEC_CAN: "CAN receive", VEC_PIT: "timer"}
 INTC_IACKR = 0xFFF48010
 STM_CNT = 0xFFF3C004
@@ -44,6 +43,11 @@ CAN_MB_RX = 0xFFFC0080
 TOOTH_RING, CAM_RING = 64, 8
 BOOST_PA_PER_COUNT = 250
 PIT_US = 10_000  # the port's background period: well within the stall (500 ms) and reference timeouts
+CAN_MB0 = 0xFFFC0080  # FlexCAN A's message buffers, 16 bytes each; the port transmits from 8 to 31
+CAN_TX_MBS = range(8, 32)
+# a transmitted frame's time on the bus: an 8-byte standard frame with its worst-case stuffing and the
+# interframe space, 135 bits, at the DBC's 500 kbit/s
+CAN_FRAME_US = 270
 
 
 @dataclass
@@ -72,6 +76,7 @@ class IsrBudget:
     ends: np.ndarray  # one past its last event
     steps: int
     warm: bool
+    boot_cycles: int = 0  # from reset to the idle loop (the start-up, before the replay's first input)
 
     @property
     def share(self) -> np.ndarray:
@@ -170,24 +175,46 @@ class _Replay:
         self.h_now = None
         self.steps = 0
         self.next_pit = None
+        self.tx_done: dict[int, int] = {}  # transmit buffer -> when FlexCAN will have sent it (unwrapped us)
+        self.bus_free = 0  # when the bus is free of the frames queued so far
 
     def irq(self, vector: int, t_us: int, step: bool = False) -> None:
         """One interrupt through the port layer at ``t_us``: its event (cycles, misses, stack, parts)."""
         emu, mem = self.emu, self.mem
         if vector == VEC_CRANK and mem is not None and not self.warm:
             mem.invalidate()
+        now = self.unwrap(t_us)
+        self._transmitted(now)
         emu.write_u32(INTC_IACKR, self.vectors + 4 * vector)
         emu.write_u32(STM_CNT, t_us % 2**32)
         c0, o0, m0, p0 = emu.total_cycles, emu.cycles, mem.fetch_misses if mem else 0, dict(emu.by_part)
         f0 = dict(emu.by_function)
-        emu.stack_low = STACK_TOP
-        emu.call("dg_b_irq")
+        emu.stack_low = emu.idle_sp
+        emu.interrupt()
+        self._queued(now)
         parts = {k: v - p0.get(k, 0) for k, v in emu.by_part.items() if v != p0.get(k, 0)}
-        stack = max(0, CALL_SP - emu.stack_low)
+        stack = max(0, emu.idle_sp - emu.stack_low)
         funcs = {k: v - f0.get(k, 0) for k, v in emu.by_function.items() if v != f0.get(k, 0)}
-        self.events.append(Event(self.unwrap(t_us), vector, emu.total_cycles - c0, emu.cycles - o0,
+        self.events.append(Event(now, vector, emu.total_cycles - c0, emu.cycles - o0,
                                  (mem.fetch_misses - m0) if mem else 0, stack, parts, step, funcs))
         self.hs.append(self.h_now if self.h_now is not None else np.nan)
+
+    def _transmitted(self, now: int) -> None:
+        """FlexCAN's side: every transmit buffer whose frame has left the bus by ``now`` is inactive
+        again (CODE 8), as the module leaves it after a transmission."""
+        for mb, done in list(self.tx_done.items()):
+            if done <= now:
+                addr = CAN_MB0 + 16 * mb
+                self.emu.write_u32(addr, (self.emu.read_u32(addr) & ~0x0F000000) | 0x08000000)
+                del self.tx_done[mb]
+
+    def _queued(self, now: int) -> None:
+        """The frames the handler queued (CODE 12 in a buffer not yet on the bus): each leaves the
+        bus :data:`CAN_FRAME_US` after the one before it."""
+        for mb in CAN_TX_MBS:
+            if mb not in self.tx_done and (self.emu.read_u32(CAN_MB0 + 16 * mb) >> 24) & 0xF == 0xC:
+                self.bus_free = max(self.bus_free, now) + CAN_FRAME_US
+                self.tx_done[mb] = self.bus_free
 
     def advance(self, t: int) -> None:
         """The PIT's interrupts up to time t (the ECU's timer), at its period."""
@@ -333,13 +360,16 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
         mem = MemoryModel(load_memory(timing_path))
     emu = emulator or Emulator(build_elf(), memory=mem, breakdown=breakdown)
     emu.memory = mem
-    if mem is not None and mem.cfg.icache_locked_bytes and lock:
-        mem.lock(locked_lines(controller, timing_path))
+    lines = locked_lines(controller, timing_path) if mem is not None and mem.cfg.icache_locked_bytes and lock else ()
     host = load("release")
     code = firmware_code(controller, host.lib)
     r = _Replay(emu, mem, host, code, warm=warm, pit_us=pit_us, scenario_name=scenario.name, label=label)
     u0q = round(u0 * 2**host.lib.DG_F_U)
-    emu.call("dg_b_init", code, u0q, 0)
+    emu.boot(boot_law=code, lock_lines=lines)  # from reset: the firmware sets up the chip and locks the lines
+    if emu.read_u32(INTC_IACKR) & ~0x7FF != r.vectors:
+        raise BudgetError(f"the start-up left the INTC's vector table base at 0x{emu.read_u32(INTC_IACKR):08X}, "
+                          f"not dg_port_vectors (0x{r.vectors:08X})")
+    r.boot_cycles = emu.boot_cycles
     emu.reset_counts()
     for kind, fid, data in _edges_in_time_order(log, r.codec, teeth):
         if kind == "tooth":
@@ -353,8 +383,9 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
             r.tick(fid)
         else:
             r.frame(fid, data)
-    return _windows(scenario.name, r.events, r.hs, r.steps, warm, np.array(r.edge_times, dtype=float),
-                    r.per_interval)
+    b = _windows(scenario.name, r.events, r.hs, r.steps, warm, np.array(r.edge_times, dtype=float), r.per_interval)
+    b.boot_cycles = r.boot_cycles
+    return b
 
 
 _LOCKED: dict[tuple, frozenset[int]] = {}
@@ -485,4 +516,6 @@ def summary(b: IsrBudget, goal_cycles: float) -> dict:
             "worst_at_s": b.events[s].t_us * 1e-6,
             "worst_events": ", ".join("edges drained, no step" if e.kind == VEC_CRANK and not e.step else KINDS[e.kind]
                                       for e in evs),
-            "worst_misses": int(sum(e.misses for e in evs))}
+            "worst_misses": int(sum(e.misses for e in evs)),
+            "boot_cycles": int(b.boot_cycles),
+            "first_step_cycles": next((int(e.cycles) for e in b.events if e.kind == VEC_CRANK and e.step), 0)}

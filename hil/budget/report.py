@@ -314,6 +314,16 @@ def _honest(report: BudgetReport) -> str:
         lines += ["", f"The worst fault-free window ({ff.label}: {ff.summary['worst']:.0f} cycles): "
                       + ", ".join(f"{k} {v}" for k, v in ff.breakdown.items()) + "; path: "
                       + ", ".join(f"{k} {v}" for k, v in ff.path) + "."]
+    boots = [r for r in rows if r.summary.get("boot_cycles")]
+    if boots:
+        lines += ["", "### From reset (firmware/port/dg_port_start.S, dg_port_start.c)\n",
+                  "The firmware runs from the RCHW's reset vector: the SRAM's ECC initialised, .data copied and .bss "
+                  "cleared, the core's vectors, the cache on and its lines locked, INTC, STM, PIT, eDMA, eTPU and "
+                  "FlexCAN set up, the ECU initialised, interrupts on. The emulator sets none of it up.\n",
+                  "| run | cycles from reset to the idle loop | ms at 150 MHz | first control point with a step (cycles) |",
+                  "| --- | --- | --- | --- |"]
+        lines += [f"| {r.label} | {r.summary['boot_cycles']} | {r.summary['boot_cycles'] / 150e3:.2f} | "
+                  f"{r.summary['first_step_cycles']} |" for r in boots]
     stack: dict[str, int] = {}
     for r in rows:
         for k, v in r.stack.items():

@@ -1,0 +1,486 @@
+"""A static worst-case bound of each interrupt handler of the PowerPC budget ELF, beside the replays'
+measured worst (``dieselgov wcet``).
+
+The bound of a function is the longest path through its CFG (:mod:`hil.budget.cfg`) by IPET: an
+integer linear program over the edges' execution counts (flow conservation, one entry, each loop's
+heads at most its bound per entry, :mod:`hil.budget.loops`), maximising the cycles; a call costs its
+callee's bound (context-insensitive; recursion is an error). A handler's bound is that of
+``dg_b_irq`` (the exception entry the emulator counts) with the IVOR4 code's ``bctrl`` resolved to the
+handler's entry of ``dg_port_vectors``, and the law dispatch of ``dg_gov_step`` to the law in force
+(or to every law of ``dg_laws``).
+
+Prices, the same the measurement uses:
+
+* each instruction's own cycles: the emulator's class (:func:`hil.budget.emulator._category`) and the
+  timing file's ``[cycles]``; a branch's on its edges (taken / untaken, as the emulator settles it);
+* instruction fetch: always a miss, each cache line a block's code spans once per run of the block,
+  at the memory model's price of a fetch into an invalidated memory system (the flash's array access
+  and the beats), but for the lines the port locks (:func:`hil.budget.isr.locked_lines`): 0;
+* loads and stores: the memory model's price of a cold access to the region the value analysis finds
+  for the address (flash, SRAM, a peripheral; the stack: SRAM); an address it cannot place is flash
+  or SRAM, whichever costs more (the firmware outside ``firmware/port`` is host C and reaches no
+  peripheral; the port reaches them at the constant addresses of ``dg_port_hw.h``, which the
+  analysis follows).
+
+Each of these assumptions is checked on the replays (:func:`check_replay`): every loop's head runs
+per entry, every access's region and every fetch's price are compared with what the bound assumed,
+and a measured handler above its bound is an error (the analysis is wrong).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.budget.cfg import AnalysisError, Function, INDIRECT_CALLS, build_function, table_functions
+from hil.budget.loops import SourceLines, base_name, bound_loops
+
+# loop bounds from the source, per function (gcc's clone suffixes dropped): (N iterations of each loop the
+# count register does not bound, the reason[, "one": the function's loops are one source loop])
+LOOP_BOUNDS: dict[str, tuple] = {
+    "dg_isr_crank": (70, "the drain takes one captured edge per iteration; at most 63 teeth and 7 cam edges "
+                         "wait (ring_fill modulo the rings' 64 and 8 words, firmware/port/dg_port_isr.c)", "one"),
+    "can_tx": (12, "n is what dg_comm_step/rx/background returned: at most DG_COMM_TX_FRAMES = 4 + 8 "
+                   "(firmware/include/dg_comm.h)"),
+    "e2e_crc": (7, "dg_crc8_j1850 over the 2 ID bytes, then bytes 1..7 (firmware/src/dg_comm.c)"),
+}
+# functions whose byte count is the third argument (r5): bounded by the largest constant a call site passes
+SIZE_ARGUMENT = ("memset", "memcpy")
+ROOT = "dg_b_irq"
+VECTORS = "dg_port_vectors"
+LAWS = "dg_laws"
+
+
+@dataclass(frozen=True)
+class Prices:
+    """What the bound charges: the timing table, the fetch of a line and a cold access by region."""
+
+    timing: dict
+    fetch: dict  # region -> cycles of a line fill (flash, sram)
+    load: dict  # region -> stall cycles of a cold load (flash, sram, peripheral, stack)
+    store: dict
+    locked: frozenset = frozenset()  # line numbers the port locks
+    shift: int = 5
+
+    @property
+    def load_unknown(self) -> int:
+        return max(self.load["flash"], self.load["sram"])
+
+    @property
+    def store_unknown(self) -> int:
+        return max(self.store["flash"], self.store["sram"])
+
+
+def prices(timing_path: Path | None = None, *, memory: bool = True, locked=frozenset()) -> Prices:
+    """The prices of the timing file (default the e200z4's): ``[cycles]`` and, with ``memory``, the
+    ``[memory]`` model's costs of a cold fetch and a cold access per region (a fresh model, invalidated)."""
+    from hil.budget.emulator import load_timing
+    from hil.budget.memory import FLASH, PERIPHERAL, SRAM, MemoryModel, load_memory
+
+    timing = load_timing(timing_path)
+    regions = ("flash", "sram", "peripheral", "stack")
+    if not memory:
+        zero = {r: 0 for r in regions}
+        return Prices(timing, zero, zero, zero)
+    cfg = load_memory(timing_path)
+    probe = {"flash": FLASH[0] + 0x1_0000, "sram": SRAM[0], "peripheral": PERIPHERAL + 0x3FF4_8000, "stack": SRAM[0]}
+
+    def cold(op: str, region: str) -> int:
+        m = MemoryModel(cfg)
+        m.invalidate()
+        return getattr(m, op)(probe[region])
+
+    return Prices(timing, {r: cold("fetch", r) for r in ("flash", "sram")},
+                  {r: cold("load", r) for r in regions}, {r: cold("store", r) for r in regions},
+                  frozenset(locked), cfg.line_bytes.bit_length() - 1)
+
+
+@dataclass
+class Bound:
+    """A function's bound: cycles and the instructions of the worst path, the blocks' counts on it."""
+
+    name: str
+    cycles: int
+    instructions: int
+    counts: dict = field(default_factory=dict)  # block start -> executions on the worst path
+
+
+class Analysis:
+    """The bound of the ELF's functions.
+
+    Parameters
+    ----------
+    elf : Path
+        The PowerPC ELF (:func:`hil.budget.elf.build_elf`).
+    prices : Prices
+        What an instruction, a fetch and an access cost (:func:`prices`).
+    loop_bounds : dict, optional
+        The loop bounds from the source (default :data:`LOOP_BOUNDS`).
+    """
+
+    def __init__(self, elf: Path, prices: Prices, loop_bounds: dict | None = None):
+        from codegen.elf import read_elf
+
+        self.elf = Path(elf)
+        self.image = read_elf(self.elf)
+        self.prices = prices
+        self.table = dict(LOOP_BOUNDS if loop_bounds is None else loop_bounds)
+        self.functions: dict[str, Function] = {}
+        self.lines = SourceLines(self.elf, self.image.addresses)
+        self._memo: dict[tuple, Bound] = {}
+
+    def function(self, name: str) -> Function:
+        if name not in self.functions:
+            self.functions[name] = build_function(self.image, name)
+        return self.functions[name]
+
+    def reachable(self, root: str) -> list[str]:
+        """Every function ``root`` calls, directly or through the resolved tables, itself included."""
+        seen, order, stack = set(), [], [root]
+        while stack:
+            n = stack.pop()
+            if n in seen:
+                continue
+            seen.add(n)
+            order.append(n)
+            stack.extend(sorted(self.function(n).callees))
+        return order
+
+    def prepare(self, root: str) -> None:
+        """Build and bound the loops of every function ``root`` reaches.
+
+        Raises
+        ------
+        AnalysisError
+            Loops without a bound (all of them named), or recursion.
+        """
+        names = self.reachable(root)
+        self._size_bounds(names)
+        missing = []
+        for n in names:
+            fn = self.function(n)
+            if fn.loops or getattr(fn, "_bounded", False):
+                continue
+            missing += [(n, lp) for lp in bound_loops(fn, self.table, self.lines)]
+            fn._bounded = True
+        if missing:
+            raise AnalysisError(f"{len(missing)} loop(s) reached from {root} without a bound: " + "; ".join(
+                f"{n} at {lp.header:#x} ({lp.line or 'no line'})" for n, lp in missing)
+                + " (a constant count in CTR, or an entry of hil.budget.wcet.LOOP_BOUNDS with its reason)")
+
+    def _size_bounds(self, names: list[str]) -> None:
+        """memset/memcpy: the largest constant byte count (r5) any call site among ``names`` passes."""
+        for target in SIZE_ARGUMENT:
+            if target not in names or target in self.table:
+                continue
+            sizes, bad = [], []
+            for n in names:
+                for b in self.function(n).blocks.values():
+                    if target in b.calls:
+                        v = b.args.get("r5")
+                        (sizes.append(v[1]) if v and v[0] == "c" else bad.append(f"{n} at {b.ins[-1].addr:#x}"))
+            if bad:
+                continue  # unbounded: prepare names the loop
+            if sizes:
+                self.table[target] = (max(sizes), f"the largest constant byte count of its {len(sizes)} call sites")
+
+    def bound(self, name: str, resolve: dict[str, tuple[str, ...]] | None = None, _stack=()) -> Bound:
+        """The bound of function ``name``; ``resolve`` narrows a table call (function -> its callees)."""
+        resolve = resolve or {}
+        key = (name, tuple(sorted((k, v) for k, v in resolve.items())))
+        if key in self._memo:
+            return self._memo[key]
+        if name in _stack:
+            raise AnalysisError(f"recursion: {' -> '.join((*_stack, name))}")
+        fn = self.function(name)
+        if not getattr(fn, "_bounded", False):
+            raise AnalysisError(f"{name}: loops not bounded (Analysis.prepare first)")
+        callee = {}
+        for b in fn.blocks.values():
+            for c in b.calls + ([b.tail] if b.tail else []):
+                if c not in callee:
+                    callee[c] = self.bound(c, resolve, (*_stack, name))
+        out = _ipet(fn, self.prices, callee, resolve.get(name))
+        self._memo[key] = out
+        return out
+
+
+def _block_cost(b, p: Prices) -> tuple[int, int]:
+    """(cycles, instructions) of a block's own instructions, fetches and accesses, its branch excluded."""
+    t = p.timing
+    own = 0
+    for ins in b.ins:
+        if ins.cat == "branch":
+            continue
+        own += t[ins.cat] * ins.regs_moved + 1 if ins.cat == "load_multiple" else t[ins.cat]
+    lines = {ins.addr >> p.shift for ins in b.ins}
+    from hil.budget.memory import MemoryModel
+
+    fetch = sum(p.fetch.get(MemoryModel.region(ln << p.shift), 0) for ln in lines if ln not in p.locked)
+    data = 0
+    for kind, region, words in b.accesses:
+        table, unknown = (p.load, p.load_unknown) if kind == "load" else (p.store, p.store_unknown)
+        data += words * (unknown if region is None else table[region])
+    return own + fetch + data, len(b.ins)
+
+
+def _ipet(fn: Function, p: Prices, callee: dict[str, Bound], narrowed: tuple[str, ...] | None) -> Bound:
+    from scipy.optimize import Bounds, LinearConstraint, milp
+
+    t = p.timing
+    taken, untaken = t["branch_taken"], t["branch_untaken"]
+    starts = sorted(fn.blocks)
+    edges: list[tuple] = [(None, fn.start, 0, 0)]  # (from, to or None = exit, cycles, instructions)
+    bcost: dict[int, tuple[int, int]] = {}
+    for s in starts:
+        b = fn.blocks[s]
+        c, n = _block_cost(b, p)
+        if b.calls:
+            names = [x for x in b.calls if narrowed is None or x in narrowed] or b.calls
+            worst = max((callee[x] for x in names), key=lambda x: x.cycles)
+            c, n = c + taken + worst.cycles, n + worst.instructions
+        bcost[s] = (c, n)
+        cond = b.ins[-1].flow in ("cond", "cret")
+        for dst, kind in b.succs:
+            edges.append((s, dst, (taken if kind == "taken" else (untaken if cond else 0)), 0))
+        if b.exit in ("ret", "cret"):
+            edges.append((s, None, taken, 0))
+        elif b.exit == "rfi":
+            edges.append((s, None, 0, 0))
+        elif b.exit == "tail":
+            tb = callee[b.tail]
+            edges.append((s, None, taken + tb.cycles, tb.instructions))
+    col = {s: i for i, s in enumerate(starts)}
+    ne, nb = len(edges), len(starts)
+    # variables: the edges' counts, then the blocks' counts
+    nv = ne + nb
+    rows, lo, hi = [], [], []
+
+    def row():
+        r = np.zeros(nv)
+        rows.append(r)
+        return r
+
+    for s in starts:  # in = count = out
+        r_in, r_out = row(), row()
+        r_in[ne + col[s]] = r_out[ne + col[s]] = -1
+        for k, (a, d, _, _) in enumerate(edges):
+            if d == s:
+                r_in[k] += 1
+            if a == s:
+                r_out[k] += 1
+        lo += [0, 0]
+        hi += [0, 0]
+    r = row()
+    r[0] = 1
+    lo.append(1)
+    hi.append(1)
+    index = {(a, d): k for k, (a, d, _, _) in enumerate(edges) if d is not None}
+    for lp in fn.loops:  # the counted edges <= (bound - 1) x the entries
+        if lp.part_of is not None:
+            continue
+        r = row()
+        for e in lp.counted:
+            r[index[e]] += 1
+        for e in lp.entries + ([(None, fn.start)] if fn.start in lp.heads else []):
+            r[index[e]] -= lp.bound - 1
+        lo.append(-np.inf)
+        hi.append(0)
+    cost = np.array([c for _, _, c, _ in edges] + [bcost[s][0] for s in starts], dtype=float)
+    res = milp(-cost, constraints=LinearConstraint(np.array(rows), lo, hi), integrality=np.ones(nv),
+               bounds=Bounds(0, np.inf))
+    if res.status != 0 or res.x is None:
+        raise AnalysisError(f"{fn.name}: the longest-path program has no finite solution ({res.message})")
+    x = np.round(res.x).astype(int)
+    counts = {s: int(x[ne + col[s]]) for s in starts}
+    ins = sum(bcost[s][1] * counts[s] for s in starts) + sum(int(x[k]) * e[3] for k, e in enumerate(edges))
+    return Bound(fn.name, int(round(-res.fun)), int(ins), counts)
+
+
+def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
+    """The bound of each vector of ``dg_port_vectors`` entered through ``dg_b_irq`` (by handler name);
+    ``law``: the law dispatch narrowed to that step function (None: every law of ``dg_laws``)."""
+    a.prepare(ROOT)
+    out = {}
+    for h in table_functions(a.image, VECTORS):
+        resolve = {"dg_ivor4": (h,)}
+        if law is not None:
+            resolve["dg_gov_step"] = (law,)
+        out[h] = a.bound(ROOT, resolve)
+    return out
+
+
+def law_function(a: Analysis, code: int) -> str:
+    """The step function of law ``code`` (its entry of ``dg_laws``)."""
+    laws = table_functions(a.image, LAWS)
+    if not 0 <= code < len(laws):
+        raise AnalysisError(f"law code {code} is not an entry of {LAWS} ({len(laws)} laws)")
+    return laws[code]
+
+
+class LoopCounter:
+    """Counts, in the emulator, how often each bounded loop's heads run per entry (unicorn code hooks on
+    the heads and on the last instruction of every block that leads to one); :attr:`worst` is the
+    most seen per loop, keyed by (function, head address)."""
+
+    def __init__(self, emu, a: Analysis, names: list[str]):
+        from unicorn import UC_HOOK_CODE
+
+        self.loops: dict[tuple[str, int], object] = {}
+        self.worst: dict[tuple[str, int], int] = {}
+        self._state: dict[tuple[str, int], list] = {}
+        for n in names:
+            fn = a.function(n)
+            for lp in fn.loops:
+                if lp.part_of is not None or lp.bound is None:
+                    continue
+                key = (n, lp.header)
+                self.loops[key], self.worst[key] = lp, 0
+                st = self._state[key] = [None, 0]  # the last predecessor seen, the count in this entry
+                heads = set(lp.heads) | {h for m in lp.merged for h in m.heads}
+                entries, counted = set(lp.entries), set(lp.counted)
+                preds = {b for b in fn.blocks for d, _ in fn.blocks[b].succs if d in heads}
+                for b in preds:
+                    last = fn.blocks[b].ins[-1].addr
+                    emu.uc.hook_add(UC_HOOK_CODE, self._pred, (st, b), last, last)
+                for h in heads:
+                    emu.uc.hook_add(UC_HOOK_CODE, self._head, (key, st, h, entries, counted), h, h)
+
+    @staticmethod
+    def _pred(uc, address, size, user) -> None:
+        user[0][0] = user[1]
+
+    def _head(self, uc, address, size, user) -> None:
+        key, st, h, entries, counted = user
+        edge = (st[0], h)
+        if edge in counted:
+            st[1] += 1
+        elif edge in entries or st[0] is None:
+            st[1] = 1
+        st[0] = None
+        if st[1] > self.worst[key]:
+            self.worst[key] = st[1]
+
+
+@dataclass
+class HandlerRow:
+    """One handler: its bound (None: loops without one), the measured worst, the events measured."""
+
+    handler: str
+    kind: str
+    bound: Bound | None
+    measured: int
+    events: int
+
+    @property
+    def ratio(self) -> float | None:
+        return self.bound.cycles / self.measured if self.bound and self.measured else None
+
+
+@dataclass
+class WcetReport:
+    rows: list[HandlerRow]
+    loops: list[tuple[str, int, int, int, str]]  # (function, head, bound, observed, source)
+    unbounded: str  # the analysis' message for the loops without a bound ("" when none)
+    law: str | None
+    scenario: str
+
+    @property
+    def violations(self) -> list[str]:
+        """Measured handlers above their bound, loops above theirs: the analysis is wrong."""
+        out = [f"{r.handler}: measured {r.measured} cycles > bound {r.bound.cycles}" for r in self.rows
+               if r.bound is not None and r.measured > r.bound.cycles]
+        out += [f"loop at {h:#x} in {f}: {seen} head runs in one entry > its bound {b} ({src})"
+                for f, h, b, seen, src in self.loops if seen > b]
+        return out
+
+
+def check_replay(controller: str, scenario, *, timing_path: Path | None = None, law_all: bool = False,
+                 inputs=None, elf: Path | None = None) -> WcetReport:
+    """The handlers' bounds beside a replay's measured worst, and every bounded loop's head runs per
+    entry counted in the same replay (:func:`hil.budget.isr.measure_isr`, cold, locked lines as there).
+
+    Parameters
+    ----------
+    controller : str
+        The firmware law the replay runs (its step function is the law in force for the bound).
+    scenario : Scenario
+        The replayed operating condition (a short one: the replay runs in unicorn).
+    timing_path : Path, optional
+        The timing file (the bound and the measurement price alike).
+    law_all : bool
+        Bound the law dispatch over every law of ``dg_laws`` instead of the law in force.
+    inputs : tuple, optional
+        The recorded inputs (:func:`hil.budget.replay.record_inputs`), recorded when None.
+    elf : Path, optional
+        The ELF (default :func:`hil.budget.elf.build_elf`).
+
+    Returns
+    -------
+    WcetReport
+    """
+    from controllers.registry import firmware_code
+    from hil.budget.elf import build_elf
+    from hil.budget.emulator import Emulator
+    from hil.budget.isr import KINDS, locked_lines, measure_isr
+    from hil.budget.memory import MemoryModel, load_memory
+    from hil.host.build import load
+
+    elf = elf or build_elf()
+    cfg = load_memory(timing_path)
+    locked = locked_lines(controller, timing_path) if cfg.icache_locked_bytes else frozenset()
+    a = Analysis(elf, prices(timing_path, locked=locked))
+    law = None if law_all else law_function(a, firmware_code(controller, load("release").lib))
+    handlers = table_functions(a.image, VECTORS)
+    unbounded = ""
+    bounds: dict[str, Bound | None] = {h: None for h in handlers}
+    try:
+        bounds.update(handler_bounds(a, law=law))
+    except AnalysisError as exc:
+        unbounded = str(exc)
+    names = a.reachable(ROOT)
+    for n in names:  # the loops that have a bound, for the count (prepare stops at the first failure's report)
+        fn = a.function(n)
+        if not getattr(fn, "_bounded", False):
+            bound_loops(fn, a.table, a.lines)
+            fn._bounded = True
+    emu = Emulator(elf, memory=MemoryModel(cfg))
+    counter = LoopCounter(emu, a, names)
+    b = measure_isr(controller, scenario, inputs=inputs, emulator=emu, timing_path=timing_path)
+    rows = []
+    for v, h in enumerate(handlers):
+        evs = [e.cycles for e in b.events if e.kind == v]
+        rows.append(HandlerRow(h, KINDS.get(v, str(v)), bounds[h], max(evs, default=0), len(evs)))
+    loops = sorted((f, hd, lp.bound, counter.worst[(f, hd)], lp.source) for (f, hd), lp in counter.loops.items())
+    return WcetReport(rows, loops, unbounded, law, scenario.name)
+
+
+def render(r: WcetReport) -> str:
+    """The report as Markdown: the handlers' bounds beside their measured worst, the loops."""
+    law = f"the law in force ({r.law})" if r.law else "every law of dg_laws"
+    lines = ["## Static bound per handler (hil/budget/wcet.py)\n",
+             f"IPET over each function's CFG from the ELF, always-miss instruction fetch but the locked lines, cold "
+             f"accesses by region, the law dispatch resolved to {law}; measured: the replay of {r.scenario} "
+             "(cold at each control point, as the budget).\n",
+             "| handler | interrupt | bound (cycles) | instructions on the worst path | measured worst | calls | "
+             "bound / measured |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for h in r.rows:
+        b = h.bound
+        lines.append(f"| {h.handler} | {h.kind} | {b.cycles if b else 'not bounded'} | "
+                     f"{b.instructions if b else ''} | {h.measured} | {h.events} | "
+                     f"{f'{h.ratio:.2f}' if h.ratio else ''} |")
+    if r.unbounded:
+        lines += ["", f"Not bounded: {r.unbounded}"]
+    lines += ["", "### Loop bounds (head runs per entry) and the most the replay ran\n",
+              "| function | head | bound | seen | from |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {f} | {h:#x} | {b} | {seen} | {src} |" for f, h, b, seen, src in r.loops]
+    bad = r.violations
+    if bad:
+        lines += ["", "**The analysis is wrong:** " + "; ".join(bad)]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["Analysis", "AnalysisError", "Bound", "HandlerRow", "INDIRECT_CALLS", "LOOP_BOUNDS", "LoopCounter",
+           "Prices", "WcetReport", "base_name", "check_replay", "handler_bounds", "law_function", "prices", "render"]

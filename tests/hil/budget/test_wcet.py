@@ -1,0 +1,111 @@
+"""The static bound (hil/budget/wcet.py): exact on a loop counted by hand, an error for a loop or an
+indirect call it cannot bound, and above what the replays measure."""
+
+import shutil
+
+import pytest
+
+pytest.importorskip("unicorn")
+if shutil.which("powerpc-linux-gnu-gcc") is None:
+    pytest.skip("powerpc-linux-gnu-gcc not installed (apt-get install gcc-powerpc-linux-gnu; .ci/run does)",
+                allow_module_level=True)
+
+from hil.budget import Emulator, build_elf  # noqa: E402
+from hil.budget.memory import MemoryConfig, MemoryModel  # noqa: E402
+from hil.budget.wcet import Analysis, AnalysisError, check_replay, prices  # noqa: E402
+from plant.scenarios import scenario  # noqa: E402
+from tests.hil.budget.test_budget import LISTING  # noqa: E402
+
+# dg_b_sum's longest path, counted from LISTING: n > 16 runs the CTR loop (mtctr 8) to its end:
+# or., beq (not taken) = 2; the set-up (lis .. mtctr) = 7; 8 iterations of 13 (9 to the first beqlr,
+# lwz, add, beqlr, bdnz); the last bdnz falls through to blr = 1.
+HAND_WORST = 2 + 7 + 8 * 13 + 1
+
+
+@pytest.fixture(scope="module")
+def elf():
+    return build_elf()
+
+
+def test_a_small_loop_bounds_exactly(elf):
+    a = Analysis(elf, prices(memory=False))
+    a.prepare("dg_b_sum")
+    b = a.bound("dg_b_sum")
+    emu = Emulator(elf)
+    start = emu.symbols["dg_b_sum"]
+    from capstone import CS_ARCH_PPC, CS_MODE_32, CS_MODE_BIG_ENDIAN, Cs
+
+    code = bytes(emu.uc.mem_read(start, 4 * len(LISTING)))
+    assert [i.mnemonic for i in Cs(CS_ARCH_PPC, CS_MODE_32 | CS_MODE_BIG_ENDIAN).disasm(code, start)] == LISTING
+    (lp,) = a.function("dg_b_sum").loops
+    assert lp.bound == 8 and lp.source.startswith("count register")
+    assert b.instructions == HAND_WORST
+    emu.write("dg_b_vec", b"".join((i + 1).to_bytes(4, "big") for i in range(16)))
+    for n in (0, 1, 5, 16, 17, 1000):
+        emu.reset_counts()
+        emu.call("dg_b_sum", n)
+        assert emu.instructions <= b.instructions and emu.cycles <= b.cycles
+        if n > 16:  # the longest path: the bound is reached, instruction for instruction and cycle for cycle
+            assert emu.instructions == b.instructions and emu.cycles == b.cycles
+
+
+def test_always_miss_bounds_the_cold_measure(elf):
+    a = Analysis(elf, prices())
+    a.prepare("dg_b_sum")
+    b = a.bound("dg_b_sum")
+    mem = MemoryModel(MemoryConfig())
+    emu = Emulator(elf, memory=mem)
+    mem.invalidate()
+    emu.reset_counts()
+    emu.call("dg_b_sum", 1000)
+    assert emu.mem_cycles > 0 and emu.total_cycles <= b.cycles
+    # every run of a block fetches all its lines: the loop's 3 lines again at each of the 8 iterations
+    assert b.cycles > emu.total_cycles + 7 * 2 * 4
+
+
+def test_a_loop_without_a_bound_is_an_error_naming_the_function_and_address(elf):
+    a = Analysis(elf, prices(memory=False), loop_bounds={})
+    head = min(lp.header for lp in __import__("hil.budget.loops", fromlist=["find_loops"]).find_loops(
+        a.function("can_tx.constprop.0")))
+    with pytest.raises(AnalysisError, match=rf"can_tx\.constprop\.0 at {head:#x} \(dg_port_isr\.c:\d+\)"):
+        a.prepare("can_tx.constprop.0")
+
+
+def test_an_indirect_call_outside_the_tables_is_an_error(elf, monkeypatch):
+    import hil.budget.cfg as cfg
+
+    monkeypatch.setattr(cfg, "INDIRECT_CALLS", {"dg_ivor4": "dg_port_vectors"})
+    a = Analysis(elf, prices(memory=False))
+    with pytest.raises(AnalysisError, match=r"indirect call \(bctrl\) in dg_gov_step at 0x[0-9a-f]+"):
+        a.function("dg_gov_step")
+
+
+def test_the_vector_table_and_the_law_table_are_resolved(elf):
+    a = Analysis(elf, prices(memory=False))
+    ivor = a.function("dg_ivor4")
+    assert {c for b in ivor.blocks.values() for c in b.calls} == {"dg_isr_crank", "dg_isr_can", "dg_isr_pit"}
+    gov = a.function("dg_gov_step")
+    assert {"dg_law_dolmmpc_step", "dg_law_pid_step"} <= {c for b in gov.blocks.values() for c in b.calls}
+
+
+@pytest.fixture(scope="module")
+def replay(elf):
+    return check_replay("DOLMMPC", scenario("steady", duration_s=1.0), elf=elf)
+
+
+def test_the_loops_run_within_their_bounds_on_a_short_replay(replay):
+    """Each bounded loop's head runs per entry, counted in the replay, within its bound; the decoder's
+    drain loop (one source loop that gcc split into two) is entered at every control point."""
+    assert not replay.violations
+    drain = [x for x in replay.loops if x[0] == "dg_isr_crank"]
+    assert len(drain) == 1 and drain[0][2] == 71 and 2 <= drain[0][3] <= 71
+    rows = {r.handler: r for r in replay.rows}
+    assert rows["dg_isr_crank"].events > 50 and rows["dg_isr_crank"].measured > rows["dg_isr_pit"].measured > 0
+
+
+@pytest.mark.xfail(strict=True, reason="the XCP slave's, the decoder's and DOLMPC's loops have no bound yet "
+                                       "(hil.budget.wcet.LOOP_BOUNDS): no handler is bounded")
+def test_every_handler_is_bounded_above_its_measured_worst(replay):
+    assert not replay.unbounded
+    for r in replay.rows:
+        assert r.bound is not None and r.bound.cycles >= r.measured

@@ -14,7 +14,7 @@ from controllers.registry import ALL_NAMES
 from controllers.identify import IdentificationError
 from hil.cli.calibration import cmd_a2l
 from hil.cli.campaign import cmd_campaign, cmd_replay
-from hil.cli.firmware import cmd_budget, cmd_ecu, cmd_plant, cmd_sil, per_run_line
+from hil.cli.firmware import cmd_budget, cmd_ecu, cmd_plant, cmd_sil, cmd_wcet, per_run_line
 from hil.cli.parser import build_parser
 from hil.cli.tuning import cmd_tune
 from hil.cli.xcp import cmd_xcp
@@ -258,6 +258,7 @@ def _cmd_typetest(args) -> int:
 COMMANDS = {"faults": _cmd_faults, "demo": _cmd_demo, "bench": _cmd_bench, "identify": _cmd_identify, "tune": cmd_tune,
             "xcp": cmd_xcp, "generate": _cmd_generate, "a2l": cmd_a2l,
             "report": _cmd_report, "sil": cmd_sil, "ecu": cmd_ecu, "plant": cmd_plant, "budget": cmd_budget,
+            "wcet": cmd_wcet,
             "params": _cmd_params, "scenarios": _cmd_scenarios, "typetest": _cmd_typetest,
             "campaign": cmd_campaign, "replay": cmd_replay}
 

@@ -197,6 +197,38 @@ def cmd_budget(args) -> int:
     return rc
 
 
+def cmd_wcet(args) -> int:
+    """``dieselgov wcet``: the handlers' static bounds beside a short replay's measured worst; exit 1 when
+    a measure exceeds its bound (the analysis is wrong) or a handler has no bound yet."""
+    from hil.budget import BudgetError, build_elf
+    from hil.budget.wcet import check_replay, render
+
+    from hil.budget.memory import load_memory
+    from plant.scenarios import scenario
+
+    try:
+        load_memory(args.timing)
+        elf = build_elf()
+    except BudgetError as exc:
+        print(f"dieselgov wcet: error: {exc}", file=sys.stderr)
+        return 2
+    report = check_replay(args.controller, scenario(args.scenario, duration_s=args.duration_s),
+                          timing_path=args.timing, law_all=args.all_laws, elf=elf)
+    text = render(report)
+    from hil.files import write_text
+
+    write_text(args.out / "wcet.md", text)
+    print(text)
+    if report.violations:
+        print("dieselgov wcet: error: the analysis is wrong: " + "; ".join(report.violations), file=sys.stderr)
+        return 1
+    if report.unbounded:
+        print(f"dieselgov wcet: {sum(r.bound is None for r in report.rows)} handler(s) without a bound: loops "
+              "without one (listed in the report)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def cmd_ecu(args) -> int:
     from hil.sil import serve_ecu
 

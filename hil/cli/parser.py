@@ -394,6 +394,21 @@ def _add_typetest(sub) -> None:
     _engine_file(tt)
 
 
+def _add_wcet(sub) -> None:
+    """``dieselgov wcet``: the static bound of each interrupt handler beside a replay's measured worst."""
+    w = sub.add_parser("wcet", help="static worst-case bound of each interrupt handler of the PowerPC ELF, beside "
+                                    "a short replay's measured worst (fails when a measure exceeds its bound)")
+    w.add_argument("--controller", choices=ECU_GOVERNORS, default="DOLMMPC", help="the law the replay runs")
+    w.add_argument("--scenario", default="steady", choices=ALL_SCENARIO_NAMES, help="the replayed scenario")
+    w.add_argument("--duration-s", type=t.positive_float, default=2.0,
+                   help="seconds of the scenario replayed (default 2; the replay runs in unicorn)")
+    w.add_argument("--all-laws", action="store_true",
+                   help="bound the law dispatch over every law of dg_laws (default: the law the replay runs)")
+    w.add_argument("--timing", type=Path, default=None,
+                   help="cycle table and memory model (default hil/e200z4_timing.toml; same keys)")
+    _out(w, "build/budget", "where wcet.md goes")
+
+
 def _add_scenarios(sub) -> None:
     """``dieselgov scenarios``: the scenario catalog."""
     sub.add_parser("scenarios", help="list the scenario catalog")
@@ -401,7 +416,7 @@ def _add_scenarios(sub) -> None:
 
 # the verbs in the order `dieselgov --help` lists them; hil.cli.campaign adds campaign and replay after
 VERBS = (_add_demo, _add_bench, _add_identify, _add_xcp, _add_tune, _add_generate, _add_a2l, _add_report, _add_sil,
-         _add_plant, _add_budget, _add_ecu, _add_params, _add_faults, _add_typetest, _add_scenarios)
+         _add_plant, _add_budget, _add_wcet, _add_ecu, _add_params, _add_faults, _add_typetest, _add_scenarios)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,8 +11,10 @@ Each loop's bound is the most times its heads run per entry into the loop, from 
 * the count register: one head, every back edge a ``bdnz`` and the loop neither writes CTR nor calls; the
   ``mtctr`` of a block outside the loop that dominates the header, with nothing on the way that
   writes CTR or calls, loads a constant N: the header runs at most N times per run of that block;
-* the table :data:`hil.budget.wcet.LOOP_BOUNDS`: function -> (N, its reason from the source): each loop
-  of the function that the count register does not bound runs its body at most N times per entry, so
+* the table :data:`hil.budget.wcet.LOOP_BOUNDS`: ``"file: text"`` (a loop whose statement's line, as the
+  DWARF line table gives it for a head's or a back edge's branch, holds that text: the loops of an
+  inline helper wherever it is inlined) or a function's name -> (N, its reason from the source): the
+  loop (each loop of the function) runs its body at most N times per entry, so
   its heads at most N + 1 times (a loop that tests at its top runs the test once more than its body);
   with ``one`` the function's loops are one source loop split by the compiler (gcc's jump threading
   of dg_isr_crank's drain loop): the back edges of the loops nested in the outermost count against its
@@ -132,17 +134,30 @@ def find_loops(fn: Function) -> list:
 
 
 class SourceLines:
-    """Address -> (file, line) from the ELF's DWARF line table."""
+    """Address -> (file, line) from the ELF's DWARF line table, and a line's text from the sources
+    (the firmware's folders and the generated folder)."""
 
-    def __init__(self, elf: Path, symbols: dict[str, int]):
+    def __init__(self, elf: Path, symbols: dict[str, int], folders=()):
         from hil.budget.emulator import _source_parts
 
         parts = _source_parts(elf, symbols)
         self.addrs, self.rows = parts.addrs, parts.rows
+        self.paths: dict[str, Path] = {}
+        for folder in folders:
+            for path in sorted(Path(folder).glob("*.[ch]")):
+                self.paths.setdefault(path.name, path)
+        self._text: dict[str, list[str]] = {}
 
     def line(self, addr: int) -> tuple[str, int]:
         i = bisect.bisect_right(self.addrs, addr) - 1
         return (self.rows[i][1], self.rows[i][2]) if i >= 0 else ("", 0)
+
+    def text(self, file: str, line: int) -> str:
+        if file not in self._text:
+            path = self.paths.get(file)
+            self._text[file] = path.read_text(errors="replace").splitlines() if path else []
+        lines = self._text[file]
+        return lines[line - 1] if 0 < line <= len(lines) else ""
 
 
 def base_name(name: str) -> str:
@@ -169,17 +184,20 @@ def bound_loops(fn: Function, table: dict, lines: SourceLines | None = None) -> 
     """
     loops = find_loops(fn)
     dom = dominators(fn)
-    entry = table.get(base_name(fn.name))
+    by_function = table.get(base_name(fn.name))
+    by_line = [(k.split(":", 1)[0].strip(), k.split(":", 1)[1].strip(), v) for k, v in table.items() if ":" in k]
     unbounded = []
     for lp in loops:  # outermost first
         blocks = fn.blocks
         closing = [blocks[h].ins[-1].addr for h in sorted(lp.heads)] + [blocks[a].ins[-1].addr for a, _ in lp.back]
-        where = [lines.line(a) for a in closing] if lines else []
+        where = sorted({lines.line(a) for a in closing}) if lines else []
         lp.line = next((f"{f}:{ln}" for f, ln in where if f), "")
         n = _ctr_bound(fn, lp, dom)
         if n is not None:
             lp.bound, lp.source = n, f"count register: mtctr {n} at {lp.ctr_block:#x}"
             continue
+        entry = next((v for f, ln in where for bf, text, v in by_line if f == bf and text in lines.text(f, ln)),
+                     by_function)
         if entry is None:
             unbounded.append(lp)
             continue

@@ -37,17 +37,57 @@ import numpy as np
 from hil.budget.cfg import AnalysisError, Function, INDIRECT_CALLS, build_function, table_functions
 from hil.budget.loops import SourceLines, base_name, bound_loops
 
-# loop bounds from the source, per function (gcc's clone suffixes dropped): (N iterations of each loop the
-# count register does not bound, the reason[, "one": the function's loops are one source loop])
+# loop bounds from the source: "file: text" (the loop whose statement's line holds the text, wherever gcc
+# inlined it) or a function (gcc's clone suffixes dropped) -> (N iterations of the loop's body at most per
+# entry, the reason[, "one": the function's loops are one source loop])
 LOOP_BOUNDS: dict[str, tuple] = {
     "dg_isr_crank": (70, "the drain takes one captured edge per iteration; at most 63 teeth and 7 cam edges "
                          "wait (ring_fill modulo the rings' 64 and 8 words, firmware/port/dg_port_isr.c)", "one"),
     "can_tx": (12, "n is what dg_comm_step/rx/background returned: at most DG_COMM_TX_FRAMES = 4 + 8 "
                    "(firmware/include/dg_comm.h)"),
     "e2e_crc": (7, "dg_crc8_j1850 over the 2 ID bytes, then bytes 1..7 (firmware/src/dg_comm.c)"),
+    "dg_fixed.h: q1 -= 1U;": (2, "dg_udiv64_u32's first digit: Knuth's algorithm D, the estimate exceeds the "
+                                 "digit by at most 2 (TAOCP vol. 2, 4.3.1, Theorem B)"),
+    "dg_fixed.h: q0 -= 1U;": (2, "dg_udiv64_u32's second digit: as the first (Theorem B)"),
+    "dg_fixed.h: while ((s * s) > tt)": (2, "dg_isqrt64: s >= floor(sqrt(tt)) and within 2 after the two Newton "
+                                            "steps (firmware/include/dg_fixed.h, firmware/README.md P7)"),
+    "dg_fixed.h: while ((r * r) > t)": (2, "dg_isqrt64: r is floor(sqrt(t)) + 0..2 after the Newton step on the "
+                                           "whole value (firmware/README.md P7)"),
+    "dg_crank_count_phase": (65, "k <= kmax, and kmax > DG_CRANK_ALIAS_MAX = 64 returns before the loop "
+                                 "(firmware/src/dg_crank_check.c)"),
+    "dg_crank_classify_synced": (2, "held_noise (inlined): i < hold_n <= DG_CRANK_HINT_TEETH = 2 (hold_n grows "
+                                    "only below it, firmware/src/dg_crank_check.c)"),
+    "dg_crank_take_position": (719, "skip_positions (inlined): i <= n and from + n < 2 teeth <= 2 "
+                                    "DG_CRANK_MAX_TEETH = 720 (firmware/src/dg_crank_track.c)"),
+    "dg_crank_fit": (511, "j <= lost + 1 with lost_edges <= 2 x 255 (DG_CRANK_MAX_LOST added to the frame "
+                          "counts taken, firmware/src/dg_crank_check.c)"),
 }
-# functions whose byte count is the third argument (r5): bounded by the largest constant a call site passes
+# without an XCP tool attached (the default): the calls that are not made, and the XCP slave's loops over a
+# session's state (no session: none of them iterates); both checked on the replays (which run without one)
+NO_TOOL_CALLS = {
+    "dg_comm_xcp_rx": "XCP command frames come from a tool",
+    "dg_xcp_stage_pending": "dg_xcp_tick calls it only while connected",
+    "dg_xcp_stage_abandon": "dg_xcp_tick calls it only while connected",
+    "dg_cal_derive": "commit calls it only when dg_xcp_commit switched a staged calibration: nothing is staged",
+    **{f: "dg_xcp_commit calls it only past its return at n_runs == 0 (nothing staged); its other callers are "
+          "the command path's and dg_xcp_stage_abandon's" for f in ("dg_xcp_obj_find", "dg_xcp_rule_holds",
+                                                                    "obj_whole", "run_remove")},
+}
+NO_TOOL_LOOPS = {
+    "dg_xcp_commit": (0, "no tool: returns at n_runs == 0 (nothing staged) before its loops"),
+    "dg_xcp_event": (0, "no tool: returns at connected == 0 before its loops"),
+    "dg_comm_xcp_step": (0, "no tool: n = dg_xcp_event(...) = 0"),
+}
+# functions whose byte count is the third argument (r5): each call priced with its own count, a constant at the
+# call site or the caller's bound here
 SIZE_ARGUMENT = ("memset", "memcpy")
+SIZE_BOUNDS: dict[str, tuple[int, str]] = {
+    "dg_comm_xcp_step": (8, "dto_len[i] <= DG_XCP_MAX_DTO = 8 (firmware/src/dg_xcp.h)"),
+    "dg_xcp_event": (7, "odt_packet (inlined): k + e->size <= DG_XCP_MAX_DTO = 8 with k >= 1"),
+}
+NO_TOOL_SIZES: dict[str, tuple[int, str]] = {
+    "dg_xcp_commit": (0, "no tool: past its return at n_runs == 0"),
+}
 ROOT = "dg_b_irq"
 VECTORS = "dg_port_vectors"
 LAWS = "dg_laws"
@@ -120,15 +160,23 @@ class Analysis:
         The loop bounds from the source (default :data:`LOOP_BOUNDS`).
     """
 
-    def __init__(self, elf: Path, prices: Prices, loop_bounds: dict | None = None):
+    def __init__(self, elf: Path, prices: Prices, loop_bounds: dict | None = None, *, xcp_tool: bool = False):
         from codegen.elf import read_elf
+        from hil.host.build import FIRMWARE, GENERATED
 
         self.elf = Path(elf)
         self.image = read_elf(self.elf)
         self.prices = prices
         self.table = dict(LOOP_BOUNDS if loop_bounds is None else loop_bounds)
+        self.excluded: dict[str, str] = {}
+        self.sizes = dict(SIZE_BOUNDS)
+        if not xcp_tool:
+            self.table.update(NO_TOOL_LOOPS)
+            self.excluded = dict(NO_TOOL_CALLS)
+            self.sizes.update(NO_TOOL_SIZES)
         self.functions: dict[str, Function] = {}
-        self.lines = SourceLines(self.elf, self.image.addresses)
+        self.lines = SourceLines(self.elf, self.image.addresses,
+                                 [FIRMWARE / "src", FIRMWARE / "port", FIRMWARE / "include", GENERATED])
         self._memo: dict[tuple, Bound] = {}
 
     def function(self, name: str) -> Function:
@@ -136,7 +184,17 @@ class Analysis:
             self.functions[name] = build_function(self.image, name)
         return self.functions[name]
 
-    def reachable(self, root: str) -> list[str]:
+    def callees(self, name: str, resolve: dict | None = None) -> set[str]:
+        """What ``name`` calls (its table calls narrowed by ``resolve``), less the excluded calls."""
+        fn = self.function(name)
+        out = set()
+        for b in fn.blocks.values():
+            narrow = resolve and name in resolve and b.ins[-1].flow == "icall"
+            calls = [c for c in b.calls if not narrow or c in resolve[name]]
+            out.update(calls + ([b.tail] if b.tail else []))
+        return {c for c in out if c not in self.excluded}
+
+    def reachable(self, root: str, resolve: dict | None = None) -> list[str]:
         """Every function ``root`` calls, directly or through the resolved tables, itself included."""
         seen, order, stack = set(), [], [root]
         while stack:
@@ -145,51 +203,49 @@ class Analysis:
                 continue
             seen.add(n)
             order.append(n)
-            stack.extend(sorted(self.function(n).callees))
+            stack.extend(sorted(self.callees(n, resolve)))
         return order
 
-    def prepare(self, root: str) -> None:
+    def prepare(self, root: str, resolve: dict | None = None) -> None:
         """Build and bound the loops of every function ``root`` reaches.
 
         Raises
         ------
         AnalysisError
-            Loops without a bound (all of them named), or recursion.
+            Loops without a bound, or calls of memset/memcpy without a byte count (all of them named).
         """
-        names = self.reachable(root)
-        self._size_bounds(names)
+        names = self.reachable(root, resolve)
         missing = []
         for n in names:
             fn = self.function(n)
-            if fn.loops or getattr(fn, "_bounded", False):
-                continue
-            missing += [(n, lp) for lp in bound_loops(fn, self.table, self.lines)]
-            fn._bounded = True
+            if not getattr(fn, "_bounded", False):
+                fn._unbounded = bound_loops(fn, self.table, self.lines)
+                fn._bounded = True
+            if base_name(n) not in SIZE_ARGUMENT:
+                missing += [f"{n} at {lp.header:#x} ({lp.line or 'no line'})" for lp in fn._unbounded]
+            for b in fn.blocks.values():
+                for c in b.calls + ([b.tail] if b.tail else []):
+                    if base_name(c) in SIZE_ARGUMENT and self._size(n, b) is None:
+                        missing.append(f"{c} called from {n} at {b.ins[-1].addr:#x} with a byte count that is not "
+                                       "a constant (an entry of hil.budget.wcet.SIZE_BOUNDS)")
         if missing:
-            raise AnalysisError(f"{len(missing)} loop(s) reached from {root} without a bound: " + "; ".join(
-                f"{n} at {lp.header:#x} ({lp.line or 'no line'})" for n, lp in missing)
-                + " (a constant count in CTR, or an entry of hil.budget.wcet.LOOP_BOUNDS with its reason)")
+            raise AnalysisError(f"{len(missing)} loop(s) reached from {root} without a bound: " + "; ".join(missing)
+                                + " (a constant count in CTR, or an entry of hil.budget.wcet.LOOP_BOUNDS with its "
+                                "reason)")
 
-    def _size_bounds(self, names: list[str]) -> None:
-        """memset/memcpy: the largest constant byte count (r5) any call site among ``names`` passes."""
-        for target in SIZE_ARGUMENT:
-            if target not in names or target in self.table:
-                continue
-            sizes, bad = [], []
-            for n in names:
-                for b in self.function(n).blocks.values():
-                    if target in b.calls:
-                        v = b.args.get("r5")
-                        (sizes.append(v[1]) if v and v[0] == "c" else bad.append(f"{n} at {b.ins[-1].addr:#x}"))
-            if bad:
-                continue  # unbounded: prepare names the loop
-            if sizes:
-                self.table[target] = (max(sizes), f"the largest constant byte count of its {len(sizes)} call sites")
+    def _size(self, caller: str, b) -> int | None:
+        v = b.args.get("r5")
+        if v and v[0] == "c":
+            return v[1]
+        entry = self.sizes.get(base_name(caller))
+        return entry[0] if entry else None
 
-    def bound(self, name: str, resolve: dict[str, tuple[str, ...]] | None = None, _stack=()) -> Bound:
-        """The bound of function ``name``; ``resolve`` narrows a table call (function -> its callees)."""
+    def bound(self, name: str, resolve: dict[str, tuple[str, ...]] | None = None, size: int | None = None,
+              _stack=()) -> Bound:
+        """The bound of function ``name``; ``resolve`` narrows a table call (function -> its callees);
+        ``size``: memset/memcpy's byte count."""
         resolve = resolve or {}
-        key = (name, tuple(sorted((k, v) for k, v in resolve.items())))
+        key = (name, tuple(sorted((k, v) for k, v in resolve.items())), size)
         if key in self._memo:
             return self._memo[key]
         if name in _stack:
@@ -197,12 +253,25 @@ class Analysis:
         fn = self.function(name)
         if not getattr(fn, "_bounded", False):
             raise AnalysisError(f"{name}: loops not bounded (Analysis.prepare first)")
-        callee = {}
-        for b in fn.blocks.values():
-            for c in b.calls + ([b.tail] if b.tail else []):
-                if c not in callee:
-                    callee[c] = self.bound(c, resolve, (*_stack, name))
-        out = _ipet(fn, self.prices, callee, resolve.get(name))
+        stack = (*_stack, name)
+
+        def cost(b, names: list[str]) -> Bound:
+            worst = Bound("", 0, 0)
+            for c in names:
+                if c in self.excluded:
+                    continue
+                sz = self._size(name, b) if base_name(c) in SIZE_ARGUMENT else None
+                x = self.bound(c, resolve, sz, stack)
+                if x.cycles > worst.cycles:
+                    worst = x
+            return worst
+
+        def call_cost(b) -> Bound:
+            narrow = name in resolve and b.ins[-1].flow == "icall"
+            names = [c for c in b.calls if not narrow or c in resolve[name]] or b.calls
+            return cost(b, names)
+
+        out = _ipet(fn, self.prices, call_cost, lambda b: cost(b, [b.tail]), size)
         self._memo[key] = out
         return out
 
@@ -226,7 +295,9 @@ def _block_cost(b, p: Prices) -> tuple[int, int]:
     return own + fetch + data, len(b.ins)
 
 
-def _ipet(fn: Function, p: Prices, callee: dict[str, Bound], narrowed: tuple[str, ...] | None) -> Bound:
+def _ipet(fn: Function, p: Prices, call_cost, tail_cost, size: int | None = None) -> Bound:
+    """The IPET program of ``fn``: ``call_cost(block)`` / ``tail_cost(block)`` the bound of a block's call
+    or tail call; ``size``: every loop without a bound runs its body at most that many times."""
     from scipy.optimize import Bounds, LinearConstraint, milp
 
     t = p.timing
@@ -238,8 +309,7 @@ def _ipet(fn: Function, p: Prices, callee: dict[str, Bound], narrowed: tuple[str
         b = fn.blocks[s]
         c, n = _block_cost(b, p)
         if b.calls:
-            names = [x for x in b.calls if narrowed is None or x in narrowed] or b.calls
-            worst = max((callee[x] for x in names), key=lambda x: x.cycles)
+            worst = call_cost(b)
             c, n = c + taken + worst.cycles, n + worst.instructions
         bcost[s] = (c, n)
         cond = b.ins[-1].flow in ("cond", "cret")
@@ -250,7 +320,7 @@ def _ipet(fn: Function, p: Prices, callee: dict[str, Bound], narrowed: tuple[str
         elif b.exit == "rfi":
             edges.append((s, None, 0, 0))
         elif b.exit == "tail":
-            tb = callee[b.tail]
+            tb = tail_cost(b)
             edges.append((s, None, taken + tb.cycles, tb.instructions))
     col = {s: i for i, s in enumerate(starts)}
     ne, nb = len(edges), len(starts)
@@ -281,11 +351,14 @@ def _ipet(fn: Function, p: Prices, callee: dict[str, Bound], narrowed: tuple[str
     for lp in fn.loops:  # the counted edges <= (bound - 1) x the entries
         if lp.part_of is not None:
             continue
+        bound = lp.bound if lp.bound is not None else (size + 1 if size is not None else None)
+        if bound is None:
+            raise AnalysisError(f"loop at {lp.header:#x} in {fn.name} has no bound")
         r = row()
         for e in lp.counted:
             r[index[e]] += 1
         for e in lp.entries + ([(None, fn.start)] if fn.start in lp.heads else []):
-            r[index[e]] -= lp.bound - 1
+            r[index[e]] -= bound - 1
         lo.append(-np.inf)
         hi.append(0)
     cost = np.array([c for _, _, c, _ in edges] + [bcost[s][0] for s in starts], dtype=float)
@@ -302,12 +375,12 @@ def _ipet(fn: Function, p: Prices, callee: dict[str, Bound], narrowed: tuple[str
 def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
     """The bound of each vector of ``dg_port_vectors`` entered through ``dg_b_irq`` (by handler name);
     ``law``: the law dispatch narrowed to that step function (None: every law of ``dg_laws``)."""
-    a.prepare(ROOT)
     out = {}
     for h in table_functions(a.image, VECTORS):
         resolve = {"dg_ivor4": (h,)}
         if law is not None:
             resolve["dg_gov_step"] = (law,)
+        a.prepare(ROOT, resolve)
         out[h] = a.bound(ROOT, resolve)
     return out
 
@@ -331,6 +404,12 @@ class LoopCounter:
         self.loops: dict[tuple[str, int], object] = {}
         self.worst: dict[tuple[str, int], int] = {}
         self._state: dict[tuple[str, int], list] = {}
+        self.excluded_runs: dict[str, int] = {}  # the calls the bound leaves out: how often they ran
+        for n in a.excluded:
+            addr = a.image.addresses.get(n)
+            if addr is not None:
+                self.excluded_runs[n] = 0
+                emu.uc.hook_add(UC_HOOK_CODE, self._excluded, n, addr, addr)
         for n in names:
             fn = a.function(n)
             for lp in fn.loops:
@@ -347,6 +426,9 @@ class LoopCounter:
                     emu.uc.hook_add(UC_HOOK_CODE, self._pred, (st, b), last, last)
                 for h in heads:
                     emu.uc.hook_add(UC_HOOK_CODE, self._head, (key, st, h, entries, counted), h, h)
+
+    def _excluded(self, uc, address, size, name) -> None:
+        self.excluded_runs[name] += 1
 
     @staticmethod
     def _pred(uc, address, size, user) -> None:
@@ -386,6 +468,8 @@ class WcetReport:
     unbounded: str  # the analysis' message for the loops without a bound ("" when none)
     law: str | None
     scenario: str
+    excluded: dict = field(default_factory=dict)  # call left out of the bound -> (its reason, runs in the replay)
+    xcp_tool: bool = False
 
     @property
     def violations(self) -> list[str]:
@@ -394,11 +478,14 @@ class WcetReport:
                if r.bound is not None and r.measured > r.bound.cycles]
         out += [f"loop at {h:#x} in {f}: {seen} head runs in one entry > its bound {b} ({src})"
                 for f, h, b, seen, src in self.loops if seen > b]
+        out += [f"{n} ran {runs} times, which the bound leaves out ({why})"
+                for n, (why, runs) in self.excluded.items() if runs]
         return out
 
 
 def check_replay(controller: str, scenario, *, timing_path: Path | None = None, law_all: bool = False,
-                 inputs=None, elf: Path | None = None) -> WcetReport:
+                 inputs=None, elf: Path | None = None, xcp_tool: bool = False,
+                 loop_bounds: dict | None = None) -> WcetReport:
     """The handlers' bounds beside a replay's measured worst, and every bounded loop's head runs per
     entry counted in the same replay (:func:`hil.budget.isr.measure_isr`, cold, locked lines as there).
 
@@ -412,6 +499,11 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
         The timing file (the bound and the measurement price alike).
     law_all : bool
         Bound the law dispatch over every law of ``dg_laws`` instead of the law in force.
+    xcp_tool : bool
+        Bound with an XCP tool attached (not without :data:`NO_TOOL_CALLS` and :data:`NO_TOOL_LOOPS`;
+        its loops are not all bounded yet).
+    loop_bounds : dict, optional
+        Another loop-bound table (default :data:`LOOP_BOUNDS`).
     inputs : tuple, optional
         The recorded inputs (:func:`hil.budget.replay.record_inputs`), recorded when None.
     elf : Path, optional
@@ -431,7 +523,7 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
     elf = elf or build_elf()
     cfg = load_memory(timing_path)
     locked = locked_lines(controller, timing_path) if cfg.icache_locked_bytes else frozenset()
-    a = Analysis(elf, prices(timing_path, locked=locked))
+    a = Analysis(elf, prices(timing_path, locked=locked), loop_bounds, xcp_tool=xcp_tool)
     law = None if law_all else law_function(a, firmware_code(controller, load("release").lib))
     handlers = table_functions(a.image, VECTORS)
     unbounded = ""
@@ -440,7 +532,7 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
         bounds.update(handler_bounds(a, law=law))
     except AnalysisError as exc:
         unbounded = str(exc)
-    names = a.reachable(ROOT)
+    names = a.reachable(ROOT, {} if law is None else {"dg_gov_step": (law,)})
     for n in names:  # the loops that have a bound, for the count (prepare stops at the first failure's report)
         fn = a.function(n)
         if not getattr(fn, "_bounded", False):
@@ -454,7 +546,8 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
         evs = [e.cycles for e in b.events if e.kind == v]
         rows.append(HandlerRow(h, KINDS.get(v, str(v)), bounds[h], max(evs, default=0), len(evs)))
     loops = sorted((f, hd, lp.bound, counter.worst[(f, hd)], lp.source) for (f, hd), lp in counter.loops.items())
-    return WcetReport(rows, loops, unbounded, law, scenario.name)
+    excluded = {n: (why, counter.excluded_runs.get(n, 0)) for n, why in a.excluded.items()}
+    return WcetReport(rows, loops, unbounded, law, scenario.name, excluded, xcp_tool)
 
 
 def render(r: WcetReport) -> str:
@@ -473,6 +566,10 @@ def render(r: WcetReport) -> str:
                      f"{f'{h.ratio:.2f}' if h.ratio else ''} |")
     if r.unbounded:
         lines += ["", f"Not bounded: {r.unbounded}"]
+    if not r.xcp_tool:
+        lines += ["", "Without an XCP tool attached: the bound leaves out " + "; ".join(
+            f"{n} ({why}; ran {runs} times in the replay)" for n, (why, runs) in r.excluded.items())
+            + ", and the XCP slave's loops over a session's state run no iteration (hil.budget.wcet.NO_TOOL_LOOPS)."]
     lines += ["", "### Loop bounds (head runs per entry) and the most the replay ran\n",
               "| function | head | bound | seen | from |", "| --- | --- | --- | --- | --- |"]
     lines += [f"| {f} | {h:#x} | {b} | {seen} | {src} |" for f, h, b, seen, src in r.loops]

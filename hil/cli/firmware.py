@@ -213,7 +213,7 @@ def cmd_wcet(args) -> int:
         print(f"dieselgov wcet: error: {exc}", file=sys.stderr)
         return 2
     report = check_replay(args.controller, scenario(args.scenario, duration_s=args.duration_s),
-                          timing_path=args.timing, law_all=args.all_laws, elf=elf)
+                          timing_path=args.timing, law_all=args.all_laws, elf=elf, xcp_tool=args.xcp_tool)
     text = render(report)
     from hil.files import write_text
 

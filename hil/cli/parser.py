@@ -404,6 +404,9 @@ def _add_wcet(sub) -> None:
                    help="seconds of the scenario replayed (default 2; the replay runs in unicorn)")
     w.add_argument("--all-laws", action="store_true",
                    help="bound the law dispatch over every law of dg_laws (default: the law the replay runs)")
+    w.add_argument("--xcp-tool", action="store_true",
+                   help="bound with an XCP tool attached (default: without one, the calls and loops only a "
+                        "session runs left out, checked on the replay; with one the slave's loops have no bound yet)")
     w.add_argument("--timing", type=Path, default=None,
                    help="cycle table and memory model (default hil/e200z4_timing.toml; same keys)")
     _out(w, "build/budget", "where wcet.md goes")

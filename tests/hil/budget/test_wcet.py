@@ -103,9 +103,36 @@ def test_the_loops_run_within_their_bounds_on_a_short_replay(replay):
     assert rows["dg_isr_crank"].events > 50 and rows["dg_isr_crank"].measured > rows["dg_isr_pit"].measured > 0
 
 
-@pytest.mark.xfail(strict=True, reason="the XCP slave's, the decoder's and DOLMPC's loops have no bound yet "
-                                       "(hil.budget.wcet.LOOP_BOUNDS): no handler is bounded")
 def test_every_handler_is_bounded_above_its_measured_worst(replay):
-    assert not replay.unbounded
+    """Without an XCP tool (the replays have none): every handler has a bound, at or above the worst the
+    replay measured, and none of the calls the bound leaves out ran."""
+    assert not replay.unbounded and not replay.xcp_tool
     for r in replay.rows:
-        assert r.bound is not None and r.bound.cycles >= r.measured
+        assert r.bound is not None and r.bound.cycles >= r.measured > 0
+    assert replay.excluded and all(runs == 0 for _, runs in replay.excluded.values())
+
+
+def test_with_a_tool_attached_the_xcp_slaves_loops_are_named_unbounded(elf):
+    from hil.budget.wcet import handler_bounds
+
+    a = Analysis(elf, prices(memory=False), xcp_tool=True)
+    with pytest.raises(AnalysisError, match=r"without a bound: .*run_remove at 0x[0-9a-f]+ \(dg_xcp_stage\.c:\d+\)"):
+        handler_bounds(a, law="dg_law_dolmmpc_step")
+
+
+def test_a_call_left_out_that_runs_is_a_violation(replay):
+    """The check fails when a call the no-tool bound leaves out ran (here made up on a copy of the report)."""
+    import dataclasses
+
+    name = next(iter(replay.excluded))
+    bad = dataclasses.replace(replay, excluded={**replay.excluded, name: (replay.excluded[name][0], 1)})
+    assert any(name in v for v in bad.violations) and not replay.violations
+
+
+def test_a_loop_bound_below_what_the_replay_runs_is_a_violation(elf):
+    """A wrong bound in the table (the drain loop at 5 edges) is caught by the count on the replay."""
+    from hil.budget.wcet import LOOP_BOUNDS
+
+    wrong = {**LOOP_BOUNDS, "dg_isr_crank": (5, "wrong on purpose", "one")}
+    r = check_replay("DOLMMPC", scenario("steady", duration_s=0.5), elf=elf, loop_bounds=wrong)
+    assert any("in dg_isr_crank" in v and "> its bound 6" in v for v in r.violations)

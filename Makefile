@@ -154,11 +154,14 @@ xcp: $(HOST)
 ## budget: cycles per 120 deg window of all CPU work (interrupts through the port layer, the memory system),
 ## the firmware cross-compiled for PowerPC and emulated, over the scenarios and fault runs (installs Debian's
 ## gcc-powerpc-linux-gnu when missing); SCENARIOS=steady for one scenario, FAULTS="case,.." or none,
-## fails on the 2000-cycle goal as well as on the share; ENFORCE=0 reports the goal without failing on it
+## fails on the 2000-cycle goal as well as on the share; ENFORCE=0 reports the goal without failing on it.
+## First the static bound of each interrupt handler beside a 2 s steady replay's measured worst (dieselgov wcet,
+## build/budget/wcet.md): fails when a measure exceeds its bound, i.e. the analysis is wrong
 ENFORCE ?= 1
 SCENARIOS ?= start,first_loading,accel_decel,load_step,periodic_load,steady
 FAULTS ?=
 budget: $(ELF) $(HOST) $(DESIGN)
+	$(DG) wcet --out build/budget
 	$(DG) budget --scenarios $(SCENARIOS) $(if $(FAULTS),--faults "$(FAULTS)") $(if $(filter 0,$(ENFORCE)),--no-enforce) --out build/budget
 
 ## fuzz: libFuzzer over the CAN frame handlers, the crank/cam decoder and the XCP slave (XcpCmd frames

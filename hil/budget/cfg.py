@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from hil.budget.elf import BudgetError
 from hil.budget.emulator import _category

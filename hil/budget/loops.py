@@ -29,7 +29,7 @@ from __future__ import annotations
 import bisect
 from pathlib import Path
 
-from hil.budget.cfg import AnalysisError, Function, Loop
+from hil.budget.cfg import Function, Loop
 
 def dominators(fn: Function) -> dict[int, set[int]]:
     """Each block's dominators (the iterative data-flow algorithm), over the blocks reachable from the entry."""

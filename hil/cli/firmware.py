@@ -201,7 +201,7 @@ def cmd_wcet(args) -> int:
     """``dieselgov wcet``: the handlers' static bounds beside a short replay's measured worst; exit 1 when
     a measure exceeds its bound (the analysis is wrong) or a handler has no bound yet."""
     from hil.budget import BudgetError, build_elf
-    from hil.budget.wcet import check_replay, render
+    from hil.budget.wcet_check import check_replay, render
 
     from hil.budget.memory import load_memory
     from plant.scenarios import scenario

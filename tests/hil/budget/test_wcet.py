@@ -12,7 +12,8 @@ if shutil.which("powerpc-linux-gnu-gcc") is None:
 
 from hil.budget import Emulator, build_elf  # noqa: E402
 from hil.budget.memory import MemoryConfig, MemoryModel  # noqa: E402
-from hil.budget.wcet import Analysis, AnalysisError, check_replay, prices  # noqa: E402
+from hil.budget.wcet import Analysis, AnalysisError, prices  # noqa: E402
+from hil.budget.wcet_check import check_replay  # noqa: E402
 from plant.scenarios import scenario  # noqa: E402
 from tests.hil.budget.test_budget import LISTING  # noqa: E402
 
@@ -136,3 +137,18 @@ def test_a_loop_bound_below_what_the_replay_runs_is_a_violation(elf):
     wrong = {**LOOP_BOUNDS, "dg_isr_crank": (5, "wrong on purpose", "one")}
     r = check_replay("DOLMMPC", scenario("steady", duration_s=0.5), elf=elf, loop_bounds=wrong)
     assert any("in dg_isr_crank" in v and "> its bound 6" in v for v in r.violations)
+
+
+def test_an_access_priced_above_the_bounds_assumption_is_caught(elf, replay):
+    """The replay's fetches and accesses all within the bound's prices; an analysis that assumed a free
+    memory system (zero prices) is caught on a cold run of dg_b_sum (its fetches and SRAM loads)."""
+    from hil.budget.wcet_check import AccessCheck
+
+    assert replay.accesses[0] > 10_000 and replay.accesses[1] == 0 and not replay.access_over
+    a = Analysis(elf, prices(memory=False))
+    a.prepare("dg_b_sum")
+    emu = Emulator(elf, memory=MemoryModel(MemoryConfig()))
+    check = AccessCheck(emu, a, ["dg_b_sum"])
+    emu.memory.invalidate()
+    emu.call("dg_b_sum", 16)
+    assert check.checked > 0 and any(o.startswith("fetch of") for o in check.over)

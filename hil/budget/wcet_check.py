@@ -168,7 +168,7 @@ class WcetReport:
 
 def check_replay(controller: str, scenario, *, timing_path: Path | None = None, law_all: bool = False,
                  inputs=None, elf: Path | None = None, xcp_tool: bool = False,
-                 loop_bounds: dict | None = None) -> WcetReport:
+                 loop_bounds: dict | None = None, teeth=None) -> WcetReport:
     """The handlers' bounds beside a replay's measured worst, and every bounded loop's head runs per
     entry counted in the same replay (:func:`hil.budget.isr.measure_isr`, cold, locked lines as there).
 
@@ -187,6 +187,8 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
         its loops are not all bounded yet).
     loop_bounds : dict, optional
         Another loop-bound table (default :data:`LOOP_BOUNDS`).
+    teeth : callable, optional
+        The captured tooth pattern (:class:`hil.budget.isr.RandomTeeth`), as :func:`measure_isr` takes it.
     inputs : tuple, optional
         The recorded inputs (:func:`hil.budget.replay.record_inputs`), recorded when None.
     elf : Path, optional
@@ -224,7 +226,7 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
     emu = Emulator(elf, memory=MemoryModel(cfg))
     counter = LoopCounter(emu, a, names)
     access = AccessCheck(emu, a, names)
-    b = measure_isr(controller, scenario, inputs=inputs, emulator=emu, timing_path=timing_path)
+    b = measure_isr(controller, scenario, inputs=inputs, emulator=emu, timing_path=timing_path, teeth=teeth)
     rows = []
     for v, h in enumerate(handlers):
         evs = [e.cycles for e in b.events if e.kind == v]

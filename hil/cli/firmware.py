@@ -212,8 +212,29 @@ def cmd_wcet(args) -> int:
     except BudgetError as exc:
         print(f"dieselgov wcet: error: {exc}", file=sys.stderr)
         return 2
-    report = check_replay(args.controller, scenario(args.scenario, duration_s=args.duration_s),
-                          timing_path=args.timing, law_all=args.all_laws, elf=elf, xcp_tool=args.xcp_tool)
+    duration = args.duration_s if args.duration_s is not None else (2.0 if args.scenario == "steady" else None)
+    sc = scenario(args.scenario) if duration is None else scenario(args.scenario, duration_s=duration)
+    inputs = teeth = None
+    if args.fault is not None:
+        from hil.budget.isr import RandomTeeth
+        from hil.budget.replay import record_inputs
+
+        if args.fault == "random teeth":
+            teeth = RandomTeeth(1)
+        else:
+            from hil.sil.matrix import case_by_name
+
+            from hil.sil.matrix import CASES
+
+            try:
+                case = case_by_name(args.fault)
+            except KeyError:
+                print(f"dieselgov wcet: error: --fault {args.fault!r} is not a case; the cases: "
+                      f"{', '.join(c.name for c in CASES)}, random teeth", file=sys.stderr)
+                return 2
+            inputs = record_inputs(args.controller, sc, 0, faults=case.faults, effects=case.effects)
+    report = check_replay(args.controller, sc, timing_path=args.timing, law_all=args.all_laws, elf=elf,
+                          xcp_tool=args.xcp_tool, inputs=inputs, teeth=teeth)
     text = render(report)
     from hil.files import write_text
 

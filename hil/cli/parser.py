@@ -400,10 +400,13 @@ def _add_wcet(sub) -> None:
                                     "a short replay's measured worst (fails when a measure exceeds its bound)")
     w.add_argument("--controller", choices=ECU_GOVERNORS, default="DOLMMPC", help="the law the replay runs")
     w.add_argument("--scenario", default="steady", choices=ALL_SCENARIO_NAMES, help="the replayed scenario")
-    w.add_argument("--duration-s", type=t.positive_float, default=2.0,
-                   help="seconds of the scenario replayed (default 2; the replay runs in unicorn)")
+    w.add_argument("--duration-s", type=t.positive_float, default=None,
+                   help="seconds of the scenario replayed, for the scenarios that take a duration (default: 2 for "
+                        "steady, the scenario's own otherwise; the replay runs in unicorn)")
     w.add_argument("--all-laws", action="store_true",
                    help="bound the law dispatch over every law of dg_laws (default: the law the replay runs)")
+    w.add_argument("--fault", default=None, metavar="CASE",
+                   help="replay the scenario with a fault of `dieselgov faults` (or 'random teeth') instead")
     w.add_argument("--xcp-tool", action="store_true",
                    help="bound with an XCP tool attached (default: without one, the calls and loops only a "
                         "session runs left out, checked on the replay; with one the slave's loops have no bound yet)")

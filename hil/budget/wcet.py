@@ -61,6 +61,17 @@ LOOP_BOUNDS: dict[str, tuple] = {
                                     "DG_CRANK_MAX_TEETH = 720 (firmware/src/dg_crank_track.c)"),
     "dg_crank_fit": (511, "j <= lost + 1 with lost_edges <= 2 x 255 (DG_CRANK_MAX_LOST added to the frame "
                           "counts taken, firmware/src/dg_crank_check.c)"),
+    # DOLMPC's horizons (firmware/src/dg_law_dolmpc.c; DG_P and DG_M from the generated headers)
+    "dg_law_dolmpc.c: for (i = 0U; i < DG_P; i++)": ("DG_P", "i < DG_P"),
+    "dg_law_dolmpc.c: for (i = 1U; i <= DG_P; i++)": ("DG_P", "1 <= i <= DG_P"),
+    "dg_law_dolmpc.c: for (k = 0U; k < DG_M; k++)": ("DG_M", "k < DG_M"),
+    "dg_law_dolmpc.c: for (j = 0U; (j + k + delay) < DG_P; j++)": ("DG_P", "j < DG_P - k - delay"),
+    "dg_law_dolmpc.c: for (j = 0U; (j + DG_M + delay) < DG_P; j++)": ("DG_P", "j < DG_P - DG_M - delay"),
+    "dg_law_dolmpc.c: for (; (j + k + delay) < DG_P; j++)": ("DG_P", "j < DG_P - k - delay"),
+    "dg_law_dolmpc.c: for (l = 0U; l <= k; l++)": ("DG_M", "l <= k < DG_M"),
+    "dg_law_dolmpc.c: for (n = DG_M - 1U; n > 0U; n--)": ("DG_M", "n from DG_M - 1 down to 1"),
+    "dg_law_dolmpc.c: for (k = 0U; k < n; k++)": ("DG_M", "k < n < DG_M"),
+    "dg_law_dolmpc.c: top |= dolmpc_mag(v);": ("DG_M", "the l loop around it (line 284: l <= k < DG_M)"),
 }
 # without an XCP tool attached (the default): the calls that are not made, and the XCP slave's loops over a
 # session's state (no session: none of them iterates); both checked on the replays (which run without one)
@@ -167,7 +178,7 @@ class Analysis:
         self.elf = Path(elf)
         self.image = read_elf(self.elf)
         self.prices = prices
-        self.table = dict(LOOP_BOUNDS if loop_bounds is None else loop_bounds)
+        self.table = {k: _resolve(v, GENERATED) for k, v in (LOOP_BOUNDS if loop_bounds is None else loop_bounds).items()}
         self.excluded: dict[str, str] = {}
         self.sizes = dict(SIZE_BOUNDS)
         if not xcp_tool:
@@ -274,6 +285,24 @@ class Analysis:
         out = _ipet(fn, self.prices, call_cost, lambda b: cost(b, [b.tail]), size)
         self._memo[key] = out
         return out
+
+
+def _resolve(entry: tuple, generated: Path) -> tuple:
+    """A loop-bound entry whose N names a macro of the generated headers or firmware/include (a design's
+    horizons): N as the number, the macro's value added to the reason."""
+    import re
+
+    n = entry[0]
+    if isinstance(n, int):
+        return entry
+    from hil.host.build import FIRMWARE
+
+    for folder in (Path(generated), FIRMWARE / "include", FIRMWARE / "src"):
+        for h in sorted(folder.glob("*.h")):
+            m = re.search(rf"^#define {re.escape(n)} +(\d+)U?\b", h.read_text(), re.M)
+            if m:
+                return (int(m.group(1)), f"{entry[1]} ({n} = {m.group(1)}, {h.name})", *entry[2:])
+    raise AnalysisError(f"loop bound {n}: no #define of it in {generated} or firmware/include")
 
 
 def _block_cost(b, p: Prices) -> tuple[int, int]:

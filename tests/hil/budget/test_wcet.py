@@ -152,3 +152,35 @@ def test_an_access_priced_above_the_bounds_assumption_is_caught(elf, replay):
     emu.memory.invalidate()
     emu.call("dg_b_sum", 16)
     assert check.checked > 0 and any(o.startswith("fetch of") for o in check.over)
+
+
+def test_the_drain_loop_is_one_source_loop_entered_at_two_heads(elf):
+    """gcc threads dg_isr_crank's drain loop: a region inside it is entered at two heads (not a natural
+    loop); it is bounded with the outer loop as one source loop, its back edges counted there."""
+    a = Analysis(elf, prices(memory=False))
+    a.prepare("dg_isr_crank")
+    loops = a.function("dg_isr_crank").loops
+    outer = [lp for lp in loops if lp.parent is None]
+    inner = [lp for lp in loops if lp.parent is not None]
+    assert len(outer) == 1 and outer[0].bound == 71
+    assert inner and all(lp.part_of is outer[0] for lp in inner) and any(len(lp.heads) == 2 for lp in inner)
+    assert set(outer[0].counted) > set(outer[0].back)
+
+
+def test_a_jump_table_is_read_from_the_elf(elf):
+    """The switch of dg_xcp_rx: its bctr's targets are the table's entries, blocks of the function."""
+    a = Analysis(elf, prices(memory=False))
+    fn = a.function("dg_xcp_rx")
+    (b,) = [b for b in fn.blocks.values() if b.ins[-1].flow == "ijump"]
+    targets = [t for t, _ in b.succs]
+    assert len(targets) >= 3 and all(t in fn.blocks and fn.start <= t < fn.end for t in targets)
+
+
+def test_the_horizon_bounds_come_from_the_generated_headers(elf):
+    from hil.host.build import GENERATED
+
+    text = (GENERATED / "dg_formats.h").read_text()
+    p = int(next(ln.split()[2].rstrip("U") for ln in text.splitlines() if ln.startswith("#define DG_P ")))
+    a = Analysis(elf, prices(memory=False))
+    n, reason = a.table["dg_law_dolmpc.c: for (i = 0U; i < DG_P; i++)"][:2]
+    assert n == p and f"DG_P = {p}" in reason

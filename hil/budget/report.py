@@ -5,7 +5,7 @@ rendered as Markdown (``budget.md``)."""
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from controllers.registry import CONTROLLER_NAMES, FIRMWARE_NAMES
@@ -56,6 +56,7 @@ class IsrRow:
     breakdown: dict[str, int]  # the worst window's cycles by part
     path: list[tuple[str, int]]  # the worst window's functions by own cycles
     stack: dict[str, int]  # the deepest stack per interrupt kind, bytes
+    worst_kind: dict[str, int] = field(default_factory=dict)  # the most cycles of one interrupt, per kind
 
 
 def measure_honest(controller: str, scenario_name: str, *, fault: str | None = None, elf: Path, timing, timing_path,
@@ -84,7 +85,10 @@ def measure_honest(controller: str, scenario_name: str, *, fault: str | None = N
     label = scenario_name if fault is None else f"{scenario_name} + {fault}"
     b = measure_isr(controller, sc, inputs=inputs, emulator=emu, warm=warm, timing_path=timing_path, teeth=teeth,
                     label="" if fault is None else f" + {fault}")
-    return IsrRow(label, isr_summary(b, goal_cycles), worst_breakdown(b), worst_functions(b), b.stack_by_kind())
+    from hil.budget.wcet_check import worst_by_kind
+
+    return IsrRow(label, isr_summary(b, goal_cycles), worst_breakdown(b), worst_functions(b), b.stack_by_kind(),
+                  worst_by_kind(b))
 
 
 @dataclass
@@ -137,6 +141,7 @@ class BudgetReport:
     stack_static: dict[str, int] | None = None  # -fstack-usage: the largest frames
     locked_bytes: int = 0  # code the port locks in the instruction cache
     xcp: list | None = None  # hil.budget.xcp.FrameCycles: the XCP slave per frame
+    wcet: tuple | None = None  # hil.budget.wcet_check.budget_bounds: (bounds by kind, the analysis' message)
 
     @property
     def over_goal(self) -> bool:
@@ -227,8 +232,10 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
     from hil.host.build import GENERATED
 
     xcp = measure_xcp(elf=elf, timing_path=timing_path, context=GENERATED / "dg_context.json")
+    from hil.budget.wcet_check import budget_bounds
+
     return BudgetReport(controller, timing_path, share, goal_cycles, rows, tasks, host, section_sizes(elf), honest,
-                        warm, ratios, static_stack(elf), locked, xcp)
+                        warm, ratios, static_stack(elf), locked, xcp, budget_bounds(controller, elf, timing_path))
 
 
 def static_stack(elf: Path) -> dict[str, int]:
@@ -372,7 +379,13 @@ def render(report: BudgetReport) -> str:
 def _xcp(report: BudgetReport) -> str:
     from hil.budget.xcp import xcp_section
 
-    return "\n" + xcp_section(report.xcp) if report.xcp else ""
+    return ("\n" + xcp_section(report.xcp) if report.xcp else "") + _wcet(report)
+
+
+def _wcet(report: BudgetReport) -> str:
+    from hil.budget.wcet_check import budget_section
+
+    return "\n" + budget_section(report) if report.wcet else ""
 
 
 def write_report(report: BudgetReport, out: Path) -> str:

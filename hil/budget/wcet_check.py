@@ -266,3 +266,62 @@ def render(r: WcetReport) -> str:
     if bad:
         lines += ["", "**The analysis is wrong:** " + "; ".join(bad)]
     return "\n".join(lines) + "\n"
+
+
+def worst_by_kind(b) -> dict[str, int]:
+    """The most cycles one interrupt of each kind took in a replay (:class:`hil.budget.isr.IsrBudget`)."""
+    from hil.budget.isr import KINDS
+
+    out: dict[str, int] = {}
+    for e in b.events:
+        k = KINDS.get(e.kind, str(e.kind))
+        out[k] = max(out.get(k, 0), e.cycles)
+    return out
+
+
+def budget_bounds(controller: str, elf: Path, timing_path: Path | None = None) -> tuple[dict, str]:
+    """Each interrupt kind's static bound for the budget report (the law in force, no XCP tool, the locked
+    lines free): ({kind: Bound or None}, the analysis' message when a handler has none)."""
+    from controllers.registry import firmware_code
+    from hil.budget.isr import KINDS, locked_lines
+    from hil.budget.memory import load_memory
+    from hil.host.build import load
+
+    locked = locked_lines(controller, timing_path) if load_memory(timing_path).icache_locked_bytes else frozenset()
+    a = Analysis(elf, prices(timing_path, locked=locked))
+    handlers = table_functions(a.image, VECTORS)
+    try:
+        bounds = handler_bounds(a, law=law_function(a, firmware_code(controller, load("release").lib)))
+    except AnalysisError as exc:
+        return {KINDS.get(v, str(v)): None for v in range(len(handlers))}, str(exc)
+    return {KINDS.get(v, str(v)): bounds[h] for v, h in enumerate(handlers)}, ""
+
+
+def budget_over(report) -> list[str]:
+    """The interrupt kinds whose measured worst over every run of a budget report exceeds its bound."""
+    bounds, _ = report.wcet or ({}, "")
+    out = []
+    for kind, b in bounds.items():
+        worst = max((r.worst_kind.get(kind, 0) for r in report.honest or ()), default=0)
+        if b is not None and worst > b.cycles:
+            out.append(f"{kind}: measured {worst} cycles > its static bound {b.cycles}")
+    return out
+
+
+def budget_section(report) -> str:
+    """The budget report's table of the static bound per interrupt beside the worst over every run."""
+    bounds, message = report.wcet
+    lines = ["## Static bound per interrupt (hil/budget/wcet.py, `dieselgov wcet`)\n",
+             "The handler's bound (IPET, always-miss fetch but the locked lines, cold accesses, the law in force, "
+             "no XCP tool) beside the most cycles one interrupt of that kind took in any run above.\n",
+             "| interrupt | bound | measured worst | bound / measured |", "| --- | --- | --- | --- |"]
+    for kind, b in bounds.items():
+        worst = max((r.worst_kind.get(kind, 0) for r in report.honest or ()), default=0)
+        ratio = f"{b.cycles / worst:.2f}" if b is not None and worst else ""
+        lines.append(f"| {kind} | {b.cycles if b is not None else 'not bounded'} | {worst} | {ratio} |")
+    if message:
+        lines += ["", f"Not bounded: {message}"]
+    over = budget_over(report)
+    if over:
+        lines += ["", "**The analysis is wrong:** " + "; ".join(over)]
+    return "\n".join(lines) + "\n"

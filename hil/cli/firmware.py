@@ -185,6 +185,13 @@ def cmd_budget(args) -> int:
                      faults=FAULT_RUNS if args.faults is None else args.faults, warm=args.warm)
     print(write_report(report, args.out))
     rc = 0
+    from hil.budget.wcet_check import budget_over
+
+    over = budget_over(report)
+    if over:
+        print("dieselgov budget: error: a measured interrupt exceeds its static bound (the analysis is wrong): "
+              + "; ".join(over), file=sys.stderr)
+        rc = 1
     if report.over:
         print(f"dieselgov budget: the speed governor exceeds its {args.share:.0%} share of an interval", file=sys.stderr)
         rc = 1

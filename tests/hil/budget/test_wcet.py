@@ -184,3 +184,24 @@ def test_the_horizon_bounds_come_from_the_generated_headers(elf):
     a = Analysis(elf, prices(memory=False))
     n, reason = a.table["dg_law_dolmpc.c: for (i = 0U; i < DG_P; i++)"][:2]
     assert n == p and f"DG_P = {p}" in reason
+
+
+def test_the_budget_fails_when_a_measured_interrupt_exceeds_its_bound(elf):
+    """dieselgov budget's check (hil.budget.wcet_check.budget_over): the bounds against the worst interrupt
+    of each kind over the report's runs; a run that measured more than a bound is named."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from hil.budget.isr import measure_isr
+    from hil.budget.report import IsrRow
+    from hil.budget.wcet_check import budget_bounds, budget_over, budget_section, worst_by_kind
+
+    b = measure_isr("DOLMMPC", scenario("steady", duration_s=0.5), emulator=Emulator(elf, memory=MemoryModel(MemoryConfig())))
+    row = IsrRow("steady", {}, {}, [], {}, worst_by_kind(b))
+    bounds, message = budget_bounds("DOLMMPC", elf)
+    assert not message and set(bounds) == set(row.worst_kind) == {"control point", "CAN receive", "timer"}
+    report = SimpleNamespace(wcet=(bounds, message), honest=[row])
+    assert not budget_over(report) and "| control point |" in budget_section(report)
+    low = {k: dataclasses.replace(v, cycles=row.worst_kind[k] - 1) for k, v in bounds.items()}
+    over = budget_over(SimpleNamespace(wcet=(low, ""), honest=[row]))
+    assert len(over) == 3 and any(o.startswith("control point: measured") for o in over)

@@ -382,7 +382,8 @@ def build_function(image, name: str) -> Function:
         elif last.flow == "cond":
             if not lo <= last.target < hi:
                 raise AnalysisError(f"conditional branch out of {name} at {last.addr:#x} (to {last.target:#x})")
-            b.succs = [(last.target, "taken"), *[(a, "fall") for a, _ in fall]]
+            # a branch to the next instruction is one edge, priced as taken (the dearer)
+            b.succs = [(last.target, "taken"), *[(a, "fall") for a, _ in fall if a != last.target]]
         elif last.flow == "jump":
             if lo <= last.target < hi:
                 b.succs = [(last.target, "taken")]

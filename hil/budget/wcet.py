@@ -156,6 +156,26 @@ class Bound:
     cycles: int
     instructions: int
     counts: dict = field(default_factory=dict)  # block start -> executions on the worst path
+    callees: dict = field(default_factory=dict)  # block start -> the bound of the call (or tail call) it makes
+
+
+def by_function(b: Bound, _memo: dict | None = None) -> dict[str, int]:
+    """The cycles of a bound's worst path by the function they are spent in (its own code, not its
+    callees'), largest first: where the bound goes."""
+    memo = {} if _memo is None else _memo
+    if id(b) in memo:
+        return memo[id(b)]
+    out: dict[str, int] = {}
+    own = b.cycles
+    for blk, cb in b.callees.items():
+        n = b.counts.get(blk, 0)
+        if n and cb.name:
+            own -= n * cb.cycles
+            for k, v in by_function(cb, memo).items():
+                out[k] = out.get(k, 0) + n * v
+    out[b.name] = out.get(b.name, 0) + own
+    memo[id(b)] = dict(sorted(out.items(), key=lambda kv: -kv[1]))
+    return memo[id(b)]
 
 
 class Analysis:
@@ -334,11 +354,12 @@ def _ipet(fn: Function, p: Prices, call_cost, tail_cost, size: int | None = None
     starts = sorted(fn.blocks)
     edges: list[tuple] = [(None, fn.start, 0, 0)]  # (from, to or None = exit, cycles, instructions)
     bcost: dict[int, tuple[int, int]] = {}
+    chosen: dict[int, Bound] = {}
     for s in starts:
         b = fn.blocks[s]
         c, n = _block_cost(b, p)
         if b.calls:
-            worst = call_cost(b)
+            worst = chosen[s] = call_cost(b)
             c, n = c + taken + worst.cycles, n + worst.instructions
         bcost[s] = (c, n)
         cond = b.ins[-1].flow in ("cond", "cret")
@@ -349,7 +370,7 @@ def _ipet(fn: Function, p: Prices, call_cost, tail_cost, size: int | None = None
         elif b.exit == "rfi":
             edges.append((s, None, 0, 0))
         elif b.exit == "tail":
-            tb = tail_cost(b)
+            tb = chosen[s] = tail_cost(b)
             edges.append((s, None, taken + tb.cycles, tb.instructions))
     col = {s: i for i, s in enumerate(starts)}
     ne, nb = len(edges), len(starts)
@@ -398,7 +419,7 @@ def _ipet(fn: Function, p: Prices, call_cost, tail_cost, size: int | None = None
     x = np.round(res.x).astype(int)
     counts = {s: int(x[ne + col[s]]) for s in starts}
     ins = sum(bcost[s][1] * counts[s] for s in starts) + sum(int(x[k]) * e[3] for k, e in enumerate(edges))
-    return Bound(fn.name, int(round(-res.fun)), int(ins), counts)
+    return Bound(fn.name, int(round(-res.fun)), int(ins), counts, chosen)
 
 
 def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
@@ -422,5 +443,5 @@ def law_function(a: Analysis, code: int) -> str:
     return laws[code]
 
 
-__all__ = ["Analysis", "AnalysisError", "Bound", "INDIRECT_CALLS", "LOOP_BOUNDS", "NO_TOOL_CALLS", "NO_TOOL_LOOPS",
+__all__ = ["Analysis", "AnalysisError", "Bound", "by_function", "INDIRECT_CALLS", "LOOP_BOUNDS", "NO_TOOL_CALLS", "NO_TOOL_LOOPS",
            "Prices", "SIZE_BOUNDS", "base_name", "handler_bounds", "law_function", "prices"]

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from hil.budget.cfg import table_functions
 from hil.budget.loops import bound_loops
-from hil.budget.wcet import ROOT, VECTORS, Analysis, AnalysisError, Bound, handler_bounds, law_function, prices
+from hil.budget.wcet import (ROOT, VECTORS, Analysis, AnalysisError, Bound, by_function, handler_bounds, law_function,
+                             prices)
 
 
 class LoopCounter:
@@ -251,6 +252,11 @@ def render(r: WcetReport) -> str:
         lines.append(f"| {h.handler} | {h.kind} | {b.cycles if b else 'not bounded'} | "
                      f"{b.instructions if b else ''} | {h.measured} | {h.events} | "
                      f"{f'{h.ratio:.2f}' if h.ratio else ''} |")
+    for h in r.rows:
+        if h.bound is not None:
+            top = list(by_function(h.bound).items())[:6]
+            lines.append(f"\nWhere {h.handler}'s bound goes (cycles on its worst path by function, own code): "
+                         + ", ".join(f"{k} {v}" for k, v in top) + ".")
     if r.unbounded:
         lines += ["", f"Not bounded: {r.unbounded}"]
     if not r.xcp_tool:

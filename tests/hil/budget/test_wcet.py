@@ -205,3 +205,12 @@ def test_the_budget_fails_when_a_measured_interrupt_exceeds_its_bound(elf):
     low = {k: dataclasses.replace(v, cycles=row.worst_kind[k] - 1) for k, v in bounds.items()}
     over = budget_over(SimpleNamespace(wcet=(low, ""), honest=[row]))
     assert len(over) == 3 and any(o.startswith("control point: measured") for o in over)
+
+
+def test_the_bound_by_function_adds_up_to_the_bound(elf):
+    from hil.budget.wcet import by_function, handler_bounds
+
+    a = Analysis(elf, prices())
+    for b in handler_bounds(a, law="dg_law_dolmmpc_step").values():
+        parts = by_function(b)
+        assert sum(parts.values()) == b.cycles and all(v >= 0 for v in parts.values())

@@ -250,7 +250,8 @@ def step_values(ins: Ins, state: dict) -> tuple[str, str | None, int] | None:
         imm = _imm(ops[2]) or 0
         imm = imm << 16 if m == "addis" else (-imm if m == "subi" else imm)
         base = ("c", 0) if ops[1] == "r0" else get(ops[1])
-        state[d] = _offset(base, imm)
+        # a displacement keeps a pointer in its object's region; addis moves it by 64 KB steps: not known
+        state[d] = _offset(base, imm) if (m != "addis" or (base and base[0] == "c")) else None
     elif m in ("ori", "oris") and get(ops[1]) and get(ops[1])[0] == "c":
         imm = (_imm(ops[2]) or 0) << (16 if m == "oris" else 0)
         state[d] = ("c", get(ops[1])[1] | imm)

@@ -99,7 +99,9 @@ SIZE_BOUNDS: dict[str, tuple[int, str]] = {
 NO_TOOL_SIZES: dict[str, tuple[int, str]] = {
     "dg_xcp_commit": (0, "no tool: past its return at n_runs == 0"),
 }
-ROOT = "dg_b_irq"
+# the interrupt's entry: the emulator's stand-in for the core's exception entry (dg_port_isr.S), else the IVOR4
+# code itself (a build whose emulator enters IVOR4 as the core does)
+ROOTS = ("dg_b_irq", "dg_ivor4")
 VECTORS = "dg_port_vectors"
 LAWS = "dg_laws"
 
@@ -209,6 +211,14 @@ class Analysis:
         self.lines = SourceLines(self.elf, self.image.addresses,
                                  [FIRMWARE / "src", FIRMWARE / "port", FIRMWARE / "include", GENERATED])
         self._memo: dict[tuple, Bound] = {}
+
+    @property
+    def root(self) -> str:
+        """The interrupt's entry in this ELF (:data:`ROOTS`)."""
+        root = next((r for r in ROOTS if r in self.image.addresses), None)
+        if root is None:
+            raise AnalysisError(f"{self.elf} has none of the interrupt entries {', '.join(ROOTS)}")
+        return root
 
     def function(self, name: str) -> Function:
         if name not in self.functions:
@@ -430,8 +440,8 @@ def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
         resolve = {"dg_ivor4": (h,)}
         if law is not None:
             resolve["dg_gov_step"] = (law,)
-        a.prepare(ROOT, resolve)
-        out[h] = a.bound(ROOT, resolve)
+        a.prepare(a.root, resolve)
+        out[h] = a.bound(a.root, resolve)
     return out
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hil.budget.cfg import table_functions
 from hil.budget.loops import bound_loops
-from hil.budget.wcet import (ROOT, VECTORS, Analysis, AnalysisError, Bound, by_function, handler_bounds, law_function,
+from hil.budget.wcet import (VECTORS, Analysis, AnalysisError, Bound, by_function, handler_bounds, law_function,
                              prices)
 
 
@@ -218,7 +218,7 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
         bounds.update(handler_bounds(a, law=law))
     except AnalysisError as exc:
         unbounded = str(exc)
-    names = a.reachable(ROOT, {} if law is None else {"dg_gov_step": (law,)})
+    names = a.reachable(a.root, {} if law is None else {"dg_gov_step": (law,)})
     for n in names:  # the loops that have a bound, for the count (prepare stops at the first failure's report)
         fn = a.function(n)
         if not getattr(fn, "_bounded", False):

@@ -185,6 +185,13 @@ def cmd_budget(args) -> int:
                      faults=FAULT_RUNS if args.faults is None else args.faults, warm=args.warm)
     print(write_report(report, args.out))
     rc = 0
+    from hil.budget.wcet_check import budget_over
+
+    over = budget_over(report)
+    if over:
+        print("dieselgov budget: error: a measured interrupt exceeds its static bound (the analysis is wrong): "
+              + "; ".join(over), file=sys.stderr)
+        rc = 1
     if report.over:
         print(f"dieselgov budget: the speed governor exceeds its {args.share:.0%} share of an interval", file=sys.stderr)
         rc = 1
@@ -195,6 +202,59 @@ def cmd_budget(args) -> int:
               + ("" if args.enforce else " (--no-enforce given: not failing on it)"), file=sys.stderr)
         rc = 1 if args.enforce else rc
     return rc
+
+
+def cmd_wcet(args) -> int:
+    """``dieselgov wcet``: the handlers' static bounds beside a short replay's measured worst; exit 1 when
+    a measure exceeds its bound (the analysis is wrong) or a handler has no bound yet."""
+    from hil.budget import BudgetError, build_elf
+    from hil.budget.wcet_check import check_replay, render
+
+    from hil.budget.memory import load_memory
+    from plant.scenarios import scenario
+
+    try:
+        load_memory(args.timing)
+        elf = build_elf()
+    except BudgetError as exc:
+        print(f"dieselgov wcet: error: {exc}", file=sys.stderr)
+        return 2
+    duration = args.duration_s if args.duration_s is not None else (2.0 if args.scenario == "steady" else None)
+    sc = scenario(args.scenario) if duration is None else scenario(args.scenario, duration_s=duration)
+    inputs = teeth = None
+    if args.fault is not None:
+        from hil.budget.isr import RandomTeeth
+        from hil.budget.replay import record_inputs
+
+        if args.fault == "random teeth":
+            teeth = RandomTeeth(1)
+        else:
+            from hil.sil.matrix import case_by_name
+
+            from hil.sil.matrix import CASES
+
+            try:
+                case = case_by_name(args.fault)
+            except KeyError:
+                print(f"dieselgov wcet: error: --fault {args.fault!r} is not a case; the cases: "
+                      f"{', '.join(c.name for c in CASES)}, random teeth", file=sys.stderr)
+                return 2
+            inputs = record_inputs(args.controller, sc, 0, faults=case.faults, effects=case.effects)
+    report = check_replay(args.controller, sc, timing_path=args.timing, law_all=args.all_laws, elf=elf,
+                          xcp_tool=args.xcp_tool, inputs=inputs, teeth=teeth)
+    text = render(report)
+    from hil.files import write_text
+
+    write_text(args.out / "wcet.md", text)
+    print(text)
+    if report.violations:
+        print("dieselgov wcet: error: the analysis is wrong: " + "; ".join(report.violations), file=sys.stderr)
+        return 1
+    if report.unbounded:
+        print(f"dieselgov wcet: {sum(r.bound is None for r in report.rows)} handler(s) without a bound: loops "
+              "without one (listed in the report)", file=sys.stderr)
+        return 1
+    return 0
 
 
 def cmd_ecu(args) -> int:

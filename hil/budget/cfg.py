@@ -340,7 +340,7 @@ def table_functions(image, table: str) -> list[str]:
         raise AnalysisError(f"the call table {table} is not in the ELF")
     by_addr = {s: n for s, _, n in image.functions}
     words = [_read_word(image, sym.value + k) for k in range(0, sym.size, 4)]
-    out = [by_addr[w] for w in words if w in by_addr]
+    out = list(dict.fromkeys(by_addr[w] for w in words if w in by_addr))  # each once (a vector table repeats its default)
     if not out:
         raise AnalysisError(f"the call table {table} holds no function address")
     return out

@@ -164,6 +164,7 @@ class Emulator:
         self._actions: dict[int, tuple[str, int, int]] = {}  # address -> the core-register effect the emulator follows
         self.memory = memory
         self.booted = False
+        self.booting = False  # the start-up is running (boot())
         self.icache_on = True  # the harness's calls run with the cache on; boot() starts with it off
         self.ivpr = 0
         self.ivor: dict[int, int] = {}
@@ -469,7 +470,11 @@ class Emulator:
         self.icache_on, self.ivpr, self.ivor = False, 0, {}
         uc.reg_write(P.UC_PPC_REG_MSR, uc.reg_read(P.UC_PPC_REG_MSR) & ~MSR_CLEARED_ON_ENTRY)
         c0, i0 = self.total_cycles, self.instructions
-        self._run(vector, self.idle)
+        self.booting = True
+        try:
+            self._run(vector, self.idle)
+        finally:
+            self.booting = False
         self.boot_cycles, self.boot_instructions = self.total_cycles - c0, self.instructions - i0
         if not uc.reg_read(P.UC_PPC_REG_MSR) & MSR_EE:
             raise BudgetError("the start-up reached the idle loop with MSR[EE] = 0: no interrupt would ever come")

@@ -370,6 +370,8 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
         raise BudgetError(f"the start-up left the INTC's vector table base at 0x{emu.read_u32(INTC_IACKR):08X}, "
                           f"not dg_port_vectors (0x{r.vectors:08X})")
     r.boot_cycles = emu.boot_cycles
+    if mem is not None and mem.profile is not None:
+        mem.profile.clear()  # the profile the lock list is chosen from: the interrupts', not the start-up's
     emu.reset_counts()
     for kind, fid, data in _edges_in_time_order(log, r.codec, teeth):
         if kind == "tooth":

@@ -17,10 +17,9 @@ Prices, the same the measurement uses:
   at the memory model's price of a fetch into an invalidated memory system (the flash's array access
   and the beats), but for the lines the port locks (:func:`hil.budget.isr.locked_lines`): 0;
 * loads and stores: the memory model's price of a cold access to the region the value analysis finds
-  for the address (flash, SRAM, a peripheral; the stack: SRAM); an address it cannot place is flash
-  or SRAM, whichever costs more (the firmware outside ``firmware/port`` is host C and reaches no
-  peripheral; the port reaches them at the constant addresses of ``dg_port_hw.h``, which the
-  analysis follows).
+  for the address (flash, SRAM, a peripheral; the stack: SRAM); an address it cannot place is priced
+  at the dearest region's (a peripheral's read: the port's transmit path reads the buffers' CS at a
+  computed address).
 
 Each of these assumptions is checked on the replays (:func:`hil.budget.wcet_check.check_replay`): every loop's head runs
 per entry, every access's region and every fetch's price are compared with what the bound assumed,
@@ -28,6 +27,8 @@ and a measured handler above its bound is an error (the analysis is wrong).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,8 +100,9 @@ SIZE_BOUNDS: dict[str, tuple[int, str]] = {
 NO_TOOL_SIZES: dict[str, tuple[int, str]] = {
     "dg_xcp_commit": (0, "no tool: past its return at n_runs == 0"),
 }
-# the interrupt's entry: the emulator's stand-in for the core's exception entry (dg_port_isr.S), else the IVOR4
-# code itself (a build whose emulator enters IVOR4 as the core does)
+# the interrupt's entry: the emulator's stand-in for the core's exception entry (an old port's dg_b_irq), else the
+# IVOR4 code itself (the port from reset, whose emulator enters IVOR4 as the core does: the core's entry is then
+# added at the emulator's price, emulator.ENTRY_CYCLES)
 ROOTS = ("dg_b_irq", "dg_ivor4")
 VECTORS = "dg_port_vectors"
 LAWS = "dg_laws"
@@ -118,12 +120,12 @@ class Prices:
     shift: int = 5
 
     @property
-    def load_unknown(self) -> int:
-        return max(self.load["flash"], self.load["sram"])
+    def load_unknown(self) -> int:  # an address the value analysis cannot place: the dearest region
+        return max(self.load.values())
 
     @property
     def store_unknown(self) -> int:
-        return max(self.store["flash"], self.store["sram"])
+        return max(self.store.values())
 
 
 def prices(timing_path: Path | None = None, *, memory: bool = True, locked=frozenset()) -> Prices:
@@ -441,7 +443,12 @@ def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
         if law is not None:
             resolve["dg_gov_step"] = (law,)
         a.prepare(a.root, resolve)
-        out[h] = a.bound(a.root, resolve)
+        b = a.bound(a.root, resolve)
+        if a.root == "dg_ivor4":  # the core's own entry before the IVOR4 code, as the emulator prices it
+            from hil.budget.emulator import ENTRY_CYCLES
+
+            b = dataclasses.replace(b, cycles=b.cycles + ENTRY_CYCLES)
+        out[h] = b
     return out
 
 

@@ -69,12 +69,12 @@ class LoopCounter:
 class AccessCheck:
     """Wraps the emulator's memory model: each fetch's and each data access's stall, as the measurement
     charges it, against what the bound assumed for that line or that instruction (its region's cold
-    price; an address the analysis could not place at flash's or SRAM's, whichever costs more)."""
+    price; an address the analysis could not place at the dearest region's)."""
 
     def __init__(self, emu, a: Analysis, names: list[str]):
         from unicorn.ppc_const import UC_PPC_REG_PC
 
-        self.uc, self.pc, self.p = emu.uc, UC_PPC_REG_PC, a.prices
+        self.emu, self.uc, self.pc, self.p = emu, emu.uc, UC_PPC_REG_PC, a.prices
         self.assumed: dict[int, tuple] = {}
         self.code: set[int] = set()  # the instructions of the bounded functions
         for n in names:
@@ -96,6 +96,8 @@ class AccessCheck:
         from hil.budget.memory import MemoryModel
 
         cost = self._fetch(addr)
+        if self.emu.booting:  # the start-up (the cache off, the lines not yet locked): no handler runs
+            return cost
         line = addr >> self.p.shift
         allowed = 0 if line in self.p.locked else self.p.fetch.get(MemoryModel.region(addr), 0)
         self.checked += 1
@@ -229,9 +231,12 @@ def check_replay(controller: str, scenario, *, timing_path: Path | None = None, 
     access = AccessCheck(emu, a, names)
     b = measure_isr(controller, scenario, inputs=inputs, emulator=emu, timing_path=timing_path, teeth=teeth)
     rows = []
-    for v, h in enumerate(handlers):
+    sources = vector_sources(a.image)
+    for h in handlers:
+        v = sources.get(h)
         evs = [e.cycles for e in b.events if e.kind == v]
-        rows.append(HandlerRow(h, KINDS.get(v, str(v)), bounds[h], max(evs, default=0), len(evs)))
+        rows.append(HandlerRow(h, KINDS.get(v, "spurious" if v is None else str(v)), bounds[h], max(evs, default=0),
+                               len(evs)))
     loops = sorted((f, hd, lp.bound, counter.worst[(f, hd)], lp.source) for (f, hd), lp in counter.loops.items())
     excluded = {n: (why, counter.excluded_runs.get(n, 0)) for n, why in a.excluded.items()}
     return WcetReport(rows, loops, unbounded, law, scenario.name, excluded, xcp_tool, access.over,
@@ -299,8 +304,20 @@ def budget_bounds(controller: str, elf: Path, timing_path: Path | None = None) -
     try:
         bounds = handler_bounds(a, law=law_function(a, firmware_code(controller, load("release").lib)))
     except AnalysisError as exc:
-        return {KINDS.get(v, str(v)): None for v in range(len(handlers))}, str(exc)
-    return {KINDS.get(v, str(v)): bounds[h] for v, h in enumerate(handlers)}, ""
+        return {k: None for k in KINDS.values()}, str(exc)
+    sources = vector_sources(a.image)
+    return {KINDS[sources[h]]: bounds[h] for h in handlers if sources.get(h) in KINDS}, ""
+
+
+def vector_sources(image) -> dict[str, int]:
+    """Each handler of the INTC's vector table by the source it serves: the table's entry at each source
+    of :data:`hil.budget.isr.KINDS` (the port's three; the rest of the table is the spurious handler)."""
+    from hil.budget.cfg import _read_word
+    from hil.budget.isr import KINDS
+
+    base = image.symbols[VECTORS].value
+    by_addr = {s: n for s, _, n in image.functions}
+    return {by_addr[w]: v for v in KINDS if (w := _read_word(image, base + 4 * v)) in by_addr}
 
 
 def budget_over(report) -> list[str]:

@@ -84,7 +84,8 @@ def test_an_indirect_call_outside_the_tables_is_an_error(elf, monkeypatch):
 def test_the_vector_table_and_the_law_table_are_resolved(elf):
     a = Analysis(elf, prices(memory=False))
     ivor = a.function("dg_ivor4")
-    assert {c for b in ivor.blocks.values() for c in b.calls} == {"dg_isr_crank", "dg_isr_can", "dg_isr_pit"}
+    assert {c for b in ivor.blocks.values() for c in b.calls} == {"dg_isr_crank", "dg_isr_can", "dg_isr_pit",
+                                                                  "dg_isr_spurious"}
     gov = a.function("dg_gov_step")
     assert {"dg_law_dolmmpc_step", "dg_law_pid_step"} <= {c for b in gov.blocks.values() for c in b.calls}
 
@@ -108,8 +109,9 @@ def test_every_handler_is_bounded_above_its_measured_worst(replay):
     """Without an XCP tool (the replays have none): every handler has a bound, at or above the worst the
     replay measured, and none of the calls the bound leaves out ran."""
     assert not replay.unbounded and not replay.xcp_tool
-    for r in replay.rows:
-        assert r.bound is not None and r.bound.cycles >= r.measured > 0
+    for r in replay.rows:  # the spurious handler (every source the port never enables) never runs in a replay
+        assert r.bound is not None and r.bound.cycles >= r.measured
+        assert (r.measured > 0) == (r.handler != "dg_isr_spurious")
     assert replay.excluded and all(runs == 0 for _, runs in replay.excluded.values())
 
 

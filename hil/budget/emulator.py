@@ -34,6 +34,9 @@ PORT_FUNCTIONS = {"output": "output: injector, next control point, status frames
                   "extend": "port: capture drain", "ring_fill": "port: capture drain", "dg_isr_crank": "port: capture drain",
                   "dg_isr_can": "port: CAN receive, timer", "dg_isr_pit": "port: CAN receive, timer"}
 DEFAULT_TIMING = Path(__file__).resolve().parents[1] / "e200z4_timing.toml"
+# code that stands in for the core's own work in the emulator and is not counted: dg_b_irq does the
+# exception entry's SRR0/SRR1 in software; its cost is the timing table's exception_entry instead
+STAND_INS = ("dg_b_irq",)
 
 
 def load_timing(path: Path | None = None) -> dict[str, int]:
@@ -73,6 +76,10 @@ def load_timing(path: Path | None = None) -> dict[str, int]:
 
 def _category(mnemonic: str) -> str:
     m = mnemonic.rstrip(".")
+    if m in ("rfi", "rfci", "rfdi", "rfmci"):
+        return "rfi"
+    if m in ("mbar", "msync"):
+        return "mbar"
     if m.startswith(("lmw", "stmw")):
         return "load_multiple"
     if m.startswith(("divw", "divd")):
@@ -134,6 +141,7 @@ class Emulator:
             self.uc.mem_write(vaddr, data)
         self.sections = {name: size for name, size in image.section_sizes.items() if name in SECTIONS}
         self.symbols = dict(image.addresses)
+        self._free = _stand_in_ranges(elf, STAND_INS)
         self._map(RET_ADDR, 0x1000)
         self._map(STACK_BASE, 0x10000)
         for page in PERIPHERAL_PAGES:
@@ -212,14 +220,19 @@ class Emulator:
         fn = self._parts.function(address)
         self.by_function[fn] = self.by_function.get(fn, 0) + cycles
 
+    def add_cycles(self, part: str, cycles: int) -> None:
+        """Cycles of the core's own work no instruction stands for (e.g. the exception entry), to ``part``."""
+        self.cycles += cycles
+        if self._parts is not None:
+            self.by_part[part] = self.by_part.get(part, 0) + cycles
+
     def _read(self, uc, access, address: int, size: int, value: int, _user) -> None:
         self._stall(self.memory.load(address))
 
     def _write(self, uc, access, address: int, size: int, value: int, _user) -> None:
-        if STACK_BASE <= address < STACK_TOP:
-            if address < self.stack_low:
-                self.stack_low = address
-        elif self.memory is not None:
+        if STACK_BASE <= address < STACK_TOP and address < self.stack_low:
+            self.stack_low = address
+        if self.memory is not None:  # the stack too: it stands for the port's stack in SRAM
             self._stall(self.memory.store(address))
 
     def _hook(self, uc, address: int, size: int, _user) -> None:
@@ -236,6 +249,9 @@ class Emulator:
             self._prev_branch = None
         if address == RET_ADDR:
             return
+        for lo, hi in self._free:
+            if lo <= address < hi:
+                return
         if self.memory is not None:
             line = address >> self.memory.shift
             if line != self._line:  # a new line: the cache decides (the rest of a line is a hit)
@@ -392,6 +408,21 @@ def _port_functions() -> list[tuple[int, str]]:
         m = re.match(r"^(?:static )?[a-z_0-9]+ \*?([a-z_0-9]+)\(.*\)$", text)
         if m and n < len(lines) and lines[n].strip() == "{":
             out.append((n, m.group(1)))
+    return out
+
+
+def _stand_in_ranges(elf: Path, names) -> list[tuple[int, int]]:
+    """[start, end) of each symbol of ``names`` the ELF has (by its st_size)."""
+    from elftools.elf.elffile import ELFFile
+
+    out = []
+    with open(elf, "rb") as f:
+        symtab = ELFFile(f).get_section_by_name(".symtab")
+        for name in names:
+            syms = symtab.get_symbol_by_name(name) if symtab is not None else None
+            for sym in syms or ():
+                if sym["st_size"]:
+                    out.append((sym["st_value"], sym["st_value"] + sym["st_size"]))
     return out
 
 

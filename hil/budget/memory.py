@@ -1,21 +1,26 @@
-"""The memory system of the cycle model: the e200z4's instruction cache, the flash's line buffers
-and wait states, SRAM, the peripheral bridge (figures and sources in ``hil/e200z4_timing.toml``,
-section ``[memory]``).
+"""The memory system of the cycle model at 150 MHz: the e200z4's instruction cache, the flash's
+page read buffers and wait states, SRAM and its wait state, the crossbar, the peripheral bridge
+(figures and sources in ``hil/e200z4_timing.toml``, section ``[memory]``).
 
 The model answers one question per access: how many cycles beyond the instruction's own cost
-(``[cycles]``) does this fetch or load stall the core?
+(``[cycles]``) does this fetch, load or store stall the core?
 
-* an instruction fetch that hits the cache: 0; a miss fills the line: from flash, the array access
-  (wait states + 1) and the remaining beats, or the beats alone when a line buffer holds the line;
-  from SRAM, the beats (plus its wait states). A flash miss prefetches the next line into the
-  other buffer.
-* a data load: from flash (no data cache on the e200z4) the array access unless the data buffer
-  holds its line; from SRAM its wait states; from a peripheral the bridge's read cost. A store to
-  a peripheral costs the bridge's (posted) write cost; other stores nothing extra.
+* an instruction fetch that hits the cache: 0; a miss fills the line. From flash the line is
+  ``line_bytes / flash_page_bytes`` pages (a 32-byte line: two 16-byte pages): a page a page buffer
+  holds costs its beats, any other an array access (read wait states + 1) and its remaining beats.
+  With instruction prefetch on, each line fill then loads the page after it into a buffer (the
+  array is busy with the line's own pages until then, so the prefetch serves the next line, not
+  the second half of this one). From SRAM: the beats plus the wait states.
+* a data load: from flash (no data cache on the e200z4) the array access unless a page buffer
+  holds its page (no data prefetch); from SRAM its wait states; from a peripheral the bridge's read
+  cost. A store: to SRAM its wait states, to a peripheral the bridge's (posted) write cost, to
+  flash the write wait states. Every bus access (line fill, data access) pays the crossbar's
+  arbitration cycles on top.
 
 Regions by address: flash below 0x0040_0000 + its base, SRAM at 0x4000_0000 (192 KB), peripherals
-at 0xC000_0000 and above (the MPC5644A map); anything else (the emulator's own return page and
-stack) costs nothing.
+at 0xC000_0000 and above (the MPC5644A map), and the emulator's stack (0x5000_0000, 64 KB), which
+stands in for the port's stack in SRAM and is priced as SRAM; anything else (the emulator's own
+return page) costs nothing.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from hil.budget.elf import BudgetError
 
 FLASH = (0x0000_0000, 0x0041_0000)  # the ELF's flash origin 0x1_0000 + 4 MB
 SRAM = (0x4000_0000, 0x4003_0000)
+EMULATOR_STACK = (0x5000_0000, 0x5001_0000)  # hil.budget.emulator's stack: the port's stack, in SRAM on the chip
 PERIPHERAL = 0xC000_0000
 POLICIES = ("round-robin", "lru")
 
@@ -39,11 +45,14 @@ class MemoryConfig:
     line_bytes: int = 32
     replacement: str = "round-robin"
     bus_beat_bytes: int = 8
-    flash_wait_states: int = 3
-    flash_line_buffers: int = 2
+    flash_wait_states: int = 4
+    flash_write_wait_states: int = 3
+    flash_page_bytes: int = 16
+    flash_page_buffers: int = 4
     flash_prefetch: bool = True
-    flash_data_buffers: int = 1
-    sram_wait_states: int = 0
+    flash_data_prefetch: bool = False
+    sram_wait_states: int = 1
+    crossbar_cycles: int = 0
     peripheral_read_cycles: int = 6
     peripheral_write_cycles: int = 2
     icache_locked_bytes: int = 4096
@@ -54,9 +63,9 @@ class MemoryConfig:
             if f.name == "replacement":
                 if v not in POLICIES:
                     raise BudgetError(f"memory.replacement = {v!r}; allowed: {', '.join(POLICIES)}")
-            elif f.name == "flash_prefetch":
+            elif f.name in ("flash_prefetch", "flash_data_prefetch"):
                 if not isinstance(v, bool):
-                    raise BudgetError(f"memory.flash_prefetch = {v!r}: true or false")
+                    raise BudgetError(f"memory.{f.name} = {v!r}: true or false")
             elif not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise BudgetError(f"memory.{f.name} = {v!r}: a whole number >= 0")
         line = self.line_bytes
@@ -70,6 +79,10 @@ class MemoryConfig:
                               f"at most all ways but one ({self.icache_bytes - self.icache_bytes // self.icache_ways} B)")
         if self.bus_beat_bytes < 1 or line % self.bus_beat_bytes:
             raise BudgetError(f"memory.bus_beat_bytes = {self.bus_beat_bytes} does not divide the {line}-byte line")
+        page = self.flash_page_bytes
+        if page < self.bus_beat_bytes or page & (page - 1) or line % page:
+            raise BudgetError(f"memory.flash_page_bytes = {page}: a power of two of at least one "
+                              f"{self.bus_beat_bytes}-byte beat that divides the {line}-byte line")
 
     @property
     def sets(self) -> int:
@@ -80,9 +93,22 @@ class MemoryConfig:
         return self.line_bytes // self.bus_beat_bytes
 
     @property
+    def page_beats(self) -> int:
+        return self.flash_page_bytes // self.bus_beat_bytes
+
+    @property
+    def pages_per_line(self) -> int:
+        return self.line_bytes // self.flash_page_bytes
+
+    @property
+    def flash_page_cycles(self) -> int:
+        """A page from the flash array: the access (read wait states + 1), then a cycle per further beat."""
+        return self.flash_wait_states + 1 + (self.page_beats - 1)
+
+    @property
     def flash_fill_cycles(self) -> int:
-        """A line from the flash array: the access, then one cycle per further beat."""
-        return self.flash_wait_states + 1 + (self.beats - 1)
+        """A line from the flash array, no page buffered: each page an array access, plus the crossbar."""
+        return self.pages_per_line * self.flash_page_cycles + self.crossbar_cycles
 
 
 def load_memory(path: Path | None = None) -> MemoryConfig:
@@ -152,8 +178,7 @@ class MemoryModel:
         self.ways: list[list[int | None]] = [[None] * c.icache_ways for _ in range(c.sets)]
         self.lru: list[list[int]] = [list(range(c.icache_ways)) for _ in range(c.sets)]  # most recent last
         self.rr = 0
-        self.ibuf: list[int] = []  # flash line buffers (instruction side), most recent last
-        self.dbuf: list[int] = []
+        self.pbuf: list[int] = []  # the flash page buffers (page numbers, shared by fetches and data reads), LRU first
 
     def reset_counts(self) -> None:
         self.fetch_misses = 0
@@ -169,23 +194,42 @@ class MemoryModel:
     def region(addr: int) -> str:
         if addr >= PERIPHERAL:
             return "peripheral"
-        if SRAM[0] <= addr < SRAM[1]:
+        if SRAM[0] <= addr < SRAM[1] or EMULATOR_STACK[0] <= addr < EMULATOR_STACK[1]:
             return "sram"
         if FLASH[0] <= addr < FLASH[1]:
             return "flash"
         return "none"
 
-    def _buffer(self, bufs: list[int], line: int, n: int) -> bool:
-        """``line`` in the buffers ``bufs`` (n of them): True if it was there; else it is loaded
-        into the least recently used one."""
-        if line in bufs:
-            bufs.remove(line)
-            bufs.append(line)
+    def _page(self, page: int) -> bool:
+        """Read flash page ``page`` through the page buffers: True if a buffer held it; else the array
+        is read into the least recently used buffer (the page the most recent either way)."""
+        bufs = self.pbuf
+        if page in bufs:
+            bufs.remove(page)
+            bufs.append(page)
             return True
-        bufs.append(line)
-        if len(bufs) > n:
-            bufs.pop(0)
+        if self.cfg.flash_page_buffers:
+            bufs.append(page)
+            if len(bufs) > self.cfg.flash_page_buffers:
+                bufs.pop(0)
         return False
+
+    def _prefetch(self, page: int) -> None:
+        """The flash controller's prefetch of ``page`` into a buffer (unless one holds it)."""
+        if self.cfg.flash_page_buffers and page not in self.pbuf:
+            self._page(page)
+
+    def _fill_flash(self, addr: int) -> int:
+        """A line fill from flash: each of its pages from a buffer (its beats) or the array."""
+        c = self.cfg
+        shift = c.flash_page_bytes.bit_length() - 1
+        first = (addr & ~(c.line_bytes - 1)) >> shift
+        cost = c.crossbar_cycles
+        for page in range(first, first + c.pages_per_line):
+            cost += c.page_beats if self._page(page) else c.flash_page_cycles
+        if c.flash_prefetch:
+            self._prefetch(first + c.pages_per_line)
+        return cost
 
     def fetch(self, addr: int) -> int:
         """An instruction fetch from ``addr``: the stall cycles (0 on a cache hit)."""
@@ -206,16 +250,9 @@ class MemoryModel:
             return 0
         region = self.region(addr)
         if region == "flash":
-            if c.flash_line_buffers and self._buffer(self.ibuf, line, c.flash_line_buffers):
-                cost = c.beats
-            else:
-                cost = c.flash_fill_cycles
-            if c.flash_prefetch and c.flash_line_buffers > 1 and (line + 1) not in self.ibuf:
-                self.ibuf.append(line + 1)  # the next line into the other buffer, behind this fill
-                if len(self.ibuf) > c.flash_line_buffers:
-                    self.ibuf.pop(0)
+            cost = self._fill_flash(addr)
         elif region == "sram":
-            cost = c.sram_wait_states + c.beats
+            cost = c.sram_wait_states + c.beats + c.crossbar_cycles
         else:
             return 0
         # allocate among the unlocked ways: an invalid way first, else by the policy
@@ -239,19 +276,31 @@ class MemoryModel:
         c = self.cfg
         region = self.region(addr)
         if region == "flash":
-            hit = c.flash_data_buffers and self._buffer(self.dbuf, addr >> self.shift, c.flash_data_buffers)
-            cost = 0 if hit else c.flash_wait_states + 1
+            page = addr >> (c.flash_page_bytes.bit_length() - 1)
+            cost = c.crossbar_cycles + (0 if self._page(page) else c.flash_wait_states + 1)
+            if c.flash_data_prefetch:
+                self._prefetch(page + 1)
         elif region == "sram":
-            cost = c.sram_wait_states
+            cost = c.crossbar_cycles + c.sram_wait_states
         elif region == "peripheral":
-            cost = c.peripheral_read_cycles
+            cost = c.crossbar_cycles + c.peripheral_read_cycles
         else:
             cost = 0
         self.load_stall += cost
         return cost
 
     def store(self, addr: int) -> int:
-        """A data write of ``addr``: the bridge's posted-write cost for a peripheral, else 0."""
-        cost = self.cfg.peripheral_write_cycles if self.region(addr) == "peripheral" else 0
+        """A data write of ``addr``: SRAM's wait states, the bridge's posted-write cost for a
+        peripheral, the write wait states for flash (plus the crossbar); 0 elsewhere."""
+        c = self.cfg
+        region = self.region(addr)
+        if region == "sram":
+            cost = c.crossbar_cycles + c.sram_wait_states
+        elif region == "peripheral":
+            cost = c.crossbar_cycles + c.peripheral_write_cycles
+        elif region == "flash":
+            cost = c.crossbar_cycles + c.flash_write_wait_states
+        else:
+            cost = 0
         self.store_stall += cost
         return cost

@@ -20,24 +20,47 @@ def lines_of_one_set(cfg: MemoryConfig, n: int) -> list[int]:
 
 
 def test_a_cold_line_misses_once_and_then_hits():
-    m = MemoryModel(MemoryConfig(flash_prefetch=False, flash_line_buffers=0))
-    assert m.fetch(BASE) == m.cfg.flash_fill_cycles == 3 + 1 + 3  # 3 wait states, 4 beats
+    m = MemoryModel(MemoryConfig(flash_prefetch=False, flash_page_buffers=0))
+    # two 16-byte pages, each an array access at 4 read wait states (4 + 1) and its second beat
+    assert m.fetch(BASE) == m.cfg.flash_fill_cycles == 2 * (4 + 1 + 1) == 12
     assert m.fetch(BASE + 4) == 0 and m.fetch(BASE + 28) == 0  # the same line
-    assert m.fetch(BASE + LINE) == 7 and m.fetch_misses == 2
+    assert m.fetch(BASE + LINE) == 12 and m.fetch_misses == 2
     m.invalidate()
-    assert m.fetch(BASE) == 7  # cold again
+    assert m.fetch(BASE) == 12  # cold again
 
 
-def test_prefetch_serves_the_next_line_from_a_buffer():
+def test_prefetch_serves_the_first_page_of_the_next_line():
     m = MemoryModel(MemoryConfig())
-    assert m.fetch(BASE) == 7
-    assert m.fetch(BASE + LINE) == m.cfg.beats == 4  # prefetched into the other buffer: the beats alone
-    assert m.fetch(BASE + 5 * LINE) == 7  # not sequential: the array again
+    assert m.fetch(BASE) == 12
+    # the page after the line was prefetched into a buffer: its 2 beats; the line's second page from the array
+    assert m.fetch(BASE + LINE) == 2 + 6
+    assert m.fetch(BASE + 5 * LINE) == 12  # not sequential: the array for both pages
+
+
+def test_a_line_whose_pages_are_buffered_costs_the_beats_alone():
+    m = MemoryModel(MemoryConfig(flash_prefetch=False))
+    assert m.load(BASE) == 5 and m.load(BASE + 16) == 5  # data reads fill two page buffers (4 wait states + 1)
+    assert m.fetch(BASE) == m.cfg.beats == 4  # the line's two pages are in them: the shared buffers serve the fetch
+
+
+def test_four_page_buffers_keep_the_four_pages_used_last():
+    m = MemoryModel(MemoryConfig())
+    pages = [BASE + 0x1000 * i for i in range(5)]
+    assert [m.load(a) for a in pages[:4]] == [5] * 4
+    assert [m.load(a) for a in pages[:4]] == [0] * 4  # four buffers hold four pages
+    assert m.load(pages[4]) == 5  # a fifth evicts the least recently used one (pages[0])
+    assert m.load(pages[1]) == 0 and m.load(pages[0]) == 5
+
+
+def test_the_crossbar_is_charged_on_every_bus_access_when_set():
+    m = MemoryModel(MemoryConfig(crossbar_cycles=1, flash_prefetch=False, flash_page_buffers=0))
+    assert m.fetch(BASE) == 12 + 1
+    assert m.load(SRAM[0]) == 1 + 1 and m.store(SRAM[0]) == 1 + 1 and m.load(0xFFF48010) == 6 + 1
 
 
 @pytest.mark.parametrize("policy", ["lru", "round-robin"])
 def test_three_lines_in_a_two_way_set_thrash(policy):
-    cfg = MemoryConfig(replacement=policy, flash_prefetch=False, flash_line_buffers=0)
+    cfg = MemoryConfig(replacement=policy, flash_prefetch=False, flash_page_buffers=0)
     m = MemoryModel(cfg)
     a, b, c = lines_of_one_set(cfg, 3)
     for addr in (a, b, c, a, b, c):
@@ -50,7 +73,7 @@ def test_three_lines_in_a_two_way_set_thrash(policy):
 
 
 def test_lru_keeps_the_line_used_last():
-    cfg = MemoryConfig(replacement="lru", flash_prefetch=False, flash_line_buffers=0)
+    cfg = MemoryConfig(replacement="lru", flash_prefetch=False, flash_page_buffers=0)
     m = MemoryModel(cfg)
     a, b, c = lines_of_one_set(cfg, 3)
     for addr in (a, b, a, c):  # c evicts b, the least recently used
@@ -58,28 +81,34 @@ def test_lru_keeps_the_line_used_last():
     assert m.fetch(a) == 0 and m.fetch(b) > 0
 
 
-def test_data_reads_by_region():
+def test_data_reads_and_writes_by_region():
     m = MemoryModel(MemoryConfig())
-    assert m.load(BASE + 0x100) == 4  # flash array access: wait states + 1
-    assert m.load(BASE + 0x104) == 0  # the data buffer holds the line
-    assert m.load(SRAM[0] + 8) == 0
+    assert m.load(BASE + 0x100) == 5  # flash array access: wait states + 1
+    assert m.load(BASE + 0x104) == 0  # a page buffer holds the page
+    assert m.load(BASE + 0x110) == 5  # the next page: no data prefetch (DPFEN = 0)
+    assert m.load(SRAM[0] + 8) == 1 and m.store(SRAM[0]) == 1  # one SRAM wait state at 150 MHz
+    assert m.store(0x5000_FF00) == 1 and m.load(0x5000_FF00) == 1  # the emulator's stack stands for the SRAM stack
     assert m.load(0xFFF48010) == 6 and m.store(0xFFF48018) == 2  # the peripheral bridge
-    assert m.store(SRAM[0]) == 0
-    assert m.stall == 4 + 6 + 2
+    assert m.store(BASE) == 3  # flash write wait states
+    assert m.load(0x6000_0000) == 0  # no memory of the map: nothing
+    assert m.stall == 5 + 5 + 1 + 1 + 1 + 1 + 6 + 2 + 3
 
 
 def test_the_packaged_timing_file_gives_the_memory_section():
     cfg = load_memory()
-    assert (cfg.icache_bytes, cfg.icache_ways, cfg.line_bytes, cfg.flash_wait_states) == (8192, 2, 32, 3)
+    assert (cfg.icache_bytes, cfg.icache_ways, cfg.line_bytes, cfg.flash_wait_states) == (8192, 2, 32, 4)
+    assert (cfg.flash_page_bytes, cfg.flash_page_buffers, cfg.sram_wait_states, cfg.flash_write_wait_states) == \
+        (16, 4, 1, 3)
+    assert cfg.flash_prefetch and not cfg.flash_data_prefetch
     assert cfg.sets == 128
 
 
 @pytest.mark.parametrize("text, match", [
     ("[memory]\nicache_bytes = 8192\n", r"missing"),
-    ("[memory]\n" + "\n".join(f"{k} = {v!r}".replace("True", "true").replace("'", '"')
+    ("[memory]\n" + "\n".join(f"{k} = {v!r}".replace("True", "true").replace("False", "false").replace("'", '"')
                               for k, v in {**vars(MemoryConfig()), "line_bytes": 24}.items()) + "\n",
      r"line_bytes = 24: a power of two"),
-    ("[memory]\n" + "\n".join(f"{k} = {v!r}".replace("True", "true").replace("'", '"')
+    ("[memory]\n" + "\n".join(f"{k} = {v!r}".replace("True", "true").replace("False", "false").replace("'", '"')
                               for k, v in {**vars(MemoryConfig()), "replacement": "random"}.items()) + "\n",
      r"replacement = 'random'"),
 ])
@@ -112,20 +141,21 @@ def test_the_emulator_charges_the_lines_a_hand_countable_loop_touches():
     assert emu.call("dg_b_sum", 16) == sum(range(1, 17))
     lines = sorted({a >> 5 for a in executed if a >= start})
     # each line of dg_b_sum's code the loop runs through misses once; a line right after a missed one
-    # comes from the prefetch buffer (the beats), any other from the flash array
-    expected = sum(4 if i and lines[i - 1] == ln - 1 else 7 for i, ln in enumerate(lines))
+    # has its first page prefetched (2 beats) and its second from the array (6), any other both from the array
+    expected = sum(2 + 6 if i and lines[i - 1] == ln - 1 else 12 for i, ln in enumerate(lines))
     assert m.fetch_misses == len(lines) >= 2
     assert m.fetch_stall == expected
-    assert m.load_stall == 0  # dg_b_vec is in SRAM
+    assert m.load_stall == 16 * m.cfg.sram_wait_states  # dg_b_vec is in SRAM: one wait state per element
+    expected += m.load_stall + m.store_stall
     assert emu.mem_cycles == expected and emu.total_cycles == emu.cycles + expected
     emu.reset_counts()
     m.reset_counts()
     emu.call("dg_b_sum", 16)  # warm: the loop fits the cache
-    assert m.fetch_misses == 0 and emu.mem_cycles == 0
+    assert m.fetch_misses == 0 and emu.mem_cycles == m.load_stall + m.store_stall == 16
 
 
 def test_locked_lines_survive_a_cold_start_and_take_a_way():
-    cfg = MemoryConfig(flash_prefetch=False, flash_line_buffers=0)
+    cfg = MemoryConfig(flash_prefetch=False, flash_page_buffers=0)
     m = MemoryModel(cfg)
     a, b, c = lines_of_one_set(cfg, 3)
     m.lock({a >> 5})

@@ -78,7 +78,7 @@ def _category(mnemonic: str) -> str:
     m = mnemonic.rstrip(".")
     if m in ("rfi", "rfci", "rfdi", "rfmci"):
         return "rfi"
-    if m in ("mbar", "msync"):
+    if m in ("mbar", "msync", "eieio"):  # capstone shows mbar 0 as eieio (the same encoding)
         return "mbar"
     if m.startswith(("lmw", "stmw")):
         return "load_multiple"

@@ -18,7 +18,13 @@ Per input of the recorded run:
 Each interrupt is an event at its time with its cycles, with and without the memory system; a
 window is every event from one event's time to 120 deg later (h, the control interval's time
 then), and the worst window is the budget's figure. By default the instruction cache and the
-flash buffers are cold at each control-point interrupt (other ECU software ran between steps).
+flash page buffers are cold at every interrupt, whatever its source (other ECU software may have run
+between any two; only the lines the port locks stay), and each interrupt pays the core's exception
+entry (the timing table's ``exception_entry``; the emulator's dg_b_irq stub is not counted).
+
+With an XCP tool attached (``xcp``, :class:`hil.budget.xcp.XcpMaster`), its commands arrive as FlexCAN
+receive interrupts at their times (the session that sets up and starts a DAQ list of four signals,
+then its polling), and the DAQ list's event runs in every control step: all inside the windows.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ INTC_IACKR = 0xFFF48010
 STM_CNT = 0xFFF3C004
 EDMA_DADDR = {0: 0xFFF45010, 1: 0xFFF45030}  # TCD 0 (teeth), TCD 1 (cam): DADDR at +0x10
 CAN_MB_RX = 0xFFFC0080
+CAN_MB_TX0 = 0xFFFC0080 + 16 * 8  # the first transmit buffer (dg_port_hw.h DG_CAN_MB_TX): an answer's frame
 TOOTH_RING, CAM_RING = 64, 8
 BOOST_PA_PER_COUNT = 250
 PIT_US = 10_000  # the port's background period: well within the stall (500 ms) and reference timeouts
@@ -170,17 +177,19 @@ class _Replay:
         self.h_now = None
         self.steps = 0
         self.next_pit = None
+        self.xcp = None  # an XCP tool on the bus (hil.budget.xcp.XcpMaster), or None
 
     def irq(self, vector: int, t_us: int, step: bool = False) -> None:
         """One interrupt through the port layer at ``t_us``: its event (cycles, misses, stack, parts)."""
         emu, mem = self.emu, self.mem
-        if vector == VEC_CRANK and mem is not None and not self.warm:
-            mem.invalidate()
+        if mem is not None and not self.warm:
+            mem.invalidate()  # every interrupt at its worst cache state: only the locked lines stay
         emu.write_u32(INTC_IACKR, self.vectors + 4 * vector)
         emu.write_u32(STM_CNT, t_us % 2**32)
         c0, o0, m0, p0 = emu.total_cycles, emu.cycles, mem.fetch_misses if mem else 0, dict(emu.by_part)
         f0 = dict(emu.by_function)
         emu.stack_low = STACK_TOP
+        emu.add_cycles("interrupt entry and exit", emu.timing.get("exception_entry", 0))
         emu.call("dg_b_irq")
         parts = {k: v - p0.get(k, 0) for k, v in emu.by_part.items() if v != p0.get(k, 0)}
         stack = max(0, CALL_SP - emu.stack_low)
@@ -248,8 +257,22 @@ class _Replay:
         self.emu.write_u32(EDMA_DADDR[1], self.cam_ring + 4 * (self.wc % CAM_RING))
         self.lib.dg_ecu_cam(self.he, t)
 
+    def xcp_commands(self, t: int) -> None:
+        """The XCP tool's commands due by t: each a FlexCAN receive interrupt, its answer read back from
+        the transmit buffer the handler filled (the master's next UNLOCK needs the seed)."""
+        for data in self.xcp.due(t):
+            self.emu.write_u32(CAN_MB_RX + 4, self.xcp.cmd_id << 18)
+            self.emu.write_u32(CAN_MB_RX + 8, int.from_bytes(data[:4], "big"))
+            self.emu.write_u32(CAN_MB_RX + 12, int.from_bytes(data[4:8], "big"))
+            self.t_now = t
+            self.irq(VEC_CAN, t)
+            mb = CAN_MB_TX0
+            self.xcp.answer(self.emu.read_u32(mb + 8).to_bytes(4, "big") + self.emu.read_u32(mb + 12).to_bytes(4, "big"))
+
     def tick(self, t: int) -> None:
         """The bench's background tick: the time (pit_us), or an interrupt of its own (pit_us 0)."""
+        if self.xcp is not None:
+            self.xcp_commands(t)
         if self.pit_us:
             self.advance(t)
         else:
@@ -279,7 +302,7 @@ class _Replay:
 
 def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulator: Emulator | None = None,
                 warm: bool = False, memory: bool = True, breakdown: bool = False, timing_path=None,
-                teeth=None, label: str = "", lock: bool = True, pit_us: int = PIT_US) -> IsrBudget:
+                teeth=None, label: str = "", lock: bool = True, pit_us: int = PIT_US, xcp=None) -> IsrBudget:
     """Replay a scenario's recorded inputs into the emulated firmware through the port layer.
 
     Parameters
@@ -308,6 +331,9 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
     pit_us : int
         The background timer's period (the port's PIT); the recorded run's ticks then only tell the
         time (the bench ticks once per plant step); 0: a background interrupt at every recorded tick.
+    xcp : hil.budget.xcp.XcpMaster, optional
+        An XCP tool on the bus: its commands as CAN receive interrupts at their times (from the first
+        recorded tick), the DAQ list they start run at every control step.
 
     Returns
     -------
@@ -338,6 +364,7 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
     host = load("release")
     code = firmware_code(controller, host.lib)
     r = _Replay(emu, mem, host, code, warm=warm, pit_us=pit_us, scenario_name=scenario.name, label=label)
+    r.xcp = xcp
     u0q = round(u0 * 2**host.lib.DG_F_U)
     emu.call("dg_b_init", code, u0q, 0)
     emu.reset_counts()
@@ -485,4 +512,5 @@ def summary(b: IsrBudget, goal_cycles: float) -> dict:
             "worst_at_s": b.events[s].t_us * 1e-6,
             "worst_events": ", ".join("edges drained, no step" if e.kind == VEC_CRANK and not e.step else KINDS[e.kind]
                                       for e in evs),
-            "worst_misses": int(sum(e.misses for e in evs))}
+            "worst_misses": int(sum(e.misses for e in evs)),
+            "control_worst": max((e.cycles for e in b.events if e.kind == VEC_CRANK), default=0)}

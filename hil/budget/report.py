@@ -10,7 +10,7 @@ from pathlib import Path
 
 from controllers.registry import CONTROLLER_NAMES, FIRMWARE_NAMES
 
-from hil.budget.elf import FLASH_BYTES, RAM_BYTES, memory_use, section_sizes
+from hil.budget.elf import FLASH_BYTES, RAM_BYTES, BudgetError, memory_use, section_sizes
 from hil.budget.emulator import Emulator
 from hil.budget.replay import measure, summary, task_cycles
 
@@ -45,6 +45,9 @@ class ScenarioBudget:
 FAULT_RUNS = ("missing tooth every 37", "extra tooth every 41", "jitter 2 ms", "bus silence 0.3 s", "cam dies at 2 s",
               "loss 5 %", "random teeth")
 FAULT_SCENARIO = "load_step"
+XCP_GOAL_CYCLES = 3000.0  # a 120 deg window with an XCP tool attached (a DAQ list of 4 signals at the control step)
+MASKED_GOAL_US = 10.0  # the longest interrupt-masked stretch
+XCP_LABEL = " + XCP tool (DAQ 4 signals)"
 
 
 @dataclass
@@ -56,12 +59,16 @@ class IsrRow:
     breakdown: dict[str, int]  # the worst window's cycles by part
     path: list[tuple[str, int]]  # the worst window's functions by own cycles
     stack: dict[str, int]  # the deepest stack per interrupt kind, bytes
+    latency: object = None  # hil.budget.latency.Latency of the run
+    goal_cycles: float = 0.0  # the window goal this run is held to
 
 
 def measure_honest(controller: str, scenario_name: str, *, fault: str | None = None, elf: Path, timing, timing_path,
-                   warm: bool, goal_cycles: float, seed: int = 0, inputs=None) -> IsrRow:
+                   warm: bool, goal_cycles: float, seed: int = 0, inputs=None, xcp: bool = False) -> IsrRow:
     """The honest measure of one scenario or fault run: interrupts, port layer, memory system,
-    every 120 deg window (hil/budget/isr.py)."""
+    every 120 deg window (hil/budget/isr.py); with ``xcp`` an XCP tool attached (its session's
+    commands as receive interrupts, a DAQ list of 4 signals at every control step), held to
+    :data:`XCP_GOAL_CYCLES` instead of ``goal_cycles``."""
     from plant.scenarios import scenario
 
     from hil.budget.isr import RandomTeeth, measure_isr, summary as isr_summary, worst_breakdown, worst_functions
@@ -80,11 +87,25 @@ def measure_honest(controller: str, scenario_name: str, *, fault: str | None = N
         faults, effects = case.faults, case.effects
     if inputs is None or fault is not None:  # a fault run is a recording of its own
         inputs = record_inputs(controller, sc, seed, faults=faults, effects=effects)
+    from hil.budget.isr import KINDS
+    from hil.budget.latency import latency
+
     emu = Emulator(elf, timing, memory=MemoryModel(load_memory(timing_path)), breakdown=True)
-    label = scenario_name if fault is None else f"{scenario_name} + {fault}"
+    label = (scenario_name if fault is None else f"{scenario_name} + {fault}") + (XCP_LABEL if xcp else "")
+    master = None
+    if xcp:
+        from hil.budget.xcp import XcpMaster
+        from hil.host.build import GENERATED
+
+        master = XcpMaster(GENERATED / "dg_context.json", elf)  # as measure_xcp in collect
+        goal_cycles = XCP_GOAL_CYCLES
     b = measure_isr(controller, sc, inputs=inputs, emulator=emu, warm=warm, timing_path=timing_path, teeth=teeth,
-                    label="" if fault is None else f" + {fault}")
-    return IsrRow(label, isr_summary(b, goal_cycles), worst_breakdown(b), worst_functions(b), b.stack_by_kind())
+                    label=label[len(scenario_name):], xcp=master)
+    if master is not None and not master.daq_running:
+        raise BudgetError(f"{label}: the replay ended before the XCP tool's session started its DAQ list "
+                          f"({len(master.sent)} of {len(master.session)} commands sent): use a longer scenario")
+    return IsrRow(label, isr_summary(b, goal_cycles), worst_breakdown(b), worst_functions(b), b.stack_by_kind(),
+                  latency(b.events, KINDS, emu.timing), goal_cycles)
 
 
 @dataclass
@@ -154,7 +175,7 @@ class BudgetReport:
 def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[str, int], timing_path: Path | None,
             share: float, goal_cycles: float, design_path: Path,
             progress: Callable[[Iterable[str]], Iterable[str]] = iter, faults: tuple[str, ...] = FAULT_RUNS,
-            warm: bool = False) -> BudgetReport:
+            warm: bool = False, xcp: bool = True) -> BudgetReport:
     """Measure everything the report shows.
 
     Minutes: each scenario is one SIL run, recorded once and replayed in the emulator for each measure
@@ -177,6 +198,9 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
         Wraps the scenario loop (e.g. a tqdm bar).
     faults, warm
         The fault runs (:data:`FAULT_RUNS`); keep the caches warm between control points.
+    xcp : bool
+        Every scenario and fault run once more with an XCP tool attached (a DAQ list of 4 signals at the
+        control step, the session's commands inside the windows), against :data:`XCP_GOAL_CYCLES`.
 
     Returns
     -------
@@ -213,10 +237,11 @@ def collect(controller: str, scenarios: list[str], *, elf: Path, timing: dict[st
     tasks = by_scenario[scenarios[0]]
     host = {b.controller: b for b in bench_controllers(load_design(design_path), load_engine_params(),
                                                        scenario_name=scenarios[0], controllers=COMPARED)}
-    runs = [(s, None) for s in scenarios] + [(FAULT_SCENARIO, f) for f in faults]
+    runs = [(s, None, False) for s in scenarios] + [(FAULT_SCENARIO, f, False) for f in faults]
+    runs += [(s, f, True) for s, f, _ in runs] if xcp else []
     honest = [measure_honest(controller, s, fault=f, elf=elf, timing=timing, timing_path=timing_path, warm=warm,
-                             goal_cycles=goal_cycles, inputs=None if f else inputs(controller, s))
-              for s, f in progress(runs)]
+                             goal_cycles=goal_cycles, inputs=None if f else inputs(controller, s), xcp=x)
+              for s, f, x in progress(runs)]
     ratios = {s: t["DOLMPC"]["task_mean"] / t["DOLMMPC"]["task_mean"] for s, t in by_scenario.items()}
     from hil.budget.isr import locked_lines
     from hil.budget.memory import load_memory
@@ -281,7 +306,7 @@ def _honest(report: BudgetReport) -> str:
     if not rows:
         return ""
     g = report.goal_cycles
-    cache = "warm (kept between interrupts)" if report.warm else "cold at every control-point interrupt"
+    cache = "warm (kept between interrupts)" if report.warm else "cold at every interrupt (whatever its source)"
     if report.locked_bytes:
         cache += (f" but for the {report.locked_bytes} B of the governor's hottest code lines the port locks in it "
                   "(a profile of a fault-free run)")
@@ -291,13 +316,16 @@ def _honest(report: BudgetReport) -> str:
         f"firmware/port/dg_port_hw.h (eTPU capture and eDMA into RAM, one control-point interrupt per 120 deg, "
         f"FlexCAN receive, PIT background every 10 ms), the memory system of hil/e200z4_timing.toml [memory] with the instruction "
         f"cache {cache}; windows of 120 deg of crank angle starting at every interrupt. Goal: worst <= {g:.0f} cycles "
-        "with the memory system.\n",
-        "| run | windows | worst | p99 | mean | worst without memory | p99 | mean | worst share of 150 MHz x h (%) | "
-        "within goal | misses in worst | worst window holds |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        f"with the memory system; the runs \"{XCP_LABEL.strip(' +')}\" with an XCP tool attached (its session's commands "
+        f"as receive interrupts, one a ms from the start, then a poll every 10 ms; the DAQ list of 4 signals at every "
+        f"control step): worst <= {XCP_GOAL_CYCLES:.0f}. Control point: the control-point interrupt's worst.\n",
+        "| run | windows | worst | p99 | mean | control point | worst without memory | p99 | mean | "
+        "worst share of 150 MHz x h (%) | within goal | misses in worst | worst window holds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         s = r.summary
         lines.append(f"| {r.label} | {s['windows']} | {s['worst']:.0f} | {s['p99']:.0f} | {s['mean']:.0f} | "
+                     f"{s.get('control_worst', 0):.0f} | "
                      f"{s['worst_own']:.0f} | {s['p99_own']:.0f} | {s['mean_own']:.0f} | {s['worst_share_pct']:.3f} | "
                      f"{'yes' if s['within_goal'] else 'NO'} | {s['worst_misses']} | {s['worst_events']} |")
     worst = max(rows, key=lambda r: r.summary["worst"])
@@ -309,6 +337,11 @@ def _honest(report: BudgetReport) -> str:
     lines += ["", "Its path, the functions it ran by their own cycles (memory stalls not included; inlined code in "
                   "its caller): " + ", ".join(f"{k} {v}" for k, v in worst.path) + "."]
     fault_free = [r for r in rows if " + " not in r.label]
+    lat = [(r.label, r.latency) for r in rows if r.latency is not None]
+    if lat:
+        from hil.budget.latency import latency_section
+
+        lines += ["", latency_section(lat, MASKED_GOAL_US)]
     if fault_free:
         ff = max(fault_free, key=lambda r: r.summary["worst"])
         lines += ["", f"The worst fault-free window ({ff.label}: {ff.summary['worst']:.0f} cycles): "

@@ -8,8 +8,12 @@ start; then the control steps with that list running (the DAQ event's own cycles
 refusals (out of range, outside the segments, an unknown command; truncated frames are the unit tests').
 
 Each frame is counted with the memory system cold (as an interrupt arriving between other software)
-and without the memory system. Interrupt entry and exit (the port's IVOR4 code, 109 cycles) come on
-top of each frame, as for every interrupt (``hil.budget.isr``).
+and without the memory system. Interrupt entry and exit (the port's IVOR4 code and the core's
+exception entry) come on top of each frame, as for every interrupt (``hil.budget.isr``).
+
+:class:`XcpMaster` is the same session as a tool attached during a replay (``hil.budget.isr``): its
+commands arrive as receive interrupts inside the 120 deg windows, and the DAQ list it starts runs
+at every control step.
 """
 
 from __future__ import annotations
@@ -64,6 +68,78 @@ def _session(cm: CalMap) -> list[tuple[str, bytes]]:
     return out
 
 
+class XcpMaster:
+    """A calibration tool on the bus during a replay: the session of :func:`_session` (CONNECT, both
+    unlocks, uploads, a download, the DAQ list of four signals at the control step started, three
+    refusals), one command every ``period_us`` from the first time it is asked (a master that waits
+    for each answer), then a SHORT_UPLOAD of a calibration value every ``poll_us`` (a tool polling
+    what its DAQ list does not carry).
+
+    Parameters
+    ----------
+    context : Path
+        The generated dg_context.json the ELF was built from (the addresses).
+    elf : Path
+        The PowerPC ELF.
+    period_us, poll_us : int
+        The session's pace and the polling period (estimates of a tool's pace; 0: no polling).
+    """
+
+    def __init__(self, context: Path, elf: Path = ELF, *, period_us: int = 1000, poll_us: int = 10_000):
+        if period_us <= 0 or poll_us < 0:
+            raise ValueError(f"XcpMaster: period_us = {period_us} must be > 0 and poll_us = {poll_us} >= 0")
+        cm = CalMap(json.loads(Path(context).read_text()), elf)
+        self.session = _session(cm)
+        self.poll = b"\xf4\x04\x00\x00" + struct.pack(">I", cm["cal.pid_kp"].address)
+        self.cmd_id = frame_id("XcpCmd")
+        self.period_us, self.poll_us = period_us, poll_us
+        self.next = 0  # the session's next command
+        self.t_next: int | None = None  # unwrapped us
+        self.seed = b""
+        self.last = ""
+        self.sent: list[str] = []
+        self._base = self._prev = None
+
+    def _unwrap(self, t: int) -> int:
+        if self._prev is not None and t < self._prev and self._prev - t > 2**31:
+            self._base = (self._base or 0) + 2**32
+        self._prev = t
+        return (self._base or 0) + t
+
+    def due(self, t_us: int):
+        """The command frames (8 bytes each) due by ``t_us`` (the ECU's 32-bit us timer), one at a time:
+        the caller hands each one's answer to :meth:`answer` before it takes the next (an UNLOCK's key
+        is made from the answer to the GET_SEED before it)."""
+        t = self._unwrap(t_us)
+        if self.t_next is None:
+            self.t_next = t
+        while self.t_next <= t:
+            if self.next < len(self.session):
+                label, data = self.session[self.next]
+                self.next += 1
+                if data is None:  # the key of the last seed
+                    data = b"\xf7\x04" + key_for(1 if "CAL_PAG" in label else 4, self.seed)
+                self.t_next += self.period_us
+            elif self.poll_us:
+                label, data = "SHORT_UPLOAD 4 (poll)", self.poll
+                self.t_next += self.poll_us
+            else:
+                break
+            self.last = label
+            self.sent.append(label)
+            yield data + bytes(8 - len(data))
+
+    def answer(self, data: bytes) -> None:
+        """The slave's answer to the last command (its seed, for the UNLOCK that follows)."""
+        if self.last.startswith("GET_SEED"):
+            self.seed = data[2:6]
+
+    @property
+    def daq_running(self) -> bool:
+        """The session got as far as starting its DAQ list."""
+        return "START_STOP_SYNCH" in self.sent
+
+
 def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Path, select: int = 0) -> list[FrameCycles]:
     """Replay the session into the PowerPC build; cycles per frame, cold and flat. ``context``: the
     generated dg_context.json the ELF was built from."""
@@ -110,7 +186,8 @@ def xcp_section(rows: list[FrameCycles]) -> str:
     """The report's table."""
     lines = ["## The XCP slave per frame (PowerPC build, dg_comm_rx of an XcpCmd frame)\n",
              "Cold: the memory system of hil/e200z4_timing.toml with the cache invalidated before each frame; "
-             "flat: without it. Interrupt entry and exit (109 cycles) come on top of each.\n",
+             "flat: without it. Interrupt entry and exit (the IVOR4 code and the core's exception entry) come on "
+             "top of each; in the budget runs \"with XCP\" these frames arrive inside the 120 deg windows.\n",
              "| frame | cycles (cold) | cycles (flat) | answer |", "| --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r.command} | {r.cycles} | {r.cycles_flat} | {r.answer[:2].hex() or '-'} |")

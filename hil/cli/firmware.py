@@ -189,9 +189,10 @@ def cmd_budget(args) -> int:
         print(f"dieselgov budget: the speed governor exceeds its {args.share:.0%} share of an interval", file=sys.stderr)
         rc = 1
     if report.over_goal:
-        worst = max(report.honest, key=lambda r: r.summary["worst"])
+        worst = max((r for r in report.honest if not r.summary["within_goal"]), key=lambda r: r.summary["worst"])
         print(f"dieselgov budget: {'error' if args.enforce else 'note'}: all CPU work in a 120 deg window reaches "
-              f"{worst.summary['worst']:.0f} cycles ({worst.label}), over the goal of {args.goal_cycles:.0f}"
+              f"{worst.summary['worst']:.0f} cycles ({worst.label}), over the goal of "
+              f"{worst.goal_cycles or args.goal_cycles:.0f}"
               + ("" if args.enforce else " (--no-enforce given: not failing on it)"), file=sys.stderr)
         rc = 1 if args.enforce else rc
     return rc

@@ -104,8 +104,25 @@ def measure_honest(controller: str, scenario_name: str, *, fault: str | None = N
     if master is not None and not master.daq_running:
         raise BudgetError(f"{label}: the replay ended before the XCP tool's session started its DAQ list "
                           f"({len(master.sent)} of {len(master.session)} commands sent): use a longer scenario")
-    return IsrRow(label, isr_summary(b, goal_cycles), worst_breakdown(b), worst_functions(b), b.stack_by_kind(),
+    summ = isr_summary(b, goal_cycles)
+    if master is not None:
+        summ = _after_session(b, summ, master.session_end_us, goal_cycles)
+    return IsrRow(label, summ, worst_breakdown(b), worst_functions(b), b.stack_by_kind(),
                   latency(b.events, KINDS, emu.timing), goal_cycles)
+
+
+def _after_session(b, summ: dict, t_end_us: int, goal_cycles: float) -> dict:
+    """The summary of an XCP run as the goal reads it: the windows once the DAQ list runs (those that
+    start after the session's last command); the worst while the session connects kept apart."""
+    import numpy as np
+
+    keep = np.array([b.events[int(i)].t_us > t_end_us for i in b.starts])
+    if not keep.any():
+        raise BudgetError(f"{b.scenario}: no window after the XCP session's last command: use a longer scenario")
+    w = b.windows[keep]
+    worst = float(w.max())
+    return {**summ, "worst_with_session": summ["worst"], "worst": worst, "p99": float(np.percentile(w, 99)),
+            "mean": float(w.mean()), "within_goal": bool(worst <= goal_cycles)}
 
 
 @dataclass
@@ -318,13 +335,16 @@ def _honest(report: BudgetReport) -> str:
         f"cache {cache}; windows of 120 deg of crank angle starting at every interrupt. Goal: worst <= {g:.0f} cycles "
         f"with the memory system; the runs \"{XCP_LABEL.strip(' +')}\" with an XCP tool attached (its session's commands "
         f"as receive interrupts, one a ms from the start, then a poll every 10 ms; the DAQ list of 4 signals at every "
-        f"control step): worst <= {XCP_GOAL_CYCLES:.0f}. Control point: the control-point interrupt's worst.\n",
+        f"control step): worst <= {XCP_GOAL_CYCLES:.0f} once the DAQ list runs (the windows after the session's last "
+        f"command; in brackets the worst while the session connects). Control point: the control-point interrupt's worst.\n",
         "| run | windows | worst | p99 | mean | control point | worst without memory | p99 | mean | "
         "worst share of 150 MHz x h (%) | within goal | misses in worst | worst window holds |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         s = r.summary
-        lines.append(f"| {r.label} | {s['windows']} | {s['worst']:.0f} | {s['p99']:.0f} | {s['mean']:.0f} | "
+        label = r.label + (f" (while the session connects: {s['worst_with_session']:.0f})"
+                           if "worst_with_session" in s else "")
+        lines.append(f"| {label} | {s['windows']} | {s['worst']:.0f} | {s['p99']:.0f} | {s['mean']:.0f} | "
                      f"{s.get('control_worst', 0):.0f} | "
                      f"{s['worst_own']:.0f} | {s['p99_own']:.0f} | {s['mean_own']:.0f} | {s['worst_share_pct']:.3f} | "
                      f"{'yes' if s['within_goal'] else 'NO'} | {s['worst_misses']} | {s['worst_events']} |")

@@ -98,6 +98,7 @@ class XcpMaster:
         self.seed = b""
         self.last = ""
         self.sent: list[str] = []
+        self.session_end_us: int | None = None  # (unwrapped) when the session's last command went out
         self._base = self._prev = None
 
     def _unwrap(self, t: int) -> int:
@@ -117,6 +118,8 @@ class XcpMaster:
             if self.next < len(self.session):
                 label, data = self.session[self.next]
                 self.next += 1
+                if self.next == len(self.session):
+                    self.session_end_us = t
                 if data is None:  # the key of the last seed
                     data = b"\xf7\x04" + key_for(1 if "CAL_PAG" in label else 4, self.seed)
                 self.t_next += self.period_us

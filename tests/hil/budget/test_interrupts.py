@@ -164,3 +164,18 @@ def test_the_xcp_master_paces_its_session_and_then_polls(tmp_path):
     assert list(m.due(12_499)) == [] and len(list(m.due(12_500))) == 1  # then every poll_us
     with pytest.raises(ValueError, match="period_us"):
         XcpMaster(tmp_path / "none.json", period_us=0)
+
+
+def test_an_xcp_run_is_held_to_its_goal_once_the_daq_list_runs():
+    from hil.budget.isr import IsrBudget, summary
+    from hil.budget.report import _after_session
+
+    events = [ev(t, VEC_CAN if t < 3000 else VEC_CRANK, c) for t, c in ((0, 5000), (1000, 5000), (2000, 400),
+                                                                          (10_000, 2500), (20_000, 2600))]
+    b = IsrBudget("x", events, np.array([10_000.0, 5400, 2900, 2500, 2600]), np.zeros(5), np.full(5, 0.01),
+                  np.arange(5), np.arange(1, 6), 2, False)
+    s = _after_session(b, summary(b, 3000.0), 2000, 3000.0)
+    assert s["worst_with_session"] == 10_000 and s["worst"] == 2600 and s["within_goal"]
+    assert s["mean"] == pytest.approx(2550)
+    with pytest.raises(Exception, match="no window after the XCP session"):
+        _after_session(b, summary(b, 3000.0), 30_000, 3000.0)

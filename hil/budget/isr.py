@@ -213,6 +213,7 @@ class _Replay:
     def tooth(self, t: int) -> None:
         """A crank edge at t: into the capture ring; the control point when the host firmware steps."""
         emu, lib, he = self.emu, self.lib, self.he
+        self.xcp_commands(t)
         self.advance(t)
         self.edge_times.append(self.edge_unwrap(t))
         emu.write_u32(self.tooth_ring + 4 * (self.wt % TOOTH_RING), t & 0xFFFFFF)
@@ -251,6 +252,7 @@ class _Replay:
 
     def cam(self, t: int) -> None:
         """A cam edge at t: into its capture ring (and the host decoder)."""
+        self.xcp_commands(t)
         self.advance(t)
         self.emu.write_u32(self.cam_ring + 4 * (self.wc % CAM_RING), t & 0xFFFFFF)
         self.wc += 1
@@ -260,19 +262,19 @@ class _Replay:
     def xcp_commands(self, t: int) -> None:
         """The XCP tool's commands due by t: each a FlexCAN receive interrupt, its answer read back from
         the transmit buffer the handler filled (the master's next UNLOCK needs the seed)."""
-        for data in self.xcp.due(t):
+        if self.xcp is None:
+            return
+        for t_cmd, data in self.xcp.due(t):
             self.emu.write_u32(CAN_MB_RX + 4, self.xcp.cmd_id << 18)
             self.emu.write_u32(CAN_MB_RX + 8, int.from_bytes(data[:4], "big"))
             self.emu.write_u32(CAN_MB_RX + 12, int.from_bytes(data[4:8], "big"))
-            self.t_now = t
-            self.irq(VEC_CAN, t)
+            self.irq(VEC_CAN, t_cmd)  # at its own time (the master's pace), before the input at t
             mb = CAN_MB_TX0
             self.xcp.answer(self.emu.read_u32(mb + 8).to_bytes(4, "big") + self.emu.read_u32(mb + 12).to_bytes(4, "big"))
 
     def tick(self, t: int) -> None:
         """The bench's background tick: the time (pit_us), or an interrupt of its own (pit_us 0)."""
-        if self.xcp is not None:
-            self.xcp_commands(t)
+        self.xcp_commands(t)
         if self.pit_us:
             self.advance(t)
         else:
@@ -501,6 +503,11 @@ def worst_functions(b: IsrBudget, n: int = 8) -> list[tuple[str, int]]:
     return sorted(out.items(), key=lambda kv: -kv[1])[:n]
 
 
+def describe(evs: list[Event]) -> str:
+    """A window's events by source, in order."""
+    return ", ".join("edges drained, no step" if e.kind == VEC_CRANK and not e.step else KINDS[e.kind] for e in evs)
+
+
 def summary(b: IsrBudget, goal_cycles: float) -> dict:
     s, evs = b.worst()
     return {"scenario": b.scenario, "windows": int(b.windows.size), "steps": b.steps,
@@ -510,7 +517,6 @@ def summary(b: IsrBudget, goal_cycles: float) -> dict:
             "worst_share_pct": float(b.share.max() * 100),
             "within_goal": bool(b.windows.max() <= goal_cycles),
             "worst_at_s": b.events[s].t_us * 1e-6,
-            "worst_events": ", ".join("edges drained, no step" if e.kind == VEC_CRANK and not e.step else KINDS[e.kind]
-                                      for e in evs),
+            "worst_events": describe(evs),
             "worst_misses": int(sum(e.misses for e in evs)),
             "control_worst": max((e.cycles for e in b.events if e.kind == VEC_CRANK), default=0)}

@@ -119,10 +119,15 @@ def _after_session(b, summ: dict, t_end_us: int, goal_cycles: float) -> dict:
     keep = np.array([b.events[int(i)].t_us > t_end_us for i in b.starts])
     if not keep.any():
         raise BudgetError(f"{b.scenario}: no window after the XCP session's last command: use a longer scenario")
+    from hil.budget.isr import describe
+
     w = b.windows[keep]
     worst = float(w.max())
+    i = int(np.flatnonzero(keep)[int(np.argmax(w))])
+    evs = b.events[int(b.starts[i]):int(b.ends[i])]
     return {**summ, "worst_with_session": summ["worst"], "worst": worst, "p99": float(np.percentile(w, 99)),
-            "mean": float(w.mean()), "within_goal": bool(worst <= goal_cycles)}
+            "mean": float(w.mean()), "within_goal": bool(worst <= goal_cycles), "worst_events": describe(evs),
+            "worst_misses": int(sum(e.misses for e in evs))}
 
 
 @dataclass

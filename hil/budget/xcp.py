@@ -108,18 +108,19 @@ class XcpMaster:
         return (self._base or 0) + t
 
     def due(self, t_us: int):
-        """The command frames (8 bytes each) due by ``t_us`` (the ECU's 32-bit us timer), one at a time:
-        the caller hands each one's answer to :meth:`answer` before it takes the next (an UNLOCK's key
-        is made from the answer to the GET_SEED before it)."""
+        """The commands due by ``t_us`` (the ECU's 32-bit us timer), one at a time, each as (its time on
+        that timer, its 8-byte frame): the caller hands each one's answer to :meth:`answer` before it
+        takes the next (an UNLOCK's key is made from the answer to the GET_SEED before it)."""
         t = self._unwrap(t_us)
         if self.t_next is None:
             self.t_next = t
         while self.t_next <= t:
+            at = self.t_next
             if self.next < len(self.session):
                 label, data = self.session[self.next]
                 self.next += 1
                 if self.next == len(self.session):
-                    self.session_end_us = t
+                    self.session_end_us = at
                 if data is None:  # the key of the last seed
                     data = b"\xf7\x04" + key_for(1 if "CAL_PAG" in label else 4, self.seed)
                 self.t_next += self.period_us
@@ -130,7 +131,7 @@ class XcpMaster:
                 break
             self.last = label
             self.sent.append(label)
-            yield data + bytes(8 - len(data))
+            yield at % 2**32, data + bytes(8 - len(data))
 
     def answer(self, data: bytes) -> None:
         """The slave's answer to the last command (its seed, for the UNLOCK that follows)."""

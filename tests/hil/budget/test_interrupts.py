@@ -153,15 +153,16 @@ def test_the_xcp_master_paces_its_session_and_then_polls(tmp_path):
             self._base = self._prev = None
 
     m = _M()
-    assert [f[:1] for f in list(m.due(2**32 - 500))] == [b"\x01"]  # the first at once
+    assert [(t, f[:1]) for t, f in m.due(2**32 - 500)] == [(2**32 - 500, b"\x01")]  # the first at once
     assert list(m.due(2**32 - 1)) == []
-    assert [f[:1] for f in list(m.due(500))] == [b"\x02"]  # across the timer's wrap: 1000 us later
+    assert [(t, f[:1]) for t, f in m.due(700)] == [(500, b"\x02")]  # at its own time, across the timer's wrap
     m.answer(b"\xff\x00\x11\x22\x33\x44\x00\x00")
     assert m.seed == b"\x11\x22\x33\x44"
     unlock = list(m.due(1500))
-    assert len(unlock) == 1 and unlock[0][:2] == b"\xf7\x04" and len(unlock[0]) == 8
+    assert len(unlock) == 1 and unlock[0][0] == 1500 and unlock[0][1][:2] == b"\xf7\x04" and len(unlock[0][1]) == 8
     assert list(m.due(2_499)) == [] and len(list(m.due(2_500))) == 1 and m.sent[-1] == "SHORT_UPLOAD 4 (poll)"
     assert list(m.due(12_499)) == [] and len(list(m.due(12_500))) == 1  # then every poll_us
+    assert [t for t, _ in m.due(42_600)] == [22_500, 32_500, 42_500]  # each at its time, however late asked
     with pytest.raises(ValueError, match="period_us"):
         XcpMaster(tmp_path / "none.json", period_us=0)
 

@@ -96,6 +96,11 @@ def test_a_cold_timer_or_can_interrupt_costs_more_than_a_warm_one(steady, cold):
     for e in pit:
         by_own.setdefault(e.own, set()).add(e.cycles)
     assert max(len(v) for v in by_own.values()) == 1 and len(pit) > len(by_own)
+    # the replay's masked time: its longest handler, entry to rfi
+    from hil.budget import load_timing
+
+    lat = latency(cold.events, KINDS, load_timing())
+    assert lat.masked_cycles == max(e.cycles for e in cold.events) and lat.masked_source == "control point"
 
 
 @needs_ppc

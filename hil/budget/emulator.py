@@ -19,9 +19,6 @@ MSR_EE = 0x8000
 # what the core clears in MSR on an external input interrupt (Book E: EE, PR, FP, FE0, FE1, IS, DS;
 # CE, ME and DE kept)
 MSR_CLEARED_ON_ENTRY = 0x8000 | 0x4000 | 0x2000 | 0x0800 | 0x0100 | 0x0020 | 0x0010
-# the core's own interrupt entry (SRR0, SRR1, MSR, the fetch at IVPR | IVOR4) priced as the five-instruction
-# stand-in the port used before it ran from reset (mflr, mtsrr0, mfmsr, mtsrr1, b: 1 + 3 x 4 + 3 cycles)
-ENTRY_CYCLES = 16
 STUB_ADDR = RET_ADDR + 0x100  # the emulator's own two instructions that write SRR0 and SRR1 (uncounted)
 STUB_CODE = bytes.fromhex("7c7a03a6" "7c9b03a6")  # mtsrr0 r3; mtsrr1 r4
 SPR_IVPR, SPR_IVOR0, SPR_L1CSR1 = 63, 400, 1011
@@ -49,6 +46,9 @@ PORT_FUNCTIONS = {"output": "output: injector, next control point, status frames
                   "extend": "port: capture drain", "ring_fill": "port: capture drain", "dg_isr_crank": "port: capture drain",
                   "dg_isr_can": "port: CAN receive, timer", "dg_isr_pit": "port: CAN receive, timer"}
 DEFAULT_TIMING = Path(__file__).resolve().parents[1] / "e200z4_timing.toml"
+# code that stands in for the core's own work in the emulator and is not counted: dg_b_irq does the
+# exception entry's SRR0/SRR1 in software; its cost is the timing table's exception_entry instead
+STAND_INS = ("dg_b_irq",)
 
 
 def load_timing(path: Path | None = None) -> dict[str, int]:
@@ -88,6 +88,10 @@ def load_timing(path: Path | None = None) -> dict[str, int]:
 
 def _category(mnemonic: str) -> str:
     m = mnemonic.rstrip(".")
+    if m in ("rfi", "rfci", "rfdi", "rfmci"):
+        return "rfi"
+    if m in ("mbar", "msync", "eieio"):  # capstone shows mbar 0 as eieio (the same encoding)
+        return "mbar"
     if m.startswith(("lmw", "stmw")):
         return "load_multiple"
     if m.startswith(("divw", "divd")):
@@ -155,6 +159,7 @@ class Emulator:
             self.uc.mem_write(paddr, data)
         self.sections = {name: size for name, size in image.section_sizes.items() if name in SECTIONS}
         self.symbols = dict(image.addresses)
+        self._free = _stand_in_ranges(elf, STAND_INS)
         self._map(RET_ADDR, 0x1000)
         self.uc.mem_write(STUB_ADDR, STUB_CODE)
         self._map(STACK_BASE, 0x10000)
@@ -243,6 +248,12 @@ class Emulator:
         fn = self._parts.function(address)
         self.by_function[fn] = self.by_function.get(fn, 0) + cycles
 
+    def add_cycles(self, part: str, cycles: int) -> None:
+        """Cycles of the core's own work no instruction stands for (e.g. the exception entry), to ``part``."""
+        self.cycles += cycles
+        if self._parts is not None:
+            self.by_part[part] = self.by_part.get(part, 0) + cycles
+
     def _read(self, uc, access, address: int, size: int, value: int, _user) -> None:
         if address == CAN_MCR:  # FlexCAN's soft reset and its leaving freeze complete before the next read
             mcr = self.read_u32(CAN_MCR)
@@ -253,12 +264,9 @@ class Emulator:
 
     def _write(self, uc, access, address: int, size: int, value: int, _user) -> None:
         lo, hi = self.stack_range
-        if lo <= address < hi or STACK_BASE <= address < STACK_TOP:
-            if address < self.stack_low:
-                self.stack_low = address
-            if STACK_BASE <= address < STACK_TOP:
-                return  # the harness's stack lies outside the chip's memory map: not priced
-        if self.memory is not None and not self.quiet:
+        if (lo <= address < hi or STACK_BASE <= address < STACK_TOP) and address < self.stack_low:
+            self.stack_low = address
+        if self.memory is not None and not self.quiet:  # the harness's stack too: it stands for the port's in SRAM
             self._stall(self.memory.store(address))
 
     def _act(self, uc, address: int) -> None:
@@ -294,6 +302,9 @@ class Emulator:
             self._prev_branch = None
         if address == RET_ADDR or self.quiet:
             return
+        for lo, hi in self._free:
+            if lo <= address < hi:
+                return
         if self.memory is not None:
             line = address >> self.memory.shift
             if line != self._line:  # a new line: the cache decides (the rest of a line is a hit)
@@ -488,7 +499,7 @@ class Emulator:
         """An external input interrupt taken at the idle loop, as the core takes it: SRR0 the idle
         loop, SRR1 the MSR, MSR[EE] (and the rest of :data:`MSR_CLEARED_ON_ENTRY`) cleared, the fetch
         at IVPR | IVOR4 (the firmware's); it runs until its rfi returns to the idle loop. The entry
-        costs :data:`ENTRY_CYCLES`; the INTC's IACKR is the caller's to set.
+        costs the timing table's ``exception_entry``; the INTC's IACKR is the caller's to set.
 
         Raises
         ------
@@ -511,11 +522,10 @@ class Emulator:
             self.quiet = False
         self._restore(saved)
         uc.reg_write(P.UC_PPC_REG_MSR, msr & ~MSR_CLEARED_ON_ENTRY)
-        self.cycles += ENTRY_CYCLES
+        entry = self.timing.get("exception_entry", 0)
+        self.add_cycles("interrupt entry and exit", entry)
         if self._parts is not None:
-            part = "interrupt entry and exit"
-            self.by_part[part] = self.by_part.get(part, 0) + ENTRY_CYCLES
-            self.by_function["(the core's entry)"] = self.by_function.get("(the core's entry)", 0) + ENTRY_CYCLES
+            self.by_function["(the core's entry)"] = self.by_function.get("(the core's entry)", 0) + entry
         self._run((self.ivpr & 0xFFFF0000) | (self.ivor[4] & 0xFFF0), self.idle)
 
     def write_u32(self, addr: int, value: int) -> None:
@@ -610,6 +620,21 @@ def _port_functions() -> list[tuple[int, str]]:
         m = re.match(r"^(?:static )?[a-z_0-9]+ \*?([a-z_0-9]+)\(.*\)$", text)
         if m and n < len(lines) and lines[n].strip() == "{":
             out.append((n, m.group(1)))
+    return out
+
+
+def _stand_in_ranges(elf: Path, names) -> list[tuple[int, int]]:
+    """[start, end) of each symbol of ``names`` the ELF has (by its st_size)."""
+    from elftools.elf.elffile import ELFFile
+
+    out = []
+    with open(elf, "rb") as f:
+        symtab = ELFFile(f).get_section_by_name(".symtab")
+        for name in names:
+            syms = symtab.get_symbol_by_name(name) if symtab is not None else None
+            for sym in syms or ():
+                if sym["st_size"]:
+                    out.append((sym["st_value"], sym["st_value"] + sym["st_size"]))
     return out
 
 

@@ -18,7 +18,13 @@ Per input of the recorded run:
 Each interrupt is an event at its time with its cycles, with and without the memory system; a
 window is every event from one event's time to 120 deg later (h, the control interval's time
 then), and the worst window is the budget's figure. By default the instruction cache and the
-flash buffers are cold at each control-point interrupt (other ECU software ran between steps).
+flash page buffers are cold at every interrupt, whatever its source (other ECU software may have run
+between any two; only the lines the port locks stay), and each interrupt pays the core's exception
+entry (the timing table's ``exception_entry``; the emulator's dg_b_irq stub is not counted).
+
+With an XCP tool attached (``xcp``, :class:`hil.budget.xcp.XcpMaster`), its commands arrive as FlexCAN
+receive interrupts at their times (the session that sets up and starts a DAQ list of four signals,
+then its polling), and the DAQ list's event runs in every control step: all inside the windows.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ INTC_IACKR = 0xFFF48010
 STM_CNT = 0xFFF3C004
 EDMA_DADDR = {0: 0xFFF45010, 1: 0xFFF45030}  # TCD 0 (teeth), TCD 1 (cam): DADDR at +0x10
 CAN_MB_RX = 0xFFFC0080
+CAN_MB_TX0 = 0xFFFC0080 + 16 * 8  # the first transmit buffer (dg_port_hw.h DG_CAN_MB_TX): an answer's frame
 TOOTH_RING, CAM_RING = 64, 8
 BOOST_PA_PER_COUNT = 250
 PIT_US = 10_000  # the port's background period: well within the stall (500 ms) and reference timeouts
@@ -177,12 +184,13 @@ class _Replay:
         self.next_pit = None
         self.tx_done: dict[int, int] = {}  # transmit buffer -> when FlexCAN will have sent it (unwrapped us)
         self.bus_free = 0  # when the bus is free of the frames queued so far
+        self.xcp = None  # an XCP tool on the bus (hil.budget.xcp.XcpMaster), or None
 
     def irq(self, vector: int, t_us: int, step: bool = False) -> None:
         """One interrupt through the port layer at ``t_us``: its event (cycles, misses, stack, parts)."""
         emu, mem = self.emu, self.mem
-        if vector == VEC_CRANK and mem is not None and not self.warm:
-            mem.invalidate()
+        if mem is not None and not self.warm:
+            mem.invalidate()  # every interrupt at its worst cache state: only the locked lines stay
         now = self.unwrap(t_us)
         self._transmitted(now)
         emu.write_u32(INTC_IACKR, self.vectors + 4 * vector)
@@ -190,7 +198,7 @@ class _Replay:
         c0, o0, m0, p0 = emu.total_cycles, emu.cycles, mem.fetch_misses if mem else 0, dict(emu.by_part)
         f0 = dict(emu.by_function)
         emu.stack_low = emu.idle_sp
-        emu.interrupt()
+        emu.interrupt()  # the core's entry (the timing table's exception_entry), IVOR4, the handler, rfi
         self._queued(now)
         parts = {k: v - p0.get(k, 0) for k, v in emu.by_part.items() if v != p0.get(k, 0)}
         stack = max(0, emu.idle_sp - emu.stack_low)
@@ -231,6 +239,7 @@ class _Replay:
     def tooth(self, t: int) -> None:
         """A crank edge at t: into the capture ring; the control point when the host firmware steps."""
         emu, lib, he = self.emu, self.lib, self.he
+        self.xcp_commands(t)
         self.advance(t)
         self.edge_times.append(self.edge_unwrap(t))
         emu.write_u32(self.tooth_ring + 4 * (self.wt % TOOTH_RING), t & 0xFFFFFF)
@@ -269,14 +278,29 @@ class _Replay:
 
     def cam(self, t: int) -> None:
         """A cam edge at t: into its capture ring (and the host decoder)."""
+        self.xcp_commands(t)
         self.advance(t)
         self.emu.write_u32(self.cam_ring + 4 * (self.wc % CAM_RING), t & 0xFFFFFF)
         self.wc += 1
         self.emu.write_u32(EDMA_DADDR[1], self.cam_ring + 4 * (self.wc % CAM_RING))
         self.lib.dg_ecu_cam(self.he, t)
 
+    def xcp_commands(self, t: int) -> None:
+        """The XCP tool's commands due by t: each a FlexCAN receive interrupt, its answer read back from
+        the transmit buffer the handler filled (the master's next UNLOCK needs the seed)."""
+        if self.xcp is None:
+            return
+        for t_cmd, data in self.xcp.due(t):
+            self.emu.write_u32(CAN_MB_RX + 4, self.xcp.cmd_id << 18)
+            self.emu.write_u32(CAN_MB_RX + 8, int.from_bytes(data[:4], "big"))
+            self.emu.write_u32(CAN_MB_RX + 12, int.from_bytes(data[4:8], "big"))
+            self.irq(VEC_CAN, t_cmd)  # at its own time (the master's pace), before the input at t
+            mb = CAN_MB_TX0
+            self.xcp.answer(self.emu.read_u32(mb + 8).to_bytes(4, "big") + self.emu.read_u32(mb + 12).to_bytes(4, "big"))
+
     def tick(self, t: int) -> None:
         """The bench's background tick: the time (pit_us), or an interrupt of its own (pit_us 0)."""
+        self.xcp_commands(t)
         if self.pit_us:
             self.advance(t)
         else:
@@ -306,7 +330,7 @@ class _Replay:
 
 def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulator: Emulator | None = None,
                 warm: bool = False, memory: bool = True, breakdown: bool = False, timing_path=None,
-                teeth=None, label: str = "", lock: bool = True, pit_us: int = PIT_US) -> IsrBudget:
+                teeth=None, label: str = "", lock: bool = True, pit_us: int = PIT_US, xcp=None) -> IsrBudget:
     """Replay a scenario's recorded inputs into the emulated firmware through the port layer.
 
     Parameters
@@ -335,6 +359,9 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
     pit_us : int
         The background timer's period (the port's PIT); the recorded run's ticks then only tell the
         time (the bench ticks once per plant step); 0: a background interrupt at every recorded tick.
+    xcp : hil.budget.xcp.XcpMaster, optional
+        An XCP tool on the bus: its commands as CAN receive interrupts at their times (from the first
+        recorded tick), the DAQ list they start run at every control step.
 
     Returns
     -------
@@ -364,6 +391,7 @@ def measure_isr(controller: str, scenario, *, seed: int = 0, inputs=None, emulat
     host = load("release")
     code = firmware_code(controller, host.lib)
     r = _Replay(emu, mem, host, code, warm=warm, pit_us=pit_us, scenario_name=scenario.name, label=label)
+    r.xcp = xcp
     u0q = round(u0 * 2**host.lib.DG_F_U)
     emu.boot(boot_law=code, lock_lines=lines)  # from reset: the firmware sets up the chip and locks the lines
     if emu.read_u32(INTC_IACKR) & ~0x7FF != r.vectors:
@@ -507,6 +535,11 @@ def worst_functions(b: IsrBudget, n: int = 8) -> list[tuple[str, int]]:
     return sorted(out.items(), key=lambda kv: -kv[1])[:n]
 
 
+def describe(evs: list[Event]) -> str:
+    """A window's events by source, in order."""
+    return ", ".join("edges drained, no step" if e.kind == VEC_CRANK and not e.step else KINDS[e.kind] for e in evs)
+
+
 def summary(b: IsrBudget, goal_cycles: float) -> dict:
     s, evs = b.worst()
     return {"scenario": b.scenario, "windows": int(b.windows.size), "steps": b.steps,
@@ -516,8 +549,8 @@ def summary(b: IsrBudget, goal_cycles: float) -> dict:
             "worst_share_pct": float(b.share.max() * 100),
             "within_goal": bool(b.windows.max() <= goal_cycles),
             "worst_at_s": b.events[s].t_us * 1e-6,
-            "worst_events": ", ".join("edges drained, no step" if e.kind == VEC_CRANK and not e.step else KINDS[e.kind]
-                                      for e in evs),
+            "worst_events": describe(evs),
             "worst_misses": int(sum(e.misses for e in evs)),
+            "control_worst": max((e.cycles for e in b.events if e.kind == VEC_CRANK), default=0),
             "boot_cycles": int(b.boot_cycles),
             "first_step_cycles": next((int(e.cycles) for e in b.events if e.kind == VEC_CRANK and e.step), 0)}

@@ -102,7 +102,7 @@ NO_TOOL_SIZES: dict[str, tuple[int, str]] = {
 }
 # the interrupt's entry: the emulator's stand-in for the core's exception entry (an old port's dg_b_irq), else the
 # IVOR4 code itself (the port from reset, whose emulator enters IVOR4 as the core does: the core's entry is then
-# added at the emulator's price, emulator.ENTRY_CYCLES)
+# added at the timing table's exception_entry, as the emulator charges it)
 ROOTS = ("dg_b_irq", "dg_ivor4")
 VECTORS = "dg_port_vectors"
 LAWS = "dg_laws"
@@ -445,9 +445,7 @@ def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
         a.prepare(a.root, resolve)
         b = a.bound(a.root, resolve)
         if a.root == "dg_ivor4":  # the core's own entry before the IVOR4 code, as the emulator prices it
-            from hil.budget.emulator import ENTRY_CYCLES
-
-            b = dataclasses.replace(b, cycles=b.cycles + ENTRY_CYCLES)
+            b = dataclasses.replace(b, cycles=b.cycles + a.prices.timing.get("exception_entry", 0))
         out[h] = b
     return out
 

@@ -46,7 +46,6 @@ INTC_IACKR = 0xFFF48010
 STM_CNT = 0xFFF3C004
 EDMA_DADDR = {0: 0xFFF45010, 1: 0xFFF45030}  # TCD 0 (teeth), TCD 1 (cam): DADDR at +0x10
 CAN_MB_RX = 0xFFFC0080
-CAN_MB_TX0 = 0xFFFC0080 + 16 * 8  # the first transmit buffer (dg_port_hw.h DG_CAN_MB_TX): an answer's frame
 TOOTH_RING, CAM_RING = 64, 8
 BOOST_PA_PER_COUNT = 250
 PIT_US = 10_000  # the port's background period: well within the stall (500 ms) and reference timeouts
@@ -184,6 +183,7 @@ class _Replay:
         self.next_pit = None
         self.tx_done: dict[int, int] = {}  # transmit buffer -> when FlexCAN will have sent it (unwrapped us)
         self.bus_free = 0  # when the bus is free of the frames queued so far
+        self.last_tx: list[int] = []  # the transmit buffers the last interrupt queued
         self.xcp = None  # an XCP tool on the bus (hil.budget.xcp.XcpMaster), or None
 
     def irq(self, vector: int, t_us: int, step: bool = False) -> None:
@@ -219,10 +219,12 @@ class _Replay:
     def _queued(self, now: int) -> None:
         """The frames the handler queued (CODE 12 in a buffer not yet on the bus): each leaves the
         bus :data:`CAN_FRAME_US` after the one before it."""
+        self.last_tx = []
         for mb in CAN_TX_MBS:
             if mb not in self.tx_done and (self.emu.read_u32(CAN_MB0 + 16 * mb) >> 24) & 0xF == 0xC:
                 self.bus_free = max(self.bus_free, now) + CAN_FRAME_US
                 self.tx_done[mb] = self.bus_free
+                self.last_tx.append(mb)
 
     def advance(self, t: int) -> None:
         """The PIT's interrupts up to time t (the ECU's timer), at its period."""
@@ -295,7 +297,11 @@ class _Replay:
             self.emu.write_u32(CAN_MB_RX + 8, int.from_bytes(data[:4], "big"))
             self.emu.write_u32(CAN_MB_RX + 12, int.from_bytes(data[4:8], "big"))
             self.irq(VEC_CAN, t_cmd)  # at its own time (the master's pace), before the input at t
-            mb = CAN_MB_TX0
+            if not self.last_tx:
+                raise BudgetError(f"{self.scenario_name}{self.label}: the XCP command at {t_cmd} us got no answer "
+                                  f"(no transmit buffer queued; {self.emu.read_u32(self.sym['dg_port_tx_dropped'])} "
+                                  "frames dropped)")
+            mb = CAN_MB0 + 16 * self.last_tx[0]  # the buffer the handler queued its answer in
             self.xcp.answer(self.emu.read_u32(mb + 8).to_bytes(4, "big") + self.emu.read_u32(mb + 12).to_bytes(4, "big"))
 
     def tick(self, t: int) -> None:

@@ -29,7 +29,7 @@ uint32_t clean_time(uint64_t half_pitches)
  * the header) at the start and once per cycle.
  *
  * What is asserted, and why no more: every control point of the last FZ_CHECK_CYCLES of the
- * FZ_CLEAN_CYCLES cycles returns the full set of frames (two InjectorCommands, EcuStatus, EcuMode)
+ * FZ_CLEAN_CYCLES cycles returns the full set of step frames (two InjectorCommands, EcuStatus)
  * for the cylinder whose TDC comes next (the true one, from the wheel position), with a pulse
  * width > 0, in closed loop; no other tooth of those cycles returns a frame. Not asserted
  * earlier: the first clean frame of each ID may be refused (a counter jump from whatever the
@@ -66,7 +66,8 @@ void fz_recover(uint8_t law, uint8_t start)
         rx = fz_send_tooth(t, (uint8_t)(fz.tooth_count + 1U), (uint8_t)((q % wheel_edges()) == 0U), 1);
         fz.now = t;
         if (wheel_is_ctrl(q) != 0) {
-            const int good = (rx.n == 4U) && (rx.inj == 2U) && (rx.cyl == dg_cal.firing_order[wheel_tdc(q) / 1200U]) &&
+            const int good = (rx.n == DG_COMM_STEP_FRAMES) && (rx.inj == 2U) &&
+                             (rx.cyl == dg_cal.firing_order[wheel_tdc(q) / 1200U]) &&
                              (rx.tdc == wheel_tdc(q)) && (rx.pulse > 0U) && (fz.ecu.last.mode == DG_MODE_CLOSED);
             if ((good != 0) && (first_good == UINT32_MAX)) {
                 first_good = ctrl_steps;

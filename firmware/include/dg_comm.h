@@ -17,7 +17,7 @@
 #include "dg_xcp.h"
 
 #define DG_COMM_RX_FRAMES 4U  /* CrankTooth, CamEdge, EngineSensors, SpeedReference */
-#define DG_COMM_STEP_FRAMES 4U  /* a step's own: InjectorCommand (twice), EcuStatus, EcuMode */
+#define DG_COMM_STEP_FRAMES 3U  /* a step's own: InjectorCommand (twice), EcuStatus (EcuMode: the background's) */
 #define DG_COMM_DAQ_FRAMES 8U   /* XCP DAQ packets at most per step (more ODTs: counted as overruns) */
 #define DG_COMM_TX_FRAMES (DG_COMM_STEP_FRAMES + DG_COMM_DAQ_FRAMES)
 #define DG_COMM_MAX_DELTA 2U  /* a counter jump of 2 is accepted (one frame lost), more is refused */
@@ -45,9 +45,11 @@ typedef struct {
     uint32_t bad_crc;
     uint32_t bad_counter;                /* repeated, 15, or jumped too far */
     uint32_t bad_value;                  /* unpacked but out of range */
-    uint32_t mode_t_us;                  /* background clock: the last EcuMode (or step) it saw */
-    uint32_t mode_steps;                 /* the ECU's step count then */
-    uint8_t have_mode;                   /* the background has run once */
+    uint32_t mode_t_us;                  /* background clock: the last EcuMode sent */
+    uint16_t fault_sent;                 /* what it carried: FaultWord, */
+    uint8_t mode_sent;                   /* Mode, */
+    uint8_t model_sent;                  /* ActiveModel */
+    uint8_t have_mode;                   /* the background has sent one */
     uint8_t cal_changes;                 /* calibration switches at a step boundary (mod 256) */
     uint32_t cal_faults;                 /* dg_cal_derive refusals after a switch (none while XCP's ranges hold) */
     uint32_t cal_steps;                  /* the ECU's step count at the last background: no step since, the
@@ -59,11 +61,13 @@ uint8_t dg_crc8_j1850(const uint8_t *data, uint32_t len, uint8_t start);
 void dg_comm_init(dg_comm_t *c);
 /* A received frame. Returns how many frames to send (0..DG_COMM_TX_FRAMES) written to out. */
 uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data, uint32_t len, dg_frame_t *out);
-/* The background task at now_us (dg_ecu_check, then EcuMode if none was sent for its DBC cycle
- * time). Returns how many frames to send (0 or 1) written to out. */
 /* The frames of a governor step that ran outside the CAN layer (a port's control-point handler): the
- * injection, when inj->cylinder is not 0, and the status. Returns how many it wrote to out. */
+ * injection, when inj->cylinder is not 0, EcuStatus and the XCP DAQ packets (EcuMode: the background's).
+ * Returns how many it wrote to out (at most DG_COMM_TX_FRAMES). */
 uint32_t dg_comm_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out);
+/* The background task at now_us, every 10 ms on the port (its PIT): dg_ecu_check, then EcuMode every
+ * its DBC cycle time and at once after a change of mode, model or fault word. Returns how many frames
+ * to send (0 or 1) written to out. */
 uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out);
 /* XCP on CAN (dg_comm_xcp.c): the slave's configuration (the calibration pages, their reference pages,
  * the speed axis and dg_meas as segments; dg_cal_objs as its objects), an XcpCmd frame's answer (0 or 1

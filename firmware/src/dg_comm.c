@@ -20,8 +20,11 @@
 #error "dg_comm.c: SpeedReference.RampRate does not fit Q DG_F_X by a shift below 2^31"
 #endif
 
-/* EcuMode at least every its DBC cycle time (GenMsgCycleTime, the cantools-generated macro) */
+/* EcuMode every its DBC cycle time (GenMsgCycleTime, the cantools-generated macro), from the background */
 #define DG_COMM_MODE_CYCLE_US (DG_CAN_ECU_MODE_CYCLE_TIME_MS * 1000U)
+#if (DG_CAN_ECU_MODE_CYCLE_TIME_MS == 0) || (DG_CAN_ECU_MODE_CYCLE_TIME_MS > 2000000)
+#error "dg_comm.c: EcuMode needs a GenMsgCycleTime in (0, 2e6] ms in candb/engine.dbc (its timer differences are below 2^31 us)"
+#endif
 
 /* CRC-8 SAE J1850: polynomial 0x1D, MSB first; the caller applies start value and final XOR. */
 /* CRC-8 SAE J1850 (polynomial 0x1D) of each byte value: the CRC takes one lookup per byte instead
@@ -150,21 +153,17 @@ static void seal(dg_comm_t *c, uint32_t slot, dg_frame_t *f)
     c->tx_counter[slot] = (uint8_t)((c->tx_counter[slot] + 1U) % 15U);
 }
 
-/* Pack the EcuMode frame (the mode and the fault word) into *f. */
-static void tx_mode(dg_comm_t *c, const dg_ecu_t *e, dg_frame_t *f)
+/* Pack the EcuMode frame (md: the mode, the model and the fault word) into *f. */
+static void tx_mode(dg_comm_t *c, const struct dg_can_ecu_mode_t *md, dg_frame_t *f)
 {
-    struct dg_can_ecu_mode_t md;
-    (void)memset(&md, 0, sizeof(md));
-    md.mode = (uint8_t)(e->last.mode & 7U);
-    md.active_model = (uint8_t)(e->last.table & 7U);
-    md.fault_word = (uint16_t)(e->status & 0xFFFFU);
     f->id = DG_CAN_ECU_MODE_FRAME_ID;
     f->len = 8U;
-    (void)dg_can_ecu_mode_pack(f->data, &md, 8U);
+    (void)dg_can_ecu_mode_pack(f->data, md, 8U);
     seal(c, 2U, f);
 }
 
-/* Pack the outgoing frames of a governor step: the injection (if any) and the status. */
+/* Pack the outgoing frames of a governor step: the injection (if any) and EcuStatus, the step's
+ * outputs; EcuMode goes from the background (dg_comm_background), the DAQ packets last. */
 static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out)
 {
     uint32_t n = 0U;
@@ -213,8 +212,6 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     out[n].len = 8U;
     (void)dg_can_ecu_status_pack(out[n].data, &st, 8U);
     seal(c, 1U, &out[n]);
-    n++;
-    tx_mode(c, e, &out[n]);
     n++;
     n += dg_comm_xcp_step(c, e, &out[n], DG_COMM_TX_FRAMES - n);
     return n;
@@ -317,27 +314,36 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
     return n;
 }
 
-/* The background task at now_us: the ECU's check, then EcuMode when none went out for its DBC
- * cycle time (a governor step sends one; without steps -- no sync, a stall, a stop -- this keeps
- * the mode and the fault word on the bus). Only the background's own clock is used: a step since
- * the last call counts as an EcuMode sent now. Returns the frames to send (0 or 1) written to out.
+/* The background task at now_us: the ECU's check, then EcuMode when its DBC cycle time has passed
+ * since the last one, or at once when the mode, the active model or the fault word differ from what
+ * the last one carried (a change is on the bus within one background period; the cyclic count then
+ * starts again). The first call sends one. Returns the frames to send (0 or 1) written to out.
  * Scaling and overflow: times are differences modulo 2^32; a difference above 2^31 (now_us before
  * the last one) restarts the count. */
 uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out)
 {
-    const uint32_t age = now_us - c->mode_t_us;
+    struct dg_can_ecu_mode_t md;
+    uint32_t age;
     (void)dg_ecu_check(e, now_us);
     dg_comm_xcp_background(c, e, now_us);
-    if ((c->have_mode == 0U) || (e->steps != c->mode_steps) || (age >= 0x80000000UL)) {
-        c->have_mode = 1U; /* (re)start the count: a step's EcuMode, or the first call */
-        c->mode_steps = e->steps;
-        c->mode_t_us = now_us;
+    (void)memset(&md, 0, sizeof(md));
+    md.mode = (uint8_t)(e->last.mode & 7U);
+    md.active_model = (uint8_t)(e->last.table & 7U);
+    md.fault_word = (uint16_t)(e->status & 0xFFFFU);
+    age = now_us - c->mode_t_us;
+    if (age >= 0x80000000UL) {
+        c->mode_t_us = now_us; /* the clock went back: count from here */
+        age = 0U;
+    }
+    if ((c->have_mode != 0U) && (age < DG_COMM_MODE_CYCLE_US) && (md.mode == c->mode_sent) &&
+        (md.active_model == c->model_sent) && (md.fault_word == c->fault_sent)) {
         return 0U;
     }
-    if (age < DG_COMM_MODE_CYCLE_US) {
-        return 0U;
-    }
-    tx_mode(c, e, out);
+    tx_mode(c, &md, out);
+    c->have_mode = 1U;
+    c->mode_sent = md.mode;
+    c->model_sent = md.active_model;
+    c->fault_sent = md.fault_word;
     c->mode_t_us = now_us;
     return 1U;
 }

@@ -188,8 +188,8 @@ class EcuNode(can.Listener):
     def tick(self, now_s: float) -> None:
         """The ECU's timer reaches ``now_s``: its background task runs.
 
-        ``dg_comm_background``: the stall and reference checks, and EcuMode when no control step sent
-        one for its cycle time.
+        ``dg_comm_background``: the stall and reference checks, and EcuMode at its DBC cycle time and
+        after a change of mode, model or fault word (the firmware's background task; the port's PIT).
 
         Parameters
         ----------

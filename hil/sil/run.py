@@ -296,7 +296,7 @@ def run_plant(controller: str, scenario: Scenario, seed: int, *, params: EngineP
 
     Another process (``dieselgov ecu``) or a real ECU that speaks ``engine.dbc``. Lockstep by the bus:
     after each step's frames the plant waits (bounded, wall clock) for the ECU's answer to the control
-    tooth, which ends with its EcuMode frame. The ECU starts cold (nothing can warm-start it over the
+    tooth, which ends with its EcuStatus frame. The ECU starts cold (nothing can warm-start it over the
     bus): it finds sync and phase on its own, and governs from its start mode.
 
     Parameters

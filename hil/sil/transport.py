@@ -2,8 +2,9 @@
 
 :class:`BusGovernor` plays the plant's side of the bus: per step it puts the plant node's frames
 on the bus (the telegraph's SpeedReference at the instants of :class:`hil.loop.cyclic.CyclicSchedule`),
-and reads the ECU's answers: its status (EcuStatus, EcuMode) and the injector command of the
-cylinder whose injection comes next. A command counts if it passes the E2E check, names that
+and reads the ECU's answers: its status (EcuStatus at every control step; EcuMode from its background
+task, at the DBC cycle time and after a change) and the injector command of the cylinder whose
+injection comes next. A command counts if it passes the E2E check, names that
 cylinder and TDC, and arrives (in simulated time, with the bench's latency and jitter) before that
 cylinder's start of injection.
 
@@ -16,7 +17,8 @@ Where the ECU is:
   by the node inside ``send``, nothing waits;
 - on the other end of a real bus (``ecu=None``, :func:`hil.sil.run.run_plant`): another process
   or a real ECU; after each control step's frames the plant waits (bounded) for the ECU's answer,
-  which ends with its EcuMode frame; its frames' timestamps are its own clock's, so the deadline
+  which ends with its EcuStatus frame (EcuMode comes when the ECU's background sends it, taken with
+  the next answer); its frames' timestamps are its own clock's, so the deadline
   is the lockstep itself.
 """
 
@@ -191,7 +193,7 @@ class BusGovernor(SensorViewGovernor):
             self.frame_log(m)
 
     def _await_answer(self, wait_s: float) -> None:
-        """An ECU elsewhere: take its frames until its EcuMode (the end of its answer) or ``wait_s``."""
+        """An ECU elsewhere: take its frames until its EcuStatus (the end of a step's answer) or ``wait_s``."""
         deadline = time.perf_counter() + wait_s
         while True:
             m = self.bus.recv(timeout=max(0.0, deadline - time.perf_counter()))
@@ -203,7 +205,7 @@ class BusGovernor(SensorViewGovernor):
             v = self.plant.rx.check(m)
             if v.decoded is not None:
                 self._replies.append((m, v.decoded))
-                if v.decoded.name == "EcuMode":
+                if v.decoded.name == "EcuStatus":
                     return
 
     def _end_preroll(self) -> None:

@@ -424,30 +424,55 @@ def _background(ecu, now_us):
             for i in range(n)]
 
 
+def _mode_gaps_are_cyclic_or_a_change(sent, period_us, slack_us):
+    """Consecutive EcuModes (t, decoded): the same content again after the cycle time (within
+    ``slack_us``, how often the background runs), never later; sooner only with a change."""
+    for (a, fa), (b, fb) in zip(sent, sent[1:]):
+        assert b - a < period_us + slack_us, (a, b)
+        if fa.signals == fb.signals:
+            assert b - a >= period_us, (a, b, fa.signals)
+
+
 def test_the_background_reports_the_mode_when_no_control_step_does():
-    """Without control steps (no sync: here no edge at all) the background task sends EcuMode once
-    per its DBC cycle time (100 ms), with Mode STOPPED and the fault word; never more often, and
-    never while the steps send it."""
+    """Without control steps (no sync: here no edge at all) the background task sends EcuMode at its
+    first run, then once per its DBC cycle time (100 ms) and at the run after a change (the
+    reference's timeout), with Mode STOPPED and the fault word."""
     period_us = load_database().get_message_by_name("EcuMode").cycle_time * 1000
     ecu = Ecu("DOLMMPC")
-    sent = [(t, f) for t in range(0, 1_000_001, 10_000) for f in _background(ecu, t)]
-    times = [t for t, _ in sent]
-    assert len(sent) == 10 and all(b - a == period_us for a, b in zip(times, times[1:]))
+    sent, rose = [], []
+    for t in range(0, 1_000_001, 10_000):
+        before = ecu.status
+        frames = _background(ecu, t)
+        sent += [(t, f) for f in frames]
+        if ecu.status != before:  # the background's check changed the word: sent in the same run
+            rose.append(t)
+            assert frames and frames[0].signals["FaultWord"] == ecu.status & 0xFFFF
+    assert sent[0][0] == 0 and sent[0][1].signals["FaultWord"] == 0
+    _mode_gaps_are_cyclic_or_a_change(sent, period_us, 10_000)
+    assert len(rose) == 1 and len(sent) <= 1_000_000 // period_us + 1 + len(rose)
     assert all(f.name == "EcuMode" and f.signals["Mode"] in ("STOPPED", 3) for _, f in sent)
     # the reference has timed out by then (no SpeedReference at all): the word says so
     assert sent[-1][1].signals["FaultWord"] & ecu.lib.DG_FAULT_REF_TIMEOUT
 
 
-def test_the_background_is_quiet_while_the_governor_steps_and_reports_a_stall():
+def test_the_background_sends_the_mode_at_its_cycle_time_while_the_governor_steps_and_reports_a_stall():
+    """The steps send none (EcuMode is the background's): running closed loop without a change, one
+    per cycle time, the background run once per firing here."""
+    period_us = load_database().get_message_by_name("EcuMode").cycle_time * 1000
     ecu, eng = warm()
     bench = Bench(ecu, eng, Telegraph())
-    extra = []
+    sent = []
     while eng.time_s < 2.0:  # one firing at a time, the background after each
         bench.run(eng.time_s + 1e-6)
-        frames = _background(ecu, round(eng.time_s * 1e6))
+        t = round(eng.time_s * 1e6)
+        frames = _background(ecu, t)
         if eng.time_s > 0.5:  # synced and phased long before
-            extra += frames
-    assert ecu.mode == ecu.lib.DG_MODE_CLOSED and extra == []  # every step sent its own EcuMode
+            sent += [(t, f) for f in frames]
+    firing_us = 120.0 / (6.0 * 1500.0) * 1e6 * 1.1  # 120 deg at 1500 r/min, a margin
+    assert ecu.mode == ecu.lib.DG_MODE_CLOSED and all(f.name == "EcuMode" for _, f in sent)
+    assert all(f.signals["Mode"] in ("CLOSED", 1) and f.signals["FaultWord"] == 0 for _, f in sent)
+    _mode_gaps_are_cyclic_or_a_change(sent, period_us, firing_us)
+    assert 1_500_000 // (period_us + firing_us) <= len(sent) <= 1_500_000 // period_us + 1
     # the edges stop: the background reports the stall on the bus, Mode STOPPED
     t0 = round(eng.time_s * 1e6)
     frames = [f for t in range(t0, t0 + 1_000_001, 10_000) for f in _background(ecu, t)]

@@ -25,10 +25,12 @@
 #define DG_COMM_MAX_DELTA_CAM 14U   /* CamEdge: any step (one edge per 720 deg: frames lost in a row are a rare
                                        edge each, and the decoder takes one only at the cam tooth) */
 
+/* The data on a word boundary (after the ID, before the length): the pack functions clear it and the
+ * port copies it to a transmit buffer as two words. */
 typedef struct {
     uint32_t id;
-    uint8_t len;
     uint8_t data[8];
+    uint8_t len;
 } dg_frame_t;
 
 typedef struct {

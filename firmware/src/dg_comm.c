@@ -167,18 +167,17 @@ static void tx_mode(dg_comm_t *c, const struct dg_can_ecu_mode_t *md, dg_frame_t
 static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *inj, dg_frame_t *out)
 {
     uint32_t n = 0U;
-    struct dg_can_ecu_status_t st;
+    struct dg_can_ecu_status_t st = {0}; /* an initializer, not a call of memset: stores in line */
     int32_t speed8;
     int32_t fuel100;
     int32_t dist;
     if (inj->cylinder != 0U) {
-        struct dg_can_injector_command_t cmd;
+        struct dg_can_injector_command_t cmd = {0};
         /* in the DBC's raw units (dg_can_map.h: the firmware's 0.1 deg and us times their generated
          * factors, each product proved to fit by codegen), saturated to the DBC's ranges (dg_formats.h) */
         const int32_t soi = inj->soi_deg10 * (int32_t)DG_CAN_INJECTOR_COMMAND_SOI_RAW_PER_DEG10;
         const uint32_t pulse = inj->pulse_us * DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_RAW_PER_US;
         const uint32_t tdc = inj->tdc_deg10 * DG_CAN_INJECTOR_COMMAND_TDC_ANGLE_RAW_PER_DEG10;
-        (void)memset(&cmd, 0, sizeof(cmd));
         cmd.cylinder = inj->cylinder;
         cmd.soi = (int16_t)dg_clamp32(soi, DG_CAN_INJECTOR_COMMAND_SOI_MIN, DG_CAN_INJECTOR_COMMAND_SOI_MAX);
         cmd.pulse_width = (uint16_t)((pulse > DG_CAN_INJECTOR_COMMAND_PULSE_WIDTH_MAX) ?
@@ -201,7 +200,6 @@ static uint32_t tx_step(dg_comm_t *c, const dg_ecu_t *e, const dg_injection_t *i
     speed8 = dg_sat32(dg_requant((int64_t)e->last.x, DG_F_X, DG_CAN_ECU_STATUS_MEASURED_SPEED_FRAC));
     fuel100 = dg_sat32(dg_requant((int64_t)e->last.u * (int64_t)DG_CAN_ECU_STATUS_FUEL_MASS_RAW_PER_MG, DG_F_U, 0U));
     dist = dg_sat32(dg_requant((int64_t)e->last.z2, DG_F_D, DG_CAN_ECU_STATUS_OBSERVED_DISTURBANCE_FRAC));
-    (void)memset(&st, 0, sizeof(st));
     st.measured_speed = (uint16_t)dg_clamp32(speed8, (int32_t)DG_CAN_ECU_STATUS_MEASURED_SPEED_MIN,
                                              (int32_t)DG_CAN_ECU_STATUS_MEASURED_SPEED_MAX);
     st.observed_disturbance = (int16_t)dg_clamp32(dist, DG_CAN_ECU_STATUS_OBSERVED_DISTURBANCE_MIN,
@@ -322,28 +320,33 @@ uint32_t dg_comm_rx(dg_comm_t *c, dg_ecu_t *e, uint32_t id, const uint8_t *data,
  * the last one) restarts the count. */
 uint32_t dg_comm_background(dg_comm_t *c, dg_ecu_t *e, uint32_t now_us, dg_frame_t *out)
 {
-    struct dg_can_ecu_mode_t md;
+    struct dg_can_ecu_mode_t md = {0};
+    uint8_t mode;
+    uint8_t model;
+    uint16_t fault;
     uint32_t age;
     (void)dg_ecu_check(e, now_us);
     dg_comm_xcp_background(c, e, now_us);
-    (void)memset(&md, 0, sizeof(md));
-    md.mode = (uint8_t)(e->last.mode & 7U);
-    md.active_model = (uint8_t)(e->last.table & 7U);
-    md.fault_word = (uint16_t)(e->status & 0xFFFFU);
+    mode = (uint8_t)(e->last.mode & 7U);
+    model = (uint8_t)(e->last.table & 7U);
+    fault = (uint16_t)(e->status & 0xFFFFU);
     age = now_us - c->mode_t_us;
     if (age >= 0x80000000UL) {
         c->mode_t_us = now_us; /* the clock went back: count from here */
         age = 0U;
     }
-    if ((c->have_mode != 0U) && (age < DG_COMM_MODE_CYCLE_US) && (md.mode == c->mode_sent) &&
-        (md.active_model == c->model_sent) && (md.fault_word == c->fault_sent)) {
+    if ((c->have_mode != 0U) && (age < DG_COMM_MODE_CYCLE_US) && (mode == c->mode_sent) &&
+        (model == c->model_sent) && (fault == c->fault_sent)) {
         return 0U;
     }
+    md.mode = mode;
+    md.active_model = model;
+    md.fault_word = fault;
     tx_mode(c, &md, out);
     c->have_mode = 1U;
-    c->mode_sent = md.mode;
-    c->model_sent = md.active_model;
-    c->fault_sent = md.fault_word;
+    c->mode_sent = mode;
+    c->model_sent = model;
+    c->fault_sent = fault;
     c->mode_t_us = now_us;
     return 1U;
 }

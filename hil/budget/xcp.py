@@ -67,7 +67,11 @@ def _session(cm: CalMap) -> list[tuple[str, bytes]]:
 def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Path, select: int = 0) -> list[FrameCycles]:
     """Replay the session into the PowerPC build; cycles per frame, cold and flat. ``context``: the
     generated dg_context.json the ELF was built from."""
+    from hil.host.build import load
+
     cm = CalMap(json.loads(Path(context).read_text()), elf)
+    # where a dg_frame_t holds its data: the host build's layout is the PowerPC's (a uint32_t, then bytes)
+    data_offset = load("release").ffi.offsetof("dg_frame_t", "data")
     timing = load_timing(timing_path)
     cold = Emulator(elf, timing, memory=MemoryModel(load_memory(timing_path)))
     flat = Emulator(elf, timing)
@@ -88,7 +92,7 @@ def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Pa
                 emu.memory.invalidate()
             emu.reset_counts()
             n = emu.call("dg_b_rx_frame", xcp_cmd)
-            ans = bytes(emu.uc.mem_read(emu.symbols["dg_b_out"] + 5, 8)) if n else b""  # dg_frame_t: id (4), len (1), data
+            ans = bytes(emu.uc.mem_read(emu.symbols["dg_b_out"] + data_offset, 8)) if n else b""
             results.append((emu.total_cycles, ans))
         if label.startswith("GET_SEED"):
             seed = results[0][1][2:6]

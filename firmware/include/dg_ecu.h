@@ -93,12 +93,30 @@ void dg_ecu_trip(dg_ecu_t *e);
  * only its own few instructions: the short path's store, and the overspeed trip's one comparison of
  * the tooth's period against trip_us (synced or not: the short path takes only teeth that fit the
  * decoder's period reference; dg_ecu_tooth_full checks every other accepted tooth). */
+#define DG_ECU_SHORT_DONE 0U /* dg_ecu_tooth_short: the short path took the edge, nothing else to do */
+#define DG_ECU_SHORT_TRIP 1U /* it took the edge, and its period trips the overspeed: dg_ecu_trip */
+#define DG_ECU_SHORT_FULL 2U /* it did not (nothing changed): dg_ecu_tooth_full */
+
+/* The first part of dg_ecu_tooth, without a call: the decoder's short path and the overspeed trip's
+ * comparison. Returns DG_ECU_SHORT_*, what the caller must still do for the edge. For a handler that
+ * drains a run of edges in a loop of its own (the port's control point), whose plain teeth then
+ * need no call at all. */
+static inline uint32_t dg_ecu_tooth_short(dg_ecu_t *e, uint32_t t_us)
+{
+    if (dg_crank_tooth_fast(&e->crank, t_us) == 0U) {
+        return DG_ECU_SHORT_FULL;
+    }
+    return (DG_LIKELY(e->crank.last_period_us >= e->trip_us) != 0L) ? DG_ECU_SHORT_DONE : DG_ECU_SHORT_TRIP;
+}
+
 static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
-    if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
-        if (DG_LIKELY(e->crank.last_period_us >= e->trip_us) == 0L) {
-            dg_ecu_trip(e);
-        }
+    const uint32_t r = dg_ecu_tooth_short(e, t_us);
+    if (r == DG_ECU_SHORT_DONE) {
+        return 0U;
+    }
+    if (r == DG_ECU_SHORT_TRIP) {
+        dg_ecu_trip(e);
         return 0U;
     }
     return dg_ecu_tooth_full(e, t_us, out);

@@ -81,43 +81,64 @@ static void output(const dg_injection_t *inj)
 }
 
 /* The control point (once per 120 deg): the latest boost, then every captured edge in time order
- * through the decoder; the tooth that makes a control point runs the governor task. */
+ * through the decoder; the tooth that makes a control point runs the governor task. The common
+ * path -- no cam edge waiting (one per 720 deg), a run of teeth -- drains the teeth in a loop of
+ * their own, the ring positions in registers (written back once, at the end: only this handler
+ * and dg_port_init use them); a waiting cam edge goes in its time order among the teeth. */
 void dg_isr_crank(void)
 {
-    uint32_t now = DG_STM_CNT;
-    uint32_t tw = ring_fill(DG_DMA_CH_TOOTH, dg_port_tooth_ring, DG_PORT_TOOTH_RING);
-    uint32_t cw = ring_fill(DG_DMA_CH_CAM, dg_port_cam_ring, DG_PORT_CAM_RING);
+    const uint32_t now = DG_STM_CNT;
+    const uint32_t tw = ring_fill(DG_DMA_CH_TOOTH, dg_port_tooth_ring, DG_PORT_TOOTH_RING);
+    const uint32_t cw = ring_fill(DG_DMA_CH_CAM, dg_port_cam_ring, DG_PORT_CAM_RING);
+    uint32_t tr = tooth_rd;
+    uint32_t cr = cam_rd;
     dg_injection_t inj;
     dg_ecu_set_boost(&dg_b_ecu, (dg_port_adc_boost & 0x0FFFUL) * DG_PORT_BOOST_PA_PER_COUNT);
-    while ((tooth_rd != tw) || (cam_rd != cw)) {
-        uint32_t take_cam = 0U;
-        uint32_t tc = 0U;
-        uint32_t tt = 0U;
-        if (cam_rd != cw) {
-            tc = extend(now, dg_port_cam_ring[cam_rd]);
-            take_cam = 1U;
-        }
-        if (tooth_rd != tw) {
-            tt = extend(now, dg_port_tooth_ring[tooth_rd]);
-            if ((take_cam != 0U) && ((int32_t)(tt - tc) < 0)) {
-                take_cam = 0U; /* the tooth came first */
-            } else if (take_cam == 0U) {
-                take_cam = 0U;
-            } else {
-                /* the cam edge came first (or with the tooth) */
+    while ((tr != tw) || (cr != cw)) {
+        if (cr == cw) {
+            /* no cam edge waiting: the teeth in their order, each as dg_ecu_tooth; the plain ones
+             * (the decoder's short path, no trip) in an inner loop without a call */
+            while (tr != tw) {
+                uint32_t tt;
+                uint32_t r;
+                do {
+                    tt = extend(now, dg_port_tooth_ring[tr]);
+                    r = dg_ecu_tooth_short(&dg_b_ecu, tt);
+                    tr = (tr + 1U) & (DG_PORT_TOOTH_RING - 1U);
+                } while ((r == DG_ECU_SHORT_DONE) && (tr != tw));
+                if (r == DG_ECU_SHORT_TRIP) {
+                    dg_ecu_trip(&dg_b_ecu);
+                } else if ((r == DG_ECU_SHORT_FULL) && (dg_ecu_tooth_full(&dg_b_ecu, tt, &inj) != 0U)) {
+                    dg_port_steps++;
+                    output(&inj);
+                } else {
+                    /* a plain tooth, the run's last */
+                }
             }
-        }
-        if (take_cam != 0U) {
-            dg_ecu_cam(&dg_b_ecu, tc);
-            cam_rd = (cam_rd + 1U) & (DG_PORT_CAM_RING - 1U);
         } else {
-            tooth_rd = (tooth_rd + 1U) & (DG_PORT_TOOTH_RING - 1U);
-            if (dg_ecu_tooth(&dg_b_ecu, tt, &inj) != 0U) {
-                dg_port_steps++;
-                output(&inj);
+            const uint32_t tc = extend(now, dg_port_cam_ring[cr]);
+            uint32_t take_cam = 1U;
+            uint32_t tt = 0U;
+            if (tr != tw) {
+                tt = extend(now, dg_port_tooth_ring[tr]);
+                if ((int32_t)(tt - tc) < 0) {
+                    take_cam = 0U; /* the tooth came first (else the cam edge, or both at once) */
+                }
+            }
+            if (take_cam != 0U) {
+                dg_ecu_cam(&dg_b_ecu, tc);
+                cr = (cr + 1U) & (DG_PORT_CAM_RING - 1U);
+            } else {
+                tr = (tr + 1U) & (DG_PORT_TOOTH_RING - 1U);
+                if (dg_ecu_tooth(&dg_b_ecu, tt, &inj) != 0U) {
+                    dg_port_steps++;
+                    output(&inj);
+                }
             }
         }
     }
+    tooth_rd = tr;
+    cam_rd = cr;
 }
 
 /* A received telegraph frame (FlexCAN A, receive buffer): to the CAN layer; what it answers goes out. */

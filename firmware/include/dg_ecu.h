@@ -88,11 +88,6 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
  * released by its hysteresis below resume_x), DG_FAULT_OVERSPEED, Mode OVERSPEED. */
 void dg_ecu_trip(dg_ecu_t *e);
 
-/* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point); *out is
- * written only then. Inline, so that a plain tooth (the decoder's short path) costs the interrupt
- * only its own few instructions: the short path's store, and the overspeed trip's one comparison of
- * the tooth's period against trip_us (synced or not: the short path takes only teeth that fit the
- * decoder's period reference; dg_ecu_tooth_full checks every other accepted tooth). */
 #define DG_ECU_SHORT_DONE 0U /* dg_ecu_tooth_short: the short path took the edge, nothing else to do */
 #define DG_ECU_SHORT_TRIP 1U /* it took the edge, and its period trips the overspeed: dg_ecu_trip */
 #define DG_ECU_SHORT_FULL 2U /* it did not (nothing changed): dg_ecu_tooth_full */
@@ -109,14 +104,19 @@ static inline uint32_t dg_ecu_tooth_short(dg_ecu_t *e, uint32_t t_us)
     return (DG_LIKELY(e->crank.last_period_us >= e->trip_us) != 0L) ? DG_ECU_SHORT_DONE : DG_ECU_SHORT_TRIP;
 }
 
+/* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point); *out is
+ * written only then. Inline, so that a plain tooth (the decoder's short path) costs the interrupt
+ * only its own few instructions: the short path's store, and the overspeed trip's one comparison of
+ * the tooth's period against trip_us (synced or not: the short path takes only teeth that fit the
+ * decoder's period reference; dg_ecu_tooth_full checks every other accepted tooth).
+ * It is dg_ecu_tooth_short, then the trip or the full path, written out: GCC compiles this form to
+ * fewer instructions for the per-edge callers (the host bench, the harness). */
 static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
-    const uint32_t r = dg_ecu_tooth_short(e, t_us);
-    if (r == DG_ECU_SHORT_DONE) {
-        return 0U;
-    }
-    if (r == DG_ECU_SHORT_TRIP) {
-        dg_ecu_trip(e);
+    if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {
+        if (DG_LIKELY(e->crank.last_period_us >= e->trip_us) == 0L) {
+            dg_ecu_trip(e);
+        }
         return 0U;
     }
     return dg_ecu_tooth_full(e, t_us, out);

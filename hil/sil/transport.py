@@ -210,10 +210,18 @@ class BusGovernor(SensorViewGovernor):
 
     def _end_preroll(self) -> None:
         """The pre-roll is over (t = 0): its answers are taken off the bus unlogged (a log starts at
-        0 s) and the bus load and counters start from here; answers made from t = 0 on stay."""
+        0 s) and the bus load and counters start from here; answers made from t = 0 on stay. The
+        mode the ECU last reported in the pre-roll stays the plant's view of it (EcuMode comes at its
+        cycle time and after a change, not at every step)."""
         self._preroll = False
         self.plant.log = self.frame_log
-        self._replies = [(m, d) for m, d in self._answers() if m.timestamp >= 0.0]
+        self._replies = []
+        for m, d in self._answers():
+            if m.timestamp >= 0.0:
+                self._replies.append((m, d))
+            elif d.name == "EcuMode":
+                self._mode = mode_number(d.signals["Mode"])
+                self.last_mode = [self._mode, int(d.signals["FaultWord"])]
         self.plant.load = BusLoad()
         self.received = BusLoad()
         self.reported = 0

@@ -88,11 +88,29 @@ uint32_t dg_ecu_tooth_full(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out);
  * released by its hysteresis below resume_x), DG_FAULT_OVERSPEED, Mode OVERSPEED. */
 void dg_ecu_trip(dg_ecu_t *e);
 
+#define DG_ECU_SHORT_DONE 0U /* dg_ecu_tooth_short: the short path took the edge, nothing else to do */
+#define DG_ECU_SHORT_TRIP 1U /* it took the edge, and its period trips the overspeed: dg_ecu_trip */
+#define DG_ECU_SHORT_FULL 2U /* it did not (nothing changed): dg_ecu_tooth_full */
+
+/* The first part of dg_ecu_tooth, without a call: the decoder's short path and the overspeed trip's
+ * comparison. Returns DG_ECU_SHORT_*, what the caller must still do for the edge. For a handler that
+ * drains a run of edges in a loop of its own (the port's control point), whose plain teeth then
+ * need no call at all. */
+static inline uint32_t dg_ecu_tooth_short(dg_ecu_t *e, uint32_t t_us)
+{
+    if (dg_crank_tooth_fast(&e->crank, t_us) == 0U) {
+        return DG_ECU_SHORT_FULL;
+    }
+    return (DG_LIKELY(e->crank.last_period_us >= e->trip_us) != 0L) ? DG_ECU_SHORT_DONE : DG_ECU_SHORT_TRIP;
+}
+
 /* A crank tooth edge. Returns 1 and fills *out when a governor step ran (a control point); *out is
  * written only then. Inline, so that a plain tooth (the decoder's short path) costs the interrupt
  * only its own few instructions: the short path's store, and the overspeed trip's one comparison of
  * the tooth's period against trip_us (synced or not: the short path takes only teeth that fit the
- * decoder's period reference; dg_ecu_tooth_full checks every other accepted tooth). */
+ * decoder's period reference; dg_ecu_tooth_full checks every other accepted tooth).
+ * It is dg_ecu_tooth_short, then the trip or the full path, written out: GCC compiles this form to
+ * fewer instructions for the per-edge callers (the host bench, the harness). */
 static inline uint32_t dg_ecu_tooth(dg_ecu_t *e, uint32_t t_us, dg_injection_t *out)
 {
     if (dg_crank_tooth_fast(&e->crank, t_us) != 0U) {

@@ -177,16 +177,17 @@ def measure_xcp(*, elf: Path = ELF, timing_path: Path | None = None, context: Pa
         if label.startswith("GET_SEED"):
             seed = results[0][1][2:6]
         out.append(FrameCycles(label, results[0][0], results[1][0], results[0][1]))
-    # a control step's XCP work with that list running: the commit check, dg_meas, the DAQ event
-    step = []
-    for emu in (cold, flat):
-        if emu.memory is not None:
-            emu.memory.invalidate()
-        emu.reset_counts()
-        n = emu.call("dg_comm_xcp_step", emu.symbols["dg_b_comm"], emu.symbols["dg_b_ecu"], emu.symbols["dg_b_out"], 8)
-        step.append((emu.total_cycles, n))
-    out.append(FrameCycles(f"control step: commit check, dg_meas, DAQ event ({step[0][1]} DTOs)", step[0][0],
-                           step[1][0], b""))
+    # a control step's XCP work with that list running: the first after the DOWNLOAD commits it (dg_xcp_commit
+    # and dg_cal_derive), the next has nothing staged; both run dg_meas and the DAQ event
+    for what in ("after a DOWNLOAD: commit and derive, dg_meas, DAQ event", "commit check, dg_meas, DAQ event"):
+        step = []
+        for emu in (cold, flat):
+            if emu.memory is not None:
+                emu.memory.invalidate()
+            emu.reset_counts()
+            n = emu.call("dg_comm_xcp_step", emu.symbols["dg_b_comm"], emu.symbols["dg_b_ecu"], emu.symbols["dg_b_out"], 8)
+            step.append((emu.total_cycles, n))
+        out.append(FrameCycles(f"control step {what} ({step[0][1]} DTOs)", step[0][0], step[1][0], b""))
     return out
 
 

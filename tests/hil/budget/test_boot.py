@@ -107,17 +107,16 @@ def test_a_spurious_source_is_counted_not_a_crash(booted):
     assert _u32(emu, "dg_port_spurious") == 1
 
 
-def _mode_frame_after(emu, t_us):
-    """Two PIT interrupts, the second a mode cycle after the first without steps: EcuMode is sent."""
-    for t in (0, t_us):
-        emu.write_u32(INTC_IACKR, emu.symbols["dg_port_vectors"] + 4 * VEC_PIT)
-        emu.write_u32(STM_CNT, t)
-        emu.interrupt()
+def _mode_frame(emu):
+    """The first PIT interrupt after the start-up: the background sends EcuMode (one frame)."""
+    emu.write_u32(INTC_IACKR, emu.symbols["dg_port_vectors"] + 4 * VEC_PIT)
+    emu.write_u32(STM_CNT, 1000)
+    emu.interrupt()
 
 
 def test_a_frame_goes_into_a_free_transmit_buffer(booted):
     emu = booted
-    _mode_frame_after(emu, 1_000_000)
+    _mode_frame(emu)
     busy = [mb for mb in TX if (emu.read_u32(MB0 + 16 * mb) >> 24) & 0xF == 0xC]
     assert len(busy) == 1
     assert _u32(emu, "dg_port_tx_dropped") == 0
@@ -128,6 +127,6 @@ def test_a_busy_transmit_buffer_is_never_overwritten(booted):
     for mb in TX:  # every transmit buffer still sending, with a frame of its own
         emu.write_u32(MB0 + 16 * mb + 4, mb << 18)
         emu.write_u32(MB0 + 16 * mb, 0x0C080000)
-    _mode_frame_after(emu, 1_000_000)
+    _mode_frame(emu)
     assert _u32(emu, "dg_port_tx_dropped") == 1
     assert all(emu.read_u32(MB0 + 16 * mb + 4) == mb << 18 for mb in TX)

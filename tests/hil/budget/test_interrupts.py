@@ -90,12 +90,14 @@ def test_a_cold_timer_or_can_interrupt_costs_more_than_a_warm_one(steady, cold):
         assert [e.own for e in c] == [e.own for e in w]  # the same instructions either way
     # each starts from the same state (invalid but for the locked lines), whatever ran before it: the timer's
     # same instructions cost the same cycles every time (a CAN frame's E2E check reads flash tables by its
-    # data, so its page buffer hits differ from frame to frame)
-    by_own: dict[int, set[int]] = {}
+    # data, so its page buffer hits differ from frame to frame; so does a timer run that sends EcuMode, whose
+    # E2E check does the same: the quiet runs, the most frequent instruction count, are held to it)
+    by_own: dict[int, list[int]] = {}
     pit = [e for e in cold.events if e.kind == VEC_PIT]
     for e in pit:
-        by_own.setdefault(e.own, set()).add(e.cycles)
-    assert max(len(v) for v in by_own.values()) == 1 and len(pit) > len(by_own)
+        by_own.setdefault(e.own, []).append(e.cycles)
+    quiet = max(by_own.values(), key=len)
+    assert len(quiet) > len(pit) // 2 and len(set(quiet)) == 1
     # the replay's masked time: its longest handler, entry to rfi
     from hil.budget import load_timing
 

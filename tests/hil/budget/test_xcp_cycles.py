@@ -27,10 +27,14 @@ def test_a_session_runs_on_the_target_and_every_frame_is_bounded(rows):
     assert by["refused: DOWNLOAD out of range"].answer[:2] == b"\xfe\x22"
     assert by["refused: SHORT_UPLOAD outside"].answer[:2] == b"\xfe\x24"
     assert by["refused: unknown command"].answer[:2] == b"\xfe\x20"
-    step = rows[-1]
-    assert "3 DTOs" in step.command
-    for r in rows:
+    commit, step = rows[-2], rows[-1]
+    assert "commit and derive" in commit.command and "3 DTOs" in commit.command and "3 DTOs" in step.command
+    assert commit.cycles_flat > step.cycles_flat  # the commit's copy and dg_cal_derive come on top
+    for r in rows[:-2] + [step]:
         assert 0 < r.cycles_flat <= r.cycles < 4000, r  # bounded: no frame loops over more than its pools
+    # the step that commits a DOWNLOAD re-derives the calibration (the trip's four 64/32 divisions, the gain
+    # sums): its instructions are bounded alike; cold at the 150 MHz memory system it costs more (the note)
+    assert 0 < commit.cycles_flat < 4000 and commit.cycles_flat <= commit.cycles, commit
 
 
 def test_the_section_names_the_worst(rows):

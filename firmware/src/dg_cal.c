@@ -91,7 +91,8 @@ uint32_t dg_cal_derive(void)
             kc += (int64_t)t->k[j];
             /* (j + 1) k_j: one 32 x 32 -> 64 product (dg_mul32), not a 64 x 64 one (a libgcc call on the
              * e200z4); j + 1 <= DG_P fits int32 */
-            wc += dg_mul32((int32_t)(j + 1U), t->k[j]);
+            const int32_t w = (int32_t)j + 1;
+            wc += dg_mul32(w, t->k[j]);
             t->k_cum[j + 1U] = kc;
             t->w_cum[j + 1U] = wc;
         }

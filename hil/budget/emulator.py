@@ -249,7 +249,15 @@ class Emulator:
         self.by_function[fn] = self.by_function.get(fn, 0) + cycles
 
     def add_cycles(self, part: str, cycles: int) -> None:
-        """Cycles of the core's own work no instruction stands for (e.g. the exception entry), to ``part``."""
+        """Cycles of the core's own work no instruction stands for (e.g. the exception entry).
+
+        Parameters
+        ----------
+        part : str
+            The budget's part to charge them to (with breakdown=True).
+        cycles : int
+            The cycles.
+        """
         self.cycles += cycles
         if self._parts is not None:
             self.by_part[part] = self.by_part.get(part, 0) + cycles
@@ -496,10 +504,12 @@ class Emulator:
         return self.boot_cycles
 
     def interrupt(self) -> None:
-        """An external input interrupt taken at the idle loop, as the core takes it: SRR0 the idle
-        loop, SRR1 the MSR, MSR[EE] (and the rest of :data:`MSR_CLEARED_ON_ENTRY`) cleared, the fetch
-        at IVPR | IVOR4 (the firmware's); it runs until its rfi returns to the idle loop. The entry
-        costs the timing table's ``exception_entry``; the INTC's IACKR is the caller's to set.
+        """An external input interrupt taken at the idle loop, as the core takes it.
+
+        SRR0 the idle loop, SRR1 the MSR, MSR[EE] (and the rest of :data:`MSR_CLEARED_ON_ENTRY`)
+        cleared, the fetch at IVPR | IVOR4 (the firmware's); it runs until its rfi returns to the
+        idle loop. The entry costs the timing table's ``exception_entry``; the INTC's IACKR is the
+        caller's to set.
 
         Raises
         ------

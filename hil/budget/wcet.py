@@ -44,8 +44,11 @@ from hil.budget.loops import SourceLines, base_name, bound_loops
 LOOP_BOUNDS: dict[str, tuple] = {
     "dg_isr_crank": (70, "the drain takes one captured edge per iteration; at most 63 teeth and 7 cam edges "
                          "wait (ring_fill modulo the rings' 64 and 8 words, firmware/port/dg_port_isr.c)", "one"),
-    "can_tx": (12, "n is what dg_comm_step/rx/background returned: at most DG_COMM_TX_FRAMES = 4 + 8 "
-                   "(firmware/include/dg_comm.h)"),
+    "dg_port_isr.c: for (i = 0U; i < n; i++)": (11, "can_tx's frames: n is what dg_comm_step/rx/background "
+                                                    "returned, at most DG_COMM_TX_FRAMES = 3 + 8 "
+                                                    "(firmware/include/dg_comm.h)"),
+    "dg_port_isr.c: for (tries = 0U;": (24, "can_tx's search for a free transmit buffer: tries < DG_CAN_MBS - "
+                                           "DG_CAN_MB_TX = 32 - 8 (firmware/port/dg_port_hw.h)"),
     "e2e_crc": (7, "dg_crc8_j1850 over the 2 ID bytes, then bytes 1..7 (firmware/src/dg_comm.c)"),
     "dg_fixed.h: q1 -= 1U;": (2, "dg_udiv64_u32's first digit: Knuth's algorithm D, the estimate exceeds the "
                                  "digit by at most 2 (TAOCP vol. 2, 4.3.1, Theorem B)"),

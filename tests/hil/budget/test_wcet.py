@@ -216,3 +216,28 @@ def test_the_bound_by_function_adds_up_to_the_bound(elf):
     for b in handler_bounds(a, law="dg_law_dolmmpc_step").values():
         parts = by_function(b)
         assert sum(parts.values()) == b.cycles and all(v >= 0 for v in parts.values())
+
+
+def test_the_transmit_search_loop_runs_within_its_own_bound_when_every_buffer_is_busy(elf):
+    """can_tx has two loops (the frames, the search for a free buffer): each its own bound from its source
+    line, and with every transmit buffer still sending the search runs all its 24 tries (a per-function
+    bound of 11 frames would have been exceeded)."""
+    from hil.budget.isr import INTC_IACKR, STM_CNT, VEC_PIT
+    from hil.budget.wcet_check import LoopCounter
+
+    a = Analysis(elf, prices())
+    a.prepare("dg_isr_pit")
+    name = next(n for n in a.reachable("dg_isr_pit") if n.startswith("can_tx"))
+    bounds = sorted(lp.bound for lp in a.function(name).loops if lp.part_of is None)  # head runs: iterations + 1
+    assert bounds == [12, 25]
+    emu = Emulator(elf, memory=MemoryModel())
+    counter = LoopCounter(emu, a, [name])
+    emu.boot()
+    for mb in range(8, 32):
+        emu.write_u32(0xFFFC0080 + 16 * mb, 0x0C080000)
+    emu.write_u32(INTC_IACKR, emu.symbols["dg_port_vectors"] + 4 * VEC_PIT)
+    emu.write_u32(STM_CNT, 1000)
+    emu.interrupt()  # the background's EcuMode finds no free buffer
+    assert emu.read_u32(emu.symbols["dg_port_tx_dropped"]) == 1
+    runs = sorted(counter.worst.values())
+    assert runs[-1] == 25 and all(r <= b for r, b in zip(runs, bounds))

@@ -46,9 +46,6 @@ PORT_FUNCTIONS = {"output": "output: injector, next control point, status frames
                   "extend": "port: capture drain", "ring_fill": "port: capture drain", "dg_isr_crank": "port: capture drain",
                   "dg_isr_can": "port: CAN receive, timer", "dg_isr_pit": "port: CAN receive, timer"}
 DEFAULT_TIMING = Path(__file__).resolve().parents[1] / "e200z4_timing.toml"
-# code that stands in for the core's own work in the emulator and is not counted: dg_b_irq does the
-# exception entry's SRR0/SRR1 in software; its cost is the timing table's exception_entry instead
-STAND_INS = ("dg_b_irq",)
 
 
 def load_timing(path: Path | None = None) -> dict[str, int]:
@@ -159,7 +156,6 @@ class Emulator:
             self.uc.mem_write(paddr, data)
         self.sections = {name: size for name, size in image.section_sizes.items() if name in SECTIONS}
         self.symbols = dict(image.addresses)
-        self._free = _stand_in_ranges(elf, STAND_INS)
         self._map(RET_ADDR, 0x1000)
         self.uc.mem_write(STUB_ADDR, STUB_CODE)
         self._map(STACK_BASE, 0x10000)
@@ -310,9 +306,6 @@ class Emulator:
             self._prev_branch = None
         if address == RET_ADDR or self.quiet:
             return
-        for lo, hi in self._free:
-            if lo <= address < hi:
-                return
         if self.memory is not None:
             line = address >> self.memory.shift
             if line != self._line:  # a new line: the cache decides (the rest of a line is a hit)
@@ -630,21 +623,6 @@ def _port_functions() -> list[tuple[int, str]]:
         m = re.match(r"^(?:static )?[a-z_0-9]+ \*?([a-z_0-9]+)\(.*\)$", text)
         if m and n < len(lines) and lines[n].strip() == "{":
             out.append((n, m.group(1)))
-    return out
-
-
-def _stand_in_ranges(elf: Path, names) -> list[tuple[int, int]]:
-    """[start, end) of each symbol of ``names`` the ELF has (by its st_size)."""
-    from elftools.elf.elffile import ELFFile
-
-    out = []
-    with open(elf, "rb") as f:
-        symtab = ELFFile(f).get_section_by_name(".symtab")
-        for name in names:
-            syms = symtab.get_symbol_by_name(name) if symtab is not None else None
-            for sym in syms or ():
-                if sym["st_size"]:
-                    out.append((sym["st_value"], sym["st_value"] + sym["st_size"]))
     return out
 
 

@@ -20,7 +20,7 @@ window is every event from one event's time to 120 deg later (h, the control int
 then), and the worst window is the budget's figure. By default the instruction cache and the
 flash page buffers are cold at every interrupt, whatever its source (other ECU software may have run
 between any two; only the lines the port locks stay), and each interrupt pays the core's exception
-entry (the timing table's ``exception_entry``; the emulator's dg_b_irq stub is not counted).
+entry (the timing table's ``exception_entry``; :meth:`Emulator.interrupt`).
 
 With an XCP tool attached (``xcp``, :class:`hil.budget.xcp.XcpMaster`), its commands arrive as FlexCAN
 receive interrupts at their times (the session that sets up and starts a DAQ list of four signals,

@@ -5,7 +5,7 @@ The bound of a function is the longest path through its CFG (:mod:`hil.budget.cf
 integer linear program over the edges' execution counts (flow conservation, one entry, each loop's
 heads at most its bound per entry, :mod:`hil.budget.loops`), maximising the cycles; a call costs its
 callee's bound (context-insensitive; recursion is an error). A handler's bound is that of
-``dg_b_irq`` (the exception entry the emulator counts) with the IVOR4 code's ``bctrl`` resolved to the
+``dg_ivor4`` (the IVOR4 code, plus the core's entry at the timing table's price) with its ``bctrl`` resolved to the
 handler's entry of ``dg_port_vectors``, and the law dispatch of ``dg_gov_step`` to the law in force
 (or to every law of ``dg_laws``).
 
@@ -103,10 +103,9 @@ SIZE_BOUNDS: dict[str, tuple[int, str]] = {
 NO_TOOL_SIZES: dict[str, tuple[int, str]] = {
     "dg_xcp_commit": (0, "no tool: past its return at n_runs == 0"),
 }
-# the interrupt's entry: the emulator's stand-in for the core's exception entry (an old port's dg_b_irq), else the
-# IVOR4 code itself (the port from reset, whose emulator enters IVOR4 as the core does: the core's entry is then
-# added at the timing table's exception_entry, as the emulator charges it)
-ROOTS = ("dg_b_irq", "dg_ivor4")
+# the interrupt's entry: the IVOR4 code (the emulator enters it as the core does; the core's own entry is added
+# at the timing table's exception_entry, as the emulator charges it)
+ROOTS = ("dg_ivor4",)
 VECTORS = "dg_port_vectors"
 LAWS = "dg_laws"
 
@@ -438,7 +437,7 @@ def _ipet(fn: Function, p: Prices, call_cost, tail_cost, size: int | None = None
 
 
 def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
-    """The bound of each vector of ``dg_port_vectors`` entered through ``dg_b_irq`` (by handler name);
+    """The bound of each vector of ``dg_port_vectors`` entered through ``dg_ivor4`` (by handler name);
     ``law``: the law dispatch narrowed to that step function (None: every law of ``dg_laws``)."""
     out = {}
     for h in table_functions(a.image, VECTORS):
@@ -447,8 +446,8 @@ def handler_bounds(a: Analysis, *, law: str | None = None) -> dict[str, Bound]:
             resolve["dg_gov_step"] = (law,)
         a.prepare(a.root, resolve)
         b = a.bound(a.root, resolve)
-        if a.root == "dg_ivor4":  # the core's own entry before the IVOR4 code, as the emulator prices it
-            b = dataclasses.replace(b, cycles=b.cycles + a.prices.timing.get("exception_entry", 0))
+        # the core's own entry before the IVOR4 code, as the emulator prices it
+        b = dataclasses.replace(b, cycles=b.cycles + a.prices.timing.get("exception_entry", 0))
         out[h] = b
     return out
 

@@ -120,7 +120,7 @@ def test_every_interrupt_pays_the_exception_entry_and_the_tables_rfi_and_mbar(st
     a = run()
     b = run(exception_entry=base["exception_entry"] + 1000, rfi=base["rfi"] + 100, mbar=base["mbar"] + 10)
     assert len(a) == len(b) > 100
-    # one entry, one rfi and one mbar per interrupt (the IVOR4 code), nothing else: the dg_b_irq stub is not counted
+    # one entry, one rfi and one mbar per interrupt (the IVOR4 code), nothing else: the emulator's own SRR writes are not counted
     assert {y.own - x.own for x, y in zip(a, b)} == {1110}
     assert {y.parts["interrupt entry and exit"] - x.parts["interrupt entry and exit"] for x, y in zip(a, b)} == {1110}
 

@@ -138,7 +138,7 @@ class SourceLines:
     (the firmware's folders and the generated folder)."""
 
     def __init__(self, elf: Path, symbols: dict[str, int], folders=()):
-        from hil.budget.emulator import _source_parts
+        from hil.budget.parts import _source_parts
 
         parts = _source_parts(elf, symbols)
         self.addrs, self.rows = parts.addrs, parts.rows

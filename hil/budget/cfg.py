@@ -22,7 +22,7 @@ import re
 from dataclasses import dataclass, field
 
 from hil.budget.elf import BudgetError
-from hil.budget.emulator import _category
+from hil.budget.timing import _category
 from hil.budget.memory import MemoryModel
 
 # the calls through a table the analysis resolves: the function that makes them -> the table (every
@@ -44,7 +44,7 @@ class AnalysisError(BudgetError):
 @dataclass
 class Ins:
     """One instruction: its address, mnemonic, operands (capstone's text split at commas), the
-    emulator's class (:func:`hil.budget.emulator._category`) and what it does to the control flow."""
+    emulator's class (:func:`hil.budget.timing._category`) and what it does to the control flow."""
 
     addr: int
     mnemonic: str

@@ -114,7 +114,7 @@ class MemoryConfig:
 def load_memory(path: Path | None = None) -> MemoryConfig:
     """The ``[memory]`` section of a timing file (default: the packaged one). A file without one
     takes the default's; one with it gives exactly the default's keys."""
-    from hil.budget.emulator import DEFAULT_TIMING
+    from hil.budget.timing import DEFAULT_TIMING
 
     path = path or DEFAULT_TIMING
     try:

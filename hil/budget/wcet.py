@@ -11,7 +11,7 @@ handler's entry of ``dg_port_vectors``, and the law dispatch of ``dg_gov_step`` 
 
 Prices, the same the measurement uses:
 
-* each instruction's own cycles: the emulator's class (:func:`hil.budget.emulator._category`) and the
+* each instruction's own cycles: the emulator's class (:func:`hil.budget.timing._category`) and the
   timing file's ``[cycles]``; a branch's on its edges (taken / untaken, as the emulator settles it);
 * instruction fetch: always a miss, each cache line a block's code spans once per run of the block,
   at the memory model's price of a fetch into an invalidated memory system (the flash's array access

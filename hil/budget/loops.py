@@ -56,17 +56,23 @@ def predecessors(fn: Function) -> dict[int, list[int]]:
     return preds
 
 
+def preorder(root, successors) -> list:
+    """Every node reachable from ``root`` in depth-first preorder; ``successors(n)`` lists n's, the
+    first visited first."""
+    seen, order, stack = set(), [], [root]
+    while stack:
+        n = stack.pop()
+        if n in seen:
+            continue
+        seen.add(n)
+        order.append(n)
+        stack.extend(reversed(successors(n)))
+    return order
+
+
 def reachable(fn: Function) -> list[int]:
     """The blocks reachable from the entry, in depth-first preorder."""
-    seen, order, stack = set(), [], [fn.start]
-    while stack:
-        b = stack.pop()
-        if b in seen:
-            continue
-        seen.add(b)
-        order.append(b)
-        stack.extend(s for s, _ in reversed(fn.blocks[b].succs))
-    return order
+    return preorder(fn.start, lambda b: [s for s, _ in fn.blocks[b].succs])
 
 
 def _sccs(nodes: set[int], succ) -> list[set[int]]:

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.budget.cfg import AnalysisError, Function, INDIRECT_CALLS, build_function, table_functions
-from hil.budget.loops import SourceLines, base_name, bound_loops
+from hil.budget.loops import SourceLines, base_name, bound_loops, preorder
 
 # loop bounds from the source: "file: text" (the loop whose statement's line holds the text, wherever gcc
 # inlined it) or a function (gcc's clone suffixes dropped) -> (N iterations of the loop's body at most per
@@ -241,15 +241,7 @@ class Analysis:
 
     def reachable(self, root: str, resolve: dict | None = None) -> list[str]:
         """Every function ``root`` calls, directly or through the resolved tables, itself included."""
-        seen, order, stack = set(), [], [root]
-        while stack:
-            n = stack.pop()
-            if n in seen:
-                continue
-            seen.add(n)
-            order.append(n)
-            stack.extend(sorted(self.callees(n, resolve)))
-        return order
+        return preorder(root, lambda n: sorted(self.callees(n, resolve), reverse=True))
 
     def prepare(self, root: str, resolve: dict | None = None) -> None:
         """Build and bound the loops of every function ``root`` reaches.
